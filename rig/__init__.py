@@ -1,0 +1,1 @@
+"""Scenario runner and data logger for the Q-learning mini-robot (see docs/architecture.md)."""

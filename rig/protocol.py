@@ -1,0 +1,252 @@
+"""Host side of the host <-> robot serial protocol (docs/protocol.md is the contract).
+
+The constants here and in firmware/include/protocol.h must agree; tests/test_contract.py checks them.
+"""
+
+from __future__ import annotations
+
+import binascii
+import struct
+from dataclasses import dataclass
+
+SOF = 0x7E
+MAX_PAYLOAD = 48
+INTERBYTE_TIMEOUT_MS = 20
+FRAME_OVERHEAD = 6  # SOF LEN TYPE SEQ ... CRClo CRChi
+
+# Host -> robot
+T_HELLO = 0x01
+T_CONFIG = 0x02
+T_START = 0x03
+T_STOP = 0x04
+T_SAVE = 0x05
+T_LOAD = 0x06
+T_STATS = 0x07
+T_EE_READ = 0x08
+T_EE_WRITE = 0x09
+T_Q_READ = 0x0A
+T_STATS_CLEAR = 0x0B
+T_SENSOR = 0x10
+# Robot -> host
+T_BOOT = 0x80
+T_ACK = 0x81
+T_NAK = 0x82
+
+TYPE_NAMES = {
+    T_HELLO: "HELLO", T_CONFIG: "CONFIG", T_START: "START", T_STOP: "STOP", T_SAVE: "SAVE",
+    T_LOAD: "LOAD", T_STATS: "STATS", T_EE_READ: "EE_READ", T_EE_WRITE: "EE_WRITE",
+    T_Q_READ: "Q_READ", T_STATS_CLEAR: "STATS_CLEAR", T_SENSOR: "SENSOR",
+    T_BOOT: "BOOT", T_ACK: "ACK", T_NAK: "NAK",
+}
+
+RESET_POWER_ON = 1
+RESET_PIN = 2
+
+MODE_IDLE = 0
+MODE_LEARNING = 1
+MODE_BEHAVING = 2
+
+METHOD_SIMPLIFIED = 0
+METHOD_IMPROVED = 1
+METHOD_NAMES = {"simplified": METHOD_SIMPLIFIED, "improved": METHOD_IMPROVED}
+
+NAK_BAD_CRC = 1
+NAK_BAD_LEN = 2
+NAK_TRUNCATED = 3
+NAK_UNKNOWN_TYPE = 4
+NAK_BAD_ARG = 5
+NAK_BAD_STATE = 6
+NAK_EEPROM_FAIL = 7
+NAK_NOT_CONFIGURED = 8
+NAK_NAMES = {
+    NAK_BAD_CRC: "BAD_CRC", NAK_BAD_LEN: "BAD_LEN", NAK_TRUNCATED: "TRUNCATED",
+    NAK_UNKNOWN_TYPE: "UNKNOWN_TYPE", NAK_BAD_ARG: "BAD_ARG", NAK_BAD_STATE: "BAD_STATE",
+    NAK_EEPROM_FAIL: "EEPROM_FAIL", NAK_NOT_CONFIGURED: "NOT_CONFIGURED",
+}
+
+# SENSOR flags
+FLAG_BUMP = 0x01
+FLAG_AT_GOAL = 0x02
+FLAG_EPISODE_START = 0x04
+FLAG_EPISODE_END = 0x08
+
+ACTION_NONE = 0xFF
+N_ACTIONS = 8
+# Directions / actions: 0 N, 1 NE, 2 E, 3 SE, 4 S, 5 SW, 6 W, 7 NW as (drow, dcol); row 0 is north.
+DIRECTIONS = ((-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1))
+DIRECTION_NAMES = ("N", "NE", "E", "SE", "S", "SW", "W", "NW")
+
+ENERGY_COLLISION_THRESHOLD = 3
+ENERGY_MOVE_COST = 1
+ENERGY_COLLISION_DRAIN = 5
+ENERGY_GOAL_CHARGE = 10
+
+STEPS_PER_45_TURN = 8
+STEPS_PER_CELL = 40
+STEPS_PER_DIAGONAL = 57
+STEP_PERIOD_MS = 2
+
+CONFIG_LEN = 14
+SENSOR_LEN = 5
+STATS_LEN = 48
+MAX_GRID_SIDE = 16
+
+
+class ProtocolError(Exception):
+    """A frame that cannot be decoded (the message names the problem)."""
+
+
+def crc16(data: bytes) -> int:
+    """CRC-16/CCITT-FALSE (poly 0x1021, init 0xFFFF)."""
+    return binascii.crc_hqx(data, 0xFFFF)
+
+
+@dataclass(frozen=True)
+class Frame:
+    type: int
+    seq: int
+    payload: bytes = b""
+
+    @property
+    def name(self) -> str:
+        return TYPE_NAMES.get(self.type, f"0x{self.type:02X}")
+
+    def encode(self) -> bytes:
+        return encode_frame(self.type, self.seq, self.payload)
+
+
+def encode_frame(ftype: int, seq: int, payload: bytes = b"") -> bytes:
+    if len(payload) > MAX_PAYLOAD:
+        raise ProtocolError(f"payload of {len(payload)} bytes exceeds the maximum of {MAX_PAYLOAD}")
+    body = bytes((len(payload), ftype & 0xFF, seq & 0xFF)) + bytes(payload)
+    return bytes((SOF,)) + body + struct.pack("<H", crc16(body))
+
+
+class FrameDecoder:
+    """Incremental decoder for a byte stream: feed bytes, collect frames and errors.
+
+    Bytes before a SOF are skipped (counted in ``skipped``); a bad length or CRC is reported as an error
+    string and decoding resumes at the next SOF.
+    """
+
+    def __init__(self) -> None:
+        self._buf = bytearray()
+        self.skipped = 0
+
+    def feed(self, data: bytes) -> tuple[list[Frame], list[str]]:
+        self._buf.extend(data)
+        frames: list[Frame] = []
+        errors: list[str] = []
+        buf = self._buf
+        while buf:
+            if buf[0] != SOF:
+                idx = buf.find(SOF)
+                cut = len(buf) if idx < 0 else idx
+                self.skipped += cut
+                del buf[:cut]
+                continue
+            if len(buf) < 2:
+                break
+            length = buf[1]
+            if length > MAX_PAYLOAD:
+                errors.append(f"frame length {length} exceeds {MAX_PAYLOAD}")
+                del buf[:1]
+                continue
+            total = FRAME_OVERHEAD + length
+            if len(buf) < total:
+                break
+            body = bytes(buf[1 : 4 + length])
+            (crc,) = struct.unpack_from("<H", buf, 4 + length)
+            if crc != crc16(body):
+                errors.append(f"CRC mismatch in frame type 0x{body[1]:02X} seq {body[2]}")
+                del buf[:1]
+                continue
+            frames.append(Frame(body[1], body[2], body[3:]))
+            del buf[:total]
+        return frames, errors
+
+    @property
+    def pending(self) -> int:
+        return len(self._buf)
+
+
+def decode_frame(data: bytes) -> Frame:
+    """Decode exactly one frame (raises ProtocolError naming the problem)."""
+    dec = FrameDecoder()
+    frames, errors = dec.feed(data)
+    if errors:
+        raise ProtocolError(errors[0])
+    if len(frames) != 1 or dec.pending or dec.skipped:
+        raise ProtocolError("not exactly one complete frame")
+    return frames[0]
+
+
+# ---- payload helpers -------------------------------------------------------------------------------------
+
+def q08(x: float) -> int:
+    """Encode a value in [0, 1) as Q0.8."""
+    v = round(x * 256)
+    if not 0 <= v <= 255:
+        raise ValueError(f"{x} does not fit Q0.8 [0, 1)")
+    return v
+
+
+def q88(x: float) -> int:
+    v = round(x * 256)
+    if not 0 <= v <= 0xFFFF:
+        raise ValueError(f"{x} does not fit Q8.8 [0, 256)")
+    return v
+
+
+@dataclass(frozen=True)
+class Config:
+    method: int
+    alpha: float
+    gamma: float
+    temperature: float
+    mu: float
+    nu: float
+    seed: int
+    width: int
+    height: int
+    goal: int
+    shaping: float
+
+    def encode(self) -> bytes:
+        return struct.pack(
+            "<BBBHHBHBBBB", self.method, q08(self.alpha), q08(self.gamma), q88(self.temperature),
+            q88(self.mu), q08(self.nu), self.seed & 0xFFFF, self.width, self.height, self.goal,
+            q08(self.shaping),
+        )
+
+
+def encode_sensor(cell: int, proximity: int, flags: int, energy: int) -> bytes:
+    return struct.pack("<BBBH", cell, proximity, flags, max(0, min(0xFFFF, energy)))
+
+
+@dataclass(frozen=True)
+class SensorReply:
+    action: int
+    mode: int
+    reward: int
+    step_cycles: int
+
+    @classmethod
+    def decode(cls, result: bytes) -> SensorReply:
+        if len(result) != 5:
+            raise ProtocolError(f"SENSOR ACK result of {len(result)} bytes, expected 5")
+        action, mode, reward, cycles = struct.unpack("<BBbH", result)
+        return cls(action, mode, reward, cycles)
+
+
+def shortest_turn(heading: int, direction: int) -> int:
+    """Signed shortest number of 45-degree increments from heading to direction (-3..4, + = clockwise)."""
+    k = (direction - heading) % 8
+    return k - 8 if k > 4 else k
+
+
+def expected_motor_steps(heading: int, direction: int) -> tuple[int, int]:
+    """(left, right) signed half-steps the firmware must drive for a move (docs/protocol.md, Motion)."""
+    k = shortest_turn(heading, direction)
+    fwd = STEPS_PER_DIAGONAL if direction % 2 else STEPS_PER_CELL
+    return k * STEPS_PER_45_TURN + fwd, -k * STEPS_PER_45_TURN + fwd
