@@ -1,0 +1,171 @@
+"""The run log (rig/log.py, docs/log-format.md): round trip, schemas, determinism, killed writers."""
+
+import json
+import re
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import jsonschema
+import pytest
+from mcap.reader import make_reader
+
+from rig import log as L
+
+ROOT = Path(__file__).resolve().parents[1]
+
+SAMPLES = {
+    "/world/map": {"width": 3, "height": 2, "start": [0, 0], "goal": [1, 2], "start_cell": 0, "goal_cell": 5,
+                   "obstacles": [[0, 1]], "moving": [{"path": [[1, 1], [0, 2]], "period_steps": 2, "mode": "loop"}],
+                   "shortest_path": [0, 4, 5], "shortest_path_length": 2},
+    "/world/state": {"episode": 1, "step": 0, "phase": "learn", "cell": 0, "row": 0, "col": 0, "heading": 0,
+                     "energy": 100, "bump": False, "at_goal": False, "moving_obstacles": [[1, 1]],
+                     "episode_collisions": 0, "episode_reward": 0},
+    "/robot/sensors": {"episode": 1, "step": 0, "phase": "learn", "cell": 0, "proximity": 3, "flags": 4,
+                       "flag_names": ["EPISODE_START"], "energy": 100},
+    "/robot/action": {"episode": 1, "step": 0, "phase": "learn", "action": 2, "action_name": "E", "mode": 1,
+                      "reward": 0, "step_cycles": 1200},
+    "/robot/motors": {"episode": 1, "step": 1, "phase": "learn", "left": 56, "right": 24, "delta_left": 56,
+                      "delta_right": 24, "expected_left": 56, "expected_right": 24, "heading_before": 0,
+                      "ok": True, "faults": []},
+    "/learning/q": {"episode": 1, "phase": "learn", "source": "xram", "width": 1, "height": 1, "frac_bits": 12,
+                    "q": [0, 1, -2, 3, 4, 5, 6, 7], "greedy": [7]},
+    "/episode/summary": {"episode": 1, "steps": 12, "ended_by": "goal", "reward_sum": 1, "collisions": 0,
+                         "reached_goal": True, "energy": 98, "t_start_s": 0.0, "duration_s": 1.5,
+                         "battery_cycle": 0, "max_step_cycles": 1500},
+    "/evaluation": {"index": 1, "after_episode": 5, "path": [0, 4, 5], "path_length": 2,
+                    "shortest_path_length": 2, "reached_goal": True, "collisions": 0, "optimal": True,
+                    "converged": True, "t_s": 3.0, "duration_s": 0.2},
+    "/eeprom/stats": {"when": "end", "battery_cycle": 0,
+                      "robot": {"episodes": 1, "steps": 2, "collisions": 0, "goals": 1, "reward_sum": 1,
+                                "recent_episode_steps": [2], "ring_head": 1, "ring_count": 1, "crc_ok": True},
+                      "world": {"episodes": 1, "steps": 2, "collisions": 0, "goals": 1, "reward_sum": 1,
+                                "recent_episode_steps": [2]},
+                      "match": True, "mismatches": []},
+    "/power": {"event": "load", "battery_cycle": 1, "reason": "battery", "slot": 0, "generation": 1},
+    "/serial/tx": {"hex": "7e0001", "length": 3},
+    "/serial/rx": {"hex": "", "length": 0},
+    "/rig/log": L.log_record(1_500_000_000, L.LOG_INFO, "hello"),
+    "/run/expectation": {"name": "converged_within", "ok": True, "detail": "episode 5 <= 40"},
+    "/run/summary": {"scenario": "x", "method": "improved", "episodes": 1, "steps": 2, "robot_time_s": 1.0,
+                     "converged_episode": None, "converged_steps": None, "converged_time_s": None,
+                     "eval_path_length": None, "shortest_path_length": 2, "eval_collisions": None,
+                     "learning_collisions": 0, "power_cycles": 0, "max_step_cycles": 1500, "motor_faults": 0,
+                     "ok": True, "failed": []},
+}
+
+
+def write_sample(path, validate=True):
+    with L.LogWriter(path, validate=validate) as w:
+        w.metadata(L.META_SCENARIO, {"name": "sample", "text": "world: {}\n"})
+        for i, (topic, data) in enumerate(SAMPLES.items()):
+            w.message(topic, 1000 * i, data)
+        w.attachment("eeprom-end.bin", 5000, b"\xff" * 64)
+
+
+def test_every_channel_has_a_sample_and_a_valid_schema():
+    assert set(SAMPLES) == set(L.CHANNELS)
+    for name in set(L.CHANNELS.values()):
+        s = L.schema(name)
+        jsonschema.validators.validator_for(s).check_schema(s)
+        assert s["title"]
+
+
+def test_round_trip(tmp_path):
+    p = tmp_path / "a.mcap"
+    write_sample(p)
+    d = L.read_log(p, validate=True)
+    assert not d.truncated
+    assert d.profile == L.PROFILE and d.library == L.LIBRARY
+    assert [m.topic for m in d.messages] == list(SAMPLES)
+    assert [m.data for m in d.messages] == list(SAMPLES.values())
+    assert d.metadata[L.META_SCENARIO]["name"] == "sample"
+    assert d.attachment("eeprom-end.bin").data == b"\xff" * 64
+    assert d.schemas["/rig/log"]["title"] == "foxglove.Log"
+    # The mcap library's own reader reads it too, with zstd chunks.
+    with open(p, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
+        assert sum(1 for _ in reader.iter_messages()) == len(SAMPLES)
+
+
+def test_writer_rejects_a_message_that_breaks_its_schema(tmp_path):
+    with L.LogWriter(tmp_path / "b.mcap", validate=True) as w:
+        bad = dict(SAMPLES["/robot/action"], reward=5)
+        with pytest.raises(L.LogError, match=r"/robot/action: reward"):
+            w.message("/robot/action", 0, bad)
+        with pytest.raises(L.LogError, match="unknown log channel"):
+            w.message("/nope", 0, {})
+
+
+def test_reader_validation_names_the_message(tmp_path):
+    p = tmp_path / "c.mcap"
+    with L.LogWriter(p, validate=False) as w:
+        w.message("/robot/sensors", 0, {"episode": 1})
+    with pytest.raises(L.LogError, match=r"/robot/sensors message 1: .*required"):
+        L.read_log(p, validate=True)
+
+
+def test_two_identical_runs_give_identical_bytes(tmp_path):
+    write_sample(tmp_path / "1.mcap")
+    write_sample(tmp_path / "2.mcap")
+    assert (tmp_path / "1.mcap").read_bytes() == (tmp_path / "2.mcap").read_bytes()
+
+
+def test_not_an_mcap_file(tmp_path):
+    p = tmp_path / "junk.mcap"
+    p.write_bytes(b"this is not a log at all")
+    with pytest.raises(L.LogError, match="not an MCAP log"):
+        L.read_log(p)
+    with pytest.raises(L.LogError, match="cannot read log"):
+        L.read_log(tmp_path / "missing.mcap")
+
+
+WRITER_SCRIPT = """
+import sys, time
+from rig import log as L
+w = L.LogWriter(sys.argv[1], chunk_size=4096)
+i = 0
+while True:
+    w.message("/serial/tx", i, {"hex": "%02x" % (i % 256) * 40, "length": 40})
+    i += 1
+    if i % 500 == 0:
+        print(i, flush=True)
+        time.sleep(0.01)
+"""
+
+
+def test_killed_writer_leaves_a_readable_log(tmp_path):
+    p = tmp_path / "killed.mcap"
+    proc = subprocess.Popen([sys.executable, "-c", WRITER_SCRIPT, str(p)], stdout=subprocess.PIPE, text=True,
+                            cwd=ROOT)
+    try:
+        written = 0
+        while written < 3000:
+            written = int(proc.stdout.readline())
+    finally:
+        proc.send_signal(signal.SIGKILL)
+        proc.wait()
+    d = L.read_log(p, validate=True)
+    assert d.truncated
+    # Everything up to the last complete chunk (4 KB chunks: at most a few hundred messages lost).
+    assert len(d.messages) >= written - 500
+    assert [m.log_time for m in d.messages] == list(range(len(d.messages)))
+
+
+def test_every_channel_is_documented():
+    doc = (ROOT / "docs" / "log-format.md").read_text()
+    for topic, name in L.CHANNELS.items():
+        assert re.search(rf"`{re.escape(topic)}`", doc), topic
+        assert f"{name}.json" in doc, name
+    for name in set(L.CHANNELS.values()):
+        assert json.loads((ROOT / "rig" / "schemas" / f"{name}.json").read_text()) == L.schema(name)
+
+
+def test_timestamps_helpers():
+    assert L.seconds_to_ns(1.5) == 1_500_000_000
+    rec = L.log_record(2_000_000_001, L.LOG_WARNING, "x")
+    assert rec["timestamp"] == {"sec": 2, "nsec": 1}
+    L.validate_message("/rig/log", rec)
