@@ -1,0 +1,38 @@
+# Table 1 of the paper: the same world learned by both methods (one log per method, and a comparison
+# table of robot time to the shortest path). World as in paper-8x8-empty.yaml.
+name: table1-8x8-empty
+description: "Table 1 comparison on Paper example 1, 8x8 cells, no obstacles (simplified against improved)"
+world:
+  map: |
+    .......G
+    ........
+    ........
+    ........
+    ........
+    ........
+    ........
+    S.......
+robot:
+  firmware: ../firmware/robot.ihx
+  baud: 57600
+learning:
+  methods: [simplified, improved]
+  alpha: 0.5
+  gamma: 0.9
+  temperature: 0.125
+  mu: 0.25
+  nu: 0.5
+  seed: 1
+  shaping: 0.25
+run:
+  episodes: 200
+  step_limit: 120
+  evaluate_every: 5
+  converged_after: 1
+expect:
+  converged_within: 200
+  eval_path: shortest
+  eval_no_collisions: true
+  eeprom_stats_match: true
+  step_cycles_max: 2764
+  no_motor_faults: true
