@@ -272,6 +272,11 @@ class Eeprom24C256:
             self.settle(self._write_end)
 
     @property
+    def write_start_cycle(self) -> int | None:
+        """Cycle of the STOP that started the running write cycle (None when idle)."""
+        return self._write_start if self._write_bytes else None
+
+    @property
     def write_end_cycle(self) -> int | None:
         return self._write_end if self._write_bytes else None
 
