@@ -10,7 +10,7 @@ import struct
 from dataclasses import dataclass
 
 SOF = 0x7E
-MAX_PAYLOAD = 48
+MAX_PAYLOAD = 51  # the largest answer: ACK of EE_READ/Q_READ = type + addr u16 + 48 data bytes
 INTERBYTE_TIMEOUT_MS = 20
 FRAME_OVERHEAD = 6  # SOF LEN TYPE SEQ ... CRClo CRChi
 
