@@ -169,6 +169,16 @@ class FrameDecoder:
     def pending(self) -> int:
         return len(self._buf)
 
+    def needed(self) -> int:
+        """Bytes still missing from the frame in progress (at least 1), so a reader can ask for exactly
+        that many and not block on bytes that may never come."""
+        buf = self._buf
+        if not buf or buf[0] != SOF:
+            return FRAME_OVERHEAD
+        if len(buf) < 2 or buf[1] > MAX_PAYLOAD:
+            return max(1, FRAME_OVERHEAD - len(buf))
+        return max(1, FRAME_OVERHEAD + buf[1] - len(buf))
+
 
 def decode_frame(data: bytes) -> Frame:
     """Decode exactly one frame (raises ProtocolError naming the problem)."""
