@@ -1,0 +1,183 @@
+"""Command line of the emulator: run, disasm, trace, serve (docs/emulator.md).
+
+Every failure the user can cause (missing file, malformed HEX, oversize image, undefined opcode)
+ends with one line on stderr naming the problem and exit code 2, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+EXIT_USAGE = 2
+
+
+class CliError(Exception):
+    """A one-line, user-facing failure."""
+
+
+def _load_core(args):
+    from emulator.core import Core, ImageTooLarge
+    from emulator.hexfile import HexFileError, load_image
+
+    try:
+        image = load_image(args.image)
+        core = Core(image, xram_size=args.xram_size, irq_timing=args.irq_timing)
+    except (HexFileError, ImageTooLarge) as exc:
+        raise CliError(str(exc)) from None
+    core.power_on(args.seed)
+    if args.clear_ram:
+        core.clear_ram()
+    return core
+
+
+def _add_machine_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("image", help="Intel HEX code image (at most 8 KB)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the power-on RAM contents (default 0)")
+    p.add_argument("--clear-ram", action="store_true", help="zero internal and external RAM after power-on "
+                   "instead of random bytes (to compare with uCsim)")
+    p.add_argument("--xram-size", type=lambda s: int(s, 0), default=0x8000,
+                   help="external RAM size in bytes (default 0x8000)")
+    p.add_argument("--irq-timing", choices=("datasheet", "ucsim"), default="datasheet",
+                   help="interrupt latency profile (default: datasheet)")
+
+
+def _state(core) -> dict:
+    core.sync()
+    return {
+        "pc": core.pc,
+        "instructions": core.instructions,
+        "cycles": core.cycles,
+        "iram": core.iram.tobytes().hex(),
+        "sfr": core.sfr.tobytes().hex(),
+        "xram": core.xram.tobytes().hex(),
+        "max_sp": core.max_sp,
+    }
+
+
+def _execute(core, n: int) -> tuple[int, list[tuple[int, int]]]:
+    """Run exactly n instructions (or to an error / power-down). Returns (stop reason, tx bytes)."""
+    from emulator.core import STOP_ERROR, STOP_LIMIT, STOP_POWERDOWN
+
+    target = core.instructions + n
+    tx: list[tuple[int, int]] = []
+    while True:
+        reason = core.run(target - core.instructions)
+        tx.extend(core.tx_pop())
+        if reason in (STOP_LIMIT, STOP_ERROR, STOP_POWERDOWN) or core.instructions >= target:
+            return reason, tx
+
+
+def cmd_run(args) -> int:
+    from emulator.core import STOP_ERROR, STOP_NAMES
+
+    core = _load_core(args)
+    reason, tx = _execute(core, args.max_instructions)
+    state = _state(core)
+    state["stop"] = STOP_NAMES[reason]
+    state["tx"] = bytes(b for b, _ in tx).hex()
+    if args.state_json:
+        try:
+            with open(args.state_json, "w") as f:
+                json.dump(state, f)
+                f.write("\n")
+        except OSError as exc:
+            raise CliError(f"{args.state_json}: cannot write: {exc.strerror or exc}") from None
+    else:
+        summary = {k: state[k] for k in ("pc", "instructions", "cycles", "stop", "max_sp")}
+        print(json.dumps(summary))
+    if reason == STOP_ERROR:
+        raise CliError(f"undefined opcode 0xA5 at PC={core.error_pc:#06x} after {core.instructions} instructions")
+    return 0
+
+
+def cmd_disasm(args) -> int:
+    from emulator.disasm import disassemble_range
+    from emulator.hexfile import HexFileError, load_image
+
+    try:
+        image = load_image(args.image)
+    except HexFileError as exc:
+        raise CliError(str(exc)) from None
+    for addr, raw, text in disassemble_range(image + b"\xff\xff", 0, len(image)):
+        print(f"{addr:04X}  {raw.hex(' ').upper():<8}  {text}")
+    return 0
+
+
+def cmd_trace(args) -> int:
+    from emulator.core import STOP_ERROR, STOP_POWERDOWN
+    from emulator.disasm import trace_line
+
+    core = _load_core(args)
+    out = sys.stdout
+    target = core.instructions + args.max_instructions
+    while core.instructions < target:
+        line = trace_line(core)
+        before = core.instructions
+        reason = core.run(1)
+        if core.instructions > before or reason == STOP_ERROR:
+            out.write(line + "\n")
+        if reason == STOP_ERROR:
+            raise CliError(f"undefined opcode 0xA5 at PC={core.error_pc:#06x} after {core.instructions} instructions")
+        if reason == STOP_POWERDOWN:
+            out.write(f"power-down at cycle {core.cycles}\n")
+            break
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="python -m emulator", description="Cycle-exact AT89C52 emulator")
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    p = sub.add_parser("run", help="run from power-on for N instructions, write the final state as JSON")
+    _add_machine_options(p)
+    p.add_argument("--max-instructions", type=int, required=True, help="instructions to execute")
+    p.add_argument("--state-json", help="write pc, instructions, cycles, iram, sfr, xram here")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("disasm", help="disassemble a code image")
+    p.add_argument("image")
+    p.set_defaults(func=cmd_disasm)
+
+    p = sub.add_parser("trace", help="one line per executed instruction")
+    _add_machine_options(p)
+    p.add_argument("--max-instructions", type=int, required=True)
+    p.set_defaults(func=cmd_trace)
+
+    p = sub.add_parser("serve", help="the mini-robot board behind a pseudo-terminal (emulator/serve.py)")
+    p.set_defaults(func=_cmd_serve, serve_parser=p)
+    return parser
+
+
+def _cmd_serve(args) -> int:
+    from emulator import serve
+
+    return serve.main(args) or 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    parser = build_parser()
+    # `serve` owns its options: emulator/serve.py adds them to the subparser, imported only when chosen
+    if argv and argv[0] == "serve":
+        from emulator import serve
+
+        serve_parser = argparse.ArgumentParser(prog="python -m emulator serve")
+        serve.add_arguments(serve_parser)
+        args = serve_parser.parse_args(argv[1:])
+        try:
+            return serve.main(args) or 0
+        except CliError as exc:
+            print(f"error: {exc}", file=sys.stderr)
+            return EXIT_USAGE
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except CliError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:
+        return 0

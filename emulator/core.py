@@ -1,0 +1,1483 @@
+"""AT89C52 CPU core: state in numpy arrays, one numba-compiled run loop.
+
+Timing model (machine cycles, 12 oscillator clocks each):
+- every instruction takes `opcodes.CYCLES[op]` cycles;
+- timers are lazy: their registers are brought up to date ("synchronised") only when the program
+  touches a timer SFR, when a pin they depend on changes, or at the event horizon (the next cycle at
+  which something can happen: an enabled timer overflow becoming visible to the interrupt system, a
+  UART byte completing or arriving, `until_cycle`). The hot loop pays one compare per instruction;
+- an SFR access inside an instruction happens one machine cycle after the instruction starts
+  (the timer has counted the instruction's first cycle, as in uCsim);
+- interrupts are polled at the end of every instruction. Two timing profiles exist (`Core.irq_timing`):
+  "datasheet" (default: a flag raised in cycle k is seen by the poll in cycle k+1, which must be the
+  last cycle of an instruction; the hardware LCALL takes 2 cycles; no interrupt right after RETI or a
+  write to IE/IP) and "ucsim" (uCsim 0.6.4: a flag raised during an instruction is taken at its end,
+  the vectoring takes 1 cycle, only RETI blocks) for the differential tests.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from emulator.opcodes import CYCLES
+
+CODE_SIZE = 8192                 # AT89C52 on-chip flash
+CODE_SPACE = 0x10000             # 64 KB program address space; bytes beyond the image read 0xFF
+DEFAULT_XRAM_SIZE = 0x8000
+NO_LIMIT = 1 << 62               # "no cycle limit" for run()
+UNMAPPED_READ = 0xFF             # what a MOVX read outside xram returns (floating bus, pulled up)
+
+# run() results
+STOP_LIMIT = 0
+STOP_CYCLE = 1
+STOP_PORT = 2
+STOP_TX = 3
+STOP_ERROR = 4
+STOP_POWERDOWN = 5
+STOP_NAMES = {STOP_LIMIT: "limit", STOP_CYCLE: "cycle", STOP_PORT: "port", STOP_TX: "tx",
+              STOP_ERROR: "error", STOP_POWERDOWN: "powerdown"}
+
+# --- indices into the int64 state vector `st` -------------------------------------------------
+S_PC = 0
+S_CYCLES = 1
+S_INSTR = 2
+S_ERROR_PC = 3
+S_MAX_SP = 4
+S_CPU_STATE = 5          # CPU_RUN / CPU_IDLE / CPU_PD
+S_IRQ_ACTIVE = 6         # bit 0: low-priority service in progress, bit 1: high-priority
+S_IRQ_SKIP = 7           # 1: do not take an interrupt at the next poll (after RETI, IE/IP write, entry)
+S_TSYNC = 8              # cycle up to which the timer registers are exact
+S_FLAG_HOLD = 9          # datasheet profile: interrupts not taken before this cycle (fresh overflow)
+S_TX_BUSY = 10
+S_TX_DONE = 11           # completion cycle of the byte on TXD
+S_TX_BYTE = 12
+S_TX_COUNT = 13          # entries in the tx queue
+S_RX_HEAD = 14
+S_RX_TAIL = 15
+S_PINS_P1 = 16           # pin levels of P1 / P3 (latch & port_pins) as last seen by the peripherals
+S_PINS_P3 = 17
+S_ENTRY_CYCLES = 18      # machine cycles of the interrupt vectoring (2 datasheet, 1 uCsim)
+S_FLAG_LAG = 19          # cycles from a timer overflow to the poll that can see it (2 datasheet, 1 uCsim)
+S_IE_WRITE_BLOCKS = 20   # 1: a write to IE/IP delays interrupts by one instruction (datasheet)
+S_UNTIL = 21
+S_HORIZON = 22
+S_RX_LOST = 23           # bytes that arrived with REN=0 or RI still set
+N_STATE = 32
+
+CPU_RUN = 0
+CPU_IDLE = 1
+CPU_PD = 2
+
+# --- SFR addresses (index = address - 0x80) ----------------------------------------------------
+P0, SP, DPL, DPH, PCON = 0x80, 0x81, 0x82, 0x83, 0x87
+TCON, TMOD, TL0, TL1, TH0, TH1 = 0x88, 0x89, 0x8A, 0x8B, 0x8C, 0x8D
+P1, SCON, SBUF, P2, IE, P3, IP = 0x90, 0x98, 0x99, 0xA0, 0xA8, 0xB0, 0xB8
+T2CON, T2MOD, RCAP2L, RCAP2H, TL2, TH2 = 0xC8, 0xC9, 0xCA, 0xCB, 0xCC, 0xCD
+PSW, ACC, B = 0xD0, 0xE0, 0xF0
+PORT_ADDRESSES = (P0, P1, P2, P3)
+
+# SFR kinds: what an access must do besides touching sfr[]
+K_PLAIN = 0
+K_PORT = 1
+K_PSW = 2
+K_TIMER = 3
+K_SCON = 4
+K_SBUF = 5
+K_IEIP = 6
+K_PCON = 7
+
+_kinds = np.zeros(128, dtype=np.uint8)
+for _a in PORT_ADDRESSES:
+    _kinds[_a - 0x80] = K_PORT
+_kinds[PSW - 0x80] = K_PSW
+for _a in (TCON, TMOD, TL0, TL1, TH0, TH1, T2CON, T2MOD, RCAP2L, RCAP2H, TL2, TH2):
+    _kinds[_a - 0x80] = K_TIMER
+_kinds[SCON - 0x80] = K_SCON
+_kinds[SBUF - 0x80] = K_SBUF
+_kinds[IE - 0x80] = K_IEIP
+_kinds[IP - 0x80] = K_IEIP
+_kinds[PCON - 0x80] = K_PCON
+SFR_KIND = _kinds
+
+PARITY = np.array([bin(i).count("1") & 1 for i in range(256)], dtype=np.uint8)
+
+# bit masks
+PSW_CY, PSW_AC, PSW_OV, PSW_P = 0x80, 0x40, 0x04, 0x01
+IE_EA = 0x80
+TCON_TF1, TCON_TR1, TCON_TF0, TCON_TR0 = 0x80, 0x40, 0x20, 0x10
+TCON_IE1, TCON_IT1, TCON_IE0, TCON_IT0 = 0x08, 0x04, 0x02, 0x01
+T2_TF2, T2_EXF2, T2_RCLK, T2_TCLK, T2_EXEN2, T2_TR2, T2_CT2, T2_CPRL2 = 0x80, 0x40, 0x20, 0x10, 8, 4, 2, 1
+SCON_REN, SCON_RB8, SCON_TI, SCON_RI = 0x10, 0x04, 0x02, 0x01
+PCON_SMOD, PCON_PD, PCON_IDL = 0x80, 0x02, 0x01
+P3_INT0, P3_INT1, P3_T0, P3_T1 = 0x04, 0x08, 0x10, 0x20
+P1_T2, P1_T2EX = 0x01, 0x02
+T2_BAUD_INCREMENTS_PER_CYCLE = 6   # timer 2 as baud generator counts at Fosc/2
+CLOCKS_PER_CYCLE = 12
+
+VECTORS = np.array([0x03, 0x0B, 0x13, 0x1B, 0x23, 0x2B], dtype=np.int64)  # INT0 T0 INT1 T1 serial T2
+
+# sfr[] indices used in the jitted code
+_ACC = ACC - 0x80
+_B = B - 0x80
+_PSW = PSW - 0x80
+_SP = SP - 0x80
+_DPL = DPL - 0x80
+_DPH = DPH - 0x80
+_P2 = P2 - 0x80
+_TCON = TCON - 0x80
+_TMOD = TMOD - 0x80
+_TL0 = TL0 - 0x80
+_TL1 = TL1 - 0x80
+_TH0 = TH0 - 0x80
+_TH1 = TH1 - 0x80
+_SCON = SCON - 0x80
+_SBUF = SBUF - 0x80
+_IE = IE - 0x80
+_IP = IP - 0x80
+_PCON = PCON - 0x80
+_T2CON = T2CON - 0x80
+_RCAP2L = RCAP2L - 0x80
+_RCAP2H = RCAP2H - 0x80
+_TL2 = TL2 - 0x80
+_TH2 = TH2 - 0x80
+
+W_RELOAD = 1     # sfr_write result: horizon / interrupt state must be re-read
+W_PORT_STOP = 2  # a watched port latch bit changed
+W_SLEEP = 4      # PCON.IDL or PCON.PD set
+
+
+class ImageTooLarge(ValueError):
+    """The code image does not fit the AT89C52's 8 KB of on-chip flash."""
+
+
+# ============================================================================================
+# Timers
+# ============================================================================================
+
+@njit(cache=True)
+def _advance(count, n, modulus, reload):
+    """Count n increments of a counter wrapping at modulus to reload.
+    Returns (new count, overflows, increments up to and including the last overflow)."""
+    first = modulus - count
+    if n < first:
+        return count + n, 0, 0
+    period = modulus - reload
+    rest = n - first
+    ovf = 1 + rest // period
+    return reload + rest % period, ovf, first + (ovf - 1) * period
+
+
+@njit(cache=True)
+def _hold(st, t_end, last_j, per_cycle):
+    """Datasheet profile: an overflow that happened too recently is not yet visible to the poll."""
+    if last_j > 0:
+        n_total_cycles_before = (last_j - 1) // per_cycle   # cycle offset of the overflowing increment
+        visible = st[S_TSYNC] + n_total_cycles_before + st[S_FLAG_LAG]
+        if visible > t_end and visible > st[S_FLAG_HOLD]:
+            st[S_FLAG_HOLD] = visible
+
+
+@njit(cache=True)
+def _timer01_step(sfr, st, which, n, t_end):
+    """Advance timer 0 or 1 by n increments (already gated). Sets TF on overflow."""
+    tmod = sfr[_TMOD] >> (4 * which)
+    mode = tmod & 3
+    tl_i = _TL0 + which
+    th_i = _TH0 + which
+    tf = TCON_TF0 if which == 0 else TCON_TF1
+    tl = np.int64(sfr[tl_i])
+    th = np.int64(sfr[th_i])
+    if mode == 1:
+        new, ovf, last = _advance(th * 256 + tl, n, 65536, 0)
+        sfr[tl_i] = new & 0xFF
+        sfr[th_i] = new >> 8
+    elif mode == 2:
+        new, ovf, last = _advance(tl, n, 256, th)
+        sfr[tl_i] = new
+    elif mode == 0:
+        # 13 bits: TH and the low 5 bits of TL; TL's upper 3 bits survive until the first
+        # roll-over of the 5-bit prescaler (as in uCsim).
+        low = tl & 0x1F
+        new, ovf, last = _advance(th * 32 + low, n, 8192, 0)
+        if n < 32 - low:
+            sfr[tl_i] = tl + n
+        else:
+            sfr[tl_i] = new & 0x1F
+        sfr[th_i] = new >> 5
+    else:
+        if which == 1:
+            return  # timer 1 in mode 3 holds its count
+        new, ovf, last = _advance(tl, n, 256, 0)
+        sfr[tl_i] = new
+    if ovf > 0:
+        sfr[_TCON] |= tf
+        _hold(st, t_end, last, 1)
+
+
+@njit(cache=True)
+def _timer0_th_mode3(sfr, st, n, t_end):
+    new, ovf, last = _advance(np.int64(sfr[_TH0]), n, 256, 0)
+    sfr[_TH0] = new
+    if ovf > 0:
+        sfr[_TCON] |= TCON_TF1
+        _hold(st, t_end, last, 1)
+
+
+@njit(cache=True)
+def _timer_runs(sfr, st, which):
+    tcon = sfr[_TCON]
+    tr = TCON_TR0 if which == 0 else TCON_TR1
+    if not (tcon & tr):
+        return False
+    tmod = sfr[_TMOD] >> (4 * which)
+    if tmod & 0x08:   # GATE: count only while INTx is high
+        pin = P3_INT0 if which == 0 else P3_INT1
+        if not (st[S_PINS_P3] & pin):
+            return False
+    return True
+
+
+@njit(cache=True)
+def _t2_baud(t2con):
+    return (t2con & (T2_RCLK | T2_TCLK)) != 0
+
+
+@njit(cache=True)
+def _timer2_step(sfr, st, n, t_end, per_cycle):
+    t2con = sfr[_T2CON]
+    count = np.int64(sfr[_TH2]) * 256 + sfr[_TL2]
+    if _t2_baud(t2con) or not (t2con & T2_CPRL2):
+        reload = np.int64(sfr[_RCAP2H]) * 256 + sfr[_RCAP2L]
+    else:
+        reload = 0
+    new, ovf, last = _advance(count, n, 65536, reload)
+    sfr[_TL2] = new & 0xFF
+    sfr[_TH2] = new >> 8
+    if ovf > 0 and not _t2_baud(t2con):
+        sfr[_T2CON] |= T2_TF2
+        _hold(st, t_end, last, per_cycle)
+
+
+@njit(cache=True)
+def _sync(sfr, st, t):
+    """Bring timer 0/1/2 registers up to cycle t."""
+    dt = t - st[S_TSYNC]
+    if dt <= 0:
+        return
+    tmod = sfr[_TMOD]
+    t0_mode3 = (tmod & 3) == 3
+    if not (tmod & 0x04) and _timer_runs(sfr, st, 0):
+        _timer01_step(sfr, st, 0, dt, t)
+    if t0_mode3 and (sfr[_TCON] & TCON_TR1):
+        _timer0_th_mode3(sfr, st, dt, t)
+    if not (tmod & 0x40) and _timer_runs(sfr, st, 1):
+        _timer01_step(sfr, st, 1, dt, t)
+    t2con = sfr[_T2CON]
+    if (t2con & T2_TR2) and not (t2con & T2_CT2):
+        if _t2_baud(t2con):
+            _timer2_step(sfr, st, dt * T2_BAUD_INCREMENTS_PER_CYCLE, t, T2_BAUD_INCREMENTS_PER_CYCLE)
+        else:
+            _timer2_step(sfr, st, dt, t, 1)
+    st[S_TSYNC] = t
+
+
+@njit(cache=True)
+def _first_overflow_increments(sfr, which):
+    """Increments until timer 0/1 next overflows, from its current registers."""
+    mode = (sfr[_TMOD] >> (4 * which)) & 3
+    tl = np.int64(sfr[_TL0 + which])
+    th = np.int64(sfr[_TH0 + which])
+    if mode == 1:
+        return 65536 - (th * 256 + tl)
+    if mode == 2 or mode == 3:
+        return 256 - tl
+    return 8192 - (th * 32 + (tl & 0x1F))
+
+
+# ============================================================================================
+# UART
+# ============================================================================================
+
+@njit(cache=True)
+def _bit_clocks(sfr, use_t2):
+    """Oscillator clocks per bit in UART modes 1 and 3; 0 if the baud source does not run."""
+    if use_t2:
+        t2con = sfr[_T2CON]
+        if not (t2con & T2_TR2) or (t2con & T2_CT2):
+            return 0
+        rcap = np.int64(sfr[_RCAP2H]) * 256 + sfr[_RCAP2L]
+        return 32 * (65536 - rcap)
+    tcon = sfr[_TCON]
+    tmod = sfr[_TMOD] >> 4
+    if not (tcon & TCON_TR1) or (tmod & 0x04) or (tmod & 3) == 3:
+        return 0
+    mode = tmod & 3
+    if mode == 2:
+        period = 256 - np.int64(sfr[_TH1])
+    elif mode == 1:
+        period = 65536
+    else:
+        period = 8192
+    div = 16 if (sfr[_PCON] & PCON_SMOD) else 32
+    return period * div * CLOCKS_PER_CYCLE
+
+
+@njit(cache=True)
+def _frame_cycles(sfr, transmit):
+    """Machine cycles of one UART frame in the current mode; 0 if the baud source is off."""
+    mode = sfr[_SCON] >> 6
+    if mode == 0:
+        return 8   # shift register: 8 bits at Fosc/12
+    if mode == 2:
+        bit = 32 if (sfr[_PCON] & PCON_SMOD) else 64
+        return (11 * bit + CLOCKS_PER_CYCLE - 1) // CLOCKS_PER_CYCLE
+    t2con = sfr[_T2CON]
+    use_t2 = (t2con & (T2_TCLK if transmit else T2_RCLK)) != 0
+    bit = _bit_clocks(sfr, use_t2)
+    if bit == 0:
+        return 0
+    bits = 10 if mode == 1 else 11
+    return (bits * bit + CLOCKS_PER_CYCLE - 1) // CLOCKS_PER_CYCLE
+
+
+@njit(cache=True)
+def _horizon(sfr, st, rxq, now):
+    """Next cycle at which something can happen that the run loop must act on."""
+    h = st[S_UNTIL]
+    if st[S_TX_BUSY] and st[S_TX_DONE] < h:
+        h = st[S_TX_DONE]
+    if st[S_RX_HEAD] < st[S_RX_TAIL]:
+        arr = rxq[st[S_RX_HEAD], 1]
+        if arr < h:
+            h = arr
+    if st[S_FLAG_HOLD] > now and st[S_FLAG_HOLD] < h:
+        h = st[S_FLAG_HOLD]
+    ie = sfr[_IE]
+    if ie & IE_EA:
+        base = st[S_TSYNC]
+        lag = st[S_FLAG_LAG]
+        tmod = sfr[_TMOD]
+        if (ie & 0x02) and not (tmod & 0x04) and _timer_runs(sfr, st, 0):
+            v = base + _first_overflow_increments(sfr, 0) - 1 + lag
+            if v < h:
+                h = v
+        if (ie & 0x08):
+            if (tmod & 3) == 3:
+                if sfr[_TCON] & TCON_TR1:
+                    v = base + 256 - np.int64(sfr[_TH0]) - 1 + lag
+                    if v < h:
+                        h = v
+            elif not (tmod & 0x40) and (tmod & 0x30) != 0x30 and _timer_runs(sfr, st, 1):
+                v = base + _first_overflow_increments(sfr, 1) - 1 + lag
+                if v < h:
+                    h = v
+        t2con = sfr[_T2CON]
+        if (ie & 0x20) and (t2con & T2_TR2) and not (t2con & T2_CT2) and not _t2_baud(t2con):
+            count = np.int64(sfr[_TH2]) * 256 + sfr[_TL2]
+            v = base + 65536 - count - 1 + lag
+            if v < h:
+                h = v
+    if h <= now:
+        h = now + 1
+    st[S_HORIZON] = h
+    return h
+
+
+@njit(cache=True)
+def _events(sfr, st, rxq, txq, now):
+    """Process what is due at cycle `now`. Returns STOP_TX if a byte completed, else -1."""
+    _sync(sfr, st, now)
+    result = -1
+    if st[S_TX_BUSY] and st[S_TX_DONE] <= now:
+        st[S_TX_BUSY] = 0
+        sfr[_SCON] |= SCON_TI
+        k = st[S_TX_COUNT]
+        if k < txq.shape[0]:
+            txq[k, 0] = st[S_TX_BYTE]
+            txq[k, 1] = st[S_TX_DONE]
+            st[S_TX_COUNT] = k + 1
+        result = STOP_TX
+    while st[S_RX_HEAD] < st[S_RX_TAIL] and rxq[st[S_RX_HEAD], 1] <= now:
+        byte = rxq[st[S_RX_HEAD], 0]
+        st[S_RX_HEAD] += 1
+        scon = sfr[_SCON]
+        if (scon & SCON_REN) and not (scon & SCON_RI):
+            sfr[_SBUF] = byte
+            sfr[_SCON] = scon | SCON_RI | SCON_RB8   # RB8 = the stop bit (always 1 from the host)
+        else:
+            st[S_RX_LOST] += 1
+    _horizon(sfr, st, rxq, now)
+    return result
+
+
+# ============================================================================================
+# Pins, SFR access
+# ============================================================================================
+
+@njit(cache=True)
+def _pins_changed(sfr, st, pins, t):
+    """Re-evaluate P1/P3 pin levels (latch & external level) at cycle t: INT0/INT1 flags, counter
+    inputs, T2EX. Timers are synchronised first with the old levels."""
+    new3 = np.int64(sfr[P3 - 0x80] & pins[3])
+    new1 = np.int64(sfr[P1 - 0x80] & pins[1])
+    old3 = st[S_PINS_P3]
+    old1 = st[S_PINS_P1]
+    if new3 == old3 and new1 == old1:
+        return
+    _sync(sfr, st, t)
+    fall3 = old3 & ~new3
+    fall1 = old1 & ~new1
+    st[S_PINS_P3] = new3
+    st[S_PINS_P1] = new1
+    tcon = sfr[_TCON]
+    if tcon & TCON_IT0:
+        if fall3 & P3_INT0:
+            tcon |= TCON_IE0
+    elif new3 & P3_INT0:
+        tcon &= ~TCON_IE0 & 0xFF
+    else:
+        tcon |= TCON_IE0
+    if tcon & TCON_IT1:
+        if fall3 & P3_INT1:
+            tcon |= TCON_IE1
+    elif new3 & P3_INT1:
+        tcon &= ~TCON_IE1 & 0xFF
+    else:
+        tcon |= TCON_IE1
+    sfr[_TCON] = tcon
+    tmod = sfr[_TMOD]
+    if (fall3 & P3_T0) and (tmod & 0x04) and _timer_runs(sfr, st, 0):
+        _timer01_step(sfr, st, 0, 1, t)
+    if (fall3 & P3_T1) and (tmod & 0x40) and _timer_runs(sfr, st, 1):
+        _timer01_step(sfr, st, 1, 1, t)
+    t2con = sfr[_T2CON]
+    if (fall1 & P1_T2) and (t2con & T2_TR2) and (t2con & T2_CT2):
+        _timer2_step(sfr, st, 1, t, 1)
+    if (fall1 & P1_T2EX) and (t2con & T2_EXEN2):
+        sfr[_T2CON] |= T2_EXF2
+        if t2con & T2_CPRL2:
+            sfr[_RCAP2L] = sfr[_TL2]
+            sfr[_RCAP2H] = sfr[_TH2]
+        elif not _t2_baud(t2con):
+            sfr[_TL2] = sfr[_RCAP2L]
+            sfr[_TH2] = sfr[_RCAP2H]
+
+
+@njit(cache=True)
+def _sfr_read(sfr, st, pins, a, t):
+    """Read SFR a (0x80-0xFF) as an instruction operand (port pins, not latches)."""
+    i = a - 0x80
+    kind = SFR_KIND[i]
+    if kind == K_PLAIN:
+        return np.int64(sfr[i])
+    if kind == K_PORT:
+        return np.int64(sfr[i] & pins[i >> 4])
+    if kind == K_PSW:
+        return np.int64((sfr[i] & 0xFE) | PARITY[sfr[_ACC]])
+    if kind == K_TIMER:
+        _sync(sfr, st, t)
+        return np.int64(sfr[i])
+    return np.int64(sfr[i])
+
+
+@njit(cache=True)
+def _sfr_read_latch(sfr, st, pins, a, t):
+    """Read SFR a for a read-modify-write instruction: ports give their latch."""
+    i = a - 0x80
+    kind = SFR_KIND[i]
+    if kind == K_PSW:
+        return np.int64((sfr[i] & 0xFE) | PARITY[sfr[_ACC]])
+    if kind == K_TIMER:
+        _sync(sfr, st, t)
+    return np.int64(sfr[i])
+
+
+@njit(cache=True)
+def _sfr_write(sfr, st, pins, watch, rxq, a, v, t):
+    """Write SFR a (0x80-0xFF). Returns W_* flags for the run loop."""
+    i = a - 0x80
+    kind = SFR_KIND[i]
+    if kind == K_PLAIN or kind == K_PSW:
+        sfr[i] = v
+        return 0
+    if kind == K_PORT:
+        port = i >> 4
+        old = sfr[i]
+        sfr[i] = v
+        r = 0
+        if (old ^ v) & watch[port]:
+            r = W_PORT_STOP
+        if port == 1 or port == 3:
+            _pins_changed(sfr, st, pins, t)
+            r |= W_RELOAD
+        return r
+    if kind == K_TIMER:
+        _sync(sfr, st, t)
+        sfr[i] = v
+        if i == _TCON:
+            # level-triggered external interrupts follow their pin whatever software writes
+            p3 = st[S_PINS_P3]
+            if not (v & TCON_IT0) and not (p3 & P3_INT0):
+                sfr[_TCON] |= TCON_IE0
+            if not (v & TCON_IT1) and not (p3 & P3_INT1):
+                sfr[_TCON] |= TCON_IE1
+        _horizon(sfr, st, rxq, t)
+        return W_RELOAD
+    if kind == K_SCON:
+        sfr[i] = v
+        _horizon(sfr, st, rxq, t)
+        return W_RELOAD
+    if kind == K_SBUF:
+        # SBUF reads give the receive buffer (kept in sfr[]); a write starts a transmission.
+        frame = _frame_cycles(sfr, True)
+        st[S_TX_BYTE] = v
+        st[S_TX_BUSY] = 1
+        st[S_TX_DONE] = t + frame if frame > 0 else NO_LIMIT
+        _horizon(sfr, st, rxq, t)
+        return W_RELOAD
+    if kind == K_IEIP:
+        _sync(sfr, st, t)
+        sfr[i] = v
+        if st[S_IE_WRITE_BLOCKS]:
+            st[S_IRQ_SKIP] = 1
+        _horizon(sfr, st, rxq, t)
+        return W_RELOAD
+    if kind == K_PCON:
+        sfr[i] = v
+        if v & PCON_PD:
+            st[S_CPU_STATE] = CPU_PD
+            return W_SLEEP | W_RELOAD
+        if v & PCON_IDL:
+            st[S_CPU_STATE] = CPU_IDLE
+            return W_SLEEP | W_RELOAD
+        return 0
+    sfr[i] = v
+    return 0
+
+
+# ============================================================================================
+# Interrupts
+# ============================================================================================
+
+@njit(cache=True)
+def _pick_interrupt(sfr, st):
+    """Index (0..5) of the interrupt to take now, or -1."""
+    ie = sfr[_IE]
+    if not (ie & IE_EA):
+        return -1
+    tcon = sfr[_TCON]
+    scon = sfr[_SCON]
+    t2con = sfr[_T2CON]
+    pending = 0
+    if tcon & TCON_IE0:
+        pending |= 0x01
+    if tcon & TCON_TF0:
+        pending |= 0x02
+    if tcon & TCON_IE1:
+        pending |= 0x04
+    if tcon & TCON_TF1:
+        pending |= 0x08
+    if scon & (SCON_RI | SCON_TI):
+        pending |= 0x10
+    if t2con & (T2_TF2 | T2_EXF2):
+        pending |= 0x20
+    pending &= ie & 0x3F
+    if pending == 0:
+        return -1
+    active = st[S_IRQ_ACTIVE]
+    if active & 2:
+        return -1
+    ip = sfr[_IP]
+    high = pending & ip
+    if high:
+        sel = high
+    elif active & 1:
+        return -1
+    else:
+        sel = pending
+    for k in range(6):
+        if sel & (1 << k):
+            return k
+    return -1
+
+
+# ============================================================================================
+# The run loop
+# ============================================================================================
+
+@njit(cache=True)
+def _run(code, iram, sfr, xram, pins, watch, st, cyc, rxq, txq, max_instr, until):
+    pc = st[S_PC]
+    cycles = st[S_CYCLES]
+    instr = st[S_INSTR]
+    xsize = xram.shape[0]
+    st[S_UNTIL] = until
+    _pins_changed(sfr, st, pins, cycles)
+    horizon = _horizon(sfr, st, rxq, cycles)
+    irq_check = True
+    reason = STOP_LIMIT
+    while True:
+        if cycles >= horizon:
+            if cycles >= until:
+                _sync(sfr, st, cycles)
+                reason = STOP_CYCLE
+                break
+            r = _events(sfr, st, rxq, txq, cycles)
+            horizon = st[S_HORIZON]
+            irq_check = True
+            if r >= 0:
+                reason = r
+                break
+        if irq_check:
+            if st[S_IRQ_SKIP]:
+                st[S_IRQ_SKIP] = 0
+            elif cycles < st[S_FLAG_HOLD]:
+                pass
+            else:
+                k = _pick_interrupt(sfr, st)
+                if k < 0:
+                    irq_check = False
+                else:
+                    # hardware flags cleared on vectoring: TF0/TF1, edge-triggered IE0/IE1
+                    tcon = sfr[_TCON]
+                    if k == 1:
+                        tcon &= ~TCON_TF0 & 0xFF
+                    elif k == 3:
+                        tcon &= ~TCON_TF1 & 0xFF
+                    elif k == 0 and (tcon & TCON_IT0):
+                        tcon &= ~TCON_IE0 & 0xFF
+                    elif k == 2 and (tcon & TCON_IT1):
+                        tcon &= ~TCON_IE1 & 0xFF
+                    sfr[_TCON] = tcon
+                    if st[S_CPU_STATE] == CPU_IDLE:
+                        st[S_CPU_STATE] = CPU_RUN
+                        sfr[_PCON] &= ~PCON_IDL & 0xFF
+                    sp = (sfr[_SP] + 1) & 0xFF
+                    iram[sp] = pc & 0xFF
+                    sp = (sp + 1) & 0xFF
+                    iram[sp] = (pc >> 8) & 0xFF
+                    sfr[_SP] = sp
+                    if sp > st[S_MAX_SP]:
+                        st[S_MAX_SP] = sp
+                    level = 2 if (sfr[_IP] >> k) & 1 else 1
+                    st[S_IRQ_ACTIVE] |= level
+                    st[S_IRQ_SKIP] = 1
+                    pc = VECTORS[k]
+                    cycles += st[S_ENTRY_CYCLES]
+                    continue
+        if st[S_CPU_STATE] != CPU_RUN:
+            if st[S_CPU_STATE] == CPU_PD:
+                _sync(sfr, st, cycles)
+                reason = STOP_POWERDOWN
+                break
+            # idle: nothing executes until the next event
+            cycles = horizon
+            continue
+        if instr >= max_instr:
+            break
+
+        op = code[pc]
+        t = cycles + 1            # when this instruction's SFR accesses happen
+        w = 0                     # sfr_write flags
+        rb = sfr[_PSW] & 0x18     # register bank base
+        lo = op & 0x0F
+        hi = op >> 4
+        if lo >= 6:
+            # ---------- register columns: operand is Rn or @Ri (internal RAM) ----------
+            if lo >= 8:
+                ra = rb + (op & 7)
+            else:
+                ra = iram[rb + (op & 1)]
+            if hi == 0x0:       # INC
+                iram[ra] = (iram[ra] + 1) & 0xFF
+                pc += 1
+            elif hi == 0x1:     # DEC
+                iram[ra] = (iram[ra] - 1) & 0xFF
+                pc += 1
+            elif hi == 0x2 or hi == 0x3:   # ADD / ADDC
+                a = np.int64(sfr[_ACC])
+                b = np.int64(iram[ra])
+                psw = sfr[_PSW]
+                c = 1 if (hi == 3 and (psw & PSW_CY)) else 0
+                s = a + b + c
+                r = s & 0xFF
+                psw &= 0x3B
+                if s > 0xFF:
+                    psw |= PSW_CY
+                if (a & 0xF) + (b & 0xF) + c > 0xF:
+                    psw |= PSW_AC
+                if (a ^ r) & (b ^ r) & 0x80:
+                    psw |= PSW_OV
+                sfr[_PSW] = psw
+                sfr[_ACC] = r
+                pc += 1
+            elif hi == 0x4:     # ORL A,
+                sfr[_ACC] |= iram[ra]
+                pc += 1
+            elif hi == 0x5:     # ANL A,
+                sfr[_ACC] &= iram[ra]
+                pc += 1
+            elif hi == 0x6:     # XRL A,
+                sfr[_ACC] ^= iram[ra]
+                pc += 1
+            elif hi == 0x7:     # MOV r,#imm
+                iram[ra] = code[(pc + 1) & 0xFFFF]
+                pc += 2
+            elif hi == 0x8:     # MOV dir,r
+                d = code[(pc + 1) & 0xFFFF]
+                v = np.int64(iram[ra])
+                if d < 0x80:
+                    iram[d] = v
+                else:
+                    w = _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
+                pc += 2
+            elif hi == 0x9:     # SUBB A,
+                a = np.int64(sfr[_ACC])
+                b = np.int64(iram[ra])
+                psw = sfr[_PSW]
+                c = 1 if (psw & PSW_CY) else 0
+                s = a - b - c
+                r = s & 0xFF
+                psw &= 0x3B
+                if s < 0:
+                    psw |= PSW_CY
+                if (a & 0xF) - (b & 0xF) - c < 0:
+                    psw |= PSW_AC
+                if (a ^ b) & (a ^ r) & 0x80:
+                    psw |= PSW_OV
+                sfr[_PSW] = psw
+                sfr[_ACC] = r
+                pc += 1
+            elif hi == 0xA:     # MOV r,dir
+                d = code[(pc + 1) & 0xFFFF]
+                if d < 0x80:
+                    iram[ra] = iram[d]
+                else:
+                    iram[ra] = _sfr_read(sfr, st, pins, d, t)
+                pc += 2
+            elif hi == 0xB:     # CJNE r,#imm,rel
+                imm = np.int64(code[(pc + 1) & 0xFFFF])
+                rel = np.int64(code[(pc + 2) & 0xFFFF])
+                v = np.int64(iram[ra])
+                if v < imm:
+                    sfr[_PSW] |= PSW_CY
+                else:
+                    sfr[_PSW] &= ~PSW_CY & 0xFF
+                pc += 3
+                if v != imm:
+                    pc += rel - ((rel & 0x80) << 1)
+            elif hi == 0xC:     # XCH A,r
+                v = np.int64(iram[ra])
+                iram[ra] = sfr[_ACC]
+                sfr[_ACC] = v
+                pc += 1
+            elif hi == 0xD:
+                if lo >= 8:     # DJNZ Rn,rel
+                    v = (iram[ra] - 1) & 0xFF
+                    iram[ra] = v
+                    rel = np.int64(code[(pc + 1) & 0xFFFF])
+                    pc += 2
+                    if v != 0:
+                        pc += rel - ((rel & 0x80) << 1)
+                else:           # XCHD A,@Ri
+                    v = np.int64(iram[ra])
+                    a = np.int64(sfr[_ACC])
+                    iram[ra] = (v & 0xF0) | (a & 0x0F)
+                    sfr[_ACC] = (a & 0xF0) | (v & 0x0F)
+                    pc += 1
+            elif hi == 0xE:     # MOV A,r
+                sfr[_ACC] = iram[ra]
+                pc += 1
+            else:               # MOV r,A
+                iram[ra] = sfr[_ACC]
+                pc += 1
+        elif lo == 1:
+            # ---------- AJMP / ACALL ----------
+            target = ((pc + 2) & 0xF800) | ((op & 0xE0) << 3) | code[(pc + 1) & 0xFFFF]
+            if hi & 1:
+                ret = (pc + 2) & 0xFFFF
+                sp = (sfr[_SP] + 1) & 0xFF
+                iram[sp] = ret & 0xFF
+                sp = (sp + 1) & 0xFF
+                iram[sp] = ret >> 8
+                sfr[_SP] = sp
+                if sp > st[S_MAX_SP]:
+                    st[S_MAX_SP] = sp
+            pc = target
+        elif lo == 4 or lo == 5:
+            # ---------- column 4 (#imm / A) and 5 (direct) ----------
+            if op == 0x04:      # INC A
+                sfr[_ACC] = (sfr[_ACC] + 1) & 0xFF
+                pc += 1
+            elif op == 0x14:    # DEC A
+                sfr[_ACC] = (sfr[_ACC] - 1) & 0xFF
+                pc += 1
+            elif op == 0x05 or op == 0x15:   # INC dir / DEC dir (read-modify-write)
+                d = code[(pc + 1) & 0xFFFF]
+                delta = 1 if op == 0x05 else 0xFF
+                if d < 0x80:
+                    iram[d] = (iram[d] + delta) & 0xFF
+                else:
+                    v = (_sfr_read_latch(sfr, st, pins, d, t) + delta) & 0xFF
+                    w = _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
+                pc += 2
+            elif hi == 0x2 or hi == 0x3 or hi == 0x9:   # ADD / ADDC / SUBB A,#imm|dir
+                d = code[(pc + 1) & 0xFFFF]
+                if lo == 4:
+                    b = np.int64(d)
+                elif d < 0x80:
+                    b = np.int64(iram[d])
+                else:
+                    b = np.int64(_sfr_read(sfr, st, pins, d, t))
+                a = np.int64(sfr[_ACC])
+                psw = sfr[_PSW]
+                if hi == 0x9:
+                    c = 1 if (psw & PSW_CY) else 0
+                    s = a - b - c
+                    r = s & 0xFF
+                    psw &= 0x3B
+                    if s < 0:
+                        psw |= PSW_CY
+                    if (a & 0xF) - (b & 0xF) - c < 0:
+                        psw |= PSW_AC
+                    if (a ^ b) & (a ^ r) & 0x80:
+                        psw |= PSW_OV
+                else:
+                    c = 1 if (hi == 3 and (psw & PSW_CY)) else 0
+                    s = a + b + c
+                    r = s & 0xFF
+                    psw &= 0x3B
+                    if s > 0xFF:
+                        psw |= PSW_CY
+                    if (a & 0xF) + (b & 0xF) + c > 0xF:
+                        psw |= PSW_AC
+                    if (a ^ r) & (b ^ r) & 0x80:
+                        psw |= PSW_OV
+                sfr[_PSW] = psw
+                sfr[_ACC] = r
+                pc += 2
+            elif hi == 0x4 or hi == 0x5 or hi == 0x6:   # ORL / ANL / XRL A,#imm|dir
+                d = code[(pc + 1) & 0xFFFF]
+                if lo == 4:
+                    b = np.int64(d)
+                elif d < 0x80:
+                    b = np.int64(iram[d])
+                else:
+                    b = np.int64(_sfr_read(sfr, st, pins, d, t))
+                if hi == 0x4:
+                    sfr[_ACC] |= b
+                elif hi == 0x5:
+                    sfr[_ACC] &= b
+                else:
+                    sfr[_ACC] ^= b
+                pc += 2
+            elif op == 0x74:    # MOV A,#imm
+                sfr[_ACC] = code[(pc + 1) & 0xFFFF]
+                pc += 2
+            elif op == 0x75:    # MOV dir,#imm
+                d = code[(pc + 1) & 0xFFFF]
+                v = np.int64(code[(pc + 2) & 0xFFFF])
+                if d < 0x80:
+                    iram[d] = v
+                else:
+                    w = _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
+                pc += 3
+            elif op == 0x84:    # DIV AB
+                a = np.int64(sfr[_ACC])
+                b = np.int64(sfr[_B])
+                psw = sfr[_PSW] & 0x7B
+                if b == 0:
+                    psw |= PSW_OV   # A and B are left unchanged
+                else:
+                    sfr[_ACC] = a // b
+                    sfr[_B] = a % b
+                sfr[_PSW] = psw
+                pc += 1
+            elif op == 0x85:    # MOV dir,dir (source byte first)
+                s_a = code[(pc + 1) & 0xFFFF]
+                d = code[(pc + 2) & 0xFFFF]
+                if s_a < 0x80:
+                    v = np.int64(iram[s_a])
+                else:
+                    v = np.int64(_sfr_read(sfr, st, pins, s_a, t))
+                if d < 0x80:
+                    iram[d] = v
+                else:
+                    w = _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
+                pc += 3
+            elif op == 0xA4:    # MUL AB
+                p = np.int64(sfr[_ACC]) * np.int64(sfr[_B])
+                sfr[_ACC] = p & 0xFF
+                sfr[_B] = p >> 8
+                psw = sfr[_PSW] & 0x7B
+                if p > 0xFF:
+                    psw |= PSW_OV
+                sfr[_PSW] = psw
+                pc += 1
+            elif op == 0xA5:
+                st[S_ERROR_PC] = pc
+                reason = STOP_ERROR
+                break
+            elif op == 0xB4 or op == 0xB5:   # CJNE A,#imm|dir,rel
+                d = code[(pc + 1) & 0xFFFF]
+                if op == 0xB4:
+                    v = np.int64(d)
+                elif d < 0x80:
+                    v = np.int64(iram[d])
+                else:
+                    v = np.int64(_sfr_read(sfr, st, pins, d, t))
+                a = np.int64(sfr[_ACC])
+                rel = np.int64(code[(pc + 2) & 0xFFFF])
+                if a < v:
+                    sfr[_PSW] |= PSW_CY
+                else:
+                    sfr[_PSW] &= ~PSW_CY & 0xFF
+                pc += 3
+                if a != v:
+                    pc += rel - ((rel & 0x80) << 1)
+            elif op == 0xC4:    # SWAP A
+                a = np.int64(sfr[_ACC])
+                sfr[_ACC] = ((a << 4) | (a >> 4)) & 0xFF
+                pc += 1
+            elif op == 0xC5:    # XCH A,dir
+                d = code[(pc + 1) & 0xFFFF]
+                a = np.int64(sfr[_ACC])
+                if d < 0x80:
+                    sfr[_ACC] = iram[d]
+                    iram[d] = a
+                else:
+                    v = np.int64(_sfr_read(sfr, st, pins, d, t))
+                    w = _sfr_write(sfr, st, pins, watch, rxq, d, a, t)
+                    if d != ACC:
+                        sfr[_ACC] = v
+                pc += 2
+            elif op == 0xD4:    # DA A
+                a = np.int64(sfr[_ACC])
+                psw = sfr[_PSW]
+                if (a & 0x0F) > 9 or (psw & PSW_AC):
+                    a += 0x06
+                    if a > 0xFF:
+                        psw |= PSW_CY
+                    a &= 0xFF
+                if (a >> 4) > 9 or (psw & PSW_CY):
+                    a += 0x60
+                    if a > 0xFF:
+                        psw |= PSW_CY
+                    a &= 0xFF
+                sfr[_PSW] = psw
+                sfr[_ACC] = a
+                pc += 1
+            elif op == 0xD5:    # DJNZ dir,rel (read-modify-write)
+                d = code[(pc + 1) & 0xFFFF]
+                rel = np.int64(code[(pc + 2) & 0xFFFF])
+                if d < 0x80:
+                    v = (iram[d] - 1) & 0xFF
+                    iram[d] = v
+                else:
+                    v = (_sfr_read_latch(sfr, st, pins, d, t) - 1) & 0xFF
+                    w = _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
+                pc += 3
+                if v != 0:
+                    pc += rel - ((rel & 0x80) << 1)
+            elif op == 0xE4:    # CLR A
+                sfr[_ACC] = 0
+                pc += 1
+            elif op == 0xE5:    # MOV A,dir
+                d = code[(pc + 1) & 0xFFFF]
+                if d < 0x80:
+                    sfr[_ACC] = iram[d]
+                else:
+                    sfr[_ACC] = _sfr_read(sfr, st, pins, d, t)
+                pc += 2
+            elif op == 0xF4:    # CPL A
+                sfr[_ACC] = ~sfr[_ACC] & 0xFF
+                pc += 1
+            else:               # 0xF5 MOV dir,A
+                d = code[(pc + 1) & 0xFFFF]
+                if d < 0x80:
+                    iram[d] = sfr[_ACC]
+                else:
+                    w = _sfr_write(sfr, st, pins, watch, rxq, d, sfr[_ACC], t)
+                pc += 2
+        elif lo == 0:
+            # ---------- column 0: jumps, bit jumps, PUSH/POP, MOVX @DPTR, MOV DPTR ----------
+            if op == 0x00:      # NOP
+                pc += 1
+            elif op == 0x10 or op == 0x20 or op == 0x30:   # JBC / JB / JNB bit,rel
+                bit = code[(pc + 1) & 0xFFFF]
+                rel = np.int64(code[(pc + 2) & 0xFFFF])
+                m = 1 << (bit & 7)
+                if bit < 0x80:
+                    ba = 0x20 + (bit >> 3)
+                    v = np.int64(iram[ba])
+                    if op == 0x10 and (v & m):
+                        iram[ba] = v & ~m
+                else:
+                    ba = bit & 0xF8
+                    if op == 0x10:
+                        v = np.int64(_sfr_read_latch(sfr, st, pins, ba, t))
+                        if v & m:
+                            w = _sfr_write(sfr, st, pins, watch, rxq, ba, v & ~m & 0xFF, t)
+                    else:
+                        v = np.int64(_sfr_read(sfr, st, pins, ba, t))
+                pc += 3
+                if op == 0x30:
+                    if not (v & m):
+                        pc += rel - ((rel & 0x80) << 1)
+                elif v & m:
+                    pc += rel - ((rel & 0x80) << 1)
+            elif op == 0x40 or op == 0x50 or op == 0x60 or op == 0x70 or op == 0x80:
+                rel = np.int64(code[(pc + 1) & 0xFFFF])
+                pc += 2
+                if op == 0x40:
+                    take = (sfr[_PSW] & PSW_CY) != 0
+                elif op == 0x50:
+                    take = (sfr[_PSW] & PSW_CY) == 0
+                elif op == 0x60:
+                    take = sfr[_ACC] == 0
+                elif op == 0x70:
+                    take = sfr[_ACC] != 0
+                else:
+                    take = True
+                if take:
+                    pc += rel - ((rel & 0x80) << 1)
+            elif op == 0x90:    # MOV DPTR,#imm16
+                sfr[_DPH] = code[(pc + 1) & 0xFFFF]
+                sfr[_DPL] = code[(pc + 2) & 0xFFFF]
+                pc += 3
+            elif op == 0xA0 or op == 0xB0:   # ORL C,/bit ; ANL C,/bit
+                bit = code[(pc + 1) & 0xFFFF]
+                m = 1 << (bit & 7)
+                if bit < 0x80:
+                    v = np.int64(iram[0x20 + (bit >> 3)])
+                else:
+                    v = np.int64(_sfr_read(sfr, st, pins, bit & 0xF8, t))
+                nb = (v & m) == 0
+                if op == 0xA0:
+                    if nb:
+                        sfr[_PSW] |= PSW_CY
+                elif not nb:
+                    sfr[_PSW] &= ~PSW_CY & 0xFF
+                pc += 2
+            elif op == 0xC0:    # PUSH dir
+                d = code[(pc + 1) & 0xFFFF]
+                if d < 0x80:
+                    v = np.int64(iram[d])
+                else:
+                    v = np.int64(_sfr_read(sfr, st, pins, d, t))
+                sp = (sfr[_SP] + 1) & 0xFF
+                iram[sp] = v
+                sfr[_SP] = sp
+                if sp > st[S_MAX_SP]:
+                    st[S_MAX_SP] = sp
+                pc += 2
+            elif op == 0xD0:    # POP dir
+                d = code[(pc + 1) & 0xFFFF]
+                sp = sfr[_SP]
+                v = np.int64(iram[sp])
+                sfr[_SP] = (sp - 1) & 0xFF
+                if d < 0x80:
+                    iram[d] = v
+                else:
+                    w = _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
+                pc += 2
+            elif op == 0xE0:    # MOVX A,@DPTR
+                xa = np.int64(sfr[_DPH]) * 256 + sfr[_DPL]
+                sfr[_ACC] = xram[xa] if xa < xsize else UNMAPPED_READ
+                pc += 1
+            else:               # 0xF0 MOVX @DPTR,A
+                xa = np.int64(sfr[_DPH]) * 256 + sfr[_DPL]
+                if xa < xsize:
+                    xram[xa] = sfr[_ACC]
+                pc += 1
+        elif lo == 2:
+            # ---------- column 2 ----------
+            if op == 0x02:      # LJMP
+                pc = np.int64(code[(pc + 1) & 0xFFFF]) * 256 + code[(pc + 2) & 0xFFFF]
+            elif op == 0x12:    # LCALL
+                target = np.int64(code[(pc + 1) & 0xFFFF]) * 256 + code[(pc + 2) & 0xFFFF]
+                ret = (pc + 3) & 0xFFFF
+                sp = (sfr[_SP] + 1) & 0xFF
+                iram[sp] = ret & 0xFF
+                sp = (sp + 1) & 0xFF
+                iram[sp] = ret >> 8
+                sfr[_SP] = sp
+                if sp > st[S_MAX_SP]:
+                    st[S_MAX_SP] = sp
+                pc = target
+            elif op == 0x22 or op == 0x32:   # RET / RETI
+                sp = sfr[_SP]
+                h = np.int64(iram[sp])
+                sp = (sp - 1) & 0xFF
+                lo8 = np.int64(iram[sp])
+                sfr[_SP] = (sp - 1) & 0xFF
+                pc = h * 256 + lo8
+                if op == 0x32:
+                    act = st[S_IRQ_ACTIVE]
+                    if act & 2:
+                        st[S_IRQ_ACTIVE] = act & 1
+                    else:
+                        st[S_IRQ_ACTIVE] = 0
+                    st[S_IRQ_SKIP] = 1
+                    irq_check = True
+            elif op == 0x42 or op == 0x52 or op == 0x62:   # ORL/ANL/XRL dir,A (RMW)
+                d = code[(pc + 1) & 0xFFFF]
+                a = np.int64(sfr[_ACC])
+                if d < 0x80:
+                    v = np.int64(iram[d])
+                else:
+                    v = np.int64(_sfr_read_latch(sfr, st, pins, d, t))
+                if op == 0x42:
+                    v |= a
+                elif op == 0x52:
+                    v &= a
+                else:
+                    v ^= a
+                if d < 0x80:
+                    iram[d] = v
+                else:
+                    w = _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
+                pc += 2
+            elif op == 0x72 or op == 0x82:   # ORL C,bit ; ANL C,bit
+                bit = code[(pc + 1) & 0xFFFF]
+                m = 1 << (bit & 7)
+                if bit < 0x80:
+                    v = np.int64(iram[0x20 + (bit >> 3)])
+                else:
+                    v = np.int64(_sfr_read(sfr, st, pins, bit & 0xF8, t))
+                b1 = (v & m) != 0
+                if op == 0x72:
+                    if b1:
+                        sfr[_PSW] |= PSW_CY
+                elif not b1:
+                    sfr[_PSW] &= ~PSW_CY & 0xFF
+                pc += 2
+            elif op == 0x92:    # MOV bit,C (RMW)
+                bit = code[(pc + 1) & 0xFFFF]
+                m = 1 << (bit & 7)
+                cset = (sfr[_PSW] & PSW_CY) != 0
+                if bit < 0x80:
+                    ba = 0x20 + (bit >> 3)
+                    if cset:
+                        iram[ba] |= m
+                    else:
+                        iram[ba] &= ~m & 0xFF
+                else:
+                    ba = bit & 0xF8
+                    v = np.int64(_sfr_read_latch(sfr, st, pins, ba, t))
+                    v = (v | m) if cset else (v & ~m & 0xFF)
+                    w = _sfr_write(sfr, st, pins, watch, rxq, ba, v, t)
+                pc += 2
+            elif op == 0xA2:    # MOV C,bit
+                bit = code[(pc + 1) & 0xFFFF]
+                m = 1 << (bit & 7)
+                if bit < 0x80:
+                    v = np.int64(iram[0x20 + (bit >> 3)])
+                else:
+                    v = np.int64(_sfr_read(sfr, st, pins, bit & 0xF8, t))
+                if v & m:
+                    sfr[_PSW] |= PSW_CY
+                else:
+                    sfr[_PSW] &= ~PSW_CY & 0xFF
+                pc += 2
+            elif op == 0xB2 or op == 0xC2 or op == 0xD2:   # CPL / CLR / SETB bit (RMW)
+                bit = code[(pc + 1) & 0xFFFF]
+                m = 1 << (bit & 7)
+                if bit < 0x80:
+                    ba = 0x20 + (bit >> 3)
+                    v = np.int64(iram[ba])
+                    if op == 0xB2:
+                        v ^= m
+                    elif op == 0xC2:
+                        v &= ~m & 0xFF
+                    else:
+                        v |= m
+                    iram[ba] = v
+                else:
+                    ba = bit & 0xF8
+                    v = np.int64(_sfr_read_latch(sfr, st, pins, ba, t))
+                    if op == 0xB2:
+                        v ^= m
+                    elif op == 0xC2:
+                        v &= ~m & 0xFF
+                    else:
+                        v |= m
+                    w = _sfr_write(sfr, st, pins, watch, rxq, ba, v, t)
+                pc += 2
+            else:               # 0xE2 / 0xF2 MOVX @R0
+                ri = np.int64(iram[rb + (op & 1)])
+                xa = np.int64(sfr[_P2]) * 256 + ri
+                if op == 0xE2:
+                    sfr[_ACC] = xram[xa] if xa < xsize else UNMAPPED_READ
+                else:
+                    if xa < xsize:
+                        xram[xa] = sfr[_ACC]
+                pc += 1
+        else:
+            # ---------- column 3 ----------
+            if op == 0x03:      # RR A
+                a = np.int64(sfr[_ACC])
+                sfr[_ACC] = ((a >> 1) | (a << 7)) & 0xFF
+                pc += 1
+            elif op == 0x13:    # RRC A
+                a = np.int64(sfr[_ACC])
+                psw = sfr[_PSW]
+                c = 0x80 if (psw & PSW_CY) else 0
+                if a & 1:
+                    psw |= PSW_CY
+                else:
+                    psw &= ~PSW_CY & 0xFF
+                sfr[_PSW] = psw
+                sfr[_ACC] = (a >> 1) | c
+                pc += 1
+            elif op == 0x23:    # RL A
+                a = np.int64(sfr[_ACC])
+                sfr[_ACC] = ((a << 1) | (a >> 7)) & 0xFF
+                pc += 1
+            elif op == 0x33:    # RLC A
+                a = np.int64(sfr[_ACC])
+                psw = sfr[_PSW]
+                c = 1 if (psw & PSW_CY) else 0
+                if a & 0x80:
+                    psw |= PSW_CY
+                else:
+                    psw &= ~PSW_CY & 0xFF
+                sfr[_PSW] = psw
+                sfr[_ACC] = ((a << 1) | c) & 0xFF
+                pc += 1
+            elif op == 0x43 or op == 0x53 or op == 0x63:   # ORL/ANL/XRL dir,#imm (RMW)
+                d = code[(pc + 1) & 0xFFFF]
+                imm = np.int64(code[(pc + 2) & 0xFFFF])
+                if d < 0x80:
+                    v = np.int64(iram[d])
+                else:
+                    v = np.int64(_sfr_read_latch(sfr, st, pins, d, t))
+                if op == 0x43:
+                    v |= imm
+                elif op == 0x53:
+                    v &= imm
+                else:
+                    v ^= imm
+                if d < 0x80:
+                    iram[d] = v
+                else:
+                    w = _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
+                pc += 3
+            elif op == 0x73:    # JMP @A+DPTR
+                pc = (np.int64(sfr[_DPH]) * 256 + sfr[_DPL] + sfr[_ACC]) & 0xFFFF
+            elif op == 0x83:    # MOVC A,@A+PC
+                sfr[_ACC] = code[(pc + 1 + sfr[_ACC]) & 0xFFFF]
+                pc += 1
+            elif op == 0x93:    # MOVC A,@A+DPTR
+                sfr[_ACC] = code[(np.int64(sfr[_DPH]) * 256 + sfr[_DPL] + sfr[_ACC]) & 0xFFFF]
+                pc += 1
+            elif op == 0xA3:    # INC DPTR
+                dp = (np.int64(sfr[_DPH]) * 256 + sfr[_DPL] + 1) & 0xFFFF
+                sfr[_DPH] = dp >> 8
+                sfr[_DPL] = dp & 0xFF
+                pc += 1
+            elif op == 0xB3:    # CPL C
+                sfr[_PSW] ^= PSW_CY
+                pc += 1
+            elif op == 0xC3:    # CLR C
+                sfr[_PSW] &= ~PSW_CY & 0xFF
+                pc += 1
+            elif op == 0xD3:    # SETB C
+                sfr[_PSW] |= PSW_CY
+                pc += 1
+            else:               # 0xE3 / 0xF3 MOVX @R1
+                ri = np.int64(iram[rb + 1])
+                xa = np.int64(sfr[_P2]) * 256 + ri
+                if op == 0xE3:
+                    sfr[_ACC] = xram[xa] if xa < xsize else UNMAPPED_READ
+                else:
+                    if xa < xsize:
+                        xram[xa] = sfr[_ACC]
+                pc += 1
+        pc &= 0xFFFF
+        cycles += cyc[op]
+        instr += 1
+        if w != 0:
+            horizon = st[S_HORIZON]
+            irq_check = True
+            if w & W_PORT_STOP:
+                reason = STOP_PORT
+                break
+            if w & W_SLEEP and st[S_CPU_STATE] == CPU_PD:
+                _sync(sfr, st, cycles)
+                reason = STOP_POWERDOWN
+                break
+    # parity is computed lazily: make the stored PSW.P right for everyone outside the loop
+    sfr[_PSW] = (sfr[_PSW] & 0xFE) | PARITY[sfr[_ACC]]
+    st[S_PC] = pc
+    st[S_CYCLES] = cycles
+    st[S_INSTR] = instr
+    return reason
+
+
+# ============================================================================================
+# Python-side object
+# ============================================================================================
+
+IRQ_TIMING = {"datasheet": (2, 2, 1), "ucsim": (1, 1, 0)}   # entry cycles, flag lag, IE write blocks
+RX_QUEUE_SIZE = 4096
+TX_QUEUE_SIZE = 64
+
+
+class Core:
+    """An AT89C52: see docs/emulator.md (Core API)."""
+
+    def __init__(self, code: bytes, xram_size: int = DEFAULT_XRAM_SIZE, clock_hz: int = 11_059_200,
+                 irq_timing: str = "datasheet"):
+        code = bytes(code)
+        if len(code) > CODE_SIZE:
+            raise ImageTooLarge(f"code image is {len(code)} bytes; the AT89C52 has {CODE_SIZE} bytes of flash")
+        if irq_timing not in IRQ_TIMING:
+            raise ValueError(f"irq_timing must be one of {sorted(IRQ_TIMING)}")
+        self.code = np.full(CODE_SPACE, 0xFF, dtype=np.uint8)
+        self.code[:len(code)] = np.frombuffer(code, dtype=np.uint8)
+        self.clock_hz = clock_hz
+        self.irq_timing = irq_timing
+        self.iram = np.zeros(256, dtype=np.uint8)
+        self.sfr = np.zeros(128, dtype=np.uint8)
+        self.xram = np.zeros(xram_size, dtype=np.uint8)
+        self.port_pins = np.full(4, 0xFF, dtype=np.uint8)
+        self.watch_mask = np.zeros(4, dtype=np.uint8)
+        self.st = np.zeros(N_STATE, dtype=np.int64)
+        self._rxq = np.zeros((RX_QUEUE_SIZE, 2), dtype=np.int64)
+        self._txq = np.zeros((TX_QUEUE_SIZE, 2), dtype=np.int64)
+        self.power_on(0)
+
+    # --- scalar state -------------------------------------------------------------------------
+    @property
+    def pc(self) -> int:
+        return int(self.st[S_PC])
+
+    @pc.setter
+    def pc(self, value: int) -> None:
+        self.st[S_PC] = value & 0xFFFF
+
+    @property
+    def cycles(self) -> int:
+        return int(self.st[S_CYCLES])
+
+    @property
+    def instructions(self) -> int:
+        return int(self.st[S_INSTR])
+
+    @property
+    def max_sp(self) -> int:
+        return int(self.st[S_MAX_SP])
+
+    @property
+    def error_pc(self) -> int:
+        return int(self.st[S_ERROR_PC])
+
+    @property
+    def idle(self) -> bool:
+        return int(self.st[S_CPU_STATE]) == CPU_IDLE
+
+    @property
+    def powered_down(self) -> bool:
+        return int(self.st[S_CPU_STATE]) == CPU_PD
+
+    @property
+    def rx_lost(self) -> int:
+        return int(self.st[S_RX_LOST])
+
+    # --- power and reset ----------------------------------------------------------------------
+    def power_on(self, seed: int = 0) -> None:
+        """Cold start: RAM filled with seeded pseudo-random bytes (as SRAM powers up), SFR reset values,
+        cycle and instruction counters at zero."""
+        rng = np.random.default_rng(seed)
+        self.iram[:] = rng.integers(0, 256, size=self.iram.size, dtype=np.uint8)
+        self.xram[:] = rng.integers(0, 256, size=self.xram.size, dtype=np.uint8)
+        self.st[:] = 0
+        entry, lag, blocks = IRQ_TIMING[self.irq_timing]
+        self.st[S_ENTRY_CYCLES] = entry
+        self.st[S_FLAG_LAG] = lag
+        self.st[S_IE_WRITE_BLOCKS] = blocks
+        self._tx_pending: list[tuple[int, int]] = []
+        self._reset_sfrs()
+
+    def clear_ram(self) -> None:
+        """Zero internal and external RAM (for comparing with uCsim after `fill`)."""
+        self.iram[:] = 0
+        self.xram[:] = 0
+
+    def reset(self) -> None:
+        """RST pin: SFR reset values, PC = 0, RAM kept. Cycle counter keeps running."""
+        self._reset_sfrs()
+
+    def _reset_sfrs(self) -> None:
+        self.sfr[:] = 0
+        for a in PORT_ADDRESSES:
+            self.sfr[a - 0x80] = 0xFF
+        self.sfr[SP - 0x80] = 0x07
+        st = self.st
+        st[S_PC] = 0
+        st[S_CPU_STATE] = CPU_RUN
+        st[S_IRQ_ACTIVE] = 0
+        st[S_IRQ_SKIP] = 0
+        st[S_TSYNC] = st[S_CYCLES]
+        st[S_FLAG_HOLD] = 0
+        st[S_TX_BUSY] = 0
+        st[S_PINS_P1] = 0xFF & int(self.port_pins[1])
+        st[S_PINS_P3] = 0xFF & int(self.port_pins[3])
+        st[S_MAX_SP] = max(int(st[S_MAX_SP]), 0x07)
+
+    # --- execution ----------------------------------------------------------------------------
+    def run(self, max_instructions: int = NO_LIMIT, until_cycle: int = NO_LIMIT) -> int:
+        """Execute; returns one of STOP_* (docs/emulator.md)."""
+        return _run(self.code, self.iram, self.sfr, self.xram, self.port_pins, self.watch_mask, self.st,
+                    CYCLES, self._rxq, self._txq, self.st[S_INSTR] + max_instructions
+                    if max_instructions < NO_LIMIT else NO_LIMIT, until_cycle)
+
+    # --- UART host side -----------------------------------------------------------------------
+    def rx_push(self, byte: int, arrival_cycle: int) -> None:
+        """Queue a byte from the host whose stop bit completes at arrival_cycle (non-decreasing)."""
+        st = self.st
+        head, tail = int(st[S_RX_HEAD]), int(st[S_RX_TAIL])
+        if tail >= self._rxq.shape[0]:
+            live = self._rxq[head:tail].copy()
+            if head == 0:
+                self._rxq = np.zeros((self._rxq.shape[0] * 2, 2), dtype=np.int64)
+            self._rxq[: tail - head] = live
+            st[S_RX_HEAD], st[S_RX_TAIL] = 0, tail - head
+            tail -= head
+        if tail > int(st[S_RX_HEAD]) and arrival_cycle < self._rxq[tail - 1, 1]:
+            raise ValueError("rx_push arrival cycles must not decrease")
+        self._rxq[tail, 0] = byte & 0xFF
+        self._rxq[tail, 1] = arrival_cycle
+        st[S_RX_TAIL] = tail + 1
+
+    def tx_pop(self) -> list[tuple[int, int]]:
+        """Bytes completed on TXD since the last call, as (byte, completion cycle)."""
+        n = int(self.st[S_TX_COUNT])
+        out = [(int(self._txq[i, 0]), int(self._txq[i, 1])) for i in range(n)]
+        self.st[S_TX_COUNT] = 0
+        return out
+
+    def uart_bit_cycles(self) -> int:
+        """Receive bit time in machine cycles (timer 1 with SMOD, or timer 2 with RCLK); 0 if off."""
+        mode = int(self.sfr[SCON - 0x80]) >> 6
+        if mode == 0:
+            return 1
+        if mode == 2:
+            return (32 if self.sfr[PCON - 0x80] & PCON_SMOD else 64) // CLOCKS_PER_CYCLE
+        use_t2 = bool(self.sfr[T2CON - 0x80] & T2_RCLK)
+        return int(round(_bit_clocks(self.sfr, use_t2) / CLOCKS_PER_CYCLE))
+
+    # --- helpers for tools and tests ----------------------------------------------------------
+    def sync(self) -> None:
+        """Bring the lazily updated timer registers up to the current cycle."""
+        _sync(self.sfr, self.st, self.st[S_CYCLES])
+
+    def read_sfr(self, address: int) -> int:
+        """An SFR as the program would read it (timers synchronised, P = parity of ACC)."""
+        self.sync()
+        v = int(self.sfr[address - 0x80])
+        if address == PSW:
+            v = (v & 0xFE) | int(PARITY[self.sfr[ACC - 0x80]])
+        return v

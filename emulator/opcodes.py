@@ -1,0 +1,186 @@
+"""The MCS-51 opcode table: every instruction declared once.
+
+Each of the 256 opcodes has a mnemonic, operand kinds, a length in bytes and a machine-cycle count
+(12 oscillator clocks each, from the AT89C52 datasheet's instruction set summary). The executor in
+core.py takes its cycle counts from `CYCLES` (a numpy array built from this table), the disassembler
+formats instructions from it, and the tests check the executor's PC advance against `LENGTHS`.
+
+Operand kinds (in printed order, which is also encoding order except where noted):
+  fixed names   A, C, AB, DPTR, @DPTR, @A+DPTR, @A+PC, R0..R7, @R0, @R1 (no operand byte)
+  "#imm"        8-bit immediate            "#imm16"  16-bit immediate (high byte first)
+  "dir"         direct address (0x00-0x7F internal RAM, 0x80-0xFF SFR)
+  "bit"         bit address                "/bit"    complemented bit address
+  "rel"         signed 8-bit PC-relative   "addr11"  AJMP/ACALL page address   "addr16"  LJMP/LCALL
+MOV dir,dir (0x85) encodes the source byte first: its entry has `source_first=True`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+UNDEFINED_OPCODE = 0xA5  # the only undefined opcode of the MCS-51 instruction set
+
+
+@dataclass(frozen=True)
+class Instruction:
+    opcode: int
+    mnemonic: str
+    operands: tuple[str, ...]
+    length: int      # bytes, opcode included
+    cycles: int      # machine cycles
+    source_first: bool = False  # operand bytes encoded in reverse printed order (MOV dir,dir)
+
+
+def _operand_bytes(kind: str) -> int:
+    if kind in ("#imm16", "addr16"):
+        return 2
+    if kind in ("#imm", "dir", "bit", "/bit", "rel", "addr11"):
+        return 1
+    return 0
+
+
+def _build() -> list[Instruction | None]:
+    table: list[Instruction | None] = [None] * 256
+
+    def put(op, mnemonic, operands, cycles, source_first=False):
+        assert table[op] is None, f"opcode {op:#04x} declared twice"
+        length = 1 + sum(_operand_bytes(k) for k in operands)
+        table[op] = Instruction(op, mnemonic, tuple(operands), length, cycles, source_first)
+
+    regs = [f"R{n}" for n in range(8)]
+    ind = ["@R0", "@R1"]
+
+    # The eight arithmetic/logic "A, src" rows: columns 4 (#imm), 5 (dir), 6-7 (@Ri), 8-F (Rn).
+    for base, mnemonic in ((0x20, "ADD"), (0x30, "ADDC"), (0x40, "ORL"), (0x50, "ANL"),
+                           (0x60, "XRL"), (0x90, "SUBB")):
+        put(base + 4, mnemonic, ("A", "#imm"), 1)
+        put(base + 5, mnemonic, ("A", "dir"), 1)
+        for i in range(2):
+            put(base + 6 + i, mnemonic, ("A", ind[i]), 1)
+        for n in range(8):
+            put(base + 8 + n, mnemonic, ("A", regs[n]), 1)
+
+    # AJMP / ACALL: one per 2 KB page bit pattern in the top three opcode bits.
+    for page in range(8):
+        put((page << 5) | 0x01, "AJMP", ("addr11",), 2)
+        put((page << 5) | 0x11, "ACALL", ("addr11",), 2)
+
+    put(0x00, "NOP", (), 1)
+    put(0x02, "LJMP", ("addr16",), 2)
+    put(0x03, "RR", ("A",), 1)
+    put(0x04, "INC", ("A",), 1)
+    put(0x05, "INC", ("dir",), 1)
+    for i in range(2):
+        put(0x06 + i, "INC", (ind[i],), 1)
+        put(0x16 + i, "DEC", (ind[i],), 1)
+    for n in range(8):
+        put(0x08 + n, "INC", (regs[n],), 1)
+        put(0x18 + n, "DEC", (regs[n],), 1)
+    put(0x10, "JBC", ("bit", "rel"), 2)
+    put(0x12, "LCALL", ("addr16",), 2)
+    put(0x13, "RRC", ("A",), 1)
+    put(0x14, "DEC", ("A",), 1)
+    put(0x15, "DEC", ("dir",), 1)
+    put(0x20, "JB", ("bit", "rel"), 2)
+    put(0x22, "RET", (), 2)
+    put(0x23, "RL", ("A",), 1)
+    put(0x30, "JNB", ("bit", "rel"), 2)
+    put(0x32, "RETI", (), 2)
+    put(0x33, "RLC", ("A",), 1)
+    put(0x40, "JC", ("rel",), 2)
+    put(0x42, "ORL", ("dir", "A"), 1)
+    put(0x43, "ORL", ("dir", "#imm"), 2)
+    put(0x50, "JNC", ("rel",), 2)
+    put(0x52, "ANL", ("dir", "A"), 1)
+    put(0x53, "ANL", ("dir", "#imm"), 2)
+    put(0x60, "JZ", ("rel",), 2)
+    put(0x62, "XRL", ("dir", "A"), 1)
+    put(0x63, "XRL", ("dir", "#imm"), 2)
+    put(0x70, "JNZ", ("rel",), 2)
+    put(0x72, "ORL", ("C", "bit"), 2)
+    put(0x73, "JMP", ("@A+DPTR",), 2)
+    put(0x74, "MOV", ("A", "#imm"), 1)
+    put(0x75, "MOV", ("dir", "#imm"), 2)
+    for i in range(2):
+        put(0x76 + i, "MOV", (ind[i], "#imm"), 1)
+    for n in range(8):
+        put(0x78 + n, "MOV", (regs[n], "#imm"), 1)
+    put(0x80, "SJMP", ("rel",), 2)
+    put(0x82, "ANL", ("C", "bit"), 2)
+    put(0x83, "MOVC", ("A", "@A+PC"), 2)
+    put(0x84, "DIV", ("AB",), 4)
+    put(0x85, "MOV", ("dir", "dir"), 2, source_first=True)
+    for i in range(2):
+        put(0x86 + i, "MOV", ("dir", ind[i]), 2)
+    for n in range(8):
+        put(0x88 + n, "MOV", ("dir", regs[n]), 2)
+    put(0x90, "MOV", ("DPTR", "#imm16"), 2)
+    put(0x92, "MOV", ("bit", "C"), 2)
+    put(0x93, "MOVC", ("A", "@A+DPTR"), 2)
+    put(0xA0, "ORL", ("C", "/bit"), 2)
+    put(0xA2, "MOV", ("C", "bit"), 1)
+    put(0xA3, "INC", ("DPTR",), 2)
+    put(0xA4, "MUL", ("AB",), 4)
+    for i in range(2):
+        put(0xA6 + i, "MOV", (ind[i], "dir"), 2)
+    for n in range(8):
+        put(0xA8 + n, "MOV", (regs[n], "dir"), 2)
+    put(0xB0, "ANL", ("C", "/bit"), 2)
+    put(0xB2, "CPL", ("bit",), 1)
+    put(0xB3, "CPL", ("C",), 1)
+    put(0xB4, "CJNE", ("A", "#imm", "rel"), 2)
+    put(0xB5, "CJNE", ("A", "dir", "rel"), 2)
+    for i in range(2):
+        put(0xB6 + i, "CJNE", (ind[i], "#imm", "rel"), 2)
+    for n in range(8):
+        put(0xB8 + n, "CJNE", (regs[n], "#imm", "rel"), 2)
+    put(0xC0, "PUSH", ("dir",), 2)
+    put(0xC2, "CLR", ("bit",), 1)
+    put(0xC3, "CLR", ("C",), 1)
+    put(0xC4, "SWAP", ("A",), 1)
+    put(0xC5, "XCH", ("A", "dir"), 1)
+    for i in range(2):
+        put(0xC6 + i, "XCH", ("A", ind[i]), 1)
+    for n in range(8):
+        put(0xC8 + n, "XCH", ("A", regs[n]), 1)
+    put(0xD0, "POP", ("dir",), 2)
+    put(0xD2, "SETB", ("bit",), 1)
+    put(0xD3, "SETB", ("C",), 1)
+    put(0xD4, "DA", ("A",), 1)
+    put(0xD5, "DJNZ", ("dir", "rel"), 2)
+    for i in range(2):
+        put(0xD6 + i, "XCHD", ("A", ind[i]), 1)
+    for n in range(8):
+        put(0xD8 + n, "DJNZ", (regs[n], "rel"), 2)
+    put(0xE0, "MOVX", ("A", "@DPTR"), 2)
+    for i in range(2):
+        put(0xE2 + i, "MOVX", ("A", ind[i]), 2)
+    put(0xE4, "CLR", ("A",), 1)
+    put(0xE5, "MOV", ("A", "dir"), 1)
+    for i in range(2):
+        put(0xE6 + i, "MOV", ("A", ind[i]), 1)
+    for n in range(8):
+        put(0xE8 + n, "MOV", ("A", regs[n]), 1)
+    put(0xF0, "MOVX", ("@DPTR", "A"), 2)
+    for i in range(2):
+        put(0xF2 + i, "MOVX", (ind[i], "A"), 2)
+    put(0xF4, "CPL", ("A",), 1)
+    put(0xF5, "MOV", ("dir", "A"), 1)
+    for i in range(2):
+        put(0xF6 + i, "MOV", (ind[i], "A"), 1)
+    for n in range(8):
+        put(0xF8 + n, "MOV", (regs[n], "A"), 1)
+    return table
+
+
+TABLE: list[Instruction | None] = _build()
+
+# Arrays for the executor and the tools. The undefined opcode gets 1 byte / 1 cycle so that the
+# arrays are total; the executor stops on it before using either.
+CYCLES = np.array([ins.cycles if ins else 1 for ins in TABLE], dtype=np.int64)
+LENGTHS = np.array([ins.length if ins else 1 for ins in TABLE], dtype=np.int64)
+
+assert sum(ins is not None for ins in TABLE) == 255
+assert TABLE[UNDEFINED_OPCODE] is None
