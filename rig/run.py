@@ -9,12 +9,15 @@ from __future__ import annotations
 
 import copy
 import hashlib
+import io
 import os
 import platform
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+
+from intelhex import IntelHex, IntelHexError
 
 from rig import log as L
 from rig import protocol as P
@@ -24,6 +27,7 @@ from rig.power import Power, PowerError, make_power
 from rig.scenario import Scenario
 from rig.world import BATTERY_RESERVE, Tally, World
 
+CODE_SIZE = 8192  # AT89C52 on-chip flash
 FIRMWARE_VERSION_MAJOR = 1  # the protocol version this rig speaks (HELLO must report it)
 FLAG_NAMES = ((P.FLAG_BUMP, "BUMP"), (P.FLAG_AT_GOAL, "AT_GOAL"), (P.FLAG_EPISODE_START, "EPISODE_START"),
               (P.FLAG_EPISODE_END, "EPISODE_END"))
@@ -96,7 +100,14 @@ def firmware_info(path: Path) -> dict[str, str]:
         raise RigInputError(f"{path}: firmware image not found") from None
     except OSError as e:
         raise RigInputError(f"{path}: cannot read the firmware image: {e.strerror}") from None
-    return {"path": str(path), "sha256": hashlib.sha256(raw).hexdigest(), "size": str(len(raw))}
+    try:
+        ih = IntelHex(io.StringIO(raw.decode("ascii")))
+    except (IntelHexError, UnicodeDecodeError, ValueError) as e:
+        raise RigInputError(f"{path}: not an Intel HEX image: {str(e).splitlines()[0] if str(e) else e}") from None
+    if ih.maxaddr() is not None and ih.maxaddr() >= CODE_SIZE:
+        raise RigInputError(f"{path}: code up to {ih.maxaddr():#06x} does not fit the {CODE_SIZE}-byte flash")
+    size = len(ih)
+    return {"path": str(path), "sha256": hashlib.sha256(raw).hexdigest(), "size": str(size)}
 
 
 def versions() -> dict[str, str]:
@@ -608,11 +619,15 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
     else:
         url, port_desc, eeprom_file, keep_eeprom = opts.port, opts.port, None, True
     baud = opts.baud or sc.robot.baud
+    try:  # before any file is created: a board that cannot be opened leaves nothing behind
+        port = open_port(url, baud)
+    except LinkError as e:
+        if not keep_eeprom and eeprom_partial.exists():
+            eeprom_partial.unlink()
+        raise RigInputError(str(e)) from None
     log: L.LogWriter | L.NullLog = L.LogWriter(partial, validate=opts.validate_log) if opts.logging else L.NullLog()
-    port = None
     result: RunResult | None = None
     try:
-        port = open_port(url, baud)
         link = RobotLink(port)
         if opts.logging:
             link.on_tx = lambda t, b: log.message("/serial/tx", t, {"hex": b.hex(), "length": len(b)})
@@ -640,14 +655,11 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
         except KeyboardInterrupt:
             log.log(link.now_ns(), L.LOG_FATAL, "interrupted")
             raise
-    except LinkError as e:
-        raise RigInputError(str(e)) from None
     finally:
-        if port is not None:
-            try:
-                port.close()
-            except Exception:  # noqa: BLE001 - closing must not hide the run's outcome
-                pass
+        try:
+            port.close()
+        except Exception:  # noqa: BLE001 - closing must not hide the run's outcome
+            pass
         log.close()
         final_log = final_eeprom = None
         if opts.logging and partial.exists():

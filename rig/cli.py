@@ -1,0 +1,222 @@
+"""`rig`: run scenarios on a board, handle the robot's EEPROM.
+
+Exit codes: 0 every expectation held, 1 an expectation failed (named), 2 bad input (one line, no traceback).
+
+Other commands plug in without editing this file: a module in ``PLUGINS`` that defines
+``register(subparsers)`` (adding its subparser with ``set_defaults(func=...)``, where ``func(args) -> int``)
+gets its command added when it is importable (`rig view`, `rig check`, `rig record-golden`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from pathlib import Path
+
+from rig.scenario import ScenarioError, load_scenario
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+PLUGINS = ("rig.view", "rig.check", "rig.golden", "rig.plots")
+DEFAULT_LOG_DIR = Path("logs")
+
+
+class UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str):  # one line, exit 2
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def _fmt(v, unit: str = "", digits: int = 1) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.{digits}f}{unit}"
+    return f"{v}{unit}"
+
+
+class RichReporter:
+    """Progress bar of `rig run`: episode, steps, reward, battery."""
+
+    def __init__(self, progress, label: str):
+        self.progress = progress
+        self.label = label
+        self.task = progress.add_task(label, total=None, steps=0, reward=0, battery="")
+
+    def episode_started(self, episode: int, total: int) -> None:
+        self.progress.update(self.task, total=total, completed=episode - 1,
+                             description=f"{self.label} episode {episode}/{total}")
+
+    def step(self, episode: int, steps: int, reward: int, energy: int, capacity: int) -> None:
+        self.progress.update(self.task, steps=steps, reward=reward, battery=f"{100 * energy / capacity:.0f}%")
+
+    def message(self, text: str) -> None:
+        self.progress.console.print(f"[yellow]{text}[/yellow]")
+
+
+def cmd_run(args) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.table import Table
+
+    from rig.link import LinkError
+    from rig.power import PowerError
+    from rig.run import RigInputError, RunOptions, output_paths, run_scenario
+
+    sc = load_scenario(args.scenario)
+    if args.baud is not None and args.port is None:
+        raise UsageError("rig run: --baud needs --port (the emulated board uses the scenario's baud)")
+    out = Path(args.out) if args.out else DEFAULT_LOG_DIR / f"{sc.name}.mcap"
+    if out.suffix != ".mcap":
+        raise UsageError(f"rig run: --out {out}: the log must be a .mcap file")
+    if args.rrd:  # fail before a long run, not after it
+        try:
+            view = importlib.import_module("rig.view")
+            view.mcap_to_rrd  # noqa: B018
+        except (ImportError, AttributeError):
+            raise UsageError("rig run: --rrd needs rig.view.mcap_to_rrd, which is not installed") from None
+    methods = sc.learning.methods
+    comparison = len(methods) > 1
+    console = Console(stderr=False)
+    results = []
+    for method in methods:
+        opts = RunOptions(out=output_paths(out, method, comparison), port=args.port, baud=args.baud,
+                          seed=args.seed, power=args.power, logging=not args.no_log,
+                          eeprom=Path(args.eeprom) if args.eeprom else None)
+        label = f"{sc.name} [{method}]"
+        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("steps {task.fields[steps]}"),
+                      TextColumn("reward {task.fields[reward]}"), TextColumn("battery {task.fields[battery]}"),
+                      TimeElapsedColumn(), console=console, transient=True,
+                      disable=not console.is_terminal) as progress:
+            try:
+                res = run_scenario(sc, method, opts, RichReporter(progress, label))
+            except (RigInputError, LinkError, PowerError) as e:
+                raise UsageError(f"rig run: {e}") from None
+        results.append(res)
+        if args.rrd and res.log_path is not None:
+            rrd = Path(args.rrd)
+            if comparison:
+                rrd = rrd.with_name(f"{rrd.stem}-{method}{rrd.suffix}")
+            importlib.import_module("rig.view").mcap_to_rrd(res.log_path, rrd)
+            res.summary["rrd"] = str(rrd)
+
+    for res in results:
+        s = res.summary
+        t = Table(title=f"{res.scenario} [{res.method}]: {'PASS' if res.ok else 'FAIL'}", show_header=False)
+        t.add_column("what")
+        t.add_column("value")
+        if s:
+            t.add_row("episodes / learning steps", f"{s['episodes']} / {s['steps']}")
+            t.add_row("robot time", _fmt(s["robot_time_s"], " s"))
+            t.add_row("convergence", "not reached" if s["converged_episode"] is None else
+                      f"after episode {s['converged_episode']}, {s['converged_steps']} steps, "
+                      f"{_fmt(s['converged_time_s'], ' s')} robot time")
+            t.add_row("evaluation path / shortest", f"{_fmt(s['eval_path_length'])} / {_fmt(s['shortest_path_length'])}")
+            t.add_row("collisions (learning / last evaluation)",
+                      f"{s['learning_collisions']} / {_fmt(s['eval_collisions'])}")
+            t.add_row("power cycles", str(s["power_cycles"]))
+            t.add_row("max step_cycles", str(s["max_step_cycles"]))
+        for name, ok, detail in res.expectations:
+            t.add_row(("[green]ok[/green] " if ok else "[red]FAILED[/red] ") + name, detail)
+        t.add_row("log", str(res.log_path) if res.log_path else "(logging off)")
+        if res.eeprom_path:
+            t.add_row("EEPROM file", str(res.eeprom_path))
+        if "rrd" in s:
+            t.add_row("rerun recording", s["rrd"])
+        console.print(t)
+    if comparison:
+        t = Table(title=f"{sc.name}: methods compared (the paper's Table 1)")
+        for col in ("method", "converged after episode", "steps to convergence", "robot time to convergence",
+                    "evaluation path / shortest"):
+            t.add_column(col)
+        for res in results:
+            s = res.summary
+            t.add_row(res.method, _fmt(s.get("converged_episode")), _fmt(s.get("converged_steps")),
+                      _fmt(s.get("converged_time_s"), " s"),
+                      f"{_fmt(s.get('eval_path_length'))} / {_fmt(s.get('shortest_path_length'))}")
+        console.print(t)
+    failed = [f"{r.method}: {n}" for r in results for n in r.failed]
+    if failed:
+        print(f"rig run: FAILED: {', '.join(failed)}", file=sys.stderr)
+        return EXIT_FAILED
+    return EXIT_OK
+
+
+def cmd_eeprom(args) -> int:
+    from rig import eeprom_cmd as E
+    from rig.link import LinkError
+
+    try:
+        if args.action == "show":
+            print(E.show(Path(args.file)))
+        elif args.action == "download":
+            n = E.download(args.port, args.baud, Path(args.file), force=args.force)
+            print(f"{args.file}: {n} bytes downloaded")
+        else:
+            n = E.upload(args.port, args.baud, Path(args.file))
+            print(f"{args.file}: {n} bytes written and verified")
+    except (E.EepromCommandError, LinkError) as e:
+        raise UsageError(f"rig eeprom {args.action}: {e}") from None
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from rig.power import POWER_KINDS
+
+    p = _Parser(prog="rig", description="Hardware-in-the-loop rig for the Q-learning mini-robot")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    r = sub.add_parser("run", help="run a scenario on the emulated board or a real one")
+    r.add_argument("scenario", help="scenario YAML file")
+    r.add_argument("--out", help="log file (.mcap); default logs/<scenario-name>.mcap")
+    r.add_argument("--rrd", help="also convert the log to a rerun recording")
+    r.add_argument("--port", help="serial device or pyserial URL of a board (default: emulated in process)")
+    r.add_argument("--baud", type=int, help="baud rate of --port (default: the scenario's)")
+    r.add_argument("--seed", type=int, help="override the scenario's learning seed (and the emulator's)")
+    r.add_argument("--power", choices=POWER_KINDS, default="rts",
+                   help="how to power-cycle: rts = the RTS line (emulator, relay rig), operator = ask")
+    r.add_argument("--eeprom", help="EEPROM backing file of the emulated board to use and keep")
+    r.add_argument("--no-log", action="store_true", help="write no log (to measure what logging costs)")
+    r.set_defaults(func=cmd_run)
+    e = sub.add_parser("eeprom", help="the robot's EEPROM: download, upload, show")
+    esub = e.add_subparsers(dest="action", required=True, parser_class=_Parser)
+    for name, helptext in (("download", "EE_READ the whole EEPROM to a file"),
+                           ("upload", "EE_WRITE a file to the EEPROM (verified)")):
+        a = esub.add_parser(name, help=helptext)
+        a.add_argument("file")
+        a.add_argument("--port", required=True, help="serial device or pyserial URL (emu://... works)")
+        a.add_argument("--baud", type=int, default=57600)
+        if name == "download":
+            a.add_argument("--force", action="store_true", help="replace an existing file")
+    a = esub.add_parser("show", help="decode an EEPROM image file")
+    a.add_argument("file")
+    e.set_defaults(func=cmd_eeprom)
+    for mod in PLUGINS:
+        try:
+            m = importlib.import_module(mod)
+        except ImportError:
+            continue
+        if hasattr(m, "register"):
+            m.register(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    try:
+        args = build_parser().parse_args(argv)
+        return args.func(args)
+    except UsageError as e:
+        print(e, file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except ScenarioError as e:
+        print(f"rig: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("rig: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())
