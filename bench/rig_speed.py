@@ -1,0 +1,106 @@
+"""Rig speed: a scenario to convergence on the emulated board, with logging on and off.
+
+    .venv/bin/python bench/rig_speed.py [SCENARIO] [--repeat N] [--profile]
+
+Prints wall time, robot (emulated) time, robot time / wall time, learning steps per wall second, and the
+cost of logging (wall time with the log against without). The first run also warms the numba JIT cache and
+is not counted. --profile adds where the wall time goes (cProfile, by module group: emulator, link,
+logging, world/runner).
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from rig.run import RunOptions, run_scenario  # noqa: E402
+from rig.scenario import load_scenario  # noqa: E402
+
+DEFAULT_SCENARIO = ROOT / "scenarios" / "paper-10x10-four-obstacles.yaml"
+WALL_BUDGET_S = 30.0
+LOG_COST_BUDGET = 0.10
+GROUPS = (("emulator", "/emulator/"), ("logging (rig/log.py, mcap, json)", "/rig/log.py"),
+          ("logging (rig/log.py, mcap, json)", "/mcap/"), ("logging (rig/log.py, mcap, json)", "/json/"),
+          ("link (rig/link.py, rig/protocol.py, pyserial)", "/rig/link.py"),
+          ("link (rig/link.py, rig/protocol.py, pyserial)", "/rig/protocol.py"),
+          ("link (rig/link.py, rig/protocol.py, pyserial)", "/serial/"),
+          ("runner and world (rig/run.py, rig/world.py)", "/rig/run.py"),
+          ("runner and world (rig/run.py, rig/world.py)", "/rig/world.py"))
+
+
+def one_run(sc, logging: bool, tmp: Path, tag: str):
+    opts = RunOptions(out=tmp / f"{tag}.mcap", logging=logging)
+    t0 = time.perf_counter()
+    res = run_scenario(sc, sc.learning.methods[-1], opts)
+    wall = time.perf_counter() - t0
+    return res, wall
+
+
+def profile_groups(prof: cProfile.Profile) -> list[tuple[str, float]]:
+    st = pstats.Stats(prof)
+    totals: dict[str, float] = {}
+    for (filename, _line, _fn), (_cc, _nc, tt, _ct, _callers) in st.stats.items():
+        group = "other (numba dispatch, builtins, ...)"
+        for name, needle in GROUPS:
+            if needle in filename:
+                group = name
+                break
+        totals[group] = totals.get(group, 0.0) + tt
+    return sorted(totals.items(), key=lambda kv: -kv[1])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenario", nargs="?", default=str(DEFAULT_SCENARIO))
+    ap.add_argument("--repeat", type=int, default=2, help="timed runs per mode (the best counts)")
+    ap.add_argument("--profile", action="store_true")
+    args = ap.parse_args()
+    sc = load_scenario(args.scenario)
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        res, warm = one_run(sc, True, tmp, "warmup")
+        print(f"warm-up run (JIT cache): {warm:.2f} s wall")
+        walls = {True: [], False: []}
+        for i in range(args.repeat):
+            for logging in (True, False):
+                res_i, wall = one_run(sc, logging, tmp, f"r{i}-{logging}")
+                walls[logging].append(wall)
+                if logging:
+                    res = res_i
+        s = res.summary
+        best_on, best_off = min(walls[True]), min(walls[False])
+        robot = s["robot_time_s"]
+        print(f"scenario {sc.name} [{res.method}]: {'PASS' if res.ok else 'FAIL ' + ', '.join(res.failed)}")
+        print(f"  episodes {s['episodes']}, learning steps {s['steps']}, converged after episode "
+              f"{s['converged_episode']} ({s['converged_time_s'] and round(s['converged_time_s'], 1)} s robot time)")
+        print(f"  wall time, logging on : {best_on:.2f} s  (runs: {', '.join(f'{w:.2f}' for w in walls[True])})")
+        print(f"  wall time, logging off: {best_off:.2f} s  (runs: {', '.join(f'{w:.2f}' for w in walls[False])})")
+        print(f"  robot time {robot:.1f} s; robot time / wall time = {robot / best_on:.1f}x (logging on)")
+        print(f"  learning steps per wall second: {s['steps'] / best_on:.0f}")
+        cost = (best_on - best_off) / best_on
+        print(f"  logging cost: {100 * cost:.1f}% of the run time (budget {100 * LOG_COST_BUDGET:.0f}%)")
+        log_size = res.log_path.stat().st_size if res.log_path else 0
+        print(f"  log size: {log_size / 1024:.0f} KB")
+        print(f"  wall budget {WALL_BUDGET_S:.0f} s: {'met' if best_on <= WALL_BUDGET_S else 'MISSED'}")
+        if args.profile:
+            prof = cProfile.Profile()
+            prof.enable()
+            one_run(sc, True, tmp, "profile")
+            prof.disable()
+            print("  where the wall time goes (cProfile, own time by group; profiling slows Python code):")
+            total = sum(t for _, t in profile_groups(prof))
+            for name, t in profile_groups(prof):
+                print(f"    {name:50s} {t:7.2f} s  {100 * t / total:5.1f}%")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
