@@ -1,0 +1,170 @@
+"""PNG plots of run logs (matplotlib, Agg): the paper's figures 4 and 7 (reward per episode), 8 (actions,
+i.e. steps, per episode/iteration), and the greedy evaluation's path length against the BFS shortest path.
+
+The PNG bytes depend only on the log: the Agg backend, a fixed size and DPI, matplotlib's bundled font and
+no Software/date metadata in the file (``PNG_METADATA``).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from rig import log as L
+
+FIG_SIZE_IN = (8.0, 9.0)
+COMPARISON_FIG_SIZE_IN = (8.0, 9.0)
+DPI = 100
+PNG_METADATA = {"Software": None}  # no matplotlib version in the file: the same log gives the same bytes
+METHOD_COLORS = {"simplified": "tab:orange", "improved": "tab:blue"}
+DEFAULT_COLOR = "tab:gray"
+SMOOTH_EPISODES = 5  # the running mean drawn over the raw curves
+
+
+class PlotError(Exception):
+    """A log that cannot be plotted (one line)."""
+
+
+@dataclass
+class Curves:
+    label: str
+    method: str
+    episodes: list[int]
+    rewards: list[int]
+    steps: list[int]
+    ended_by: list[str]
+    eval_episodes: list[int]
+    eval_lengths: list[int]
+    eval_reached: list[bool]
+    shortest: int | None
+    converged_episode: int | None
+    power_off_episodes: list[int]
+
+
+def png_path_for(mcap_path: str | os.PathLike) -> Path:
+    """Where the rig writes the PNG of a log: next to it, same stem."""
+    return Path(mcap_path).with_suffix(".png")
+
+
+def load_curves(mcap_path: str | os.PathLike) -> Curves:
+    try:
+        log = L.read_log(mcap_path)
+    except L.LogError as e:
+        raise PlotError(str(e)) from None
+    summaries = log.data("/episode/summary")
+    evals = log.data("/evaluation")
+    maps = log.data("/world/map")
+    if not maps:
+        raise PlotError(f"{mcap_path}: no /world/map message (not a run log)")
+    scen = log.metadata.get(L.META_SCENARIO, {})
+    method = scen.get("method", "")
+    run = log.data("/run/summary")
+    converged = run[-1]["converged_episode"] if run else next(
+        (e["after_episode"] for e in evals if e["converged"]), None)
+    # The episode at each power-off: the last episode summary logged before it.
+    ep_times = [(m.log_time, m.data["episode"]) for m in log.topic("/episode/summary")]
+    power_offs = [max((e for t, e in ep_times if t <= m.log_time), default=0)
+                  for m in log.topic("/power") if m.data["event"] == "off"]
+    return Curves(label=f"{scen.get('name', Path(mcap_path).stem)} ({method or '?'})", method=method,
+                  episodes=[s["episode"] for s in summaries], rewards=[s["reward_sum"] for s in summaries],
+                  steps=[s["steps"] for s in summaries], ended_by=[s["ended_by"] for s in summaries],
+                  eval_episodes=[e["after_episode"] for e in evals], eval_lengths=[e["path_length"] for e in evals],
+                  eval_reached=[e["reached_goal"] for e in evals], shortest=maps[0]["shortest_path_length"],
+                  converged_episode=converged, power_off_episodes=power_offs)
+
+
+def _running_mean(values: list[int], n: int) -> list[float]:
+    out, acc = [], 0.0
+    for i, v in enumerate(values):
+        acc += v
+        if i >= n:
+            acc -= values[i - n]
+        out.append(acc / min(i + 1, n))
+    return out
+
+
+def _figure(size):
+    import matplotlib
+    matplotlib.use("Agg", force=True)
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=size, dpi=DPI, layout="constrained")
+    axes = fig.subplots(3, 1, sharex=True)
+    return fig, axes
+
+
+def _draw(axes, c: Curves, color: str, label_prefix: str = "", mark_events: bool = True) -> None:
+    ax_r, ax_s, ax_e = axes
+    ax_r.plot(c.episodes, c.rewards, color=color, alpha=0.35, linewidth=1)
+    ax_r.plot(c.episodes, _running_mean(c.rewards, SMOOTH_EPISODES), color=color, linewidth=2,
+              label=f"{label_prefix}mean of {SMOOTH_EPISODES}")
+    ax_s.plot(c.episodes, c.steps, color=color, alpha=0.35, linewidth=1)
+    ax_s.plot(c.episodes, _running_mean(c.steps, SMOOTH_EPISODES), color=color, linewidth=2,
+              label=f"{label_prefix}mean of {SMOOTH_EPISODES}")
+    missed = [(e, n) for e, n, ok in zip(c.eval_episodes, c.eval_lengths, c.eval_reached, strict=True) if not ok]
+    ax_e.plot(c.eval_episodes, c.eval_lengths, color=color, linewidth=1.5, marker="o", markersize=4,
+              label=f"{label_prefix}greedy evaluation path")
+    if missed:
+        ax_e.plot([e for e, _ in missed], [n for _, n in missed], linestyle="none", marker="x", color="tab:red",
+                  markersize=7, label=f"{label_prefix}goal missed")
+    for ax in axes:
+        if c.converged_episode is not None:
+            ax.axvline(c.converged_episode, color=color, linestyle="--", linewidth=1)
+        if mark_events:
+            for e in c.power_off_episodes:
+                ax.axvline(e + 0.5, color="tab:purple", linestyle=":", linewidth=1)
+
+
+def _finish(fig, axes, title: str, shortest: int | None, png_path: str | os.PathLike, power_offs: bool) -> Path:
+    ax_r, ax_s, ax_e = axes
+    ax_r.set_title(title, fontsize=11)
+    ax_r.set_ylabel("reward sum per episode")
+    ax_s.set_ylabel("steps (actions) per episode")
+    ax_e.set_ylabel("evaluation path length (moves)")
+    ax_e.set_xlabel("learning episode")
+    if shortest is not None:
+        ax_e.axhline(shortest, color="tab:green", linewidth=2, alpha=0.6, label=f"shortest path ({shortest})")
+    notes = ["dashed: convergence"] + (["dotted: power cycle"] if power_offs else [])
+    ax_r.text(0.99, 0.03, ", ".join(notes), transform=ax_r.transAxes, ha="right", va="bottom", fontsize=8,
+              color="0.35")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    out = Path(png_path)
+    tmp = out.with_name(out.name + ".partial")
+    fig.savefig(tmp, format="png", metadata=PNG_METADATA)
+    os.replace(tmp, out)
+    return out
+
+
+def plot_log(mcap_path: str | os.PathLike, png_path: str | os.PathLike) -> Path:
+    """Reward per episode, steps per episode and evaluation path length against the shortest for one log."""
+    c = load_curves(mcap_path)
+    if not c.episodes:
+        raise PlotError(f"{mcap_path}: no /episode/summary message: nothing to plot")
+    fig, axes = _figure(FIG_SIZE_IN)
+    _draw(axes, c, METHOD_COLORS.get(c.method, DEFAULT_COLOR))
+    conv = f"converged after episode {c.converged_episode}" if c.converged_episode else "not converged"
+    return _finish(fig, axes, f"{c.label}: {len(c.episodes)} episodes, {conv}", c.shortest, png_path,
+                   bool(c.power_off_episodes))
+
+
+def plot_comparison(mcap_paths: list[str | os.PathLike], png_path: str | os.PathLike) -> Path:
+    """The logs of a comparison run (one per method) on one plot (the paper's figure 8 and table 1)."""
+    if not mcap_paths:
+        raise PlotError("plot_comparison: no logs given")
+    curves = [load_curves(p) for p in mcap_paths]
+    for p, c in zip(mcap_paths, curves, strict=True):
+        if not c.episodes:
+            raise PlotError(f"{p}: no /episode/summary message: nothing to plot")
+    fig, axes = _figure(COMPARISON_FIG_SIZE_IN)
+    for i, c in enumerate(curves):
+        color = METHOD_COLORS.get(c.method, f"C{i}")
+        _draw(axes, c, color, label_prefix=f"{c.method or c.label}: ", mark_events=False)
+    shortest = {c.shortest for c in curves}
+    conv = ", ".join(f"{c.method or c.label} "
+                     f"{'episode ' + str(c.converged_episode) if c.converged_episode else 'not converged'}"
+                     for c in curves)
+    name = curves[0].label.rsplit(" (", 1)[0]
+    return _finish(fig, axes, f"{name}: convergence {conv}", shortest.pop() if len(shortest) == 1 else None,
+                   png_path, False)

@@ -1,0 +1,377 @@
+"""Run logs in the rerun viewer: convert an MCAP run log (docs/log-format.md) into a rerun recording.
+
+rerun does not decode the JSON channels of an MCAP file by itself, so the rig converts them into rerun
+archetypes (docs/viewing-and-checks.md has the entity list):
+
+- the grid world (walls, static obstacles, start, goal, BFS shortest path) as static 2D shapes, the moving
+  obstacles and the robot per step, the robot's path after each learning episode and each evaluation;
+- the greedy policy as arrows and the Q values (max over actions) as a heat map after each episode;
+- reward, steps, collisions per episode, evaluation path length against the shortest, energy per step,
+  battery cycles, step cycles as time series;
+- power events, the serial traffic (hex), the rig's own log as text logs; EEPROM statistics, the scenario,
+  the expectations and the run summary as text documents.
+
+Three timelines: ``step`` (SENSOR frame index over the whole run, learning and evaluations), ``episode``
+(learning episodes done) and ``emulated_time`` (the log's time stamps). Every entity that changes is on all
+three. All of it is sent in bulk with ``send_columns`` (one call per entity), the default blueprint is
+embedded, and the recording id is derived from the log's bytes so the same log gives the same recording.
+"""
+
+from __future__ import annotations
+
+import bisect
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from rig import log as L
+from rig import protocol as P
+
+APPLICATION_ID = "qrobot-rig"
+# uuid5 namespace of the recording ids: recording id = uuid5(namespace, sha256 of the MCAP file).
+RECORDING_ID_NAMESPACE = uuid.UUID("5d1c0b8e-3f7a-4b8e-9c41-7a52f0e2b1d3")
+TIMELINE_STEP = "step"
+TIMELINE_EPISODE = "episode"
+TIMELINE_TIME = "emulated_time"
+Q_ONE = 1 << 12  # Q3.12 raw -> value
+
+# Colours (RGBA)
+COLOR_OBSTACLE = (90, 90, 90, 255)
+COLOR_MOVING = (200, 120, 40, 255)
+COLOR_START = (60, 110, 220, 160)
+COLOR_GOAL = (40, 170, 70, 200)
+COLOR_WALL = (30, 30, 30, 255)
+COLOR_GRID = (200, 200, 200, 255)
+COLOR_SHORTEST = (40, 170, 70, 120)
+COLOR_LEARN = (230, 80, 60, 255)
+COLOR_EVAL = (60, 110, 220, 255)
+COLOR_POLICY = (255, 255, 255, 255)
+ROBOT_RADIUS = 0.3
+PATH_RADIUS = 0.06
+ARROW_LENGTH = 0.4
+DRAW_GRID, DRAW_OBSTACLE, DRAW_PATH, DRAW_ROBOT, DRAW_HEAT, DRAW_ARROWS = 1.0, 2.0, 3.0, 4.0, 0.5, 5.0
+LEVEL_NAMES = {L.LOG_DEBUG: "DEBUG", L.LOG_INFO: "INFO", L.LOG_WARNING: "WARN", L.LOG_ERROR: "ERROR",
+               L.LOG_FATAL: "CRITICAL"}
+
+
+class ViewError(Exception):
+    """A log that cannot be converted, or a viewer that cannot be started (one line)."""
+
+
+@dataclass
+class ConversionStats:
+    rrd_path: str
+    entities: list[str]
+    rows: dict[str, int]  # entity -> rows sent
+    recording_id: str
+
+
+def recording_id_for(mcap_path: str | os.PathLike) -> str:
+    digest = hashlib.sha256(Path(mcap_path).read_bytes()).hexdigest()
+    return str(uuid.uuid5(RECORDING_ID_NAMESPACE, digest))
+
+
+class _Timelines:
+    """Maps a log time to the step and episode timelines: a message belongs to the last SENSOR frame sent at
+    or before it (step -1 = before the first frame) and to that frame's episode."""
+
+    def __init__(self, sensors: list[L.LogMessage]):
+        self.times = [m.log_time for m in sensors]
+        self.episodes = [m.data["episode"] for m in sensors]
+
+    def step_at(self, t_ns: int) -> int:
+        return bisect.bisect_right(self.times, t_ns) - 1
+
+    def episode_at(self, t_ns: int) -> int:
+        i = self.step_at(t_ns)
+        return self.episodes[i] if i >= 0 else 0
+
+    def columns(self, times: list[int], steps: list[int] | None = None, episodes: list[int] | None = None):
+        import rerun as rr
+        steps = [self.step_at(t) for t in times] if steps is None else steps
+        episodes = [self.episode_at(t) for t in times] if episodes is None else episodes
+        return [rr.TimeColumn(TIMELINE_STEP, sequence=np.asarray(steps, dtype=np.int64)),
+                rr.TimeColumn(TIMELINE_EPISODE, sequence=np.asarray(episodes, dtype=np.int64)),
+                rr.TimeColumn(TIMELINE_TIME, duration=np.asarray(times, dtype="timedelta64[ns]"))]
+
+
+def _xy(row: int, col: int) -> tuple[float, float]:
+    """A cell's centre in the 2D views. Cell (row, col) spans x in [col, col+1), y in [row, row+1) (row 0
+    north, at the top): the same square as pixel (col, row) of the Q heat map image."""
+    return col + 0.5, row + 0.5
+
+
+def _centre(cell: int, width: int) -> tuple[float, float]:
+    return _xy(cell // width, cell % width)
+
+
+def _viridis(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
+    from matplotlib import colormaps
+    span = hi - lo if hi > lo else 1.0
+    rgba = colormaps["viridis"]((values - lo) / span)
+    return (rgba[..., :3] * 255).round().astype(np.uint8)
+
+
+def blueprint():
+    import rerun.blueprint as rrb
+    return rrb.Blueprint(
+        rrb.Horizontal(
+            rrb.Vertical(
+                rrb.Spatial2DView(origin="/", contents=["/world/**"], name="World"),
+                rrb.Spatial2DView(origin="/", contents=["/q/**", "/world/grid/**"], name="Q values and policy"),
+            ),
+            rrb.Vertical(
+                rrb.TimeSeriesView(origin="/curves/episode", name="Per episode"),
+                rrb.TimeSeriesView(origin="/curves/evaluation", name="Evaluation path length"),
+                rrb.TimeSeriesView(origin="/curves/step", name="Battery and step cycles"),
+                rrb.Tabs(
+                    rrb.TextLogView(origin="/log", name="Rig log, power, serial"),
+                    rrb.TextDocumentView(origin="/eeprom", name="EEPROM statistics"),
+                    rrb.TextDocumentView(origin="/run", name="Run"),
+                ),
+            ),
+            column_shares=[3, 2],
+        ),
+        collapse_panels=True,
+    )
+
+
+def _markdown_table(rows: list[tuple[str, ...]], head: tuple[str, ...]) -> str:
+    out = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    out += ["| " + " | ".join(str(c) for c in r) + " |" for r in rows]
+    return "\n".join(out)
+
+
+def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> ConversionStats:
+    """Convert one run log into a rerun recording (.rrd) with the default blueprint embedded.
+    Raises ViewError (one line) for a file that is not a run log."""
+    import rerun as rr
+    mcap_path, rrd_path = os.fspath(mcap_path), os.fspath(rrd_path)
+    try:
+        log = L.read_log(mcap_path)
+    except L.LogError as e:
+        raise ViewError(str(e)) from None
+    maps = log.data("/world/map")
+    if not maps:
+        raise ViewError(f"{mcap_path}: no /world/map message (not a run log, or cut before the run started)")
+    wmap = maps[0]
+    width, height = wmap["width"], wmap["height"]
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id_for(mcap_path), send_properties=False)
+    tmp = f"{rrd_path}.partial"
+    rec.save(tmp, default_blueprint=blueprint())
+    rows: dict[str, int] = {}
+
+    def static(entity: str, *archetypes) -> None:
+        rec.log(entity, *archetypes, static=True)
+        rows[entity] = rows.get(entity, 0) + 1
+
+    def columns(entity: str, index, cols, n: int) -> None:
+        if n == 0:
+            return
+        rec.send_columns(entity, indexes=index, columns=cols)
+        rows[entity] = rows.get(entity, 0) + n
+
+    scenario = log.metadata.get(L.META_SCENARIO, {})
+    rec.send_recording_name(f"{scenario.get('name', Path(mcap_path).stem)} ({scenario.get('method', '?')})")
+    sensors = log.topic("/robot/sensors")
+    tl = _Timelines(sensors)
+
+    # ---- the grid: static ----
+    walls = [[(0, 0), (width, 0), (width, height), (0, height), (0, 0)]]
+    grid = [[(c, 0), (c, height)] for c in range(1, width)] + [[(0, r), (width, r)] for r in range(1, height)]
+    static("/world/grid/walls", rr.LineStrips2D(walls, colors=COLOR_WALL, radii=0.05, draw_order=DRAW_GRID))
+    if grid:
+        static("/world/grid/lines", rr.LineStrips2D(grid, colors=COLOR_GRID, radii=0.01, draw_order=DRAW_GRID))
+    if wmap["obstacles"]:
+        static("/world/grid/obstacles", rr.Boxes2D(centers=[_xy(r, c) for r, c in wmap["obstacles"]],
+                                                   half_sizes=[(0.5, 0.5)] * len(wmap["obstacles"]),
+                                                   colors=COLOR_OBSTACLE, draw_order=DRAW_OBSTACLE))
+    static("/world/grid/start", rr.Boxes2D(centers=[_xy(*wmap["start"])], half_sizes=[(0.45, 0.45)],
+                                           colors=COLOR_START, labels=["S"], draw_order=DRAW_OBSTACLE))
+    static("/world/grid/goal", rr.Boxes2D(centers=[_xy(*wmap["goal"])], half_sizes=[(0.45, 0.45)],
+                                          colors=COLOR_GOAL, labels=["G"], draw_order=DRAW_OBSTACLE))
+    if wmap["shortest_path"]:
+        static("/world/shortest_path", rr.LineStrips2D([[_centre(c, width) for c in wmap["shortest_path"]]],
+                                                       colors=COLOR_SHORTEST, radii=0.15, draw_order=DRAW_PATH))
+    if scenario.get("text"):
+        static("/run/scenario", rr.TextDocument(f"```yaml\n{scenario['text']}\n```", media_type="text/markdown"))
+
+    # ---- per step: the robot, moving obstacles, energy, step cycles ----
+    states = log.topic("/world/state")
+    if states:
+        times = [m.log_time for m in states]
+        steps = [tl.step_at(t) for t in times]
+        eps = [m.data["episode"] for m in states]
+        pos = np.array([_xy(m.data["row"], m.data["col"]) for m in states], dtype=np.float32)
+        colors = np.array([COLOR_LEARN if m.data["phase"] == "learn" else COLOR_EVAL for m in states], dtype=np.uint8)
+        columns("/world/robot", tl.columns(times, steps, eps),
+                rr.Points2D.columns(positions=pos, colors=colors, radii=np.full(len(states), ROBOT_RADIUS, np.float32),
+                                    draw_order=np.full(len(states), DRAW_ROBOT, np.float32)), len(states))
+        heads = np.array([P.DIRECTIONS[m.data["heading"]][::-1] for m in states], dtype=np.float32) * ARROW_LENGTH
+        columns("/world/robot/heading", tl.columns(times, steps, eps),
+                rr.Arrows2D.columns(origins=pos, vectors=heads), len(states))
+        columns("/curves/step/energy", tl.columns(times, steps, eps),
+                rr.Scalars.columns(scalars=np.array([m.data["energy"] for m in states], dtype=np.float64)), len(states))
+        if wmap["moving"]:
+            lengths = [len(m.data["moving_obstacles"]) for m in states]
+            centres = [_xy(r, c) for m in states for r, c in m.data["moving_obstacles"]]
+            columns("/world/moving_obstacles", tl.columns(times, steps, eps),
+                    rr.Boxes2D.columns(centers=np.array(centres, dtype=np.float32).reshape(-1, 2),
+                                       half_sizes=np.full((len(centres), 2), 0.45, np.float32),
+                                       colors=np.tile(np.array(COLOR_MOVING, np.uint8), (len(centres), 1)))
+                    .partition(lengths), len(states))
+    actions = log.topic("/robot/action")
+    if actions:
+        times = [m.log_time for m in actions]
+        columns("/curves/step/step_cycles", tl.columns(times, None, [m.data["episode"] for m in actions]),
+                rr.Scalars.columns(scalars=np.array([m.data["step_cycles"] for m in actions], dtype=np.float64)),
+                len(actions))
+
+    # ---- per episode: curves, the path, Q heat map and greedy policy ----
+    summaries = log.topic("/episode/summary")
+    if summaries:
+        times = [m.log_time for m in summaries]
+        eps = [m.data["episode"] for m in summaries]
+        for field, entity in (("reward_sum", "reward"), ("steps", "steps"), ("collisions", "collisions"),
+                              ("battery_cycle", "battery_cycle")):
+            columns(f"/curves/episode/{entity}", tl.columns(times, None, eps),
+                    rr.Scalars.columns(scalars=np.array([m.data[field] for m in summaries], dtype=np.float64)),
+                    len(summaries))
+    _episode_paths(rec, tl, states, columns, width)
+    qs = log.topic("/learning/q")
+    if qs:
+        times = [m.log_time for m in qs]
+        eps = [m.data["episode"] for m in qs]
+        q = np.array([m.data["q"] for m in qs], dtype=np.float64).reshape(len(qs), height, width, P.N_ACTIONS) / Q_ONE
+        best = q.max(axis=3)
+        obstacles = {r * width + c for r, c in wmap["obstacles"]}
+        free = [c for c in range(width * height) if c not in obstacles]
+        lo, hi = float(best.min()), float(best.max())
+        heat = _viridis(best, lo, hi)
+        for r, c in wmap["obstacles"]:
+            heat[:, r, c] = COLOR_OBSTACLE[:3]
+        fmt = rr.components.ImageFormat(width=width, height=height, color_model="RGB", channel_datatype="U8")
+        rec.log("/q/heatmap", rr.Image.from_fields(format=fmt, draw_order=DRAW_HEAT), static=True)
+        columns("/q/heatmap", tl.columns(times, None, eps),
+                rr.Image.columns(buffer=heat.reshape(len(qs), -1)), len(qs))
+        origins = np.array([_centre(c, width) for c in free], dtype=np.float32)
+        vec = np.array([[P.DIRECTIONS[m.data["greedy"][c]][::-1] for c in free] for m in qs],
+                       dtype=np.float32).reshape(-1, 2) * ARROW_LENGTH
+        columns("/q/policy", tl.columns(times, None, eps),
+                rr.Arrows2D.columns(origins=np.tile(origins, (len(qs), 1)), vectors=vec,
+                                    colors=np.tile(np.array(COLOR_POLICY, np.uint8), (len(qs) * len(free), 1)))
+                .partition([len(free)] * len(qs)), len(qs))
+        columns("/curves/episode/max_q", tl.columns(times, None, eps),
+                rr.Scalars.columns(scalars=best.reshape(len(qs), -1).max(axis=1)), len(qs))
+        static("/q/range", rr.TextDocument(f"heat map: max Q over actions, {lo:.3f} (dark) .. {hi:.3f} (yellow)"))
+
+    evals = log.topic("/evaluation")
+    if evals:
+        times = [m.log_time for m in evals]
+        eps = [m.data["after_episode"] for m in evals]
+        for field, entity in (("path_length", "path_length"), ("shortest_path_length", "shortest"),
+                              ("collisions", "collisions")):
+            vals = [m.data[field] if m.data[field] is not None else np.nan for m in evals]
+            columns(f"/curves/evaluation/{entity}", tl.columns(times, None, eps),
+                    rr.Scalars.columns(scalars=np.array(vals, dtype=np.float64)), len(evals))
+        strips = [[_centre(c, width) for c in m.data["path"]] for m in evals]
+        columns("/world/path/evaluation", tl.columns(times, None, eps),
+                rr.LineStrips2D.columns(strips=strips, colors=np.tile(np.array(COLOR_EVAL, np.uint8), (len(evals), 1)),
+                                        radii=np.full(len(evals), PATH_RADIUS * 1.5, np.float32)), len(evals))
+
+    # ---- text logs: the rig's messages, power events, serial traffic ----
+    _text_log(rr, columns, tl, "/log/rig", [
+        (m.log_time, LEVEL_NAMES.get(m.data["level"], "INFO"), m.data["message"]) for m in log.topic("/rig/log")])
+    _text_log(rr, columns, tl, "/log/power", [
+        (m.log_time, "INFO", " ".join(f"{k}={v}" for k, v in sorted(m.data.items()) if v not in (None, "")))
+        for m in log.topic("/power")])
+    for topic, entity in (("/serial/tx", "/log/serial/tx"), ("/serial/rx", "/log/serial/rx")):
+        _text_log(rr, columns, tl, entity, [(m.log_time, "TRACE", m.data["hex"]) for m in log.topic(topic)])
+
+    # ---- documents: EEPROM statistics, expectations, summary ----
+    stats = log.topic("/eeprom/stats")
+    if stats:
+        docs = []
+        for m in stats:
+            d = m.data
+            keys = [k for k in d["world"]]
+            table = _markdown_table([(k, d["robot"].get(k), d["world"][k]) for k in keys], ("count", "robot", "world"))
+            verdict = "match" if d["match"] else "MISMATCH: " + "; ".join(d["mismatches"])
+            docs.append(f"### {d['when']} (battery cycle {d['battery_cycle']}): {verdict}\n\n{table}\n\n"
+                        f"statistics record CRC {'ok' if d['robot'].get('crc_ok') else 'BAD'}")
+        times = [m.log_time for m in stats]
+        columns("/eeprom/stats", tl.columns(times), rr.TextDocument.columns(
+            text=docs, media_type=["text/markdown"] * len(docs)), len(docs))
+    expectations = log.data("/run/expectation")
+    summary = log.data("/run/summary")
+    if expectations or summary:
+        parts = []
+        if summary:
+            s = summary[-1]
+            parts.append("### Run summary\n\n" + _markdown_table([(k, s[k]) for k in sorted(s)], ("field", "value")))
+        if expectations:
+            parts.append("### Expectations\n\n" + _markdown_table(
+                [(e["name"], "ok" if e["ok"] else "FAILED", e["detail"]) for e in expectations],
+                ("expectation", "result", "detail")))
+        t_end = max(m.log_time for m in log.messages)
+        columns("/run/result", tl.columns([t_end]), rr.TextDocument.columns(
+            text=["\n\n".join(parts)], media_type=["text/markdown"]), 1)
+    rec.flush()
+    rec.disconnect()
+    os.replace(tmp, rrd_path)
+    return ConversionStats(rrd_path, sorted(rows), rows, rec.get_recording_id() or "")
+
+
+def _episode_paths(rec, tl: _Timelines, states: list[L.LogMessage], columns, width: int) -> None:
+    """The robot's path per learning episode (its cells from the world states), stamped at the episode's
+    last world state."""
+    import rerun as rr
+    groups: dict[int, list[L.LogMessage]] = {}
+    for m in states:
+        if m.data["phase"] == "learn":
+            groups.setdefault(m.data["episode"], []).append(m)
+    eps = sorted(groups)
+    paths = [[_centre(m.data["cell"], width) for m in groups[e]] for e in eps]
+    times = [groups[e][-1].log_time for e in eps]
+    columns("/world/path/learn", tl.columns(times, None, eps),
+            rr.LineStrips2D.columns(strips=paths, colors=np.tile(np.array(COLOR_LEARN, np.uint8), (len(paths), 1)),
+                                    radii=np.full(len(paths), PATH_RADIUS, np.float32)), len(paths))
+
+
+def _text_log(rr, columns, tl: _Timelines, entity: str, rows: list[tuple[int, str, str]]) -> None:
+    if not rows:
+        return
+    columns(entity, tl.columns([t for t, _, _ in rows]),
+            rr.TextLog.columns(text=[m for _, _, m in rows], level=[lv for _, lv, _ in rows]), len(rows))
+
+
+def rerun_executable() -> str:
+    """The rerun viewer that comes with rerun-sdk (next to this Python), else the one on PATH."""
+    local = Path(sys.executable).with_name("rerun")
+    if local.exists():
+        return str(local)
+    found = shutil.which("rerun")
+    if not found:
+        raise ViewError("the rerun viewer is not installed (pip install rerun-sdk)")
+    return found
+
+
+def view(mcap_path: str | os.PathLike, save: str | os.PathLike | None = None) -> ConversionStats:
+    """Convert a log; with save, only write the recording there; otherwise spawn the viewer on it."""
+    if save is not None:
+        return mcap_to_rrd(mcap_path, save)
+    out = Path(tempfile.mkdtemp(prefix="rig-view-")) / (Path(mcap_path).stem + ".rrd")
+    stats = mcap_to_rrd(mcap_path, out)
+    try:
+        subprocess.Popen([rerun_executable(), str(out)], start_new_session=True)
+    except OSError as e:
+        raise ViewError(f"cannot start the rerun viewer: {e.strerror}") from None
+    return stats
