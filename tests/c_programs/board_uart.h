@@ -23,6 +23,7 @@ static void uart_init(void)
     PCON |= PCON_SMOD;
 #endif
     TR1 = 1;
+    TI = 1;     /* the transmitter is free: uart_put waits for the previous byte, not its own */
 }
 
 static unsigned char uart_get(void)
@@ -35,9 +36,9 @@ static unsigned char uart_get(void)
 
 static void uart_put(unsigned char c)
 {
-    SBUF = c;
     while (!TI)
         ;
     TI = 0;
+    SBUF = c;
 }
 #endif

@@ -1,0 +1,396 @@
+"""The mini-robot board: AT89C52 core + 24C256 EEPROM + two steppers + the UART line to the host.
+
+Time: `board.cycles` counts machine cycles since the board was created and keeps counting across power
+cycles, resets and power-off periods (the core's own counter restarts at each power-on). Every cycle
+argument of the Board (advance_to, cut_power_at) and every device timestamp is in board cycles.
+
+The host side of the UART is modelled here (docs/emulator.md, "The link"): bytes sent by the host are
+paced at the line's baud rate, and each byte is checked against the firmware's UART bit time when its start
+bit begins; bytes the firmware sends are checked against the line's bit time when they complete.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections import deque
+from dataclasses import dataclass
+from fractions import Fraction
+
+import numpy as np
+
+from emulator import core as core_module
+from emulator import hexfile
+from emulator.devices.eeprom24c256 import Eeprom24C256
+from emulator.devices.stepper import StepFault, StepperDecoder
+from emulator.pins import (
+    CLOCK_HZ,
+    EEPROM_I2C_ADDRESS,
+    I2C_SCL_BIT,
+    I2C_SDA_BIT,
+    LEFT_MOTOR_SHIFT,
+    PORT_I2C,
+    PORT_MOTORS,
+    RIGHT_MOTOR_SHIFT,
+    XRAM_SIZE,
+)
+
+CLOCKS_PER_MACHINE_CYCLE = 12
+DEFAULT_BAUD = 57600
+BITS_PER_FRAME = 10             # 8N1: start + 8 data + stop
+DATA_BITS = 8
+BAUD_TOLERANCE = 0.03           # beyond this relative bit-time mismatch, bytes are resampled (corrupted)
+SFR_BASE = 0x80
+SCON_ADDRESS = 0x98
+SCON_MODE_SHIFT = 6
+SCON_MODE_SHIFT_REGISTER = 0    # mode 0: RXD is a shift-register data pin, not an asynchronous receiver
+PORT_SFR_ADDRESS = (0x80, 0x90, 0xA0, 0xB0)
+COIL_MASK = 0x0F
+ALL_RELEASED = 0xFF
+SCL_MASK = 1 << I2C_SCL_BIT
+SDA_MASK = 1 << I2C_SDA_BIT
+MOTOR_WATCH = 0xFF
+RUN_CHUNK_INSTRUCTIONS = 1 << 20   # bound on one core.run call, so Python regains control regularly
+
+# CPU states
+RUNNING = "running"
+POWERED_OFF = "off"
+HELD_IN_RESET = "reset"
+POWERED_DOWN = "power-down"
+
+
+class EmulatorError(Exception):
+    """The emulated board cannot go on (undefined opcode, bad image, bad request)."""
+
+
+@dataclass(frozen=True)
+class _HostByte:
+    value: int
+    start: int          # board cycle at which its start bit begins
+    arrival: int        # board cycle at which its stop bit completes
+    bit_cycles: float   # the line's bit time when it was sent
+
+
+def uart_resample(value: int, sender_bit: float, receiver_bit: float) -> int | None:
+    """What a receiver with bit time `receiver_bit` reads from an 8N1 frame sent with `sender_bit`.
+
+    The receiver samples the middle of each of its bit cells, counted from the falling edge of the start
+    bit; after the sender's stop bit the line is idle (1). Returns None when the start-bit sample is 1
+    (the receiver rejects a false start and the byte is lost).
+    """
+    frame = [0] + [(value >> i) & 1 for i in range(DATA_BITS)] + [1]
+
+    def level(t: float) -> int:
+        cell = int(t // sender_bit)
+        return frame[cell] if cell < len(frame) else 1
+
+    if level(0.5 * receiver_bit) != 0:
+        return None
+    out = 0
+    for i in range(DATA_BITS):
+        out |= level((i + 1.5) * receiver_bit) << i
+    return out
+
+
+def power_cycle_seed(board_seed: int, power_cycle: int) -> int:
+    """A different but deterministic RAM seed for each power-on of the board."""
+    state = np.random.SeedSequence([board_seed, power_cycle]).generate_state(1, dtype=np.uint32)
+    return int(state[0])
+
+
+def load_image(image: bytes | bytearray | str | os.PathLike) -> bytes:
+    """Code bytes from raw bytes or an Intel HEX file (through emulator.hexfile)."""
+    if isinstance(image, (bytes, bytearray)):
+        return bytes(image)
+    return hexfile.load_image(image)
+
+
+class Board:
+    def __init__(self, image, eeprom_path=None, xram_size: int = XRAM_SIZE, seed: int = 0,
+                 clock_hz: int = CLOCK_HZ, baudrate: int = DEFAULT_BAUD):
+        if not isinstance(seed, int) or seed < 0:
+            raise EmulatorError(f"board seed must be a non-negative integer, got {seed!r}")
+        self.clock_hz = clock_hz
+        self.seed = seed
+        self.core = core_module.Core(load_image(image), xram_size=xram_size, clock_hz=clock_hz)
+        self.eeprom = Eeprom24C256(eeprom_path, clock_hz=clock_hz, device_address=EEPROM_I2C_ADDRESS)
+        self.left = StepperDecoder("left")
+        self.right = StepperDecoder("right")
+        self.power_cycles = 0
+        self.state = POWERED_OFF
+        self._base = 0          # board cycle at which core.cycles was 0 (valid while RUNNING)
+        self._frozen = 0        # board time while the CPU does not run
+        self._cut_at: int | None = None
+        self._host_queue: deque[_HostByte] = deque()
+        self._line_free = Fraction(0)
+        self._received: deque[tuple[int, int]] = deque()
+        self.bytes_lost = 0     # host bytes that reached a board not listening (off, reset, UART off)
+        self._latch = [ALL_RELEASED] * 4
+        self.set_baudrate(baudrate)
+        self.power_on()
+
+    # ----- time -----
+    @property
+    def cycles(self) -> int:
+        if self.state == RUNNING:
+            return self._base + int(self.core.cycles)
+        return self._frozen
+
+    @property
+    def time_s(self) -> float:
+        return self.cycles * CLOCKS_PER_MACHINE_CYCLE / self.clock_hz
+
+    def seconds_to_cycles(self, seconds: float) -> int:
+        return math.ceil(seconds * self.clock_hz / CLOCKS_PER_MACHINE_CYCLE)
+
+    def _freeze(self, state: str, at: int | None = None) -> None:
+        self._frozen = self.cycles if at is None else at
+        self.state = state
+
+    def _unfreeze(self) -> None:
+        self._base = self._frozen - int(self.core.cycles)
+        self.state = RUNNING
+
+    # ----- pins -----
+    def _arm_pins(self) -> None:
+        core = self.core
+        core.watch_mask[:] = 0
+        core.watch_mask[PORT_MOTORS] = MOTOR_WATCH
+        core.watch_mask[PORT_I2C] = SCL_MASK | SDA_MASK
+        core.port_pins[:] = ALL_RELEASED
+        self._latch = [int(core.sfr[a - SFR_BASE]) for a in PORT_SFR_ADDRESS]
+        self._sync_sda()
+
+    def _sync_sda(self) -> None:
+        pins = int(self.core.port_pins[PORT_I2C])
+        pins = (pins & ~SDA_MASK) | (SDA_MASK if self.eeprom.sda_drive else 0)
+        self.core.port_pins[PORT_I2C] = pins
+
+    def _service_ports(self, cycle: int) -> None:
+        motors = int(self.core.sfr[PORT_SFR_ADDRESS[PORT_MOTORS] - SFR_BASE])
+        i2c = int(self.core.sfr[PORT_SFR_ADDRESS[PORT_I2C] - SFR_BASE])
+        if motors != self._latch[PORT_MOTORS]:
+            self.left.update((motors >> LEFT_MOTOR_SHIFT) & COIL_MASK, cycle)
+            self.right.update((motors >> RIGHT_MOTOR_SHIFT) & COIL_MASK, cycle)
+        self._latch[PORT_MOTORS] = motors
+        if (i2c ^ self._latch[PORT_I2C]) & (SCL_MASK | SDA_MASK):
+            self.eeprom.update((i2c >> I2C_SCL_BIT) & 1, (i2c >> I2C_SDA_BIT) & 1, cycle)
+            self._sync_sda()
+        self._latch[PORT_I2C] = i2c
+
+    def _restart_devices(self) -> None:
+        """After power-on or reset the latches are 0xFF: devices take that as their starting point."""
+        motors = int(self.core.sfr[PORT_SFR_ADDRESS[PORT_MOTORS] - SFR_BASE])
+        self.left.restart((motors >> LEFT_MOTOR_SHIFT) & COIL_MASK)
+        self.right.restart((motors >> RIGHT_MOTOR_SHIFT) & COIL_MASK)
+
+    # ----- power and reset -----
+    def power_on(self) -> None:
+        """Cold start: RAM random (seeded per power cycle), SFRs at reset values, EEPROM bus idle."""
+        if self.state != POWERED_OFF:
+            return
+        self.power_cycles += 1
+        self.core.power_on(power_cycle_seed(self.seed, self.power_cycles))
+        self.eeprom.power_on()
+        self._unfreeze()
+        self._arm_pins()
+        self._restart_devices()
+
+    def power_off(self) -> None:
+        """Power cut now: an EEPROM write cycle in progress is torn, the CPU stops, RAM is lost."""
+        self._power_dies(self.cycles)
+
+    def _power_dies(self, cycle: int) -> None:
+        self._cut_at = None
+        if self.state == POWERED_OFF:
+            return
+        self._collect_tx(limit=cycle)
+        self.eeprom.power_off(cycle)
+        self.left.restart(0)
+        self.right.restart(0)
+        # The CPU may have run a few cycles past the cut inside its last instruction: time stays monotonic.
+        self._freeze(POWERED_OFF, at=max(cycle, self.cycles))
+
+    def cut_power_at(self, cycle: int) -> None:
+        """Power dies at that exact board cycle (the next advance_to that reaches it)."""
+        if cycle < self.cycles:
+            raise EmulatorError(f"cut_power_at({cycle}): the board is already at cycle {self.cycles}")
+        self._cut_at = int(cycle)
+
+    def set_reset(self, asserted: bool) -> None:
+        """The RST pin: held high = the CPU is held in reset (ports high); released = it runs from 0."""
+        if self.state == POWERED_OFF:
+            return
+        if asserted:
+            if self.state == HELD_IN_RESET:
+                return
+            now = self.cycles
+            self._collect_tx(limit=now)
+            self._freeze(HELD_IN_RESET, at=now)
+            self.core.reset()
+            self._arm_pins()
+            self._feed_reset_levels(now)
+        elif self.state == HELD_IN_RESET:
+            self._unfreeze()
+
+    def reset_pulse(self) -> None:
+        """A short pulse on RST: SFRs to reset values, RAM kept, the program restarts at 0."""
+        self.set_reset(True)
+        self.set_reset(False)
+
+    def _feed_reset_levels(self, cycle: int) -> None:
+        # Reset drives every latch to 1: the EEPROM sees SCL and SDA released, the coils restart.
+        self.eeprom.update(1, 1, cycle)
+        self._sync_sda()
+        self._restart_devices()
+
+    # ----- the UART line -----
+    def set_baudrate(self, baudrate: int) -> None:
+        if baudrate <= 0:
+            raise EmulatorError(f"baud rate must be positive, got {baudrate}")
+        self.baudrate = baudrate
+        self._line_bit = Fraction(self.clock_hz, CLOCKS_PER_MACHINE_CYCLE * baudrate)
+
+    @property
+    def line_bit_cycles(self) -> float:
+        return float(self._line_bit)
+
+    def send(self, data: bytes) -> None:
+        """Queue host bytes on RXD: byte k's stop bit completes one frame after byte k-1's (or after now)."""
+        frame = self._line_bit * BITS_PER_FRAME
+        for value in bytes(data):
+            start = max(self._line_free, Fraction(self.cycles))
+            arrival = start + frame
+            self._line_free = arrival
+            self._host_queue.append(_HostByte(value, math.ceil(start), math.ceil(arrival),
+                                              float(self._line_bit)))
+
+    @property
+    def out_waiting(self) -> int:
+        return len(self._host_queue)
+
+    def drop_unsent(self) -> None:
+        """Forget host bytes whose start bit has not begun (pyserial reset_output_buffer)."""
+        self._host_queue.clear()
+        self._line_free = Fraction(self.cycles)
+
+    def line_idle_cycle(self) -> int:
+        """Board cycle at which the last queued host byte has fully arrived."""
+        return max(self.cycles, math.ceil(self._line_free))
+
+    def _deliver_host_byte(self, item: _HostByte) -> None:
+        firmware_bit = 0.0
+        if self.state == RUNNING and self._uart_mode() != SCON_MODE_SHIFT_REGISTER:
+            firmware_bit = float(self.core.uart_bit_cycles())
+        if firmware_bit <= 0:
+            self.bytes_lost += 1
+            return
+        value: int | None = item.value
+        if abs(firmware_bit - item.bit_cycles) > BAUD_TOLERANCE * item.bit_cycles:
+            value = uart_resample(item.value, item.bit_cycles, firmware_bit)
+        if value is None:
+            self.bytes_lost += 1
+            return
+        self.core.rx_push(value, item.arrival - self._base)
+
+    def _uart_mode(self) -> int:
+        return int(self.core.sfr[SCON_ADDRESS - SFR_BASE]) >> SCON_MODE_SHIFT
+
+    def _collect_tx(self, limit: int | None = None) -> None:
+        if self.state != RUNNING:
+            return
+        line_bit = float(self._line_bit)
+        firmware_bit = float(self.core.uart_bit_cycles())
+        mismatch = firmware_bit > 0 and abs(firmware_bit - line_bit) > BAUD_TOLERANCE * line_bit
+        for value, cycle in self.core.tx_pop():
+            at = self._base + int(cycle)
+            if limit is not None and at > limit:
+                continue      # completed after the power died: never reached the host
+            if mismatch:
+                value = uart_resample(int(value), firmware_bit, line_bit)
+                if value is None:
+                    continue
+            self._received.append((int(value), at))
+
+    def received(self) -> bytes:
+        """Bytes the firmware sent on TXD since the last call (consumed)."""
+        out = bytes(v for v, _ in self._received)
+        self._received.clear()
+        return out
+
+    def unread(self, items: list[tuple[int, int]]) -> None:
+        """Put back bytes taken by received_with_cycles() that the caller did not use (oldest first)."""
+        self._received.extendleft(reversed(items))
+
+    def received_with_cycles(self) -> list[tuple[int, int]]:
+        """Like received(), with the board cycle at which each byte's stop bit completed."""
+        out = list(self._received)
+        self._received.clear()
+        return out
+
+    @property
+    def in_waiting(self) -> int:
+        return len(self._received)
+
+    def peek_received(self) -> list[tuple[int, int]]:
+        return list(self._received)
+
+    # ----- devices -----
+    @property
+    def motors(self) -> tuple[int, int]:
+        return self.left.steps, self.right.steps
+
+    @property
+    def motor_faults(self) -> list[StepFault]:
+        return sorted(self.left.faults + self.right.faults, key=lambda f: f.cycle)
+
+    # ----- running -----
+    def advance_to(self, target: int, until_received: int | None = None) -> None:
+        """Run until board cycle `target` (or, if given, until `until_received` bytes are waiting).
+
+        The CPU runs only while powered and out of reset; otherwise time just passes (host bytes that
+        reach it then are lost). Raises EmulatorError on an undefined opcode.
+        """
+        core = self.core
+        while True:
+            now = self.cycles
+            if until_received is not None and len(self._received) >= until_received:
+                return
+            if self._cut_at is not None and now >= self._cut_at:
+                self._power_dies(self._cut_at)
+                continue
+            # host bytes whose start bit has begun
+            while self._host_queue and self._host_queue[0].start <= now:
+                self._deliver_host_byte(self._host_queue.popleft())
+            if now >= target:
+                return
+            stop_at = target
+            if self._host_queue:
+                stop_at = min(stop_at, self._host_queue[0].start)
+            if self._cut_at is not None:
+                stop_at = min(stop_at, self._cut_at)
+            if self.state != RUNNING:
+                self._frozen = stop_at
+                continue
+            reason = core.run(RUN_CHUNK_INSTRUCTIONS, stop_at - self._base)
+            if reason == core_module.STOP_PORT:
+                at = self.cycles
+                if self._cut_at is None or at <= self._cut_at:
+                    self._service_ports(at)
+            elif reason == core_module.STOP_TX:
+                self._collect_tx(limit=self._cut_at)
+            elif reason == core_module.STOP_ERROR:
+                pc = int(core.error_pc)
+                raise EmulatorError(
+                    f"undefined opcode 0xA5 at PC 0x{pc:04X} (board cycle {self.cycles})")
+            elif reason == core_module.STOP_POWERDOWN:
+                self._collect_tx(limit=self._cut_at)
+                self._freeze(POWERED_DOWN)
+
+    def run_for(self, seconds: float, until_received: int | None = None) -> None:
+        self.advance_to(self.cycles + self.seconds_to_cycles(seconds), until_received=until_received)
+
+    def close(self) -> None:
+        """Leave the board for good: a running EEPROM write cycle completes, the EEPROM file is saved."""
+        self.eeprom.finish_write()
+        self.eeprom.save()

@@ -1,0 +1,133 @@
+"""`python -m emulator serve IMAGE.ihx --pty`: the emulated board behind a pseudo-terminal.
+
+The board runs paced to real time: each turn of the loop runs it up to the emulated cycle matching the
+wall-clock time elapsed since start (the CPU's idle stretches cost nothing; if the emulator falls behind it
+runs flat out to catch up, in bounded slices so that host bytes keep flowing). Bytes read from the pty
+master go to RXD paced at --baud; bytes the firmware sends on TXD are written to the master. Any serial tool
+opens the printed slave path like a real port (the pty's own baud setting is ignored: the line runs at
+--baud). Ctrl-C or SIGTERM: a running EEPROM write cycle completes, the EEPROM file is saved, exit 0.
+"""
+
+from __future__ import annotations
+
+import errno
+import os
+import select
+import signal
+import sys
+import time
+import tty
+
+from emulator.board import DEFAULT_BAUD, Board, EmulatorError
+from emulator.devices.eeprom24c256 import EepromFileError
+
+EXIT_USAGE = 2
+POLL_INTERVAL_S = 0.001           # how often the loop looks at the pty and the clock
+WARM_UP_S = 0.050                 # emulated time run before the pty path is printed
+MAX_SLICE_S = 0.010               # most emulated time run between two looks at the pty
+PTY_READ_SIZE = 4096
+MAX_PENDING_OUTPUT = 1 << 16      # TXD bytes nobody reads beyond this are lost, like on a real line
+
+
+def add_arguments(parser) -> None:
+    parser.add_argument("image", help="Intel HEX image to run")
+    parser.add_argument("--pty", action="store_true",
+                        help="serve the board on a pseudo-terminal and print its path (the only transport)")
+    parser.add_argument("--eeprom", default=None, help="24C256 backing file (missing = erased chip)")
+    parser.add_argument("--seed", type=int, default=0, help="board seed (RAM contents at power-on)")
+    parser.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="line baud rate (default %(default)s)")
+
+
+class _Stop(Exception):
+    pass
+
+
+def _load_errors():
+    """Error types that mean 'bad image or bad EEPROM file': a one-line message, exit 2."""
+    errors = [OSError, ValueError, EmulatorError, EepromFileError]
+    try:
+        from emulator import hexfile
+    except ImportError:
+        return tuple(errors)
+    for name in dir(hexfile):
+        obj = getattr(hexfile, name)
+        if isinstance(obj, type) and issubclass(obj, Exception):
+            errors.append(obj)
+    return tuple(errors)
+
+
+def main(args) -> int:
+    if not args.pty:
+        print("emulator serve: --pty is required (the board is served on a pseudo-terminal)", file=sys.stderr)
+        return EXIT_USAGE
+    if not os.path.isfile(args.image):
+        print(f"emulator serve: image {args.image}: no such file", file=sys.stderr)
+        return EXIT_USAGE
+    try:
+        board = Board(args.image, eeprom_path=args.eeprom, seed=args.seed, baudrate=args.baud)
+    except _load_errors() as exc:
+        print(f"emulator serve: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+    try:
+        # Warm up before any client can connect: loads the compiled executor (that takes wall time) and
+        # lets the firmware boot, so that real-time pacing starts with a board ready to listen.
+        board.run_for(WARM_UP_S)
+    except EmulatorError as exc:
+        print(f"emulator serve: {exc}", file=sys.stderr)
+        return EXIT_USAGE
+
+    master, slave = os.openpty()
+    tty.setraw(slave)                 # no echo, no line editing, no CR/LF translation
+    os.set_blocking(master, False)
+    print(os.ttyname(slave), flush=True)
+
+    def on_sigterm(signum, frame):
+        raise _Stop()
+
+    previous = signal.signal(signal.SIGTERM, on_sigterm)
+    try:
+        _serve(board, master)
+    except (KeyboardInterrupt, _Stop):
+        pass
+    except EmulatorError as exc:
+        print(f"emulator serve: {exc}", file=sys.stderr)
+        board.close()
+        return EXIT_USAGE
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+        os.close(master)
+        os.close(slave)
+    board.close()
+    return 0
+
+
+def _serve(board: Board, master: int) -> None:
+    pending = bytearray()
+    slice_cycles = board.seconds_to_cycles(MAX_SLICE_S)
+    wall_start = time.monotonic()
+    cycle_start = board.cycles
+    while True:
+        readable, _, _ = select.select([master], [], [], POLL_INTERVAL_S)
+        if readable:
+            try:
+                data = os.read(master, PTY_READ_SIZE)
+            except BlockingIOError:
+                data = b""
+            except OSError as exc:       # EIO: no slave side open (we keep one, so only transiently)
+                if exc.errno != errno.EIO:
+                    raise
+                data = b""
+            if data:
+                board.send(data)
+        target = cycle_start + board.seconds_to_cycles(time.monotonic() - wall_start)
+        board.advance_to(min(target, board.cycles + slice_cycles))
+        pending += board.received()
+        if pending:
+            try:
+                written = os.write(master, pending)
+            except BlockingIOError:
+                written = 0
+            del pending[:written]
+            if len(pending) > MAX_PENDING_OUTPUT:
+                del pending[:len(pending) - MAX_PENDING_OUTPUT]

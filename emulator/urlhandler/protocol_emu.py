@@ -1,0 +1,279 @@
+"""pyserial URL handler `emu://`: the emulated mini-robot board in this process, in virtual time.
+
+    emu://?image=firmware/robot.ihx&eeprom=PATH&seed=1&xram=32768&clock=11059200
+
+- image (required): Intel HEX file. eeprom: 32 KB backing file (missing file = erased chip; without it
+  the chip is an erased in-memory one). seed: board seed (RAM contents at each power-on derive from it and
+  the power-cycle count). xram: external RAM size in bytes. clock: crystal in Hz.
+- Time is emulated: write() queues bytes on RXD paced at `baudrate` (returns at once, like an OS buffer);
+  read(n) runs the board until n bytes came back or `timeout` emulated seconds passed; in_waiting and
+  out_waiting run nothing; flush() runs until every queued byte has arrived.
+- DTR asserted = RST held high (the CPU held in reset); RTS de-asserted = power off, asserted = power on
+  (cold start). The link opens powered, with DTR de-asserted (unlike pyserial's default for real ports,
+  which asserts it: a rig driving a real board must de-assert DTR itself).
+- `link.probe` (docs/emulator.md) reads emulator state without running anything.
+"""
+
+from __future__ import annotations
+
+import urllib.parse
+
+from serial.serialutil import (
+    EIGHTBITS,
+    PARITY_NONE,
+    STOPBITS_ONE,
+    PortNotOpenError,
+    SerialBase,
+    SerialException,
+    to_bytes,
+)
+
+from emulator.board import HELD_IN_RESET, POWERED_DOWN, POWERED_OFF, Board, EmulatorError
+from emulator.devices.eeprom24c256 import EepromFileError
+from emulator.pins import CLOCK_HZ, XRAM_SIZE
+
+SCHEME = "emu"
+# read() with timeout=None gives up after this much emulated time without the requested bytes.
+READ_WITHOUT_TIMEOUT_LIMIT_S = 60.0
+IRAM_SIZE = 256
+URL_PARAMETERS = ("image", "eeprom", "seed", "xram", "clock")
+
+
+def _int_parameter(name: str, text: str) -> int:
+    try:
+        return int(text, 0)
+    except ValueError:
+        raise SerialException(f"emu:// parameter {name}={text!r} is not an integer") from None
+
+
+def parse_url(url: str) -> dict:
+    parts = urllib.parse.urlsplit(url)
+    if parts.scheme.lower() != SCHEME:
+        raise SerialException(f"not an emu:// URL: {url!r}")
+    if parts.netloc or parts.path not in ("", "/"):
+        raise SerialException(f"emu:// takes its settings as query parameters (emu://?image=...), got {url!r}")
+    options = {"image": None, "eeprom": None, "seed": 0, "xram": XRAM_SIZE, "clock": CLOCK_HZ}
+    for name, values in urllib.parse.parse_qs(parts.query, keep_blank_values=True, strict_parsing=False).items():
+        if name not in URL_PARAMETERS:
+            raise SerialException(f"emu:// unknown parameter {name!r} (known: {', '.join(URL_PARAMETERS)})")
+        value = values[-1]
+        if name in ("image", "eeprom"):
+            options[name] = value
+        else:
+            options[name] = _int_parameter(name, value)
+    if not options["image"]:
+        raise SerialException(f"emu:// needs an image parameter (emu://?image=robot.ihx), got {url!r}")
+    return options
+
+
+class Probe:
+    """Emulator-only view of the board (docs/emulator.md). Reading runs nothing and changes nothing."""
+
+    def __init__(self, board: Board):
+        self._board = board
+
+    @property
+    def cycles(self) -> int:
+        return self._board.cycles
+
+    @property
+    def clock_hz(self) -> int:
+        return self._board.clock_hz
+
+    @property
+    def time_s(self) -> float:
+        return self._board.time_s
+
+    @property
+    def power_cycles(self) -> int:
+        return self._board.power_cycles
+
+    def read_xram(self, addr: int, n: int) -> bytes:
+        xram = self._board.core.xram
+        if addr < 0 or n < 0 or addr + n > len(xram):
+            raise ValueError(f"read_xram({addr:#x}, {n}) outside the {len(xram)}-byte XRAM")
+        return bytes(xram[addr:addr + n])
+
+    def read_iram(self, addr: int, n: int) -> bytes:
+        if addr < 0 or n < 0 or addr + n > IRAM_SIZE:
+            raise ValueError(f"read_iram({addr:#x}, {n}) outside the 256-byte internal RAM")
+        return bytes(self._board.core.iram[addr:addr + n])
+
+    def motor_steps(self) -> tuple[int, int]:
+        return self._board.motors
+
+    def motor_faults(self) -> list[str]:
+        return [str(f) for f in self._board.motor_faults]
+
+    def max_sp(self) -> int:
+        return int(self._board.core.max_sp)
+
+    def eeprom_image(self) -> bytes:
+        eeprom = self._board.eeprom
+        eeprom.settle(self._board.cycles)   # a write cycle that has already ended by now is in the array
+        return eeprom.image()
+
+    def cut_power_at(self, cycle: int) -> None:
+        self._board.cut_power_at(cycle)
+
+
+class Serial(SerialBase):
+    """The emulated board as a pyserial port."""
+
+    def __init__(self, *args, **kwargs):
+        self._board: Board | None = None
+        self.probe: Probe | None = None
+        do_not_open = kwargs.pop("do_not_open", False)
+        port = args[0] if args else kwargs.pop("port", None)
+        super().__init__(None, *args[1:], **kwargs)
+        self._dtr_state = False        # the board runs when the link opens (see module docstring)
+        if port is not None:
+            self.port = port
+            if not do_not_open:
+                self.open()
+
+    def open(self):
+        if self.is_open:
+            raise SerialException("emu:// port is already open")
+        if self._port is None:
+            raise SerialException("emu:// port must be configured before it can be used")
+        options = parse_url(self._port)
+        try:
+            self._board = Board(options["image"], eeprom_path=options["eeprom"], xram_size=options["xram"],
+                                seed=options["seed"], clock_hz=options["clock"], baudrate=self._baudrate)
+        except (OSError, ValueError, EmulatorError, EepromFileError) as exc:
+            raise SerialException(f"emu://: {exc}") from None
+        self.probe = Probe(self._board)
+        self._reconfigure_port()
+        self.is_open = True
+        self._update_dtr_state()
+        self._update_rts_state()
+
+    def close(self):
+        if self.is_open and self._board is not None:
+            self._board.close()
+        self.is_open = False
+
+    def _reconfigure_port(self):
+        if self._board is None:
+            return
+        if self._bytesize != EIGHTBITS or self._parity != PARITY_NONE or self._stopbits != STOPBITS_ONE:
+            raise SerialException(
+                f"emu:// carries the firmware's 8N1 UART; got {self._bytesize}{self._parity}{self._stopbits}")
+        try:
+            self._board.set_baudrate(int(self._baudrate))
+        except EmulatorError as exc:
+            raise SerialException(f"emu://: {exc}") from None
+
+    def _require_open(self) -> Board:
+        if not self.is_open or self._board is None:
+            raise PortNotOpenError()
+        return self._board
+
+    # ----- data -----
+    @property
+    def in_waiting(self) -> int:
+        return self._require_open().in_waiting
+
+    @property
+    def out_waiting(self) -> int:
+        return self._require_open().out_waiting
+
+    def write(self, data) -> int:
+        board = self._require_open()
+        data = to_bytes(data)
+        board.send(data)
+        return len(data)
+
+    def flush(self) -> None:
+        board = self._require_open()
+        self._run(board, board.line_idle_cycle(), None)
+
+    def read(self, size: int = 1) -> bytes:
+        board = self._require_open()
+        if size <= 0:
+            return b""
+        if self._timeout == 0:
+            return self._take(board, size)
+        if self._timeout is None:
+            if board.state in (POWERED_OFF, HELD_IN_RESET, POWERED_DOWN) and board.in_waiting < size:
+                raise SerialException(
+                    f"emu:// read({size}) with timeout=None while the board is {board.state}: "
+                    "it can never answer")
+            deadline = board.cycles + board.seconds_to_cycles(READ_WITHOUT_TIMEOUT_LIMIT_S)
+        else:
+            deadline = board.cycles + board.seconds_to_cycles(self._timeout)
+        if self._inter_byte_timeout is None:
+            self._run(board, deadline, size)
+        else:
+            gap = board.seconds_to_cycles(self._inter_byte_timeout)
+            while board.in_waiting < size and board.cycles < deadline:
+                have = board.in_waiting
+                limit = deadline
+                if have:
+                    limit = min(deadline, board.peek_received()[-1][1] + gap)
+                    if board.cycles >= limit:
+                        break
+                self._run(board, limit, have + 1)
+        if self._timeout is None and board.in_waiting < size:
+            got = board.in_waiting
+            raise SerialException(
+                f"emu:// read({size}) with timeout=None got {got} byte(s) in "
+                f"{READ_WITHOUT_TIMEOUT_LIMIT_S:g} emulated seconds; the firmware is not answering")
+        return self._take(board, size)
+
+    @staticmethod
+    def _run(board: Board, target: int, until_received: int | None) -> None:
+        try:
+            board.advance_to(target, until_received=until_received)
+        except EmulatorError as exc:
+            raise SerialException(f"emu://: {exc}") from None
+
+    @staticmethod
+    def _take(board: Board, size: int) -> bytes:
+        waiting = board.received_with_cycles()
+        taken, rest = waiting[:size], waiting[size:]
+        board.unread(rest)
+        return bytes(v for v, _ in taken)
+
+    def reset_input_buffer(self) -> None:
+        self._require_open().received()
+
+    def reset_output_buffer(self) -> None:
+        self._require_open().drop_unsent()
+
+    # ----- control lines -----
+    def _update_dtr_state(self):
+        if self._board is not None:
+            self._board.set_reset(bool(self._dtr_state))
+
+    def _update_rts_state(self):
+        if self._board is None:
+            return
+        if self._rts_state:
+            self._board.power_on()
+            self._board.set_reset(bool(self._dtr_state))
+        else:
+            self._board.power_off()
+
+    def _update_break_state(self):
+        if self._break_state:
+            raise SerialException("emu:// does not emulate a break condition on RXD")
+
+    @property
+    def cts(self) -> bool:
+        self._require_open()
+        return True           # the board has no flow control: the host may always send
+
+    @property
+    def dsr(self) -> bool:
+        return self._require_open().state != POWERED_OFF   # "data set ready" = the board is powered
+
+    @property
+    def ri(self) -> bool:
+        self._require_open()
+        return False          # no ring indicator on the board
+
+    @property
+    def cd(self) -> bool:
+        return self._require_open().state != POWERED_OFF
