@@ -14,6 +14,7 @@ from pathlib import Path
 
 from rig import log as L
 from rig import protocol as P
+from rig.check import RunFacts, evaluate_expectations
 from rig.eeprom_layout import EEPROM_SIZE, SLOT_ADDRS, SLOT_HEADER_LEN
 from rig.scenario import parse_scenario
 from rig.world import Tally
@@ -68,17 +69,19 @@ def _greedy(q: list[int]) -> list[int]:
 
 
 def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT, method: str = "improved",
-                        seed: int = 1, board: str = "emulated", stats_fault_at_episode: int | None = None,
+                        seed: int = 7, board: str = "emulated", stats_fault_at_episode: int | None = None,
                         motor_fault_at_episode: int | None = None, step_cycles_jitter: int = 0,
-                        learn_rate: float = 0.5) -> Path:
+                        learn_rate: float = 0.5, lie_about: tuple[str, ...] = ()) -> Path:
     """Write a synthetic run log; returns its path. The faults make the matching expectation fail:
     stats_fault_at_episode makes the robot's EEPROM statistics miss one episode from then on,
-    motor_fault_at_episode makes one move of that episode drive a wrong half-step count."""
+    motor_fault_at_episode makes one move of that episode drive a wrong half-step count; lie_about names
+    expectations whose logged verdict is inverted (a rig that judged wrongly)."""
     path = Path(path)
     sc = parse_scenario(scenario_text, "scenarios/synthetic-5x5.yaml")
     world = sc.world.make()
     rs = sc.run
     rng = random.Random(seed)
+    jitter = random.Random(seed + 1)  # timing noise of a real board, independent of the learner's choices
     shortest = world.shortest_path_length()
     n = world.cells * P.N_ACTIONS
     qf = [0.0] * n
@@ -170,7 +173,7 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
                     best = max(row)
                     action = min(a for a in range(8) if row[a] == best) if phase == "eval" else \
                         rng.choice([a for a in range(8) if row[a] == best])
-                cycles = BASE_STEP_CYCLES + (rng.randrange(step_cycles_jitter + 1) if step_cycles_jitter else 0) + \
+                cycles = BASE_STEP_CYCLES + (jitter.randrange(step_cycles_jitter + 1) if step_cycles_jitter else 0) + \
                     (cell % 7) * 11
                 max_cycles = max(max_cycles, cycles)
                 advance()
@@ -189,6 +192,8 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
                 motors[0] += delta[0]
                 motors[1] += delta[1]
                 ok = delta == exp
+                if not ok:
+                    facts.motion_errors.append(f"episode {episode} {phase} step {moves + 1}: motor fault")
                 w.message("/robot/motors", now(), {
                     "episode": episode, "step": moves + 1, "phase": phase, "left": motors[0], "right": motors[1],
                     "delta_left": delta[0], "delta_right": delta[1], "expected_left": exp[0],
@@ -210,6 +215,7 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
             robot["episodes"] -= stats_offset
             mism = [f"{k}: robot {robot[k]} != world {world_counts[k]}" for k in world_counts
                     if robot[k] != world_counts[k]]
+            facts.stats_checks.append((f"{when} (battery cycle {battery_cycle})", mism))
             w.message("/eeprom/stats", now(), {"when": when, "battery_cycle": battery_cycle, "robot": robot,
                                                "world": world_counts, "match": not mism, "mismatches": mism})
 
@@ -224,6 +230,7 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
             return bytes(img)
 
         evaluations = []
+        facts = RunFacts(emulated=board == "emulated", episodes=0, shortest=shortest)
         while episode < rs.episodes:
             episode += 1
             t0 = now()
@@ -244,6 +251,9 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
                 t_ev = now()
                 ended, moves, eval_path, collisions, _ = drive("eval", rs.eval_step_limit)
                 passed = ended == "goal" and moves <= shortest
+                if passed and facts.converged_episode is None:
+                    facts.converged_episode = episode
+                facts.last_eval = (moves, ended == "goal", collisions)
                 converged = converged or passed
                 evaluations.append(passed)
                 w.message("/evaluation", now(), {
@@ -261,6 +271,7 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
                 w.message("/power", now(), {"event": "off", "battery_cycle": battery_cycle, "reason": "scheduled"})
                 advance(500_000_000)
                 power_cycles += 1
+                facts.policy_checks.append((power_cycles, True, ""))
                 battery_cycle += 1
                 for ev in ("on", "boot", "load", "policy_check"):
                     extra = {"reset_cause": 1} if ev == "boot" else {}
@@ -278,5 +289,19 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
                                     "slot": end_slot, "generation": power_cycles + 1})
         stats("end")
         w.attachment("eeprom-end.bin", now(), image(end_slot, power_cycles + 1))
+        facts.episodes, facts.max_step_cycles, facts.power_cycles = episode, max_cycles, power_cycles
+        expectations = evaluate_expectations(sc.expect, facts)
+        for name, ok, detail in expectations:
+            if name in lie_about:
+                ok = not ok
+            w.message("/run/expectation", now(), {"name": name, "ok": ok, "detail": detail})
+        w.message("/run/summary", now(), {
+            "scenario": sc.name, "method": method, "episodes": episode, "steps": tally.steps,
+            "robot_time_s": now() / 1e9, "converged_episode": facts.converged_episode, "converged_steps": None,
+            "converged_time_s": None, "eval_path_length": facts.last_eval[0] if facts.last_eval else None,
+            "shortest_path_length": shortest, "eval_collisions": facts.last_eval[2] if facts.last_eval else None,
+            "learning_collisions": tally.collisions, "power_cycles": power_cycles, "max_step_cycles": max_cycles,
+            "motor_faults": len(facts.motion_errors), "ok": all(ok for _, ok, _ in expectations),
+            "failed": [n for n, ok, _ in expectations if not ok]})
         w.log(now(), L.LOG_INFO, "synthetic run finished")
     return path
