@@ -21,6 +21,7 @@ import numpy as np
 
 from emulator import core as core_module
 from emulator import hexfile
+from emulator.core import STOP_ERROR, STOP_PORT, STOP_POWERDOWN, STOP_TX
 from emulator.devices.eeprom24c256 import Eeprom24C256
 from emulator.devices.stepper import StepFault, StepperDecoder
 from emulator.pins import (
@@ -372,18 +373,25 @@ class Board:
             if self.state != RUNNING:
                 self._frozen = stop_at
                 continue
-            reason = core.run(RUN_CHUNK_INSTRUCTIONS, stop_at - self._base)
-            if reason == core_module.STOP_PORT:
-                at = self.cycles
-                if self._cut_at is None or at <= self._cut_at:
-                    self._service_ports(at)
-            elif reason == core_module.STOP_TX:
+            base = self._base
+            until_core = stop_at - base
+            cut_core = until_core if self._cut_at is None else self._cut_at - base
+            reason = core.run(RUN_CHUNK_INSTRUCTIONS, until_core)
+            # Pin changes do not move any of the limits above: service them in a tight loop (I2C
+            # bit-banging stops here for every edge).
+            while reason == STOP_PORT:
+                at = core.cycles
+                if at > cut_core:
+                    break             # written after the power died: no device sees it
+                self._service_ports(base + at)
+                reason = core.run(RUN_CHUNK_INSTRUCTIONS, until_core)
+            if reason == STOP_TX:
                 self._collect_tx(limit=self._cut_at)
-            elif reason == core_module.STOP_ERROR:
+            elif reason == STOP_ERROR:
                 pc = int(core.error_pc)
                 raise EmulatorError(
                     f"undefined opcode 0xA5 at PC 0x{pc:04X} (board cycle {self.cycles})")
-            elif reason == core_module.STOP_POWERDOWN:
+            elif reason == STOP_POWERDOWN:
                 self._collect_tx(limit=self._cut_at)
                 self._freeze(POWERED_DOWN)
 

@@ -42,18 +42,8 @@ class _Stop(Exception):
     pass
 
 
-def _load_errors():
-    """Error types that mean 'bad image or bad EEPROM file': a one-line message, exit 2."""
-    errors = [OSError, ValueError, EmulatorError, EepromFileError]
-    try:
-        from emulator import hexfile
-    except ImportError:
-        return tuple(errors)
-    for name in dir(hexfile):
-        obj = getattr(hexfile, name)
-        if isinstance(obj, type) and issubclass(obj, Exception):
-            errors.append(obj)
-    return tuple(errors)
+# Bad image (HexFileError and ImageTooLarge are ValueErrors), unreadable or wrong-size EEPROM file.
+LOAD_ERRORS = (OSError, ValueError, EmulatorError, EepromFileError)
 
 
 def main(args) -> int:
@@ -65,7 +55,7 @@ def main(args) -> int:
         return EXIT_USAGE
     try:
         board = Board(args.image, eeprom_path=args.eeprom, seed=args.seed, baudrate=args.baud)
-    except _load_errors() as exc:
+    except LOAD_ERRORS as exc:
         print(f"emulator serve: {exc}", file=sys.stderr)
         return EXIT_USAGE
 
