@@ -102,6 +102,22 @@ def cmd_run(args) -> int:
                 rrd = rrd.with_name(f"{rrd.stem}-{method}{rrd.suffix}")
             importlib.import_module("rig.view").mcap_to_rrd(res.log_path, rrd)
             res.summary["rrd"] = str(rrd)
+        if res.log_path is not None:  # the PNG next to each log (rig/plots.py)
+            plots = importlib.import_module("rig.plots")
+            try:
+                res.summary["png"] = str(plots.plot_log(res.log_path, plots.png_path_for(res.log_path)))
+            except plots.PlotError as e:
+                console.print(f"[yellow]no plot: {e}[/yellow]")
+    if comparison and all(r.log_path is not None for r in results):
+        plots = importlib.import_module("rig.plots")
+        try:
+            comparison_png = plots.plot_comparison([r.log_path for r in results],
+                                                   out.with_name(f"{out.stem}-comparison.png"))
+        except plots.PlotError as e:
+            console.print(f"[yellow]no comparison plot: {e}[/yellow]")
+        else:
+            for r in results:
+                r.summary["comparison_png"] = str(comparison_png)
 
     for res in results:
         s = res.summary
@@ -126,6 +142,9 @@ def cmd_run(args) -> int:
             t.add_row("EEPROM file", str(res.eeprom_path))
         if "rrd" in s:
             t.add_row("rerun recording", s["rrd"])
+        for key, what in (("png", "plot"), ("comparison_png", "comparison plot")):
+            if key in s:
+                t.add_row(what, s[key])
         console.print(t)
     if comparison:
         t = Table(title=f"{sc.name}: methods compared (the paper's Table 1)")

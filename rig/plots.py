@@ -168,3 +168,29 @@ def plot_comparison(mcap_paths: list[str | os.PathLike], png_path: str | os.Path
     name = curves[0].label.rsplit(" (", 1)[0]
     return _finish(fig, axes, f"{name}: convergence {conv}", shortest.pop() if len(shortest) == 1 else None,
                    png_path, False)
+
+
+# ---- CLI -------------------------------------------------------------------------------------------------
+
+def cmd_plot(args) -> int:
+    import sys
+    try:
+        if len(args.logs) == 1:
+            out = plot_log(args.logs[0], args.out or png_path_for(args.logs[0]))
+        else:
+            if not args.out:
+                print("rig plot: several logs need --out (the comparison PNG)", file=sys.stderr)
+                return 2
+            out = plot_comparison(args.logs, args.out)
+    except PlotError as e:
+        print(f"rig plot: {e}", file=sys.stderr)
+        return 2
+    print(out)
+    return 0
+
+
+def register(sub) -> None:
+    p = sub.add_parser("plot", help="PNG of a log (reward, steps, evaluation path); several logs: a comparison")
+    p.add_argument("logs", nargs="+", metavar="LOG.mcap")
+    p.add_argument("--out", metavar="PNG", help="default: next to the log, same stem, .png")
+    p.set_defaults(func=cmd_plot)

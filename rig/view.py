@@ -164,6 +164,8 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         raise ViewError(f"{mcap_path}: no /world/map message (not a run log, or cut before the run started)")
     wmap = maps[0]
     width, height = wmap["width"], wmap["height"]
+    if not Path(rrd_path).parent.is_dir():
+        raise ViewError(f"{rrd_path}: the directory {Path(rrd_path).parent} does not exist")
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id_for(mcap_path), send_properties=False)
     tmp = f"{rrd_path}.partial"
     rec.save(tmp, default_blueprint=blueprint())
@@ -375,3 +377,26 @@ def view(mcap_path: str | os.PathLike, save: str | os.PathLike | None = None) ->
     except OSError as e:
         raise ViewError(f"cannot start the rerun viewer: {e.strerror}") from None
     return stats
+
+
+# ---- CLI -------------------------------------------------------------------------------------------------
+
+def cmd_view(args) -> int:
+    try:
+        stats = view(args.log, args.save)
+    except ViewError as e:
+        print(f"rig view: {e}", file=sys.stderr)
+        return 2
+    if args.save:
+        print(f"{stats.rrd_path}: {len(stats.entities)} entities, {sum(stats.rows.values())} rows, "
+              f"recording id {stats.recording_id}")
+    else:
+        print(f"rerun viewer started on {stats.rrd_path}")
+    return 0
+
+
+def register(sub) -> None:
+    v = sub.add_parser("view", help="open a recorded log in the rerun viewer (or --save it as .rrd)")
+    v.add_argument("log", metavar="LOG.mcap")
+    v.add_argument("--save", metavar="RUN.rrd", help="write the rerun recording there instead of opening a viewer")
+    v.set_defaults(func=cmd_view)
