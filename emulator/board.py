@@ -5,8 +5,8 @@ cycles, resets and power-off periods (the core's own counter restarts at each po
 argument of the Board (advance_to, cut_power_at) and every device timestamp is in board cycles.
 
 The host side of the UART is modelled here (docs/emulator.md, "The link"): bytes sent by the host are
-paced at the line's baud rate, and each byte is checked against the firmware's UART bit time when its start
-bit begins; bytes the firmware sends are checked against the line's bit time when they complete.
+paced at the line's baud rate, and each byte is checked against the firmware's UART bit time when its stop
+bit completes; bytes the firmware sends are checked against the line's bit time when they complete.
 """
 
 from __future__ import annotations
@@ -67,7 +67,6 @@ class EmulatorError(Exception):
 @dataclass(frozen=True)
 class _HostByte:
     value: int
-    start: int          # board cycle at which its start bit begins
     arrival: int        # board cycle at which its stop bit completes
     bit_cycles: float   # the line's bit time when it was sent
 
@@ -263,7 +262,7 @@ class Board:
             start = max(self._line_free, Fraction(self.cycles))
             arrival = start + frame
             self._line_free = arrival
-            self._host_queue.append(_HostByte(value, math.ceil(start), math.ceil(arrival),
+            self._host_queue.append(_HostByte(value, math.ceil(arrival),
                                               float(self._line_bit)))
 
     @property
@@ -271,7 +270,7 @@ class Board:
         return len(self._host_queue)
 
     def drop_unsent(self) -> None:
-        """Forget host bytes whose start bit has not begun (pyserial reset_output_buffer)."""
+        """Forget host bytes that have not arrived yet (pyserial reset_output_buffer)."""
         self._host_queue.clear()
         self._line_free = Fraction(self.cycles)
 
@@ -360,14 +359,15 @@ class Board:
             if self._cut_at is not None and now >= self._cut_at:
                 self._power_dies(self._cut_at)
                 continue
-            # host bytes whose start bit has begun
-            while self._host_queue and self._host_queue[0].start <= now:
+            # host bytes whose stop bit has completed (pushed only now, so that the core never holds
+            # a byte across a reset or power-off)
+            while self._host_queue and self._host_queue[0].arrival <= now:
                 self._deliver_host_byte(self._host_queue.popleft())
             if now >= target:
                 return
             stop_at = target
             if self._host_queue:
-                stop_at = min(stop_at, self._host_queue[0].start)
+                stop_at = min(stop_at, self._host_queue[0].arrival)
             if self._cut_at is not None:
                 stop_at = min(stop_at, self._cut_at)
             if self.state != RUNNING:

@@ -175,6 +175,34 @@ def test_dtr_reset_keeps_ram_and_restarts(images):
     link.close()
 
 
+@needs_sdcc
+@pytest.mark.sdcc
+def test_reset_and_power_off_with_bytes_in_flight(images):
+    link = open_link(images["board_echo"])
+    link.timeout = 0.01
+    link.read(1)
+    link.write(bytes(range(1, 21)))
+    link.timeout = 10 * FRAME_CYCLES / (CLOCK_HZ / 12)      # about half of them come back
+    partial = link.read(20)
+    assert 0 < len(partial) < 20 and partial == bytes(range(1, 1 + len(partial)))
+    link.dtr = True                   # the rest reach a CPU held in reset: lost
+    link.timeout = 0.01
+    assert link.read(20) == b""
+    link.dtr = False
+    link.read(1)
+    link.write(b"after reset")
+    assert link.read(11) == b"after reset"
+    link.write(b"!")
+    link.rts = False                  # power off with the "!" still on the line
+    assert link.read(1) == b""        # the off period lasts 10 ms: "!" arrives during it, lost
+    link.rts = True
+    link.read(1)
+    link.write(b"after power")
+    link.timeout = 0.5
+    assert link.read(11) == b"after power"
+    link.close()
+
+
 # ----- serve --pty -----
 
 def _read_line(stream, timeout_s: float) -> str:
