@@ -146,3 +146,21 @@ def test_help(argv, capsys):
     with pytest.raises(SystemExit) as e:
         main(argv)
     assert e.value.code == 0
+
+
+@pytest.mark.sdcc
+def test_board_that_does_not_speak_the_protocol(tmp_path, capsys):
+    """A real image that only echoes bytes: the rig gives up with one line naming what it waited for,
+    and keeps the log of what it saw."""
+    sys.path.insert(0, str(ROOT / "tests"))
+    from board_sdcc import SDCC, build
+    if SDCC is None:
+        pytest.skip("SDCC (Debian package sdcc) is not installed")
+    fw = build("board_echo", tmp_path / "echo")
+    p = write_scenario(tmp_path, fw)
+    out = tmp_path / "o.mcap"
+    line = one_line_error(capsys, ["run", str(p), "--out", str(out)])
+    assert "no answer to BOOT within" in line and "emu://" in line
+    from rig.log import read_log
+    log = read_log(out, validate=True)
+    assert any("BOOT" in m["message"] for m in log.data("/rig/log"))
