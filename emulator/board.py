@@ -178,11 +178,15 @@ class Board:
             self._sync_sda()
         self._latch[PORT_I2C] = i2c
 
-    def _restart_devices(self) -> None:
+    def _restart_devices(self, power_on: bool = False) -> None:
         """After power-on or reset the latches are 0xFF: devices take that as their starting point."""
         motors = int(self.core.sfr[PORT_SFR_ADDRESS[PORT_MOTORS] - SFR_BASE])
-        self.left.restart((motors >> LEFT_MOTOR_SHIFT) & COIL_MASK)
-        self.right.restart((motors >> RIGHT_MOTOR_SHIFT) & COIL_MASK)
+        for decoder, shift in ((self.left, LEFT_MOTOR_SHIFT), (self.right, RIGHT_MOTOR_SHIFT)):
+            pattern = (motors >> shift) & COIL_MASK
+            if power_on:
+                decoder.power_on(pattern)
+            else:
+                decoder.restart(pattern)
 
     # ----- power and reset -----
     def power_on(self) -> None:
@@ -194,7 +198,7 @@ class Board:
         self.eeprom.power_on()
         self._unfreeze()
         self._arm_pins()
-        self._restart_devices()
+        self._restart_devices(power_on=True)
 
     def power_off(self) -> None:
         """Power cut now: an EEPROM write cycle in progress is torn, the CPU stops, RAM is lost."""

@@ -64,11 +64,16 @@ def test_skipping_positions_is_reported():
     assert [f.cycle for f in d.faults] == [2, 4]
 
 
-def test_restart_takes_reset_latches_unchecked():
+def test_restart_takes_reset_latches_unchecked_and_keeps_the_count():
     d = StepperDecoder("left")
     drive(d, [SEQ[0], SEQ[1]])
     d.restart(0b1111)      # port latches after reset
     d.update(0b0000, 50)
     d.update(SEQ[2], 51)
     d.update(SEQ[3], 52)
-    assert d.steps == 1 and d.faults == []
+    assert d.steps == 2 and d.faults == []
+    d.update(0b1111, 53)   # written by the firmware: illegal
+    d.power_on(0b1111)
+    d.update(SEQ[4], 60)
+    d.update(SEQ[5], 61)
+    assert d.steps == 1 and len(d.faults) == 1

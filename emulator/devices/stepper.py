@@ -11,8 +11,9 @@ Decoding rules (docs/emulator.md, docs/pin-map.md):
 - 0000 releases the motor; the next pattern sets the position without counting a step.
 - An illegal pattern or transition is reported (`StepFault`) and leaves the position unknown: the next
   valid pattern restarts from wherever it lands, like after a release.
-- `restart(pattern)` (power-on, reset) takes the pattern present then as the starting point, unchecked:
-  port latches are 1111 after a reset until the firmware writes them.
+- `restart(pattern)` (reset) and `power_on(pattern)` take the pattern present then as the starting point,
+  unchecked: port latches are 1111 after a reset until the firmware writes them. Power-on also zeroes the
+  step count (counts are "since power-on"); a reset keeps it.
 """
 
 from __future__ import annotations
@@ -51,10 +52,14 @@ class StepperDecoder:
         self.position: int | None = None
 
     def restart(self, pattern: int) -> None:
-        """Power-on or reset: steps start from 0, the current pattern is the (unchecked) starting point."""
-        self.steps = 0
+        """Reset: the current pattern is the (unchecked) starting point; the step count is kept."""
         self.pattern = pattern & COIL_MASK
         self.position = None
+
+    def power_on(self, pattern: int) -> None:
+        """Power-on: like restart, and the step count starts again from 0 (faults are kept)."""
+        self.restart(pattern)
+        self.steps = 0
 
     def update(self, pattern: int, cycle: int) -> None:
         pattern &= COIL_MASK
