@@ -21,6 +21,7 @@ from intelhex import IntelHex, IntelHexError
 
 from rig import log as L
 from rig import protocol as P
+from rig.check import RunFacts, evaluate_expectations, evaluation_passes
 from rig.eeprom_layout import EEPROM_SIZE, SLOT_ADDRS, SLOT_SIZE, XRAM_Q_ADDR, PolicySlot, Stats
 from rig.link import LinkError, RobotLink, RobotReset, SlotReply, emu_url, open_port
 from rig.power import Power, PowerError, make_power
@@ -414,8 +415,7 @@ class Runner:
         return ev
 
     def evaluation_passes(self, ev: Evaluation) -> bool:
-        slack = self.sc.expect.eval_path_within or 0
-        return ev.reached_goal and self.shortest is not None and ev.length <= self.shortest + slack
+        return evaluation_passes(ev.reached_goal, ev.length, self.shortest, self.sc.expect)
 
     def start(self) -> None:
         w = self.world
@@ -524,57 +524,18 @@ class Runner:
         return problems
 
     def expectations(self, policy_problems: list[str]) -> list[tuple[str, bool, str]]:
-        ex = self.sc.expect
-        out: list[tuple[str, bool, str]] = []
+        """Judged by rig.check.evaluate_expectations, the same function `rig check` applies to a log."""
         last = self.evaluations[-1] if self.evaluations else None
-        # Always checked: the robot keeps the protocol, moves the way it says, rewards the way the energy says.
-        out.append(("protocol", not self.protocol_errors and not self.unexpected_resets,
-                    "; ".join(self.protocol_errors + self.unexpected_resets) or "no violations, no unexpected reset"))
-        out.append(("rewards_match_energy", not self.reward_errors,
-                    "; ".join(self.reward_errors[:3]) or "every reward matched the change of energy"))
-        out.append(("final_policy_consistent", not policy_problems,
-                    "; ".join(policy_problems) or "Q_READ, XRAM and the saved EEPROM slot agree"))
-        if self.link.probe is not None:
-            bad = self.motion_errors + self.motor_faults
-            out.append(("motion_matches_actions", not bad,
-                        "; ".join(bad[:3]) or "every move drove the expected half-steps, no coil faults"))
-        if ex.converged_within is not None:
-            c = self.converged
-            out.append(("converged_within", c is not None and c.after_episode <= ex.converged_within,
-                        f"converged after episode {c.after_episode} (<= {ex.converged_within})" if c else
-                        f"no convergence in {self.episode} episodes"))
-        if ex.eval_path_shortest or ex.eval_path_within is not None:
-            slack = ex.eval_path_within or 0
-            ok = last is not None and last.reached_goal and last.length <= (self.shortest or 0) + slack
-            want = "the shortest" if not slack else f"at most shortest + {slack}"
-            out.append(("eval_path", ok, "no evaluation ran" if last is None else
-                        f"last evaluation {last.length} moves ({'reached' if last.reached_goal else 'missed'} the "
-                        f"goal), shortest {self.shortest}, wanted {want}"))
-        if ex.eval_no_collisions:
-            ok = last is not None and last.collisions == 0
-            out.append(("eval_no_collisions", ok, "no evaluation ran" if last is None else
-                        f"{last.collisions} collision(s) in the last evaluation"))
-        if ex.eeprom_stats_match:
-            bad = [f"{when}: {'; '.join(m)}" for when, m in self.stats_checks if m]
-            out.append(("eeprom_stats_match", not bad,
-                        "; ".join(bad) or f"{len(self.stats_checks)} read-back(s) equal to the world's counts"))
-        if ex.policy_preserved:
-            bad = [f"cycle {n}: {d}" for n, ok, d in self.policy_checks if not ok]
-            out.append(("policy_preserved", bool(self.policy_checks) and not bad,
-                        "; ".join(bad) if bad else (f"identical across {len(self.policy_checks)} power cycle(s)"
-                                                    if self.policy_checks else "no power cycle happened")))
-        if ex.step_cycles_max is not None:
-            out.append(("step_cycles_max", self.max_step_cycles <= ex.step_cycles_max,
-                        f"max step_cycles {self.max_step_cycles} (<= {ex.step_cycles_max})"))
-        if ex.power_cycles_min is not None:
-            out.append(("power_cycles_min", self.power_cycles >= ex.power_cycles_min,
-                        f"{self.power_cycles} power cycle(s) (>= {ex.power_cycles_min})"))
-        if ex.no_motor_faults and self.link.probe is None:
-            out.append(("no_motor_faults", True, "not observable on a real board (no coil probe)"))
-        elif ex.no_motor_faults:
-            out.append(("no_motor_faults", not self.motor_faults,
-                        f"{len(self.motor_faults)} illegal coil sequence(s)"))
-        return out
+        facts = RunFacts(
+            emulated=self.link.probe is not None, episodes=self.episode, shortest=self.shortest,
+            protocol_errors=self.protocol_errors, unexpected_resets=self.unexpected_resets,
+            reward_errors=self.reward_errors, policy_problems=policy_problems, motion_errors=self.motion_errors,
+            motor_faults=self.motor_faults,
+            converged_episode=self.converged.after_episode if self.converged else None,
+            last_eval=(last.length, last.reached_goal, last.collisions) if last else None,
+            stats_checks=self.stats_checks, policy_checks=self.policy_checks,
+            max_step_cycles=self.max_step_cycles, power_cycles=self.power_cycles)
+        return evaluate_expectations(self.sc.expect, facts)
 
 
 # ---- files and the whole run --------------------------------------------------------------------------
