@@ -24,7 +24,7 @@ FRAME_CYCLES = 10 * MACHINE_CYCLES_PER_BIT
 ECHO_LATENCY_MAX = 64     # polled echo loop: cycles from RI to SBUF write
 SCRATCH_XRAM = 0x7000
 SCRATCH_LEN = 64
-SERVE_START_TIMEOUT_S = 60.0
+SERVE_START_TIMEOUT_S = 240.0   # a fresh process may have to compile the executor first
 
 
 @pytest.fixture(scope="module")
