@@ -20,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from emulator.opcodes import CYCLES
+from emulator.opcodes import CYCLES, HANDLER, handler_id
 
 CODE_SIZE = 8192                 # AT89C52 on-chip flash
 CODE_SPACE = 0x10000             # 64 KB program address space; bytes beyond the image read 0xFF
@@ -155,7 +155,7 @@ class ImageTooLarge(ValueError):
 # Timers
 # ============================================================================================
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _advance(count, n, modulus, reload):
     """Count n increments of a counter wrapping at modulus to reload.
     Returns (new count, overflows, increments up to and including the last overflow)."""
@@ -168,7 +168,7 @@ def _advance(count, n, modulus, reload):
     return reload + rest % period, ovf, first + (ovf - 1) * period
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _hold(st, t_end, last_j, per_cycle):
     """Datasheet profile: an overflow that happened too recently is not yet visible to the poll."""
     if last_j > 0:
@@ -178,7 +178,7 @@ def _hold(st, t_end, last_j, per_cycle):
             st[S_FLAG_HOLD] = visible
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _timer01_step(sfr, st, which, n, t_end):
     """Advance timer 0 or 1 by n increments (already gated). Sets TF on overflow."""
     tmod = sfr[_TMOD] >> (4 * which)
@@ -215,7 +215,7 @@ def _timer01_step(sfr, st, which, n, t_end):
         _hold(st, t_end, last, 1)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _timer0_th_mode3(sfr, st, n, t_end):
     new, ovf, last = _advance(np.int64(sfr[_TH0]), n, 256, 0)
     sfr[_TH0] = new
@@ -224,7 +224,7 @@ def _timer0_th_mode3(sfr, st, n, t_end):
         _hold(st, t_end, last, 1)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _timer_runs(sfr, st, which):
     tcon = sfr[_TCON]
     tr = TCON_TR0 if which == 0 else TCON_TR1
@@ -238,12 +238,12 @@ def _timer_runs(sfr, st, which):
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _t2_baud(t2con):
     return (t2con & (T2_RCLK | T2_TCLK)) != 0
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _timer2_step(sfr, st, n, t_end, per_cycle):
     t2con = sfr[_T2CON]
     count = np.int64(sfr[_TH2]) * 256 + sfr[_TL2]
@@ -259,7 +259,7 @@ def _timer2_step(sfr, st, n, t_end, per_cycle):
         _hold(st, t_end, last, per_cycle)
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _sync(sfr, st, t):
     """Bring timer 0/1/2 registers up to cycle t."""
     dt = t - st[S_TSYNC]
@@ -282,7 +282,7 @@ def _sync(sfr, st, t):
     st[S_TSYNC] = t
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _first_overflow_increments(sfr, which):
     """Increments until timer 0/1 next overflows, from its current registers."""
     mode = (sfr[_TMOD] >> (4 * which)) & 3
@@ -299,7 +299,7 @@ def _first_overflow_increments(sfr, which):
 # UART
 # ============================================================================================
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _bit_clocks(sfr, use_t2):
     """Oscillator clocks per bit in UART modes 1 and 3; 0 if the baud source does not run."""
     if use_t2:
@@ -323,7 +323,7 @@ def _bit_clocks(sfr, use_t2):
     return period * div * CLOCKS_PER_CYCLE
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _frame_cycles(sfr, transmit):
     """Machine cycles of one UART frame in the current mode; 0 if the baud source is off."""
     mode = sfr[_SCON] >> 6
@@ -341,7 +341,7 @@ def _frame_cycles(sfr, transmit):
     return (bits * bit + CLOCKS_PER_CYCLE - 1) // CLOCKS_PER_CYCLE
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _horizon(sfr, st, rxq, now):
     """Next cycle at which something can happen that the run loop must act on."""
     h = st[S_UNTIL]
@@ -384,7 +384,7 @@ def _horizon(sfr, st, rxq, now):
     return h
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _events(sfr, st, rxq, txq, now):
     """Process what is due at cycle `now`. Returns STOP_TX if a byte completed, else -1."""
     _sync(sfr, st, now)
@@ -415,7 +415,7 @@ def _events(sfr, st, rxq, txq, now):
 # Pins, SFR access
 # ============================================================================================
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _pins_changed(sfr, st, pins, t):
     """Re-evaluate P1/P3 pin levels (latch & external level) at cycle t: INT0/INT1 flags, counter
     inputs, T2EX. Timers are synchronised first with the old levels."""
@@ -464,7 +464,7 @@ def _pins_changed(sfr, st, pins, t):
             sfr[_TH2] = sfr[_RCAP2H]
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False, inline="always")
 def _sfr_read(sfr, st, pins, a, t):
     """Read SFR a (0x80-0xFF) as an instruction operand (port pins, not latches)."""
     i = a - 0x80
@@ -476,12 +476,11 @@ def _sfr_read(sfr, st, pins, a, t):
     if kind == K_PSW:
         return np.int64((sfr[i] & 0xFE) | PARITY[sfr[_ACC]])
     if kind == K_TIMER:
-        _sync(sfr, st, t)
-        return np.int64(sfr[i])
+        _sync_call(sfr, st, t)
     return np.int64(sfr[i])
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False, inline="always")
 def _sfr_read_latch(sfr, st, pins, a, t):
     """Read SFR a for a read-modify-write instruction: ports give their latch."""
     i = a - 0x80
@@ -489,11 +488,11 @@ def _sfr_read_latch(sfr, st, pins, a, t):
     if kind == K_PSW:
         return np.int64((sfr[i] & 0xFE) | PARITY[sfr[_ACC]])
     if kind == K_TIMER:
-        _sync(sfr, st, t)
+        _sync_call(sfr, st, t)
     return np.int64(sfr[i])
 
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False, inline="always")
 def _sfr_write(sfr, st, pins, watch, rxq, a, v, t):
     """Write SFR a (0x80-0xFF). Returns W_* flags for the run loop."""
     i = a - 0x80
@@ -501,6 +500,18 @@ def _sfr_write(sfr, st, pins, watch, rxq, a, v, t):
     if kind == K_PLAIN or kind == K_PSW:
         sfr[i] = v
         return 0
+    return _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t)
+
+
+@njit(cache=True, _nrt=False)
+def _sync_call(sfr, st, t):
+    _sync(sfr, st, t)
+
+
+@njit(cache=True, _nrt=False)
+def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
+    i = a - 0x80
+    kind = SFR_KIND[i]
     if kind == K_PORT:
         port = i >> 4
         old = sfr[i]
@@ -560,7 +571,7 @@ def _sfr_write(sfr, st, pins, watch, rxq, a, v, t):
 # Interrupts
 # ============================================================================================
 
-@njit(cache=True)
+@njit(cache=True, _nrt=False)
 def _pick_interrupt(sfr, st):
     """Index (0..5) of the interrupt to take now, or -1."""
     ie = sfr[_IE]
@@ -606,8 +617,214 @@ def _pick_interrupt(sfr, st):
 # The run loop
 # ============================================================================================
 
-@njit(cache=True)
-def _run(code, iram, sfr, xram, pins, watch, st, cyc, rxq, txq, max_instr, until):
+# Handler numbers (emulator/opcodes.py HANDLER): the run loop's single switch.
+H_NOP = handler_id("NOP")
+H_AJMP = handler_id("AJMP", "addr11")
+H_LJMP = handler_id("LJMP", "addr16")
+H_RR = handler_id("RR", "A")
+H_INC_A = handler_id("INC", "A")
+H_INC_DIR = handler_id("INC", "dir")
+H_INC_IR = handler_id("INC", "@Ri")
+H_INC_RN = handler_id("INC", "Rn")
+H_JBC = handler_id("JBC", "bit", "rel")
+H_ACALL = handler_id("ACALL", "addr11")
+H_LCALL = handler_id("LCALL", "addr16")
+H_RRC = handler_id("RRC", "A")
+H_DEC_A = handler_id("DEC", "A")
+H_DEC_DIR = handler_id("DEC", "dir")
+H_DEC_IR = handler_id("DEC", "@Ri")
+H_DEC_RN = handler_id("DEC", "Rn")
+H_JB = handler_id("JB", "bit", "rel")
+H_RET = handler_id("RET")
+H_RL = handler_id("RL", "A")
+H_ADD_IMM = handler_id("ADD", "A", "#imm")
+H_ADD_DIR = handler_id("ADD", "A", "dir")
+H_ADD_IR = handler_id("ADD", "A", "@Ri")
+H_ADD_RN = handler_id("ADD", "A", "Rn")
+H_JNB = handler_id("JNB", "bit", "rel")
+H_RETI = handler_id("RETI")
+H_RLC = handler_id("RLC", "A")
+H_ADDC_IMM = handler_id("ADDC", "A", "#imm")
+H_ADDC_DIR = handler_id("ADDC", "A", "dir")
+H_ADDC_IR = handler_id("ADDC", "A", "@Ri")
+H_ADDC_RN = handler_id("ADDC", "A", "Rn")
+H_JC = handler_id("JC", "rel")
+H_ORL_DIR_A = handler_id("ORL", "dir", "A")
+H_ORL_DIR_IMM = handler_id("ORL", "dir", "#imm")
+H_ORL_IMM = handler_id("ORL", "A", "#imm")
+H_ORL_DIR = handler_id("ORL", "A", "dir")
+H_ORL_IR = handler_id("ORL", "A", "@Ri")
+H_ORL_RN = handler_id("ORL", "A", "Rn")
+H_JNC = handler_id("JNC", "rel")
+H_ANL_DIR_A = handler_id("ANL", "dir", "A")
+H_ANL_DIR_IMM = handler_id("ANL", "dir", "#imm")
+H_ANL_IMM = handler_id("ANL", "A", "#imm")
+H_ANL_DIR = handler_id("ANL", "A", "dir")
+H_ANL_IR = handler_id("ANL", "A", "@Ri")
+H_ANL_RN = handler_id("ANL", "A", "Rn")
+H_JZ = handler_id("JZ", "rel")
+H_XRL_DIR_A = handler_id("XRL", "dir", "A")
+H_XRL_DIR_IMM = handler_id("XRL", "dir", "#imm")
+H_XRL_IMM = handler_id("XRL", "A", "#imm")
+H_XRL_DIR = handler_id("XRL", "A", "dir")
+H_XRL_IR = handler_id("XRL", "A", "@Ri")
+H_XRL_RN = handler_id("XRL", "A", "Rn")
+H_JNZ = handler_id("JNZ", "rel")
+H_ORL_C_BIT = handler_id("ORL", "C", "bit")
+H_JMP_A_DPTR = handler_id("JMP", "@A+DPTR")
+H_MOV_A_IMM = handler_id("MOV", "A", "#imm")
+H_MOV_DIR_IMM = handler_id("MOV", "dir", "#imm")
+H_MOV_IR_IMM = handler_id("MOV", "@Ri", "#imm")
+H_MOV_RN_IMM = handler_id("MOV", "Rn", "#imm")
+H_SJMP = handler_id("SJMP", "rel")
+H_ANL_C_BIT = handler_id("ANL", "C", "bit")
+H_MOVC_PC = handler_id("MOVC", "A", "@A+PC")
+H_DIV = handler_id("DIV", "AB")
+H_MOV_DIR_DIR = handler_id("MOV", "dir", "dir")
+H_MOV_DIR_IR = handler_id("MOV", "dir", "@Ri")
+H_MOV_DIR_RN = handler_id("MOV", "dir", "Rn")
+H_MOV_DPTR = handler_id("MOV", "DPTR", "#imm16")
+H_MOV_BIT_C = handler_id("MOV", "bit", "C")
+H_MOVC_DPTR = handler_id("MOVC", "A", "@A+DPTR")
+H_SUBB_IMM = handler_id("SUBB", "A", "#imm")
+H_SUBB_DIR = handler_id("SUBB", "A", "dir")
+H_SUBB_IR = handler_id("SUBB", "A", "@Ri")
+H_SUBB_RN = handler_id("SUBB", "A", "Rn")
+H_ORL_C_NBIT = handler_id("ORL", "C", "/bit")
+H_MOV_C_BIT = handler_id("MOV", "C", "bit")
+H_INC_DPTR = handler_id("INC", "DPTR")
+H_MUL = handler_id("MUL", "AB")
+H_MOV_IR_DIR = handler_id("MOV", "@Ri", "dir")
+H_MOV_RN_DIR = handler_id("MOV", "Rn", "dir")
+H_ANL_C_NBIT = handler_id("ANL", "C", "/bit")
+H_CPL_BIT = handler_id("CPL", "bit")
+H_CPL_C = handler_id("CPL", "C")
+H_CJNE_A_IMM = handler_id("CJNE", "A", "#imm", "rel")
+H_CJNE_A_DIR = handler_id("CJNE", "A", "dir", "rel")
+H_CJNE_IR_IMM = handler_id("CJNE", "@Ri", "#imm", "rel")
+H_CJNE_RN_IMM = handler_id("CJNE", "Rn", "#imm", "rel")
+H_PUSH = handler_id("PUSH", "dir")
+H_CLR_BIT = handler_id("CLR", "bit")
+H_CLR_C = handler_id("CLR", "C")
+H_SWAP = handler_id("SWAP", "A")
+H_XCH_DIR = handler_id("XCH", "A", "dir")
+H_XCH_IR = handler_id("XCH", "A", "@Ri")
+H_XCH_RN = handler_id("XCH", "A", "Rn")
+H_POP = handler_id("POP", "dir")
+H_SETB_BIT = handler_id("SETB", "bit")
+H_SETB_C = handler_id("SETB", "C")
+H_DA = handler_id("DA", "A")
+H_DJNZ_DIR = handler_id("DJNZ", "dir", "rel")
+H_XCHD = handler_id("XCHD", "A", "@Ri")
+H_DJNZ_RN = handler_id("DJNZ", "Rn", "rel")
+H_MOVX_A_DPTR = handler_id("MOVX", "A", "@DPTR")
+H_MOVX_A_IR = handler_id("MOVX", "A", "@Ri")
+H_CLR_A = handler_id("CLR", "A")
+H_MOV_A_DIR = handler_id("MOV", "A", "dir")
+H_MOV_A_IR = handler_id("MOV", "A", "@Ri")
+H_MOV_A_RN = handler_id("MOV", "A", "Rn")
+H_MOVX_DPTR_A = handler_id("MOVX", "@DPTR", "A")
+H_MOVX_IR_A = handler_id("MOVX", "@Ri", "A")
+H_CPL_A = handler_id("CPL", "A")
+H_MOV_DIR_A = handler_id("MOV", "dir", "A")
+H_MOV_IR_A = handler_id("MOV", "@Ri", "A")
+H_MOV_RN_A = handler_id("MOV", "Rn", "A")
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _rd(iram, sfr, st, pins, d, t):
+    """Direct-address operand read (internal RAM below 0x80, SFR above; ports read their pins)."""
+    if d < 0x80:
+        return np.int64(iram[d])
+    return _sfr_read(sfr, st, pins, d, t)
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _rd_latch(iram, sfr, st, pins, d, t):
+    """Direct-address read for read-modify-write instructions (ports read their latch)."""
+    if d < 0x80:
+        return np.int64(iram[d])
+    return _sfr_read_latch(sfr, st, pins, d, t)
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _wr(iram, sfr, st, pins, watch, rxq, d, v, t):
+    """Direct-address write; returns the SFR write flags (W_*)."""
+    if d < 0x80:
+        iram[d] = v
+        return 0
+    return _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
+
+
+@njit(cache=True, _nrt=False)
+def _add(a, b, c, psw):
+    """A + b + c: (result, PSW with CY, AC, OV)."""
+    s = a + b + c
+    r = s & 0xFF
+    psw &= 0x3B
+    if s > 0xFF:
+        psw |= PSW_CY
+    if (a & 0xF) + (b & 0xF) + c > 0xF:
+        psw |= PSW_AC
+    if (a ^ r) & (b ^ r) & 0x80:
+        psw |= PSW_OV
+    return r, psw
+
+
+@njit(cache=True, _nrt=False)
+def _sub(a, b, c, psw):
+    """A - b - c (SUBB): (result, PSW with CY, AC, OV)."""
+    s = a - b - c
+    r = s & 0xFF
+    psw &= 0x3B
+    if s < 0:
+        psw |= PSW_CY
+    if (a & 0xF) - (b & 0xF) - c < 0:
+        psw |= PSW_AC
+    if (a ^ b) & (a ^ r) & 0x80:
+        psw |= PSW_OV
+    return r, psw
+
+
+@njit(cache=True, _nrt=False)
+def _bit_op(v, m, op_kind):
+    if op_kind == 0:
+        return v ^ m          # CPL
+    if op_kind == 1:
+        return v & ~m & 0xFF  # CLR
+    return v | m              # SETB
+
+
+@njit(cache=True, _nrt=False)
+def _enter_interrupt(iram, sfr, st, pc, k):
+    """Vector to interrupt k: clear the flags the hardware clears, push PC, raise the level."""
+    tcon = sfr[_TCON]
+    if k == 1:
+        tcon &= ~TCON_TF0 & 0xFF
+    elif k == 3:
+        tcon &= ~TCON_TF1 & 0xFF
+    elif k == 0 and (tcon & TCON_IT0):
+        tcon &= ~TCON_IE0 & 0xFF
+    elif k == 2 and (tcon & TCON_IT1):
+        tcon &= ~TCON_IE1 & 0xFF
+    sfr[_TCON] = tcon
+    if st[S_CPU_STATE] == CPU_IDLE:
+        st[S_CPU_STATE] = CPU_RUN
+        sfr[_PCON] &= ~PCON_IDL & 0xFF
+    sp = (sfr[_SP] + 1) & 0xFF
+    iram[sp] = pc & 0xFF
+    sp = (sp + 1) & 0xFF
+    iram[sp] = (pc >> 8) & 0xFF
+    sfr[_SP] = sp
+    if sp > st[S_MAX_SP]:
+        st[S_MAX_SP] = sp
+    st[S_IRQ_ACTIVE] |= 2 if (sfr[_IP] >> k) & 1 else 1
+    st[S_IRQ_SKIP] = 1     # at least one instruction of the handler runs first
+    return VECTORS[k]
+
+
+@njit(cache=True, _nrt=False)
+def _run(code, iram, sfr, xram, pins, watch, st, cyc, handler, rxq, txq, max_instr, until):
     pc = st[S_PC]
     cycles = st[S_CYCLES]
     instr = st[S_INSTR]
@@ -616,6 +833,7 @@ def _run(code, iram, sfr, xram, pins, watch, st, cyc, rxq, txq, max_instr, until
     _pins_changed(sfr, st, pins, cycles)
     horizon = _horizon(sfr, st, rxq, cycles)
     irq_check = True
+    awake = st[S_CPU_STATE] == CPU_RUN
     reason = STOP_LIMIT
     while True:
         if cycles >= horizon:
@@ -632,681 +850,519 @@ def _run(code, iram, sfr, xram, pins, watch, st, cyc, rxq, txq, max_instr, until
         if irq_check:
             if st[S_IRQ_SKIP]:
                 st[S_IRQ_SKIP] = 0
-            elif cycles < st[S_FLAG_HOLD]:
-                pass
-            else:
+            elif cycles >= st[S_FLAG_HOLD]:
                 k = _pick_interrupt(sfr, st)
                 if k < 0:
                     irq_check = False
                 else:
-                    # hardware flags cleared on vectoring: TF0/TF1, edge-triggered IE0/IE1
-                    tcon = sfr[_TCON]
-                    if k == 1:
-                        tcon &= ~TCON_TF0 & 0xFF
-                    elif k == 3:
-                        tcon &= ~TCON_TF1 & 0xFF
-                    elif k == 0 and (tcon & TCON_IT0):
-                        tcon &= ~TCON_IE0 & 0xFF
-                    elif k == 2 and (tcon & TCON_IT1):
-                        tcon &= ~TCON_IE1 & 0xFF
-                    sfr[_TCON] = tcon
-                    if st[S_CPU_STATE] == CPU_IDLE:
-                        st[S_CPU_STATE] = CPU_RUN
-                        sfr[_PCON] &= ~PCON_IDL & 0xFF
-                    sp = (sfr[_SP] + 1) & 0xFF
-                    iram[sp] = pc & 0xFF
-                    sp = (sp + 1) & 0xFF
-                    iram[sp] = (pc >> 8) & 0xFF
-                    sfr[_SP] = sp
-                    if sp > st[S_MAX_SP]:
-                        st[S_MAX_SP] = sp
-                    level = 2 if (sfr[_IP] >> k) & 1 else 1
-                    st[S_IRQ_ACTIVE] |= level
-                    st[S_IRQ_SKIP] = 1
-                    pc = VECTORS[k]
+                    pc = _enter_interrupt(iram, sfr, st, pc, k)
                     cycles += st[S_ENTRY_CYCLES]
+                    awake = True
                     continue
-        if st[S_CPU_STATE] != CPU_RUN:
+        if not awake:
             if st[S_CPU_STATE] == CPU_PD:
                 _sync(sfr, st, cycles)
                 reason = STOP_POWERDOWN
                 break
-            # idle: nothing executes until the next event
-            cycles = horizon
+            cycles = horizon   # idle: nothing executes until the next event
             continue
         if instr >= max_instr:
             break
 
         op = code[pc]
+        h = handler[op]
         t = cycles + 1            # when this instruction's SFR accesses happen
-        w = 0                     # sfr_write flags
-        rb = sfr[_PSW] & 0x18     # register bank base
-        lo = op & 0x0F
-        hi = op >> 4
-        if lo >= 6:
-            # ---------- register columns: operand is Rn or @Ri (internal RAM) ----------
-            if lo >= 8:
-                ra = rb + (op & 7)
-            else:
-                ra = iram[rb + (op & 1)]
-            if hi == 0x0:       # INC
-                iram[ra] = (iram[ra] + 1) & 0xFF
-                pc += 1
-            elif hi == 0x1:     # DEC
-                iram[ra] = (iram[ra] - 1) & 0xFF
-                pc += 1
-            elif hi == 0x2 or hi == 0x3:   # ADD / ADDC
-                a = np.int64(sfr[_ACC])
-                b = np.int64(iram[ra])
-                psw = sfr[_PSW]
-                c = 1 if (hi == 3 and (psw & PSW_CY)) else 0
-                s = a + b + c
-                r = s & 0xFF
-                psw &= 0x3B
-                if s > 0xFF:
-                    psw |= PSW_CY
-                if (a & 0xF) + (b & 0xF) + c > 0xF:
-                    psw |= PSW_AC
-                if (a ^ r) & (b ^ r) & 0x80:
-                    psw |= PSW_OV
-                sfr[_PSW] = psw
-                sfr[_ACC] = r
-                pc += 1
-            elif hi == 0x4:     # ORL A,
-                sfr[_ACC] |= iram[ra]
-                pc += 1
-            elif hi == 0x5:     # ANL A,
-                sfr[_ACC] &= iram[ra]
-                pc += 1
-            elif hi == 0x6:     # XRL A,
-                sfr[_ACC] ^= iram[ra]
-                pc += 1
-            elif hi == 0x7:     # MOV r,#imm
-                iram[ra] = code[(pc + 1) & 0xFFFF]
-                pc += 2
-            elif hi == 0x8:     # MOV dir,r
-                d = code[(pc + 1) & 0xFFFF]
-                v = np.int64(iram[ra])
-                if d < 0x80:
-                    iram[d] = v
-                else:
-                    w = _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
-                pc += 2
-            elif hi == 0x9:     # SUBB A,
-                a = np.int64(sfr[_ACC])
-                b = np.int64(iram[ra])
-                psw = sfr[_PSW]
-                c = 1 if (psw & PSW_CY) else 0
-                s = a - b - c
-                r = s & 0xFF
-                psw &= 0x3B
-                if s < 0:
-                    psw |= PSW_CY
-                if (a & 0xF) - (b & 0xF) - c < 0:
-                    psw |= PSW_AC
-                if (a ^ b) & (a ^ r) & 0x80:
-                    psw |= PSW_OV
-                sfr[_PSW] = psw
-                sfr[_ACC] = r
-                pc += 1
-            elif hi == 0xA:     # MOV r,dir
-                d = code[(pc + 1) & 0xFFFF]
-                if d < 0x80:
-                    iram[ra] = iram[d]
-                else:
-                    iram[ra] = _sfr_read(sfr, st, pins, d, t)
-                pc += 2
-            elif hi == 0xB:     # CJNE r,#imm,rel
-                imm = np.int64(code[(pc + 1) & 0xFFFF])
-                rel = np.int64(code[(pc + 2) & 0xFFFF])
-                v = np.int64(iram[ra])
-                if v < imm:
-                    sfr[_PSW] |= PSW_CY
-                else:
-                    sfr[_PSW] &= ~PSW_CY & 0xFF
-                pc += 3
-                if v != imm:
-                    pc += rel - ((rel & 0x80) << 1)
-            elif hi == 0xC:     # XCH A,r
-                v = np.int64(iram[ra])
-                iram[ra] = sfr[_ACC]
-                sfr[_ACC] = v
-                pc += 1
-            elif hi == 0xD:
-                if lo >= 8:     # DJNZ Rn,rel
-                    v = (iram[ra] - 1) & 0xFF
-                    iram[ra] = v
-                    rel = np.int64(code[(pc + 1) & 0xFFFF])
-                    pc += 2
-                    if v != 0:
-                        pc += rel - ((rel & 0x80) << 1)
-                else:           # XCHD A,@Ri
-                    v = np.int64(iram[ra])
-                    a = np.int64(sfr[_ACC])
-                    iram[ra] = (v & 0xF0) | (a & 0x0F)
-                    sfr[_ACC] = (a & 0xF0) | (v & 0x0F)
-                    pc += 1
-            elif hi == 0xE:     # MOV A,r
-                sfr[_ACC] = iram[ra]
-                pc += 1
-            else:               # MOV r,A
-                iram[ra] = sfr[_ACC]
-                pc += 1
-        elif lo == 1:
-            # ---------- AJMP / ACALL ----------
-            target = ((pc + 2) & 0xF800) | ((op & 0xE0) << 3) | code[(pc + 1) & 0xFFFF]
-            if hi & 1:
+        w = 0                     # SFR write flags
+        p1 = (pc + 1) & 0xFFFF
+        p2 = (pc + 2) & 0xFFFF
+        if h == H_NOP:
+            pc += 1
+        elif h == H_AJMP:
+            pc = ((pc + 2) & 0xF800) | ((op & 0xE0) << 3) | code[p1]
+        elif h == H_LJMP:
+            pc = np.int64(code[p1]) * 256 + code[p2]
+        elif h == H_RR:
+            a = sfr[_ACC]
+            sfr[_ACC] = ((a >> 1) | (a << 7)) & 0xFF
+            pc += 1
+        elif h == H_INC_A:
+            sfr[_ACC] = (sfr[_ACC] + 1) & 0xFF
+            pc += 1
+        elif h == H_INC_DIR:
+            d = code[p1]
+            w = _wr(iram, sfr, st, pins, watch, rxq, d, (_rd_latch(iram, sfr, st, pins, d, t) + 1) & 0xFF, t)
+            pc += 2
+        elif h == H_INC_IR:
+            ra = iram[(sfr[_PSW] & 0x18) + (op & 1)]
+            iram[ra] = (iram[ra] + 1) & 0xFF
+            pc += 1
+        elif h == H_INC_RN:
+            ra = (sfr[_PSW] & 0x18) + (op & 7)
+            iram[ra] = (iram[ra] + 1) & 0xFF
+            pc += 1
+        elif h == H_JBC:
+            bit = code[p1]
+            rel = np.int64(code[p2])
+            m = 1 << (bit & 7)
+            ba = 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8
+            v = _rd_latch(iram, sfr, st, pins, ba, t)
+            pc += 3
+            if v & m:
+                w = _wr(iram, sfr, st, pins, watch, rxq, ba, v & ~m & 0xFF, t)
+                pc += rel - ((rel & 0x80) << 1)
+        elif h == H_ACALL or h == H_LCALL:
+            if h == H_ACALL:
+                target = ((pc + 2) & 0xF800) | ((op & 0xE0) << 3) | code[p1]
                 ret = (pc + 2) & 0xFFFF
-                sp = (sfr[_SP] + 1) & 0xFF
-                iram[sp] = ret & 0xFF
-                sp = (sp + 1) & 0xFF
-                iram[sp] = ret >> 8
-                sfr[_SP] = sp
-                if sp > st[S_MAX_SP]:
-                    st[S_MAX_SP] = sp
-            pc = target
-        elif lo == 4 or lo == 5:
-            # ---------- column 4 (#imm / A) and 5 (direct) ----------
-            if op == 0x04:      # INC A
-                sfr[_ACC] = (sfr[_ACC] + 1) & 0xFF
-                pc += 1
-            elif op == 0x14:    # DEC A
-                sfr[_ACC] = (sfr[_ACC] - 1) & 0xFF
-                pc += 1
-            elif op == 0x05 or op == 0x15:   # INC dir / DEC dir (read-modify-write)
-                d = code[(pc + 1) & 0xFFFF]
-                delta = 1 if op == 0x05 else 0xFF
-                if d < 0x80:
-                    iram[d] = (iram[d] + delta) & 0xFF
-                else:
-                    v = (_sfr_read_latch(sfr, st, pins, d, t) + delta) & 0xFF
-                    w = _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
-                pc += 2
-            elif hi == 0x2 or hi == 0x3 or hi == 0x9:   # ADD / ADDC / SUBB A,#imm|dir
-                d = code[(pc + 1) & 0xFFFF]
-                if lo == 4:
-                    b = np.int64(d)
-                elif d < 0x80:
-                    b = np.int64(iram[d])
-                else:
-                    b = np.int64(_sfr_read(sfr, st, pins, d, t))
-                a = np.int64(sfr[_ACC])
-                psw = sfr[_PSW]
-                if hi == 0x9:
-                    c = 1 if (psw & PSW_CY) else 0
-                    s = a - b - c
-                    r = s & 0xFF
-                    psw &= 0x3B
-                    if s < 0:
-                        psw |= PSW_CY
-                    if (a & 0xF) - (b & 0xF) - c < 0:
-                        psw |= PSW_AC
-                    if (a ^ b) & (a ^ r) & 0x80:
-                        psw |= PSW_OV
-                else:
-                    c = 1 if (hi == 3 and (psw & PSW_CY)) else 0
-                    s = a + b + c
-                    r = s & 0xFF
-                    psw &= 0x3B
-                    if s > 0xFF:
-                        psw |= PSW_CY
-                    if (a & 0xF) + (b & 0xF) + c > 0xF:
-                        psw |= PSW_AC
-                    if (a ^ r) & (b ^ r) & 0x80:
-                        psw |= PSW_OV
-                sfr[_PSW] = psw
-                sfr[_ACC] = r
-                pc += 2
-            elif hi == 0x4 or hi == 0x5 or hi == 0x6:   # ORL / ANL / XRL A,#imm|dir
-                d = code[(pc + 1) & 0xFFFF]
-                if lo == 4:
-                    b = np.int64(d)
-                elif d < 0x80:
-                    b = np.int64(iram[d])
-                else:
-                    b = np.int64(_sfr_read(sfr, st, pins, d, t))
-                if hi == 0x4:
-                    sfr[_ACC] |= b
-                elif hi == 0x5:
-                    sfr[_ACC] &= b
-                else:
-                    sfr[_ACC] ^= b
-                pc += 2
-            elif op == 0x74:    # MOV A,#imm
-                sfr[_ACC] = code[(pc + 1) & 0xFFFF]
-                pc += 2
-            elif op == 0x75:    # MOV dir,#imm
-                d = code[(pc + 1) & 0xFFFF]
-                v = np.int64(code[(pc + 2) & 0xFFFF])
-                if d < 0x80:
-                    iram[d] = v
-                else:
-                    w = _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
-                pc += 3
-            elif op == 0x84:    # DIV AB
-                a = np.int64(sfr[_ACC])
-                b = np.int64(sfr[_B])
-                psw = sfr[_PSW] & 0x7B
-                if b == 0:
-                    psw |= PSW_OV   # A and B are left unchanged
-                else:
-                    sfr[_ACC] = a // b
-                    sfr[_B] = a % b
-                sfr[_PSW] = psw
-                pc += 1
-            elif op == 0x85:    # MOV dir,dir (source byte first)
-                s_a = code[(pc + 1) & 0xFFFF]
-                d = code[(pc + 2) & 0xFFFF]
-                if s_a < 0x80:
-                    v = np.int64(iram[s_a])
-                else:
-                    v = np.int64(_sfr_read(sfr, st, pins, s_a, t))
-                if d < 0x80:
-                    iram[d] = v
-                else:
-                    w = _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
-                pc += 3
-            elif op == 0xA4:    # MUL AB
-                p = np.int64(sfr[_ACC]) * np.int64(sfr[_B])
-                sfr[_ACC] = p & 0xFF
-                sfr[_B] = p >> 8
-                psw = sfr[_PSW] & 0x7B
-                if p > 0xFF:
-                    psw |= PSW_OV
-                sfr[_PSW] = psw
-                pc += 1
-            elif op == 0xA5:
-                st[S_ERROR_PC] = pc
-                reason = STOP_ERROR
-                break
-            elif op == 0xB4 or op == 0xB5:   # CJNE A,#imm|dir,rel
-                d = code[(pc + 1) & 0xFFFF]
-                if op == 0xB4:
-                    v = np.int64(d)
-                elif d < 0x80:
-                    v = np.int64(iram[d])
-                else:
-                    v = np.int64(_sfr_read(sfr, st, pins, d, t))
-                a = np.int64(sfr[_ACC])
-                rel = np.int64(code[(pc + 2) & 0xFFFF])
-                if a < v:
-                    sfr[_PSW] |= PSW_CY
-                else:
-                    sfr[_PSW] &= ~PSW_CY & 0xFF
-                pc += 3
-                if a != v:
-                    pc += rel - ((rel & 0x80) << 1)
-            elif op == 0xC4:    # SWAP A
-                a = np.int64(sfr[_ACC])
-                sfr[_ACC] = ((a << 4) | (a >> 4)) & 0xFF
-                pc += 1
-            elif op == 0xC5:    # XCH A,dir
-                d = code[(pc + 1) & 0xFFFF]
-                a = np.int64(sfr[_ACC])
-                if d < 0x80:
-                    sfr[_ACC] = iram[d]
-                    iram[d] = a
-                else:
-                    v = np.int64(_sfr_read(sfr, st, pins, d, t))
-                    w = _sfr_write(sfr, st, pins, watch, rxq, d, a, t)
-                    if d != ACC:
-                        sfr[_ACC] = v
-                pc += 2
-            elif op == 0xD4:    # DA A
-                a = np.int64(sfr[_ACC])
-                psw = sfr[_PSW]
-                if (a & 0x0F) > 9 or (psw & PSW_AC):
-                    a += 0x06
-                    if a > 0xFF:
-                        psw |= PSW_CY
-                    a &= 0xFF
-                if (a >> 4) > 9 or (psw & PSW_CY):
-                    a += 0x60
-                    if a > 0xFF:
-                        psw |= PSW_CY
-                    a &= 0xFF
-                sfr[_PSW] = psw
-                sfr[_ACC] = a
-                pc += 1
-            elif op == 0xD5:    # DJNZ dir,rel (read-modify-write)
-                d = code[(pc + 1) & 0xFFFF]
-                rel = np.int64(code[(pc + 2) & 0xFFFF])
-                if d < 0x80:
-                    v = (iram[d] - 1) & 0xFF
-                    iram[d] = v
-                else:
-                    v = (_sfr_read_latch(sfr, st, pins, d, t) - 1) & 0xFF
-                    w = _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
-                pc += 3
-                if v != 0:
-                    pc += rel - ((rel & 0x80) << 1)
-            elif op == 0xE4:    # CLR A
-                sfr[_ACC] = 0
-                pc += 1
-            elif op == 0xE5:    # MOV A,dir
-                d = code[(pc + 1) & 0xFFFF]
-                if d < 0x80:
-                    sfr[_ACC] = iram[d]
-                else:
-                    sfr[_ACC] = _sfr_read(sfr, st, pins, d, t)
-                pc += 2
-            elif op == 0xF4:    # CPL A
-                sfr[_ACC] = ~sfr[_ACC] & 0xFF
-                pc += 1
-            else:               # 0xF5 MOV dir,A
-                d = code[(pc + 1) & 0xFFFF]
-                if d < 0x80:
-                    iram[d] = sfr[_ACC]
-                else:
-                    w = _sfr_write(sfr, st, pins, watch, rxq, d, sfr[_ACC], t)
-                pc += 2
-        elif lo == 0:
-            # ---------- column 0: jumps, bit jumps, PUSH/POP, MOVX @DPTR, MOV DPTR ----------
-            if op == 0x00:      # NOP
-                pc += 1
-            elif op == 0x10 or op == 0x20 or op == 0x30:   # JBC / JB / JNB bit,rel
-                bit = code[(pc + 1) & 0xFFFF]
-                rel = np.int64(code[(pc + 2) & 0xFFFF])
-                m = 1 << (bit & 7)
-                if bit < 0x80:
-                    ba = 0x20 + (bit >> 3)
-                    v = np.int64(iram[ba])
-                    if op == 0x10 and (v & m):
-                        iram[ba] = v & ~m
-                else:
-                    ba = bit & 0xF8
-                    if op == 0x10:
-                        v = np.int64(_sfr_read_latch(sfr, st, pins, ba, t))
-                        if v & m:
-                            w = _sfr_write(sfr, st, pins, watch, rxq, ba, v & ~m & 0xFF, t)
-                    else:
-                        v = np.int64(_sfr_read(sfr, st, pins, ba, t))
-                pc += 3
-                if op == 0x30:
-                    if not (v & m):
-                        pc += rel - ((rel & 0x80) << 1)
-                elif v & m:
-                    pc += rel - ((rel & 0x80) << 1)
-            elif op == 0x40 or op == 0x50 or op == 0x60 or op == 0x70 or op == 0x80:
-                rel = np.int64(code[(pc + 1) & 0xFFFF])
-                pc += 2
-                if op == 0x40:
-                    take = (sfr[_PSW] & PSW_CY) != 0
-                elif op == 0x50:
-                    take = (sfr[_PSW] & PSW_CY) == 0
-                elif op == 0x60:
-                    take = sfr[_ACC] == 0
-                elif op == 0x70:
-                    take = sfr[_ACC] != 0
-                else:
-                    take = True
-                if take:
-                    pc += rel - ((rel & 0x80) << 1)
-            elif op == 0x90:    # MOV DPTR,#imm16
-                sfr[_DPH] = code[(pc + 1) & 0xFFFF]
-                sfr[_DPL] = code[(pc + 2) & 0xFFFF]
-                pc += 3
-            elif op == 0xA0 or op == 0xB0:   # ORL C,/bit ; ANL C,/bit
-                bit = code[(pc + 1) & 0xFFFF]
-                m = 1 << (bit & 7)
-                if bit < 0x80:
-                    v = np.int64(iram[0x20 + (bit >> 3)])
-                else:
-                    v = np.int64(_sfr_read(sfr, st, pins, bit & 0xF8, t))
-                nb = (v & m) == 0
-                if op == 0xA0:
-                    if nb:
-                        sfr[_PSW] |= PSW_CY
-                elif not nb:
-                    sfr[_PSW] &= ~PSW_CY & 0xFF
-                pc += 2
-            elif op == 0xC0:    # PUSH dir
-                d = code[(pc + 1) & 0xFFFF]
-                if d < 0x80:
-                    v = np.int64(iram[d])
-                else:
-                    v = np.int64(_sfr_read(sfr, st, pins, d, t))
-                sp = (sfr[_SP] + 1) & 0xFF
-                iram[sp] = v
-                sfr[_SP] = sp
-                if sp > st[S_MAX_SP]:
-                    st[S_MAX_SP] = sp
-                pc += 2
-            elif op == 0xD0:    # POP dir
-                d = code[(pc + 1) & 0xFFFF]
-                sp = sfr[_SP]
-                v = np.int64(iram[sp])
-                sfr[_SP] = (sp - 1) & 0xFF
-                if d < 0x80:
-                    iram[d] = v
-                else:
-                    w = _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
-                pc += 2
-            elif op == 0xE0:    # MOVX A,@DPTR
-                xa = np.int64(sfr[_DPH]) * 256 + sfr[_DPL]
-                sfr[_ACC] = xram[xa] if xa < xsize else UNMAPPED_READ
-                pc += 1
-            else:               # 0xF0 MOVX @DPTR,A
-                xa = np.int64(sfr[_DPH]) * 256 + sfr[_DPL]
-                if xa < xsize:
-                    xram[xa] = sfr[_ACC]
-                pc += 1
-        elif lo == 2:
-            # ---------- column 2 ----------
-            if op == 0x02:      # LJMP
-                pc = np.int64(code[(pc + 1) & 0xFFFF]) * 256 + code[(pc + 2) & 0xFFFF]
-            elif op == 0x12:    # LCALL
-                target = np.int64(code[(pc + 1) & 0xFFFF]) * 256 + code[(pc + 2) & 0xFFFF]
+            else:
+                target = np.int64(code[p1]) * 256 + code[p2]
                 ret = (pc + 3) & 0xFFFF
-                sp = (sfr[_SP] + 1) & 0xFF
-                iram[sp] = ret & 0xFF
-                sp = (sp + 1) & 0xFF
-                iram[sp] = ret >> 8
-                sfr[_SP] = sp
-                if sp > st[S_MAX_SP]:
-                    st[S_MAX_SP] = sp
-                pc = target
-            elif op == 0x22 or op == 0x32:   # RET / RETI
-                sp = sfr[_SP]
-                h = np.int64(iram[sp])
-                sp = (sp - 1) & 0xFF
-                lo8 = np.int64(iram[sp])
-                sfr[_SP] = (sp - 1) & 0xFF
-                pc = h * 256 + lo8
-                if op == 0x32:
-                    act = st[S_IRQ_ACTIVE]
-                    if act & 2:
-                        st[S_IRQ_ACTIVE] = act & 1
-                    else:
-                        st[S_IRQ_ACTIVE] = 0
-                    st[S_IRQ_SKIP] = 1
-                    irq_check = True
-            elif op == 0x42 or op == 0x52 or op == 0x62:   # ORL/ANL/XRL dir,A (RMW)
-                d = code[(pc + 1) & 0xFFFF]
-                a = np.int64(sfr[_ACC])
-                if d < 0x80:
-                    v = np.int64(iram[d])
-                else:
-                    v = np.int64(_sfr_read_latch(sfr, st, pins, d, t))
-                if op == 0x42:
-                    v |= a
-                elif op == 0x52:
-                    v &= a
-                else:
-                    v ^= a
-                if d < 0x80:
-                    iram[d] = v
-                else:
-                    w = _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
-                pc += 2
-            elif op == 0x72 or op == 0x82:   # ORL C,bit ; ANL C,bit
-                bit = code[(pc + 1) & 0xFFFF]
-                m = 1 << (bit & 7)
-                if bit < 0x80:
-                    v = np.int64(iram[0x20 + (bit >> 3)])
-                else:
-                    v = np.int64(_sfr_read(sfr, st, pins, bit & 0xF8, t))
-                b1 = (v & m) != 0
-                if op == 0x72:
-                    if b1:
-                        sfr[_PSW] |= PSW_CY
-                elif not b1:
-                    sfr[_PSW] &= ~PSW_CY & 0xFF
-                pc += 2
-            elif op == 0x92:    # MOV bit,C (RMW)
-                bit = code[(pc + 1) & 0xFFFF]
-                m = 1 << (bit & 7)
-                cset = (sfr[_PSW] & PSW_CY) != 0
-                if bit < 0x80:
-                    ba = 0x20 + (bit >> 3)
-                    if cset:
-                        iram[ba] |= m
-                    else:
-                        iram[ba] &= ~m & 0xFF
-                else:
-                    ba = bit & 0xF8
-                    v = np.int64(_sfr_read_latch(sfr, st, pins, ba, t))
-                    v = (v | m) if cset else (v & ~m & 0xFF)
-                    w = _sfr_write(sfr, st, pins, watch, rxq, ba, v, t)
-                pc += 2
-            elif op == 0xA2:    # MOV C,bit
-                bit = code[(pc + 1) & 0xFFFF]
-                m = 1 << (bit & 7)
-                if bit < 0x80:
-                    v = np.int64(iram[0x20 + (bit >> 3)])
-                else:
-                    v = np.int64(_sfr_read(sfr, st, pins, bit & 0xF8, t))
-                if v & m:
+            sp = (sfr[_SP] + 1) & 0xFF
+            iram[sp] = ret & 0xFF
+            sp = (sp + 1) & 0xFF
+            iram[sp] = ret >> 8
+            sfr[_SP] = sp
+            if sp > st[S_MAX_SP]:
+                st[S_MAX_SP] = sp
+            pc = target
+        elif h == H_RRC:
+            a = sfr[_ACC]
+            psw = sfr[_PSW]
+            c = 0x80 if (psw & PSW_CY) else 0
+            sfr[_PSW] = (psw | PSW_CY) if (a & 1) else (psw & ~PSW_CY & 0xFF)
+            sfr[_ACC] = (a >> 1) | c
+            pc += 1
+        elif h == H_DEC_A:
+            sfr[_ACC] = (sfr[_ACC] - 1) & 0xFF
+            pc += 1
+        elif h == H_DEC_DIR:
+            d = code[p1]
+            w = _wr(iram, sfr, st, pins, watch, rxq, d, (_rd_latch(iram, sfr, st, pins, d, t) - 1) & 0xFF, t)
+            pc += 2
+        elif h == H_DEC_IR:
+            ra = iram[(sfr[_PSW] & 0x18) + (op & 1)]
+            iram[ra] = (iram[ra] - 1) & 0xFF
+            pc += 1
+        elif h == H_DEC_RN:
+            ra = (sfr[_PSW] & 0x18) + (op & 7)
+            iram[ra] = (iram[ra] - 1) & 0xFF
+            pc += 1
+        elif h == H_JB or h == H_JNB:
+            bit = code[p1]
+            rel = np.int64(code[p2])
+            v = _rd(iram, sfr, st, pins, 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8, t)
+            pc += 3
+            if ((v >> (bit & 7)) & 1) == (1 if h == H_JB else 0):
+                pc += rel - ((rel & 0x80) << 1)
+        elif h == H_RET or h == H_RETI:
+            sp = sfr[_SP]
+            hi8 = np.int64(iram[sp])
+            sp = (sp - 1) & 0xFF
+            lo8 = np.int64(iram[sp])
+            sfr[_SP] = (sp - 1) & 0xFF
+            pc = hi8 * 256 + lo8
+            if h == H_RETI:
+                act = st[S_IRQ_ACTIVE]
+                st[S_IRQ_ACTIVE] = act & 1 if act & 2 else 0
+                st[S_IRQ_SKIP] = 1
+                irq_check = True
+        elif h == H_RL:
+            a = sfr[_ACC]
+            sfr[_ACC] = ((a << 1) | (a >> 7)) & 0xFF
+            pc += 1
+        elif h == H_ADD_IMM:
+            sfr[_ACC], sfr[_PSW] = _add(np.int64(sfr[_ACC]), np.int64(code[p1]), 0, sfr[_PSW])
+            pc += 2
+        elif h == H_ADD_DIR:
+            b = _rd(iram, sfr, st, pins, code[p1], t)
+            sfr[_ACC], sfr[_PSW] = _add(np.int64(sfr[_ACC]), b, 0, sfr[_PSW])
+            pc += 2
+        elif h == H_ADD_IR:
+            b = np.int64(iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]])
+            sfr[_ACC], sfr[_PSW] = _add(np.int64(sfr[_ACC]), b, 0, sfr[_PSW])
+            pc += 1
+        elif h == H_ADD_RN:
+            b = np.int64(iram[(sfr[_PSW] & 0x18) + (op & 7)])
+            sfr[_ACC], sfr[_PSW] = _add(np.int64(sfr[_ACC]), b, 0, sfr[_PSW])
+            pc += 1
+        elif h == H_RLC:
+            a = sfr[_ACC]
+            psw = sfr[_PSW]
+            c = 1 if (psw & PSW_CY) else 0
+            sfr[_PSW] = (psw | PSW_CY) if (a & 0x80) else (psw & ~PSW_CY & 0xFF)
+            sfr[_ACC] = ((a << 1) | c) & 0xFF
+            pc += 1
+        elif h == H_ADDC_IMM:
+            psw = sfr[_PSW]
+            sfr[_ACC], sfr[_PSW] = _add(np.int64(sfr[_ACC]), np.int64(code[p1]), (psw >> 7) & 1, psw)
+            pc += 2
+        elif h == H_ADDC_DIR:
+            b = _rd(iram, sfr, st, pins, code[p1], t)
+            psw = sfr[_PSW]
+            sfr[_ACC], sfr[_PSW] = _add(np.int64(sfr[_ACC]), b, (psw >> 7) & 1, psw)
+            pc += 2
+        elif h == H_ADDC_IR:
+            b = np.int64(iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]])
+            psw = sfr[_PSW]
+            sfr[_ACC], sfr[_PSW] = _add(np.int64(sfr[_ACC]), b, (psw >> 7) & 1, psw)
+            pc += 1
+        elif h == H_ADDC_RN:
+            b = np.int64(iram[(sfr[_PSW] & 0x18) + (op & 7)])
+            psw = sfr[_PSW]
+            sfr[_ACC], sfr[_PSW] = _add(np.int64(sfr[_ACC]), b, (psw >> 7) & 1, psw)
+            pc += 1
+        elif h == H_JC or h == H_JNC or h == H_JZ or h == H_JNZ or h == H_SJMP:
+            rel = np.int64(code[p1])
+            pc += 2
+            if h == H_JC:
+                take = (sfr[_PSW] & PSW_CY) != 0
+            elif h == H_JNC:
+                take = (sfr[_PSW] & PSW_CY) == 0
+            elif h == H_JZ:
+                take = sfr[_ACC] == 0
+            elif h == H_JNZ:
+                take = sfr[_ACC] != 0
+            else:
+                take = True
+            if take:
+                pc += rel - ((rel & 0x80) << 1)
+        elif h == H_ORL_DIR_A or h == H_ANL_DIR_A or h == H_XRL_DIR_A:
+            d = code[p1]
+            v = _rd_latch(iram, sfr, st, pins, d, t)
+            a = sfr[_ACC]
+            if h == H_ORL_DIR_A:
+                v |= a
+            elif h == H_ANL_DIR_A:
+                v &= a
+            else:
+                v ^= a
+            w = _wr(iram, sfr, st, pins, watch, rxq, d, v, t)
+            pc += 2
+        elif h == H_ORL_DIR_IMM or h == H_ANL_DIR_IMM or h == H_XRL_DIR_IMM:
+            d = code[p1]
+            v = _rd_latch(iram, sfr, st, pins, d, t)
+            imm = code[p2]
+            if h == H_ORL_DIR_IMM:
+                v |= imm
+            elif h == H_ANL_DIR_IMM:
+                v &= imm
+            else:
+                v ^= imm
+            w = _wr(iram, sfr, st, pins, watch, rxq, d, v, t)
+            pc += 3
+        elif h == H_ORL_IMM:
+            sfr[_ACC] |= code[p1]
+            pc += 2
+        elif h == H_ORL_DIR:
+            sfr[_ACC] |= _rd(iram, sfr, st, pins, code[p1], t)
+            pc += 2
+        elif h == H_ORL_IR:
+            sfr[_ACC] |= iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]]
+            pc += 1
+        elif h == H_ORL_RN:
+            sfr[_ACC] |= iram[(sfr[_PSW] & 0x18) + (op & 7)]
+            pc += 1
+        elif h == H_ANL_IMM:
+            sfr[_ACC] &= code[p1]
+            pc += 2
+        elif h == H_ANL_DIR:
+            sfr[_ACC] &= _rd(iram, sfr, st, pins, code[p1], t)
+            pc += 2
+        elif h == H_ANL_IR:
+            sfr[_ACC] &= iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]]
+            pc += 1
+        elif h == H_ANL_RN:
+            sfr[_ACC] &= iram[(sfr[_PSW] & 0x18) + (op & 7)]
+            pc += 1
+        elif h == H_XRL_IMM:
+            sfr[_ACC] ^= code[p1]
+            pc += 2
+        elif h == H_XRL_DIR:
+            sfr[_ACC] ^= _rd(iram, sfr, st, pins, code[p1], t)
+            pc += 2
+        elif h == H_XRL_IR:
+            sfr[_ACC] ^= iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]]
+            pc += 1
+        elif h == H_XRL_RN:
+            sfr[_ACC] ^= iram[(sfr[_PSW] & 0x18) + (op & 7)]
+            pc += 1
+        elif h == H_ORL_C_BIT or h == H_ANL_C_BIT or h == H_ORL_C_NBIT or h == H_ANL_C_NBIT:
+            bit = code[p1]
+            v = _rd(iram, sfr, st, pins, 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8, t)
+            b1 = (v >> (bit & 7)) & 1
+            if h == H_ORL_C_NBIT or h == H_ANL_C_NBIT:
+                b1 ^= 1
+            if h == H_ORL_C_BIT or h == H_ORL_C_NBIT:
+                if b1:
                     sfr[_PSW] |= PSW_CY
-                else:
-                    sfr[_PSW] &= ~PSW_CY & 0xFF
-                pc += 2
-            elif op == 0xB2 or op == 0xC2 or op == 0xD2:   # CPL / CLR / SETB bit (RMW)
-                bit = code[(pc + 1) & 0xFFFF]
-                m = 1 << (bit & 7)
-                if bit < 0x80:
-                    ba = 0x20 + (bit >> 3)
-                    v = np.int64(iram[ba])
-                    if op == 0xB2:
-                        v ^= m
-                    elif op == 0xC2:
-                        v &= ~m & 0xFF
-                    else:
-                        v |= m
-                    iram[ba] = v
-                else:
-                    ba = bit & 0xF8
-                    v = np.int64(_sfr_read_latch(sfr, st, pins, ba, t))
-                    if op == 0xB2:
-                        v ^= m
-                    elif op == 0xC2:
-                        v &= ~m & 0xFF
-                    else:
-                        v |= m
-                    w = _sfr_write(sfr, st, pins, watch, rxq, ba, v, t)
-                pc += 2
-            else:               # 0xE2 / 0xF2 MOVX @R0
-                ri = np.int64(iram[rb + (op & 1)])
-                xa = np.int64(sfr[_P2]) * 256 + ri
-                if op == 0xE2:
-                    sfr[_ACC] = xram[xa] if xa < xsize else UNMAPPED_READ
-                else:
-                    if xa < xsize:
-                        xram[xa] = sfr[_ACC]
-                pc += 1
-        else:
-            # ---------- column 3 ----------
-            if op == 0x03:      # RR A
-                a = np.int64(sfr[_ACC])
-                sfr[_ACC] = ((a >> 1) | (a << 7)) & 0xFF
-                pc += 1
-            elif op == 0x13:    # RRC A
-                a = np.int64(sfr[_ACC])
-                psw = sfr[_PSW]
-                c = 0x80 if (psw & PSW_CY) else 0
-                if a & 1:
-                    psw |= PSW_CY
-                else:
-                    psw &= ~PSW_CY & 0xFF
-                sfr[_PSW] = psw
-                sfr[_ACC] = (a >> 1) | c
-                pc += 1
-            elif op == 0x23:    # RL A
-                a = np.int64(sfr[_ACC])
-                sfr[_ACC] = ((a << 1) | (a >> 7)) & 0xFF
-                pc += 1
-            elif op == 0x33:    # RLC A
-                a = np.int64(sfr[_ACC])
-                psw = sfr[_PSW]
-                c = 1 if (psw & PSW_CY) else 0
-                if a & 0x80:
-                    psw |= PSW_CY
-                else:
-                    psw &= ~PSW_CY & 0xFF
-                sfr[_PSW] = psw
-                sfr[_ACC] = ((a << 1) | c) & 0xFF
-                pc += 1
-            elif op == 0x43 or op == 0x53 or op == 0x63:   # ORL/ANL/XRL dir,#imm (RMW)
-                d = code[(pc + 1) & 0xFFFF]
-                imm = np.int64(code[(pc + 2) & 0xFFFF])
-                if d < 0x80:
-                    v = np.int64(iram[d])
-                else:
-                    v = np.int64(_sfr_read_latch(sfr, st, pins, d, t))
-                if op == 0x43:
-                    v |= imm
-                elif op == 0x53:
-                    v &= imm
-                else:
-                    v ^= imm
-                if d < 0x80:
-                    iram[d] = v
-                else:
-                    w = _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
-                pc += 3
-            elif op == 0x73:    # JMP @A+DPTR
-                pc = (np.int64(sfr[_DPH]) * 256 + sfr[_DPL] + sfr[_ACC]) & 0xFFFF
-            elif op == 0x83:    # MOVC A,@A+PC
-                sfr[_ACC] = code[(pc + 1 + sfr[_ACC]) & 0xFFFF]
-                pc += 1
-            elif op == 0x93:    # MOVC A,@A+DPTR
-                sfr[_ACC] = code[(np.int64(sfr[_DPH]) * 256 + sfr[_DPL] + sfr[_ACC]) & 0xFFFF]
-                pc += 1
-            elif op == 0xA3:    # INC DPTR
-                dp = (np.int64(sfr[_DPH]) * 256 + sfr[_DPL] + 1) & 0xFFFF
-                sfr[_DPH] = dp >> 8
-                sfr[_DPL] = dp & 0xFF
-                pc += 1
-            elif op == 0xB3:    # CPL C
-                sfr[_PSW] ^= PSW_CY
-                pc += 1
-            elif op == 0xC3:    # CLR C
+            elif not b1:
                 sfr[_PSW] &= ~PSW_CY & 0xFF
-                pc += 1
-            elif op == 0xD3:    # SETB C
+            pc += 2
+        elif h == H_JMP_A_DPTR:
+            pc = (np.int64(sfr[_DPH]) * 256 + sfr[_DPL] + sfr[_ACC]) & 0xFFFF
+        elif h == H_MOV_A_IMM:
+            sfr[_ACC] = code[p1]
+            pc += 2
+        elif h == H_MOV_DIR_IMM:
+            w = _wr(iram, sfr, st, pins, watch, rxq, code[p1], code[p2], t)
+            pc += 3
+        elif h == H_MOV_IR_IMM:
+            iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]] = code[p1]
+            pc += 2
+        elif h == H_MOV_RN_IMM:
+            iram[(sfr[_PSW] & 0x18) + (op & 7)] = code[p1]
+            pc += 2
+        elif h == H_MOVC_PC:
+            sfr[_ACC] = code[(pc + 1 + sfr[_ACC]) & 0xFFFF]
+            pc += 1
+        elif h == H_DIV:
+            a = np.int64(sfr[_ACC])
+            b = np.int64(sfr[_B])
+            psw = sfr[_PSW] & 0x7B
+            if b == 0:
+                psw |= PSW_OV   # A and B are left unchanged
+            else:
+                sfr[_ACC] = a // b
+                sfr[_B] = a % b
+            sfr[_PSW] = psw
+            pc += 1
+        elif h == H_MOV_DIR_DIR:   # source byte first
+            v = _rd(iram, sfr, st, pins, code[p1], t)
+            w = _wr(iram, sfr, st, pins, watch, rxq, code[p2], v, t)
+            pc += 3
+        elif h == H_MOV_DIR_IR:
+            v = iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]]
+            w = _wr(iram, sfr, st, pins, watch, rxq, code[p1], v, t)
+            pc += 2
+        elif h == H_MOV_DIR_RN:
+            v = iram[(sfr[_PSW] & 0x18) + (op & 7)]
+            w = _wr(iram, sfr, st, pins, watch, rxq, code[p1], v, t)
+            pc += 2
+        elif h == H_MOV_DPTR:
+            sfr[_DPH] = code[p1]
+            sfr[_DPL] = code[p2]
+            pc += 3
+        elif h == H_MOV_BIT_C:   # read-modify-write
+            bit = code[p1]
+            m = 1 << (bit & 7)
+            ba = 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8
+            v = _rd_latch(iram, sfr, st, pins, ba, t)
+            v = (v | m) if (sfr[_PSW] & PSW_CY) else (v & ~m & 0xFF)
+            w = _wr(iram, sfr, st, pins, watch, rxq, ba, v, t)
+            pc += 2
+        elif h == H_MOVC_DPTR:
+            sfr[_ACC] = code[(np.int64(sfr[_DPH]) * 256 + sfr[_DPL] + sfr[_ACC]) & 0xFFFF]
+            pc += 1
+        elif h == H_SUBB_IMM:
+            psw = sfr[_PSW]
+            sfr[_ACC], sfr[_PSW] = _sub(np.int64(sfr[_ACC]), np.int64(code[p1]), (psw >> 7) & 1, psw)
+            pc += 2
+        elif h == H_SUBB_DIR:
+            b = _rd(iram, sfr, st, pins, code[p1], t)
+            psw = sfr[_PSW]
+            sfr[_ACC], sfr[_PSW] = _sub(np.int64(sfr[_ACC]), b, (psw >> 7) & 1, psw)
+            pc += 2
+        elif h == H_SUBB_IR:
+            b = np.int64(iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]])
+            psw = sfr[_PSW]
+            sfr[_ACC], sfr[_PSW] = _sub(np.int64(sfr[_ACC]), b, (psw >> 7) & 1, psw)
+            pc += 1
+        elif h == H_SUBB_RN:
+            b = np.int64(iram[(sfr[_PSW] & 0x18) + (op & 7)])
+            psw = sfr[_PSW]
+            sfr[_ACC], sfr[_PSW] = _sub(np.int64(sfr[_ACC]), b, (psw >> 7) & 1, psw)
+            pc += 1
+        elif h == H_MOV_C_BIT:
+            bit = code[p1]
+            v = _rd(iram, sfr, st, pins, 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8, t)
+            if (v >> (bit & 7)) & 1:
                 sfr[_PSW] |= PSW_CY
-                pc += 1
-            else:               # 0xE3 / 0xF3 MOVX @R1
-                ri = np.int64(iram[rb + 1])
-                xa = np.int64(sfr[_P2]) * 256 + ri
-                if op == 0xE3:
-                    sfr[_ACC] = xram[xa] if xa < xsize else UNMAPPED_READ
-                else:
-                    if xa < xsize:
-                        xram[xa] = sfr[_ACC]
-                pc += 1
+            else:
+                sfr[_PSW] &= ~PSW_CY & 0xFF
+            pc += 2
+        elif h == H_INC_DPTR:
+            dp = (np.int64(sfr[_DPH]) * 256 + sfr[_DPL] + 1) & 0xFFFF
+            sfr[_DPH] = dp >> 8
+            sfr[_DPL] = dp & 0xFF
+            pc += 1
+        elif h == H_MUL:
+            prod = np.int64(sfr[_ACC]) * np.int64(sfr[_B])
+            sfr[_ACC] = prod & 0xFF
+            sfr[_B] = prod >> 8
+            sfr[_PSW] = (sfr[_PSW] & 0x7B) | (PSW_OV if prod > 0xFF else 0)
+            pc += 1
+        elif h == H_MOV_IR_DIR:
+            ra = iram[(sfr[_PSW] & 0x18) + (op & 1)]
+            iram[ra] = _rd(iram, sfr, st, pins, code[p1], t)
+            pc += 2
+        elif h == H_MOV_RN_DIR:
+            iram[(sfr[_PSW] & 0x18) + (op & 7)] = _rd(iram, sfr, st, pins, code[p1], t)
+            pc += 2
+        elif h == H_CPL_BIT or h == H_CLR_BIT or h == H_SETB_BIT:   # read-modify-write
+            bit = code[p1]
+            ba = 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8
+            v = _rd_latch(iram, sfr, st, pins, ba, t)
+            kind = 0 if h == H_CPL_BIT else (1 if h == H_CLR_BIT else 2)
+            w = _wr(iram, sfr, st, pins, watch, rxq, ba, _bit_op(v, 1 << (bit & 7), kind), t)
+            pc += 2
+        elif h == H_CPL_C:
+            sfr[_PSW] ^= PSW_CY
+            pc += 1
+        elif h == H_CJNE_A_IMM or h == H_CJNE_A_DIR or h == H_CJNE_IR_IMM or h == H_CJNE_RN_IMM:
+            if h == H_CJNE_A_IMM:
+                x = np.int64(sfr[_ACC])
+                y = np.int64(code[p1])
+            elif h == H_CJNE_A_DIR:
+                y = _rd(iram, sfr, st, pins, code[p1], t)
+                x = np.int64(sfr[_ACC])
+            elif h == H_CJNE_IR_IMM:
+                x = np.int64(iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]])
+                y = np.int64(code[p1])
+            else:
+                x = np.int64(iram[(sfr[_PSW] & 0x18) + (op & 7)])
+                y = np.int64(code[p1])
+            rel = np.int64(code[p2])
+            if x < y:
+                sfr[_PSW] |= PSW_CY
+            else:
+                sfr[_PSW] &= ~PSW_CY & 0xFF
+            pc += 3
+            if x != y:
+                pc += rel - ((rel & 0x80) << 1)
+        elif h == H_PUSH:
+            v = _rd(iram, sfr, st, pins, code[p1], t)
+            sp = (sfr[_SP] + 1) & 0xFF
+            iram[sp] = v
+            sfr[_SP] = sp
+            if sp > st[S_MAX_SP]:
+                st[S_MAX_SP] = sp
+            pc += 2
+        elif h == H_CLR_C:
+            sfr[_PSW] &= ~PSW_CY & 0xFF
+            pc += 1
+        elif h == H_SWAP:
+            a = sfr[_ACC]
+            sfr[_ACC] = ((a << 4) | (a >> 4)) & 0xFF
+            pc += 1
+        elif h == H_XCH_DIR:
+            d = code[p1]
+            a = sfr[_ACC]
+            v = _rd(iram, sfr, st, pins, d, t)
+            w = _wr(iram, sfr, st, pins, watch, rxq, d, a, t)
+            if d != ACC:
+                sfr[_ACC] = v
+            pc += 2
+        elif h == H_XCH_IR or h == H_XCH_RN:
+            rb = sfr[_PSW] & 0x18
+            ra = iram[rb + (op & 1)] if h == H_XCH_IR else rb + (op & 7)
+            v = iram[ra]
+            iram[ra] = sfr[_ACC]
+            sfr[_ACC] = v
+            pc += 1
+        elif h == H_POP:
+            sp = sfr[_SP]
+            v = iram[sp]
+            sfr[_SP] = (sp - 1) & 0xFF
+            w = _wr(iram, sfr, st, pins, watch, rxq, code[p1], v, t)
+            pc += 2
+        elif h == H_SETB_C:
+            sfr[_PSW] |= PSW_CY
+            pc += 1
+        elif h == H_DA:
+            a = np.int64(sfr[_ACC])
+            psw = sfr[_PSW]
+            if (a & 0x0F) > 9 or (psw & PSW_AC):
+                a += 0x06
+                if a > 0xFF:
+                    psw |= PSW_CY
+                a &= 0xFF
+            if (a >> 4) > 9 or (psw & PSW_CY):
+                a += 0x60
+                if a > 0xFF:
+                    psw |= PSW_CY
+                a &= 0xFF
+            sfr[_PSW] = psw
+            sfr[_ACC] = a
+            pc += 1
+        elif h == H_DJNZ_DIR:   # read-modify-write
+            d = code[p1]
+            rel = np.int64(code[p2])
+            v = (_rd_latch(iram, sfr, st, pins, d, t) - 1) & 0xFF
+            w = _wr(iram, sfr, st, pins, watch, rxq, d, v, t)
+            pc += 3
+            if v != 0:
+                pc += rel - ((rel & 0x80) << 1)
+        elif h == H_XCHD:
+            ra = iram[(sfr[_PSW] & 0x18) + (op & 1)]
+            v = iram[ra]
+            a = sfr[_ACC]
+            iram[ra] = (v & 0xF0) | (a & 0x0F)
+            sfr[_ACC] = (a & 0xF0) | (v & 0x0F)
+            pc += 1
+        elif h == H_DJNZ_RN:
+            ra = (sfr[_PSW] & 0x18) + (op & 7)
+            v = (iram[ra] - 1) & 0xFF
+            iram[ra] = v
+            rel = np.int64(code[p1])
+            pc += 2
+            if v != 0:
+                pc += rel - ((rel & 0x80) << 1)
+        elif h == H_MOVX_A_DPTR:
+            xa = np.int64(sfr[_DPH]) * 256 + sfr[_DPL]
+            sfr[_ACC] = xram[xa] if xa < xsize else UNMAPPED_READ
+            pc += 1
+        elif h == H_MOVX_A_IR:   # high address byte from the P2 latch
+            xa = np.int64(sfr[_P2]) * 256 + iram[(sfr[_PSW] & 0x18) + (op & 1)]
+            sfr[_ACC] = xram[xa] if xa < xsize else UNMAPPED_READ
+            pc += 1
+        elif h == H_CLR_A:
+            sfr[_ACC] = 0
+            pc += 1
+        elif h == H_MOV_A_DIR:
+            sfr[_ACC] = _rd(iram, sfr, st, pins, code[p1], t)
+            pc += 2
+        elif h == H_MOV_A_IR:
+            sfr[_ACC] = iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]]
+            pc += 1
+        elif h == H_MOV_A_RN:
+            sfr[_ACC] = iram[(sfr[_PSW] & 0x18) + (op & 7)]
+            pc += 1
+        elif h == H_MOVX_DPTR_A:
+            xa = np.int64(sfr[_DPH]) * 256 + sfr[_DPL]
+            if xa < xsize:
+                xram[xa] = sfr[_ACC]
+            pc += 1
+        elif h == H_MOVX_IR_A:
+            xa = np.int64(sfr[_P2]) * 256 + iram[(sfr[_PSW] & 0x18) + (op & 1)]
+            if xa < xsize:
+                xram[xa] = sfr[_ACC]
+            pc += 1
+        elif h == H_CPL_A:
+            sfr[_ACC] = ~sfr[_ACC] & 0xFF
+            pc += 1
+        elif h == H_MOV_DIR_A:
+            w = _wr(iram, sfr, st, pins, watch, rxq, code[p1], sfr[_ACC], t)
+            pc += 2
+        elif h == H_MOV_IR_A:
+            iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]] = sfr[_ACC]
+            pc += 1
+        elif h == H_MOV_RN_A:
+            iram[(sfr[_PSW] & 0x18) + (op & 7)] = sfr[_ACC]
+            pc += 1
+        else:   # the undefined opcode 0xA5
+            st[S_ERROR_PC] = pc
+            reason = STOP_ERROR
+            break
         pc &= 0xFFFF
         cycles += cyc[op]
         instr += 1
         if w != 0:
             horizon = st[S_HORIZON]
             irq_check = True
+            if w & W_SLEEP:
+                awake = False
             if w & W_PORT_STOP:
                 reason = STOP_PORT
-                break
-            if w & W_SLEEP and st[S_CPU_STATE] == CPU_PD:
-                _sync(sfr, st, cycles)
-                reason = STOP_POWERDOWN
                 break
     # parity is computed lazily: make the stored PSW.P right for everyone outside the loop
     sfr[_PSW] = (sfr[_PSW] & 0xFE) | PARITY[sfr[_ACC]]
@@ -1431,7 +1487,7 @@ class Core:
     def run(self, max_instructions: int = NO_LIMIT, until_cycle: int = NO_LIMIT) -> int:
         """Execute; returns one of STOP_* (docs/emulator.md)."""
         return _run(self.code, self.iram, self.sfr, self.xram, self.port_pins, self.watch_mask, self.st,
-                    CYCLES, self._rxq, self._txq, self.st[S_INSTR] + max_instructions
+                    CYCLES, HANDLER, self._rxq, self._txq, self.st[S_INSTR] + max_instructions
                     if max_instructions < NO_LIMIT else NO_LIMIT, until_cycle)
 
     # --- UART host side -----------------------------------------------------------------------

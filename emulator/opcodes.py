@@ -184,3 +184,32 @@ LENGTHS = np.array([ins.length if ins else 1 for ins in TABLE], dtype=np.int64)
 
 assert sum(ins is not None for ins in TABLE) == 255
 assert TABLE[UNDEFINED_OPCODE] is None
+
+
+# --- executor handlers -------------------------------------------------------------------------
+# The executor dispatches on a dense handler number (one switch / jump table) instead of the raw
+# opcode: opcodes that differ only by register number (R0..R7, @R0/@R1) or by AJMP/ACALL page share
+# one handler, which decodes the register from the opcode's low bits.
+
+def handler_key(ins: Instruction) -> tuple[str, ...]:
+    def general(kind: str) -> str:
+        if kind in ("R0", "R1", "R2", "R3", "R4", "R5", "R6", "R7"):
+            return "Rn"
+        if kind in ("@R0", "@R1"):
+            return "@Ri"
+        return kind
+    return (ins.mnemonic,) + tuple(general(k) for k in ins.operands)
+
+
+HANDLER_KEYS: list[tuple[str, ...]] = []
+for _ins in TABLE:
+    if _ins is not None and handler_key(_ins) not in HANDLER_KEYS:
+        HANDLER_KEYS.append(handler_key(_ins))
+HANDLER_UNDEFINED = len(HANDLER_KEYS)
+HANDLER = np.array([HANDLER_KEYS.index(handler_key(ins)) if ins else HANDLER_UNDEFINED for ins in TABLE],
+                   dtype=np.int64)
+
+
+def handler_id(mnemonic: str, *operands: str) -> int:
+    """The handler number of an instruction form, e.g. handler_id("MOV", "A", "Rn")."""
+    return HANDLER_KEYS.index((mnemonic,) + operands)
