@@ -115,6 +115,21 @@ def test_timeout_is_in_emulated_seconds_and_probe_does_not_disturb(images):
 
 @needs_sdcc
 @pytest.mark.sdcc
+def test_read_until_counts_emulated_time(images):
+    link = open_link(images["board_echo"])
+    link.timeout = 0.01
+    link.read(1)
+    link.write(b"one\ntwo")
+    assert link.read_until(b"\n") == b"one\n"
+    t0 = link.probe.time_s
+    link.timeout = 0.2
+    assert link.read_until(b"\n") == b"two"          # no terminator: the whole timeout, emulated
+    assert link.probe.time_s - t0 == pytest.approx(0.2, abs=1e-3)
+    link.close()
+
+
+@needs_sdcc
+@pytest.mark.sdcc
 def test_timeout_none_guard(images):
     link = open_link(images["board_echo"])
     link.timeout = 0.01

@@ -28,7 +28,14 @@ from serial.serialutil import (
     to_bytes,
 )
 
-from emulator.board import HELD_IN_RESET, POWERED_DOWN, POWERED_OFF, Board, EmulatorError
+from emulator.board import (
+    CLOCKS_PER_MACHINE_CYCLE,
+    HELD_IN_RESET,
+    POWERED_DOWN,
+    POWERED_OFF,
+    Board,
+    EmulatorError,
+)
 from emulator.devices.eeprom24c256 import EepromFileError
 from emulator.pins import CLOCK_HZ, XRAM_SIZE
 
@@ -221,6 +228,29 @@ class Serial(SerialBase):
                 f"emu:// read({size}) with timeout=None got {got} byte(s) in "
                 f"{READ_WITHOUT_TIMEOUT_LIMIT_S:g} emulated seconds; the firmware is not answering")
         return self._take(board, size)
+
+    def read_until(self, expected: bytes = b"\n", size: int | None = None) -> bytes:
+        """pyserial's read_until, with `timeout` counted in emulated seconds over the whole call."""
+        board = self._require_open()
+        line = bytearray()
+        saved = self._timeout
+        deadline = None if saved is None else board.cycles + board.seconds_to_cycles(saved)
+        try:
+            while size is None or len(line) < size:
+                if deadline is not None:
+                    left = deadline - board.cycles
+                    if left <= 0 and board.in_waiting == 0:
+                        break
+                    self._timeout = max(left, 0) * CLOCKS_PER_MACHINE_CYCLE / board.clock_hz
+                c = self.read(1)
+                if not c:
+                    break
+                line += c
+                if line.endswith(expected):
+                    break
+        finally:
+            self._timeout = saved
+        return bytes(line)
 
     @staticmethod
     def _run(board: Board, target: int, until_received: int | None) -> None:
