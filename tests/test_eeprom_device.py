@@ -223,6 +223,11 @@ def test_wrong_size_file_is_a_clear_error(tmp_path):
         Eeprom24C256(path)
 
 
+def test_missing_directory_is_a_clear_error(tmp_path):
+    with pytest.raises(EepromFileError, match="does not exist"):
+        Eeprom24C256(tmp_path / "nowhere" / "ee.bin")
+
+
 def _start_page_write(n: int) -> tuple[Eeprom24C256, Master, bytes, int]:
     dev = Eeprom24C256()
     dev.memory[0x0400:0x0440] = b"\x00" * PAGE_SIZE

@@ -61,6 +61,8 @@ class Eeprom24C256:
         self.device_address = device_address
         self.write_cycle = write_cycle_cycles(clock_hz)
         self.memory = bytearray([ERASED_BYTE]) * EEPROM_SIZE
+        if self.path is not None and not self.path.parent.is_dir():
+            raise EepromFileError(f"{self.path}: directory {self.path.parent} does not exist")
         if self.path is not None and self.path.exists():
             data = self.path.read_bytes()
             if len(data) != EEPROM_SIZE:
