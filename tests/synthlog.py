@@ -71,7 +71,7 @@ def _greedy(q: list[int]) -> list[int]:
 def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT, method: str = "improved",
                         seed: int = 7, board: str = "emulated", stats_fault_at_episode: int | None = None,
                         motor_fault_at_episode: int | None = None, step_cycles_jitter: int = 0,
-                        learn_rate: float = 0.5, lie_about: tuple[str, ...] = ()) -> Path:
+                        learn_rate: float = 0.5, lie_about: tuple[str, ...] = (), validate: bool = False) -> Path:
     """Write a synthetic run log; returns its path. The faults make the matching expectation fail:
     stats_fault_at_episode makes the robot's EEPROM statistics miss one episode from then on,
     motor_fault_at_episode makes one move of that episode drive a wrong half-step count; lie_about names
@@ -99,7 +99,7 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
     def qraw() -> list[int]:
         return [max(-32768, min(32767, round(v * Q_ONE))) for v in qf]
 
-    with L.LogWriter(path, validate=True) as w:
+    with L.LogWriter(path, validate=validate) as w:
         w.metadata(L.META_SCENARIO, {"name": sc.name, "path": str(sc.path), "text": sc.text, "sha256": sc.sha256,
                                      "method": method})
         w.metadata(L.META_FIRMWARE, {"path": "synthetic-test-data", "sha256": "0" * 64, "size": "0"})
@@ -109,7 +109,9 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
         w.message("/world/map", now(), {
             "width": world.width, "height": world.height, "start": list(world.start), "goal": list(world.goal),
             "start_cell": world.index(world.start), "goal_cell": world.index(world.goal),
-            "obstacles": sorted(list(c) for c in world.obstacles), "moving": [],
+            "obstacles": sorted(list(c) for c in world.obstacles),
+            "moving": [{"path": [list(c) for c in m.path], "period_steps": m.period_steps, "mode": m.mode}
+                       for m in world.moving],
             "shortest_path": world.shortest_path(), "shortest_path_length": shortest})
         w.message("/power", now(), {"event": "boot", "battery_cycle": 0, "reason": "start", "reset_cause": 1})
         w.message("/power", now(), {"event": "load", "battery_cycle": 0, "reason": "start", "slot": 255,
@@ -146,7 +148,8 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
                 w.message("/world/state", now(), {
                     "episode": episode, "step": moves, "phase": phase, "cell": cell, "row": world.pos[0],
                     "col": world.pos[1], "heading": world.heading, "energy": energy,
-                    "bump": bool(flags & P.FLAG_BUMP), "at_goal": world.at_goal, "moving_obstacles": [],
+                    "bump": bool(flags & P.FLAG_BUMP), "at_goal": world.at_goal,
+                    "moving_obstacles": [list(c) for c in world.moving_at(world.t)],
                     "episode_collisions": collisions, "episode_reward": reward_sum})
                 w.message("/robot/sensors", now(), {
                     "episode": episode, "step": moves, "phase": phase, "cell": cell, "proximity": world.proximity(),
