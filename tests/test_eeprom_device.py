@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from emulator.devices.eeprom24c256 import (
     EEPROM_SIZE,
@@ -283,3 +285,24 @@ def test_torn_order_follows_the_address_counter_across_roll_over():
     assert image[60:64] == data[:4]
     assert image[0:1] == data[4:5]
     assert image[1:4] == b"\xff" * 3
+
+
+@settings(max_examples=25, deadline=None)
+@given(st.lists(st.tuples(st.booleans(), st.integers(0, EEPROM_SIZE - 1),
+                          st.binary(min_size=1, max_size=PAGE_SIZE + 6)), min_size=1, max_size=6))
+def test_random_writes_and_reads_match_a_reference_model(ops):
+    dev = Eeprom24C256()
+    m = Master(dev)
+    model = bytearray([0xFF]) * EEPROM_SIZE
+    for is_write, addr, data in ops:
+        if is_write:
+            base, off = addr & ~(PAGE_SIZE - 1), addr & (PAGE_SIZE - 1)
+            for i, b in enumerate(data):
+                model[base | ((off + i) & (PAGE_SIZE - 1))] = b
+            assert m.write(addr, data)
+            m.wait_write()
+        else:
+            n = len(data)
+            expected = bytes(model[(addr + i) % EEPROM_SIZE] for i in range(n))
+            assert m.read(addr, n) == expected
+    assert dev.image() == bytes(model)
