@@ -226,12 +226,20 @@ def _read_line(stream, timeout_s: float) -> str:
     return stream.readline().decode().strip()
 
 
-def test_serve_bad_image_exits_2(tmp_path):
+SPIN_IHX = ":0200000080FE80\n:00000001FF\n"      # SJMP $
+
+
+def test_serve_bad_image_or_eeprom_exits_2(tmp_path):
     bad = tmp_path / "bad.ihx"
     bad.write_text("this is not intel hex\n")
-    for image in (tmp_path / "missing.ihx", bad):
-        result = subprocess.run([sys.executable, "-m", "emulator", "serve", str(image), "--pty"],
-                                capture_output=True, text=True, cwd=ROOT, timeout=120)
+    good = tmp_path / "spin.ihx"
+    good.write_text(SPIN_IHX)
+    short = tmp_path / "short.bin"
+    short.write_bytes(b"\0" * 10)
+    cases = [[str(tmp_path / "missing.ihx")], [str(bad)], [str(good), "--eeprom", str(short)]]
+    for case in cases:
+        result = subprocess.run([sys.executable, "-m", "emulator", "serve", *case, "--pty"],
+                                capture_output=True, text=True, cwd=ROOT, timeout=240)
         assert result.returncode == 2, result.stderr
         lines = result.stderr.strip().splitlines()
         assert len(lines) == 1 and "Traceback" not in result.stderr, result.stderr
