@@ -44,8 +44,9 @@ TIMING_ABS_TOL_S = 0.25  # seconds fields
 SERIAL_TOPICS = ("/serial/tx", "/serial/rx")
 # Real board: free text that quotes timing figures (the verdict itself, ``ok``, is still compared).
 REAL_IGNORED_FIELDS = {"/run/expectation": {"detail"}}
-# Metadata that may differ between a log and its golden: host software, where the image and port were.
-IGNORED_METADATA = {L.META_VERSIONS: None, L.META_FIRMWARE: {"path"}, L.META_RUN: {"port"},
+# Metadata that may differ between a log and its golden: host software, where the image and port were, and
+# the image itself (what matters is whether the board behaves the same; a different image is noted).
+IGNORED_METADATA = {L.META_VERSIONS: None, L.META_FIRMWARE: None, L.META_RUN: {"port"},
                     L.META_SCENARIO: {"path"}}
 
 
@@ -445,6 +446,7 @@ class CheckReport:
     divergence: Divergence | None = None
     golden_path: str | None = None
     golden_tolerant: bool = False  # a real-board log: timing compared within tolerances
+    notes: list[str] = field(default_factory=list)
 
     @property
     def ok(self) -> bool:
@@ -462,6 +464,7 @@ class CheckReport:
         for name, ok, detail in self.expectations:
             out.append(f"{'ok    ' if ok else 'FAILED'} {name}: {detail}")
         out += [f"FAILED logged verdict: {d}" for d in self.disagreements]
+        out += [f"note: {n}" for n in self.notes]
         if self.golden_path is not None:
             out.append(f"golden {self.golden_path}: " + (("matches within the timing tolerances" if self.golden_tolerant else "identical")
                                                          if self.divergence is None else
@@ -516,6 +519,10 @@ def check_log(path: str | os.PathLike, golden: str | os.PathLike | None = None,
         glog = _read(golden, "golden log")
         report.golden_tolerant = "real" in (report.board, glog.metadata.get(L.META_RUN, {}).get("board"))
         report.divergence = compare_with_golden(log, glog)
+        mine, theirs = (x.metadata.get(L.META_FIRMWARE, {}).get("sha256") for x in (log, glog))
+        if mine != theirs:
+            report.notes.append(f"the firmware image differs from the golden log's (sha256 {str(mine)[:12]} "
+                                f"against {str(theirs)[:12]})")
     return report
 
 

@@ -1,0 +1,104 @@
+"""Every shipped scenario (scenarios/*.yaml) is a test case: replay it on the emulated board, check its
+expectations (as the runner judged them and as `rig check` re-derives them from the new log) and compare the
+new log with its golden recording (logs/golden/). A deliberately broken firmware, built with SDCC from a
+patched copy of firmware/ in a temp dir, must make the replay fail (docs/viewing-and-checks.md)."""
+
+from __future__ import annotations
+
+import shutil
+import subprocess
+from pathlib import Path
+
+import pytest
+
+from rig.check import check_log
+from rig.golden import golden_paths_for, shipped_scenarios
+from rig.run import RunOptions, run_scenario
+from rig.scenario import load_scenario, parse_scenario
+
+ROOT = Path(__file__).resolve().parents[1]
+IMAGE = ROOT / "firmware" / "robot.ihx"
+SCENARIOS = shipped_scenarios(ROOT / "scenarios")
+needs_image = pytest.mark.skipif(not IMAGE.exists(), reason="firmware/robot.ihx not built yet")
+needs_sdcc = pytest.mark.skipif(shutil.which("sdcc") is None, reason="sdcc not installed")
+SDCC_BUILD_TIMEOUT_S = 300
+
+# The scenario the broken images are replayed on: the battery one exercises SAVE/LOAD and statistics at
+# every power cycle as well as the motors on every move.
+BROKEN_REPLAY_SCENARIO = ROOT / "scenarios" / "battery-cycles.yaml"
+
+# (id, source file, text to replace, replacement, expectations that must fail)
+BROKEN_FIRMWARE = [
+    # SAVE answers OK with a slot and a generation but writes nothing: the slot in EEPROM is stale, so the
+    # final consistency check fails and the policy is not preserved across a power cycle.
+    ("never-saves", "src/policy.c",
+     "    slot_gen[policy_slot] = 0; /* being rewritten: invalid until its header page lands */",
+     "    return POLICY_OK; /* BROKEN ON PURPOSE (tests/test_scenarios_replay.py): nothing is written */",
+     {"final_policy_consistent", "policy_preserved"}),
+    # One half-step too many on every straight move: the coils no longer match the action.
+    ("mis-steps", "src/motors.c",
+     "    forward_left = (direction & 1) ? STEPS_PER_DIAGONAL : STEPS_PER_CELL;",
+     "    forward_left = (direction & 1) ? STEPS_PER_DIAGONAL : STEPS_PER_CELL + 1; /* BROKEN ON PURPOSE */",
+     {"motion_matches_actions"}),
+]
+
+
+def _replay(scenario_path: Path, tmp_path: Path):
+    sc = load_scenario(scenario_path)
+    out = []
+    for method, golden in golden_paths_for(scenario_path):
+        res = run_scenario(sc, method, RunOptions(out=tmp_path / golden.name))
+        out.append((method, golden, res))
+    return out
+
+
+@needs_image
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", SCENARIOS, ids=[p.stem for p in SCENARIOS])
+def test_replay_matches_expectations_and_golden(scenario, tmp_path):
+    for method, golden, res in _replay(scenario, tmp_path):
+        assert res.ok, f"{scenario.name} [{method}]: failed {res.failed}: {res.expectations}"
+        assert golden.exists(), f"{golden} missing: record it with `rig record-golden {scenario}`"
+        report = check_log(res.log_path, golden=golden)
+        assert report.ok, "\n".join(report.lines())
+
+
+def build_patched_firmware(tmp_path: Path, source: str, old: str, new: str) -> Path:
+    """Copy firmware/ to tmp_path, apply one text patch, build it with SDCC; the patched image."""
+    fw = tmp_path / "firmware"
+    shutil.copytree(ROOT / "firmware", fw, ignore=shutil.ignore_patterns("build", "robot.ihx"))
+    src = fw / source
+    text = src.read_text()
+    assert text.count(old) == 1, f"{source}: the line to break is not there once; update BROKEN_FIRMWARE"
+    src.write_text(text.replace(old, new))
+    p = subprocess.run(["make", "-C", str(fw), "BUILD=build", "build/robot.ihx"], capture_output=True, text=True,
+                       timeout=SDCC_BUILD_TIMEOUT_S)
+    assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
+    return fw / "build" / "robot.ihx"
+
+
+@needs_image
+@needs_sdcc
+@pytest.mark.sdcc
+@pytest.mark.slow
+@pytest.mark.parametrize("name, source, old, new, failing", BROKEN_FIRMWARE, ids=[b[0] for b in BROKEN_FIRMWARE])
+def test_broken_firmware_fails_the_replay(tmp_path, name, source, old, new, failing):
+    image = build_patched_firmware(tmp_path, source, old, new)
+    # The shipped scenario text unchanged, read from tmp_path/scenarios/: its ../firmware/robot.ihx is then
+    # the broken image, and the log differs from the golden one only by what the board does.
+    shutil.copyfile(image, tmp_path / "firmware" / "robot.ihx")
+    (tmp_path / "scenarios").mkdir()  # the kernel resolves scenarios/.. only through an existing directory
+    shipped = load_scenario(BROKEN_REPLAY_SCENARIO)
+    sc = parse_scenario(shipped.text, str(tmp_path / "scenarios" / BROKEN_REPLAY_SCENARIO.name))
+    assert sc.robot.firmware.resolve() == (tmp_path / "firmware" / "robot.ihx").resolve()
+    (method,) = sc.learning.methods
+    ((_, golden),) = golden_paths_for(BROKEN_REPLAY_SCENARIO)
+    res = run_scenario(sc, method, RunOptions(out=tmp_path / "broken.mcap"))
+    assert not res.ok
+    assert failing <= set(res.failed), res.expectations
+    report = check_log(res.log_path, golden=golden)
+    assert not report.ok
+    assert failing <= set(report.failed), report.lines()  # rig check finds it in the log alone
+    # and the log departs from the golden one in what the board did, not in its metadata
+    assert report.divergence is not None and not report.divergence.channel.startswith("metadata")
+    assert any("firmware image differs" in n for n in report.notes)
