@@ -1,0 +1,51 @@
+# Firmware of the AT89C52 mini-robot: `make` builds build/robot.ihx with SDCC (mcs51, small model) and
+# prints the size report; `make release` also copies it to robot.ihx (the committed image).
+# BUILD=<dir> builds elsewhere (the reproducibility test builds into a temp dir).
+
+SDCC ?= sdcc
+BUILD ?= build
+PYTHON ?= python3
+
+SRCS := main.c commands.c uart.c proto.c agent.c qlearn.c explore.c fixmath.c motors.c eeprom.c policy.c stats.c
+RELS := $(addprefix $(BUILD)/,$(SRCS:.c=.rel))
+HEADERS := $(wildcard include/*.h)
+
+# Code: 8 KB on chip. Internal RAM: 256 bytes. External SRAM: 32 KB; the Q table sits at 0x0000
+# (absolute), the linker's XSEG from 0x1400 (after the 4864-byte policy image) and stops short of the reset-cause mailbox at 0x7FFF.
+CFLAGS := -mmcs51 --model-small --std-c11 -Iinclude --opt-code-size --fomit-frame-pointer
+LDFLAGS := --code-size 8192 --iram-size 256 --xram-loc 0x1400 --xram-size 0x6FFF
+
+.PHONY: all release clean size check-sdcc
+
+all: check-sdcc $(BUILD)/robot.ihx size
+
+check-sdcc:
+	@command -v $(SDCC) >/dev/null 2>&1 || { \
+	  if [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null; then \
+	    echo "sdcc missing: installing the Debian package sdcc"; \
+	    apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq sdcc >/dev/null; \
+	  else \
+	    echo "sdcc not found: install it with 'sudo apt-get install sdcc' (Debian/Ubuntu package sdcc, 4.2)"; \
+	    exit 2; \
+	  fi; }
+
+$(BUILD):
+	mkdir -p $(BUILD)
+
+include/exp_table.h: tools/gen_tables.py
+	$(PYTHON) tools/gen_tables.py $@
+
+$(BUILD)/%.rel: src/%.c $(HEADERS) include/exp_table.h | $(BUILD)
+	cd $(BUILD) && $(SDCC) $(CFLAGS:-Iinclude=-I$(CURDIR)/include) -c $(CURDIR)/src/$*.c -o $*.rel
+
+$(BUILD)/robot.ihx: $(RELS)
+	cd $(BUILD) && $(SDCC) $(CFLAGS:-Iinclude=-I$(CURDIR)/include) $(LDFLAGS) $(notdir $(RELS)) -o robot.ihx
+
+size: $(BUILD)/robot.ihx
+	@$(PYTHON) tools/size_report.py $(BUILD)/robot
+
+release: all
+	cp $(BUILD)/robot.ihx robot.ihx
+
+clean:
+	rm -rf $(BUILD)

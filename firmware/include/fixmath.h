@@ -1,0 +1,17 @@
+/* Fixed-point multiply helpers. On the 8051 they are a few MUL AB instructions (SDCC itself would call
+ * its generic 16x16 or 32x32 routines); on the host they are plain C with the same results. */
+#ifndef FIXMATH_H
+#define FIXMATH_H
+
+#include "compat.h"
+
+/* floor(x * y / 256): an unsigned 16-bit value scaled by a Q0.8 factor. */
+uint16_t mul_u16_u8_shr8(uint16_t x, uint8_t y);
+
+/* floor(a * b / 65536): the high half of the 32-bit product. */
+uint16_t mul_u16_u16_hi(uint16_t a, uint16_t b);
+
+/* x scaled by a Q0.8 factor, rounded toward zero: sign(x) * floor(|x| * y / 256). */
+int16_t mul_s16_u8_shr8(int16_t x, uint8_t y);
+
+#endif

@@ -1,0 +1,50 @@
+/* Equation (1): the Q-learning update, and the tables it works on.
+ *
+ * XRAM from 0x0000 holds the policy image, exactly the data of an EEPROM policy slot
+ * (docs/eeprom-layout.md): Q[cells][8] i16 Q3.12 (at 0x0000, the contract), then visit counts
+ * n[cells][8] u8, then the blocked mask [cells] u8 (the sparse state matrix). visit_base and blocked_base
+ * point into it for the configured number of cells.
+ *
+ * Formats: Q i16 Q3.12 (raw / 4096); alpha, gamma, shaping u8 Q0.8 (raw / 256); potential u16 Q3.12
+ * (Phi(s) = -potential[s], saturated at Q_MAX). Products with a Q0.8 factor are rounded toward zero.
+ * Update: target = R + F + gamma * max_a' Q(s', a')   (no future term when s' is terminal: AT_GOAL)
+ *         Q(s,a) += alpha * (target - Q(s,a))          (= (1 - alpha) Q + alpha target, equation 1)
+ * R = +1, -1 or 0 (Q_ONE units); F = gamma Phi(s') - Phi(s) is the potential-based sparse reward of the
+ * improved method (0 for the simplified one) with Phi(s) = -shaping * Chebyshev distance(s, goal), so
+ * F = potential[s] - gamma * potential[s'] (Phi(terminal) = 0). target saturates to the i16 range.
+ * The maximum over s' skips the blocked actions (improved method); none allowed gives 0.
+ */
+#ifndef QLEARN_H
+#define QLEARN_H
+
+#include "compat.h"
+#include "eeprom_layout.h"
+#include "protocol.h"
+
+#define MAX_CELLS (MAX_GRID_SIDE * MAX_GRID_SIDE)
+#define POLICY_IMAGE_MAX (MAX_CELLS * EE_SLOT_BYTES_PER_CELL)
+#define Q_BYTES_PER_CELL (N_ACTIONS * 2)
+#define VISIT_BYTES_PER_CELL N_ACTIONS
+#define Q_ONE 4096                 /* 1.0 in Q3.12 */
+#define Q_MAX 32767
+#define Q_MIN (-32768)
+#define Q08_TO_Q312_SHIFT 4        /* a Q0.8 value times 16 is Q3.12 */
+#define ALL_ACTIONS 0xFF
+
+extern XDATA AT(XRAM_Q_ADDR) uint8_t policy_image[POLICY_IMAGE_MAX];  /* XRAM 0x0000 */
+#define q_table ((XDATA int16_t *)policy_image)
+extern XDATA uint8_t *IDATA visit_base;  /* n[cells][8] (a pointer in internal RAM to external RAM) */
+extern XDATA uint8_t *IDATA blocked_base; /* blocked[cells] */
+extern XDATA uint16_t potential[MAX_CELLS];
+
+/* the learning parameters used in the step (copies of the CONFIG fields) */
+extern IDATA uint8_t learn_method, learn_alpha, learn_gamma, learn_nu;
+
+void qlearn_layout(uint16_t cells);      /* CONFIG: place the tables, clear the whole image */
+void qlearn_clear(void);
+void qlearn_config_potential(const XDATA uint8_t *config);  /* the CONFIG payload: grid, goal, shaping */
+uint8_t qlearn_argmax(uint8_t cell, uint8_t allowed);  /* greedy action; allowed != 0 */
+extern int16_t qlearn_best;                           /* its Q value */
+void qlearn_update(uint8_t cell, uint8_t action, int8_t reward, uint8_t next_cell, uint8_t terminal);
+
+#endif
