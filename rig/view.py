@@ -387,6 +387,9 @@ def cmd_view(args) -> int:
     except ViewError as e:
         print(f"rig view: {e}", file=sys.stderr)
         return 2
+    except (KeyError, ValueError, IndexError, TypeError) as e:  # schema-valid JSON that does not fit together
+        print(f"rig view: {args.log}: inconsistent log content ({type(e).__name__}: {e})", file=sys.stderr)
+        return 2
     if args.save:
         print(f"{stats.rrd_path}: {len(stats.entities)} entities, {sum(stats.rows.values())} rows, "
               f"recording id {stats.recording_id}")
