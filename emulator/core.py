@@ -1229,11 +1229,10 @@ def _run(code, iram, sfr, xram, pins, watch, st, cyc, handler, rxq, txq, max_ins
             pc += 3
             if x != y:
                 pc += rel - ((rel & 0x80) << 1)
-        elif h == H_PUSH:
-            v = _rd(iram, sfr, st, pins, code[p1], t)
+        elif h == H_PUSH:   # SP is incremented before the operand is read (PUSH SP pushes SP+1, as uCsim)
             sp = (sfr[_SP] + 1) & 0xFF
-            iram[sp] = v
             sfr[_SP] = sp
+            iram[sp] = _rd(iram, sfr, st, pins, code[p1], t)
             if sp > st[S_MAX_SP]:
                 st[S_MAX_SP] = sp
             pc += 2

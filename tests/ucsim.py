@@ -69,3 +69,17 @@ def run(hex_path: str, steps: int, xram_dump: int = 0x8000, timeout: float = 120
     inst = int(_INST.search(out).group(1))
     clks = int(_CLKS.search(out).group(1))
     return UcsimState(pc, inst, clks // CLOCKS_PER_CYCLE, iram, sfr, xram, out)
+
+
+SDCC = shutil.which("sdcc")
+
+
+def compile_c(source: str, out_dir: str) -> str:
+    """Compile one C file with SDCC for the 8051 (small model); returns the .ihx path."""
+    import os
+
+    name = os.path.splitext(os.path.basename(source))[0]
+    proc = subprocess.run([SDCC, "-mmcs51", "-o", out_dir + os.sep, source], capture_output=True, text=True)
+    if proc.returncode != 0:
+        raise RuntimeError(f"sdcc failed on {source}:\n{proc.stderr}")
+    return os.path.join(out_dir, name + ".ihx")
