@@ -6,12 +6,14 @@
  * point into it for the configured number of cells.
  *
  * Formats: Q i16 Q3.12 (raw / 4096); alpha, gamma, shaping u8 Q0.8 (raw / 256); potential u16 Q3.12
- * (Phi(s) = -potential[s], saturated at Q_MAX). Products with a Q0.8 factor are rounded toward zero.
+ * (Phi(s), saturated at Q_MAX). Products with a Q0.8 factor are rounded toward zero.
  * Update: target = R + F + gamma * max_a' Q(s', a')   (no future term when s' is terminal: AT_GOAL)
  *         Q(s,a) += alpha * (target - Q(s,a))          (= (1 - alpha) Q + alpha target, equation 1)
  * R = +1, -1 or 0 (Q_ONE units); F = gamma Phi(s') - Phi(s) is the potential-based sparse reward of the
- * improved method (0 for the simplified one) with Phi(s) = -shaping * Chebyshev distance(s, goal), so
- * F = potential[s] - gamma * potential[s'] (Phi(terminal) = 0). target saturates to the i16 range.
+ * improved method (0 for the simplified one) with Phi(s) = shaping * (dmax - Chebyshev distance(s, goal)),
+ * dmax = max(width, height) - 1, and Phi(terminal) = 0: a move toward the goal earns a bonus in (0, 1), a
+ * sideways or backward move a penalty, and the optimal policy is unchanged (Ng et al. 1999). Each
+ * addition to target saturates to the i16 range.
  * The maximum over s' skips the blocked actions (improved method); none allowed gives 0.
  */
 #ifndef QLEARN_H

@@ -1,4 +1,5 @@
-/* Interrupt-driven UART (mode 1, 8N1) with ring buffers; every received byte is stamped with the tick. */
+/* Interrupt-driven UART (mode 1, 8N1) with ring buffers; every received byte is stamped with the low byte
+ * of the tick (inter-byte gaps are compared modulo 256 ms, far above the 20 ms timeout). */
 #ifndef UART_H
 #define UART_H
 
@@ -10,7 +11,7 @@
 void uart_init(void);
 uint8_t uart_rx_available(void);
 uint8_t uart_rx_pop(void);          /* call only when uart_rx_available(); sets uart_rx_stamp */
-extern IDATA uint16_t uart_rx_stamp;      /* tick at which the popped byte arrived */
+extern IDATA uint8_t uart_rx_stamp;  /* low byte of the tick at which the popped byte arrived */
 void uart_send(const XDATA uint8_t *buf, uint8_t len);
 void uart_isr(void) __interrupt(SI0_VECTOR);
 

@@ -7,6 +7,9 @@
 /* exp_weight[i] = EXP_TABLE[i * 2^EXP_INDEX_SHIFT / Q_ONE / T * EXP_RESOLUTION]; with T = raw / 256 that
  * index is (i << EXP_INDEX_SHIFT) * EXP_RESOLUTION * 256 / (Q_ONE * raw), which is (i << 6) / raw when
  * EXP_RESOLUTION * 256 == Q_ONE. */
+#if RECIP_NUMERATOR != 0xFFFFu
+#error "explore_init's division assumes an all-ones numerator"
+#endif
 #if EXP_RESOLUTION * 256 != Q_ONE
 #error "exp_weight indexing assumes EXP_RESOLUTION * 256 == Q_ONE"
 #endif
@@ -25,10 +28,23 @@ static XDATA uint8_t weight[N_ACTIONS];
 
 void explore_init(void)
 {
-    uint16_t n;
+    uint16_t n, quotient, remainder;
+    uint8_t bit;
     recip_n[0] = 0; /* unused: n = 0 takes the nu branch */
-    for (n = 1; n <= VISIT_MAX; n++)
-        recip_n[n] = RECIP_NUMERATOR / n;
+    for (n = 1; n <= VISIT_MAX; n++) {
+        /* RECIP_NUMERATOR / n by shift and subtract (once per boot: no division routine needed) */
+        quotient = 0;
+        remainder = 0;
+        for (bit = 16; bit; bit--) {
+            remainder = (remainder << 1) | 1; /* RECIP_NUMERATOR is all ones */
+            quotient <<= 1;
+            if (remainder >= n) {
+                remainder -= n;
+                quotient |= 1;
+            }
+        }
+        recip_n[n] = quotient;
+    }
 }
 
 void explore_config(const XDATA uint8_t *config)

@@ -97,12 +97,12 @@ static void check_eeprom_header(void)
 
 /* frames: bytes from the RX ring, stamped on arrival; a gap longer than the inter-byte timeout inside a
  * frame drops it with NAK TRUNCATED */
-static IDATA uint16_t last_byte_tick;
+static IDATA uint8_t last_byte_tick;
 
 /* a frame in progress whose next byte came (or has not come) after more than the inter-byte timeout */
-static void check_gap(uint16_t now)
+static void check_gap(uint8_t now)
 {
-    if (proto_in_frame() && (uint16_t)(now - last_byte_tick) > PROTO_INTERBYTE_TIMEOUT_MS) {
+    if (proto_in_frame() && (uint8_t)(now - last_byte_tick) > PROTO_INTERBYTE_TIMEOUT_MS) {
         proto_truncate();
         commands_reject();
     }
@@ -152,7 +152,7 @@ void main(void)
         if (now != last_tick) {
             last_tick = now;
             if (!uart_rx_available())
-                check_gap(now);
+                check_gap((uint8_t)now);
             if ((uint16_t)(now - last_step_tick) >= STEP_PERIOD_MS) {
                 last_step_tick = now;
                 motors_period();

@@ -23,13 +23,14 @@ void qlearn_clear(void)
     while (p != policy_image + POLICY_IMAGE_MAX);
 }
 
-/* potential[s] = shaping * 16 * chebyshev(s, goal) = -Phi(s) in Q3.12, saturated at Q_MAX so that
- * F = potential[s] - gamma * potential[s'] always fits an i16 */
+/* potential[s] = Phi(s) = shaping * (dmax - chebyshev(s, goal)) in Q3.12, dmax = max(width, height) - 1,
+ * saturated at Q_MAX so that F = gamma * potential[s'] - potential[s] always fits an i16 */
 void qlearn_config_potential(const XDATA uint8_t *config)
 {
     uint8_t width = config[CFG_OFF_WIDTH];
     IDATA uint8_t shaping = config[CFG_OFF_SHAPING];
     uint8_t goal_row = 0, goal_col = config[CFG_OFF_GOAL], row = 0, col = 0, d, dc;
+    uint8_t dmax = (width > config[CFG_OFF_HEIGHT] ? width : config[CFG_OFF_HEIGHT]) - 1;
     uint16_t p;
     XDATA uint16_t *pot = potential;
     while (goal_col >= width) {
@@ -46,7 +47,7 @@ void qlearn_config_potential(const XDATA uint8_t *config)
             dc = -dc;
         if (dc > d)
             d = dc;
-        p = mul_u16_u8_shr8((uint16_t)shaping << 8, d); /* shaping * d by MUL AB */
+        p = mul_u16_u8_shr8((uint16_t)shaping << 8, dmax - d); /* shaping * (dmax - d) by MUL AB */
         *pot++ = p > (Q_MAX >> Q08_TO_Q312_SHIFT) ? Q_MAX : p << Q08_TO_Q312_SHIFT;
         if (++col == width) {
             col = 0;
@@ -91,9 +92,9 @@ void qlearn_update(uint8_t cell, uint8_t action, int8_t reward, uint8_t next_cel
     uint8_t shaped = learn_method == METHOD_IMPROVED;
     uint8_t allowed;
 
-    if (shaped)
-        target = add_sat(target, (int16_t)(potential[cell] -
-                                           (terminal ? 0 : mul_u16_u8_shr8(potential[next_cell], learn_gamma))));
+    if (shaped) /* F = gamma * Phi(s') - Phi(s), Phi(terminal) = 0 */
+        target = add_sat(target, (int16_t)((terminal ? 0 : mul_u16_u8_shr8(potential[next_cell], learn_gamma)) -
+                                           potential[cell]));
     if (!terminal) {
         allowed = shaped ? (uint8_t)~blocked_base[next_cell] : ALL_ACTIONS;
         if (allowed) { /* max over nothing (all blocked) is 0 */

@@ -7,7 +7,7 @@
 #define TX_MASK (UART_TX_RING - 1)
 
 static XDATA uint8_t rx_ring[UART_RX_RING];
-static XDATA uint16_t rx_stamp[UART_RX_RING];
+static XDATA uint8_t rx_stamp[UART_RX_RING];
 static XDATA uint8_t tx_ring[UART_TX_RING];
 static volatile uint8_t rx_head, rx_tail, tx_head, tx_tail;
 static volatile __bit tx_busy;
@@ -33,7 +33,7 @@ void uart_isr(void) __interrupt(SI0_VECTOR)
         next = (rx_head + 1) & RX_MASK;
         if (next != rx_tail) { /* a full ring drops the byte: the frame then fails its CRC or times out */
             rx_ring[rx_head] = SBUF;
-            rx_stamp[rx_head] = tick_ms;
+            rx_stamp[rx_head] = (uint8_t)tick_ms;
             rx_head = next;
         }
     }
@@ -53,7 +53,7 @@ uint8_t uart_rx_available(void)
     return rx_head != rx_tail;
 }
 
-IDATA uint16_t uart_rx_stamp;
+IDATA uint8_t uart_rx_stamp;
 
 uint8_t uart_rx_pop(void)
 {
