@@ -63,6 +63,7 @@ S_IE_WRITE_BLOCKS = 20   # 1: a write to IE/IP delays interrupts by one instruct
 S_UNTIL = 21
 S_HORIZON = 22
 S_RX_LOST = 23           # bytes that arrived with REN=0 or RI still set
+S_IDLE_STEP = 24         # 1: idle advances one machine cycle per loop turn (reference for the fast-forward)
 N_STATE = 32
 
 CPU_RUN = 0
@@ -864,7 +865,11 @@ def _run(code, iram, sfr, xram, pins, watch, st, cyc, handler, rxq, txq, max_ins
                 _sync(sfr, st, cycles)
                 reason = STOP_POWERDOWN
                 break
-            cycles = horizon   # idle: nothing executes until the next event
+            # idle: nothing executes until the next event
+            if st[S_IDLE_STEP]:
+                cycles += 1
+            else:
+                cycles = horizon
             continue
         if instr >= max_instr:
             break
@@ -1438,6 +1443,16 @@ class Core:
         return int(self.st[S_CPU_STATE]) == CPU_PD
 
     @property
+    def idle_fast_forward(self) -> bool:
+        """True (default): idle jumps to the next event; False: it steps one machine cycle at a time
+        (the slow reference the fast-forward must agree with)."""
+        return not self.st[S_IDLE_STEP]
+
+    @idle_fast_forward.setter
+    def idle_fast_forward(self, value: bool) -> None:
+        self.st[S_IDLE_STEP] = 0 if value else 1
+
+    @property
     def rx_lost(self) -> int:
         return int(self.st[S_RX_LOST])
 
@@ -1448,7 +1463,9 @@ class Core:
         rng = np.random.default_rng(seed)
         self.iram[:] = rng.integers(0, 256, size=self.iram.size, dtype=np.uint8)
         self.xram[:] = rng.integers(0, 256, size=self.xram.size, dtype=np.uint8)
+        idle_step = self.st[S_IDLE_STEP]
         self.st[:] = 0
+        self.st[S_IDLE_STEP] = idle_step
         entry, lag, blocks = IRQ_TIMING[self.irq_timing]
         self.st[S_ENTRY_CYCLES] = entry
         self.st[S_FLAG_LAG] = lag
