@@ -83,3 +83,26 @@ def test_bad_input(tmp_path, capsys):
     with pytest.raises(PL.PlotError):
         PL.plot_comparison([], tmp_path / "x.png")
     assert not (tmp_path / "x.png").exists()
+
+
+def test_rig_run_writes_a_png_next_to_each_log_and_a_comparison(tmp_path, monkeypatch, capsys):
+    """`rig run` on a comparison scenario, with the board run replaced by synthetic logs (the CLI part:
+    one PNG per log, one comparison PNG)."""
+    from synthlog import SCENARIO_TEXT
+
+    import rig.run as R
+
+    def fake_run(sc, method, opts, reporter=None, ask=None):
+        write_synthetic_log(opts.out, method=method, seed=7 if method == "improved" else 1)
+        summary = read_log(opts.out).data("/run/summary")[0]
+        return R.RunResult(sc.name, method, True, [("protocol", True, "synthetic")], summary, opts.out, None)
+
+    monkeypatch.setattr(R, "run_scenario", fake_run)
+    scenario = tmp_path / "cmp.yaml"
+    scenario.write_text(SCENARIO_TEXT.replace("  method: improved", "  methods: [simplified, improved]"))
+    out = tmp_path / "cmp.mcap"
+    assert rig_main(["run", str(scenario), "--out", str(out)]) == 0
+    for method in ("simplified", "improved"):
+        assert png_size(tmp_path / f"cmp-{method}.png")
+    assert png_size(tmp_path / "cmp-comparison.png")
+    assert "comparison plot" in capsys.readouterr().out
