@@ -46,7 +46,7 @@ S_ERROR_PC = 3
 S_MAX_SP = 4
 S_CPU_STATE = 5          # CPU_RUN / CPU_IDLE / CPU_PD
 S_IRQ_ACTIVE = 6         # bit 0: low-priority service in progress, bit 1: high-priority
-S_IRQ_SKIP = 7           # 1: do not take an interrupt at the next poll (after RETI, IE/IP write, entry)
+S_IRQ_SKIP = 7           # no interrupt is taken before this instruction count (RETI, IE/IP write, entry)
 S_TSYNC = 8              # cycle up to which the timer registers are exact
 S_FLAG_HOLD = 9          # datasheet profile: interrupts not taken before this cycle (fresh overflow)
 S_TX_BUSY = 10
@@ -146,6 +146,7 @@ _TH2 = TH2 - 0x80
 W_RELOAD = 1     # sfr_write result: horizon / interrupt state must be re-read
 W_PORT_STOP = 2  # a watched port latch bit changed
 W_SLEEP = 4      # PCON.IDL or PCON.PD set
+IRQ_SKIP_AFTER_THIS = -1   # S_IRQ_SKIP marker set by an IE/IP write inside an instruction
 
 
 class ImageTooLarge(ValueError):
@@ -379,8 +380,6 @@ def _horizon(sfr, st, rxq, now):
             v = base + 65536 - count - 1 + lag
             if v < h:
                 h = v
-    if h <= now:
-        h = now + 1
     st[S_HORIZON] = h
     return h
 
@@ -552,7 +551,7 @@ def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
         _sync(sfr, st, t)
         sfr[i] = v
         if st[S_IE_WRITE_BLOCKS]:
-            st[S_IRQ_SKIP] = 1
+            st[S_IRQ_SKIP] = IRQ_SKIP_AFTER_THIS   # the run loop turns it into "after the next instruction"
         _horizon(sfr, st, rxq, t)
         return W_RELOAD
     if kind == K_PCON:
@@ -820,7 +819,6 @@ def _enter_interrupt(iram, sfr, st, pc, k):
     if sp > st[S_MAX_SP]:
         st[S_MAX_SP] = sp
     st[S_IRQ_ACTIVE] |= 2 if (sfr[_IP] >> k) & 1 else 1
-    st[S_IRQ_SKIP] = 1     # at least one instruction of the handler runs first
     return VECTORS[k]
 
 
@@ -838,28 +836,26 @@ def _run(code, iram, sfr, xram, pins, watch, st, cyc, handler, rxq, txq, max_ins
     reason = STOP_LIMIT
     while True:
         if cycles >= horizon:
-            if cycles >= until:
-                _sync(sfr, st, cycles)
-                reason = STOP_CYCLE
-                break
+            # events due now first (a byte that arrived, one that finished), then the cycle limit
             r = _events(sfr, st, rxq, txq, cycles)
             horizon = st[S_HORIZON]
             irq_check = True
             if r >= 0:
                 reason = r
                 break
-        if irq_check:
-            if st[S_IRQ_SKIP]:
-                st[S_IRQ_SKIP] = 0
-            elif cycles >= st[S_FLAG_HOLD]:
-                k = _pick_interrupt(sfr, st)
-                if k < 0:
-                    irq_check = False
-                else:
-                    pc = _enter_interrupt(iram, sfr, st, pc, k)
-                    cycles += st[S_ENTRY_CYCLES]
-                    awake = True
-                    continue
+            if cycles >= until:
+                reason = STOP_CYCLE
+                break
+        if irq_check and instr >= st[S_IRQ_SKIP] and cycles >= st[S_FLAG_HOLD]:
+            k = _pick_interrupt(sfr, st)
+            if k < 0:
+                irq_check = False
+            else:
+                pc = _enter_interrupt(iram, sfr, st, pc, k)
+                cycles += st[S_ENTRY_CYCLES]
+                st[S_IRQ_SKIP] = instr + 1    # one instruction of the handler runs first
+                awake = True
+                continue
         if not awake:
             if st[S_CPU_STATE] == CPU_PD:
                 _sync(sfr, st, cycles)
@@ -969,7 +965,7 @@ def _run(code, iram, sfr, xram, pins, watch, st, cyc, handler, rxq, txq, max_ins
             if h == H_RETI:
                 act = st[S_IRQ_ACTIVE]
                 st[S_IRQ_ACTIVE] = act & 1 if act & 2 else 0
-                st[S_IRQ_SKIP] = 1
+                st[S_IRQ_SKIP] = instr + 2    # counts after RETI itself and one more instruction
                 irq_check = True
         elif h == H_RL:
             a = sfr[_ACC]
@@ -1363,6 +1359,8 @@ def _run(code, iram, sfr, xram, pins, watch, st, cyc, handler, rxq, txq, max_ins
         if w != 0:
             horizon = st[S_HORIZON]
             irq_check = True
+            if st[S_IRQ_SKIP] == IRQ_SKIP_AFTER_THIS:
+                st[S_IRQ_SKIP] = instr + 1
             if w & W_SLEEP:
                 awake = False
             if w & W_PORT_STOP:
