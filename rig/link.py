@@ -119,6 +119,7 @@ class RobotLink:
         self.stale_frames = 0
         self.retries = 0
         self.boots: list[P.Frame] = []
+        self._rx_pending = bytearray()
 
     # ---- time ----
     def now_s(self) -> float:
@@ -137,7 +138,20 @@ class RobotLink:
         except serial.SerialException as e:
             raise LinkError(f"write to the board failed: {e}") from None
 
+    def _flush_rx(self) -> None:
+        """Report the bytes read since the last report as one piece (one log message per answer, not per
+        read: the link reads a frame in two or three pieces)."""
+        if self._rx_pending and self.on_rx:
+            self.on_rx(self.now_ns(), bytes(self._rx_pending))
+        self._rx_pending.clear()
+
     def _next_frame(self, deadline: float, what: str) -> P.Frame:
+        try:
+            return self._next_frame_unreported(deadline, what)
+        finally:
+            self._flush_rx()
+
+    def _next_frame_unreported(self, deadline: float, what: str) -> P.Frame:
         consecutive_errors = 0
         while not self._frames:
             remaining = deadline - self.now_s()
@@ -152,8 +166,7 @@ class RobotLink:
                 raise LinkError(f"read from the board failed during {what}: {e}") from None
             if not data:
                 continue
-            if self.on_rx:
-                self.on_rx(self.now_ns(), data)
+            self._rx_pending += data
             frames, errors = self.decoder.feed(data)
             self._frames.extend(frames)
             if errors:
