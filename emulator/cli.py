@@ -58,19 +58,20 @@ def _state(core) -> dict:
 
 def _execute(core, n: int) -> tuple[int, list[tuple[int, int]]]:
     """Run exactly n instructions (or to an error / power-down). Returns (stop reason, tx bytes)."""
-    from emulator.core import STOP_ERROR, STOP_LIMIT, STOP_POWERDOWN
+    from emulator.core import STOP_CYCLE, STOP_ERROR, STOP_LIMIT, STOP_POWERDOWN
 
     target = core.instructions + n
     tx: list[tuple[int, int]] = []
     while True:
         reason = core.run(target - core.instructions)
         tx.extend(core.tx_pop())
-        if reason in (STOP_LIMIT, STOP_ERROR, STOP_POWERDOWN) or core.instructions >= target:
+        # STOP_CYCLE without a cycle limit: idle with nothing that can wake it
+        if reason in (STOP_LIMIT, STOP_ERROR, STOP_POWERDOWN, STOP_CYCLE) or core.instructions >= target:
             return reason, tx
 
 
 def cmd_run(args) -> int:
-    from emulator.core import STOP_ERROR, STOP_NAMES
+    from emulator.core import STOP_CYCLE, STOP_ERROR, STOP_NAMES, STOP_POWERDOWN
 
     core = _load_core(args)
     reason, tx = _execute(core, args.max_instructions)
@@ -89,6 +90,12 @@ def cmd_run(args) -> int:
         print(json.dumps(summary))
     if reason == STOP_ERROR:
         raise CliError(f"undefined opcode 0xA5 at PC={core.error_pc:#06x} after {core.instructions} instructions")
+    if reason == STOP_CYCLE:
+        print(f"note: CPU idle with nothing to wake it at PC={core.pc:#06x} after {core.instructions} "
+              "instructions", file=sys.stderr)
+    elif reason == STOP_POWERDOWN:
+        print(f"note: CPU in power-down at PC={core.pc:#06x} after {core.instructions} instructions",
+              file=sys.stderr)
     return 0
 
 
@@ -106,7 +113,7 @@ def cmd_disasm(args) -> int:
 
 
 def cmd_trace(args) -> int:
-    from emulator.core import STOP_ERROR, STOP_POWERDOWN
+    from emulator.core import STOP_CYCLE, STOP_ERROR, STOP_POWERDOWN
     from emulator.disasm import trace_line
 
     core = _load_core(args)
@@ -122,6 +129,9 @@ def cmd_trace(args) -> int:
             raise CliError(f"undefined opcode 0xA5 at PC={core.error_pc:#06x} after {core.instructions} instructions")
         if reason == STOP_POWERDOWN:
             out.write(f"power-down at cycle {core.cycles}\n")
+            break
+        if reason == STOP_CYCLE:
+            out.write(f"idle with nothing to wake it at cycle {core.cycles}\n")
             break
     return 0
 

@@ -862,6 +862,9 @@ def _run(code, iram, sfr, xram, pins, watch, st, cyc, handler, rxq, txq, max_ins
                 reason = STOP_POWERDOWN
                 break
             # idle: nothing executes until the next event
+            if horizon >= NO_LIMIT:
+                reason = STOP_CYCLE   # nothing can ever wake it and no cycle limit: do not jump to 2^62
+                break
             if st[S_IDLE_STEP]:
                 cycles += 1
             else:

@@ -403,6 +403,7 @@ def test_idle_with_nothing_to_wake_runs_to_until_cycle():
     core = make("ORL PCON,#01h; INC R0")
     assert core.run(NO_LIMIT, until_cycle=1_000_000) == STOP_CYCLE
     assert core.idle and core.cycles == 1_000_000 and core.iram[0] == 0
+    assert core.run(NO_LIMIT) == STOP_CYCLE and core.cycles == 1_000_000   # no limit: returns at once
 
 
 # ---------------------------------------------------------------------------------------------
