@@ -385,6 +385,15 @@ def _horizon(sfr, st, rxq, now):
 
 
 @njit(cache=True, _nrt=False)
+def _raise_hold(st, raised_in, now):
+    """An interrupt flag was raised in cycle `raised_in`: the interrupt system can see it only
+    S_FLAG_LAG cycles later (datasheet: sampled, then polled in the next cycle)."""
+    visible = raised_in + st[S_FLAG_LAG]
+    if visible > now and visible > st[S_FLAG_HOLD]:
+        st[S_FLAG_HOLD] = visible
+
+
+@njit(cache=True, _nrt=False)
 def _events(sfr, st, rxq, txq, now):
     """Process what is due at cycle `now`. Returns STOP_TX if a byte completed, else -1."""
     _sync(sfr, st, now)
@@ -392,6 +401,7 @@ def _events(sfr, st, rxq, txq, now):
     if st[S_TX_BUSY] and st[S_TX_DONE] <= now:
         st[S_TX_BUSY] = 0
         sfr[_SCON] |= SCON_TI
+        _raise_hold(st, st[S_TX_DONE] - 1, now)
         k = st[S_TX_COUNT]
         if k < txq.shape[0]:
             txq[k, 0] = st[S_TX_BYTE]
@@ -405,6 +415,7 @@ def _events(sfr, st, rxq, txq, now):
         if (scon & SCON_REN) and not (scon & SCON_RI):
             sfr[_SBUF] = byte
             sfr[_SCON] = scon | SCON_RI | SCON_RB8   # RB8 = the stop bit (always 1 from the host)
+            _raise_hold(st, rxq[st[S_RX_HEAD] - 1, 1] - 1, now)
         else:
             st[S_RX_LOST] += 1
     _horizon(sfr, st, rxq, now)
@@ -525,7 +536,11 @@ def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
         return r
     if kind == K_TIMER:
         _sync(sfr, st, t)
+        old = sfr[i]
         sfr[i] = v
+        if (i == _TCON and (v & ~old & (TCON_TF1 | TCON_TF0 | TCON_IE1 | TCON_IE0))) or \
+                (i == _T2CON and (v & ~old & (T2_TF2 | T2_EXF2))):
+            _raise_hold(st, t - 1, t)      # software raised an interrupt flag
         if i == _TCON:
             # level-triggered external interrupts follow their pin whatever software writes
             p3 = st[S_PINS_P3]
@@ -536,6 +551,8 @@ def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
         _horizon(sfr, st, rxq, t)
         return W_RELOAD
     if kind == K_SCON:
+        if v & ~sfr[i] & (SCON_TI | SCON_RI):
+            _raise_hold(st, t - 1, t)
         sfr[i] = v
         _horizon(sfr, st, rxq, t)
         return W_RELOAD

@@ -319,6 +319,24 @@ def test_ie_write_delays_interrupt_one_instruction_in_datasheet_timing():
         assert core.iram[3] == expected, timing
 
 
+def test_software_set_flag_latency():
+    # datasheet: TF0 set by SETB in cycle 1 is polled in cycle 2, the last cycle of INC R1 -> R1 == 1 in
+    # the handler; uCsim takes it right after the SETB.
+    src = "MOV IE,#82h; SETB TF0; INC R1; INC R2; SJMP $; ORG 0Bh; MOV A,R1; MOV R3,A; RETI"
+    for timing, expected in (("datasheet", 1), ("ucsim", 0)):
+        core = make(src, irq_timing=timing)
+        core.run(7)
+        assert core.iram[3] == expected, timing
+
+
+def test_serial_interrupt_on_received_byte():
+    src = "LJMP main; ORG 23h; MOV R5,SBUF; CLR RI; RETI; ORG 30h; main: MOV SCON,#50h; MOV IE,#90h; SJMP $"
+    core = make(src)
+    core.rx_push(0x99, 1001)
+    at_cycle(core, 1100)
+    assert core.iram[5] == 0x99 and not core.read_sfr(SCON) & RI
+
+
 def test_external_interrupt_edge_and_level():
     core = make(ISR_PROGRAM.format(setup="SETB IT0; MOV IE,#81h"))
     at_cycle(core, 100)
