@@ -4,7 +4,8 @@ PC, instruction count, machine cycles, internal RAM, SFRs and external RAM must 
 - random instruction streams covering every defined opcode (branches kept inside the stream and on
   instruction boundaries; 0xA5 and `MOV A,ACC` excluded, see docs/emulator.md);
 - SDCC-compiled C programs (tests/c_programs): sort, CRC, long/int arithmetic, recursion, xdata/pdata,
-  two timer interrupts at different priorities.
+  two timer interrupts at different priorities, timer 0/1/2 registers sampled in modes 0/1/3 and the
+  timer 2 interrupt, UART transmission timing (TI polling), and the benchmark workload.
 
 The core runs with irq_timing="ucsim" (uCsim's interrupt latency); everything else is the same model.
 """
@@ -286,6 +287,8 @@ C_CASES = {   # program -> instructions to run (each finishes its work well befo
     "recursion": 200_000,
     "xdata": 200_000,
     "timer_irq": 300_000,
+    "timers": 30_000,
+    "uart_tx": 5_000,
     "workload": 300_000,
 }
 
