@@ -163,6 +163,18 @@ def test_timer2_capture_on_t2ex_falling_edge():
     assert core.read_sfr(TL2) == 105
 
 
+def test_timer2_counter_mode_counts_t2_pin_edges():
+    core = make("MOV TL2,#0FEh; MOV TH2,#0FFh; MOV T2CON,#06h; loop: SJMP loop")   # C/T2, TR2
+    at_cycle(core, 10)                  # timer 2 configured before the first edge
+    for _ in range(3):
+        core.port_pins[1] &= ~0x01 & 0xFF
+        at_cycle(core, core.cycles + 6)
+        core.port_pins[1] |= 0x01
+        at_cycle(core, core.cycles + 6)
+    assert (core.read_sfr(TH2), core.read_sfr(TL2)) == (0x00, 0x01)   # FFFE + 3, wrapped once
+    assert core.read_sfr(T2CON) & TF2
+
+
 def test_timer2_baud_generator_sets_no_tf2():
     core = make(T2_SETUP.format(t2con=0x34))   # RCLK, TCLK, TR2
     at_cycle(core, 1000)
@@ -210,6 +222,16 @@ def test_uart_rx_delivery_and_overrun():
     assert core.read_sfr(SCON) & RI and core.read_sfr(SBUF) == 0x31
     at_cycle(core, 1000)
     assert core.read_sfr(SBUF) == 0x31 and core.rx_lost == 1
+
+
+def test_uart_rx_queue_grows_and_keeps_order():
+    src = "MOV SCON,#50h; wait: JNB RI,wait; MOV A,SBUF; MOVX @DPTR,A; INC DPTR; CLR RI; SJMP wait"
+    core = make(src)
+    data = bytes((i * 7) & 0xFF for i in range(6000))
+    for i, b in enumerate(data):
+        core.rx_push(b, 100 + 200 * i)
+    at_cycle(core, 100 + 200 * len(data) + 50)
+    assert core.xram[:len(data)].tobytes() == data and core.rx_lost == 0
 
 
 def test_uart_rx_needs_ren():
