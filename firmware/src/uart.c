@@ -70,11 +70,15 @@ void uart_send(const XDATA uint8_t *buf, uint8_t len)
         next = (tx_head + 1) & TX_MASK;
         while (next == tx_tail)
             ; /* ring full: the interrupt drains it */
-        tx_ring[tx_head] = *buf++;
-        tx_head = next;
-        if (!tx_busy) {
+        ES = 0;
+        if (!tx_busy) { /* the line is idle: start it; the interrupt sends the rest */
             tx_busy = 1;
-            TI = 1; /* the interrupt sends the first byte */
+            SBUF = *buf;
+        } else {
+            tx_ring[tx_head] = *buf;
+            tx_head = next;
         }
+        ES = 1;
+        buf++;
     }
 }
