@@ -863,6 +863,11 @@ def _run(code, iram, sfr, xram, pins, watch, st, cyc, handler, rxq, txq, max_ins
             if cycles >= until:
                 reason = STOP_CYCLE
                 break
+        if not awake and st[S_CPU_STATE] == CPU_PD:
+            # power-down: only RST ends it (AT89C52), no interrupt is taken
+            _sync(sfr, st, cycles)
+            reason = STOP_POWERDOWN
+            break
         if irq_check and instr >= st[S_IRQ_SKIP] and cycles >= st[S_FLAG_HOLD]:
             k = _pick_interrupt(sfr, st)
             if k < 0:
@@ -874,10 +879,6 @@ def _run(code, iram, sfr, xram, pins, watch, st, cyc, handler, rxq, txq, max_ins
                 awake = True
                 continue
         if not awake:
-            if st[S_CPU_STATE] == CPU_PD:
-                _sync(sfr, st, cycles)
-                reason = STOP_POWERDOWN
-                break
             # idle: nothing executes until the next event
             if horizon >= NO_LIMIT:
                 reason = STOP_CYCLE   # nothing can ever wake it and no cycle limit: do not jump to 2^62

@@ -431,10 +431,12 @@ def test_idle_fast_forward_is_cheap():
 
 
 def test_power_down_stops_until_reset():
-    core = make("MOV R0,#1; ORL PCON,#02h; MOV R0,#2")
+    core = make("MOV R0,#1; SETB EA; SETB EX0; SETB IT0; ORL PCON,#02h; MOV R0,#2")
     assert core.run(NO_LIMIT) == STOP_POWERDOWN
     assert core.powered_down and core.iram[0] == 1
     assert core.run(NO_LIMIT) == STOP_POWERDOWN and core.iram[0] == 1
+    core.port_pins[3] &= ~0x04 & 0xFF      # an INT0 edge does not end power-down on the AT89C52
+    assert core.run(NO_LIMIT) == STOP_POWERDOWN and core.iram[0] == 1 and core.pc == 11
     core.reset()
     assert core.run(1) == STOP_LIMIT and not core.powered_down
 
