@@ -13,13 +13,16 @@ from __future__ import annotations
 import io
 import json
 import os
+import struct
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
 from typing import Any
 
 import jsonschema
-from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
+from mcap._chunk_builder import ChunkBuilder
+from mcap.opcode import Opcode
+from mcap.records import Attachment, Channel, Footer, Header, Message, MessageIndex, Metadata, Schema
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
@@ -100,8 +103,11 @@ def validate_message(topic: str, data: Any) -> None:
         raise LogError(f"{topic}: {where}: {err.message}")
 
 
+_ENCODE = json.JSONEncoder(sort_keys=True, separators=(",", ":"), allow_nan=False).encode  # built once
+
+
 def encode_json(data: Any) -> bytes:
-    return json.dumps(data, sort_keys=True, separators=(",", ":"), allow_nan=False).encode()
+    return _ENCODE(data).encode()
 
 
 def seconds_to_ns(t_s: float) -> int:
@@ -138,18 +144,60 @@ class _DirectFile:
         self._f.close()
 
 
+class _FastChunkBuilder(ChunkBuilder):
+    """mcap's ChunkBuilder with a one-pack Message record: the same bytes as Message.write, about twice as
+    fast (the per-step channels write several messages per step). tests/test_rig_log.py checks the bytes
+    against the plain writer."""
+
+    _HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log_time, publish_time
+    _FIXED = 2 + 4 + 8 + 8
+
+    def add_message(self, message: Message) -> None:
+        t = message.log_time
+        if self.num_messages == 0:
+            self.message_start_time = t
+        elif t < self.message_start_time:
+            self.message_start_time = t
+        if t > self.message_end_time:
+            self.message_end_time = t
+        index = self.message_indices.get(message.channel_id)
+        if not index:
+            index = self.message_indices[message.channel_id] = MessageIndex(channel_id=message.channel_id,
+                                                                            records=[])
+        buf = self.record_writer._buffer
+        index.records.append((t, buf.tell()))
+        self.num_messages += 1
+        buf.write(self._HEAD.pack(Opcode.MESSAGE, self._FIXED + len(message.data), message.channel_id,
+                                  message.sequence, t, message.publish_time))
+        buf.write(message.data)
+
+
+def _install_fast_chunks(writer: Writer) -> bool:
+    """Swap in _FastChunkBuilder when this mcap version has the internals it relies on (else keep mcap's)."""
+    name = "_Writer__chunk_builder"
+    builder = getattr(writer, name, None)
+    if type(builder) is not ChunkBuilder or not hasattr(builder.record_writer, "_buffer"):
+        return False
+    setattr(writer, name, _FastChunkBuilder())
+    return True
+
+
 class LogWriter:
     """Writes one run log. Use as a context manager or call close()."""
 
-    def __init__(self, path: str | os.PathLike, *, validate: bool = False, chunk_size: int = CHUNK_SIZE):
+    def __init__(self, path: str | os.PathLike, *, validate: bool = False, chunk_size: int = CHUNK_SIZE,
+                 fast: bool = True):
         self.path = os.fspath(path)
         self.validate = validate
+        self.fast = False
         try:
             # Unbuffered: every chunk the writer finishes is in the file at once (a killed run keeps it).
             self._file = _DirectFile(self.path)
         except OSError as e:
             raise LogError(f"{self.path}: cannot create log: {e.strerror}") from None
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
+        if fast:
+            self.fast = _install_fast_chunks(self._writer)
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self._channel_ids: dict[str, int] = {}
         self._sequence: dict[str, int] = {}
