@@ -1,0 +1,136 @@
+"""The released image on the project's emulator (emu:// link, docs/emulator.md), driven like the rig drives it:
+
+- a learning run on an 8x8 empty grid with the documented defaults ends with a greedy (STOP) policy that is a
+  shortest path; every SENSOR ACK's step_cycles stays within the 3 ms budget (2764 machine cycles); the
+  stepper coils only ever see legal half-step sequences and the deepest stack keeps 16 bytes spare;
+- SAVE, more learning, a power cut in the middle of the next SAVE, power on, CONFIG, LOAD: the earlier
+  policy comes back byte for byte (Q table read with Q_READ before and after).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+import rig.protocol as P
+from rig import link as L
+from rig.world import World
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
+IMAGE = ROOT / "firmware" / "robot.ihx"
+SIDE = 8
+STEP_BUDGET_CYCLES = 2764       # 3 ms at 11.0592 MHz
+IRAM_TOP = 0xFF
+MIN_STACK_HEADROOM = 16
+STEP_LIMIT = 200
+ENERGY_FULL = 30000
+DEFAULTS = P.Config(P.METHOD_IMPROVED, alpha=0.5, gamma=0.9, temperature=0.05, mu=0.05, nu=0.5, seed=7,
+                    width=SIDE, height=SIDE, goal=SIDE * SIDE - 1, shaping=0.3)
+
+
+def open_board(tmp_path, name="ee.bin"):
+    port = L.open_port(L.emu_url(IMAGE, tmp_path / name, seed=1), 57600)
+    link = L.RobotLink(port)
+    assert link.probe is not None, "emu:// link without a probe"
+    boot = link.wait_boot()
+    return link, boot
+
+
+def episodes(link: L.RobotLink, world: World, n: int) -> int:
+    """n learning episodes; returns the worst step_cycles seen."""
+    worst = 0
+    for _ in range(n):
+        world.begin_episode()
+        flags, steps = P.FLAG_EPISODE_START, 0
+        while True:
+            if world.at_goal:
+                flags |= P.FLAG_AT_GOAL
+            elif steps >= STEP_LIMIT:
+                flags |= P.FLAG_EPISODE_END
+            reply = link.sensor(world.index(world.pos), world.proximity(), flags, world.energy)
+            worst = max(worst, reply.step_cycles)
+            if reply.action == P.ACTION_NONE:
+                break
+            assert reply.mode == P.MODE_LEARNING
+            result = world.step(reply.action)
+            steps += 1
+            flags = P.FLAG_BUMP if result.bump else 0
+            if world.energy < ENERGY_FULL // 2:
+                world.energy = ENERGY_FULL  # the rig's battery swap: not part of this test
+    return worst
+
+
+def greedy_path(link: L.RobotLink, world: World) -> list[int]:
+    link.stop()
+    world.begin_episode()
+    path, flags = [world.index(world.pos)], P.FLAG_EPISODE_START
+    for _ in range(4 * SIDE):
+        if world.at_goal:
+            break
+        reply = link.sensor(world.index(world.pos), world.proximity(), flags, world.energy)
+        assert reply.mode == P.MODE_BEHAVING
+        world.step(reply.action)
+        flags = 0
+        path.append(world.index(world.pos))
+    return path
+
+
+def q_image(link: L.RobotLink) -> bytes:
+    return link.q_read(0, SIDE * SIDE * P.N_ACTIONS * 2)
+
+
+@pytest.mark.slow
+def test_learning_run_finds_a_shortest_path_within_the_step_budget(tmp_path):
+    link, boot = open_board(tmp_path)
+    try:
+        assert boot.payload[2] == P.RESET_POWER_ON
+        link.configure(DEFAULTS)
+        link.start()
+        world = World(SIDE, SIDE, (0, 0), (SIDE - 1, SIDE - 1), energy=ENERGY_FULL)
+        worst = episodes(link, world, 120)
+        path = greedy_path(link, world)
+        assert world.at_goal and len(path) - 1 == world.shortest_path_length(), f"greedy path {path}"
+        assert worst <= STEP_BUDGET_CYCLES, f"a learning step took {worst} machine cycles"
+        assert link.probe.motor_faults() == [], link.probe.motor_faults()[:3]
+        max_sp = link.probe.max_sp()
+        assert IRAM_TOP - max_sp >= MIN_STACK_HEADROOM, f"stack reached 0x{max_sp:02X}"
+        # the Q table the rig reads through the probe is the one Q_READ returns
+        assert link.probe.read_xram(0, SIDE * SIDE * P.N_ACTIONS * 2) == q_image(link)
+        print(f"worst step_cycles {worst}, deepest SP 0x{max_sp:02X}")
+    finally:
+        link.close()
+
+
+@pytest.mark.slow
+def test_power_cut_during_save_keeps_the_previous_policy(tmp_path):
+    link, _ = open_board(tmp_path)
+    try:
+        link.configure(DEFAULTS)
+        link.start()
+        world = World(SIDE, SIDE, (0, 0), (SIDE - 1, SIDE - 1), energy=ENERGY_FULL)
+        episodes(link, world, 10)
+        first = link.save()
+        link.start()
+        episodes(link, world, 5)
+        t0 = link.probe.cycles
+        second = link.save()                  # the policy that must survive
+        save_cycles = link.probe.cycles - t0
+        assert second.slot != first.slot and second.generation == first.generation + 1
+        kept_q = q_image(link)
+        link.start()
+        episodes(link, world, 5)
+        assert q_image(link) != kept_q, "the policy did not change: the test would prove nothing"
+        # the next SAVE (into the first slot) loses its power half way
+        link.probe.cut_power_at(link.probe.cycles + save_cycles // 2)
+        with pytest.raises(L.LinkError):
+            link.save()
+        link.port.rts = False                 # power off, then on: a cold start
+        link.port.rts = True
+        boot = link.wait_boot()
+        assert boot.payload[2] == P.RESET_POWER_ON
+        link.configure(DEFAULTS)              # CONFIG clears the tables ...
+        assert q_image(link) == bytes(len(kept_q))
+        loaded = link.load()                  # ... and LOAD brings the second SAVE back
+        assert (loaded.slot, loaded.generation) == (second.slot, second.generation)
+        assert q_image(link) == kept_q
+    finally:
+        link.close()
