@@ -11,9 +11,11 @@ RELS := $(addprefix $(BUILD)/,$(SRCS:.c=.rel))
 HEADERS := $(wildcard include/*.h)
 
 # Code: 8 KB on chip. Internal RAM: 256 bytes. External SRAM: 32 KB; the Q table sits at 0x0000
-# (absolute), the linker's XSEG from 0x1400 (after the 4864-byte policy image) and stops short of the reset-cause mailbox at 0x7FFF.
+# (absolute), the linker's XSEG from 0x1900 (after the 6400-byte policy image) and stops short of the reset-cause mailbox at 0x7FFF.
 CFLAGS := -mmcs51 --model-small --std-c11 -Iinclude --opt-code-size --fomit-frame-pointer
-LDFLAGS := --code-size 8192 --iram-size 256 --xram-loc 0x1400 --xram-size 0x6FFF
+XSEG_LOC := 0x1900
+XSEG_SIZE := 0x66FF
+LDFLAGS := --code-size 8192 --iram-size 256 --xram-loc $(XSEG_LOC) --xram-size $(XSEG_SIZE)
 
 .PHONY: all release clean size check-sdcc
 
@@ -35,7 +37,7 @@ $(BUILD):
 include/exp_table.h: tools/gen_tables.py
 	$(PYTHON) tools/gen_tables.py $@
 
-$(BUILD)/%.rel: src/%.c $(HEADERS) include/exp_table.h | $(BUILD)
+$(BUILD)/%.rel: src/%.c $(HEADERS) include/exp_table.h Makefile | $(BUILD)
 	cd $(BUILD) && $(SDCC) $(CFLAGS:-Iinclude=-I$(CURDIR)/include) -c $(CURDIR)/src/$*.c -o $*.rel
 
 $(BUILD)/robot.ihx: $(RELS)
