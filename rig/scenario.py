@@ -6,6 +6,7 @@ A scenario says what world the robot lives in, which firmware runs it, how it le
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -57,6 +58,12 @@ class LearningSpec:
     nu: float
     seed: int
     shaping: float
+    # learning.<method>: {field: value} overrides for that method (e.g. a higher T for simplified)
+    per_method: dict[str, dict[str, float]] = field(default_factory=dict)
+
+    def for_method(self, method: str) -> LearningSpec:
+        """The parameters this method runs with (its overrides applied)."""
+        return dataclasses.replace(self, methods=(method,), per_method={}, **self.per_method.get(method, {}))
 
 
 @dataclass(frozen=True)
@@ -109,7 +116,7 @@ class Scenario:
         return hashlib.sha256(self.text.encode()).hexdigest()
 
     def config(self, method: str, seed: int | None = None) -> P.Config:
-        lw = self.learning
+        lw = self.learning.for_method(method)
         w = self.world
         return P.Config(P.METHOD_NAMES[method], lw.alpha, lw.gamma, lw.temperature, lw.mu, lw.nu,
                         lw.seed if seed is None else seed, w.width, w.height, w.goal[0] * w.width + w.goal[1],
@@ -254,7 +261,8 @@ TOP = ("name", "description", "world", "robot", "learning", "run", "expect")
 WORLD = ("size", "start", "goal", "obstacles", "map", "moving")
 MOVING = ("path", "period_steps", "mode")
 ROBOT = ("firmware", "clock_hz", "baud", "eeprom")
-LEARNING = ("method", "methods", "alpha", "gamma", "temperature", "mu", "nu", "seed", "shaping")
+LEARNING_PARAMS = ("alpha", "gamma", "temperature", "mu", "nu", "seed", "shaping")
+LEARNING = ("method", "methods", *LEARNING_PARAMS, *P.METHOD_NAMES)
 RUN = ("episodes", "step_limit", "evaluate_every", "eval_step_limit", "stop_on_convergence", "converged_after",
        "battery")
 BATTERY = ("capacity", "cycle_at_episodes")
@@ -336,18 +344,31 @@ def _learning(doc: _Doc, s: _Section) -> LearningSpec:
         methods = tuple(ms)
     else:
         methods = (s.str("method", choices=names),)
+    base = _learning_params(s, methods, required=True)
+    per_method = {}
+    for m in names:
+        if s.has(m):
+            if m not in methods:
+                raise doc.error(s.sub(m), f"overrides for {m}, which this scenario does not run")
+            sub = s.section(m, LEARNING_PARAMS)
+            per_method[m] = _learning_params(sub, (m,), required=False)
+    return LearningSpec(methods=methods, per_method=per_method, **base)
+
+
+def _learning_params(s: _Section, methods: tuple[str, ...], required: bool) -> dict:
+    """The numeric learning fields present in s (all of them, with defaults, when required)."""
     q08_max = 255 / 256
-    return LearningSpec(
-        methods=methods,
-        alpha=s.num("alpha", lo=0, hi=q08_max, lo_open=True),
-        gamma=s.num("gamma", lo=0, hi=q08_max),
-        temperature=s.num("temperature", lo=0, hi=0xFFFF / 256, lo_open=True),
-        mu=s.num("mu", 0.0, lo=0, hi=0xFFFF / 256),
-        nu=s.num("nu", 0.0, lo=0, hi=q08_max),
-        seed=s.int("seed", 1, lo=0, hi=0xFFFF),
-        shaping=s.num("shaping", 0.0 if "improved" not in methods else ..., lo=0, hi=q08_max,
-                      lo_open="improved" in methods),
-    )
+    improved = "improved" in methods
+    specs = {
+        "alpha": lambda: s.num("alpha", lo=0, hi=q08_max, lo_open=True),
+        "gamma": lambda: s.num("gamma", lo=0, hi=q08_max),
+        "temperature": lambda: s.num("temperature", lo=0, hi=0xFFFF / 256, lo_open=True),
+        "mu": lambda: s.num("mu", 0.0, lo=0, hi=0xFFFF / 256),
+        "nu": lambda: s.num("nu", 0.0, lo=0, hi=q08_max),
+        "seed": lambda: s.int("seed", 1, lo=0, hi=0xFFFF),
+        "shaping": lambda: s.num("shaping", 0.0 if not improved else ..., lo=0, hi=q08_max, lo_open=improved),
+    }
+    return {k: f() for k, f in specs.items() if required or s.has(k)}
 
 
 def _run(doc: _Doc, s: _Section, world: WorldSpec) -> RunSpec:

@@ -24,14 +24,14 @@ learning:
   method: improved
   alpha: 0.5
   gamma: 0.9
-  temperature: 0.125
-  mu: 0.25
+  temperature: 0.05
+  mu: 0.05
   nu: 0.5
   seed: 2
-  shaping: 0.25
+  shaping: 0.3
 run:
   episodes: 300
-  step_limit: 150
+  step_limit: 200
   evaluate_every: 5
   converged_after: 1
 expect:

@@ -22,11 +22,11 @@ learning:
   method: improved
   alpha: 0.5
   gamma: 0.9
-  temperature: 0.125
-  mu: 0.25
+  temperature: 0.05
+  mu: 0.05
   nu: 0.5
   seed: 1
-  shaping: 0.25
+  shaping: 0.3
 run:
   episodes: 300
   step_limit: 200

@@ -19,14 +19,16 @@ learning:
   methods: [simplified, improved]
   alpha: 0.5
   gamma: 0.9
-  temperature: 0.125
-  mu: 0.25
+  temperature: 0.05
+  mu: 0.05
   nu: 0.5
   seed: 1
-  shaping: 0.25
+  shaping: 0.3
+  simplified:        # the simplified method needs a warmer T (docs/firmware.md "Defaults")
+    temperature: 0.3
 run:
   episodes: 200
-  step_limit: 120
+  step_limit: 200
   evaluate_every: 5
   converged_after: 1
 expect:

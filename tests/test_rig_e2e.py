@@ -35,11 +35,11 @@ learning:
   method: improved
   alpha: 0.5
   gamma: 0.9
-  temperature: 0.125
-  mu: 0.25
+  temperature: 0.05
+  mu: 0.05
   nu: 0.5
   seed: 5
-  shaping: 0.25
+  shaping: 0.3
 run:
   episodes: EPISODES
   step_limit: 40

@@ -148,3 +148,15 @@ def test_shipped_set_is_complete():
     assert any(load_scenario(ROOT / "scenarios" / f"{n}.yaml").world.moving for n in names)
     assert any(len(load_scenario(ROOT / "scenarios" / f"{n}.yaml").learning.methods) == 2 for n in names)
     assert load_scenario(ROOT / "scenarios" / "battery-cycles.yaml").expect.power_cycles_min >= 3
+
+
+def test_per_method_overrides():
+    text = GOOD.replace("  method: improved", "  methods: [simplified, improved]").replace(
+        "  shaping: 0.25\n", "  shaping: 0.25\n  simplified:\n    temperature: 0.3\n")
+    s = parse(text)
+    assert s.config("simplified").temperature == 0.3 and s.config("improved").temperature == 0.125
+    assert s.config("simplified").alpha == s.config("improved").alpha == 0.5
+    msg = err(text.replace("    temperature: 0.3", "    temperature: -1"))
+    assert msg.startswith("s.yaml:19: learning.simplified.temperature: -1 is outside"), msg
+    msg = err(GOOD.replace("  shaping: 0.25\n", "  shaping: 0.25\n  simplified:\n    temperature: 0.3\n"))
+    assert "learning.simplified: overrides for simplified, which this scenario does not run" in msg
