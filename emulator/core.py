@@ -106,6 +106,9 @@ PARITY = np.array([bin(i).count("1") & 1 for i in range(256)], dtype=np.uint8)
 # bit masks
 PSW_CY, PSW_AC, PSW_OV, PSW_P = 0x80, 0x40, 0x04, 0x01
 IE_EA = 0x80
+IE_ET0 = 0x02
+IE_ET1 = 0x08
+IE_ET2 = 0x20
 TCON_TF1, TCON_TR1, TCON_TF0, TCON_TR0 = 0x80, 0x40, 0x20, 0x10
 TCON_IE1, TCON_IT1, TCON_IE0, TCON_IT0 = 0x08, 0x04, 0x02, 0x01
 T2_TF2, T2_EXF2, T2_RCLK, T2_TCLK, T2_EXEN2, T2_TR2, T2_CT2, T2_CPRL2 = 0x80, 0x40, 0x20, 0x10, 8, 4, 2, 1
@@ -171,8 +174,14 @@ def _advance(count, n, modulus, reload):
 
 
 @njit(cache=True, _nrt=False)
-def _hold(st, t_end, last_j, per_cycle):
-    """Datasheet profile: an overflow that happened too recently is not yet visible to the poll."""
+def _hold(sfr, st, t_end, last_j, per_cycle, ie_bit):
+    """Datasheet profile: an overflow that happened too recently is not yet visible to the poll.
+
+    Only an overflow whose interrupt is enabled can hold the poll: timer 1 as the baud generator
+    (TH1 = 0xFF at 57600 baud) overflows every machine cycle with ET1 = 0, and holding for it would
+    block every other interrupt forever."""
+    if (sfr[_IE] & IE_EA) == 0 or (sfr[_IE] & ie_bit) == 0:
+        return
     if last_j > 0:
         n_total_cycles_before = (last_j - 1) // per_cycle   # cycle offset of the overflowing increment
         visible = st[S_TSYNC] + n_total_cycles_before + st[S_FLAG_LAG]
@@ -214,7 +223,7 @@ def _timer01_step(sfr, st, which, n, t_end):
         sfr[tl_i] = new
     if ovf > 0:
         sfr[_TCON] |= tf
-        _hold(st, t_end, last, 1)
+        _hold(sfr, st, t_end, last, 1, IE_ET0 if which == 0 else IE_ET1)
 
 
 @njit(cache=True, _nrt=False)
@@ -223,7 +232,7 @@ def _timer0_th_mode3(sfr, st, n, t_end):
     sfr[_TH0] = new
     if ovf > 0:
         sfr[_TCON] |= TCON_TF1
-        _hold(st, t_end, last, 1)
+        _hold(sfr, st, t_end, last, 1, IE_ET1)
 
 
 @njit(cache=True, _nrt=False)
@@ -258,7 +267,7 @@ def _timer2_step(sfr, st, n, t_end, per_cycle):
     sfr[_TH2] = new >> 8
     if ovf > 0 and not _t2_baud(t2con):
         sfr[_T2CON] |= T2_TF2
-        _hold(st, t_end, last, per_cycle)
+        _hold(sfr, st, t_end, last, per_cycle, IE_ET2)
 
 
 @njit(cache=True, _nrt=False)
