@@ -123,7 +123,7 @@ def cmd_run(args) -> int:
         s = res.summary
         t = Table(title=f"{res.scenario} [{res.method}]: {'PASS' if res.ok else 'FAIL'}", show_header=False)
         t.add_column("what")
-        t.add_column("value")
+        t.add_column("value", overflow="fold")  # paths are shown whole, folded, never cut
         if s:
             t.add_row("episodes / learning steps", f"{s['episodes']} / {s['steps']}")
             t.add_row("robot time", _fmt(s["robot_time_s"], " s"))

@@ -436,10 +436,15 @@ class Runner:
         self.log.message("/power", self.t(), {"event": "boot", "battery_cycle": 0, "reason": "start",
                                               "reset_cause": boot.payload[2] if boot and len(boot.payload) > 2
                                               else None})
-        self.handshake("start")
+        load = self.handshake("start")
         self.link.stats_clear()  # the run's statistics start from zero, like the world's counts
         self.link.start()
         w.energy = self.capacity
+        self.info(f"{self.sc.name} [{self.method}]: robot booted (reset cause "
+                  f"{boot.payload[2] if boot and len(boot.payload) > 2 else 'unknown'}), "
+                  + ("fresh policy" if load.slot == 0xFF else
+                     f"policy loaded from slot {'AB'[load.slot]} generation {load.generation}")
+                  + f", shortest path {self.shortest} moves")
 
     def run(self) -> RunResult:
         rs = self.sc.run
@@ -501,6 +506,10 @@ class Runner:
             "ok": all(ok for _, ok, _ in expectations), "failed": [n for n, ok, _ in expectations if not ok]}
         for name, ok, detail in expectations:
             self.log.message("/run/expectation", self.t(), {"name": name, "ok": ok, "detail": detail})
+            if not ok:
+                self.info(f"expectation {name} failed: {detail}", L.LOG_ERROR)
+        self.info(f"run {'passed' if summary['ok'] else 'failed'}: {self.episode} episodes, "
+                  f"{self.tally.steps} learning steps, {summary['robot_time_s']:.1f} s robot time")
         self.log.message("/run/summary", self.t(), summary)
         return RunResult(self.sc.name, self.method, summary["ok"], expectations, summary, None, None)
 

@@ -20,7 +20,9 @@ from rig.world import Cell, MovingObstacle, World, WorldError, parse_ascii_map
 DEFAULT_CLOCK_HZ = 11_059_200
 SUPPORTED_BAUDS = (9600, 57600)  # the firmware's timer-1 reload values (docs/protocol.md "Link")
 STEP_CYCLES_BUDGET = 2764  # the firmware's real-time budget per step (machine cycles)
-DEFAULT_EVAL_STEP_FACTOR = 2  # an evaluation may take this many times the shortest path before it fails
+DEFAULT_EVAL_STEP_FACTOR = 2
+# A battery must at least carry the robot a few moves past its reserve (rig.world.BATTERY_RESERVE).
+MIN_BATTERY_CAPACITY = 20  # an evaluation may take this many times the shortest path before it fails
 
 
 class ScenarioError(ValueError):
@@ -390,7 +392,7 @@ def _run(doc: _Doc, s: _Section, world: WorldSpec) -> RunSpec:
         eval_step_limit=s.int("eval_step_limit", DEFAULT_EVAL_STEP_FACTOR * shortest, lo=1, hi=0xFFFF),
         stop_on_convergence=s.bool("stop_on_convergence", True),
         converged_after=s.int("converged_after", 1, lo=1, hi=1000),
-        battery_capacity=b.int("capacity", 0xFFFF, lo=100, hi=0xFFFF),
+        battery_capacity=b.int("capacity", 0xFFFF, lo=MIN_BATTERY_CAPACITY, hi=0xFFFF),
         cycle_at_episodes=tuple(cycles),
     )
 

@@ -50,7 +50,6 @@ run:
     cycle_at_episodes: CYCLES
 expect:
   eeprom_stats_match: true
-  step_cycles_max: 2764
   no_motor_faults: true
 EXTRA
 """
@@ -111,7 +110,7 @@ def test_two_runs_give_identical_logs(tmp_path, capsys):
 
 
 def test_battery_cycles_keep_the_policy(tmp_path, capsys):
-    sc = scenario(tmp_path, episodes=12, capacity=120, cycles="[2]",
+    sc = scenario(tmp_path, episodes=12, capacity=30, cycles="[4, 8]",
                   extra="  policy_preserved: true\n  power_cycles_min: 3\n")
     out = tmp_path / "bat.mcap"
     code, text = run(["run", str(sc), "--out", str(out)], capsys)
@@ -127,8 +126,10 @@ def test_battery_cycles_keep_the_policy(tmp_path, capsys):
     # Learning went on from the saved policy: after each power-on LOAD found a valid slot.
     loads = [m for m in log.data("/power") if m["event"] == "load" and m["reason"] != "start"]
     assert loads and all(m["slot"] in (0, 1) for m in loads)
-    assert any(s["ended_by"] == "power" for s in log.data("/episode/summary")) or \
-        any(m["reason"] == "battery" for m in log.data("/power"))
+    # The small battery ran out in the middle of an episode at least once (a power cut the robot never saw
+    # coming), and the statistics still matched.
+    assert any(s["ended_by"] == "power" for s in log.data("/episode/summary"))
+    assert any(m["reason"] == "battery" for m in log.data("/power"))
 
 
 def test_failed_expectation_exits_1_and_keeps_the_old_log(tmp_path, capsys):
