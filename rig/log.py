@@ -153,33 +153,60 @@ class _FastChunkBuilder(ChunkBuilder):
     _FIXED = 2 + 4 + 8 + 8
 
     def add_message(self, message: Message) -> None:
-        t = message.log_time
+        self.add_raw(message.channel_id, message.sequence, message.log_time, message.publish_time, message.data)
+
+    def add_raw(self, channel_id: int, sequence: int, t: int, publish_time: int, data: bytes) -> int:
+        """Append one Message record; returns the chunk's size so far."""
         if self.num_messages == 0:
             self.message_start_time = t
         elif t < self.message_start_time:
             self.message_start_time = t
         if t > self.message_end_time:
             self.message_end_time = t
-        index = self.message_indices.get(message.channel_id)
+        index = self.message_indices.get(channel_id)
         if not index:
-            index = self.message_indices[message.channel_id] = MessageIndex(channel_id=message.channel_id,
-                                                                            records=[])
+            index = self.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
         buf = self.record_writer._buffer
         index.records.append((t, buf.tell()))
         self.num_messages += 1
-        buf.write(self._HEAD.pack(Opcode.MESSAGE, self._FIXED + len(message.data), message.channel_id,
-                                  message.sequence, t, message.publish_time))
-        buf.write(message.data)
+        buf.write(self._HEAD.pack(Opcode.MESSAGE, self._FIXED + len(data), channel_id, sequence, t, publish_time))
+        buf.write(data)
+        return buf.tell()
 
 
-def _install_fast_chunks(writer: Writer) -> bool:
+class _FastPath:
+    """Writer.add_message without its per-call Message object: the same statistics, chunk and bytes."""
+
+    def __init__(self, writer: Writer, builder: _FastChunkBuilder, chunk_size: int):
+        self.stats = writer._Writer__statistics
+        self.finalize = writer._Writer__finalize_chunk
+        self.builder = builder
+        self.chunk_size = chunk_size
+
+    def add(self, channel_id: int, t: int, data: bytes, sequence: int) -> None:
+        st = self.stats
+        if st.message_count == 0:
+            st.message_start_time = t
+        elif t < st.message_start_time:
+            st.message_start_time = t
+        if t > st.message_end_time:
+            st.message_end_time = t
+        st.channel_message_counts[channel_id] += 1
+        st.message_count += 1
+        if self.builder.add_raw(channel_id, sequence, t, t, data) > self.chunk_size:
+            self.finalize()
+
+
+def _install_fast_chunks(writer: Writer, chunk_size: int) -> _FastPath | None:
     """Swap in _FastChunkBuilder when this mcap version has the internals it relies on (else keep mcap's)."""
     name = "_Writer__chunk_builder"
     builder = getattr(writer, name, None)
-    if type(builder) is not ChunkBuilder or not hasattr(builder.record_writer, "_buffer"):
-        return False
-    setattr(writer, name, _FastChunkBuilder())
-    return True
+    if (type(builder) is not ChunkBuilder or not hasattr(builder.record_writer, "_buffer")
+            or not hasattr(writer, "_Writer__statistics") or not hasattr(writer, "_Writer__finalize_chunk")):
+        return None
+    fast = _FastChunkBuilder()
+    setattr(writer, name, fast)
+    return _FastPath(writer, fast, chunk_size)
 
 
 class LogWriter:
@@ -196,8 +223,8 @@ class LogWriter:
         except OSError as e:
             raise LogError(f"{self.path}: cannot create log: {e.strerror}") from None
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        if fast:
-            self.fast = _install_fast_chunks(self._writer)
+        self._fast_path = _install_fast_chunks(self._writer, chunk_size) if fast else None
+        self.fast = self._fast_path is not None
         self._writer.start(profile=PROFILE, library=LIBRARY)
         self._channel_ids: dict[str, int] = {}
         self._sequence: dict[str, int] = {}
@@ -221,7 +248,10 @@ class LogWriter:
             raise LogError(f"unknown log channel {topic}") from None
         payload = encode_json(data)
         seq = self._sequence[topic] = self._sequence[topic] + 1
-        self._writer.add_message(cid, log_time=t_ns, data=payload, publish_time=t_ns, sequence=seq)
+        if self._fast_path is not None:
+            self._fast_path.add(cid, t_ns, payload, seq)
+        else:
+            self._writer.add_message(cid, log_time=t_ns, data=payload, publish_time=t_ns, sequence=seq)
         self._pending += len(payload)
         self.message_count += 1
 
