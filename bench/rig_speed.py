@@ -3,7 +3,8 @@
     .venv/bin/python bench/rig_speed.py [SCENARIO] [--repeat N] [--profile]
 
 Prints wall time, robot (emulated) time, robot time / wall time, learning steps per wall second, and the
-cost of logging (wall time with the log against without). The first run also warms the numba JIT cache and
+cost of logging (CPU and wall time with the log against without; on a shared machine the CPU time of this
+process is the steadier measure). The first run also warms the numba JIT cache and
 is not counted. --profile adds where the wall time goes (cProfile, by module group: emulator, link,
 logging, world/runner).
 """
@@ -38,10 +39,9 @@ GROUPS = (("emulator", "/emulator/"), ("logging (rig/log.py, mcap, json)", "/rig
 
 def one_run(sc, logging: bool, tmp: Path, tag: str):
     opts = RunOptions(out=tmp / f"{tag}.mcap", logging=logging)
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = run_scenario(sc, sc.learning.methods[-1], opts)
-    wall = time.perf_counter() - t0
-    return res, wall
+    return res, time.perf_counter() - t0, time.process_time() - c0
 
 
 def profile_groups(prof: cProfile.Profile) -> list[tuple[str, float]]:
@@ -66,13 +66,15 @@ def main() -> int:
     sc = load_scenario(args.scenario)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        res, warm = one_run(sc, True, tmp, "warmup")
+        res, warm, _ = one_run(sc, True, tmp, "warmup")
         print(f"warm-up run (JIT cache): {warm:.2f} s wall")
         walls = {True: [], False: []}
+        cpus = {True: [], False: []}
         for i in range(args.repeat):
             for logging in (True, False):
-                res_i, wall = one_run(sc, logging, tmp, f"r{i}-{logging}")
+                res_i, wall, cpu = one_run(sc, logging, tmp, f"r{i}-{logging}")
                 walls[logging].append(wall)
+                cpus[logging].append(cpu)
                 if logging:
                     res = res_i
         s = res.summary
@@ -86,7 +88,11 @@ def main() -> int:
         print(f"  robot time {robot:.1f} s; robot time / wall time = {robot / best_on:.1f}x (logging on)")
         print(f"  learning steps per wall second: {s['steps'] / best_on:.0f}")
         cost = (best_on - best_off) / best_on
-        print(f"  logging cost: {100 * cost:.1f}% of the run time (budget {100 * LOG_COST_BUDGET:.0f}%)")
+        cpu_on, cpu_off = min(cpus[True]), min(cpus[False])
+        cpu_cost = (cpu_on - cpu_off) / cpu_on
+        print(f"  CPU time (this process), logging on / off: {cpu_on:.2f} s / {cpu_off:.2f} s")
+        print(f"  logging cost: {100 * cpu_cost:.1f}% of the CPU time, {100 * cost:.1f}% of the wall time "
+              f"(budget {100 * LOG_COST_BUDGET:.0f}%; the wall figure includes other processes' load)")
         log_size = res.log_path.stat().st_size if res.log_path else 0
         print(f"  log size: {log_size / 1024:.0f} KB")
         print(f"  wall budget {WALL_BUDGET_S:.0f} s: {'met' if best_on <= WALL_BUDGET_S else 'MISSED'}")
