@@ -7,7 +7,9 @@ temporary directory and compares the new log with the golden one (``rig.check.co
 - no golden yet: the new log is written (``new``);
 - no divergence: the golden file is left as it is (``unchanged``; the host-software metadata may differ);
 - a divergence: it prints the first one and keeps the old golden unless ``--force`` is given (exit 1);
-- a run that fails its own expectations is never recorded as golden, even with ``--force``.
+- a run that fails its own expectations is not recorded (``failed``) unless ``--accept-failing`` is given:
+  then it is recorded as a snapshot of a known-failing state (the replay test still fails on the
+  expectations, and the golden shows the behaviour that changes when the cause is fixed).
 
 It prints every golden's size and warns above ``GOLDEN_SIZE_WARN_BYTES`` (they are committed to git).
 """
@@ -56,8 +58,8 @@ def shipped_scenarios(scenario_dir: Path = SCENARIO_DIR) -> list[Path]:
     return sorted(scenario_dir.glob("*.yaml"))
 
 
-def record(scenario_path: str | os.PathLike, *, force: bool = False, golden_dir: Path = GOLDEN_DIR,
-           out=print) -> list[GoldenResult]:
+def record(scenario_path: str | os.PathLike, *, force: bool = False, accept_failing: bool = False,
+           golden_dir: Path = GOLDEN_DIR, out=print) -> list[GoldenResult]:
     """Run one scenario (every method) on the emulated board and refresh its golden log(s)."""
     from rig.check import compare_with_golden
     from rig.run import RunOptions, run_scenario
@@ -71,22 +73,24 @@ def record(scenario_path: str | os.PathLike, *, force: bool = False, golden_dir:
             target = golden_path(sc.name, method, comparison, golden_dir)
             new = Path(tmp) / target.name
             res = run_scenario(sc, method, RunOptions(out=new))
-            if not res.ok or res.log_path != new:
+            failing = f" (the run FAILS {', '.join(res.failed)}: recorded with --accept-failing)" if not res.ok else ""
+            if res.log_path != new or (not res.ok and not accept_failing):
                 r = GoldenResult(sc.name, method, target, "failed", f"the run failed {', '.join(res.failed)}: "
                                  "not recorded", target.stat().st_size if target.exists() else 0)
             elif not target.exists():
                 shutil.copyfile(new, target)
-                r = GoldenResult(sc.name, method, target, "new", "recorded", target.stat().st_size)
+                r = GoldenResult(sc.name, method, target, "new", "recorded" + failing, target.stat().st_size)
             else:
                 try:
                     div = compare_with_golden(L.read_log(new), L.read_log(target))
                 except L.LogError as e:  # an unreadable golden is replaced only on purpose too
                     div = f"the old golden is unreadable ({e})"
                 if div is None:
-                    r = GoldenResult(sc.name, method, target, "unchanged", "no divergence", target.stat().st_size)
+                    r = GoldenResult(sc.name, method, target, "unchanged", "no divergence" + failing,
+                                     target.stat().st_size)
                 elif force:
                     shutil.copyfile(new, target)
-                    r = GoldenResult(sc.name, method, target, "changed", f"replaced (--force): {div}",
+                    r = GoldenResult(sc.name, method, target, "changed", f"replaced (--force): {div}{failing}",
                                      target.stat().st_size)
                 else:
                     r = GoldenResult(sc.name, method, target, "refused", f"{div}; kept the old golden (use --force "
@@ -106,7 +110,7 @@ def cmd_record_golden(args) -> int:
     results: list[GoldenResult] = []
     try:
         for p in paths:
-            results += record(p, force=args.force)
+            results += record(p, force=args.force, accept_failing=args.accept_failing)
     except (ScenarioError, RigInputError, LinkError) as e:
         print(f"rig record-golden: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -118,4 +122,6 @@ def register(sub) -> None:
     g = sub.add_parser("record-golden", help="re-record the golden logs (logs/golden/) of scenarios, on purpose")
     g.add_argument("scenarios", nargs="*", metavar="SCENARIO.yaml", help="default: every scenarios/*.yaml")
     g.add_argument("--force", action="store_true", help="replace a golden log that diverges from the new run")
+    g.add_argument("--accept-failing", action="store_true",
+                   help="record a run that fails its expectations (a snapshot of a known-failing state)")
     g.set_defaults(func=cmd_record_golden)
