@@ -221,3 +221,40 @@ def test_same_code_path_through_a_pseudo_terminal(tmp_path, capsys):
     finally:
         os.kill(proc.pid, signal.SIGTERM)
         proc.wait(timeout=30)
+
+
+def test_robot_reset_mid_run_is_resynchronised(tmp_path, monkeypatch, capsys):
+    """A reset pulse (DTR) in the middle of an episode: the rig sees BOOT instead of an answer, resyncs
+    (HELLO, CONFIG, LOAD, START), rolls its counts back to the robot's last statistics write, carries on, and
+    fails the run's protocol expectation, naming the reset."""
+    import rig.run as R
+
+    ports = []
+    real_open = R.open_port
+
+    def capture(url, baud):
+        ports.append(real_open(url, baud))
+        return ports[-1]
+
+    class PulseReset(R.Reporter):
+        done = False
+
+        def step(self, episode, steps, reward, energy, capacity):
+            if episode == 3 and steps == 2 and not self.done:
+                self.done = True
+                ports[0].dtr = True   # RST high: the robot resets ...
+                ports[0].dtr = False  # ... and boots again (warm: RESET_PIN)
+
+    monkeypatch.setattr(R, "open_port", capture)
+    from rig.scenario import load_scenario
+    sc = load_scenario(scenario(tmp_path, episodes=6))
+    out = tmp_path / "reset.mcap"
+    res = R.run_scenario(sc, "improved", R.RunOptions(out=out), PulseReset())
+    assert not res.ok
+    failed = dict((n, d) for n, ok, d in res.expectations if not ok)
+    assert set(failed) == {"protocol"} and "robot reset" in failed["protocol"], res.expectations
+    log = L.read_log(res.log_path, validate=True)
+    assert any(s["ended_by"] == "reset" for s in log.data("/episode/summary"))
+    assert any(m["reason"] == "resync" for m in log.data("/power"))
+    assert all(m["match"] for m in log.data("/eeprom/stats"))  # the counts were rolled back correctly
+    assert res.summary["episodes"] == 6
