@@ -56,11 +56,15 @@ def _replay(scenario_path: Path, tmp_path: Path):
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=[p.stem for p in SCENARIOS])
 def test_replay_matches_expectations_and_golden(scenario, tmp_path):
+    problems = []
     for method, golden, res in _replay(scenario, tmp_path):
-        assert res.ok, f"{scenario.name} [{method}]: failed {res.failed}: {res.expectations}"
-        assert golden.exists(), f"{golden} missing: record it with `rig record-golden {scenario}`"
-        report = check_log(res.log_path, golden=golden)
-        assert report.ok, "\n".join(report.lines())
+        if not golden.exists():
+            problems.append(f"{golden} missing: record it with `rig record-golden {scenario}`")
+            continue
+        report = check_log(res.log_path, golden=golden)  # the expectations again, from the log, and the golden
+        if not res.ok or not report.ok:
+            problems.append(f"[{method}] the run failed {res.failed}; rig check:\n" + "\n".join(report.lines()))
+    assert not problems, "\n".join(problems)
 
 
 def build_patched_firmware(tmp_path: Path, source: str, old: str, new: str) -> Path:
