@@ -146,6 +146,8 @@ def cmd_run(args) -> int:
             if key in s:
                 t.add_row(what, s[key])
         console.print(t)
+        if res.log_path:  # once more unwrapped, for scripts and narrow terminals
+            console.print(f"log: {res.log_path}", soft_wrap=True, highlight=False)
     if comparison:
         t = Table(title=f"{sc.name}: methods compared (the paper's Table 1)")
         for col in ("method", "converged after episode", "steps to convergence", "robot time to convergence",

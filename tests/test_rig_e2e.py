@@ -91,7 +91,7 @@ def test_small_run_passes_and_logs_every_channel(tmp_path, capsys):
     times = [m.log_time for m in log.messages]
     assert times == sorted(times) and times[-1] > 0
     # The summary names the log and the figures.
-    assert "small.mcap" in text and "episodes" in text
+    assert f"log: {out}" in text and "episodes" in text
     # The EEPROM file decodes: a valid slot with the grid's size.
     assert main(["eeprom", "show", str(tmp_path / "small.eeprom.bin")]) == 0
     shown = capsys.readouterr().out
