@@ -23,20 +23,18 @@ needs_image = pytest.mark.skipif(not IMAGE.exists(), reason="firmware/robot.ihx 
 needs_sdcc = pytest.mark.skipif(shutil.which("sdcc") is None, reason="sdcc not installed")
 SDCC_BUILD_TIMEOUT_S = 300
 
-# The scenario the broken images are replayed on: the battery one exercises SAVE/LOAD and statistics at
-# every power cycle as well as the motors on every move.
-BROKEN_REPLAY_SCENARIO = ROOT / "scenarios" / "battery-cycles.yaml"
-
-# (id, source file, text to replace, replacement, expectations that must fail)
+# (id, shipped scenario to replay, source file, text to replace, replacement, expectations that must fail).
+# A SAVE that writes nothing shows at the power cycles of the battery scenario; a mis-stepping motor on any
+# move, so the shortest scenario to run is enough for it.
 BROKEN_FIRMWARE = [
     # SAVE answers OK with a slot and a generation but writes nothing: the slot in EEPROM is stale, so the
     # final consistency check fails and the policy is not preserved across a power cycle.
-    ("never-saves", "src/policy.c",
+    ("never-saves", "battery-cycles.yaml", "src/policy.c",
      "    slot_gen[policy_slot] = 0; /* being rewritten: invalid until its header page lands */",
      "    return POLICY_OK; /* BROKEN ON PURPOSE (tests/test_scenarios_replay.py): nothing is written */",
      {"final_policy_consistent", "policy_preserved"}),
     # One half-step too many on every straight move: the coils no longer match the action.
-    ("mis-steps", "src/motors.c",
+    ("mis-steps", "moving-obstacle.yaml", "src/motors.c",
      "    forward_left = (direction & 1) ? STEPS_PER_DIAGONAL : STEPS_PER_CELL;",
      "    forward_left = (direction & 1) ? STEPS_PER_DIAGONAL : STEPS_PER_CELL + 1; /* BROKEN ON PURPOSE */",
      {"motion_matches_actions"}),
@@ -85,18 +83,20 @@ def build_patched_firmware(tmp_path: Path, source: str, old: str, new: str) -> P
 @needs_sdcc
 @pytest.mark.sdcc
 @pytest.mark.slow
-@pytest.mark.parametrize("name, source, old, new, failing", BROKEN_FIRMWARE, ids=[b[0] for b in BROKEN_FIRMWARE])
-def test_broken_firmware_fails_the_replay(tmp_path, name, source, old, new, failing):
+@pytest.mark.parametrize("name, scenario, source, old, new, failing", BROKEN_FIRMWARE,
+                         ids=[b[0] for b in BROKEN_FIRMWARE])
+def test_broken_firmware_fails_the_replay(tmp_path, name, scenario, source, old, new, failing):
     image = build_patched_firmware(tmp_path, source, old, new)
     # The shipped scenario text unchanged, read from tmp_path/scenarios/: its ../firmware/robot.ihx is then
     # the broken image, and the log differs from the golden one only by what the board does.
     shutil.copyfile(image, tmp_path / "firmware" / "robot.ihx")
     (tmp_path / "scenarios").mkdir()  # the kernel resolves scenarios/.. only through an existing directory
-    shipped = load_scenario(BROKEN_REPLAY_SCENARIO)
-    sc = parse_scenario(shipped.text, str(tmp_path / "scenarios" / BROKEN_REPLAY_SCENARIO.name))
+    shipped_path = ROOT / "scenarios" / scenario
+    shipped = load_scenario(shipped_path)
+    sc = parse_scenario(shipped.text, str(tmp_path / "scenarios" / scenario))
     assert sc.robot.firmware.resolve() == (tmp_path / "firmware" / "robot.ihx").resolve()
     (method,) = sc.learning.methods
-    ((_, golden),) = golden_paths_for(BROKEN_REPLAY_SCENARIO)
+    ((_, golden),) = golden_paths_for(shipped_path)
     res = run_scenario(sc, method, RunOptions(out=tmp_path / "broken.mcap"))
     assert not res.ok
     assert failing <= set(res.failed), res.expectations
