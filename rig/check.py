@@ -473,12 +473,12 @@ class CheckReport:
         return out
 
 
-def _read(path: str | os.PathLike, what: str) -> L.LogData:
+def _read(path: str | os.PathLike, what: str, validate: bool) -> L.LogData:
     p = Path(path)
     if not p.exists():
         raise CheckError(f"{p}: no such {what}")
     try:
-        log = L.read_log(p, validate=True)
+        log = L.read_log(p, validate=validate)
     except L.LogError as e:
         raise CheckError(f"{what} {e}") from None
     if not log.data("/world/map"):
@@ -487,10 +487,12 @@ def _read(path: str | os.PathLike, what: str) -> L.LogData:
 
 
 def check_log(path: str | os.PathLike, golden: str | os.PathLike | None = None,
-              scenario: str | os.PathLike | None = None) -> CheckReport:
+              scenario: str | os.PathLike | None = None, validate: bool = True) -> CheckReport:
     """Evaluate a log's expectations (with another scenario file's expectations when given) and compare
-    it with a golden log. Raises CheckError on bad input."""
-    log = _read(path, "log")
+    it with a golden log. Raises CheckError on bad input. With validate, every message of the log is
+    checked against its schema (jsonschema: about 0.1-0.3 ms a message); the golden log is not (it was
+    validated when it was recorded)."""
+    log = _read(path, "log", validate)
     if scenario is not None:
         from rig.scenario import load_scenario
         try:
@@ -516,7 +518,7 @@ def check_log(path: str | os.PathLike, golden: str | os.PathLike | None = None,
                          disagreements)
     if golden is not None:
         report.golden_path = str(golden)
-        glog = _read(golden, "golden log")
+        glog = _read(golden, "golden log", False)
         report.golden_tolerant = "real" in (report.board, glog.metadata.get(L.META_RUN, {}).get("board"))
         report.divergence = compare_with_golden(log, glog)
         mine, theirs = (x.metadata.get(L.META_FIRMWARE, {}).get("sha256") for x in (log, glog))
@@ -530,7 +532,7 @@ def check_log(path: str | os.PathLike, golden: str | os.PathLike | None = None,
 
 def cmd_check(args) -> int:
     try:
-        report = check_log(args.log, args.golden, args.scenario)
+        report = check_log(args.log, args.golden, args.scenario, validate=not args.no_validate)
     except CheckError as e:
         print(f"rig check: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -543,4 +545,6 @@ def register(sub) -> None:
     c.add_argument("log", metavar="LOG.mcap")
     c.add_argument("--golden", help="golden log to compare with (first divergence: channel, step, field)")
     c.add_argument("--scenario", help="judge with this scenario file's expectations instead of the logged one")
+    c.add_argument("--no-validate", action="store_true",
+                   help="skip checking every message against its schema (the slow part for long logs)")
     c.set_defaults(func=cmd_check)

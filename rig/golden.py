@@ -72,7 +72,7 @@ def record(scenario_path: str | os.PathLike, *, force: bool = False, accept_fail
         for method in sc.learning.methods:
             target = golden_path(sc.name, method, comparison, golden_dir)
             new = Path(tmp) / target.name
-            res = run_scenario(sc, method, RunOptions(out=new))
+            res = run_scenario(sc, method, RunOptions(out=new, validate_log=True))  # goldens are schema-checked
             failing = f" (the run FAILS {', '.join(res.failed)}: recorded with --accept-failing)" if not res.ok else ""
             if res.log_path != new or (not res.ok and not accept_failing):
                 r = GoldenResult(sc.name, method, target, "failed", f"the run failed {', '.join(res.failed)}: "

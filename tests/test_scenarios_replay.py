@@ -59,7 +59,9 @@ def test_replay_matches_expectations_and_golden(scenario, tmp_path):
         if not golden.exists():
             problems.append(f"{golden} missing: record it with `rig record-golden {scenario}`")
             continue
-        report = check_log(res.log_path, golden=golden)  # the expectations again, from the log, and the golden
+        # the expectations again, from the log, and the golden (schemas: validated when goldens are recorded
+        # and in tests/test_check.py; skipped here, it would double the replay time)
+        report = check_log(res.log_path, golden=golden, validate=False)
         if not res.ok or not report.ok:
             problems.append(f"[{method}] the run failed {res.failed}; rig check:\n" + "\n".join(report.lines()))
     assert not problems, "\n".join(problems)
@@ -100,7 +102,7 @@ def test_broken_firmware_fails_the_replay(tmp_path, name, scenario, source, old,
     res = run_scenario(sc, method, RunOptions(out=tmp_path / "broken.mcap"))
     assert not res.ok
     assert failing <= set(res.failed), res.expectations
-    report = check_log(res.log_path, golden=golden)
+    report = check_log(res.log_path, golden=golden, validate=False)
     assert not report.ok
     assert failing <= set(report.failed), report.lines()  # rig check finds it in the log alone
     # and the log departs from the golden one in what the board did, not in its metadata
