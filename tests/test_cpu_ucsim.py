@@ -123,8 +123,10 @@ def random_program(seed: int) -> bytes:
     fixups = []           # (position of operand byte, kind, instruction start, instruction length)
     starts = []
 
-    def emit(raw: list[int], fix=None):
-        starts.append(len(code))
+    def emit(raw: list[int], fix=None, target=True):
+        """target=False: inside a group (its set-up would be skipped), no branch may land here."""
+        if target:
+            starts.append(len(code))
         if fix:
             fixups.append((len(code) + fix[0], fix[1], len(code), len(raw)))
         code.extend(raw)
@@ -143,28 +145,29 @@ def random_program(seed: int) -> bytes:
             g = op - 0x100
             if g == 0:    # PUSH / POP
                 emit([0xC0, s.direct_read()])
-                emit([0xD0, s.direct_write()])
+                emit([0xD0, s.direct_write()], target=False)
             elif g == 1:  # LCALL to the next instruction, drop the return address
                 emit([0x12, 0, 0], (1, "abs16_next"))
-                emit([0xD0, rng.randrange(0x30, 0x80)])
-                emit([0xD0, rng.randrange(0x30, 0x80)])
+                emit([0xD0, rng.randrange(0x30, 0x80)], target=False)
+                emit([0xD0, rng.randrange(0x30, 0x80)], target=False)
             elif g == 2:  # ACALL to the next instruction (same 2 KB page), drop the return address
                 emit([0x11, 0], (0, "abs11_next"))
-                emit([0xD0, rng.randrange(0x30, 0x80)])
-                emit([0xD0, rng.randrange(0x30, 0x80)])
+                emit([0xD0, rng.randrange(0x30, 0x80)], target=False)
+                emit([0xD0, rng.randrange(0x30, 0x80)], target=False)
             elif g in (3, 4):  # RET / RETI to a later instruction
                 emit([0x74, 0], (1, "ret_lo"))
-                emit([0xC0, ACC])
-                emit([0x74, 0])
-                emit([0xC0, ACC])
-                emit([0x22 if g == 3 else 0x32])
+                emit([0xC0, ACC], target=False)
+                emit([0x74, 0], target=False)
+                emit([0xC0, ACC], target=False)
+                emit([0x22 if g == 3 else 0x32], target=False)
             elif g == 5:  # JMP @A+DPTR to a later instruction
                 k = rng.randrange(256)
                 emit([0x90, 0, 0, 0x74, k], (1, f"dptr_minus_{k}"))
-                emit([0x73])
+                emit([0x73], target=False)
             else:         # MOVC from the code space
+                # DPTR + A stays below 64 KB: uCsim does not wrap MOVC addresses (the core does)
                 emit([0x90, rng.randrange(0x0F), rng.randrange(256)])
-                emit([rng.choice((0x83, 0x93))])
+                emit([rng.choice((0x83, 0x93))], target=False)
             continue
         ins = TABLE[op]
         raw = [op]
