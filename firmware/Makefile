@@ -11,10 +11,10 @@ RELS := $(addprefix $(BUILD)/,$(SRCS:.c=.rel))
 HEADERS := $(wildcard include/*.h)
 
 # Code: 8 KB on chip. Internal RAM: 256 bytes. External SRAM: 32 KB; the Q table sits at 0x0000
-# (absolute), the linker's XSEG from 0x1900 (after the 6400-byte policy image) and stops short of the reset-cause mailbox at 0x7FFF.
+# (absolute), the linker's XSEG from 0x1900 (after the 6400-byte policy image) and ends at 0x5FFF, below the page-aligned tables of explore.h (0x6000..0x7EFF) and the reset-cause mailbox (0x7FFF).
 CFLAGS := -mmcs51 --model-small --std-c11 -Iinclude --opt-code-size --fomit-frame-pointer
 XSEG_LOC := 0x1900
-XSEG_SIZE := 0x66FF
+XSEG_SIZE := 0x4700
 LDFLAGS := --code-size 8192 --iram-size 256 --xram-loc $(XSEG_LOC) --xram-size $(XSEG_SIZE)
 
 .PHONY: all release clean size check-sdcc

@@ -21,7 +21,7 @@ EXP_INDEX_SHIFT = 6
 EXP_WEIGHTS = 256
 BONUS_M_MAX = 255
 VISIT_MAX = 255
-RECIP_NUMERATOR = 65535
+RECIP_NUMERATOR = 256
 ALL_ACTIONS = 0xFF
 ACTION_NONE = 0xFF
 ENERGY_COLLISION_THRESHOLD = 3
@@ -104,7 +104,7 @@ class Agent:
         self.n = [0] * (cells * N_ACTIONS)
         self.blocked = [0] * cells
         self.last = [0] * (cells * N_ACTIONS)
-        self.recip = [0] + [RECIP_NUMERATOR // k for k in range(1, VISIT_MAX + 1)]
+        self.recip = [0, 0] + [RECIP_NUMERATOR // k for k in range(2, VISIT_MAX + 1)]
         self.exp_weight = [EXP_TABLE[min((i << EXP_INDEX_SHIFT) // c.temperature, len(EXP_TABLE) - 1)]
                            for i in range(EXP_WEIGHTS)]
         self.bonus_scale = [min(Q_MAX, c.mu * min(BONUS_M_MAX, isqrt(m << 8))) for m in range(BONUS_M_MAX + 1)]
@@ -138,7 +138,7 @@ class Agent:
             m = min((self.clock - self.last[cell * 8 + a]) & 0xFFFF, BONUS_M_MAX)
             bonus = self.bonus_scale[m]
             if count != 1:
-                bonus = (bonus * self.recip[count]) >> 16
+                bonus = (bonus * self.recip[count]) >> 8
         return Q_MAX if v > Q_MAX - bonus else v + bonus
 
     def boltzmann(self, cell: int, allowed: int) -> int:

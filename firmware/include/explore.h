@@ -11,7 +11,8 @@
  * each temperature; differences of EXP_WEIGHTS steps (4.0) or more get weight 0.
  * Equation (2): bonus = mu * sqrt(m) / n, with m saturated at BONUS_M_MAX steps and n the saturating visit
  * count; n = 0 gives the constant nu. sqrt via bonus_scale[m] = mu * floor(16 sqrt(m)) (rebuilt per
- * CONFIG), 1/n via recip_n[n] = floor(65535 / n) (built once at boot).
+ * CONFIG), 1/n via recip_n[n] = floor(256 / n) (built once at boot): bonus = bonus_scale[m] * recip_n[n] >> 8
+ * for n >= 2, bonus_scale[m] for n = 1.
  */
 #ifndef EXPLORE_H
 #define EXPLORE_H
@@ -22,18 +23,23 @@
 
 #define EXP_INDEX_SHIFT 6          /* Q+ difference quantum: 2^6 / 4096 = 1/64 */
 #define EXP_WEIGHTS 256            /* entries of exp_weight[] */
+/* page-aligned tables above the linker's XSEG (Makefile): the step's assembly indexes them with DPH fixed */
+#define LAST_TRIED_ADDR 0x6000     /* u16 [256][8] */
+#define BONUS_SCALE_ADDR 0x7A00    /* u16 [256] */
+#define RECIP_ADDR 0x7C00          /* u8 [256] */
+#define EXP_WEIGHT_ADDR 0x7E00     /* u8 [256] */
 #define EXP_ONE 255                /* weight of the best action, e^0 */
 #define BONUS_M_MAX 255            /* m(s,a) saturates here */
 #define BONUS_LEVELS 256
 #define SQRT_SCALE_BITS 4          /* floor(16 sqrt(m)) = isqrt(m << 8): sqrt in Q.4 */
 #define NU_TO_Q312_SHIFT 4         /* Q0.8 -> Q3.12 */
 #define VISIT_MAX 255              /* n(s,a) saturates here */
-#define RECIP_NUMERATOR 65535u
+#define RECIP_NUMERATOR 256u       /* recip_n[n] = floor(256 / n): a Q0.8 factor */
 
-extern XDATA uint16_t last_tried[MAX_CELLS * N_ACTIONS];
-extern XDATA uint8_t exp_weight[EXP_WEIGHTS];
-extern XDATA uint16_t bonus_scale[BONUS_LEVELS];
-extern XDATA uint16_t recip_n[VISIT_MAX + 1];
+extern XDATA AT(LAST_TRIED_ADDR) uint16_t last_tried[MAX_CELLS * N_ACTIONS];
+extern XDATA AT(EXP_WEIGHT_ADDR) uint8_t exp_weight[EXP_WEIGHTS];
+extern XDATA AT(BONUS_SCALE_ADDR) uint16_t bonus_scale[BONUS_LEVELS];
+extern XDATA AT(RECIP_ADDR) uint8_t recip_n[VISIT_MAX + 1];
 extern IDATA uint16_t explore_clock;   /* learning steps so far: the time base of m(s,a) */
 extern IDATA uint16_t prng_state;
 

@@ -7,43 +7,36 @@
 /* exp_weight[i] = EXP_TABLE[i * 2^EXP_INDEX_SHIFT / Q_ONE / T * EXP_RESOLUTION]; with T = raw / 256 that
  * index is (i << EXP_INDEX_SHIFT) * EXP_RESOLUTION * 256 / (Q_ONE * raw), which is (i << 6) / raw when
  * EXP_RESOLUTION * 256 == Q_ONE. */
-#if RECIP_NUMERATOR != 0xFFFFu
-#error "explore_init's division assumes an all-ones numerator"
-#endif
 #if EXP_RESOLUTION * 256 != Q_ONE
 #error "exp_weight indexing assumes EXP_RESOLUTION * 256 == Q_ONE"
 #endif
 
 static CODE const uint8_t exp_table[EXP_TABLE_LEN] = EXP_TABLE_INIT;
 
-XDATA uint16_t last_tried[MAX_CELLS * N_ACTIONS];
-XDATA uint8_t exp_weight[EXP_WEIGHTS];
-XDATA uint16_t bonus_scale[BONUS_LEVELS];
-XDATA uint16_t recip_n[VISIT_MAX + 1];
+XDATA AT(LAST_TRIED_ADDR) uint16_t last_tried[MAX_CELLS * N_ACTIONS];
+XDATA AT(EXP_WEIGHT_ADDR) uint8_t exp_weight[EXP_WEIGHTS]; /* page-aligned: one MOVX with DPH fixed */
+XDATA AT(BONUS_SCALE_ADDR) uint16_t bonus_scale[BONUS_LEVELS];
+XDATA AT(RECIP_ADDR) uint8_t recip_n[VISIT_MAX + 1];
 IDATA uint16_t explore_clock;
 IDATA uint16_t prng_state;
 
-static XDATA int16_t qplus[N_ACTIONS];
-static XDATA uint8_t weight[N_ACTIONS];
+static DATA int16_t qplus[N_ACTIONS];   /* internal RAM: the step's assembly reaches it through @R0/@R1 */
+static DATA uint8_t weight[N_ACTIONS];
+#ifdef __SDCC
+static DATA int16_t qplus_best;          /* max of qplus[] over the allowed actions (kept by fill_qplus) */
+#endif
 
 void explore_init(void)
 {
-    uint16_t n, quotient, remainder;
-    uint8_t bit;
-    recip_n[0] = 0; /* unused: n = 0 takes the nu branch */
-    for (n = 1; n <= VISIT_MAX; n++) {
-        /* RECIP_NUMERATOR / n by shift and subtract (once per boot: no division routine needed) */
-        quotient = 0;
-        remainder = 0;
-        for (bit = 16; bit; bit--) {
-            remainder = (remainder << 1) | 1; /* RECIP_NUMERATOR is all ones */
-            quotient <<= 1;
-            if (remainder >= n) {
-                remainder -= n;
-                quotient |= 1;
-            }
-        }
-        recip_n[n] = quotient;
+    uint16_t rest;
+    uint8_t n, q;
+    recip_n[0] = 0; /* unused: n = 0 takes the nu branch, n = 1 the bonus as it is */
+    recip_n[1] = 0;
+    for (n = 2; n != 0; n++) { /* n = 2..255: floor(RECIP_NUMERATOR / n) without a division routine */
+        q = 0;
+        for (rest = RECIP_NUMERATOR; rest >= n; rest -= n)
+            q++;
+        recip_n[n] = q;
     }
 }
 
@@ -97,58 +90,376 @@ uint16_t prng_next(void)
     return x;
 }
 
-/* Q+ = Q + bonus (equation 2) for the allowed actions, then p(a) ~ e^((Q+(a) - max Q+) / T) (equation 3),
- * drawn with one PRNG value: the first action whose cumulative weight exceeds floor(sum * r / 65536). */
-uint8_t explore_boltzmann(uint8_t cell, uint8_t allowed)
+/* Q+ = Q + bonus (equation 2) of the allowed actions into qplus[] (the others are left as they are). */
+#ifdef __SDCC
+/* In assembly: it is most of the learning step's time, and SDCC's code for it took twice the 3 ms budget.
+ * Same arithmetic as the C version below (which the host tests check against tests/qref.py); the emulator
+ * tests compare whole learning runs with the reference. Saves every R register it uses: SDCC assumes a
+ * naked function of its own module clobbers none. Registers: R7 allowed (rotated), R6 action, R5 cell << 4,
+ * R4 cell >> 4 (Q at XRAM 0x0000: &Q[cell][a] = R4:(R5 | 2a)), R1:R0 &n[cell][a], R3:R2 the value. */
+static void fill_qplus(uint8_t cell, uint8_t allowed) __naked
+{
+    (void)cell;
+    (void)allowed;
+    __asm
+        push 0x00
+        push 0x01
+        push 0x02
+        push 0x03
+        push 0x04
+        push 0x05
+        push 0x06
+        push 0x07
+        mov  a, dpl
+        swap a
+        mov  r4, a
+        anl  a, #0xF0
+        mov  r5, a
+        mov  a, r4
+        anl  a, #0x0F
+        mov  r4, a
+        mov  r0, #_learn_method
+        mov  a, @r0
+        clr  F0
+        cjne a, #METHOD_IMPROVED, 00001$
+        setb F0                  ; F0: directed exploration (equation 2)
+    00001$:
+        mov  a, dpl
+        mov  b, #N_ACTIONS
+        mul  ab
+        mov  r0, #_visit_base
+        add  a, @r0
+        mov  r2, a
+        inc  r0
+        mov  a, b
+        addc a, @r0
+        mov  r1, a
+        mov  a, r2
+        mov  r0, a
+        mov  r7, _fill_qplus_PARM_2
+        mov  r6, #0
+        mov  _qplus_best, #0     ; Q_MIN
+        mov  (_qplus_best + 1), #0x80
+    00010$:
+        mov  a, r7
+        jb   acc.0, 00011$       ; (long jumps: the body is longer than a relative branch reaches)
+        ljmp 00090$
+    00011$:
+        mov  a, r6               ; Q(cell, a) -> R3:R2
+        rl   a
+        orl  a, r5
+        mov  dpl, a
+        mov  dph, r4
+        movx a, @dptr
+        mov  r2, a
+        inc  dptr
+        movx a, @dptr
+        mov  r3, a
+        jb   F0, 00012$
+        ljmp 00080$
+    00012$:
+        mov  dpl, r0             ; n(cell, a)
+        mov  dph, r1
+        movx a, @dptr
+        jnz  00020$
+        push 0x00                ; n = 0: bonus = nu << 4 (Q0.8 -> Q3.12)
+        mov  r0, #_learn_nu
+        mov  a, @r0
+        pop  0x00
+        swap a
+        mov  b, a
+        anl  a, #0xF0
+        xch  a, b
+        anl  a, #0x0F
+        xch  a, b
+        ljmp 00070$
+    00020$:
+        mov  b, a
+        push 0x04
+        push 0x05
+        push 0xF0                ; n
+        mov  a, r6               ; m = clock - last_tried[cell][a], saturated at BONUS_M_MAX
+        rl   a                   ; (last_tried is page-aligned: &[cell][a] = base + R4:(R5 | 2a))
+        orl  a, r5
+        mov  dpl, a
+        mov  a, r4
+        add  a, #(LAST_TRIED_ADDR >> 8)
+        mov  dph, a
+        movx a, @dptr
+        mov  r4, a
+        inc  dptr
+        movx a, @dptr
+        mov  r5, a
+        push 0x00
+        mov  r0, #_explore_clock
+        mov  a, @r0
+        clr  c
+        subb a, r4
+        mov  r4, a
+        inc  r0
+        mov  a, @r0
+        subb a, r5
+        pop  0x00
+        jz   00030$
+        mov  r4, #BONUS_M_MAX
+    00030$:
+        mov  a, r4               ; bonus = bonus_scale[m] -> R5:R4 (page-aligned table of u16)
+        add  a, acc
+        mov  dpl, a
+        clr  a
+        addc a, #(BONUS_SCALE_ADDR >> 8)
+        mov  dph, a
+        movx a, @dptr
+        mov  r4, a
+        inc  dptr
+        movx a, @dptr
+        mov  r5, a
+        pop  acc                 ; n
+        cjne a, #1, 00040$
+        sjmp 00050$
+    00040$:                      ; bonus = bonus * recip_n[n] >> 8 (recip_n page-aligned u8)
+        mov  dpl, a
+        mov  dph, #(RECIP_ADDR >> 8)
+        movx a, @dptr
+        mov  b, a
+        push 0xF0
+        mov  a, r4
+        mul  ab                  ; lo * r: only its high byte counts
+        mov  r4, b
+        pop  0xF0
+        mov  a, r5
+        mul  ab                  ; hi * r
+        add  a, r4
+        mov  r4, a
+        clr  a
+        addc a, b
+        mov  r5, a
+    00050$:
+        mov  a, r4
+        mov  b, r5
+        pop  0x05
+        pop  0x04
+    00070$:                      ; Q+ = Q + bonus (B:A), saturated at Q_MAX (bonus >= 0)
+        add  a, r2
+        mov  r2, a
+        mov  a, b
+        addc a, r3
+        jnb  OV, 00075$
+        mov  r2, #0xFF
+        mov  a, #0x7F
+    00075$:
+        mov  r3, a
+    00080$:                      ; qplus_best = max(qplus_best, R3:R2) (signed, first on ties)
+        clr  c
+        mov  a, _qplus_best
+        subb a, r2
+        mov  a, (_qplus_best + 1)
+        xrl  a, #0x80
+        mov  b, r3
+        xrl  b, #0x80
+        subb a, b
+        jnc  00081$
+        mov  _qplus_best, r2
+        mov  (_qplus_best + 1), r3
+    00081$:                      ; qplus[a] = R3:R2 (R0, the count pointer, parked in A meanwhile)
+        mov  a, r6
+        rl   a
+        add  a, #_qplus
+        xch  a, r0
+        push acc
+        mov  a, r2
+        mov  @r0, a
+        inc  r0
+        mov  a, r3
+        mov  @r0, a
+        pop  acc
+        mov  r0, a
+    00090$:
+        inc  r0
+        cjne r0, #0, 00091$
+        inc  r1
+    00091$:
+        mov  a, r7
+        rr   a
+        mov  r7, a
+        inc  r6
+        cjne r6, #N_ACTIONS, 00092$
+        sjmp 00093$
+    00092$:
+        ljmp 00010$
+    00093$:
+        pop  0x07
+        pop  0x06
+        pop  0x05
+        pop  0x04
+        pop  0x03
+        pop  0x02
+        pop  0x01
+        pop  0x00
+        ret
+    __endasm;
+}
+#else
+static void fill_qplus(uint8_t cell, uint8_t allowed)
 {
     uint16_t base = (uint16_t)cell << 3;
     XDATA int16_t *q = q_table + base;
     XDATA uint8_t *n = visit_base + base;
-    XDATA uint16_t *last = &last_tried[base];
-    int16_t best = Q_MIN, v;
-    uint16_t bonus, m, sum, target, d;
-    uint8_t a, bit, count;
-    uint8_t directed = learn_method == METHOD_IMPROVED;
-    uint16_t nu_bonus = (uint16_t)learn_nu << NU_TO_Q312_SHIFT;
-
-    for (a = 0, bit = 1; a < N_ACTIONS; a++, bit <<= 1) {
-        if (!(allowed & bit))
+    XDATA uint16_t *last = last_tried + base;
+    int16_t v;
+    uint16_t bonus, m;
+    uint8_t a, count;
+    for (a = 0; a < N_ACTIONS; a++) {
+        if (!((allowed >> a) & 1))
             continue;
         v = q[a];
-        if (directed) {
+        if (learn_method == METHOD_IMPROVED) {
             count = n[a];
             if (count == 0) {
-                bonus = nu_bonus;
+                bonus = (uint16_t)learn_nu << NU_TO_Q312_SHIFT;
             } else {
                 m = explore_clock - last[a];
                 if (m > BONUS_M_MAX)
                     m = BONUS_M_MAX;
                 bonus = bonus_scale[m];
                 if (count != 1)
-                    bonus = mul_u16_u16_hi(bonus, recip_n[count]);
+                    bonus = mul_u16_u8_shr8(bonus, recip_n[count]);
             }
-            if (v > (int16_t)(Q_MAX - bonus))
-                v = Q_MAX;
-            else
-                v += bonus;
+            v = v > (int16_t)(Q_MAX - bonus) ? Q_MAX : (int16_t)(v + bonus);
         }
         qplus[a] = v;
-        if (v > best)
-            best = v;
     }
+}
+#endif
 
+/* p(a) ~ e^((Q+(a) - max Q+) / T) (equation 3), drawn with one PRNG value: the first action whose cumulative
+ * weight exceeds floor(sum * r / 65536). */
+#ifdef __SDCC
+/* In assembly for the step budget, like fill_qplus (same arithmetic as the C version below).
+ * R7 allowed, R6 rotating mask, R3:R2 best then the target, R5:R4 the weight sum then the running sum,
+ * R1 the action. */
+uint8_t explore_boltzmann(uint8_t cell, uint8_t allowed) __naked
+{
+    (void)cell;
+    (void)allowed;
+    __asm
+        mov  r7, _explore_boltzmann_PARM_2
+        mov  _fill_qplus_PARM_2, r7
+        lcall _fill_qplus        ; DPL = cell; keeps every R register
+        mov  r2, _qplus_best     ; best = max over the allowed actions (fill_qplus kept it)
+        mov  r3, (_qplus_best + 1)
+
+        mov  r4, #0              ; weights: w(a) = exp_weight[(best - qplus[a]) >> 6], 0 from 4.0 up
+        mov  r5, #0
+        mov  a, r7
+        mov  r6, a
+        mov  r0, #_qplus
+        mov  r1, #_weight
+        mov  r7, #N_ACTIONS
+        mov  dph, #(EXP_WEIGHT_ADDR >> 8)
+    00020$:
+        mov  a, r6
+        jnb  acc.0, 00025$
+        clr  c
+        mov  a, r2
+        subb a, @r0
+        mov  b, a                ; d lo
+        inc  r0
+        mov  a, r3
+        subb a, @r0              ; d hi
+        dec  r0
+        cjne a, #((EXP_WEIGHTS << EXP_INDEX_SHIFT) >> 8), 00021$
+    00021$:
+        jnc  00025$              ; d >= 16384: weight 0
+        rl   a
+        rl   a                   ; d hi << 2 (its top two bits are 0)
+        xch  a, b
+        rl   a
+        rl   a
+        anl  a, #0x03            ; d lo >> 6
+        orl  a, b
+        mov  dpl, a
+        movx a, @dptr
+        sjmp 00026$
+    00025$:
+        clr  a
+    00026$:
+        mov  @r1, a              ; weight[a] = w; sum += w
+        add  a, r4
+        mov  r4, a
+        clr  a
+        addc a, r5
+        mov  r5, a
+        inc  r0
+        inc  r0
+        inc  r1
+        mov  a, r6
+        rr   a
+        mov  r6, a
+        djnz r7, 00020$
+
+        push 0x04                ; target = hi16(sum * prng_next())
+        push 0x05
+        lcall _prng_next
+        pop  0x05
+        pop  0x04
+        mov  _mul_u16_u16_hi_PARM_2, dpl
+        mov  (_mul_u16_u16_hi_PARM_2 + 1), dph
+        mov  dpl, r4
+        mov  dph, r5
+        lcall _mul_u16_u16_hi    ; uses A, B, DPTR only
+        mov  r2, dpl
+        mov  r3, dph
+        mov  r4, #0              ; the first action whose cumulative weight exceeds the target
+        mov  r5, #0
+        mov  r0, #_weight
+        mov  r1, #0
+    00030$:
+        cjne r1, #(N_ACTIONS - 1), 00031$
+        sjmp 00035$
+    00031$:
+        mov  a, @r0
+        inc  r0
+        add  a, r4
+        mov  r4, a
+        clr  a
+        addc a, r5
+        mov  r5, a
+        clr  c
+        mov  a, r2
+        subb a, r4
+        mov  a, r3
+        subb a, r5
+        jc   00035$
+        inc  r1
+        sjmp 00030$
+    00035$:
+        mov  dpl, r1
+        ret
+    __endasm;
+}
+#else
+uint8_t explore_boltzmann(uint8_t cell, uint8_t allowed)
+{
+    int16_t best = Q_MIN;
+    uint16_t sum, target, d;
+    uint8_t a, bit, w;
+
+    fill_qplus(cell, allowed);
+    for (a = 0, bit = 1; bit; a++, bit <<= 1)
+        if ((allowed & bit) && qplus[a] > best)
+            best = qplus[a];
     sum = 0;
-    for (a = 0, bit = 1; a < N_ACTIONS; a++, bit <<= 1) {
-        weight[a] = 0;
-        if (!(allowed & bit))
-            continue;
-        d = (uint16_t)(best - qplus[a]);
-        if (d < ((uint16_t)EXP_WEIGHTS << EXP_INDEX_SHIFT)) {
-            weight[a] = exp_weight[d >> EXP_INDEX_SHIFT];
-            sum += weight[a];
+    for (a = 0, bit = 1; bit; a++, bit <<= 1) {
+        w = 0;
+        if (allowed & bit) {
+            d = (uint16_t)(best - qplus[a]);
+            if (d < ((uint16_t)EXP_WEIGHTS << EXP_INDEX_SHIFT))
+                w = exp_weight[(uint8_t)(d >> EXP_INDEX_SHIFT)];
         }
+        weight[a] = w;
+        sum += w;
     }
-
     target = mul_u16_u16_hi(sum, prng_next());
     sum = 0;
     for (a = 0; a < N_ACTIONS - 1; a++) {
@@ -158,6 +469,8 @@ uint8_t explore_boltzmann(uint8_t cell, uint8_t allowed)
     }
     return N_ACTIONS - 1;
 }
+
+#endif
 
 void explore_note_tried(uint8_t cell, uint8_t action)
 {

@@ -59,6 +59,80 @@ void qlearn_config_potential(const XDATA uint8_t *config)
 int16_t qlearn_best;
 
 /* argmax over the allowed actions (allowed != 0), lowest index on ties; its Q in qlearn_best */
+#ifdef __SDCC
+/* In assembly for the step budget (same choices as the C version). Saves the R registers it uses: SDCC
+ * assumes a naked function of its own module (qlearn_update calls it) clobbers none. */
+uint8_t qlearn_argmax(uint8_t cell, uint8_t allowed) __naked
+{
+    (void)cell;
+    (void)allowed;
+    __asm
+        push 0x02
+        push 0x03
+        push 0x04
+        push 0x05
+        push 0x06
+        push 0x07
+        mov  a, dpl              ; DPTR = &Q[cell][0]: Q at XRAM 0x0000, 16 bytes per cell
+        swap a
+        mov  r4, a
+        anl  a, #0xF0
+        mov  dpl, a
+        mov  a, r4
+        anl  a, #0x0F
+        mov  dph, a
+        mov  r7, _qlearn_argmax_PARM_2
+        mov  r6, #ACTION_NONE    ; choice
+        mov  r5, #0              ; action
+    00010$:
+        mov  a, r7
+        jnb  acc.0, 00012$
+        movx a, @dptr
+        mov  r2, a
+        inc  dptr
+        movx a, @dptr
+        mov  r3, a
+        cjne r6, #ACTION_NONE, 00011$
+        sjmp 00015$              ; the first allowed action
+    00011$:
+        clr  c                   ; best < v (signed: compare with the sign bits flipped)?
+        mov  a, _qlearn_best
+        subb a, r2
+        mov  a, (_qlearn_best + 1)
+        xrl  a, #0x80
+        mov  b, r3
+        xrl  b, #0x80
+        subb a, b
+        jnc  00013$
+    00015$:
+        mov  _qlearn_best, r2
+        mov  (_qlearn_best + 1), r3
+        mov  a, r5
+        mov  r6, a
+        sjmp 00013$
+    00012$:
+        inc  dptr
+    00013$:
+        inc  dptr
+        mov  a, r7
+        rr   a
+        mov  r7, a
+        inc  r5
+        cjne r5, #N_ACTIONS, 00010$
+        mov  dpl, r6
+        pop  0x07
+        pop  0x06
+        pop  0x05
+        pop  0x04
+        pop  0x03
+        pop  0x02
+        ret
+    __endasm;
+}
+#if XRAM_Q_ADDR != 0
+#error "qlearn_argmax addresses Q from XRAM 0x0000"
+#endif
+#else
 uint8_t qlearn_argmax(uint8_t cell, uint8_t allowed)
 {
     XDATA int16_t *q = q_table + ((uint16_t)cell << 3);
@@ -71,6 +145,7 @@ uint8_t qlearn_argmax(uint8_t cell, uint8_t allowed)
     }
     return choice;
 }
+#endif
 
 /* a + b with the result saturated to the i16 range */
 static int16_t add_sat(int16_t a, int16_t b)
