@@ -134,3 +134,41 @@ def test_power_cut_during_save_keeps_the_previous_policy(tmp_path):
         assert q_image(link) == kept_q
     finally:
         link.close()
+
+
+def test_image_matches_the_reference_step_by_step(tmp_path):
+    """The image's learning step (assembly on the target) against tests/qref.py: same actions, rewards and,
+    at the end, the same Q table, over the first episodes of a learning run."""
+    import qref
+
+    link, _ = open_board(tmp_path)
+    try:
+        link.configure(DEFAULTS)
+        link.start()
+        cfg = qref.Config(P.METHOD_IMPROVED, 128, 230, 13, 13, 128, DEFAULTS.seed, SIDE, SIDE, SIDE * SIDE - 1, 77)
+        assert cfg.payload() == DEFAULTS.encode()
+        ref = qref.Agent(cfg)
+        ref.set_mode(qref.MODE_LEARNING)
+        world = World(SIDE, SIDE, (0, 0), (SIDE - 1, SIDE - 1), energy=ENERGY_FULL)
+        for _ in range(6):
+            world.begin_episode()
+            flags, steps = P.FLAG_EPISODE_START, 0
+            while True:
+                if world.at_goal:
+                    flags |= P.FLAG_AT_GOAL
+                elif steps >= STEP_LIMIT:
+                    flags |= P.FLAG_EPISODE_END
+                cell, prox = world.index(world.pos), world.proximity()
+                reply = link.sensor(cell, prox, flags, world.energy)
+                expected = ref.step(cell, prox, flags, world.energy)
+                assert (reply.action, reply.reward) == (expected, ref.reward), f"step {steps} of an episode"
+                if reply.action == P.ACTION_NONE:
+                    break
+                result = world.step(reply.action)
+                steps += 1
+                flags = P.FLAG_BUMP if result.bump else 0
+        q = q_image(link)
+        got = [int.from_bytes(q[i:i + 2], "little", signed=True) for i in range(0, len(q), 2)]
+        assert got == ref.q
+    finally:
+        link.close()
