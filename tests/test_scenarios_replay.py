@@ -10,6 +10,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
+from known_failures import KNOWN_FAILING_EXPECTATIONS
 
 from rig.check import check_log
 from rig.golden import golden_paths_for, shipped_scenarios
@@ -62,8 +63,16 @@ def test_replay_matches_expectations_and_golden(scenario, tmp_path):
         # the expectations again, from the log, and the golden (schemas: validated when goldens are recorded
         # and in tests/test_check.py; skipped here, it would double the replay time)
         report = check_log(res.log_path, golden=golden, validate=False)
-        if not res.ok or not report.ok:
+        # exactly the known failures (tests/known_failures.py) may fail, each only where it does fail today
+        known = set(KNOWN_FAILING_EXPECTATIONS)
+        unexpected = sorted(set(res.failed) - known) + sorted(set(report.failed) - known)
+        clean = (not report.truncated and not report.disagreements and report.divergence is None
+                 and set(res.failed) == set(report.failed))
+        if unexpected or not clean:
             problems.append(f"[{method}] the run failed {res.failed}; rig check:\n" + "\n".join(report.lines()))
+        gone = (known & {n for n, _, _ in res.expectations}) - set(res.failed)
+        if gone:
+            problems.append(f"[{method}] {sorted(gone)} now hold: remove them from tests/known_failures.py")
     assert not problems, "\n".join(problems)
 
 

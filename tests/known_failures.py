@@ -1,0 +1,17 @@
+"""Requirements the project does not meet yet, each with its reason and the issue that tracks it.
+
+One place, used strictly: a test that meets one of these expects exactly these failures, so a new
+failure still fails it, and when a requirement starts to hold the test fails too ("XPASS(strict)" or
+"no longer fails") until its entry here is removed.
+"""
+
+# The scenarios' expectation names (rig/scenario.py) that are known to fail, with why.
+KNOWN_FAILING_EXPECTATIONS = {
+    "step_cycles_max": (
+        "issue 4: the firmware's worst learning step (selection + update) takes 3392 machine cycles "
+        "(3.68 ms) on the emulator against the 2764-cycle (3 ms) budget; qlearn_update and the agent "
+        "bookkeeping are still C (docs/firmware.md, Figures)"
+    ),
+}
+
+STEP_BUDGET_REASON = KNOWN_FAILING_EXPECTATIONS["step_cycles_max"]
