@@ -56,6 +56,8 @@ def _replay(scenario_path: Path, tmp_path: Path):
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=[p.stem for p in SCENARIOS])
 def test_replay_matches_expectations_and_golden(scenario, tmp_path):
     problems = []
+    judged: set[str] = set()
+    failed_somewhere: set[str] = set()
     for method, golden, res in _replay(scenario, tmp_path):
         if not golden.exists():
             problems.append(f"{golden} missing: record it with `rig record-golden {scenario}`")
@@ -70,9 +72,13 @@ def test_replay_matches_expectations_and_golden(scenario, tmp_path):
                  and set(res.failed) == set(report.failed))
         if unexpected or not clean:
             problems.append(f"[{method}] the run failed {res.failed}; rig check:\n" + "\n".join(report.lines()))
-        gone = (known & {n for n, _, _ in res.expectations}) - set(res.failed)
-        if gone:
-            problems.append(f"[{method}] {sorted(gone)} now hold: remove them from tests/known_failures.py")
+        judged |= known & {n for n, _, _ in res.expectations}
+        failed_somewhere |= set(res.failed)
+    # A known failure that now holds for every method of the scenario (the simplified method's lighter
+    # steps already meet the budget, so one method holding is not enough) must leave known_failures.py.
+    gone = judged - failed_somewhere
+    if gone:
+        problems.append(f"{sorted(gone)} now hold for every method: remove them from tests/known_failures.py")
     assert not problems, "\n".join(problems)
 
 
