@@ -6,12 +6,4 @@ failure still fails it, and when a requirement starts to hold the test fails too
 """
 
 # The scenarios' expectation names (rig/scenario.py) that are known to fail, with why.
-KNOWN_FAILING_EXPECTATIONS = {
-    "step_cycles_max": (
-        "issue 4: the firmware's worst learning step (selection + update) takes 3392 machine cycles "
-        "(3.68 ms) on the emulator against the 2764-cycle (3 ms) budget; qlearn_update and the agent "
-        "bookkeeping are still C (docs/firmware.md, Figures)"
-    ),
-}
-
-STEP_BUDGET_REASON = KNOWN_FAILING_EXPECTATIONS["step_cycles_max"]
+KNOWN_FAILING_EXPECTATIONS: dict[str, str] = {}

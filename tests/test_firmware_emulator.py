@@ -10,7 +10,6 @@
 from __future__ import annotations
 
 import pytest
-from known_failures import STEP_BUDGET_REASON
 
 import rig.protocol as P
 from rig import link as L
@@ -112,7 +111,6 @@ def test_learning_run_finds_a_shortest_path(learning_run):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=STEP_BUDGET_REASON)
 def test_every_learning_step_within_the_3ms_budget(learning_run):
     assert learning_run["worst"] <= STEP_BUDGET_CYCLES, f"a learning step took {learning_run['worst']} machine cycles"
 

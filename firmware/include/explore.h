@@ -40,7 +40,7 @@ extern XDATA AT(LAST_TRIED_ADDR) uint16_t last_tried[MAX_CELLS * N_ACTIONS];
 extern XDATA AT(EXP_WEIGHT_ADDR) uint8_t exp_weight[EXP_WEIGHTS];
 extern XDATA AT(BONUS_SCALE_ADDR) uint16_t bonus_scale[BONUS_LEVELS];
 extern XDATA AT(RECIP_ADDR) uint8_t recip_n[VISIT_MAX + 1];
-extern IDATA uint16_t explore_clock;   /* learning steps so far: the time base of m(s,a) */
+extern DATA uint16_t explore_clock;    /* learning steps so far: the time base of m(s,a) */
 extern IDATA uint16_t prng_state;
 
 void explore_init(void);                                 /* boot: 1/n table */

@@ -17,12 +17,13 @@ XDATA AT(LAST_TRIED_ADDR) uint16_t last_tried[MAX_CELLS * N_ACTIONS];
 XDATA AT(EXP_WEIGHT_ADDR) uint8_t exp_weight[EXP_WEIGHTS]; /* page-aligned: one MOVX with DPH fixed */
 XDATA AT(BONUS_SCALE_ADDR) uint16_t bonus_scale[BONUS_LEVELS];
 XDATA AT(RECIP_ADDR) uint8_t recip_n[VISIT_MAX + 1];
-IDATA uint16_t explore_clock;
+DATA uint16_t explore_clock;  /* direct-addressed: the step's assembly reads it in every action */
 IDATA uint16_t prng_state;
 
 static DATA int16_t qplus[N_ACTIONS];   /* internal RAM: the step's assembly reaches it through @R0/@R1 */
 static DATA uint8_t weight[N_ACTIONS];
 #ifdef __SDCC
+static DATA uint8_t count_row_low;       /* low byte of &n[cell][0] (fill_qplus) */
 static DATA int16_t qplus_best;          /* max of qplus[] over the allowed actions (kept by fill_qplus) */
 #endif
 
@@ -96,7 +97,8 @@ uint16_t prng_next(void)
  * Same arithmetic as the C version below (which the host tests check against tests/qref.py); the emulator
  * tests compare whole learning runs with the reference. Saves every R register it uses: SDCC assumes a
  * naked function of its own module clobbers none. Registers: R7 allowed (rotated), R6 action, R5 cell << 4,
- * R4 cell >> 4 (Q at XRAM 0x0000: &Q[cell][a] = R4:(R5 | 2a)), R1:R0 &n[cell][a], R3:R2 the value. */
+ * R4 cell >> 4 (Q at XRAM 0x0000: &Q[cell][a] = R4:(R5 | 2a)), R1:(count_row_low + a) &n[cell][a],
+ * R0 &qplus[a], R3:R2 the value. */
 static void fill_qplus(uint8_t cell, uint8_t allowed) __naked
 {
     (void)cell;
@@ -133,9 +135,9 @@ static void fill_qplus(uint8_t cell, uint8_t allowed) __naked
         inc  r0
         mov  a, b
         addc a, @r0
-        mov  r1, a
-        mov  a, r2
-        mov  r0, a
+        mov  r1, a               ; n[cell][0..7] share R1, their page: visit_base and cell * 8 are multiples of 8
+        mov  _count_row_low, r2
+        mov  r0, #_qplus         ; R0 = &qplus[a]
         mov  r7, _fill_qplus_PARM_2
         mov  r6, #0
         mov  _qplus_best, #0     ; Q_MIN
@@ -145,39 +147,31 @@ static void fill_qplus(uint8_t cell, uint8_t allowed) __naked
         jb   acc.0, 00011$       ; (long jumps: the body is longer than a relative branch reaches)
         ljmp 00090$
     00011$:
-        mov  a, r6               ; Q(cell, a) -> R3:R2
-        rl   a
-        orl  a, r5
-        mov  dpl, a
-        mov  dph, r4
-        movx a, @dptr
-        mov  r2, a
-        inc  dptr
-        movx a, @dptr
-        mov  r3, a
         jb   F0, 00012$
-        ljmp 00080$
+        mov  r2, #0              ; simplified method: Q+ = Q
+        mov  r3, #0
+        sjmp 00060$
     00012$:
-        mov  dpl, r0             ; n(cell, a)
+        mov  a, r6               ; n(cell, a)
+        add  a, _count_row_low
+        mov  dpl, a
         mov  dph, r1
         movx a, @dptr
         jnz  00020$
-        push 0x00                ; n = 0: bonus = nu << 4 (Q0.8 -> Q3.12)
+        push 0x00                ; n = 0: bonus = nu << 4 (Q0.8 -> Q3.12) -> R3:R2
         mov  r0, #_learn_nu
         mov  a, @r0
         pop  0x00
         swap a
-        mov  b, a
+        mov  r3, a
         anl  a, #0xF0
-        xch  a, b
+        mov  r2, a
+        mov  a, r3
         anl  a, #0x0F
-        xch  a, b
-        ljmp 00070$
+        mov  r3, a
+        sjmp 00060$
     00020$:
-        mov  b, a
-        push 0x04
-        push 0x05
-        push 0xF0                ; n
+        mov  b, a                ; n, kept in B until the 1/n factor
         mov  a, r6               ; m = clock - last_tried[cell][a], saturated at BONUS_M_MAX
         rl   a                   ; (last_tried is page-aligned: &[cell][a] = base + R4:(R5 | 2a))
         orl  a, r5
@@ -185,64 +179,61 @@ static void fill_qplus(uint8_t cell, uint8_t allowed) __naked
         mov  a, r4
         add  a, #(LAST_TRIED_ADDR >> 8)
         mov  dph, a
+        clr  c
         movx a, @dptr
-        mov  r4, a
+        mov  r2, a
+        mov  a, _explore_clock
+        subb a, r2
+        mov  r2, a
         inc  dptr
         movx a, @dptr
-        mov  r5, a
-        push 0x00
-        mov  r0, #_explore_clock
-        mov  a, @r0
-        clr  c
-        subb a, r4
-        mov  r4, a
-        inc  r0
-        mov  a, @r0
-        subb a, r5
-        pop  0x00
+        mov  r3, a
+        mov  a, (_explore_clock + 1)
+        subb a, r3
         jz   00030$
-        mov  r4, #BONUS_M_MAX
+        mov  r2, #BONUS_M_MAX
     00030$:
-        mov  a, r4               ; bonus = bonus_scale[m] -> R5:R4 (page-aligned table of u16)
+        mov  a, r2               ; bonus = bonus_scale[m] -> R3:R2 (page-aligned table of u16)
         add  a, acc
         mov  dpl, a
         clr  a
         addc a, #(BONUS_SCALE_ADDR >> 8)
         mov  dph, a
         movx a, @dptr
-        mov  r4, a
+        mov  r2, a
         inc  dptr
         movx a, @dptr
-        mov  r5, a
-        pop  acc                 ; n
+        mov  r3, a
+        mov  a, b                ; n
         cjne a, #1, 00040$
-        sjmp 00050$
+        sjmp 00060$
     00040$:                      ; bonus = bonus * recip_n[n] >> 8 (recip_n page-aligned u8)
         mov  dpl, a
         mov  dph, #(RECIP_ADDR >> 8)
         movx a, @dptr
         mov  b, a
-        push 0xF0
-        mov  a, r4
+        xch  a, r2               ; R2 = r
         mul  ab                  ; lo * r: only its high byte counts
-        mov  r4, b
-        pop  0xF0
-        mov  a, r5
+        mov  a, r2
+        mov  r2, b
+        mov  b, r3
         mul  ab                  ; hi * r
-        add  a, r4
-        mov  r4, a
-        clr  a
-        addc a, b
-        mov  r5, a
-    00050$:
-        mov  a, r4
-        mov  b, r5
-        pop  0x05
-        pop  0x04
-    00070$:                      ; Q+ = Q + bonus (B:A), saturated at Q_MAX (bonus >= 0)
         add  a, r2
         mov  r2, a
-        mov  a, b
+        clr  a
+        addc a, b
+        mov  r3, a
+    00060$:                      ; Q+ = Q(cell, a) + bonus (R3:R2), saturated at Q_MAX (bonus >= 0)
+        mov  a, r6
+        rl   a
+        orl  a, r5
+        mov  dpl, a
+        mov  dph, r4
+        movx a, @dptr
+        add  a, r2
+        mov  r2, a
+        inc  dptr
+        movx a, @dptr
         addc a, r3
         jnb  OV, 00075$
         mov  r2, #0xFF
@@ -261,24 +252,16 @@ static void fill_qplus(uint8_t cell, uint8_t allowed) __naked
         jnc  00081$
         mov  _qplus_best, r2
         mov  (_qplus_best + 1), r3
-    00081$:                      ; qplus[a] = R3:R2 (R0, the count pointer, parked in A meanwhile)
-        mov  a, r6
-        rl   a
-        add  a, #_qplus
-        xch  a, r0
-        push acc
+    00081$:                      ; qplus[a] = R3:R2
         mov  a, r2
         mov  @r0, a
         inc  r0
         mov  a, r3
         mov  @r0, a
-        pop  acc
-        mov  r0, a
+        dec  r0
     00090$:
         inc  r0
-        cjne r0, #0, 00091$
-        inc  r1
-    00091$:
+        inc  r0
         mov  a, r7
         rr   a
         mov  r7, a
@@ -408,31 +391,21 @@ uint8_t explore_boltzmann(uint8_t cell, uint8_t allowed) __naked
         mov  dpl, r4
         mov  dph, r5
         lcall _mul_u16_u16_hi    ; uses A, B, DPTR only
-        mov  r2, dpl
-        mov  r3, dph
-        mov  r4, #0              ; the first action whose cumulative weight exceeds the target
-        mov  r5, #0
-        mov  r0, #_weight
+        mov  r3, dph             ; the first action whose cumulative weight exceeds the target:
+        mov  r0, #_weight        ; target < w0 + .. + wa, i.e. target - w0 - .. - wa < 0
         mov  r1, #0
     00030$:
-        cjne r1, #(N_ACTIONS - 1), 00031$
-        sjmp 00035$
-    00031$:
-        mov  a, @r0
-        inc  r0
-        add  a, r4
-        mov  r4, a
-        clr  a
-        addc a, r5
-        mov  r5, a
         clr  c
-        mov  a, r2
-        subb a, r4
+        mov  a, dpl
+        subb a, @r0
+        mov  dpl, a
         mov  a, r3
-        subb a, r5
+        subb a, #0
+        mov  r3, a
         jc   00035$
+        inc  r0
         inc  r1
-        sjmp 00030$
+        cjne r1, #(N_ACTIONS - 1), 00030$
     00035$:
         mov  dpl, r1
         ret
@@ -472,6 +445,63 @@ uint8_t explore_boltzmann(uint8_t cell, uint8_t allowed)
 
 #endif
 
+#ifdef __SDCC
+/* In assembly for the step budget (same effect as the C version below): last_tried[cell][action] = clock
+ * (page-aligned: LAST_TRIED_ADDR + cell << 4 | action << 1), clock++, n[cell][action]++ saturated at
+ * VISIT_MAX. Saves R0, the only R register it uses. */
+void explore_note_tried(uint8_t cell, uint8_t action) __naked
+{
+    (void)cell;
+    (void)action;
+    __asm
+        mov  a, dpl
+        swap a
+        mov  b, a
+        anl  a, #0x0F
+        add  a, #(LAST_TRIED_ADDR >> 8)
+        mov  dph, a
+        mov  a, _explore_note_tried_PARM_2
+        rl   a
+        xch  a, b
+        anl  a, #0xF0
+        orl  a, b
+        xch  a, dpl              ; A = cell
+        mov  b, a
+        mov  a, _explore_clock
+        movx @dptr, a
+        inc  dptr
+        mov  a, (_explore_clock + 1)
+        movx @dptr, a
+        inc  _explore_clock      ; explore_clock++
+        mov  a, _explore_clock
+        jnz  00001$
+        inc  (_explore_clock + 1)
+    00001$:
+        push 0x00
+        mov  a, b                ; DPTR = visit_base + cell * 8 + action
+        mov  b, #N_ACTIONS
+        mul  ab
+        orl  a, _explore_note_tried_PARM_2
+        mov  r0, #_visit_base
+        add  a, @r0
+        mov  dpl, a
+        inc  r0
+        mov  a, b
+        addc a, @r0
+        mov  dph, a
+        movx a, @dptr
+        inc  a
+        jz   00002$              ; VISIT_MAX (255) stays
+        movx @dptr, a
+    00002$:
+        pop  0x00
+        ret
+    __endasm;
+}
+#if VISIT_MAX != 255 || N_ACTIONS != 8
+#error "explore_note_tried assumes VISIT_MAX 255 and 8 actions"
+#endif
+#else
 void explore_note_tried(uint8_t cell, uint8_t action)
 {
     uint16_t i = ((uint16_t)cell << 3) + action;
@@ -480,3 +510,4 @@ void explore_note_tried(uint8_t cell, uint8_t action)
     last_tried[i] = explore_clock;
     explore_clock++;
 }
+#endif

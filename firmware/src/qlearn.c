@@ -81,44 +81,64 @@ uint8_t qlearn_argmax(uint8_t cell, uint8_t allowed) __naked
         mov  a, r4
         anl  a, #0x0F
         mov  dph, a
-        mov  r7, _qlearn_argmax_PARM_2
-        mov  r6, #ACTION_NONE    ; choice
+        mov  r7, _qlearn_argmax_PARM_2 ; allowed, rotated right through C (8 rotations at most)
         mov  r5, #0              ; action
-    00010$:
+    00010$:                      ; the first allowed action (allowed != 0) is the first best
         mov  a, r7
-        jnb  acc.0, 00012$
-        movx a, @dptr
+        rrc  a
+        mov  r7, a
+        jc   00011$
+        inc  dptr
+        inc  dptr
+        inc  r5
+        sjmp 00010$
+    00011$:
+        movx a, @dptr            ; best -> R3:R2, R3 with its sign bit flipped (signed compare by SUBB)
         mov  r2, a
         inc  dptr
         movx a, @dptr
-        mov  r3, a
-        cjne r6, #ACTION_NONE, 00011$
-        sjmp 00015$              ; the first allowed action
-    00011$:
-        clr  c                   ; best < v (signed: compare with the sign bits flipped)?
-        mov  a, _qlearn_best
-        subb a, r2
-        mov  a, (_qlearn_best + 1)
+        inc  dptr
         xrl  a, #0x80
-        mov  b, r3
-        xrl  b, #0x80
+        mov  r3, a
+        mov  a, r5
+        mov  r6, a               ; choice
+    00012$:
+        inc  r5
+        cjne r5, #N_ACTIONS, 00013$
+        sjmp 00020$
+    00013$:
+        mov  a, r7
+        rrc  a
+        mov  r7, a
+        jnc  00018$
+        movx a, @dptr            ; v -> B:R4 (B flipped)
+        mov  r4, a
+        inc  dptr
+        movx a, @dptr
+        inc  dptr
+        xrl  a, #0x80
+        mov  b, a
+        clr  c                   ; best < v: a new best (strictly greater: the lowest index wins ties)
+        mov  a, r2
+        subb a, r4
+        mov  a, r3
         subb a, b
-        jnc  00013$
-    00015$:
-        mov  _qlearn_best, r2
-        mov  (_qlearn_best + 1), r3
+        jnc  00012$
+        mov  a, r4
+        mov  r2, a
+        mov  r3, b
         mov  a, r5
         mov  r6, a
-        sjmp 00013$
-    00012$:
+        sjmp 00012$
+    00018$:
         inc  dptr
-    00013$:
         inc  dptr
-        mov  a, r7
-        rr   a
-        mov  r7, a
-        inc  r5
-        cjne r5, #N_ACTIONS, 00010$
+        sjmp 00012$
+    00020$:
+        mov  _qlearn_best, r2
+        mov  a, r3
+        xrl  a, #0x80
+        mov  (_qlearn_best + 1), a
         mov  dpl, r6
         pop  0x07
         pop  0x06
@@ -147,6 +167,260 @@ uint8_t qlearn_argmax(uint8_t cell, uint8_t allowed)
 }
 #endif
 
+#ifdef __SDCC
+/* In assembly for the step budget: the same arithmetic as the C version below (which the host tests check
+ * against tests/qref.py). add_sat is the signed overflow (OV) of the 16-bit sum, saturated toward the sign
+ * of the addends; products with a Q0.8 factor are two MUL AB (floor(x * y / 256)). Registers: R7 cell,
+ * R6 gamma then alpha, R1 action, R3:R2 target then |target - old| then the step, R5:R4 addend then old, F0 shaped
+ * then "target < old". Saves the R registers it uses. */
+void qlearn_update(uint8_t cell, uint8_t action, int8_t reward, uint8_t next_cell, uint8_t terminal) __naked
+{
+    (void)cell;
+    (void)action;
+    (void)reward;
+    (void)next_cell;
+    (void)terminal;
+    __asm
+        push 0x00
+        push 0x01
+        push 0x02
+        push 0x03
+        push 0x04
+        push 0x05
+        push 0x06
+        push 0x07
+        mov  r7, dpl
+        mov  r1, _qlearn_update_PARM_2 ; action: the parameters share an overlay with those of qlearn_argmax
+        mov  r0, #_learn_gamma
+        mov  a, @r0
+        mov  r6, a
+        mov  r2, #0              ; target = R: +-Q_ONE or 0
+        mov  r3, #0
+        mov  a, _qlearn_update_PARM_3
+        jz   00001$
+        mov  r3, #(Q_ONE >> 8)
+        jnb  acc.7, 00001$
+        mov  r3, #(0x100 - (Q_ONE >> 8)) ; -Q_ONE
+    00001$:
+        clr  F0
+        mov  r0, #_learn_method
+        mov  a, @r0
+        cjne a, #METHOD_IMPROVED, 00020$
+        setb F0
+        mov  r4, #0              ; R5:R4 = terminal ? 0 : gamma * potential[next] >> 8
+        mov  r5, #0
+        mov  a, _qlearn_update_PARM_5
+        jnz  00010$
+        mov  a, _qlearn_update_PARM_4
+        add  a, acc              ; DPTR = &potential[next]
+        mov  b, a
+        clr  a
+        rlc  a
+        xch  a, b
+        add  a, #_potential
+        mov  dpl, a
+        mov  a, b
+        addc a, #(_potential >> 8)
+        mov  dph, a
+        movx a, @dptr
+        mov  b, r6
+        mul  ab
+        mov  r4, b
+        inc  dptr
+        movx a, @dptr
+        mov  b, r6
+        mul  ab
+        add  a, r4
+        mov  r4, a
+        clr  a
+        addc a, b
+        mov  r5, a
+    00010$:
+        mov  a, r7               ; DPTR = &potential[cell]
+        add  a, acc
+        mov  b, a
+        clr  a
+        rlc  a
+        xch  a, b
+        add  a, #_potential
+        mov  dpl, a
+        mov  a, b
+        addc a, #(_potential >> 8)
+        mov  dph, a
+        clr  c                   ; F = R5:R4 - potential[cell] -> B:R4
+        movx a, @dptr
+        xch  a, r4
+        subb a, r4
+        mov  r4, a
+        inc  dptr
+        movx a, @dptr
+        xch  a, r5
+        subb a, r5
+        mov  b, a
+        mov  a, r2               ; target = add_sat(target, F)
+        add  a, r4
+        mov  r2, a
+        mov  a, r3
+        addc a, b
+        jnb  OV, 00015$
+        rlc  a                   ; C = sign of the wrapped sum: set when both addends were >= 0
+        mov  a, #0x7F
+        mov  r2, #0xFF
+        jc   00015$
+        inc  a
+        mov  r2, #0
+    00015$:
+        mov  r3, a
+    00020$:
+        mov  a, _qlearn_update_PARM_5
+        jnz  00040$              ; terminal: no future term
+        mov  a, #ALL_ACTIONS
+        jnb  F0, 00025$
+        mov  r0, #_blocked_base  ; allowed = ~blocked[next]
+        mov  a, @r0
+        add  a, _qlearn_update_PARM_4
+        mov  dpl, a
+        inc  r0
+        clr  a
+        addc a, @r0
+        mov  dph, a
+        movx a, @dptr
+        cpl  a
+        jz   00040$              ; all blocked: the maximum over nothing is 0
+    00025$:
+        mov  _qlearn_argmax_PARM_2, a
+        mov  dpl, _qlearn_update_PARM_4
+        lcall _qlearn_argmax     ; keeps the R registers and F0
+        mov  r4, _qlearn_best    ; R5:R4 = |best|
+        mov  a, (_qlearn_best + 1)
+        mov  r5, a
+        jnb  acc.7, 00030$
+        clr  c
+        clr  a
+        subb a, r4
+        mov  r4, a
+        clr  a
+        subb a, r5
+        mov  r5, a
+    00030$:
+        mov  a, r4               ; R5:R4 = |best| * gamma >> 8
+        mov  b, r6
+        mul  ab
+        mov  r4, b
+        mov  a, r5
+        mov  b, r6
+        mul  ab
+        add  a, r4
+        mov  r4, a
+        clr  a
+        addc a, b
+        mov  r5, a
+        mov  a, (_qlearn_best + 1)
+        jnb  acc.7, 00035$       ; rounded toward zero: negate back
+        clr  c
+        clr  a
+        subb a, r4
+        mov  r4, a
+        clr  a
+        subb a, r5
+        mov  r5, a
+    00035$:
+        mov  a, r2               ; target = add_sat(target, R5:R4)
+        add  a, r4
+        mov  r2, a
+        mov  a, r3
+        addc a, r5
+        jnb  OV, 00036$
+        rlc  a
+        mov  a, #0x7F
+        mov  r2, #0xFF
+        jc   00036$
+        inc  a
+        mov  r2, #0
+    00036$:
+        mov  r3, a
+    00040$:
+        mov  a, r7               ; DPTR = &Q[cell][action] = cell << 4 | action << 1 (Q at XRAM 0x0000)
+        swap a
+        mov  r4, a
+        anl  a, #0x0F
+        mov  dph, a
+        mov  a, r1
+        rl   a
+        xch  a, r4
+        anl  a, #0xF0
+        orl  a, r4
+        mov  dpl, a
+        movx a, @dptr            ; old -> R5:R4
+        mov  r4, a
+        inc  dptr
+        movx a, @dptr
+        mov  r5, a
+        clr  c                   ; R3:R2 = target - old; C = target < old (signed: flipped sign bits)
+        mov  a, r2
+        subb a, r4
+        mov  r2, a
+        mov  a, r3
+        xrl  a, #0x80
+        mov  b, r5
+        xrl  b, #0x80
+        subb a, b
+        mov  r3, a
+        mov  F0, c
+        jnc  00045$
+        clr  c                   ; |target - old| = old - target
+        clr  a
+        subb a, r2
+        mov  r2, a
+        clr  a
+        subb a, r3
+        mov  r3, a
+    00045$:
+        mov  r0, #_learn_alpha   ; step = |target - old| * alpha >> 8
+        mov  a, @r0
+        mov  r6, a
+        mov  a, r2
+        mov  b, r6
+        mul  ab
+        mov  r2, b
+        mov  a, r3
+        mov  b, r6
+        mul  ab
+        add  a, r2
+        mov  r2, a
+        clr  a
+        addc a, b
+        mov  r3, a
+        mov  a, r4
+        jb   F0, 00048$
+        add  a, r2               ; Q = old + step
+        mov  r4, a
+        mov  a, r5
+        addc a, r3
+        sjmp 00049$
+    00048$:
+        clr  c                   ; Q = old - step
+        subb a, r2
+        mov  r4, a
+        mov  a, r5
+        subb a, r3
+    00049$:
+        movx @dptr, a            ; high byte; DPL is odd here, so the low byte is at DPL - 1
+        dec  dpl
+        mov  a, r4
+        movx @dptr, a
+        pop  0x07
+        pop  0x06
+        pop  0x05
+        pop  0x04
+        pop  0x03
+        pop  0x02
+        pop  0x01
+        pop  0x00
+        ret
+    __endasm;
+}
+#else
 /* a + b with the result saturated to the i16 range */
 static int16_t add_sat(int16_t a, int16_t b)
 {
@@ -187,3 +461,4 @@ void qlearn_update(uint8_t cell, uint8_t action, int8_t reward, uint8_t next_cel
         *q = (int16_t)((uint16_t)old - step);
     }
 }
+#endif
