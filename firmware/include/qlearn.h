@@ -40,7 +40,7 @@ extern XDATA uint8_t *IDATA blocked_base; /* blocked[cells] */
 extern XDATA uint16_t potential[MAX_CELLS];
 
 /* the learning parameters used in the step (copies of the CONFIG fields) */
-extern IDATA uint8_t learn_method, learn_alpha, learn_gamma, learn_nu;
+extern DATA uint8_t learn_method, learn_alpha, learn_gamma, learn_nu;
 
 void qlearn_layout(uint16_t cells);      /* CONFIG: place the tables, clear the whole image */
 void qlearn_clear(void);

@@ -62,7 +62,7 @@ uint8_t agent_step(const XDATA uint8_t *sensor)
     uint8_t cell = sensor[SENSOR_OFF_CELL];
     uint8_t proximity = sensor[SENSOR_OFF_PROXIMITY];
     uint8_t flags = sensor[SENSOR_OFF_FLAGS];
-    uint16_t energy = le16_get(sensor + SENSOR_OFF_ENERGY);
+    uint16_t energy = ((uint16_t)sensor[SENSOR_OFF_ENERGY + 1] << 8) | sensor[SENSOR_OFF_ENERGY]; /* le16_get, inline */
     uint8_t improved = learn_method == METHOD_IMPROVED;
     uint8_t learning = agent_mode == MODE_LEARNING;
     uint8_t allowed, action;

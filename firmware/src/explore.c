@@ -120,8 +120,7 @@ static void fill_qplus(uint8_t cell, uint8_t allowed) __naked
         mov  a, r4
         anl  a, #0x0F
         mov  r4, a
-        mov  r0, #_learn_method
-        mov  a, @r0
+        mov  a, _learn_method
         clr  F0
         cjne a, #METHOD_IMPROVED, 00001$
         setb F0                  ; F0: directed exploration (equation 2)
@@ -158,10 +157,7 @@ static void fill_qplus(uint8_t cell, uint8_t allowed) __naked
         mov  dph, r1
         movx a, @dptr
         jnz  00020$
-        push 0x00                ; n = 0: bonus = nu << 4 (Q0.8 -> Q3.12) -> R3:R2
-        mov  r0, #_learn_nu
-        mov  a, @r0
-        pop  0x00
+        mov  a, _learn_nu        ; n = 0: bonus = nu << 4 (Q0.8 -> Q3.12) -> R3:R2
         swap a
         mov  r3, a
         anl  a, #0xF0

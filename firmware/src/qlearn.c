@@ -6,7 +6,7 @@ XDATA AT(XRAM_Q_ADDR) uint8_t policy_image[POLICY_IMAGE_MAX];
 XDATA uint8_t *IDATA visit_base;
 XDATA uint8_t *IDATA blocked_base;
 XDATA uint16_t potential[MAX_CELLS];
-IDATA uint8_t learn_method, learn_alpha, learn_gamma, learn_nu;
+DATA uint8_t learn_method, learn_alpha, learn_gamma, learn_nu; /* direct-addressed by the step's assembly */
 
 void qlearn_layout(uint16_t cells)
 {
@@ -191,9 +191,7 @@ void qlearn_update(uint8_t cell, uint8_t action, int8_t reward, uint8_t next_cel
         push 0x07
         mov  r7, dpl
         mov  r1, _qlearn_update_PARM_2 ; action: the parameters share an overlay with those of qlearn_argmax
-        mov  r0, #_learn_gamma
-        mov  a, @r0
-        mov  r6, a
+        mov  r6, _learn_gamma
         mov  r2, #0              ; target = R: +-Q_ONE or 0
         mov  r3, #0
         mov  a, _qlearn_update_PARM_3
@@ -203,8 +201,7 @@ void qlearn_update(uint8_t cell, uint8_t action, int8_t reward, uint8_t next_cel
         mov  r3, #(0x100 - (Q_ONE >> 8)) ; -Q_ONE
     00001$:
         clr  F0
-        mov  r0, #_learn_method
-        mov  a, @r0
+        mov  a, _learn_method
         cjne a, #METHOD_IMPROVED, 00020$
         setb F0
         mov  r4, #0              ; R5:R4 = terminal ? 0 : gamma * potential[next] >> 8
@@ -376,9 +373,7 @@ void qlearn_update(uint8_t cell, uint8_t action, int8_t reward, uint8_t next_cel
         subb a, r3
         mov  r3, a
     00045$:
-        mov  r0, #_learn_alpha   ; step = |target - old| * alpha >> 8
-        mov  a, @r0
-        mov  r6, a
+        mov  r6, _learn_alpha    ; step = |target - old| * alpha >> 8
         mov  a, r2
         mov  b, r6
         mul  ab
