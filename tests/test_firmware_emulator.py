@@ -35,28 +35,38 @@ def open_board(tmp_path, name="ee.bin"):
     return link, boot
 
 
+def run_episode(link: L.RobotLink, world: World, check=None) -> int:
+    """One learning episode driven as the rig drives it; check(cell, proximity, flags, energy, reply, steps)
+    sees every SENSOR exchange. Returns the worst step_cycles seen."""
+    world.begin_episode()
+    flags, steps, worst = P.FLAG_EPISODE_START, 0, 0
+    while True:
+        if world.at_goal:
+            flags |= P.FLAG_AT_GOAL
+        elif steps >= STEP_LIMIT:
+            flags |= P.FLAG_EPISODE_END
+        cell, prox, energy = world.index(world.pos), world.proximity(), world.energy
+        reply = link.sensor(cell, prox, flags, energy)
+        worst = max(worst, reply.step_cycles)
+        if check is not None:
+            check(cell, prox, flags, energy, reply, steps)
+        if reply.action == P.ACTION_NONE:
+            return worst
+        result = world.step(reply.action)
+        steps += 1
+        flags = P.FLAG_BUMP if result.bump else 0
+        if world.energy < ENERGY_FULL // 2:
+            world.energy = ENERGY_FULL  # the rig's battery swap: not part of these tests
+
+
 def episodes(link: L.RobotLink, world: World, n: int) -> int:
     """n learning episodes; returns the worst step_cycles seen."""
-    worst = 0
-    for _ in range(n):
-        world.begin_episode()
-        flags, steps = P.FLAG_EPISODE_START, 0
-        while True:
-            if world.at_goal:
-                flags |= P.FLAG_AT_GOAL
-            elif steps >= STEP_LIMIT:
-                flags |= P.FLAG_EPISODE_END
-            reply = link.sensor(world.index(world.pos), world.proximity(), flags, world.energy)
-            worst = max(worst, reply.step_cycles)
-            if reply.action == P.ACTION_NONE:
-                break
+
+    def learning(cell, prox, flags, energy, reply, steps):
+        if reply.action != P.ACTION_NONE:
             assert reply.mode == P.MODE_LEARNING
-            result = world.step(reply.action)
-            steps += 1
-            flags = P.FLAG_BUMP if result.bump else 0
-            if world.energy < ENERGY_FULL // 2:
-                world.energy = ENERGY_FULL  # the rig's battery swap: not part of this test
-    return worst
+
+    return max(run_episode(link, world, learning) for _ in range(n))
 
 
 def greedy_path(link: L.RobotLink, world: World) -> list[int]:
@@ -165,23 +175,12 @@ def test_image_matches_the_reference_step_by_step(tmp_path):
         ref = qref.Agent(cfg)
         ref.set_mode(qref.MODE_LEARNING)
         world = World(SIDE, SIDE, (0, 0), (SIDE - 1, SIDE - 1), energy=ENERGY_FULL)
+        def same_as_reference(cell, prox, flags, energy, reply, steps):
+            expected = ref.step(cell, prox, flags, energy)
+            assert (reply.action, reply.reward) == (expected, ref.reward), f"step {steps} of an episode"
+
         for _ in range(6):
-            world.begin_episode()
-            flags, steps = P.FLAG_EPISODE_START, 0
-            while True:
-                if world.at_goal:
-                    flags |= P.FLAG_AT_GOAL
-                elif steps >= STEP_LIMIT:
-                    flags |= P.FLAG_EPISODE_END
-                cell, prox = world.index(world.pos), world.proximity()
-                reply = link.sensor(cell, prox, flags, world.energy)
-                expected = ref.step(cell, prox, flags, world.energy)
-                assert (reply.action, reply.reward) == (expected, ref.reward), f"step {steps} of an episode"
-                if reply.action == P.ACTION_NONE:
-                    break
-                result = world.step(reply.action)
-                steps += 1
-                flags = P.FLAG_BUMP if result.bump else 0
+            run_episode(link, world, same_as_reference)
         q = q_image(link)
         got = [int.from_bytes(q[i:i + 2], "little", signed=True) for i in range(0, len(q), 2)]
         assert got == ref.q
