@@ -46,8 +46,15 @@ MODE_IDLE = 0
 MODE_LEARNING = 1
 MODE_BEHAVING = 2
 
-METHOD_SIMPLIFIED = 0
-METHOD_IMPROVED = 1
+# CONFIG features: one switch per part of the improved method (docs/protocol.md, CONFIG)
+FEATURE_DIRECTED = 0x01  # equation 2: the directed exploration bonus in the Boltzmann choice
+FEATURE_SHAPING = 0x02  # the sparse-reward shaping F = gamma Phi(s') - Phi(s)
+FEATURE_MASK = 0x04  # the sparse state matrix: blocked actions never chosen, skipped in the max
+FEATURE_RANDOM_Q = 0x08  # the Q table starts seeded random in [-q_range, q_range] (else zero)
+FEATURES_ALL = 0x0F
+# The two methods are presets of the switches: the simplified method is the improved one with all off.
+METHOD_SIMPLIFIED = 0x00
+METHOD_IMPROVED = FEATURE_DIRECTED | FEATURE_SHAPING | FEATURE_MASK
 METHOD_NAMES = {"simplified": METHOD_SIMPLIFIED, "improved": METHOD_IMPROVED}
 
 NAK_BAD_CRC = 1
@@ -86,7 +93,7 @@ STEPS_PER_CELL = 40
 STEPS_PER_DIAGONAL = 57
 STEP_PERIOD_MS = 2
 
-CONFIG_LEN = 14
+CONFIG_LEN = 16
 SENSOR_LEN = 5
 STATS_LEN = 48
 MAX_GRID_SIDE = 16
@@ -208,9 +215,19 @@ def q88(x: float) -> int:
     return v
 
 
+def mu_over_nu(mu_raw: int, nu_raw: int) -> int:
+    """Equation 2's scale for untried actions, mu / nu in Q8.8 (the paper replaces n(s,a) = 0 by nu):
+    floor(mu * 256 / nu) from the raw Q8.8 mu and Q0.8 nu, saturated at 0xFFFF (0 when mu = 0, and 0xFFFF
+    for nu = 0: an untried action's bonus is then Q_MAX once it has waited a step). The host divides so that the
+    firmware need not."""
+    if mu_raw == 0:
+        return 0
+    return 0xFFFF if nu_raw == 0 else min(0xFFFF, (mu_raw << 8) // nu_raw)
+
+
 @dataclass(frozen=True)
 class Config:
-    method: int
+    features: int  # FEATURE_* bits; METHOD_SIMPLIFIED / METHOD_IMPROVED are presets
     alpha: float
     gamma: float
     temperature: float
@@ -221,12 +238,14 @@ class Config:
     height: int
     goal: int
     shaping: float
+    q_range: float = 0.0  # half-width of the random Q start (FEATURE_RANDOM_Q)
 
     def encode(self) -> bytes:
+        mu = q88(self.mu)
         return struct.pack(
-            "<BBBHHBHBBBB", self.method, q08(self.alpha), q08(self.gamma), q88(self.temperature),
-            q88(self.mu), q08(self.nu), self.seed & 0xFFFF, self.width, self.height, self.goal,
-            q08(self.shaping),
+            "<BBBHHHHBBBBB", self.features, q08(self.alpha), q08(self.gamma), q88(self.temperature), mu,
+            mu_over_nu(mu, q08(self.nu)), self.seed & 0xFFFF, self.width, self.height, self.goal,
+            q08(self.shaping), q08(self.q_range),
         )
 
 

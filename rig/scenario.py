@@ -62,6 +62,22 @@ class LearningSpec:
     shaping: float
     # learning.<method>: {field: value} overrides for that method (e.g. a higher T for simplified)
     per_method: dict[str, dict[str, float]] = field(default_factory=dict)
+    # switches of the improved method's parts (None: the method's preset, rig.protocol.METHOD_NAMES)
+    directed: bool | None = None  # `directed: on|off`: equation 2's bonus
+    shaped: bool | None = None  # `shaping: off`: the sparse-reward shaping
+    mask: bool | None = None  # `mask: on|off`: the sparse state matrix (blocked actions)
+    q_start: str = "zero"  # `q_start: zero|random`: the Q table's start
+    q_range: float = 0.1  # `q_range`: half-width of the random start
+
+    def features(self, method: str) -> int:
+        """The CONFIG feature bits this method runs with: its preset, then the switches given."""
+        lw = self.for_method(method)
+        bits = P.METHOD_NAMES[method]
+        for flag, switch in ((P.FEATURE_DIRECTED, lw.directed), (P.FEATURE_SHAPING, lw.shaped),
+                             (P.FEATURE_MASK, lw.mask)):
+            if switch is not None:
+                bits = bits | flag if switch else bits & ~flag
+        return bits | (P.FEATURE_RANDOM_Q if lw.q_start == "random" else 0)
 
     def for_method(self, method: str) -> LearningSpec:
         """The parameters this method runs with (its overrides applied)."""
@@ -120,9 +136,9 @@ class Scenario:
     def config(self, method: str, seed: int | None = None) -> P.Config:
         lw = self.learning.for_method(method)
         w = self.world
-        return P.Config(P.METHOD_NAMES[method], lw.alpha, lw.gamma, lw.temperature, lw.mu, lw.nu,
+        return P.Config(self.learning.features(method), lw.alpha, lw.gamma, lw.temperature, lw.mu, lw.nu,
                         lw.seed if seed is None else seed, w.width, w.height, w.goal[0] * w.width + w.goal[1],
-                        lw.shaping)
+                        lw.shaping, lw.q_range)
 
 
 # ---- YAML with line numbers ------------------------------------------------------------------------------
@@ -263,7 +279,8 @@ TOP = ("name", "description", "world", "robot", "learning", "run", "expect")
 WORLD = ("size", "start", "goal", "obstacles", "map", "moving")
 MOVING = ("path", "period_steps", "mode")
 ROBOT = ("firmware", "clock_hz", "baud", "eeprom")
-LEARNING_PARAMS = ("alpha", "gamma", "temperature", "mu", "nu", "seed", "shaping")
+LEARNING_PARAMS = ("alpha", "gamma", "temperature", "mu", "nu", "seed", "shaping", "directed", "mask", "q_start",
+                   "q_range")
 LEARNING = ("method", "methods", *LEARNING_PARAMS, *P.METHOD_NAMES)
 RUN = ("episodes", "step_limit", "evaluate_every", "eval_step_limit", "stop_on_convergence", "converged_after",
        "battery")
@@ -346,7 +363,12 @@ def _learning(doc: _Doc, s: _Section) -> LearningSpec:
         methods = tuple(ms)
     else:
         methods = (s.str("method", choices=names),)
-    base = _learning_params(s, methods, required=True)
+    def shaping_off_in_own_block(m: str) -> bool:
+        block = s.raw(m, None)
+        return isinstance(block, dict) and block.get("shaping") is False
+
+    # the improved method needs a shaping scale unless its own block switches shaping off
+    base = _learning_params(s, tuple(m for m in methods if not shaping_off_in_own_block(m)), required=True)
     per_method = {}
     for m in names:
         if s.has(m):
@@ -369,8 +391,21 @@ def _learning_params(s: _Section, methods: tuple[str, ...], required: bool) -> d
         "nu": lambda: s.num("nu", 0.0, lo=0, hi=q08_max),
         "seed": lambda: s.int("seed", 1, lo=0, hi=0xFFFF),
         "shaping": lambda: s.num("shaping", 0.0 if not improved else ..., lo=0, hi=q08_max, lo_open=improved),
+        "directed": lambda: s.bool("directed"),
+        "mask": lambda: s.bool("mask"),
+        "q_start": lambda: s.str("q_start", "zero", choices=("zero", "random")),
+        "q_range": lambda: s.num("q_range", 0.1, lo=0, hi=q08_max, lo_open=True),
     }
-    return {k: f() for k, f in specs.items() if required or s.has(k)}
+    out = {}
+    if s.raw("shaping", None) is False:  # `shaping: off`: the switch, and no scale needed
+        out["shaped"], out["shaping"] = False, 0.0
+    elif s.raw("shaping", None) is True:
+        raise s.doc.error(s.sub("shaping"), "expected off or the shaping scale, a number in (0, 1)")
+    switches = ("directed", "mask")
+    for k, f in specs.items():
+        if k not in out and (s.has(k) or (required and k not in switches)):
+            out[k] = f()
+    return out
 
 
 def _run(doc: _Doc, s: _Section, world: WorldSpec) -> RunSpec:

@@ -2,8 +2,9 @@
 paper's equations (1)-(3) in the same fixed point, with the same tables, PRNG and choices, so a host build of
 the C code and this module must produce identical Q tables and identical actions (tests/test_firmware_host.py).
 
-Formats (docs/firmware.md): Q i16 Q3.12; alpha, gamma, nu, shaping u8 Q0.8; T, mu u16 Q8.8; potential u16
-Q3.12; Boltzmann weights u8 (255 = e^0).
+Formats (docs/firmware.md): Q i16 Q3.12; alpha, gamma, nu, shaping, q_range u8 Q0.8; T, mu, mu / nu u16 Q8.8;
+potential u16 Q3.12; Boltzmann weights u8 (255 = e^0). Each part of the improved method follows its CONFIG
+feature switch (FEATURE_*).
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ from __future__ import annotations
 import importlib.util
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from rig.protocol import mu_over_nu  # the host's division of equation 2's n = 0 case (CONFIG mu / nu)
 
 N_ACTIONS = 8
 MAX_CELLS = 256
@@ -27,7 +30,9 @@ ACTION_NONE = 0xFF
 ENERGY_COLLISION_THRESHOLD = 3
 FLAG_BUMP, FLAG_AT_GOAL, FLAG_EPISODE_START, FLAG_EPISODE_END = 0x01, 0x02, 0x04, 0x08
 MODE_IDLE, MODE_LEARNING, MODE_BEHAVING = 0, 1, 2
-METHOD_SIMPLIFIED, METHOD_IMPROVED = 0, 1
+FEATURE_DIRECTED, FEATURE_SHAPING, FEATURE_MASK, FEATURE_RANDOM_Q = 0x01, 0x02, 0x04, 0x08
+FEATURES_ALL = 0x0F
+METHOD_SIMPLIFIED, METHOD_IMPROVED = 0x00, 0x07
 
 _GEN = Path(__file__).resolve().parents[1] / "firmware" / "tools" / "gen_tables.py"
 _spec = importlib.util.spec_from_file_location("gen_tables", _GEN)
@@ -60,7 +65,7 @@ def isqrt(n: int) -> int:
 
 @dataclass
 class Config:
-    method: int
+    features: int     # FEATURE_* bits
     alpha: int        # Q0.8 raw
     gamma: int        # Q0.8 raw
     temperature: int  # Q8.8 raw, > 0
@@ -71,11 +76,17 @@ class Config:
     height: int
     goal: int
     shaping: int      # Q0.8 raw
+    q_range: int = 0  # Q0.8 raw: half-width of the random Q start (FEATURE_RANDOM_Q)
+
+    @property
+    def mu_unvisited(self) -> int:
+        return mu_over_nu(self.mu, self.nu)
 
     def payload(self) -> bytes:
         import struct
-        return struct.pack("<BBBHHBHBBBB", self.method, self.alpha, self.gamma, self.temperature, self.mu,
-                           self.nu, self.seed, self.width, self.height, self.goal, self.shaping)
+        return struct.pack("<BBBHHHHBBBBB", self.features, self.alpha, self.gamma, self.temperature, self.mu,
+                           self.mu_unvisited, self.seed, self.width, self.height, self.goal, self.shaping,
+                           self.q_range)
 
 
 @dataclass
@@ -107,7 +118,10 @@ class Agent:
         self.recip = [0, 0] + [RECIP_NUMERATOR // k for k in range(2, VISIT_MAX + 1)]
         self.exp_weight = [EXP_TABLE[min((i << EXP_INDEX_SHIFT) // c.temperature, len(EXP_TABLE) - 1)]
                            for i in range(EXP_WEIGHTS)]
-        self.bonus_scale = [min(Q_MAX, c.mu * min(BONUS_M_MAX, isqrt(m << 8))) for m in range(BONUS_M_MAX + 1)]
+        roots = [min(BONUS_M_MAX, isqrt(m << 8)) for m in range(BONUS_M_MAX + 1)]
+        self.bonus_scale = [min(Q_MAX, c.mu * r) for r in roots]
+        # equation 2 for n = 0 with n replaced by nu: mu sqrt(m) / nu
+        self.unvisited_bonus = [min(Q_MAX, c.mu_unvisited * r) for r in roots]
         gr, gc = divmod(c.goal, c.width)
         dmax = max(c.width, c.height) - 1
         self.potential = []
@@ -115,8 +129,16 @@ class Agent:
             r, col = divmod(cell, c.width)
             p = c.shaping * (dmax - max(abs(r - gr), abs(col - gc)))
             self.potential.append(Q_MAX if p > (Q_MAX >> 4) else p << 4)
-        self.prng = c.seed or 1
         self.clock = 0
+        self.fresh_start()
+
+    def fresh_start(self) -> None:
+        """qlearn_start (CONFIG; LOAD with no valid slot after the tables are cleared): the PRNG seeded, and
+        with FEATURE_RANDOM_Q the Q table drawn from it in cell-action order."""
+        c = self.cfg
+        self.prng = c.seed or 1
+        if c.features & FEATURE_RANDOM_Q:
+            self.q = [scale_toward_zero(wrap16(self.prng_next()) >> 3, c.q_range) for _ in self.q]
 
     # ---- equation (3) with the bonus of equation (2) -------------------------------------------------------
     def prng_next(self) -> int:
@@ -129,13 +151,13 @@ class Agent:
 
     def qplus(self, cell: int, a: int) -> int:
         v = self.q[cell * 8 + a]
-        if self.cfg.method != METHOD_IMPROVED:
+        if not self.cfg.features & FEATURE_DIRECTED:
             return v
         count = self.n[cell * 8 + a]
+        m = min((self.clock - self.last[cell * 8 + a]) & 0xFFFF, BONUS_M_MAX)
         if count == 0:
-            bonus = self.cfg.nu << 4
+            bonus = self.unvisited_bonus[m]
         else:
-            m = min((self.clock - self.last[cell * 8 + a]) & 0xFFFF, BONUS_M_MAX)
             bonus = self.bonus_scale[m]
             if count != 1:
                 bonus = (bonus * self.recip[count]) >> 8
@@ -176,13 +198,12 @@ class Agent:
     # ---- equation (1) ---------------------------------------------------------------------------------------
     def update(self, cell: int, a: int, reward: int, nxt: int, terminal: bool) -> None:
         c = self.cfg
-        shaped = c.method == METHOD_IMPROVED
         target = Q_ONE if reward > 0 else (-Q_ONE if reward < 0 else 0)
-        if shaped:
+        if c.features & FEATURE_SHAPING:
             f = (0 if terminal else (self.potential[nxt] * c.gamma) >> 8) - self.potential[cell]
             target = add_sat(target, f)
         if not terminal:
-            allowed = (~self.blocked[nxt] & 0xFF) if shaped else ALL_ACTIONS
+            allowed = (~self.blocked[nxt] & 0xFF) if c.features & FEATURE_MASK else ALL_ACTIONS
             if allowed:
                 best = self.q[nxt * 8 + self.argmax(nxt, allowed)]
                 target = add_sat(target, scale_toward_zero(best, c.gamma))
@@ -195,7 +216,7 @@ class Agent:
 
     # ---- one SENSOR frame (agent_step) -------------------------------------------------------------------
     def step(self, cell: int, proximity: int, flags: int, energy: int) -> int:
-        improved = self.cfg.method == METHOD_IMPROVED
+        masked = self.cfg.features & FEATURE_MASK
         learning = self.mode == MODE_LEARNING
         if flags & FLAG_EPISODE_START:
             self.have_previous = False
@@ -209,7 +230,7 @@ class Agent:
         self.prev_energy = energy
         self.have_energy = True
         if learning:
-            if improved:
+            if masked:
                 self.blocked[cell] |= proximity
                 if flags & FLAG_BUMP and self.have_previous:
                     self.blocked[self.prev_cell] |= 1 << self.prev_action
@@ -219,7 +240,7 @@ class Agent:
             self.have_previous = False
             return ACTION_NONE
         allowed = ALL_ACTIONS
-        if improved:
+        if masked:
             allowed = ~(self.blocked[cell] | proximity) & 0xFF or ALL_ACTIONS
         if learning:
             action = self.boltzmann(cell, allowed)
@@ -243,7 +264,7 @@ class Agent:
             r, col = divmod(cell, c.width)
             prox = blocked_of(cell) if blocked_of else 0
             allowed = ALL_ACTIONS
-            if c.method == METHOD_IMPROVED:
+            if c.features & FEATURE_MASK:
                 allowed = ~(self.blocked[cell] | prox) & 0xFF or ALL_ACTIONS
             a = self.argmax(cell, allowed)
             dr, dc = ((-1, 0), (-1, 1), (0, 1), (1, 1), (1, 0), (1, -1), (0, -1), (-1, -1))[a]

@@ -161,17 +161,33 @@ def test_power_cut_during_save_keeps_the_previous_policy(tmp_path):
         link.close()
 
 
-def test_image_matches_the_reference_step_by_step(tmp_path):
+# feature sets checked step by step: the method presets, each switch alone and the paper's random start
+SWITCHES = {
+    "improved": (P.METHOD_IMPROVED, 6),
+    "simplified": (P.METHOD_SIMPLIFIED, 2),
+    "improved-random-q": (P.METHOD_IMPROVED | P.FEATURE_RANDOM_Q, 3),
+    "directed-only": (P.FEATURE_DIRECTED, 2),
+    "shaping-mask": (P.FEATURE_SHAPING | P.FEATURE_MASK | P.FEATURE_RANDOM_Q, 2),
+}
+
+
+@pytest.mark.parametrize("name", list(SWITCHES))
+def test_image_matches_the_reference_step_by_step(tmp_path, name):
     """The image's learning step (assembly on the target) against tests/qref.py: same actions, rewards and,
-    at the end, the same Q table, over the first episodes of a learning run."""
+    at the end, the same Q table, over the first episodes of a learning run, for each feature set."""
+    import dataclasses
+
     import qref
 
+    features, n_episodes = SWITCHES[name]
+    config = dataclasses.replace(DEFAULTS, features=features, q_range=0.1)
     link, _ = open_board(tmp_path)
     try:
-        link.configure(DEFAULTS)
+        link.configure(config)
         link.start()
-        cfg = qref.Config(P.METHOD_IMPROVED, 128, 230, 13, 13, 128, DEFAULTS.seed, SIDE, SIDE, SIDE * SIDE - 1, 77)
-        assert cfg.payload() == DEFAULTS.encode()
+        cfg = qref.Config(features, 128, 230, 13, 13, 128, DEFAULTS.seed, SIDE, SIDE, SIDE * SIDE - 1, 77,
+                          q_range=26)
+        assert cfg.payload() == config.encode()
         ref = qref.Agent(cfg)
         ref.set_mode(qref.MODE_LEARNING)
         world = World(SIDE, SIDE, (0, 0), (SIDE - 1, SIDE - 1), energy=ENERGY_FULL)
@@ -179,10 +195,72 @@ def test_image_matches_the_reference_step_by_step(tmp_path):
             expected = ref.step(cell, prox, flags, energy)
             assert (reply.action, reply.reward) == (expected, ref.reward), f"step {steps} of an episode"
 
-        for _ in range(6):
+        for _ in range(n_episodes):
             run_episode(link, world, same_as_reference)
         q = q_image(link)
         got = [int.from_bytes(q[i:i + 2], "little", signed=True) for i in range(0, len(q), 2)]
         assert got == ref.q
+    finally:
+        link.close()
+
+
+def exchange(port, raw: bytes) -> bytes:
+    """Write one frame, return the bytes of the one frame that answers it (emulated time)."""
+    port.write(raw)
+    port.timeout = 1.0
+    dec, got = P.FrameDecoder(), b""
+    while True:
+        data = port.read(dec.needed())
+        assert data, "no answer within 1 s"
+        got += data
+        frames, errors = dec.feed(data)
+        assert not errors, errors
+        if frames:
+            assert dec.pending == 0
+            return got
+
+
+def test_a_repeated_command_is_answered_again_not_executed_again(tmp_path):
+    """docs/protocol.md "Retries": a frame with the TYPE, SEQ and CRC of the last acknowledged command gets
+    the same ACK byte for byte; the SENSOR is not stepped twice, the SAVE not written twice; a corrupt frame
+    in between changes nothing; the next SEQ is a new command."""
+    link, _ = open_board(tmp_path)
+    try:
+        link.configure(DEFAULTS)
+        link.start()
+        port = link.port
+        cells = SIDE * SIDE
+        counts = lambda: sum(link.probe.read_xram(cells * P.N_ACTIONS * 2, cells * P.N_ACTIONS))  # noqa: E731
+        sensor = P.encode_frame(P.T_SENSOR, 200, P.encode_sensor(9, 0, P.FLAG_EPISODE_START, 1000))
+        first = exchange(port, sensor)
+        assert P.decode_frame(first).type == P.T_ACK and counts() == 1
+        again = exchange(port, sensor)
+        assert again == first and counts() == 1, "the repeated SENSOR was stepped again"
+        # a corrupt copy is refused (NAK BAD_CRC) and does not spoil the remembered answer
+        bad = bytearray(sensor)
+        bad[-1] ^= 0x40
+        assert P.decode_frame(exchange(port, bytes(bad))).payload == bytes([P.T_SENSOR, P.NAK_BAD_CRC])
+        assert exchange(port, sensor) == first and counts() == 1
+        # the same payload under the next SEQ is a new step
+        nxt = P.decode_frame(exchange(port, P.encode_frame(P.T_SENSOR, 201, P.encode_sensor(9, 0, 0, 999))))
+        assert nxt.type == P.T_ACK and counts() == 2
+        # SAVE: the repeat names the same slot and generation; the next SAVE writes the other slot
+        save = P.encode_frame(P.T_SAVE, 202)
+        s1 = exchange(port, save)
+        assert exchange(port, save) == s1
+        s2 = P.decode_frame(exchange(port, P.encode_frame(P.T_SAVE, 203)))
+        gen1 = int.from_bytes(P.decode_frame(s1).payload[2:4], "little")
+        assert int.from_bytes(s2.payload[2:4], "little") == gen1 + 1
+        # a refused command is not remembered: its repeat is judged again (and refused again)
+        bad_arg = P.encode_frame(P.T_Q_READ, 204, bytes([0, 0, 0]))
+        r1 = exchange(port, bad_arg)
+        assert P.decode_frame(r1).payload == bytes([P.T_Q_READ, P.NAK_BAD_ARG]) and exchange(port, bad_arg) == r1
+        # after a reset nothing is remembered: the same SENSOR frame is a first step again
+        port.dtr = True
+        port.dtr = False
+        link.wait_boot()
+        link.configure(DEFAULTS)
+        link.start()
+        assert P.decode_frame(exchange(port, sensor)).type == P.T_ACK and counts() == 1
     finally:
         link.close()

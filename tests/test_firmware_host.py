@@ -27,9 +27,9 @@ SOURCES = ["tests/host/harness.c"] + [f"firmware/src/{m}.c" for m in ("agent", "
 VECTORS = ROOT / "tests" / "vectors" / "frames.json"
 
 # Defaults documented in docs/firmware.md (raw fixed-point values).
-IMPROVED_DEFAULTS = dict(method=qref.METHOD_IMPROVED, alpha=128, gamma=230, temperature=13, mu=13, nu=128,
+IMPROVED_DEFAULTS = dict(features=qref.METHOD_IMPROVED, alpha=128, gamma=230, temperature=13, mu=13, nu=128,
                          shaping=77)
-SIMPLIFIED_DEFAULTS = dict(method=qref.METHOD_SIMPLIFIED, alpha=128, gamma=230, temperature=77, mu=0, nu=0,
+SIMPLIFIED_DEFAULTS = dict(features=qref.METHOD_SIMPLIFIED, alpha=128, gamma=230, temperature=77, mu=0, nu=0,
                            shaping=0)
 
 
@@ -91,15 +91,50 @@ def test_exp_table_header_matches_generator():
 def random_config(rng: random.Random) -> qref.Config:
     w, h = rng.randint(1, 16), rng.randint(1, 16)
     return qref.Config(
-        method=rng.choice((0, 1)), alpha=rng.randrange(256), gamma=rng.randrange(256),
+        features=rng.randrange(16), alpha=rng.randrange(256), gamma=rng.randrange(256),
         temperature=rng.choice((1, 2, 13, 77, 256, 4000, 65535, rng.randrange(1, 65536))),
-        mu=rng.choice((0, 13, 256, 65535, rng.randrange(65536))), nu=rng.randrange(256),
-        seed=rng.randrange(65536), width=w, height=h, goal=rng.randrange(w * h), shaping=rng.randrange(256))
+        mu=rng.choice((0, 13, 256, 65535, rng.randrange(65536))), nu=rng.choice((0, 1, 128, 255, rng.randrange(256))),
+        seed=rng.randrange(65536), width=w, height=h, goal=rng.randrange(w * h), shaping=rng.randrange(256),
+        q_range=rng.choice((0, 26, 255, rng.randrange(256))))
 
 
 def random_value(rng: random.Random) -> int:
     return rng.choice((qref.Q_MIN, qref.Q_MAX, 0, -1, 1, rng.randrange(-32768, 32768),
                        rng.randrange(-8192, 8192)))
+
+
+def test_config_refuses_unknown_feature_bits(harness):
+    h = Harness(harness)
+    try:
+        cfg = qref.Config(features=0x10 | qref.METHOD_IMPROVED, **{k: v for k, v in IMPROVED_DEFAULTS.items()
+                                                                     if k != "features"},
+                          seed=1, width=4, height=4, goal=15)
+        assert h.ask(config_line(cfg)) == f"nak {P.NAK_BAD_ARG}"
+        cfg.features = qref.FEATURES_ALL
+        assert h.ask(config_line(cfg)) == "ok"
+    finally:
+        h.close()
+
+
+def test_random_q_start_is_seeded_and_within_range(harness):
+    """FEATURE_RANDOM_Q: the Q table starts as the reference draws it, within [-q_range, q_range], and a new
+    seed gives another table (the zero start stays all zeros)."""
+    h = Harness(harness)
+    try:
+        tables = []
+        for seed, features in ((5, qref.METHOD_IMPROVED | qref.FEATURE_RANDOM_Q), (6, qref.FEATURE_RANDOM_Q),
+                               (5, qref.METHOD_IMPROVED)):
+            cfg = qref.Config(features=features, alpha=128, gamma=230, temperature=13, mu=13, nu=128, seed=seed,
+                              width=16, height=16, goal=255, shaping=77, q_range=26)
+            assert h.ask(config_line(cfg)) == "ok"
+            ref = qref.Agent(cfg)
+            assert h.ask("D") == dump_of(ref)
+            tables.append(ref.q)
+        bound = 26 * qref.Q_ONE // 256
+        assert all(-bound <= v <= bound for v in tables[0]) and len(set(tables[0])) > 100
+        assert tables[0] != tables[1] and tables[2] == [0] * len(tables[2])
+    finally:
+        h.close()
 
 
 @pytest.mark.parametrize("seed", range(12))

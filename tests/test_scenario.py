@@ -63,11 +63,38 @@ def test_good_scenario():
     assert s.run.eval_step_limit == 2 * 3  # default: twice the shortest path (3 moves)
     assert s.expect.eval_path_shortest and s.expect.converged_within == 20
     cfg = s.config("improved")
-    assert cfg.method == P.METHOD_IMPROVED and cfg.goal == 3 and cfg.width == 4 and cfg.seed == 7
+    assert cfg.features == P.METHOD_IMPROVED and cfg.goal == 3 and cfg.width == 4 and cfg.seed == 7
     assert len(cfg.encode()) == P.CONFIG_LEN
 
 
+@pytest.mark.parametrize("extra,method,features", [
+    ("", "improved", P.FEATURE_DIRECTED | P.FEATURE_SHAPING | P.FEATURE_MASK),
+    ("", "simplified", 0),
+    ("  directed: off\n", "improved", P.FEATURE_SHAPING | P.FEATURE_MASK),
+    ("  mask: off\n", "improved", P.FEATURE_DIRECTED | P.FEATURE_SHAPING),
+    ("  shaping: off\n", "improved", P.FEATURE_DIRECTED | P.FEATURE_MASK),
+    ("  q_start: random\n", "improved", P.METHOD_IMPROVED | P.FEATURE_RANDOM_Q),
+    ("  directed: on\n  q_start: random\n", "simplified", P.FEATURE_DIRECTED | P.FEATURE_RANDOM_Q),
+    ("  improved: {shaping: off, mask: off}\n", "improved", P.FEATURE_DIRECTED),
+])
+def test_feature_switches_reach_the_config(extra, method, features):
+    """learning.method is a preset of the CONFIG feature switches; each switch given overrides it."""
+    text = GOOD.replace("  shaping: 0.25\n", "", 1).replace("  seed: 7\n", "  seed: 7\n" + extra, 1)
+    if "shaping: off" not in extra:
+        text = text.replace("  seed: 7\n", "  seed: 7\n  shaping: 0.25\n", 1)
+    text = text.replace("  method: improved", "  methods: [simplified, improved]", 1)
+    cfg = parse(text).config(method)
+    assert cfg.features == features
+    assert cfg.encode()[0] == features and len(cfg.encode()) == P.CONFIG_LEN
+    if features & P.FEATURE_RANDOM_Q:
+        assert cfg.encode()[15] == P.q08(0.1)
+
+
 @pytest.mark.parametrize("old,new,where", [
+    ("  shaping: 0.25", "  shaping: on", r"s\.yaml:17: learning\.shaping: expected off or the shaping scale"),
+    ("  shaping: 0.25", "  shaping: 0.25\n  mask: maybe", r"s\.yaml:18: learning\.mask: expected true or false"),
+    ("  shaping: 0.25", "  shaping: 0.25\n  q_start: ones", r"s\.yaml:18: learning\.q_start: 'ones' is not one of zero, random"),
+    ("  shaping: 0.25", "  shaping: 0.25\n  q_range: 0", r"s\.yaml:18: learning\.q_range: 0 is outside"),
     ("  size: [4, 3]", "  size: [4, x]", r"s\.yaml:3: world\.size: expected \[width, height\]"),
     ("  start: [2, 0]", "  start: [5, 0]", r"s\.yaml:4: world\.start: \[5, 0\] is outside the 4x3 grid"),
     ("  obstacles: [[1, 1]]", "  obstacles: [[1, 1], [0, 3]]", r"s\.yaml:6: world\.obstacles\[1\]: obstacle \[0, 3\] is on the goal"),

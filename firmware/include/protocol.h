@@ -3,7 +3,7 @@
 #ifndef PROTOCOL_H
 #define PROTOCOL_H
 
-#define FIRMWARE_VERSION_MAJOR 1
+#define FIRMWARE_VERSION_MAJOR 2   /* 2: CONFIG of 16 bytes with the feature switches; replies to repeats */
 #define FIRMWARE_VERSION_MINOR 0
 
 /* Framing */
@@ -41,8 +41,15 @@
 #define MODE_LEARNING 1
 #define MODE_BEHAVING 2
 
-#define METHOD_SIMPLIFIED 0
-#define METHOD_IMPROVED 1
+/* CONFIG features: one switch per part of the improved method (docs/protocol.md, CONFIG) */
+#define FEATURE_DIRECTED 0x01    /* equation 2: the directed exploration bonus in the Boltzmann choice */
+#define FEATURE_SHAPING 0x02     /* the sparse-reward shaping F = gamma Phi(s') - Phi(s) */
+#define FEATURE_MASK 0x04        /* the sparse state matrix: blocked actions never chosen, skipped in the max */
+#define FEATURE_RANDOM_Q 0x08    /* Q table starts seeded random in [-q_range, q_range] (else zero) */
+#define FEATURES_ALL 0x0F
+/* the two methods are presets of the switches: the simplified method is the improved one with all off */
+#define METHOD_SIMPLIFIED 0x00
+#define METHOD_IMPROVED 0x07
 
 #define NAK_BAD_CRC 1
 #define NAK_BAD_LEN 2
@@ -71,7 +78,7 @@
 #define STEP_PERIOD_MS 2
 
 /* Payload sizes */
-#define CONFIG_LEN 14
+#define CONFIG_LEN 16
 #define SENSOR_LEN 5
 #define STATS_LEN 48
 #define MAX_GRID_SIDE 16
@@ -82,17 +89,18 @@
 #define ADDR_LEN 2
 
 /* CONFIG payload offsets */
-#define CFG_OFF_METHOD 0
+#define CFG_OFF_FEATURES 0
 #define CFG_OFF_ALPHA 1
 #define CFG_OFF_GAMMA 2
 #define CFG_OFF_TEMPERATURE 3
 #define CFG_OFF_MU 5
-#define CFG_OFF_NU 7
-#define CFG_OFF_SEED 8
-#define CFG_OFF_WIDTH 10
-#define CFG_OFF_HEIGHT 11
-#define CFG_OFF_GOAL 12
-#define CFG_OFF_SHAPING 13
+#define CFG_OFF_MU_UNVISITED 7
+#define CFG_OFF_SEED 9
+#define CFG_OFF_WIDTH 11
+#define CFG_OFF_HEIGHT 12
+#define CFG_OFF_GOAL 13
+#define CFG_OFF_SHAPING 14
+#define CFG_OFF_Q_RANGE 15
 
 /* SENSOR payload offsets */
 #define SENSOR_OFF_CELL 0

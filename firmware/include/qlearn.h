@@ -10,11 +10,12 @@
  * Update: target = R + F + gamma * max_a' Q(s', a')   (no future term when s' is terminal: AT_GOAL)
  *         Q(s,a) += alpha * (target - Q(s,a))          (= (1 - alpha) Q + alpha target, equation 1)
  * R = +1, -1 or 0 (Q_ONE units); F = gamma Phi(s') - Phi(s) is the potential-based sparse reward of the
- * improved method (0 for the simplified one) with Phi(s) = shaping * (dmax - Chebyshev distance(s, goal)),
+ * improved method (FEATURE_SHAPING; 0 without it) with Phi(s) = shaping * (dmax - Chebyshev distance(s, goal)),
  * dmax = max(width, height) - 1, and Phi(terminal) = 0: a move toward the goal earns a bonus in (0, 1), a
  * sideways or backward move a penalty, and the optimal policy is unchanged (Ng et al. 1999). Each
  * addition to target saturates to the i16 range.
- * The maximum over s' skips the blocked actions (improved method); none allowed gives 0.
+ * The maximum over s' skips the blocked actions (FEATURE_MASK); none allowed gives 0. F is added only with
+ * FEATURE_SHAPING.
  */
 #ifndef QLEARN_H
 #define QLEARN_H
@@ -32,6 +33,15 @@
 #define Q_MIN (-32768)
 #define Q08_TO_Q312_SHIFT 4        /* a Q0.8 value times 16 is Q3.12 */
 #define ALL_ACTIONS 0xFF
+/* bit numbers of the FEATURE_* switches, for the step's assembly: jb (ACC_BIT0 + N) is jb acc.N */
+#define ACC_BIT0 0xE0
+#define FEATURE_DIRECTED_BIT 0
+#define FEATURE_SHAPING_BIT 1
+#define FEATURE_MASK_BIT 2
+#if FEATURE_DIRECTED != (1 << FEATURE_DIRECTED_BIT) || FEATURE_SHAPING != (1 << FEATURE_SHAPING_BIT) || \
+    FEATURE_MASK != (1 << FEATURE_MASK_BIT)
+#error "FEATURE_*_BIT must match FEATURE_* of protocol.h"
+#endif
 
 extern XDATA AT(XRAM_Q_ADDR) uint8_t policy_image[POLICY_IMAGE_MAX];  /* XRAM 0x0000 */
 #define q_table ((XDATA int16_t *)policy_image)
@@ -39,11 +49,16 @@ extern XDATA uint8_t *IDATA visit_base;  /* n[cells][8] (a pointer in internal R
 extern XDATA uint8_t *IDATA blocked_base; /* blocked[cells] */
 extern XDATA uint16_t potential[MAX_CELLS];
 
-/* the learning parameters used in the step (copies of the CONFIG fields) */
-extern DATA uint8_t learn_method, learn_alpha, learn_gamma, learn_nu;
+/* the learning parameters used in the step (copies of the CONFIG fields; learn_features: FEATURE_* bits) */
+extern DATA uint8_t learn_features, learn_alpha, learn_gamma;
 
 void qlearn_layout(uint16_t cells);      /* CONFIG: place the tables, clear the whole image */
 void qlearn_clear(void);
+/* the fresh start (CONFIG, and LOAD with no valid slot; after qlearn_clear): the PRNG seeded with the
+ * CONFIG's seed (0 becomes 1), and the Q table zero or, with FEATURE_RANDOM_Q, drawn from that PRNG in
+ * cell-action order: Q = (r as i16 >> 3) * q_range / 256 rounded toward zero, uniform in [-q_range, q_range]
+ * (Q3.12); the step's draws follow those */
+void qlearn_start(void);   /* from agent_config */
 void qlearn_config_potential(const XDATA uint8_t *config);  /* the CONFIG payload: grid, goal, shaping */
 uint8_t qlearn_argmax(uint8_t cell, uint8_t allowed);  /* greedy action; allowed != 0 */
 extern int16_t qlearn_best;                           /* its Q value */

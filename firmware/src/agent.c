@@ -21,7 +21,7 @@ uint8_t agent_configure(const XDATA uint8_t *payload)
 {
     uint8_t i, width = payload[CFG_OFF_WIDTH], height = payload[CFG_OFF_HEIGHT];
 
-    if (payload[CFG_OFF_METHOD] > METHOD_IMPROVED || width == 0 || width > MAX_GRID_SIDE || height == 0 ||
+    if ((payload[CFG_OFF_FEATURES] & (uint8_t)~FEATURES_ALL) || width == 0 || width > MAX_GRID_SIDE || height == 0 ||
         height > MAX_GRID_SIDE || (payload[CFG_OFF_TEMPERATURE] | payload[CFG_OFF_TEMPERATURE + 1]) == 0)
         return NAK_BAD_ARG;
     agent_cells = (uint16_t)width * height;
@@ -30,12 +30,12 @@ uint8_t agent_configure(const XDATA uint8_t *payload)
 
     for (i = 0; i < CONFIG_LEN; i++)
         agent_config[i] = payload[i];
-    learn_method = agent_config[CFG_OFF_METHOD];
+    learn_features = agent_config[CFG_OFF_FEATURES];
     learn_alpha = agent_config[CFG_OFF_ALPHA];
     learn_gamma = agent_config[CFG_OFF_GAMMA];
-    learn_nu = agent_config[CFG_OFF_NU];
 
     qlearn_layout(agent_cells);
+    qlearn_start();
     qlearn_config_potential(agent_config);
     explore_config(agent_config);
     explore_restamp();
@@ -63,7 +63,7 @@ uint8_t agent_step(const XDATA uint8_t *sensor)
     uint8_t proximity = sensor[SENSOR_OFF_PROXIMITY];
     uint8_t flags = sensor[SENSOR_OFF_FLAGS];
     uint16_t energy = ((uint16_t)sensor[SENSOR_OFF_ENERGY + 1] << 8) | sensor[SENSOR_OFF_ENERGY]; /* le16_get, inline */
-    uint8_t improved = learn_method == METHOD_IMPROVED;
+    uint8_t masked = learn_features & FEATURE_MASK;
     uint8_t learning = agent_mode == MODE_LEARNING;
     uint8_t allowed, action;
 
@@ -84,7 +84,7 @@ uint8_t agent_step(const XDATA uint8_t *sensor)
 
     if (learning) {
         /* step 2: the sparse state matrix: blocked neighbours and bumped moves are never chosen again */
-        if (improved) {
+        if (masked) {
             blocked_base[cell] |= proximity;
             if ((flags & FLAG_BUMP) && have_previous)
                 blocked_base[prev_cell] |= (uint8_t)(1u << prev_action);
@@ -101,7 +101,7 @@ uint8_t agent_step(const XDATA uint8_t *sensor)
 
     /* step 3: selection */
     allowed = ALL_ACTIONS;
-    if (improved) {
+    if (masked) {
         allowed = (uint8_t)~(blocked_base[cell] | proximity);
         if (allowed == 0)
             allowed = ALL_ACTIONS; /* boxed in: let the world say so */

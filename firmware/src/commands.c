@@ -41,9 +41,16 @@ static CODE const uint8_t command_spec[T_SENSOR + 1] = {
 
 #define RESULT (reply + PROTO_HEADER_LEN + 1)   /* after the echoed command type */
 
+/* The last ACK stays in reply[] (reply_length bytes): a repeat of the command it answered (same TYPE, SEQ
+ * and CRC: the host's retry, docs/protocol.md "Retries") gets it again instead of being executed again.
+ * NAKs and BOOT are built in notice[], so they never overwrite it. */
 static XDATA uint8_t reply[PROTO_MAX_FRAME];
+static XDATA uint8_t notice[PROTO_FRAME_OVERHEAD + BOOT_PAYLOAD_LEN];
 static IDATA uint8_t reply_waiting;   /* a built SENSOR ACK, sent when the motors stop */
 static IDATA uint8_t reply_length;
+static IDATA uint8_t answered;        /* reply[] answers the command last_type / last_seq / last_crc */
+static IDATA uint8_t last_type, last_seq;
+static IDATA uint16_t last_crc;
 static uint8_t result_len;            /* bytes of the ACK result the handler wrote at RESULT */
 extern IDATA uint8_t reset_cause;
 
@@ -58,24 +65,19 @@ static uint16_t cycle_counter(void)
     return ((uint16_t)high << 8) | low;
 }
 
-static void send_frame(uint8_t type, uint8_t seq, uint8_t payload_len)
-{
-    uart_send(reply, proto_build(reply, type, seq, payload_len));
-}
-
 void commands_boot(uint8_t cause)
 {
-    reply[PROTO_HEADER_LEN] = FIRMWARE_VERSION_MAJOR;
-    reply[PROTO_HEADER_LEN + 1] = FIRMWARE_VERSION_MINOR;
-    reply[PROTO_HEADER_LEN + 2] = cause;
-    send_frame(T_BOOT, PROTO_BOOT_SEQ, BOOT_PAYLOAD_LEN);
+    notice[PROTO_HEADER_LEN] = FIRMWARE_VERSION_MAJOR;
+    notice[PROTO_HEADER_LEN + 1] = FIRMWARE_VERSION_MINOR;
+    notice[PROTO_HEADER_LEN + 2] = cause;
+    uart_send(notice, proto_build(notice, T_BOOT, PROTO_BOOT_SEQ, BOOT_PAYLOAD_LEN));
 }
 
 void commands_reject(void)
 {
-    reply[PROTO_HEADER_LEN] = proto_rx_type;
-    reply[PROTO_HEADER_LEN + 1] = proto_error_reason;
-    send_frame(T_NAK, proto_rx_seq, NAK_PAYLOAD_LEN);
+    notice[PROTO_HEADER_LEN] = proto_rx_type;
+    notice[PROTO_HEADER_LEN + 1] = proto_error_reason;
+    uart_send(notice, proto_build(notice, T_NAK, proto_rx_seq, NAK_PAYLOAD_LEN));
 }
 
 uint8_t commands_waiting(void)
@@ -162,7 +164,7 @@ static uint8_t execute(void)
         RESULT[1] = FIRMWARE_VERSION_MINOR;
         RESULT[2] = reset_cause;
         RESULT[3] = agent_mode;
-        RESULT[4] = agent_config[CFG_OFF_METHOD];
+        RESULT[4] = agent_config[CFG_OFF_FEATURES];
         result_len = HELLO_RESULT_LEN;
         return 0;
     case T_CONFIG:
@@ -232,12 +234,26 @@ static uint8_t execute(void)
 
 void commands_dispatch(void)
 {
-    uint8_t reason = execute();
+    uint8_t reason;
+    /* crc_acc is the received frame's CRC until execute() computes another */
+    if (answered && proto_rx_type == last_type && proto_rx_seq == last_seq && crc_acc == last_crc) {
+        uart_send(reply, reply_length); /* a repeat: the same answer, nothing executed again */
+        return;
+    }
+    answered = 0;
+    last_type = proto_rx_type;
+    last_seq = proto_rx_seq;
+    last_crc = crc_acc;
+    reason = execute();
     if (reason) {
         proto_error_reason = reason;
-        commands_reject();
-    } else if (result_len != 0xFF) {
+        commands_reject(); /* refused commands are not remembered: a repeat is judged again */
+        return;
+    }
+    answered = 1;
+    if (result_len != 0xFF) {
         reply[PROTO_HEADER_LEN] = proto_rx_type;
-        send_frame(T_ACK, proto_rx_seq, result_len + 1);
+        reply_length = proto_build(reply, T_ACK, proto_rx_seq, result_len + 1);
+        uart_send(reply, reply_length);
     }
 }

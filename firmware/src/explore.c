@@ -16,6 +16,7 @@ static CODE const uint8_t exp_table[EXP_TABLE_LEN] = EXP_TABLE_INIT;
 XDATA AT(LAST_TRIED_ADDR) uint16_t last_tried[MAX_CELLS * N_ACTIONS];
 XDATA AT(EXP_WEIGHT_ADDR) uint8_t exp_weight[EXP_WEIGHTS]; /* page-aligned: one MOVX with DPH fixed */
 XDATA AT(BONUS_SCALE_ADDR) uint16_t bonus_scale[BONUS_LEVELS];
+XDATA AT(UNVISITED_BONUS_ADDR) uint16_t unvisited_bonus[BONUS_LEVELS];
 XDATA AT(RECIP_ADDR) uint8_t recip_n[VISIT_MAX + 1];
 DATA uint16_t explore_clock;  /* direct-addressed: the step's assembly reads it in every action */
 IDATA uint16_t prng_state;
@@ -43,9 +44,11 @@ void explore_init(void)
 
 void explore_config(const XDATA uint8_t *config)
 {
-    uint16_t temperature = le16_get(config + CFG_OFF_TEMPERATURE);
-    uint16_t mu = le16_get(config + CFG_OFF_MU);
-    uint16_t i, acc = 0;
+    /* the fields read in place (le16_get inline): a function that calls none keeps its locals in registers */
+    uint16_t temperature = config[CFG_OFF_TEMPERATURE] | (uint16_t)config[CFG_OFF_TEMPERATURE + 1] << 8;
+    uint16_t mu = config[CFG_OFF_MU] | (uint16_t)config[CFG_OFF_MU + 1] << 8;
+    uint16_t mu_unvisited = config[CFG_OFF_MU_UNVISITED] | (uint16_t)config[CFG_OFF_MU_UNVISITED + 1] << 8;
+    uint16_t i, acc = 0, scaled = 0, scaled_unvisited = 0;
     uint8_t j = 0;
     uint8_t root = 0;   /* floor(16 sqrt(m)) = isqrt(m << 8), at most 255 */
     uint16_t next_square = 1; /* (root + 1)^2 */
@@ -59,17 +62,17 @@ void explore_config(const XDATA uint8_t *config)
         }
     }
     for (i = 0; i < BONUS_LEVELS; i++) {
-        /* (root + 1)^2 <= m << 8; both stay below 2^16 while root < 255 */
+        /* (root + 1)^2 <= m << 8; both stay below 2^16 while root < 255. With each root step the tables'
+         * values min(Q_MAX, factor * root) grow by their factor, saturating (Q_MAX - value never wraps). */
         while (root < BONUS_M_MAX && next_square <= (i << (2 * SQRT_SCALE_BITS))) {
             root++;
             next_square += 2 * root + 1;
+            scaled = mu > Q_MAX - scaled ? Q_MAX : scaled + mu;
+            scaled_unvisited = mu_unvisited > Q_MAX - scaled_unvisited ? Q_MAX : scaled_unvisited + mu_unvisited;
         }
-        /* mu * root saturated at Q_MAX: the high part tells whether it fits */
-        bonus_scale[i] = mul_u16_u8_shr8(mu, root) > (Q_MAX >> 8) ? Q_MAX : mu * root;
+        bonus_scale[i] = scaled;
+        unvisited_bonus[i] = scaled_unvisited;
     }
-    prng_state = le16_get(config + CFG_OFF_SEED);
-    if (prng_state == 0)
-        prng_state = 1; /* xorshift never leaves 0 */
     explore_clock = 0;
 }
 
@@ -120,10 +123,9 @@ static void fill_qplus(uint8_t cell, uint8_t allowed) __naked
         mov  a, r4
         anl  a, #0x0F
         mov  r4, a
-        mov  a, _learn_method
-        clr  F0
-        cjne a, #METHOD_IMPROVED, 00001$
-        setb F0                  ; F0: directed exploration (equation 2)
+        mov  a, _learn_features
+        mov  c, (ACC_BIT0 + FEATURE_DIRECTED_BIT)
+        mov  F0, c               ; F0: directed exploration (equation 2)
     00001$:
         mov  a, dpl
         mov  b, #N_ACTIONS
@@ -157,13 +159,37 @@ static void fill_qplus(uint8_t cell, uint8_t allowed) __naked
         mov  dph, r1
         movx a, @dptr
         jnz  00020$
-        mov  a, _learn_nu        ; n = 0: bonus = nu << 4 (Q0.8 -> Q3.12) -> R3:R2
-        swap a
-        mov  r3, a
-        anl  a, #0xF0
+        mov  a, r6               ; n = 0: bonus = unvisited_bonus[m] = mu sqrt(m) / nu (n replaced by nu)
+        rl   a                   ; m as below (a copy: the n >= 1 path is the hot one)
+        orl  a, r5
+        mov  dpl, a
+        mov  a, r4
+        add  a, #(LAST_TRIED_ADDR >> 8)
+        mov  dph, a
+        clr  c
+        movx a, @dptr
         mov  r2, a
-        mov  a, r3
-        anl  a, #0x0F
+        mov  a, _explore_clock
+        subb a, r2
+        mov  r2, a
+        inc  dptr
+        movx a, @dptr
+        mov  r3, a
+        mov  a, (_explore_clock + 1)
+        subb a, r3
+        jz   00015$
+        mov  r2, #BONUS_M_MAX
+    00015$:
+        mov  a, r2
+        add  a, acc
+        mov  dpl, a
+        clr  a
+        addc a, #(UNVISITED_BONUS_ADDR >> 8)
+        mov  dph, a
+        movx a, @dptr
+        mov  r2, a
+        inc  dptr
+        movx a, @dptr
         mov  r3, a
         sjmp 00060$
     00020$:
@@ -292,14 +318,14 @@ static void fill_qplus(uint8_t cell, uint8_t allowed)
         if (!((allowed >> a) & 1))
             continue;
         v = q[a];
-        if (learn_method == METHOD_IMPROVED) {
+        if (learn_features & FEATURE_DIRECTED) {
             count = n[a];
+            m = explore_clock - last[a];
+            if (m > BONUS_M_MAX)
+                m = BONUS_M_MAX;
             if (count == 0) {
-                bonus = (uint16_t)learn_nu << NU_TO_Q312_SHIFT;
+                bonus = unvisited_bonus[m];
             } else {
-                m = explore_clock - last[a];
-                if (m > BONUS_M_MAX)
-                    m = BONUS_M_MAX;
                 bonus = bonus_scale[m];
                 if (count != 1)
                     bonus = mul_u16_u8_shr8(bonus, recip_n[count]);

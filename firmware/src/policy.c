@@ -99,7 +99,7 @@ uint8_t policy_save(void)
     le16_put(header + SLOT_OFF_LENGTH, length);
     header[SLOT_OFF_WIDTH] = agent_config[CFG_OFF_WIDTH];
     header[SLOT_OFF_HEIGHT] = agent_config[CFG_OFF_HEIGHT];
-    header[SLOT_OFF_METHOD] = agent_config[CFG_OFF_METHOD];
+    header[SLOT_OFF_METHOD] = agent_config[CFG_OFF_FEATURES]; /* the method preset or its switches */
     crc_acc = CRC16_INIT;
     crc_block(header, EE_SLOT_CRC_COVERED_HEADER);
     crc_block(policy_image, length);
@@ -142,7 +142,8 @@ uint8_t policy_load(void)
             return POLICY_OK;
         }
     }
-    qlearn_clear(); /* nothing valid: a fresh start */
+    qlearn_clear(); /* nothing valid: a fresh start, as CONFIG made it */
+    qlearn_start();
     explore_restamp();
     policy_slot = EE_SLOT_NONE;
     return POLICY_OK;

@@ -1,12 +1,15 @@
 /* Equation (1), the policy image and the sparse-reward potential (see qlearn.h for the formats). */
 #include "qlearn.h"
+#include "agent.h"
+#include "explore.h"
 #include "fixmath.h"
+#include "proto.h"
 
 XDATA AT(XRAM_Q_ADDR) uint8_t policy_image[POLICY_IMAGE_MAX];
 XDATA uint8_t *IDATA visit_base;
 XDATA uint8_t *IDATA blocked_base;
 XDATA uint16_t potential[MAX_CELLS];
-DATA uint8_t learn_method, learn_alpha, learn_gamma, learn_nu; /* direct-addressed by the step's assembly */
+DATA uint8_t learn_features, learn_alpha, learn_gamma; /* direct-addressed by the step's assembly */
 
 void qlearn_layout(uint16_t cells)
 {
@@ -21,6 +24,17 @@ void qlearn_clear(void)
     do
         *p++ = 0;
     while (p != policy_image + POLICY_IMAGE_MAX);
+}
+
+void qlearn_start(void)
+{
+    XDATA int16_t *q = q_table;
+    prng_state = le16_get(agent_config + CFG_OFF_SEED);
+    if (prng_state == 0)
+        prng_state = 1; /* xorshift never leaves 0 */
+    if (agent_config[CFG_OFF_FEATURES] & FEATURE_RANDOM_Q)
+        while (q != (XDATA int16_t *)visit_base) /* Q of the configured cells: the image up to n[][] */
+            *q++ = mul_s16_u8_shr8((int16_t)prng_next() >> 3, agent_config[CFG_OFF_Q_RANGE]);
 }
 
 /* potential[s] = Phi(s) = shaping * (dmax - chebyshev(s, goal)) in Q3.12, dmax = max(width, height) - 1,
@@ -171,8 +185,8 @@ uint8_t qlearn_argmax(uint8_t cell, uint8_t allowed)
 /* In assembly for the step budget: the same arithmetic as the C version below (which the host tests check
  * against tests/qref.py). add_sat is the signed overflow (OV) of the 16-bit sum, saturated toward the sign
  * of the addends; products with a Q0.8 factor are two MUL AB (floor(x * y / 256)). Registers: R7 cell,
- * R6 gamma then alpha, R1 action, R3:R2 target then |target - old| then the step, R5:R4 addend then old, F0 shaped
- * then "target < old". Saves the R registers it uses. */
+ * R6 gamma then alpha, R1 action, R3:R2 target then |target - old| then the step, R5:R4 addend then old, F0
+ * "target < old". Saves the R registers it uses. */
 void qlearn_update(uint8_t cell, uint8_t action, int8_t reward, uint8_t next_cell, uint8_t terminal) __naked
 {
     (void)cell;
@@ -200,10 +214,8 @@ void qlearn_update(uint8_t cell, uint8_t action, int8_t reward, uint8_t next_cel
         jnb  acc.7, 00001$
         mov  r3, #(0x100 - (Q_ONE >> 8)) ; -Q_ONE
     00001$:
-        clr  F0
-        mov  a, _learn_method
-        cjne a, #METHOD_IMPROVED, 00020$
-        setb F0
+        mov  a, _learn_features
+        jnb  (ACC_BIT0 + FEATURE_SHAPING_BIT), 00020$
         mov  r4, #0              ; R5:R4 = terminal ? 0 : gamma * potential[next] >> 8
         mov  r5, #0
         mov  a, _qlearn_update_PARM_5
@@ -271,8 +283,11 @@ void qlearn_update(uint8_t cell, uint8_t action, int8_t reward, uint8_t next_cel
     00020$:
         mov  a, _qlearn_update_PARM_5
         jnz  00040$              ; terminal: no future term
+        mov  a, _learn_features
+        jb   (ACC_BIT0 + FEATURE_MASK_BIT), 00022$
         mov  a, #ALL_ACTIONS
-        jnb  F0, 00025$
+        sjmp 00025$
+    00022$:
         mov  r0, #_blocked_base  ; allowed = ~blocked[next]
         mov  a, @r0
         add  a, _qlearn_update_PARM_4
@@ -287,7 +302,7 @@ void qlearn_update(uint8_t cell, uint8_t action, int8_t reward, uint8_t next_cel
     00025$:
         mov  _qlearn_argmax_PARM_2, a
         mov  dpl, _qlearn_update_PARM_4
-        lcall _qlearn_argmax     ; keeps the R registers and F0
+        lcall _qlearn_argmax     ; keeps the R registers
         mov  r4, _qlearn_best    ; R5:R4 = |best|
         mov  a, (_qlearn_best + 1)
         mov  r5, a
@@ -433,14 +448,13 @@ void qlearn_update(uint8_t cell, uint8_t action, int8_t reward, uint8_t next_cel
     int16_t target = reward > 0 ? Q_ONE : (reward < 0 ? -Q_ONE : 0);
     int16_t old;
     uint16_t step;
-    uint8_t shaped = learn_method == METHOD_IMPROVED;
     uint8_t allowed;
 
-    if (shaped) /* F = gamma * Phi(s') - Phi(s), Phi(terminal) = 0 */
+    if (learn_features & FEATURE_SHAPING) /* F = gamma * Phi(s') - Phi(s), Phi(terminal) = 0 */
         target = add_sat(target, (int16_t)((terminal ? 0 : mul_u16_u8_shr8(potential[next_cell], learn_gamma)) -
                                            potential[cell]));
     if (!terminal) {
-        allowed = shaped ? (uint8_t)~blocked_base[next_cell] : ALL_ACTIONS;
+        allowed = (learn_features & FEATURE_MASK) ? (uint8_t)~blocked_base[next_cell] : ALL_ACTIONS;
         if (allowed) { /* max over nothing (all blocked) is 0 */
             qlearn_argmax(next_cell, allowed);
             target = add_sat(target, mul_s16_u8_shr8(qlearn_best, learn_gamma));
