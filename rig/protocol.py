@@ -9,6 +9,10 @@ import binascii
 import struct
 from dataclasses import dataclass
 
+# Protocol 2: the 16-byte CONFIG with the feature switches; repeated commands answered from the last ACK.
+FIRMWARE_VERSION_MAJOR = 2  # HELLO and BOOT report it; the rig speaks this major version only
+FIRMWARE_VERSION_MINOR = 0
+
 SOF = 0x7E
 MAX_PAYLOAD = 51  # the largest answer: ACK of EE_READ/Q_READ = type + addr u16 + 48 data bytes
 INTERBYTE_TIMEOUT_MS = 20

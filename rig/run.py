@@ -29,7 +29,7 @@ from rig.scenario import Scenario
 from rig.world import BATTERY_RESERVE, Tally, World
 
 CODE_SIZE = 8192  # AT89C52 on-chip flash
-FIRMWARE_VERSION_MAJOR = 2  # the protocol version this rig speaks (HELLO must report it)
+FIRMWARE_VERSION_MAJOR = P.FIRMWARE_VERSION_MAJOR  # the protocol version this rig speaks (HELLO must report it)
 FLAG_NAMES = ((P.FLAG_BUMP, "BUMP"), (P.FLAG_AT_GOAL, "AT_GOAL"), (P.FLAG_EPISODE_START, "EPISODE_START"),
               (P.FLAG_EPISODE_END, "EPISODE_END"))
 LEARN, EVAL = "learn", "eval"

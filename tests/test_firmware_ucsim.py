@@ -45,7 +45,7 @@ def test_boots_and_answers_hello(tmp_path):
     assert frames, "no frame at all"
     boot = frames[0]
     assert (boot.type, boot.seq) == (P.T_BOOT, 0)
-    assert boot.payload == bytes([1, 0, P.RESET_POWER_ON]), boot
+    assert boot.payload == bytes([P.FIRMWARE_VERSION_MAJOR, P.FIRMWARE_VERSION_MINOR, P.RESET_POWER_ON]), boot
     answers = frames[1:]
     assert len(answers) == 1, f"expected one answer to the HELLO, got {answers}"
     a = answers[0]

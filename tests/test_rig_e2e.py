@@ -110,10 +110,12 @@ def test_two_runs_give_identical_logs(tmp_path, capsys):
 
 
 def test_battery_cycles_keep_the_policy(tmp_path, capsys):
-    sc = scenario(tmp_path, episodes=12, capacity=30, cycles="[4, 8]",
+    # the smallest battery, and a seed whose early episodes run it down before the robot learns the way to
+    # the charging goal (a robot that learns fast never runs out on this small map)
+    sc = scenario(tmp_path, episodes=12, capacity=20, cycles="[3, 6, 9]",
                   extra="  policy_preserved: true\n  power_cycles_min: 3\n")
     out = tmp_path / "bat.mcap"
-    code, text = run(["run", str(sc), "--out", str(out)], capsys)
+    code, text = run(["run", str(sc), "--out", str(out), "--seed", "8"], capsys)
     assert code == 0, text
     log = L.read_log(out, validate=True)
     checks = [m for m in log.data("/power") if m["event"] == "policy_check"]

@@ -28,7 +28,7 @@ def test_rts_power_cycle_is_a_cold_start_that_keeps_the_eeprom(tmp_path):
         assert link.probe.power_cycles == cycles_before + 1
         link.discard_input()
         assert link.wait_boot().payload[2] == P.RESET_POWER_ON
-        assert link.hello().version_major == 1
+        assert link.hello().version_major == P.FIRMWARE_VERSION_MAJOR
     finally:
         port.close()
 
