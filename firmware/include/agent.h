@@ -19,6 +19,6 @@ extern IDATA uint8_t agent_rewarded;      /* 1 when there was a previous move to
 uint8_t agent_configure(const XDATA uint8_t *payload);   /* 0 or a NAK reason */
 void agent_set_mode(uint8_t mode);                      /* START / STOP */
 void agent_forget_previous(void);                       /* the next frame has no previous move */
-uint8_t agent_step(const XDATA uint8_t *sensor);        /* the SENSOR payload; returns the action */
+uint8_t agent_step(void);   /* the SENSOR payload in proto_rx_payload; returns the action */
 
 #endif

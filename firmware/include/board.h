@@ -11,8 +11,11 @@
 #define MACHINE_CYCLES_PER_SECOND (CLOCK_HZ / MACHINE_CYCLE_CLOCKS)
 #define TICKS_PER_SECOND 1000UL
 #define TICK_CYCLES (uint16_t)((MACHINE_CYCLES_PER_SECOND + TICKS_PER_SECOND / 2) / TICKS_PER_SECOND) /* 922 */
-#define TICK_ISR_RELOAD_LATENCY 8         /* cycles from the overflow to the reload in the ISR */
+#define TICK_ISR_RELOAD_LATENCY 6         /* cycles from the overflow to the reload: response + the first MOV */
 #define TICK_RELOAD (uint16_t)(0x10000UL - TICK_CYCLES + TICK_ISR_RELOAD_LATENCY)
+/* the same as plain numbers for the interrupt's assembly (checked in main.c) */
+#define TICK_RELOAD_HIGH 0xFC
+#define TICK_RELOAD_LOW 0x6C
 
 #define TMOD_T0_MODE1 0x01
 #define TMOD_T1_MODE2 0x20

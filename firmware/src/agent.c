@@ -57,12 +57,13 @@ void agent_set_mode(uint8_t mode)
     have_previous = 0;
 }
 
-uint8_t agent_step(const XDATA uint8_t *sensor)
+uint8_t agent_step(void)
 {
-    uint8_t cell = sensor[SENSOR_OFF_CELL];
-    uint8_t proximity = sensor[SENSOR_OFF_PROXIMITY];
-    uint8_t flags = sensor[SENSOR_OFF_FLAGS];
-    uint16_t energy = ((uint16_t)sensor[SENSOR_OFF_ENERGY + 1] << 8) | sensor[SENSOR_OFF_ENERGY]; /* le16_get, inline */
+    /* the frame buffer at a fixed address: one MOV DPTR,#addr per field */
+    uint8_t cell = proto_rx_payload[SENSOR_OFF_CELL];
+    uint8_t proximity = proto_rx_payload[SENSOR_OFF_PROXIMITY];
+    uint8_t flags = proto_rx_payload[SENSOR_OFF_FLAGS];
+    uint16_t energy = ((uint16_t)proto_rx_payload[SENSOR_OFF_ENERGY + 1] << 8) | proto_rx_payload[SENSOR_OFF_ENERGY];
     uint8_t masked = learn_features & FEATURE_MASK;
     uint8_t learning = agent_mode == MODE_LEARNING;
     uint8_t allowed, action;

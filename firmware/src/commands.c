@@ -119,7 +119,7 @@ static uint8_t do_sensor(void)
             stats_episode_start();
     }
     start = cycle_counter();
-    action = agent_step(proto_rx_payload);
+    action = agent_step();
     le16_put(RESULT + 3, cycle_counter() - start);
 
     if (learning) {

@@ -25,7 +25,7 @@ static DATA int16_t qplus[N_ACTIONS];   /* internal RAM: the step's assembly rea
 static DATA uint8_t weight[N_ACTIONS];
 #ifdef __SDCC
 static DATA uint8_t count_row_low;       /* low byte of &n[cell][0] (fill_qplus) */
-static DATA int16_t qplus_best;          /* max of qplus[] over the allowed actions (kept by fill_qplus) */
+static DATA uint16_t qplus_best;         /* max of qplus[] over the allowed actions (kept by fill_qplus) */
 #endif
 
 void explore_init(void)
@@ -99,9 +99,12 @@ uint16_t prng_next(void)
 /* In assembly: it is most of the learning step's time, and SDCC's code for it took twice the 3 ms budget.
  * Same arithmetic as the C version below (which the host tests check against tests/qref.py); the emulator
  * tests compare whole learning runs with the reference. Saves every R register it uses: SDCC assumes a
- * naked function of its own module clobbers none. Registers: R7 allowed (rotated), R6 action, R5 cell << 4,
- * R4 cell >> 4 (Q at XRAM 0x0000: &Q[cell][a] = R4:(R5 | 2a)), R1:(count_row_low + a) &n[cell][a],
- * R0 &qplus[a], R3:R2 the value. */
+ * naked function of its own module clobbers none. qplus[] and qplus_best hold Q+ in offset binary (the
+ * sign bit flipped: Q+ + 32768 as u16), so the saturation is the carry and the maximum an unsigned
+ * compare; explore_boltzmann only takes differences, which are the same. Registers: R7 allowed (rotated
+ * right through C), R6 the low byte of &Q[cell][a] and of &last_tried[cell][a] (cell << 4 | 2a: both
+ * tables are page-aligned), R4 and R5 their pages, R1:count_row_low &n[cell][a], R0 &qplus[a] (the loop
+ * ends when it reaches qplus + 16), R3:R2 the value. */
 static void fill_qplus(uint8_t cell, uint8_t allowed) __naked
 {
     (void)cell;
@@ -119,53 +122,77 @@ static void fill_qplus(uint8_t cell, uint8_t allowed) __naked
         swap a
         mov  r4, a
         anl  a, #0xF0
-        mov  r5, a
+        mov  r6, a               ; cell << 4
         mov  a, r4
         anl  a, #0x0F
-        mov  r4, a
-        mov  a, _learn_features
-        mov  c, (ACC_BIT0 + FEATURE_DIRECTED_BIT)
-        mov  F0, c               ; F0: directed exploration (equation 2)
-    00001$:
+        mov  r4, a               ; cell >> 4: the page of Q[cell]
+        add  a, #(LAST_TRIED_ADDR >> 8)
+        mov  r5, a               ; the page of last_tried[cell]
         mov  a, dpl
         mov  b, #N_ACTIONS
         mul  ab
         mov  r0, #_visit_base
         add  a, @r0
-        mov  r2, a
+        mov  _count_row_low, a
         inc  r0
         mov  a, b
         addc a, @r0
         mov  r1, a               ; n[cell][0..7] share R1, their page: visit_base and cell * 8 are multiples of 8
-        mov  _count_row_low, r2
         mov  r0, #_qplus         ; R0 = &qplus[a]
         mov  r7, _fill_qplus_PARM_2
-        mov  r6, #0
-        mov  _qplus_best, #0     ; Q_MIN
-        mov  (_qplus_best + 1), #0x80
-    00010$:
+        mov  _qplus_best, #0     ; Q_MIN in offset binary
+        mov  (_qplus_best + 1), #0
+        mov  a, _learn_features
+        jb   (ACC_BIT0 + FEATURE_DIRECTED_BIT), 00010$
+
+    00001$:                      ; without the directed bonus: Q+ = Q
         mov  a, r7
-        jb   acc.0, 00011$       ; (long jumps: the body is longer than a relative branch reaches)
-        ljmp 00090$
-    00011$:
-        jb   F0, 00012$
-        mov  r2, #0              ; simplified method: Q+ = Q
-        mov  r3, #0
-        sjmp 00060$
+        rrc  a
+        mov  r7, a
+        jnc  00005$
+        mov  dpl, r6
+        mov  dph, r4
+        movx a, @dptr
+        mov  r2, a
+        inc  dptr
+        movx a, @dptr
+        xrl  a, #0x80
+        mov  r3, a
+        mov  a, r2
+        mov  @r0, a
+        inc  r0
+        mov  a, r3
+        mov  @r0, a
+        dec  r0
+        clr  c
+        mov  a, _qplus_best
+        subb a, r2
+        mov  a, (_qplus_best + 1)
+        subb a, r3
+        jnc  00005$
+        mov  _qplus_best, r2
+        mov  (_qplus_best + 1), r3
+    00005$:
+        inc  r0
+        inc  r0
+        inc  r6
+        inc  r6
+        cjne r0, #(_qplus + 2 * N_ACTIONS), 00001$
+        ljmp 00093$
+
+    00010$:                      ; with it: Q+ = Q + bonus
+        mov  a, r7
+        rrc  a
+        mov  r7, a
+        jc   00012$
+        ljmp 00090$              ; (long jumps: the body is longer than a relative branch reaches)
     00012$:
-        mov  a, r6               ; n(cell, a)
-        add  a, _count_row_low
-        mov  dpl, a
+        mov  dpl, _count_row_low ; n(cell, a)
         mov  dph, r1
         movx a, @dptr
         jnz  00020$
-        mov  a, r6               ; n = 0: bonus = unvisited_bonus[m] = mu sqrt(m) / nu (n replaced by nu)
-        rl   a                   ; m as below (a copy: the n >= 1 path is the hot one)
-        orl  a, r5
-        mov  dpl, a
-        mov  a, r4
-        add  a, #(LAST_TRIED_ADDR >> 8)
-        mov  dph, a
+        mov  dpl, r6             ; n = 0: bonus = unvisited_bonus[m] = mu sqrt(m) / nu (n replaced by nu);
+        mov  dph, r5             ;   m as below (a copy: the n >= 1 path is the hot one)
         clr  c
         movx a, @dptr
         mov  r2, a
@@ -194,13 +221,8 @@ static void fill_qplus(uint8_t cell, uint8_t allowed) __naked
         sjmp 00060$
     00020$:
         mov  b, a                ; n, kept in B until the 1/n factor
-        mov  a, r6               ; m = clock - last_tried[cell][a], saturated at BONUS_M_MAX
-        rl   a                   ; (last_tried is page-aligned: &[cell][a] = base + R4:(R5 | 2a))
-        orl  a, r5
-        mov  dpl, a
-        mov  a, r4
-        add  a, #(LAST_TRIED_ADDR >> 8)
-        mov  dph, a
+        mov  dpl, r6             ; m = clock - last_tried[cell][a], saturated at BONUS_M_MAX
+        mov  dph, r5
         clr  c
         movx a, @dptr
         mov  r2, a
@@ -245,53 +267,42 @@ static void fill_qplus(uint8_t cell, uint8_t allowed) __naked
         clr  a
         addc a, b
         mov  r3, a
-    00060$:                      ; Q+ = Q(cell, a) + bonus (R3:R2), saturated at Q_MAX (bonus >= 0)
-        mov  a, r6
-        rl   a
-        orl  a, r5
-        mov  dpl, a
+    00060$:                      ; Q+ = Q(cell, a) + bonus (R3:R2) in offset binary, saturated at 0xFFFF (Q_MAX)
+        mov  dpl, r6
         mov  dph, r4
         movx a, @dptr
         add  a, r2
         mov  r2, a
         inc  dptr
         movx a, @dptr
-        addc a, r3
-        jnb  OV, 00075$
-        mov  r2, #0xFF
-        mov  a, #0x7F
-    00075$:
-        mov  r3, a
-    00080$:                      ; qplus_best = max(qplus_best, R3:R2) (signed, first on ties)
-        clr  c
-        mov  a, _qplus_best
-        subb a, r2
-        mov  a, (_qplus_best + 1)
         xrl  a, #0x80
-        mov  b, r3
-        xrl  b, #0x80
-        subb a, b
-        jnc  00081$
-        mov  _qplus_best, r2
-        mov  (_qplus_best + 1), r3
-    00081$:                      ; qplus[a] = R3:R2
+        addc a, r3
+        jnc  00075$
+        mov  r2, #0xFF
+        mov  a, #0xFF
+    00075$:
+        mov  r3, a               ; qplus[a] = R3:R2; qplus_best = max(qplus_best, R3:R2) (first on ties)
         mov  a, r2
         mov  @r0, a
         inc  r0
         mov  a, r3
         mov  @r0, a
         dec  r0
+        clr  c
+        mov  a, _qplus_best
+        subb a, r2
+        mov  a, (_qplus_best + 1)
+        subb a, r3
+        jnc  00090$
+        mov  _qplus_best, r2
+        mov  (_qplus_best + 1), r3
     00090$:
         inc  r0
         inc  r0
-        mov  a, r7
-        rr   a
-        mov  r7, a
         inc  r6
-        cjne r6, #N_ACTIONS, 00092$
-        sjmp 00093$
-    00092$:
-        ljmp 00010$
+        inc  r6
+        inc  _count_row_low
+        cjne r0, #(_qplus + 2 * N_ACTIONS), 00092$
     00093$:
         pop  0x07
         pop  0x06
@@ -302,6 +313,9 @@ static void fill_qplus(uint8_t cell, uint8_t allowed) __naked
         pop  0x01
         pop  0x00
         ret
+    00092$:
+        ljmp 00010$
+
     __endasm;
 }
 #else

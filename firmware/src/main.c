@@ -27,7 +27,7 @@ static __idata uint8_t reset_marker[2 * MARKER_LEN];
 static __xdata __at(RESET_MAILBOX_ADDR) volatile uint8_t reset_mailbox;
 IDATA uint8_t reset_cause;
 
-volatile IDATA uint16_t tick_ms;
+volatile DATA uint16_t tick_ms; /* direct: the tick interrupt increments it without touching R0 or PSW */
 
 unsigned char _sdcc_external_startup(void)
 {
@@ -46,12 +46,37 @@ static void arm_marker(void)
         reset_marker[i + MARKER_LEN] = ~(reset_marker[i] = marker_pattern[i]);
 }
 
+#if 0x10000UL - (MACHINE_CYCLES_PER_SECOND + TICKS_PER_SECOND / 2) / TICKS_PER_SECOND + TICK_ISR_RELOAD_LATENCY != \
+    TICK_RELOAD_HIGH * 256UL + TICK_RELOAD_LOW
+#error "TICK_RELOAD_HIGH:LOW must equal TICK_RELOAD"
+#endif
+#ifdef __SDCC
+/* In assembly: it hits the learning step up to three times, and SDCC's version saved ACC, R0, R6, R7 and
+ * PSW (45 cycles each time; this one takes 14). INC and MOV leave PSW's flags alone except the parity,
+ * which the restored ACC restores. */
+void tick_isr(void) __interrupt(TF0_VECTOR) __naked
+{
+    __asm
+        mov  _TL0, #TICK_RELOAD_LOW
+        mov  _TH0, #TICK_RELOAD_HIGH
+        push acc
+        inc  _tick_ms            ; tick_ms++
+        mov  a, _tick_ms
+        jnz  00001$
+        inc  (_tick_ms + 1)
+    00001$:
+        pop  acc
+        reti
+    __endasm;
+}
+#else
 void tick_isr(void) __interrupt(TF0_VECTOR)
 {
     TL0 = (uint8_t)TICK_RELOAD;
     TH0 = (uint8_t)(TICK_RELOAD >> 8);
     tick_ms++;
 }
+#endif
 
 uint16_t tick_now(void)
 {

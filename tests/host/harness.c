@@ -75,11 +75,11 @@ int main(void)
                 puts("bad sensor");
                 break;
             }
-            buf[SENSOR_OFF_CELL] = (uint8_t)a;
-            buf[SENSOR_OFF_PROXIMITY] = (uint8_t)b;
-            buf[SENSOR_OFF_FLAGS] = (uint8_t)c;
-            le16_put(buf + SENSOR_OFF_ENERGY, (uint16_t)d);
-            n = agent_step(buf);
+            proto_rx_payload[SENSOR_OFF_CELL] = (uint8_t)a;
+            proto_rx_payload[SENSOR_OFF_PROXIMITY] = (uint8_t)b;
+            proto_rx_payload[SENSOR_OFF_FLAGS] = (uint8_t)c;
+            le16_put(proto_rx_payload + SENSOR_OFF_ENERGY, (uint16_t)d);
+            n = agent_step();
             printf("%d %d %d\n", n, agent_reward, agent_rewarded);
             break;
         case 'Q':
