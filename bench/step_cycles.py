@@ -71,7 +71,7 @@ def main() -> int:
     ap.add_argument("--image", type=Path, default=ROOT / "firmware" / "robot.ihx")
     ap.add_argument("--peer", type=Path, help="another image run on the same grids (e.g. main's robot.ihx)")
     ap.add_argument("--steps", type=int, default=4000, help="learning steps per grid")
-    ap.add_argument("--sizes", default="2,4,8,12,16", help="grid sides, comma-separated (1..16)")
+    ap.add_argument("--sizes", default="2,4,8,12,16", help="grid sides, comma-separated (2..16)")
     ap.add_argument("--features", type=lambda s: int(s, 0), default=P.FEATURES_ALL)
     ap.add_argument("--seed", type=int, default=3)
     args = ap.parse_args()
