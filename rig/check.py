@@ -1,9 +1,8 @@
 """Regression checks on recorded run logs, without a board (docs/viewing-and-checks.md).
 
-``rig check LOG.mcap`` re-derives the facts of a run from the log's step channels (modes, rewards against
-the change of energy, motor half-steps, EEPROM statistics, power cycles, evaluations, the EEPROM image at the
-end) and evaluates the scenario's expectations on them (the scenario text is in the log's metadata) with
-``evaluate_expectations``, the function the runner uses too, so a check and a run judge alike. It also
+``rig check LOG.mcap`` feeds the log, message by message, to the run's judge (rig/judge.py, the one the
+runner fed live) and judges the scenario's expectations (the scenario text is in the log's metadata): a
+check and a run judge alike. It also
 compares its verdicts with the ones the rig logged (``/run/expectation``): a disagreement fails.
 
 ``rig check LOG.mcap --golden GOLDEN.mcap`` also reports the first divergence from a golden recording:
@@ -24,16 +23,11 @@ from pathlib import Path
 from typing import Any
 
 from rig import log as L
-from rig import protocol as P
-from rig.eeprom_layout import SLOT_ADDRS, SLOT_SIZE, PolicySlot
-from rig.scenario import ExpectSpec, Scenario, ScenarioError, parse_scenario
+from rig import messages as M
+from rig.judge import Judge, RunFacts, State, Verdict
+from rig.scenario import Scenario, ScenarioError, parse_scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
-MAX_LISTED_ERRORS = 20  # like the runner: a broken robot must not flood the report
-FLAG_NAMES = ((P.FLAG_BUMP, "BUMP"), (P.FLAG_AT_GOAL, "AT_GOAL"), (P.FLAG_EPISODE_START, "EPISODE_START"),
-              (P.FLAG_EPISODE_END, "EPISODE_END"))
-PROTOCOL_VIOLATION_PREFIX = "protocol violation: "
-RESYNC_SUFFIX = ": resynchronising"
 
 # Real-board comparison: fields that depend on timing, and how far they may drift from the golden log.
 TIMING_FIELDS = frozenset({"step_cycles", "max_step_cycles", "duration_s", "t_s", "t_start_s", "robot_time_s",
@@ -41,11 +35,12 @@ TIMING_FIELDS = frozenset({"step_cycles", "max_step_cycles", "duration_s", "t_s"
 TIMING_REL_TOL = 0.10  # 10 % of the golden value
 TIMING_ABS_TOL = {"step_cycles": 50, "max_step_cycles": 50, "log_time": 250_000_000}  # cycles, ns
 TIMING_ABS_TOL_S = 0.25  # seconds fields
-SERIAL_TOPICS = ("/serial/tx", "/serial/rx")
+SERIAL_TOPICS = tuple(c.topic for c in M.SERIAL)
 # Real board: free text that quotes timing figures (the verdict itself, ``ok``, is still compared).
-REAL_IGNORED_FIELDS = {"/run/expectation": {"detail"}}
+REAL_IGNORED_FIELDS = {M.EXPECTATION.topic: {"detail"}}
 # Metadata that may differ between a log and its golden: host software, where the image and port were, and
 # the image itself (what matters is whether the board behaves the same; a different image is noted).
+VERDICT_MARK = {State.HOLDS: "ok    ", State.FAILS: "FAILED", State.NOT_OBSERVABLE: "n/a   "}
 IGNORED_METADATA = {L.META_VERSIONS: None, L.META_FIRMWARE: None, L.META_RUN: {"port"},
                     L.META_SCENARIO: {"path"}}
 
@@ -54,98 +49,7 @@ class CheckError(Exception):
     """Bad input to a check (exit 2): one line naming the file and the problem."""
 
 
-# ---- the shared evaluation -------------------------------------------------------------------------------
-
-@dataclass
-class RunFacts:
-    """What the expectations are judged on; the runner fills it from its live state, ``facts_from_log``
-    from a recorded log."""
-
-    emulated: bool  # the board has a memory/coil probe (the emulator)
-    episodes: int  # learning episodes done
-    shortest: int | None
-    protocol_errors: list[str] = field(default_factory=list)
-    unexpected_resets: list[str] = field(default_factory=list)
-    reward_errors: list[str] = field(default_factory=list)
-    policy_problems: list[str] = field(default_factory=list)  # the final SAVE/Q_READ consistency
-    motion_errors: list[str] = field(default_factory=list)
-    motor_faults: list[str] = field(default_factory=list)
-    converged_episode: int | None = None
-    last_eval: tuple[int, bool, int] | None = None  # (moves, reached goal, collisions)
-    stats_checks: list[tuple[str, list[str]]] = field(default_factory=list)  # (when, mismatches)
-    policy_checks: list[tuple[int, bool, str]] = field(default_factory=list)  # (power cycle, identical, detail)
-    max_step_cycles: int = 0
-    power_cycles: int = 0
-
-
-def evaluate_expectations(ex: ExpectSpec, f: RunFacts) -> list[tuple[str, bool, str]]:
-    """(name, ok, detail) of the always-checked properties and of every expectation the scenario names."""
-    out: list[tuple[str, bool, str]] = []
-    # Always checked: the robot keeps the protocol, moves the way it says, rewards the way the energy says.
-    out.append(("protocol", not f.protocol_errors and not f.unexpected_resets,
-                "; ".join(f.protocol_errors + f.unexpected_resets) or "no violations, no unexpected reset"))
-    out.append(("rewards_match_energy", not f.reward_errors,
-                "; ".join(f.reward_errors[:3]) or "every reward matched the change of energy"))
-    out.append(("final_policy_consistent", not f.policy_problems,
-                "; ".join(f.policy_problems) or "Q_READ, XRAM and the saved EEPROM slot agree"))
-    if f.emulated:
-        bad = f.motion_errors + f.motor_faults
-        out.append(("motion_matches_actions", not bad,
-                    "; ".join(bad[:3]) or "every move drove the expected half-steps, no coil faults"))
-    if ex.converged_within is not None:
-        c = f.converged_episode
-        out.append(("converged_within", c is not None and c <= ex.converged_within,
-                    f"converged after episode {c} (<= {ex.converged_within})" if c is not None else
-                    f"no convergence in {f.episodes} episodes"))
-    last = f.last_eval
-    if ex.eval_path_shortest or ex.eval_path_within is not None:
-        slack = ex.eval_path_within or 0
-        ok = last is not None and last[1] and last[0] <= (f.shortest or 0) + slack
-        want = "the shortest" if not slack else f"at most shortest + {slack}"
-        out.append(("eval_path", ok, "no evaluation ran" if last is None else
-                    f"last evaluation {last[0]} moves ({'reached' if last[1] else 'missed'} the "
-                    f"goal), shortest {f.shortest}, wanted {want}"))
-    if ex.eval_no_collisions:
-        ok = last is not None and last[2] == 0
-        out.append(("eval_no_collisions", ok, "no evaluation ran" if last is None else
-                    f"{last[2]} collision(s) in the last evaluation"))
-    if ex.eeprom_stats_match:
-        bad = [f"{when}: {'; '.join(m)}" for when, m in f.stats_checks if m]
-        out.append(("eeprom_stats_match", not bad,
-                    "; ".join(bad) or f"{len(f.stats_checks)} read-back(s) equal to the world's counts"))
-    if ex.policy_preserved:
-        bad = [f"cycle {n}: {d}" for n, ok, d in f.policy_checks if not ok]
-        out.append(("policy_preserved", bool(f.policy_checks) and not bad,
-                    "; ".join(bad) if bad else (f"identical across {len(f.policy_checks)} power cycle(s)"
-                                                if f.policy_checks else "no power cycle happened")))
-    if ex.step_cycles_max is not None:
-        out.append(("step_cycles_max", f.max_step_cycles <= ex.step_cycles_max,
-                    f"max step_cycles {f.max_step_cycles} (<= {ex.step_cycles_max})"))
-    if ex.power_cycles_min is not None:
-        out.append(("power_cycles_min", f.power_cycles >= ex.power_cycles_min,
-                    f"{f.power_cycles} power cycle(s) (>= {ex.power_cycles_min})"))
-    if ex.no_motor_faults and not f.emulated:
-        out.append(("no_motor_faults", True, "not observable on a real board (no coil probe)"))
-    elif ex.no_motor_faults:
-        out.append(("no_motor_faults", not f.motor_faults, f"{len(f.motor_faults)} illegal coil sequence(s)"))
-    return out
-
-
-def evaluation_passes(reached_goal: bool, length: int, shortest: int | None, ex: ExpectSpec) -> bool:
-    slack = ex.eval_path_within or 0
-    return reached_goal and shortest is not None and length <= shortest + slack
-
-
-# ---- facts from a log ------------------------------------------------------------------------------------
-
-def _flag_names(flags: int) -> list[str]:
-    return [n for bit, n in FLAG_NAMES if flags & bit]
-
-
-def _add(errors: list[str], text: str) -> None:
-    if len(errors) < MAX_LISTED_ERRORS and text not in errors:
-        errors.append(text)
-
+# ---- the judge over a log ---------------------------------------------------------------------------------
 
 def scenario_of(log: L.LogData) -> Scenario:
     meta = log.metadata.get(L.META_SCENARIO)
@@ -158,138 +62,21 @@ def scenario_of(log: L.LogData) -> Scenario:
         raise CheckError(f"{log.path}: the scenario in its metadata does not parse: {e}") from None
 
 
-def facts_from_log(log: L.LogData, sc: Scenario) -> RunFacts:
-    emulated = log.metadata.get(L.META_RUN, {}).get("board", "emulated") == "emulated"
-    maps = log.data("/world/map")
-    shortest = maps[0]["shortest_path_length"] if maps else None
-    summaries = log.data("/episode/summary")
-    f = RunFacts(emulated=emulated, episodes=max((s["episode"] for s in summaries), default=0), shortest=shortest)
-    expected_mode = {"learn": P.MODE_LEARNING, "eval": P.MODE_BEHAVING}
-
-    # Step channels in time order: pair each ACK with the SENSOR frame it answers.
-    sensor = prev_sensor = None
-    last_action = None
+def judge_log(log: L.LogData, sc: Scenario) -> Judge:
+    """The run's judge fed the recorded stream, as the runner fed it live."""
+    coils = log.metadata.get(L.META_RUN, {}).get("board", "emulated") == "emulated"
+    judge = Judge(sc.expect, sc.run.converged_after, coils_observed=coils)
     for m in log.messages:
-        d = m.data
-        if m.topic == "/robot/sensors":
-            prev_sensor = sensor if sensor is not None and not d["flags"] & P.FLAG_EPISODE_START else None
-            sensor = d
-        elif m.topic == "/robot/action":
-            last_action = d
-            f.max_step_cycles = max(f.max_step_cycles, d["step_cycles"])
-            want = expected_mode[d["phase"]]
-            if d["mode"] != want:
-                _add(f.protocol_errors, f"robot reports mode {d['mode']} during {d['phase']} (expected {want})")
-            if sensor is None or (sensor["episode"], sensor["step"], sensor["phase"]) != \
-                    (d["episode"], d["step"], d["phase"]):
-                continue
-            flags = sensor["flags"]
-            if not flags & P.FLAG_EPISODE_START and prev_sensor is not None:
-                before, after = prev_sensor["energy"], sensor["energy"]
-                exp = 1 if after > before else -1 if after - before <= -P.ENERGY_COLLISION_THRESHOLD else 0
-                if d["reward"] != exp:
-                    _add(f.reward_errors, f"episode {d['episode']} {d['phase']} step {d['step']}: robot reward "
-                                          f"{d['reward']}, energy {before}->{after} gives {exp}")
-            if flags & (P.FLAG_AT_GOAL | P.FLAG_EPISODE_END):
-                if d["action"] != P.ACTION_NONE:
-                    _add(f.protocol_errors, f"robot moved ({d['action']}) after {_flag_names(flags)}")
-            elif not 0 <= d["action"] < P.N_ACTIONS:
-                _add(f.protocol_errors, f"robot answered action {d['action']} to a step that needs a move")
-        elif m.topic == "/robot/motors":
-            exp = P.expected_motor_steps(d["heading_before"], last_action["action"]) if last_action and \
-                0 <= last_action["action"] < P.N_ACTIONS else (d["expected_left"], d["expected_right"])
-            delta = (d["delta_left"], d["delta_right"])
-            f.motor_faults.extend(d["faults"])
-            if delta != exp:
-                act = P.DIRECTION_NAMES[last_action["action"]] if last_action and \
-                    0 <= last_action["action"] < P.N_ACTIONS else "?"
-                _add(f.motion_errors, f"episode {d['episode']} {d['phase']} step {d['step']}: action {act} from "
-                                      f"heading {P.DIRECTION_NAMES[d['heading_before']]} drove {delta}, "
-                                      f"expected {exp}")
-        elif m.topic == "/rig/log":
-            text = d["message"]
-            if text.startswith(PROTOCOL_VIOLATION_PREFIX):
-                _add(f.protocol_errors, text.removeprefix(PROTOCOL_VIOLATION_PREFIX))
-
-    # Power cycles: each on; the BOOT after it must say POWER_ON; LOAD must take what SAVE wrote.
-    last_save = None
-    episode_at = _episode_clock(log)
-    for m in log.topic("/power"):
-        d = m.data
-        if d["event"] == "save":
-            last_save = d
-        elif d["event"] == "on":
-            f.power_cycles += 1
-        elif d["event"] == "boot" and d["reason"] not in ("start", "resync") and d.get("reset_cause") != \
-                P.RESET_POWER_ON:
-            _add(f.protocol_errors, f"BOOT after a power cycle reports reset cause {d.get('reset_cause')}, "
-                                    f"expected POWER_ON")
-        elif d["event"] == "load" and d["reason"] == "resync":
-            f.unexpected_resets.append(f"episode {episode_at(m.log_time)}: robot reset, resynchronised")
-        elif d["event"] == "policy_check":
-            problems = [d["detail"]] if d.get("detail") else []
-            if not d.get("policy_identical") and not problems:
-                problems.append("policy after LOAD differs from the one before SAVE")
-            if last_save is not None and (d.get("slot"), d.get("generation")) != \
-                    (last_save.get("slot"), last_save.get("generation")):
-                text = (f"LOAD took slot {d.get('slot')} generation {d.get('generation')}, SAVE wrote slot "
-                        f"{last_save.get('slot')} generation {last_save.get('generation')}")
-                if text not in problems:
-                    problems.append(text)
-            f.policy_checks.append((f.power_cycles, not problems, "; ".join(problems)))
-
-    # Convergence and the last evaluation, recomputed from the evaluations.
-    streak: list[dict] = []
-    for e in log.data("/evaluation"):
-        if evaluation_passes(e["reached_goal"], e["path_length"], shortest, sc.expect):
-            streak.append(e)
-        else:
-            streak = []
-        if f.converged_episode is None and len(streak) >= sc.run.converged_after:
-            f.converged_episode = streak[0]["after_episode"]
-        f.last_eval = (e["path_length"], e["reached_goal"], e["collisions"])
-
-    from rig.run import compare_stats  # the runner's own comparison of the statistics record
-    for d in log.data("/eeprom/stats"):
-        f.stats_checks.append((f"{d['when']} (battery cycle {d['battery_cycle']})", compare_stats(d["robot"], d["world"])))
-
-    f.policy_problems = _final_policy_problems(log)
-    return f
+        judge.feed(m.topic, m.log_time, m.data)
+    for a in log.attachments:
+        judge.attachment(a.name, a.data)
+    return judge
 
 
-def _episode_clock(log: L.LogData):
-    times = [(m.log_time, m.data["episode"]) for m in log.topic("/robot/sensors")]
-
-    def at(t_ns: int) -> int:
-        ep = 0
-        for t, e in times:
-            if t > t_ns:
-                break
-            ep = e
-        return ep
-    return at
-
-
-def _final_policy_problems(log: L.LogData) -> list[str]:
-    """The slot the final SAVE wrote (in the EEPROM image at the end) must be valid and hold the last Q table
-    logged (evaluations do not learn, so the table does not change after it)."""
-    saves = [d for d in log.data("/power") if d["event"] == "save" and d["reason"] == "end"]
-    if not saves:
-        return ["no final SAVE in the log"]
-    slot = saves[-1].get("slot")
-    if slot not in (0, 1):
-        return [f"SAVE reported slot {slot}"]
-    image = log.attachment("eeprom-end.bin")
-    if image is None:
-        return ["no eeprom-end.bin attachment"]
-    base = SLOT_ADDRS[slot]
-    ps = PolicySlot.decode(slot, image.data[base:base + SLOT_SIZE])
-    if not ps.valid:
-        return [f"EEPROM slot {'AB'[slot]} just saved is not valid ({ps.reason})"]
-    qs = log.data("/learning/q")
-    if qs and [v for row in ps.q for v in row] != qs[-1]["q"]:
-        return [f"EEPROM slot {'AB'[slot]} differs from the last Q table logged (episode {qs[-1]['episode']})"]
-    return []
+def facts_from_log(log: L.LogData, sc: Scenario) -> RunFacts:
+    judge = judge_log(log, sc)
+    judge.verdicts()  # completes the facts (the final policy)
+    return judge.facts
 
 
 # ---- golden comparison -----------------------------------------------------------------------------------
@@ -440,7 +227,7 @@ class CheckReport:
     method: str
     board: str
     truncated: bool
-    expectations: list[tuple[str, bool, str]]
+    expectations: list[Verdict]
     logged: dict[str, bool]  # the verdicts the rig logged
     disagreements: list[str]
     divergence: Divergence | None = None
@@ -450,19 +237,19 @@ class CheckReport:
 
     @property
     def ok(self) -> bool:
-        return (not self.truncated and all(ok for _, ok, _ in self.expectations) and not self.disagreements
+        return (not self.truncated and all(v.ok for v in self.expectations) and not self.disagreements
                 and self.divergence is None)
 
     @property
     def failed(self) -> list[str]:
-        return [n for n, ok, _ in self.expectations if not ok]
+        return [v.name for v in self.expectations if not v.ok]
 
     def lines(self) -> list[str]:
         out = [f"{self.path}: scenario {self.scenario} [{self.method}], {self.board} board"]
         if self.truncated:
             out.append("FAILED log_complete: the log is truncated (the run was killed)")
-        for name, ok, detail in self.expectations:
-            out.append(f"{'ok    ' if ok else 'FAILED'} {name}: {detail}")
+        for v in self.expectations:
+            out.append(f"{VERDICT_MARK[v.state]} {v.name}: {v.detail}")
         out += [f"FAILED logged verdict: {d}" for d in self.disagreements]
         out += [f"note: {n}" for n in self.notes]
         if self.golden_path is not None:
@@ -481,7 +268,7 @@ def _read(path: str | os.PathLike, what: str, validate: bool) -> L.LogData:
         log = L.read_log(p, validate=validate)
     except L.LogError as e:
         raise CheckError(f"{what} {e}") from None
-    if not log.data("/world/map"):
+    if not log.data(M.WORLD_MAP.topic):
         raise CheckError(f"{p}: no /world/map message (not a rig run log)")
     return log
 
@@ -501,12 +288,11 @@ def check_log(path: str | os.PathLike, golden: str | os.PathLike | None = None,
             raise CheckError(str(e)) from None
     else:
         sc = scenario_of(log)
-    facts = facts_from_log(log, sc)
-    expectations = evaluate_expectations(sc.expect, facts)
-    logged = {d["name"]: d["ok"] for d in log.data("/run/expectation")}
+    expectations = judge_log(log, sc).verdicts()
+    logged = {d["name"]: d["ok"] for d in log.data(M.EXPECTATION.topic)}
     disagreements = []
     if scenario is None:  # the rig judged the same expectations: it must have come to the same verdicts
-        mine = {n: ok for n, ok, _ in expectations}
+        mine = {v.name: v.ok for v in expectations}
         for name, ok in logged.items():
             if name in mine and mine[name] != ok:
                 disagreements.append(f"{name}: the rig logged {'ok' if ok else 'failed'}, the log's data say "

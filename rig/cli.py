@@ -2,9 +2,9 @@
 
 Exit codes: 0 every expectation held, 1 an expectation failed (named), 2 bad input (one line, no traceback).
 
-Other commands plug in without editing this file: a module in ``PLUGINS`` that defines
-``register(subparsers)`` (adding its subparser with ``set_defaults(func=...)``, where ``func(args) -> int``)
-gets its command added when it is importable (`rig view`, `rig check`, `rig record-golden`).
+The other commands live in their modules: each module in ``SUBCOMMANDS`` defines ``register(subparsers)``
+(adding its subparser with ``set_defaults(func=...)``, where ``func(args) -> int``): `rig view`, `rig check`,
+`rig record-golden`, `rig plot`. A module that does not import is an error, never a missing command.
 """
 
 from __future__ import annotations
@@ -14,11 +14,14 @@ import importlib
 import sys
 from pathlib import Path
 
+from rig.judge import State
 from rig.scenario import ScenarioError, load_scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
-PLUGINS = ("rig.view", "rig.check", "rig.golden", "rig.plots")
+SUBCOMMANDS = ("rig.view", "rig.check", "rig.golden", "rig.plots")  # modules with register(subparsers)
 DEFAULT_LOG_DIR = Path("logs")
+VERDICT_MARKUP = {State.HOLDS: "[green]ok[/green] ", State.FAILS: "[red]FAILED[/red] ",
+                  State.NOT_OBSERVABLE: "[yellow]n/a[/yellow] "}
 
 
 class UsageError(Exception):
@@ -135,8 +138,8 @@ def cmd_run(args) -> int:
                       f"{s['learning_collisions']} / {_fmt(s['eval_collisions'])}")
             t.add_row("power cycles", str(s["power_cycles"]))
             t.add_row("max step_cycles", str(s["max_step_cycles"]))
-        for name, ok, detail in res.expectations:
-            t.add_row(("[green]ok[/green] " if ok else "[red]FAILED[/red] ") + name, detail)
+        for v in res.expectations:
+            t.add_row(VERDICT_MARKUP[v.state] + v.name, v.detail)
         t.add_row("log", str(res.log_path) if res.log_path else "(logging off)")
         if res.eeprom_path:
             t.add_row("EEPROM file", str(res.eeprom_path))
@@ -214,13 +217,8 @@ def build_parser() -> argparse.ArgumentParser:
     a = esub.add_parser("show", help="decode an EEPROM image file")
     a.add_argument("file")
     e.set_defaults(func=cmd_eeprom)
-    for mod in PLUGINS:
-        try:
-            m = importlib.import_module(mod)
-        except ImportError:
-            continue
-        if hasattr(m, "register"):
-            m.register(sub)
+    for mod in SUBCOMMANDS:  # all required: a module that fails to import must fail loudly, not vanish
+        importlib.import_module(mod).register(sub)
     return p
 
 

@@ -7,6 +7,8 @@ import os
 from pathlib import Path
 
 from rig import protocol as P
+from rig.capabilities import Ability
+from rig.connection import BOOT_PROBE_S
 from rig.eeprom_layout import (
     EEPROM_SIZE,
     HEADER_ADDR,
@@ -46,7 +48,7 @@ def read_image(path: Path) -> bytes:
 def _connect(port: str, baud: int) -> RobotLink:
     link = RobotLink(open_port(port, baud))
     try:  # a board that was just powered sends BOOT; one that runs already does not
-        link.wait_boot(BOOT_TIMEOUT_S if link.probe is not None else 0.5)
+        link.wait_boot(BOOT_TIMEOUT_S if link.caps.has(Ability.CLOCK) else BOOT_PROBE_S)
     except LinkError:
         pass
     link.hello()

@@ -3,7 +3,7 @@
 One code path for the three kinds of board: the emulated board in process (``emu://`` URL), an emulator in
 another process (the pseudo-terminal of ``python -m emulator serve --pty``) and the real robot
 (``/dev/ttyUSB0``), all opened with ``serial.serial_for_url``. What only the emulated board offers (memory
-probe, stepper coils, emulated time) is ``link.probe`` (docs/emulator.md), None on the others.
+probe, stepper coils, emulated time) is bound as ``link.caps`` (rig/capabilities.py) when the link opens.
 
 Robustness: commands are numbered (SEQ 1..255, never 0), every wait has a deadline and a clear error, a
 command NAK'd BAD_CRC or TRUNCATED (never acted on) is sent once more, an answer with a stale SEQ is dropped,
@@ -22,6 +22,7 @@ from urllib.parse import quote
 import serial
 
 from rig import protocol as P
+from rig.capabilities import Ability, bind
 
 # Seconds (emulated on the emulated board) to wait for an answer. A SENSOR ACK comes after the motors
 # finished the move (a half turn plus a diagonal is 89 half-steps of STEP_PERIOD_MS); SAVE/LOAD/STATS touch
@@ -109,7 +110,8 @@ class RobotLink:
     def __init__(self, port: serial.SerialBase, on_tx: Callable[[int, bytes], None] | None = None,
                  on_rx: Callable[[int, bytes], None] | None = None):
         self.port = port
-        self.probe = getattr(port, "probe", None)
+        self.caps = bind(port)
+        self._clock = self.caps.get(Ability.CLOCK) if self.caps.has(Ability.CLOCK) else None
         self.on_tx, self.on_rx = on_tx, on_rx
         self.decoder = P.FrameDecoder()
         self._frames: list[P.Frame] = []
@@ -124,7 +126,7 @@ class RobotLink:
     # ---- time ----
     def now_s(self) -> float:
         """Emulated seconds on the emulated board, host seconds since the link opened otherwise."""
-        return self.probe.time_s if self.probe is not None else time.monotonic() - self._t0
+        return self._clock.time_s if self._clock is not None else time.monotonic() - self._t0
 
     def now_ns(self) -> int:
         return round(self.now_s() * 1e9)

@@ -26,6 +26,8 @@ from mcap.records import Attachment, Channel, Footer, Header, Message, MessageIn
 from mcap.stream_reader import StreamReader
 from mcap.writer import CompressionType, Writer
 
+from rig import messages as M
+
 LOG_FORMAT_VERSION = "1"
 PROFILE = "qrobot-rig"
 LIBRARY = f"qrobot-rig log format {LOG_FORMAT_VERSION}"
@@ -37,24 +39,8 @@ SCHEMA_ENCODING = "jsonschema"
 CHUNK_SIZE = 256 * 1024
 EPISODE_FLUSH_BYTES = 64 * 1024
 
-# topic -> schema file (rig/schemas/<name>.json). The order fixes the channel ids.
-CHANNELS: dict[str, str] = {
-    "/world/map": "world_map",
-    "/world/state": "world_state",
-    "/robot/sensors": "sensors",
-    "/robot/action": "action",
-    "/robot/motors": "motors",
-    "/learning/q": "q_table",
-    "/episode/summary": "episode_summary",
-    "/evaluation": "evaluation",
-    "/eeprom/stats": "eeprom_stats",
-    "/power": "power",
-    "/serial/tx": "serial",
-    "/serial/rx": "serial",
-    "/rig/log": "foxglove_log",
-    "/run/expectation": "expectation",
-    "/run/summary": "run_summary",
-}
+# topic -> schema file (rig/schemas/<name>.json), from rig/messages.py. The order fixes the channel ids.
+CHANNELS: dict[str, str] = {c.topic: c.schema for c in M.CHANNELS}
 
 # foxglove.LogLevel
 LOG_DEBUG, LOG_INFO, LOG_WARNING, LOG_ERROR, LOG_FATAL = 1, 2, 3, 4, 5
@@ -256,7 +242,7 @@ class LogWriter:
         self.message_count += 1
 
     def log(self, t_ns: int, level: int, message: str) -> None:
-        self.message("/rig/log", t_ns, log_record(t_ns, level, message))
+        self.message(M.RIG_LOG.topic, t_ns, log_record(t_ns, level, message))
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rig import log as L
+from rig import messages as M
 
 FIG_SIZE_IN = (8.0, 9.0)
 COMPARISON_FIG_SIZE_IN = (8.0, 9.0)
@@ -52,20 +53,20 @@ def load_curves(mcap_path: str | os.PathLike) -> Curves:
         log = L.read_log(mcap_path)
     except L.LogError as e:
         raise PlotError(str(e)) from None
-    summaries = log.data("/episode/summary")
-    evals = log.data("/evaluation")
-    maps = log.data("/world/map")
+    summaries = log.data(M.EPISODE_SUMMARY.topic)
+    evals = log.data(M.EVALUATION.topic)
+    maps = log.data(M.WORLD_MAP.topic)
     if not maps:
         raise PlotError(f"{mcap_path}: no /world/map message (not a run log)")
     scen = log.metadata.get(L.META_SCENARIO, {})
     method = scen.get("method", "")
-    run = log.data("/run/summary")
+    run = log.data(M.RUN_SUMMARY.topic)
     converged = run[-1]["converged_episode"] if run else next(
         (e["after_episode"] for e in evals if e["converged"]), None)
     # The episode at each power-off: the last episode summary logged before it.
-    ep_times = [(m.log_time, m.data["episode"]) for m in log.topic("/episode/summary")]
+    ep_times = [(m.log_time, m.data["episode"]) for m in log.topic(M.EPISODE_SUMMARY.topic)]
     power_offs = [max((e for t, e in ep_times if t <= m.log_time), default=0)
-                  for m in log.topic("/power") if m.data["event"] == "off"]
+                  for m in log.topic(M.POWER.topic) if m.data["event"] == "off"]
     return Curves(label=f"{scen.get('name', Path(mcap_path).stem)} ({method or '?'})", method=method,
                   episodes=[s["episode"] for s in summaries], rewards=[s["reward_sum"] for s in summaries],
                   steps=[s["steps"] for s in summaries], ended_by=[s["ended_by"] for s in summaries],

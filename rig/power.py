@@ -17,6 +17,8 @@ from collections.abc import Callable
 
 import serial
 
+from rig.capabilities import NONE, Ability, Capabilities
+
 # Long enough for a real board's supply to drop below the brown-out level; on the emulator it is the
 # emulated time the board spends switched off.
 DEFAULT_OFF_TIME_S = 0.2
@@ -30,9 +32,11 @@ class PowerError(Exception):
 class Power(ABC):
     name = "power"
 
-    def __init__(self, port: serial.SerialBase, off_time_s: float = DEFAULT_OFF_TIME_S):
+    def __init__(self, port: serial.SerialBase, off_time_s: float = DEFAULT_OFF_TIME_S,
+                 caps: Capabilities = NONE):
         self.port = port
         self.off_time_s = off_time_s
+        self.caps = caps
 
     @abstractmethod
     def off(self) -> None: ...
@@ -40,8 +44,9 @@ class Power(ABC):
     @abstractmethod
     def on(self) -> None: ...
 
-    def _wait_off(self) -> None:
-        if getattr(self.port, "probe", None) is not None:
+    def wait_off(self) -> None:
+        """Stay off long enough for the supply to drain (between off() and on())."""
+        if self.caps.has(Ability.CLOCK):
             # Emulated: let emulated time pass with the board unpowered (nothing can arrive).
             self.port.timeout = self.off_time_s
             self.port.read(1)
@@ -50,7 +55,7 @@ class Power(ABC):
 
     def cycle(self) -> None:
         self.off()
-        self._wait_off()
+        self.wait_off()
         self.on()
 
 
@@ -75,8 +80,8 @@ class OperatorPower(Power):
     name = "operator"
 
     def __init__(self, port: serial.SerialBase, off_time_s: float = DEFAULT_OFF_TIME_S,
-                 ask: Callable[[str], str] = input):
-        super().__init__(port, off_time_s)
+                 caps: Capabilities = NONE, ask: Callable[[str], str] = input):
+        super().__init__(port, off_time_s, caps)
         self.ask = ask
 
     def _prompt(self, text: str) -> None:
@@ -92,9 +97,9 @@ class OperatorPower(Power):
         self._prompt("Switch the robot ON, then press Enter: ")
 
 
-def make_power(kind: str, port: serial.SerialBase) -> Power:
+def make_power(kind: str, port: serial.SerialBase, caps: Capabilities = NONE) -> Power:
     if kind == "rts":
-        return LinePower(port)
+        return LinePower(port, caps=caps)
     if kind == "operator":
-        return OperatorPower(port)
+        return OperatorPower(port, caps=caps)
     raise PowerError(f"unknown power control {kind!r} (choose {', '.join(POWER_KINDS)})")

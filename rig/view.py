@@ -33,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from rig import log as L
+from rig import messages as M
 from rig import protocol as P
 
 APPLICATION_ID = "qrobot-rig"
@@ -159,7 +160,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         log = L.read_log(mcap_path)
     except L.LogError as e:
         raise ViewError(str(e)) from None
-    maps = log.data("/world/map")
+    maps = log.data(M.WORLD_MAP.topic)
     if not maps:
         raise ViewError(f"{mcap_path}: no /world/map message (not a run log, or cut before the run started)")
     wmap = maps[0]
@@ -183,7 +184,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
 
     scenario = log.metadata.get(L.META_SCENARIO, {})
     rec.send_recording_name(f"{scenario.get('name', Path(mcap_path).stem)} ({scenario.get('method', '?')})")
-    sensors = log.topic("/robot/sensors")
+    sensors = log.topic(M.SENSORS.topic)
     tl = _Timelines(sensors)
 
     # ---- the grid: static ----
@@ -207,7 +208,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         static("/run/scenario", rr.TextDocument(f"```yaml\n{scenario['text']}\n```", media_type="text/markdown"))
 
     # ---- per step: the robot, moving obstacles, energy, step cycles ----
-    states = log.topic("/world/state")
+    states = log.topic(M.WORLD_STATE.topic)
     if states:
         times = [m.log_time for m in states]
         steps = [tl.step_at(t) for t in times]
@@ -230,7 +231,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
                                        half_sizes=np.full((len(centres), 2), 0.45, np.float32),
                                        colors=np.tile(np.array(COLOR_MOVING, np.uint8), (len(centres), 1)))
                     .partition(lengths), len(states))
-    actions = log.topic("/robot/action")
+    actions = log.topic(M.ACTION.topic)
     if actions:
         times = [m.log_time for m in actions]
         columns("/curves/step/step_cycles", tl.columns(times, None, [m.data["episode"] for m in actions]),
@@ -238,7 +239,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
                 len(actions))
 
     # ---- per episode: curves, the path, Q heat map and greedy policy ----
-    summaries = log.topic("/episode/summary")
+    summaries = log.topic(M.EPISODE_SUMMARY.topic)
     if summaries:
         times = [m.log_time for m in summaries]
         eps = [m.data["episode"] for m in summaries]
@@ -248,7 +249,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
                     rr.Scalars.columns(scalars=np.array([m.data[field] for m in summaries], dtype=np.float64)),
                     len(summaries))
     _episode_paths(rec, tl, states, columns, width)
-    qs = log.topic("/learning/q")
+    qs = log.topic(M.Q_TABLE.topic)
     if qs:
         times = [m.log_time for m in qs]
         eps = [m.data["episode"] for m in qs]
@@ -275,7 +276,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
                 rr.Scalars.columns(scalars=best.reshape(len(qs), -1).max(axis=1)), len(qs))
         static("/q/range", rr.TextDocument(f"heat map: max Q over actions, {lo:.3f} (dark) .. {hi:.3f} (yellow)"))
 
-    evals = log.topic("/evaluation")
+    evals = log.topic(M.EVALUATION.topic)
     if evals:
         times = [m.log_time for m in evals]
         eps = [m.data["after_episode"] for m in evals]
@@ -291,15 +292,15 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
 
     # ---- text logs: the rig's messages, power events, serial traffic ----
     _text_log(rr, columns, tl, "/log/rig", [
-        (m.log_time, LEVEL_NAMES.get(m.data["level"], "INFO"), m.data["message"]) for m in log.topic("/rig/log")])
+        (m.log_time, LEVEL_NAMES.get(m.data["level"], "INFO"), m.data["message"]) for m in log.topic(M.RIG_LOG.topic)])
     _text_log(rr, columns, tl, "/log/power", [
         (m.log_time, "INFO", " ".join(f"{k}={v}" for k, v in sorted(m.data.items()) if v not in (None, "")))
-        for m in log.topic("/power")])
-    for topic, entity in (("/serial/tx", "/log/serial/tx"), ("/serial/rx", "/log/serial/rx")):
+        for m in log.topic(M.POWER.topic)])
+    for topic, entity in ((M.SERIAL_TX.topic, "/log/serial/tx"), (M.SERIAL_RX.topic, "/log/serial/rx")):
         _text_log(rr, columns, tl, entity, [(m.log_time, "TRACE", m.data["hex"]) for m in log.topic(topic)])
 
     # ---- documents: EEPROM statistics, expectations, summary ----
-    stats = log.topic("/eeprom/stats")
+    stats = log.topic(M.EEPROM_STATS.topic)
     if stats:
         docs = []
         for m in stats:
@@ -312,8 +313,8 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         times = [m.log_time for m in stats]
         columns("/eeprom/stats", tl.columns(times), rr.TextDocument.columns(
             text=docs, media_type=["text/markdown"] * len(docs)), len(docs))
-    expectations = log.data("/run/expectation")
-    summary = log.data("/run/summary")
+    expectations = log.data(M.EXPECTATION.topic)
+    summary = log.data(M.RUN_SUMMARY.topic)
     if expectations or summary:
         parts = []
         if summary:

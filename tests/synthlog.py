@@ -13,11 +13,13 @@ import struct
 from pathlib import Path
 
 from rig import log as L
+from rig import messages as M
 from rig import protocol as P
-from rig.check import RunFacts, evaluate_expectations
-from rig.eeprom_layout import EEPROM_SIZE, SLOT_ADDRS, SLOT_HEADER_LEN
+from rig.eeprom_layout import EEPROM_SIZE, Q_FRAC_BITS, SLOT_ADDRS, SLOT_HEADER_LEN
+from rig.judge import Judge, flag_names
+from rig.mcu import CLOCK_HZ, STEP_BUDGET_CYCLES
 from rig.scenario import parse_scenario
-from rig.world import Tally
+from rig.world import Tally, reward_from_energy
 
 SCENARIO_TEXT = """\
 # TEST DATA for tests/synthlog.py: a 5x5 world with one obstacle.
@@ -54,9 +56,9 @@ expect:
   eval_no_collisions: true
   eeprom_stats_match: true
   policy_preserved: true
-  step_cycles_max: 2764
+  step_cycles_max: {budget}
   no_motor_faults: true
-"""
+""".replace("{budget}", str(STEP_BUDGET_CYCLES))
 
 Q_ONE = 4096  # Q3.12
 STEP_NS = 180_000_000  # emulated time a step takes (SENSOR write to ACK and the move)
@@ -99,22 +101,27 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
     def qraw() -> list[int]:
         return [max(-32768, min(32767, round(v * Q_ONE))) for v in qf]
 
+    judge = Judge(sc.expect, rs.converged_after, coils_observed=board == "emulated")
     with L.LogWriter(path, validate=validate) as w:
+        def emit(channel: M.Channel, t_ns: int, data: dict) -> None:  # logged and judged, like the runner
+            w.message(channel.topic, t_ns, data)
+            judge.feed(channel.topic, t_ns, data)
+
         w.metadata(L.META_SCENARIO, {"name": sc.name, "path": str(sc.path), "text": sc.text, "sha256": sc.sha256,
                                      "method": method})
         w.metadata(L.META_FIRMWARE, {"path": "synthetic-test-data", "sha256": "0" * 64, "size": "0"})
         w.metadata(L.META_VERSIONS, {"log_format": L.LOG_FORMAT_VERSION, "rig": "test"})
         w.metadata(L.META_RUN, {"board": board, "port": "synthetic://", "baud": "57600", "seed": str(seed),
-                                "clock_hz": "11059200"})
-        w.message("/world/map", now(), {
+                                "clock_hz": str(CLOCK_HZ)})
+        emit(M.WORLD_MAP, now(), {
             "width": world.width, "height": world.height, "start": list(world.start), "goal": list(world.goal),
             "start_cell": world.index(world.start), "goal_cell": world.index(world.goal),
             "obstacles": sorted(list(c) for c in world.obstacles),
             "moving": [{"path": [list(c) for c in m.path], "period_steps": m.period_steps, "mode": m.mode}
                        for m in world.moving],
             "shortest_path": world.shortest_path(), "shortest_path_length": shortest})
-        w.message("/power", now(), {"event": "boot", "battery_cycle": 0, "reason": "start", "reset_cause": 1})
-        w.message("/power", now(), {"event": "load", "battery_cycle": 0, "reason": "start", "slot": 255,
+        emit(M.POWER, now(), {"event": "boot", "battery_cycle": 0, "reason": "start", "reset_cause": 1})
+        emit(M.POWER, now(), {"event": "load", "battery_cycle": 0, "reason": "start", "slot": 255,
                                     "generation": 0})
         w.log(now(), L.LOG_INFO, "synthetic run started")
         world.energy = rs.battery_capacity
@@ -128,7 +135,7 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
         def serial(payload: bytes) -> None:
             tx_seq[0] = tx_seq[0] % 255 + 1
             frame = P.encode_frame(P.T_SENSOR, tx_seq[0], payload)
-            w.message("/serial/tx", now(), {"hex": frame.hex(), "length": len(frame)})
+            emit(M.SERIAL_TX, now(), {"hex": frame.hex(), "length": len(frame)})
 
         def drive(phase: str, limit: int) -> tuple[str, int, list[int], int, int]:
             nonlocal max_cycles
@@ -145,21 +152,20 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
                     elif moves >= limit:
                         flags |= P.FLAG_EPISODE_END
                 cell, energy = world.index(world.pos), world.energy
-                w.message("/world/state", now(), {
+                emit(M.WORLD_STATE, now(), {
                     "episode": episode, "step": moves, "phase": phase, "cell": cell, "row": world.pos[0],
                     "col": world.pos[1], "heading": world.heading, "energy": energy,
                     "bump": bool(flags & P.FLAG_BUMP), "at_goal": world.at_goal,
                     "moving_obstacles": [list(c) for c in world.moving_at(world.t)],
                     "episode_collisions": collisions, "episode_reward": reward_sum})
-                w.message("/robot/sensors", now(), {
+                emit(M.SENSORS, now(), {
                     "episode": episode, "step": moves, "phase": phase, "cell": cell, "proximity": world.proximity(),
-                    "flags": flags, "flag_names": [nm for b, nm in ((1, "BUMP"), (2, "AT_GOAL"), (4, "EPISODE_START"),
-                                                                    (8, "EPISODE_END")) if flags & b],
+                    "flags": flags, "flag_names": flag_names(flags),
                     "energy": energy})
                 serial(P.encode_sensor(cell, world.proximity(), flags, energy))
                 reward = 0
                 if not flags & P.FLAG_EPISODE_START:
-                    reward = 1 if energy > prev_energy else -1 if energy - prev_energy <= -3 else 0
+                    reward = reward_from_energy(prev_energy, energy)
                     reward_sum += reward
                     if phase == "learn":
                         tally.reward(reward)
@@ -180,12 +186,12 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
                     (cell % 7) * 11
                 max_cycles = max(max_cycles, cycles)
                 advance()
-                w.message("/robot/action", now(), {
+                emit(M.ACTION, now(), {
                     "episode": episode, "step": moves, "phase": phase, "action": action,
                     "action_name": P.DIRECTION_NAMES[action] if action < 8 else "none",
                     "mode": P.MODE_LEARNING if phase == "learn" else P.MODE_BEHAVING, "reward": reward,
                     "step_cycles": cycles})
-                w.message("/serial/rx", now(), {"hex": f"7e04810{tx_seq[0] % 10}{action:02x}", "length": 5})
+                emit(M.SERIAL_RX, now(), {"hex": f"7e04810{tx_seq[0] % 10}{action:02x}", "length": 5})
                 if end:
                     return ("goal" if flags & P.FLAG_AT_GOAL else "step_limit"), moves, path, collisions, reward_sum
                 exp = P.expected_motor_steps(world.heading, action)
@@ -195,9 +201,7 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
                 motors[0] += delta[0]
                 motors[1] += delta[1]
                 ok = delta == exp
-                if not ok:
-                    facts.motion_errors.append(f"episode {episode} {phase} step {moves + 1}: motor fault")
-                w.message("/robot/motors", now(), {
+                emit(M.MOTORS, now(), {
                     "episode": episode, "step": moves + 1, "phase": phase, "left": motors[0], "right": motors[1],
                     "delta_left": delta[0], "delta_right": delta[1], "expected_left": exp[0],
                     "expected_right": exp[1], "heading_before": world.heading, "ok": ok, "faults": []})
@@ -218,8 +222,7 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
             robot["episodes"] -= stats_offset
             mism = [f"{k}: robot {robot[k]} != world {world_counts[k]}" for k in world_counts
                     if robot[k] != world_counts[k]]
-            facts.stats_checks.append((f"{when} (battery cycle {battery_cycle})", mism))
-            w.message("/eeprom/stats", now(), {"when": when, "battery_cycle": battery_cycle, "robot": robot,
+            emit(M.EEPROM_STATS, now(), {"when": when, "battery_cycle": battery_cycle, "robot": robot,
                                                "world": world_counts, "match": not mism, "mismatches": mism})
 
         def image(slot: int, generation: int) -> bytes:
@@ -233,7 +236,6 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
             return bytes(img)
 
         evaluations = []
-        facts = RunFacts(emulated=board == "emulated", episodes=0, shortest=shortest)
         while episode < rs.episodes:
             episode += 1
             t0 = now()
@@ -241,25 +243,22 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
             tally.episode_end(moves, ended == "goal")
             if stats_fault_at_episode is not None and episode >= stats_fault_at_episode:
                 stats_offset = 1
-            w.message("/episode/summary", now(), {
+            emit(M.EPISODE_SUMMARY, now(), {
                 "episode": episode, "steps": moves, "ended_by": ended, "reward_sum": reward_sum,
                 "collisions": collisions, "reached_goal": ended == "goal", "energy": world.energy,
                 "t_start_s": t0 / 1e9, "duration_s": (now() - t0) / 1e9, "battery_cycle": battery_cycle,
                 "max_step_cycles": max_cycles})
             q = qraw()
-            w.message("/learning/q", now(), {"episode": episode, "phase": "learn", "source": "xram",
-                                             "width": world.width, "height": world.height, "frac_bits": 12,
+            emit(M.Q_TABLE, now(), {"episode": episode, "phase": "learn", "source": "xram",
+                                             "width": world.width, "height": world.height, "frac_bits": Q_FRAC_BITS,
                                              "q": q, "greedy": _greedy(q)})
             if episode % rs.evaluate_every == 0:
                 t_ev = now()
                 ended, moves, eval_path, collisions, _ = drive("eval", rs.eval_step_limit)
                 passed = ended == "goal" and moves <= shortest
-                if passed and facts.converged_episode is None:
-                    facts.converged_episode = episode
-                facts.last_eval = (moves, ended == "goal", collisions)
                 converged = converged or passed
                 evaluations.append(passed)
-                w.message("/evaluation", now(), {
+                emit(M.EVALUATION, now(), {
                     "index": len(evaluations), "after_episode": episode, "path": eval_path, "path_length": moves,
                     "shortest_path_length": shortest, "reached_goal": ended == "goal", "collisions": collisions,
                     "optimal": passed and collisions == 0, "converged": converged and passed,
@@ -267,14 +266,13 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
                 if converged and rs.stop_on_convergence and passed:
                     break
             if episode in rs.cycle_at_episodes:
-                w.message("/power", now(), {"event": "save", "battery_cycle": battery_cycle, "reason": "scheduled",
+                emit(M.POWER, now(), {"event": "save", "battery_cycle": battery_cycle, "reason": "scheduled",
                                             "slot": power_cycles % 2, "generation": power_cycles + 1})
                 stats("power_off")
-                w.attachment(f"eeprom-power-off-{power_cycles + 1}.bin", now(), image(power_cycles % 2, power_cycles + 1))
-                w.message("/power", now(), {"event": "off", "battery_cycle": battery_cycle, "reason": "scheduled"})
+                w.attachment(M.eeprom_power_off(power_cycles + 1), now(), image(power_cycles % 2, power_cycles + 1))
+                emit(M.POWER, now(), {"event": "off", "battery_cycle": battery_cycle, "reason": "scheduled"})
                 advance(500_000_000)
                 power_cycles += 1
-                facts.policy_checks.append((power_cycles, True, ""))
                 battery_cycle += 1
                 for ev in ("on", "boot", "load", "policy_check"):
                     extra = {"reset_cause": 1} if ev == "boot" else {}
@@ -282,29 +280,29 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
                         extra = {"slot": (power_cycles - 1) % 2, "generation": power_cycles}
                     if ev == "policy_check":
                         extra.update(policy_identical=True, detail="")
-                    w.message("/power", now(), {"event": ev, "battery_cycle": battery_cycle, "reason": "scheduled",
+                    emit(M.POWER, now(), {"event": ev, "battery_cycle": battery_cycle, "reason": "scheduled",
                                                 **extra})
                 w.log(now(), L.LOG_INFO, f"power cycle {power_cycles} (scheduled): policy restored")
                 world.energy = rs.battery_capacity
             w.flush_if_pending()
         end_slot = power_cycles % 2
-        w.message("/power", now(), {"event": "save", "battery_cycle": battery_cycle, "reason": "end",
+        emit(M.POWER, now(), {"event": "save", "battery_cycle": battery_cycle, "reason": "end",
                                     "slot": end_slot, "generation": power_cycles + 1})
         stats("end")
-        w.attachment("eeprom-end.bin", now(), image(end_slot, power_cycles + 1))
-        facts.episodes, facts.max_step_cycles, facts.power_cycles = episode, max_cycles, power_cycles
-        expectations = evaluate_expectations(sc.expect, facts)
-        for name, ok, detail in expectations:
-            if name in lie_about:
-                ok = not ok
-            w.message("/run/expectation", now(), {"name": name, "ok": ok, "detail": detail})
-        w.message("/run/summary", now(), {
+        end_image = image(end_slot, power_cycles + 1)
+        w.attachment(M.EEPROM_END, now(), end_image)
+        judge.attachment(M.EEPROM_END, end_image)
+        expectations = judge.verdicts()
+        facts = judge.facts
+        for v in expectations:
+            emit(M.EXPECTATION, now(), {"name": v.name, "ok": v.ok != (v.name in lie_about), "detail": v.detail})
+        emit(M.RUN_SUMMARY, now(), {
             "scenario": sc.name, "method": method, "episodes": episode, "steps": tally.steps,
             "robot_time_s": now() / 1e9, "converged_episode": facts.converged_episode, "converged_steps": None,
             "converged_time_s": None, "eval_path_length": facts.last_eval[0] if facts.last_eval else None,
             "shortest_path_length": shortest, "eval_collisions": facts.last_eval[2] if facts.last_eval else None,
             "learning_collisions": tally.collisions, "power_cycles": power_cycles, "max_step_cycles": max_cycles,
-            "motor_faults": len(facts.motion_errors), "ok": all(ok for _, ok, _ in expectations),
-            "failed": [n for n, ok, _ in expectations if not ok]})
+            "motor_faults": len(facts.motion_errors), "ok": all(v.ok for v in expectations),
+            "failed": [v.name for v in expectations if not v.ok]})
         w.log(now(), L.LOG_INFO, "synthetic run finished")
     return path

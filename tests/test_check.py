@@ -8,6 +8,7 @@ import pytest
 
 from rig import check as C
 from rig import log as L
+from rig import messages as M
 from rig.cli import main as rig_main
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -20,7 +21,7 @@ def good(tmp_path_factory):
 
 
 def verdicts(report):
-    return {n: ok for n, ok, _ in report.expectations}
+    return {v.name: v.ok for v in report.expectations}
 
 
 def test_a_good_log_passes_and_agrees_with_the_logged_verdicts(good, capsys):
@@ -34,10 +35,10 @@ def test_a_good_log_passes_and_agrees_with_the_logged_verdicts(good, capsys):
 def test_recomputed_facts_match_the_data(good):
     log = L.read_log(good)
     f = C.facts_from_log(log, C.scenario_of(log))
-    assert f.max_step_cycles == max(a["step_cycles"] for a in log.data("/robot/action"))
+    assert f.max_step_cycles == max(a["step_cycles"] for a in log.data(M.ACTION.topic))
     assert f.power_cycles == 1 and f.policy_checks == [(1, True, "")]
-    assert f.converged_episode == log.data("/run/summary")[0]["converged_episode"]
-    assert f.emulated
+    assert f.converged_episode == log.data(M.RUN_SUMMARY.topic)[0]["converged_episode"]
+    assert f.coils_observed
 
 
 @pytest.mark.parametrize("fault, failing", [
@@ -72,7 +73,7 @@ def test_reward_and_mode_faults_are_found_in_the_step_data(good, tmp_path):
             w.metadata(name, meta)
         for m in log.messages:
             d = dict(m.data)
-            if m.topic == "/robot/action" and d["episode"] == 2 and d["step"] == 5:
+            if m.topic == M.ACTION.topic and d["episode"] == 2 and d["step"] == 5:
                 d["reward"] += 1
                 d["mode"] = 2
                 n += 1
@@ -82,7 +83,7 @@ def test_reward_and_mode_faults_are_found_in_the_step_data(good, tmp_path):
     assert n == 1
     r = C.check_log(out)
     assert {"protocol", "rewards_match_energy"} <= set(r.failed)
-    detail = dict((x, d) for x, _, d in r.expectations)
+    detail = {v.name: v.detail for v in r.expectations}
     assert "episode 2 learn step 5" in detail["rewards_match_energy"]
     assert "mode 2 during learn" in detail["protocol"]
 
@@ -116,7 +117,7 @@ def test_first_divergence_names_channel_step_and_field(good, tmp_path, capsys):
     broken = write_synthetic_log(tmp_path / "motor.mcap", motor_fault_at_episode=4)
     div = C.check_log(broken, golden=good).divergence
     assert div is not None
-    assert (div.channel, div.field, div.where) == ("/robot/motors", "delta_left", "episode 4 learn step 3")
+    assert (div.channel, div.field, div.where) == (M.MOTORS.topic, "delta_left", "episode 4 learn step 3")
     assert div.golden + 1 == div.actual
     assert rig_main(["check", str(broken), "--golden", str(good)]) == 1
     assert "first divergence: /robot/motors" in capsys.readouterr().out
@@ -127,7 +128,7 @@ def test_divergence_is_the_earliest_in_time(good, tmp_path):
     not a later channel."""
     jitter = write_synthetic_log(tmp_path / "jitter.mcap", step_cycles_jitter=30)
     div = C.check_log(jitter, golden=good).divergence
-    assert (div.channel, div.index, div.field) == ("/robot/action", 1, "step_cycles")
+    assert (div.channel, div.index, div.field) == (M.ACTION.topic, 1, "step_cycles")
 
 
 def test_real_board_logs_are_compared_within_timing_tolerances(tmp_path):
@@ -139,7 +140,7 @@ def test_real_board_logs_are_compared_within_timing_tolerances(tmp_path):
     far = write_synthetic_log(tmp_path / "far.mcap", board="real", step_cycles_jitter=1000)
     assert C.check_log(far, golden=golden).divergence.field == "step_cycles"
     broken = write_synthetic_log(tmp_path / "broken.mcap", board="real", stats_fault_at_episode=3)
-    assert C.check_log(broken, golden=golden).divergence.channel == "/eeprom/stats"
+    assert C.check_log(broken, golden=golden).divergence.channel == M.EEPROM_STATS.topic
 
 
 def test_within_tolerance_rule():
@@ -193,7 +194,7 @@ def test_bad_input_is_one_line_exit_2(tmp_path, capsys, good, content):
 def test_a_log_without_scenario_metadata_is_bad_input(tmp_path, capsys):
     p = tmp_path / "noscenario.mcap"
     with L.LogWriter(p) as w:
-        w.message("/world/map", 0, {"width": 2, "height": 1, "start": [0, 0], "goal": [0, 1], "start_cell": 0,
+        w.message(M.WORLD_MAP.topic, 0, {"width": 2, "height": 1, "start": [0, 0], "goal": [0, 1], "start_cell": 0,
                                     "goal_cell": 1, "obstacles": [], "moving": [], "shortest_path": [0, 1],
                                     "shortest_path_length": 1})
     assert rig_main(["check", str(p)]) == 2

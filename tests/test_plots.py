@@ -6,8 +6,10 @@ from pathlib import Path
 
 import pytest
 
+from rig import messages as M
 from rig import plots as PL
 from rig.cli import main as rig_main
+from rig.judge import Verdict
 from rig.log import read_log
 
 sys.path.insert(0, str(Path(__file__).parent))
@@ -32,11 +34,11 @@ def png_size(path: Path) -> tuple[int, int]:
 def test_curves_come_from_the_log(logs):
     c = PL.load_curves(logs[0])
     d = read_log(logs[0])
-    assert c.rewards == [s["reward_sum"] for s in d.data("/episode/summary")]
-    assert c.steps == [s["steps"] for s in d.data("/episode/summary")]
-    assert c.eval_lengths == [e["path_length"] for e in d.data("/evaluation")]
-    assert c.shortest == d.data("/world/map")[0]["shortest_path_length"]
-    assert c.converged_episode == d.data("/run/summary")[0]["converged_episode"] is not None
+    assert c.rewards == [s["reward_sum"] for s in d.data(M.EPISODE_SUMMARY.topic)]
+    assert c.steps == [s["steps"] for s in d.data(M.EPISODE_SUMMARY.topic)]
+    assert c.eval_lengths == [e["path_length"] for e in d.data(M.EVALUATION.topic)]
+    assert c.shortest == d.data(M.WORLD_MAP.topic)[0]["shortest_path_length"]
+    assert c.converged_episode == d.data(M.RUN_SUMMARY.topic)[0]["converged_episode"] is not None
     assert c.power_off_episodes == [10]  # the synthetic scenario cycles the power after episode 10
 
 
@@ -94,8 +96,8 @@ def test_rig_run_writes_a_png_next_to_each_log_and_a_comparison(tmp_path, monkey
 
     def fake_run(sc, method, opts, reporter=None, ask=None):
         write_synthetic_log(opts.out, method=method, seed=7 if method == "improved" else 1)
-        summary = read_log(opts.out).data("/run/summary")[0]
-        return R.RunResult(sc.name, method, True, [("protocol", True, "synthetic")], summary, opts.out, None)
+        summary = read_log(opts.out).data(M.RUN_SUMMARY.topic)[0]
+        return R.RunResult(sc.name, method, True, [Verdict.of("protocol", True, "synthetic")], summary, opts.out, None)
 
     monkeypatch.setattr(R, "run_scenario", fake_run)
     scenario = tmp_path / "cmp.yaml"

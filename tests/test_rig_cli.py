@@ -7,6 +7,7 @@ from pathlib import Path
 
 import pytest
 
+from rig import messages as M
 from rig import protocol as P
 from rig.cli import main
 from rig.eeprom_layout import (
@@ -163,4 +164,4 @@ def test_board_that_does_not_speak_the_protocol(tmp_path, capsys):
     assert "no answer to BOOT within" in line and "emu://" in line
     from rig.log import read_log
     log = read_log(out, validate=True)
-    assert any("BOOT" in m["message"] for m in log.data("/rig/log"))
+    assert any("BOOT" in m["message"] for m in log.data(M.RIG_LOG.topic))

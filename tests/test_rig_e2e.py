@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from rig import log as L
+from rig import messages as M
 from rig.cli import main
 from rig.eeprom_layout import EEPROM_SIZE
 
@@ -75,14 +76,14 @@ def test_small_run_passes_and_logs_every_channel(tmp_path, capsys):
     log = L.read_log(out, validate=True)
     assert not log.truncated
     topics = {m.topic for m in log.messages}
-    expected = set(L.CHANNELS) - {"/power"} | {"/power"}
+    expected = set(L.CHANNELS) - {M.POWER.topic} | {M.POWER.topic}
     assert expected - topics == set(), expected - topics
-    summary = log.data("/run/summary")[-1]
+    summary = log.data(M.RUN_SUMMARY.topic)[-1]
     assert summary["ok"] and summary["episodes"] == 6
-    assert all(m["ok"] for m in log.data("/robot/motors"))
-    assert len(log.data("/episode/summary")) == 6 and len(log.data("/learning/q")) == 6
-    assert len(log.data("/evaluation")) == 3
-    stats = log.data("/eeprom/stats")[-1]
+    assert all(m["ok"] for m in log.data(M.MOTORS.topic))
+    assert len(log.data(M.EPISODE_SUMMARY.topic)) == 6 and len(log.data(M.Q_TABLE.topic)) == 6
+    assert len(log.data(M.EVALUATION.topic)) == 3
+    stats = log.data(M.EEPROM_STATS.topic)[-1]
     assert stats["match"] and stats["robot"]["episodes"] == stats["world"]["episodes"]
     assert len(log.attachment("eeprom-end.bin").data) == EEPROM_SIZE
     assert log.metadata["scenario"]["text"] == (tmp_path / "s.yaml").read_text()
@@ -116,20 +117,20 @@ def test_battery_cycles_keep_the_policy(tmp_path, capsys):
     code, text = run(["run", str(sc), "--out", str(out)], capsys)
     assert code == 0, text
     log = L.read_log(out, validate=True)
-    checks = [m for m in log.data("/power") if m["event"] == "policy_check"]
+    checks = [m for m in log.data(M.POWER.topic) if m["event"] == "policy_check"]
     assert len(checks) >= 3 and all(c["policy_identical"] for c in checks)
-    boots = [m for m in log.data("/power") if m["event"] == "boot"]
+    boots = [m for m in log.data(M.POWER.topic) if m["event"] == "boot"]
     assert all(b["reset_cause"] == 1 for b in boots)
-    assert {m["when"] for m in log.data("/eeprom/stats")} == {"power_off", "end"}
-    assert all(m["match"] for m in log.data("/eeprom/stats"))
+    assert {m["when"] for m in log.data(M.EEPROM_STATS.topic)} == {"power_off", "end"}
+    assert all(m["match"] for m in log.data(M.EEPROM_STATS.topic))
     assert sum(a.name.startswith("eeprom-power-off-") for a in log.attachments) == len(checks)
     # Learning went on from the saved policy: after each power-on LOAD found a valid slot.
-    loads = [m for m in log.data("/power") if m["event"] == "load" and m["reason"] != "start"]
+    loads = [m for m in log.data(M.POWER.topic) if m["event"] == "load" and m["reason"] != "start"]
     assert loads and all(m["slot"] in (0, 1) for m in loads)
     # The small battery ran out in the middle of an episode at least once (a power cut the robot never saw
     # coming), and the statistics still matched.
-    assert any(s["ended_by"] == "power" for s in log.data("/episode/summary"))
-    assert any(m["reason"] == "battery" for m in log.data("/power"))
+    assert any(s["ended_by"] == "power" for s in log.data(M.EPISODE_SUMMARY.topic))
+    assert any(m["reason"] == "battery" for m in log.data(M.POWER.topic))
 
 
 def test_failed_expectation_exits_1_and_keeps_the_old_log(tmp_path, capsys):
@@ -140,7 +141,7 @@ def test_failed_expectation_exits_1_and_keeps_the_old_log(tmp_path, capsys):
     assert code == 1 and "power_cycles_min" in text, text
     assert out.read_bytes() == b"an earlier log"
     failed = tmp_path / "keep.failed.mcap"
-    assert L.read_log(failed).data("/run/summary")[-1]["failed"] == ["power_cycles_min"]
+    assert L.read_log(failed).data(M.RUN_SUMMARY.topic)[-1]["failed"] == ["power_cycles_min"]
 
 
 def test_eeprom_download_and_upload_over_the_link(tmp_path, capsys):
@@ -188,7 +189,7 @@ def test_killed_run_leaves_a_readable_log(tmp_path):
     assert not out.exists()
     log = L.read_log(partial, validate=True)
     assert log.truncated
-    assert log.data("/episode/summary"), "no finished episode in the readable part"
+    assert log.data(M.EPISODE_SUMMARY.topic), "no finished episode in the readable part"
     assert log.metadata["scenario"]["name"] == "e2e-small"
 
 
@@ -216,8 +217,8 @@ def test_same_code_path_through_a_pseudo_terminal(tmp_path, capsys):
         assert code == 0, text
         log = L.read_log(out, validate=True)
         assert log.metadata["run"]["board"] == "real"  # no probe through a pty
-        assert not log.data("/robot/motors")
-        assert all(q["source"] == "q_read" for q in log.data("/learning/q"))
+        assert not log.data(M.MOTORS.topic)
+        assert all(q["source"] == "q_read" for q in log.data(M.Q_TABLE.topic))
     finally:
         os.kill(proc.pid, signal.SIGTERM)
         proc.wait(timeout=30)
@@ -230,7 +231,8 @@ def test_robot_reset_mid_run_is_resynchronised(tmp_path, monkeypatch, capsys):
     import rig.run as R
 
     ports = []
-    real_open = R.open_port
+    import rig.connection as conn
+    real_open = conn.open_port
 
     def capture(url, baud):
         ports.append(real_open(url, baud))
@@ -245,16 +247,16 @@ def test_robot_reset_mid_run_is_resynchronised(tmp_path, monkeypatch, capsys):
                 ports[0].dtr = True   # RST high: the robot resets ...
                 ports[0].dtr = False  # ... and boots again (warm: RESET_PIN)
 
-    monkeypatch.setattr(R, "open_port", capture)
+    monkeypatch.setattr(conn, "open_port", capture)
     from rig.scenario import load_scenario
     sc = load_scenario(scenario(tmp_path, episodes=6))
     out = tmp_path / "reset.mcap"
     res = R.run_scenario(sc, "improved", R.RunOptions(out=out), PulseReset())
     assert not res.ok
-    failed = dict((n, d) for n, ok, d in res.expectations if not ok)
+    failed = {v.name: v.detail for v in res.expectations if not v.ok}
     assert set(failed) == {"protocol"} and "robot reset" in failed["protocol"], res.expectations
     log = L.read_log(res.log_path, validate=True)
-    assert any(s["ended_by"] == "reset" for s in log.data("/episode/summary"))
-    assert any(m["reason"] == "resync" for m in log.data("/power"))
-    assert all(m["match"] for m in log.data("/eeprom/stats"))  # the counts were rolled back correctly
+    assert any(s["ended_by"] == "reset" for s in log.data(M.EPISODE_SUMMARY.topic))
+    assert any(m["reason"] == "resync" for m in log.data(M.POWER.topic))
+    assert all(m["match"] for m in log.data(M.EEPROM_STATS.topic))  # the counts were rolled back correctly
     assert res.summary["episodes"] == 6

@@ -20,6 +20,7 @@ from rig.link import (
 
 class Clock:
     time_s = 0.0
+    clock_hz = 11_059_200
 
 
 class ScriptedPort:

@@ -12,43 +12,44 @@ import pytest
 from mcap.reader import make_reader
 
 from rig import log as L
+from rig import messages as M
 
 ROOT = Path(__file__).resolve().parents[1]
 
 SAMPLES = {
-    "/world/map": {"width": 3, "height": 2, "start": [0, 0], "goal": [1, 2], "start_cell": 0, "goal_cell": 5,
+    M.WORLD_MAP.topic: {"width": 3, "height": 2, "start": [0, 0], "goal": [1, 2], "start_cell": 0, "goal_cell": 5,
                    "obstacles": [[0, 1]], "moving": [{"path": [[1, 1], [0, 2]], "period_steps": 2, "mode": "loop"}],
                    "shortest_path": [0, 4, 5], "shortest_path_length": 2},
-    "/world/state": {"episode": 1, "step": 0, "phase": "learn", "cell": 0, "row": 0, "col": 0, "heading": 0,
+    M.WORLD_STATE.topic: {"episode": 1, "step": 0, "phase": "learn", "cell": 0, "row": 0, "col": 0, "heading": 0,
                      "energy": 100, "bump": False, "at_goal": False, "moving_obstacles": [[1, 1]],
                      "episode_collisions": 0, "episode_reward": 0},
-    "/robot/sensors": {"episode": 1, "step": 0, "phase": "learn", "cell": 0, "proximity": 3, "flags": 4,
+    M.SENSORS.topic: {"episode": 1, "step": 0, "phase": "learn", "cell": 0, "proximity": 3, "flags": 4,
                        "flag_names": ["EPISODE_START"], "energy": 100},
-    "/robot/action": {"episode": 1, "step": 0, "phase": "learn", "action": 2, "action_name": "E", "mode": 1,
+    M.ACTION.topic: {"episode": 1, "step": 0, "phase": "learn", "action": 2, "action_name": "E", "mode": 1,
                       "reward": 0, "step_cycles": 1200},
-    "/robot/motors": {"episode": 1, "step": 1, "phase": "learn", "left": 56, "right": 24, "delta_left": 56,
+    M.MOTORS.topic: {"episode": 1, "step": 1, "phase": "learn", "left": 56, "right": 24, "delta_left": 56,
                       "delta_right": 24, "expected_left": 56, "expected_right": 24, "heading_before": 0,
                       "ok": True, "faults": []},
-    "/learning/q": {"episode": 1, "phase": "learn", "source": "xram", "width": 1, "height": 1, "frac_bits": 12,
+    M.Q_TABLE.topic: {"episode": 1, "phase": "learn", "source": "xram", "width": 1, "height": 1, "frac_bits": 12,
                     "q": [0, 1, -2, 3, 4, 5, 6, 7], "greedy": [7]},
-    "/episode/summary": {"episode": 1, "steps": 12, "ended_by": "goal", "reward_sum": 1, "collisions": 0,
+    M.EPISODE_SUMMARY.topic: {"episode": 1, "steps": 12, "ended_by": "goal", "reward_sum": 1, "collisions": 0,
                          "reached_goal": True, "energy": 98, "t_start_s": 0.0, "duration_s": 1.5,
                          "battery_cycle": 0, "max_step_cycles": 1500},
-    "/evaluation": {"index": 1, "after_episode": 5, "path": [0, 4, 5], "path_length": 2,
+    M.EVALUATION.topic: {"index": 1, "after_episode": 5, "path": [0, 4, 5], "path_length": 2,
                     "shortest_path_length": 2, "reached_goal": True, "collisions": 0, "optimal": True,
                     "converged": True, "t_s": 3.0, "duration_s": 0.2},
-    "/eeprom/stats": {"when": "end", "battery_cycle": 0,
+    M.EEPROM_STATS.topic: {"when": "end", "battery_cycle": 0,
                       "robot": {"episodes": 1, "steps": 2, "collisions": 0, "goals": 1, "reward_sum": 1,
                                 "recent_episode_steps": [2], "ring_head": 1, "ring_count": 1, "crc_ok": True},
                       "world": {"episodes": 1, "steps": 2, "collisions": 0, "goals": 1, "reward_sum": 1,
                                 "recent_episode_steps": [2]},
                       "match": True, "mismatches": []},
-    "/power": {"event": "load", "battery_cycle": 1, "reason": "battery", "slot": 0, "generation": 1},
-    "/serial/tx": {"hex": "7e0001", "length": 3},
-    "/serial/rx": {"hex": "", "length": 0},
-    "/rig/log": L.log_record(1_500_000_000, L.LOG_INFO, "hello"),
-    "/run/expectation": {"name": "converged_within", "ok": True, "detail": "episode 5 <= 40"},
-    "/run/summary": {"scenario": "x", "method": "improved", "episodes": 1, "steps": 2, "robot_time_s": 1.0,
+    M.POWER.topic: {"event": "load", "battery_cycle": 1, "reason": "battery", "slot": 0, "generation": 1},
+    M.SERIAL_TX.topic: {"hex": "7e0001", "length": 3},
+    M.SERIAL_RX.topic: {"hex": "", "length": 0},
+    M.RIG_LOG.topic: L.log_record(1_500_000_000, L.LOG_INFO, "hello"),
+    M.EXPECTATION.topic: {"name": "converged_within", "ok": True, "detail": "episode 5 <= 40"},
+    M.RUN_SUMMARY.topic: {"scenario": "x", "method": "improved", "episodes": 1, "steps": 2, "robot_time_s": 1.0,
                      "converged_episode": None, "converged_steps": None, "converged_time_s": None,
                      "eval_path_length": None, "shortest_path_length": 2, "eval_collisions": None,
                      "learning_collisions": 0, "power_cycles": 0, "max_step_cycles": 1500, "motor_faults": 0,
@@ -82,7 +83,7 @@ def test_round_trip(tmp_path):
     assert [m.data for m in d.messages] == list(SAMPLES.values())
     assert d.metadata[L.META_SCENARIO]["name"] == "sample"
     assert d.attachment("eeprom-end.bin").data == b"\xff" * 64
-    assert d.schemas["/rig/log"]["title"] == "foxglove.Log"
+    assert d.schemas[M.RIG_LOG.topic]["title"] == "foxglove.Log"
     # The mcap library's own reader reads it too, with zstd chunks.
     with open(p, "rb") as f:
         reader = make_reader(f)
@@ -93,9 +94,9 @@ def test_round_trip(tmp_path):
 
 def test_writer_rejects_a_message_that_breaks_its_schema(tmp_path):
     with L.LogWriter(tmp_path / "b.mcap", validate=True) as w:
-        bad = dict(SAMPLES["/robot/action"], reward=5)
+        bad = dict(SAMPLES[M.ACTION.topic], reward=5)
         with pytest.raises(L.LogError, match=r"/robot/action: reward"):
-            w.message("/robot/action", 0, bad)
+            w.message(M.ACTION.topic, 0, bad)
         with pytest.raises(L.LogError, match="unknown log channel"):
             w.message("/nope", 0, {})
 
@@ -103,7 +104,7 @@ def test_writer_rejects_a_message_that_breaks_its_schema(tmp_path):
 def test_reader_validation_names_the_message(tmp_path):
     p = tmp_path / "c.mcap"
     with L.LogWriter(p, validate=False) as w:
-        w.message("/robot/sensors", 0, {"episode": 1})
+        w.message(M.SENSORS.topic, 0, {"episode": 1})
     with pytest.raises(L.LogError, match=r"/robot/sensors message 1: .*required"):
         L.read_log(p, validate=True)
 
@@ -126,10 +127,11 @@ def test_not_an_mcap_file(tmp_path):
 WRITER_SCRIPT = """
 import sys, time
 from rig import log as L
+from rig import messages as M
 w = L.LogWriter(sys.argv[1], chunk_size=4096)
 i = 0
 while True:
-    w.message("/serial/tx", i, {"hex": "%02x" % (i % 256) * 40, "length": 40})
+    w.message(M.SERIAL_TX.topic, i, {"hex": "%02x" % (i % 256) * 40, "length": 40})
     i += 1
     if i % 500 == 0:
         print(i, flush=True)
@@ -168,7 +170,7 @@ def test_timestamps_helpers():
     assert L.seconds_to_ns(1.5) == 1_500_000_000
     rec = L.log_record(2_000_000_001, L.LOG_WARNING, "x")
     assert rec["timestamp"] == {"sec": 2, "nsec": 1}
-    L.validate_message("/rig/log", rec)
+    L.validate_message(M.RIG_LOG.topic, rec)
 
 
 def test_fast_chunk_builder_writes_the_same_bytes_as_mcap(tmp_path):

@@ -19,13 +19,13 @@ def test_rts_power_cycle_is_a_cold_start_that_keeps_the_eeprom(tmp_path):
     try:
         link = RobotLink(port)
         assert link.wait_boot().payload[2] == P.RESET_POWER_ON
-        cycles_before = link.probe.power_cycles
-        power = make_power("rts", port)
+        cycles_before = port.probe.power_cycles
+        power = make_power("rts", port, link.caps)
         assert isinstance(power, LinePower)
         t0 = link.now_s()
         power.cycle()
         assert link.now_s() - t0 >= power.off_time_s - 1e-6  # it stayed off for the off time (emulated)
-        assert link.probe.power_cycles == cycles_before + 1
+        assert port.probe.power_cycles == cycles_before + 1
         link.discard_input()
         assert link.wait_boot().payload[2] == P.RESET_POWER_ON
         assert link.hello().version_major == 1

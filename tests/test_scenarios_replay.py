@@ -72,7 +72,7 @@ def test_replay_matches_expectations_and_golden(scenario, tmp_path):
                  and set(res.failed) == set(report.failed))
         if unexpected or not clean:
             problems.append(f"[{method}] the run failed {res.failed}; rig check:\n" + "\n".join(report.lines()))
-        judged |= known & {n for n, _, _ in res.expectations}
+        judged |= known & {v.name for v in res.expectations}
         failed_somewhere |= set(res.failed)
     # A known failure that now holds for every method of the scenario (the simplified method's lighter
     # steps already meet the budget, so one method holding is not enough) must leave known_failures.py.

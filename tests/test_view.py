@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 
+from rig import messages as M
 from rig import view as V
 from rig.cli import main as rig_main
 
@@ -89,14 +90,14 @@ def test_row_counts_follow_the_log(converted):
     log, path, stats = converted
     d = read_log(log)
     found = chunks(path)
-    assert found["/world/robot"]["rows"] == len(d.topic("/world/state"))
-    assert found["/curves/episode/reward"]["rows"] == len(d.topic("/episode/summary"))
-    assert found["/q/policy"]["rows"] == found["/q/heatmap"]["rows"] - 1 == len(d.topic("/learning/q"))  # + format
-    assert found["/world/path/evaluation"]["rows"] == len(d.topic("/evaluation"))
-    assert found["/log/serial/tx"]["rows"] == len(d.topic("/serial/tx"))
+    assert found["/world/robot"]["rows"] == len(d.topic(M.WORLD_STATE.topic))
+    assert found["/curves/episode/reward"]["rows"] == len(d.topic(M.EPISODE_SUMMARY.topic))
+    assert found["/q/policy"]["rows"] == found["/q/heatmap"]["rows"] - 1 == len(d.topic(M.Q_TABLE.topic))  # + format
+    assert found["/world/path/evaluation"]["rows"] == len(d.topic(M.EVALUATION.topic))
+    assert found["/log/serial/tx"]["rows"] == len(d.topic(M.SERIAL_TX.topic))
     # bulk: one chunk per entity (send_columns), not one per row
     assert found["/world/robot"]["chunks"] == 1
-    assert stats.rows["/world/robot"] == len(d.topic("/world/state"))
+    assert stats.rows["/world/robot"] == len(d.topic(M.WORLD_STATE.topic))
 
 
 def test_default_blueprint_is_embedded(converted):
