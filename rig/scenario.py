@@ -15,11 +15,10 @@ from typing import Any
 import yaml
 
 from rig import protocol as P
+from rig.mcu import CLOCK_HZ
 from rig.world import Cell, MovingObstacle, World, WorldError, parse_ascii_map
 
-DEFAULT_CLOCK_HZ = 11_059_200
 SUPPORTED_BAUDS = (9600, 57600)  # the firmware's timer-1 reload values (docs/protocol.md "Link")
-STEP_CYCLES_BUDGET = 2764  # the firmware's real-time budget per step (machine cycles)
 DEFAULT_EVAL_STEP_FACTOR = 2
 # A battery must at least carry the robot a few moves past its reserve (rig.world.BATTERY_RESERVE).
 MIN_BATTERY_CAPACITY = 20  # an evaluation may take this many times the shortest path before it fails
@@ -435,9 +434,9 @@ def parse_scenario(text: str, filename: str = "<scenario>", base_dir: Path | Non
     r = top.section("robot", ROBOT)
     base = base_dir if base_dir is not None else Path(filename).parent
     fw = r.str("firmware")
-    clock = r.int("clock_hz", DEFAULT_CLOCK_HZ, lo=1)
-    if clock != DEFAULT_CLOCK_HZ:
-        raise doc.error(r.sub("clock_hz"), f"the firmware's baud divisors assume {DEFAULT_CLOCK_HZ} Hz, got {clock}")
+    clock = r.int("clock_hz", CLOCK_HZ, lo=1)
+    if clock != CLOCK_HZ:
+        raise doc.error(r.sub("clock_hz"), f"the firmware's baud divisors assume {CLOCK_HZ} Hz, got {clock}")
     baud = r.int("baud", 57600)
     if baud not in SUPPORTED_BAUDS:
         raise doc.error(r.sub("baud"), f"{baud} is not a firmware baud rate ({', '.join(map(str, SUPPORTED_BAUDS))})")

@@ -311,7 +311,8 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
             docs.append(f"### {d['when']} (battery cycle {d['battery_cycle']}): {verdict}\n\n{table}\n\n"
                         f"statistics record CRC {'ok' if d['robot'].get('crc_ok') else 'BAD'}")
         times = [m.log_time for m in stats]
-        columns("/eeprom/stats", tl.columns(times), rr.TextDocument.columns(
+        columns(M.EEPROM_STATS.topic,  # the entity is named after its channel
+                tl.columns(times), rr.TextDocument.columns(
             text=docs, media_type=["text/markdown"] * len(docs)), len(docs))
     expectations = log.data(M.EXPECTATION.topic)
     summary = log.data(M.RUN_SUMMARY.topic)

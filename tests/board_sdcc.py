@@ -8,9 +8,10 @@ from pathlib import Path
 
 import pytest
 
+from rig.mcu import CODE_SIZE
+
 C_PROGRAMS = Path(__file__).resolve().parent / "c_programs"
 SDCC = shutil.which("sdcc")
-CODE_SIZE = 8192
 
 needs_sdcc = pytest.mark.skipif(SDCC is None, reason="SDCC (Debian package sdcc) is not installed")
 

@@ -7,6 +7,7 @@ import pytest
 
 import emulator.pins as pins
 import rig.eeprom_layout as ee
+import rig.mcu as mcu
 import rig.protocol as proto
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -86,3 +87,27 @@ def test_half_step_sequence_in_pins_header():
     assert m, "pins.h must define HALF_STEP_SEQUENCE_INIT { ... }"
     values = tuple(int(v.strip(), 0) for v in m.group(1).split(",") if v.strip())
     assert values == pins.HALF_STEP_SEQUENCE
+
+
+def test_board_figures_in_one_python_module():
+    """rig/mcu.py is the rig's one copy of the board's figures: the crystal and the UART rings from the
+    firmware's headers, the flash size from the emulator, the step budget from the paper's 3 ms."""
+    from emulator import core
+
+    assert c_defines("pins.h")["CLOCK_HZ"] == mcu.CLOCK_HZ == pins.CLOCK_HZ
+    uart = c_defines("uart.h")
+    assert (uart["UART_RX_RING"], uart["UART_TX_RING"]) == (mcu.UART_RX_RING, mcu.UART_TX_RING)
+    assert core.CODE_SIZE == mcu.CODE_SIZE
+    cycle_s = mcu.CLOCKS_PER_MACHINE_CYCLE / mcu.CLOCK_HZ  # the budget: the whole machine cycles within 3 ms
+    assert mcu.STEP_BUDGET_CYCLES * cycle_s <= mcu.STEP_BUDGET_S < (mcu.STEP_BUDGET_CYCLES + 1) * cycle_s
+    assert ee.Q_FRAC_BITS == c_defines("eeprom_layout.h")["Q_FRAC_BITS"]
+
+
+def test_shipped_scenarios_hold_steps_to_the_budget():
+    """A scenario may override the step budget; the shipped ones judge against rig/mcu.py's figure (their
+    text is in the golden logs' metadata, so they keep spelling it)."""
+    from rig.scenario import load_scenario
+
+    for path in sorted((ROOT / "scenarios").glob("*.yaml")):
+        limit = load_scenario(path).expect.step_cycles_max
+        assert limit in (None, mcu.STEP_BUDGET_CYCLES), f"{path.name}: step_cycles_max {limit}"

@@ -13,12 +13,12 @@ import pytest
 
 import rig.protocol as P
 from rig import link as L
+from rig.mcu import STEP_BUDGET_CYCLES
 from rig.world import World
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 IMAGE = ROOT / "firmware" / "robot.ihx"
 SIDE = 8
-STEP_BUDGET_CYCLES = 2764       # 3 ms at 11.0592 MHz
 IRAM_TOP = 0xFF
 MIN_STACK_HEADROOM = 16
 STEP_LIMIT = 200

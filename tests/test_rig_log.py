@@ -65,6 +65,22 @@ def write_sample(path, validate=True):
         w.attachment("eeprom-end.bin", 5000, b"\xff" * 64)
 
 
+@pytest.mark.parametrize("channel", M.CHANNELS, ids=[c.topic for c in M.CHANNELS])
+def test_each_channel_definition_equals_its_schema(channel):
+    s = L.schema(channel.schema)
+    assert tuple(s["properties"]) == channel.fields
+    assert set(s["required"]) == set(channel.fields) - set(channel.optional)
+    assert set(channel.optional) <= set(channel.fields)
+
+
+def test_no_topic_is_spelled_outside_the_channel_registry():
+    """rig/messages.py is the one place a topic is written; everything else names its Channel."""
+    topics = [f'"{c.topic}"' for c in M.CHANNELS]
+    spelled = [f"{p.relative_to(ROOT)}: {t}" for d in ("rig", "tests", "bench") for p in sorted((ROOT / d).rglob("*.py"))
+               if p.name != "messages.py" for t in topics if t in p.read_text()]
+    assert not spelled, spelled
+
+
 def test_every_channel_has_a_sample_and_a_valid_schema():
     assert set(SAMPLES) == set(L.CHANNELS)
     for name in set(L.CHANNELS.values()):

@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 
 from rig import protocol as P
+from rig.mcu import STEP_BUDGET_CYCLES
 from rig.scenario import ScenarioError, load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -38,8 +39,8 @@ run:
 expect:
   converged_within: 20
   eval_path: shortest
-  step_cycles_max: 2764
-"""
+  step_cycles_max: {budget}
+""".replace("{budget}", str(STEP_BUDGET_CYCLES))
 
 
 def parse(text):

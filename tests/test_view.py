@@ -28,7 +28,7 @@ TIMED_ENTITIES = {"/world/robot", "/world/robot/heading", "/world/path/learn", "
                   "/q/heatmap", "/q/policy", "/curves/episode/reward", "/curves/episode/steps",
                   "/curves/episode/battery_cycle", "/curves/evaluation/path_length", "/curves/evaluation/shortest",
                   "/curves/step/energy", "/curves/step/step_cycles", "/log/rig", "/log/power", "/log/serial/tx",
-                  "/log/serial/rx", "/eeprom/stats", "/run/result"}
+                  "/log/serial/rx", M.EEPROM_STATS.topic, "/run/result"}
 
 
 def rrd(*args: str) -> subprocess.CompletedProcess:
