@@ -94,9 +94,3 @@ class PolicySlot:
 def newer_generation(a: int, b: int) -> bool:
     """True when generation a is newer than b (16-bit wrapping compare)."""
     return a != b and ((a - b) & 0xFFFF) < 0x8000
-
-
-def decode_q_table(raw: bytes, cells: int) -> list[list[float]]:
-    flat = struct.unpack_from(f"<{cells * N_ACTIONS}h", raw, 0)
-    scale = 1 << Q_FRAC_BITS
-    return [[v / scale for v in flat[c * 8 : c * 8 + 8]] for c in range(cells)]

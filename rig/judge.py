@@ -69,12 +69,6 @@ class Verdict:
     def of(cls, name: str, ok: bool, detail: str) -> Verdict:
         return cls(name, State.HOLDS if ok else State.FAILS, detail)
 
-    @classmethod
-    def from_record(cls, d: dict) -> Verdict:
-        state = (State.FAILS if not d["ok"] else
-                 State.NOT_OBSERVABLE if d["detail"].startswith(NOT_OBSERVABLE) else State.HOLDS)
-        return cls(d["name"], state, d["detail"])
-
 
 @dataclass
 class RunFacts:

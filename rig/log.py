@@ -75,10 +75,6 @@ def _validator(name: str) -> jsonschema.protocols.Validator:
     return cls(s)
 
 
-def topic_schema(topic: str) -> dict:
-    return schema(CHANNELS[topic])
-
-
 def validate_message(topic: str, data: Any) -> None:
     """Raise LogError naming the topic and the first schema violation."""
     if topic not in CHANNELS:

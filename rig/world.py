@@ -285,29 +285,3 @@ def parse_ascii_map(text: str) -> tuple[int, int, Cell | None, Cell | None, list
             elif ch != ".":
                 raise WorldError(f"map row {r} col {c}: unknown character {ch!r} (use . # S G)")
     return width, len(rows), start, goal, obstacles
-
-
-def render(world: World, path: list[int] | None = None) -> str:
-    """ASCII picture of the world (for the summary and docs): '*' marks path cells."""
-    on_path = set(path or [])
-    moving = set(world.moving_at(0))
-    lines = []
-    for r in range(world.height):
-        row = []
-        for c in range(world.width):
-            cell = (r, c)
-            if cell == world.start:
-                ch = "S"
-            elif cell == world.goal:
-                ch = "G"
-            elif cell in world.obstacles:
-                ch = "#"
-            elif cell in moving:
-                ch = "m"
-            elif world.index(cell) in on_path:
-                ch = "*"
-            else:
-                ch = "."
-            row.append(ch)
-        lines.append("".join(row))
-    return "\n".join(lines)
