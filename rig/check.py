@@ -1,9 +1,8 @@
 """Regression checks on recorded run logs, without a board (docs/viewing-and-checks.md).
 
 ``rig check LOG.mcap`` feeds the log, message by message, to the run's judge (rig/judge.py, the one the
-runner fed live) and judges the scenario's expectations (the scenario text is in the log's metadata): a
-check and a run judge alike. It also
-compares its verdicts with the ones the rig logged (``/run/expectation``): a disagreement fails.
+runner fed live) and judges the scenario's expectations (the scenario text is in the log's metadata); a
+verdict that differs from the one the rig logged (``/run/expectation``) fails the check.
 
 ``rig check LOG.mcap --golden GOLDEN.mcap`` also reports the first divergence from a golden recording:
 channel, episode/step/phase and field. Logs of the emulated board must match exactly (emulated time is

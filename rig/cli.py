@@ -67,7 +67,8 @@ def cmd_run(args) -> int:
 
     from rig.link import LinkError
     from rig.power import PowerError
-    from rig.run import RigInputError, RunOptions, output_paths, run_scenario
+    from rig.run import RigInputError, RunOptions, run_scenario
+    from rig.runfiles import output_paths
 
     sc = load_scenario(args.scenario)
     if args.baud is not None and args.port is None:

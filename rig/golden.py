@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from rig import log as L
+from rig.runfiles import output_paths
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN_DIR = ROOT / "logs" / "golden"
@@ -43,7 +44,7 @@ class GoldenResult:
 
 
 def golden_path(scenario_name: str, method: str, comparison: bool, golden_dir: Path = GOLDEN_DIR) -> Path:
-    return golden_dir / (f"{scenario_name}-{method}.mcap" if comparison else f"{scenario_name}.mcap")
+    return output_paths(golden_dir / f"{scenario_name}.mcap", method, comparison)  # named like `rig run`'s logs
 
 
 def golden_paths_for(scenario_path: str | os.PathLike, golden_dir: Path = GOLDEN_DIR) -> list[tuple[str, Path]]:

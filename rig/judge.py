@@ -1,15 +1,10 @@
 """The run's verdicts: one judge for the live run and for ``rig check`` (docs/viewing-and-checks.md).
 
-The judge consumes exactly what goes to the log, in order: ``feed(topic, t_ns, data)`` for each message
-and ``attachment(name, data)`` for each EEPROM image. The runner feeds it as it logs (also with logging
-off: it then feeds the judge only); ``rig check`` feeds it a recorded log. From that stream it keeps the
-facts (convergence, counts, rewards against the change of energy, motion against the actions, the policy
-across power cycles and at the end) and judges the scenario's expectations. Every rule is written here
-once; the runner asks the judge what its messages need (a convergence peek, the statistics comparison,
-the policy check of a power cycle) instead of deciding itself.
-
-A verdict holds, fails, or is not observable on this board (with why); in the log's ``/run/expectation``
-a not-observable verdict is ``ok: true`` with a detail that starts with "not observable".
+It consumes exactly what goes to the log, in order (``feed`` each message, ``attachment`` each EEPROM image):
+the runner feeds it as it logs (with logging off too), ``rig check`` feeds it a recorded log. It keeps the
+facts and judges the expectations; every rule is written here once, and the runner asks the judge what its
+messages need (a convergence peek, the statistics comparison, a power cycle's policy check). A verdict holds,
+fails, or is not observable (logged ``ok: true``, detail "not observable ...", so emulated logs are as before).
 """
 
 from __future__ import annotations
@@ -115,7 +110,6 @@ class Judge:
                     M.MOTORS.topic: self._motors, M.Q_TABLE.topic: self._q, M.EPISODE_SUMMARY.topic: self._summary,
                     M.EVALUATION.topic: self._evaluation, M.EEPROM_STATS.topic: self._stats,
                     M.POWER.topic: self._power, M.RIG_LOG.topic: self._rig_log}
-        self.topics = frozenset(self._on)  # what the judge reads (the runner builds these with logging off)
 
     # ---- the stream ----
     def feed(self, topic: str, t_ns: int, data: dict) -> list[str]:

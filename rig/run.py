@@ -33,12 +33,9 @@ from rig.judge import RESYNC_SUFFIX, Judge, Verdict, flag_names, stats_mismatche
 from rig.link import LinkError, RobotReset, emu_url
 from rig.mcu import CODE_SIZE
 from rig.power import PowerError
-from rig.runfiles import RunFiles, output_paths
+from rig.runfiles import RunFiles
 from rig.scenario import Scenario
 from rig.world import BATTERY_RESERVE, Tally, World, reward_from_energy
-
-__all__ = ["RigInputError", "RunAborted", "RunOptions", "RunResult", "Reporter", "output_paths", "run_scenario"]
-LEARN, EVAL = M.LEARN, M.EVAL
 
 
 class RunAborted(Exception):
@@ -229,7 +226,7 @@ class Runner:
         Returns (ended_by, moves, path cells, collisions, reward sum)."""
         w = self.world
         w.begin_episode()
-        learning = phase == LEARN
+        learning = phase == M.LEARN
         coils = self.coils
         moves = collisions = reward_sum = 0
         path = [w.index(w.pos)]
@@ -343,7 +340,7 @@ class Runner:
     def evaluate(self) -> Evaluation:
         t0 = self.link.now_s()
         self.link.stop()
-        ended, moves, path, collisions, _ = self.drive(EVAL, self.sc.run.eval_step_limit)
+        ended, moves, path, collisions, _ = self.drive(M.EVAL, self.sc.run.eval_step_limit)
         self.link.start()
         ev = Evaluation(len(self.evaluations) + 1, self.episode, path, collisions, ended == "goal", t0,
                         self.link.now_s() - t0, self.tally.steps)
@@ -386,7 +383,7 @@ class Runner:
             self.rep.episode_started(self.episode, rs.episodes)
             t0 = self.link.now_s()
             try:
-                ended, moves, _path, collisions, reward_sum = self.drive(LEARN, rs.step_limit)
+                ended, moves, _path, collisions, reward_sum = self.drive(M.LEARN, rs.step_limit)
             except RobotReset as e:
                 self.resync(e)
                 ended, moves, collisions, reward_sum = "reset", 0, 0, 0
@@ -398,7 +395,7 @@ class Runner:
                 "collisions": collisions, "reached_goal": ended == "goal", "energy": self.world.energy,
                 "t_start_s": t0, "duration_s": self.link.now_s() - t0, "battery_cycle": self.battery_cycle,
                 "max_step_cycles": self.judge.facts.max_step_cycles})
-            self.log_q(LEARN)
+            self.log_q(M.LEARN)
             if ended == "power":
                 self.power_cycle("battery")
             if self.episode % rs.evaluate_every == 0:
