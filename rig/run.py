@@ -29,7 +29,7 @@ from rig import protocol as P
 from rig.capabilities import Ability
 from rig.connection import Connection, RigInputError
 from rig.eeprom_layout import Q_FRAC_BITS, Stats
-from rig.judge import RESYNC_SUFFIX, Judge, Verdict, flag_names, stats_mismatches
+from rig.judge import RESYNC_SUFFIX, Judge, RunFacts, Verdict, flag_names, stats_mismatches
 from rig.link import LinkError, RobotReset, emu_url
 from rig.mcu import CODE_SIZE
 from rig.power import PowerError
@@ -79,6 +79,7 @@ class RunResult:
     summary: dict
     log_path: Path | None
     eeprom_path: Path | None
+    facts: RunFacts | None = None  # what the judge saw (None: the run was aborted before its end)
 
     @property
     def failed(self) -> list[str]:
@@ -441,7 +442,7 @@ class Runner:
         self.info(f"run {'passed' if summary['ok'] else 'failed'}: {self.episode} episodes, "
                   f"{self.tally.steps} learning steps, {summary['robot_time_s']:.1f} s robot time")
         self.emit(M.RUN_SUMMARY, self.t(), summary)
-        return RunResult(self.sc.name, self.method, summary["ok"], expectations, summary, None, None)
+        return RunResult(self.sc.name, self.method, summary["ok"], expectations, summary, None, None, f)
 
 
 # ---- the whole run --------------------------------------------------------------------------------------

@@ -10,6 +10,7 @@ from rig import check as C
 from rig import log as L
 from rig import messages as M
 from rig.cli import main as rig_main
+from rig.judge import State
 
 sys.path.insert(0, str(Path(__file__).parent))
 from synthlog import write_synthetic_log  # noqa: E402
@@ -199,3 +200,15 @@ def test_a_log_without_scenario_metadata_is_bad_input(tmp_path, capsys):
                                     "shortest_path_length": 1})
     assert rig_main(["check", str(p)]) == 2
     assert "no scenario text" in capsys.readouterr().err
+
+
+def test_a_real_board_cannot_show_motor_faults(tmp_path, capsys):
+    """No coil probe on a real board: no_motor_faults is not observable (it neither holds nor fails), and the
+    run still passes; the log says ok with a "not observable" detail, which the check reads back as n/a."""
+    r = C.check_log(write_synthetic_log(tmp_path / "real.mcap", board="real"))
+    verdicts = {v.name: v for v in r.expectations}
+    assert verdicts["no_motor_faults"].state is State.NOT_OBSERVABLE and verdicts["no_motor_faults"].ok
+    assert "motion_matches_actions" not in verdicts
+    assert r.ok and not r.disagreements
+    assert rig_main(["check", str(tmp_path / "real.mcap")]) == 0
+    assert any(line.startswith("n/a") and "no_motor_faults" in line for line in capsys.readouterr().out.splitlines())

@@ -165,3 +165,10 @@ def test_board_that_does_not_speak_the_protocol(tmp_path, capsys):
     from rig.log import read_log
     log = read_log(out, validate=True)
     assert any("BOOT" in m["message"] for m in log.data(M.RIG_LOG.topic))
+
+
+def test_a_subcommand_module_that_does_not_import_fails_loudly(monkeypatch):
+    """A broken rig.check must not turn `rig check` into "invalid choice": the import error surfaces."""
+    monkeypatch.setitem(sys.modules, "rig.check", None)  # importing it now raises ImportError
+    with pytest.raises(ImportError):
+        main(["check", "x.mcap"])

@@ -158,3 +158,15 @@ def test_decoder_needed():
     assert d.needed() == len(frame) - 2
     d.feed(frame[2:5])
     assert d.needed() == len(frame) - 5
+
+
+def test_abilities_are_bound_from_the_protocols_the_driver_implements():
+    from rig.capabilities import Ability, bind
+
+    clock_only = bind(ScriptedPort(lambda f: b""))  # its probe keeps time and nothing else
+    assert clock_only.has(Ability.CLOCK) and not clock_only.has(Ability.MEMORY) and not clock_only.has(Ability.COILS)
+    assert clock_only.board == "emulated"
+    plain = bind(object())  # a plain serial port: no driver object at all
+    assert not any(plain.has(a) for a in Ability) and plain.board == "real"
+    with pytest.raises(LookupError, match="coils"):
+        plain.get(Ability.COILS)

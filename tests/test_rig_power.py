@@ -6,6 +6,7 @@ from pathlib import Path
 import pytest
 
 from rig import protocol as P
+from rig.capabilities import Ability
 from rig.link import RobotLink, emu_url, open_port
 from rig.power import LinePower, OperatorPower, PowerError, make_power
 
@@ -19,6 +20,7 @@ def test_rts_power_cycle_is_a_cold_start_that_keeps_the_eeprom(tmp_path):
     try:
         link = RobotLink(port)
         assert link.wait_boot().payload[2] == P.RESET_POWER_ON
+        assert all(link.caps.has(a) for a in Ability)  # the emulated board offers every ability
         cycles_before = port.probe.power_cycles
         power = make_power("rts", port, link.caps)
         assert isinstance(power, LinePower)
