@@ -30,7 +30,7 @@ DEFAULTS = P.Config(P.METHOD_IMPROVED, alpha=0.5, gamma=0.9, temperature=0.05, m
 def open_board(tmp_path, name="ee.bin"):
     port = L.open_port(L.emu_url(IMAGE, tmp_path / name, seed=1), 57600)
     link = L.RobotLink(port)
-    assert link.probe is not None, "emu:// link without a probe"
+    assert link.port.probe is not None, "emu:// link without a probe"
     boot = link.wait_boot()
     return link, boot
 
@@ -101,8 +101,8 @@ def learning_run(tmp_path_factory):
         path = greedy_path(link, world)
         facts = {
             "worst": worst, "path": path, "at_goal": world.at_goal, "shortest": world.shortest_path_length(),
-            "faults": link.probe.motor_faults(), "max_sp": link.probe.max_sp(),
-            "probe_q": link.probe.read_xram(0, SIDE * SIDE * P.N_ACTIONS * 2), "q_read": q_image(link),
+            "faults": link.port.probe.motor_faults(), "max_sp": link.port.probe.max_sp(),
+            "probe_q": link.port.probe.read_xram(0, SIDE * SIDE * P.N_ACTIONS * 2), "q_read": q_image(link),
         }
         print(f"worst step_cycles {worst}, deepest SP 0x{facts['max_sp']:02X}")
         return facts
@@ -136,16 +136,16 @@ def test_power_cut_during_save_keeps_the_previous_policy(tmp_path):
         first = link.save()
         link.start()
         episodes(link, world, 5)
-        t0 = link.probe.cycles
+        t0 = link.port.probe.cycles
         second = link.save()                  # the policy that must survive
-        save_cycles = link.probe.cycles - t0
+        save_cycles = link.port.probe.cycles - t0
         assert second.slot != first.slot and second.generation == first.generation + 1
         kept_q = q_image(link)
         link.start()
         episodes(link, world, 5)
         assert q_image(link) != kept_q, "the policy did not change: the test would prove nothing"
         # the next SAVE (into the first slot) loses its power half way
-        link.probe.cut_power_at(link.probe.cycles + save_cycles // 2)
+        link.port.probe.cut_power_at(link.port.probe.cycles + save_cycles // 2)
         with pytest.raises(L.LinkError):
             link.save()
         link.port.rts = False                 # power off, then on: a cold start
