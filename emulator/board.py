@@ -22,35 +22,19 @@ import numpy as np
 from emulator import core as core_module
 from emulator import hexfile
 from emulator.core import STOP_ERROR, STOP_PORT, STOP_POWERDOWN, STOP_TX
+from emulator.cpustate import CLOCKS_PER_MACHINE_CYCLE
+from emulator.devices.base import RELEASED, BoardDevice
 from emulator.devices.eeprom24c256 import Eeprom24C256
 from emulator.devices.stepper import StepFault, StepperDecoder
-from emulator.pins import (
-    CLOCK_HZ,
-    EEPROM_I2C_ADDRESS,
-    I2C_SCL_BIT,
-    I2C_SDA_BIT,
-    LEFT_MOTOR_SHIFT,
-    PORT_I2C,
-    PORT_MOTORS,
-    RIGHT_MOTOR_SHIFT,
-    XRAM_SIZE,
-)
+from emulator.pins import CLOCK_HZ, LEFT_MOTOR_SHIFT, RIGHT_MOTOR_SHIFT, XRAM_SIZE
+from emulator.sfr import SCON, SCON_MODE_SHIFT, port_index
 
-CLOCKS_PER_MACHINE_CYCLE = 12
 DEFAULT_BAUD = 57600
 BITS_PER_FRAME = 10             # 8N1: start + 8 data + stop
 DATA_BITS = 8
 BAUD_TOLERANCE = 0.03           # beyond this relative bit-time mismatch, bytes are resampled (corrupted)
-SFR_BASE = 0x80
-SCON_ADDRESS = 0x98
-SCON_MODE_SHIFT = 6
 SCON_MODE_SHIFT_REGISTER = 0    # mode 0: RXD is a shift-register data pin, not an asynchronous receiver
-PORT_SFR_ADDRESS = (0x80, 0x90, 0xA0, 0xB0)
-COIL_MASK = 0x0F
-ALL_RELEASED = 0xFF
-SCL_MASK = 1 << I2C_SCL_BIT
-SDA_MASK = 1 << I2C_SDA_BIT
-MOTOR_WATCH = 0xFF
+N_PORTS = 4
 RUN_CHUNK_INSTRUCTIONS = 1 << 20   # bound on one core.run call, so Python regains control regularly
 
 # CPU states
@@ -113,9 +97,12 @@ class Board:
         self.clock_hz = clock_hz
         self.seed = seed
         self.core = core_module.Core(load_image(image), xram_size=xram_size, clock_hz=clock_hz)
-        self.eeprom = Eeprom24C256(eeprom_path, clock_hz=clock_hz, device_address=EEPROM_I2C_ADDRESS)
-        self.left = StepperDecoder("left")
-        self.right = StepperDecoder("right")
+        self.eeprom = Eeprom24C256(eeprom_path, clock_hz=clock_hz)
+        self.left = StepperDecoder("left", shift=LEFT_MOTOR_SHIFT)
+        self.right = StepperDecoder("right", shift=RIGHT_MOTOR_SHIFT)
+        # The board's devices (emulator/devices/base.py): pins, power and reset reach them from here only.
+        self.devices: tuple[BoardDevice, ...] = (self.left, self.right, self.eeprom)
+        self._seen = [RELEASED] * len(self.devices)   # latch each device last saw
         self.power_cycles = 0
         self.state = POWERED_OFF
         self._base = 0          # board cycle at which core.cycles was 0 (valid while RUNNING)
@@ -125,7 +112,6 @@ class Board:
         self._line_free = Fraction(0)
         self._received: deque[tuple[int, int]] = deque()
         self.bytes_lost = 0     # host bytes that reached a board not listening (off, reset, UART off)
-        self._latch = [ALL_RELEASED] * 4
         self.set_baudrate(baudrate)
         self.power_on()
 
@@ -152,41 +138,35 @@ class Board:
         self.state = RUNNING
 
     # ----- pins -----
+    def _latch(self, port: int) -> int:
+        return int(self.core.sfr[port_index(port)])
+
     def _arm_pins(self) -> None:
+        """Watch the latch bits the devices watch; remember what each saw; apply their pin drives."""
         core = self.core
         core.watch_mask[:] = 0
-        core.watch_mask[PORT_MOTORS] = MOTOR_WATCH
-        core.watch_mask[PORT_I2C] = SCL_MASK | SDA_MASK
-        core.port_pins[:] = ALL_RELEASED
-        self._latch = [int(core.sfr[a - SFR_BASE]) for a in PORT_SFR_ADDRESS]
-        self._sync_sda()
+        for i, device in enumerate(self.devices):
+            core.watch_mask[device.port] |= device.watch_mask
+            self._seen[i] = self._latch(device.port)
+        self._apply_drives()
 
-    def _sync_sda(self) -> None:
-        pins = int(self.core.port_pins[PORT_I2C])
-        pins = (pins & ~SDA_MASK) | (SDA_MASK if self.eeprom.sda_drive else 0)
-        self.core.port_pins[PORT_I2C] = pins
+    def _apply_drives(self) -> None:
+        pins = [RELEASED] * N_PORTS
+        for device in self.devices:
+            pins[device.port] &= device.drive()
+        self.core.port_pins[:] = pins
 
     def _service_ports(self, cycle: int) -> None:
-        motors = int(self.core.sfr[PORT_SFR_ADDRESS[PORT_MOTORS] - SFR_BASE])
-        i2c = int(self.core.sfr[PORT_SFR_ADDRESS[PORT_I2C] - SFR_BASE])
-        if motors != self._latch[PORT_MOTORS]:
-            self.left.update((motors >> LEFT_MOTOR_SHIFT) & COIL_MASK, cycle)
-            self.right.update((motors >> RIGHT_MOTOR_SHIFT) & COIL_MASK, cycle)
-        self._latch[PORT_MOTORS] = motors
-        if (i2c ^ self._latch[PORT_I2C]) & (SCL_MASK | SDA_MASK):
-            self.eeprom.update((i2c >> I2C_SCL_BIT) & 1, (i2c >> I2C_SDA_BIT) & 1, cycle)
-            self._sync_sda()
-        self._latch[PORT_I2C] = i2c
-
-    def _restart_devices(self, power_on: bool = False) -> None:
-        """After power-on or reset the latches are 0xFF: devices take that as their starting point."""
-        motors = int(self.core.sfr[PORT_SFR_ADDRESS[PORT_MOTORS] - SFR_BASE])
-        for decoder, shift in ((self.left, LEFT_MOTOR_SHIFT), (self.right, RIGHT_MOTOR_SHIFT)):
-            pattern = (motors >> shift) & COIL_MASK
-            if power_on:
-                decoder.power_on(pattern)
-            else:
-                decoder.restart(pattern)
+        """A watched latch bit was written: each device whose bits changed sees the new latch."""
+        changed = False
+        for i, device in enumerate(self.devices):
+            latch = self._latch(device.port)
+            if (latch ^ self._seen[i]) & device.watch_mask:
+                device.on_pins(latch, cycle)
+                changed = True
+            self._seen[i] = latch
+        if changed:
+            self._apply_drives()
 
     # ----- power and reset -----
     def power_on(self) -> None:
@@ -195,10 +175,10 @@ class Board:
             return
         self.power_cycles += 1
         self.core.power_on(power_cycle_seed(self.seed, self.power_cycles))
-        self.eeprom.power_on()
         self._unfreeze()
+        for device in self.devices:
+            device.power_on(self._latch(device.port))
         self._arm_pins()
-        self._restart_devices(power_on=True)
 
     def power_off(self) -> None:
         """Power cut now: an EEPROM write cycle in progress is torn, the CPU stops, RAM is lost."""
@@ -209,9 +189,8 @@ class Board:
         if self.state == POWERED_OFF:
             return
         self._collect_tx(limit=cycle)
-        self.eeprom.power_off(cycle)
-        self.left.restart(0)
-        self.right.restart(0)
+        for device in self.devices:
+            device.power_off(cycle)
         # The CPU may have run a few cycles past the cut inside its last instruction: time stays monotonic.
         self._freeze(POWERED_OFF, at=max(cycle, self.cycles))
 
@@ -232,8 +211,9 @@ class Board:
             self._collect_tx(limit=now)
             self._freeze(HELD_IN_RESET, at=now)
             self.core.reset()
+            for device in self.devices:      # reset drives every latch to 1
+                device.reset(self._latch(device.port), now)
             self._arm_pins()
-            self._feed_reset_levels(now)
         elif self.state == HELD_IN_RESET:
             self._unfreeze()
 
@@ -241,12 +221,6 @@ class Board:
         """A short pulse on RST: SFRs to reset values, RAM kept, the program restarts at 0."""
         self.set_reset(True)
         self.set_reset(False)
-
-    def _feed_reset_levels(self, cycle: int) -> None:
-        # Reset drives every latch to 1: the EEPROM sees SCL and SDA released, the coils restart.
-        self.eeprom.update(1, 1, cycle)
-        self._sync_sda()
-        self._restart_devices()
 
     # ----- the UART line -----
     def set_baudrate(self, baudrate: int) -> None:
@@ -298,7 +272,7 @@ class Board:
         self.core.rx_push(value, item.arrival - self._base)
 
     def _uart_mode(self) -> int:
-        return int(self.core.sfr[SCON_ADDRESS - SFR_BASE]) >> SCON_MODE_SHIFT
+        return int(self.core.sfr[SCON - 0x80]) >> SCON_MODE_SHIFT
 
     def _collect_tx(self, limit: int | None = None) -> None:
         if self.state != RUNNING:
@@ -404,5 +378,5 @@ class Board:
 
     def close(self) -> None:
         """Leave the board for good: a running EEPROM write cycle completes, the EEPROM file is saved."""
-        self.eeprom.finish_write()
-        self.eeprom.save()
+        for device in self.devices:
+            device.close()

@@ -1,18 +1,19 @@
-"""AT89C52 CPU core: state in numpy arrays, one numba-compiled run loop.
+"""AT89C52 CPU core: state in numpy arrays and one structured record, one numba-compiled run loop.
 
 Timing model (machine cycles, 12 oscillator clocks each):
-- every instruction takes `opcodes.CYCLES[op]` cycles;
-- timers are lazy: their registers are brought up to date ("synchronised") only when the program
+- every instruction takes `opcodes.CYCLES[op]` cycles and advances the PC by `opcodes.LENGTHS[op]`
+  bytes; only jumps, calls and returns set the PC themselves;
+- timers are lazy (emulator/timers.py): their registers are brought up to date only when the program
   touches a timer SFR, when a pin they depend on changes, or at the event horizon (the next cycle at
   which something can happen: an enabled timer overflow becoming visible to the interrupt system, a
   UART byte completing or arriving, `until_cycle`). The hot loop pays one compare per instruction;
 - an SFR access inside an instruction happens one machine cycle after the instruction starts
   (the timer has counted the instruction's first cycle, as in uCsim);
-- interrupts are polled at the end of every instruction. Two timing profiles exist (`Core.irq_timing`):
-  "datasheet" (default: a flag raised in cycle k is seen by the poll in cycle k+1, which must be the
-  last cycle of an instruction; the hardware LCALL takes 2 cycles; no interrupt right after RETI or a
-  write to IE/IP) and "ucsim" (uCsim 0.6.4: a flag raised during an instruction is taken at its end,
-  the vectoring takes 1 cycle, only RETI blocks) for the differential tests.
+- interrupts (emulator/interrupts.py) are polled at the end of every instruction. Two timing profiles
+  exist (`Core.irq_timing`): "datasheet" (default: a flag raised in cycle k is seen by the poll in cycle
+  k+1, which must be the last cycle of an instruction; the hardware LCALL takes 2 cycles; no interrupt
+  right after RETI or a write to IE/IP) and "ucsim" (uCsim 0.6.4: a flag raised during an instruction is
+  taken at its end, the vectoring takes 1 cycle, only RETI blocks) for the differential tests.
 """
 
 from __future__ import annotations
@@ -20,12 +21,94 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from emulator.opcodes import CYCLES, HANDLER, handler_id
+from emulator import sfr as sfr_map
+from emulator.cpustate import CLOCKS_PER_MACHINE_CYCLE, CPU_IDLE, CPU_PD, CPU_RUN, new_state
+from emulator.interrupts import enter_interrupt, pick_interrupt, push_return_address, raise_hold
+from emulator.opcodes import CYCLES, HANDLER, LENGTHS, handler_id, instruction, operand_offsets
+from emulator.pins import CLOCK_HZ
+from emulator.sfr import (  # noqa: F401  (addresses re-exported for tests and tools)
+    ACC,
+    DPH,
+    DPL,
+    I_ACC,
+    I_B,
+    I_DPH,
+    I_DPL,
+    I_IE,
+    I_IP,
+    I_P1,
+    I_P2,
+    I_P3,
+    I_PCON,
+    I_PSW,
+    I_RCAP2H,
+    I_RCAP2L,
+    I_SCON,
+    I_SP,
+    I_T2CON,
+    I_TCON,
+    I_TH2,
+    I_TL2,
+    I_TMOD,
+    IE,
+    IP,
+    P0,
+    P1,
+    P1_T2,
+    P1_T2EX,
+    P2,
+    P3,
+    P3_INT0,
+    P3_INT1,
+    P3_T0,
+    P3_T1,
+    PCON,
+    PCON_IDL,
+    PCON_PD,
+    PCON_SMOD,
+    PORT_ADDRESSES,
+    PSW,
+    PSW_BANK,
+    PSW_CY,
+    PSW_OV,
+    RCAP2H,
+    RCAP2L,
+    SBUF,
+    SCON,
+    SCON_RI,
+    SCON_TI,
+    SP,
+    T2_CPRL2,
+    T2_CT2,
+    T2_EXEN2,
+    T2_EXF2,
+    T2_RCLK,
+    T2_TF2,
+    T2_TR2,
+    T2CON,
+    T2MOD,
+    TCON,
+    TCON_IE0,
+    TCON_IE1,
+    TCON_IT0,
+    TCON_IT1,
+    TCON_TF0,
+    TCON_TF1,
+    TH0,
+    TH1,
+    TH2,
+    TL0,
+    TL1,
+    TL2,
+    TMOD,
+    B,
+)
+from emulator.timers import sync, t2_baud, timer01_step, timer2_step, timer_horizon, timer_runs
+from emulator.uart import NO_LIMIT, bit_clocks, start_tx, uart_events, uart_horizon
 
 CODE_SIZE = 8192                 # AT89C52 on-chip flash
 CODE_SPACE = 0x10000             # 64 KB program address space; bytes beyond the image read 0xFF
 DEFAULT_XRAM_SIZE = 0x8000
-NO_LIMIT = 1 << 62               # "no cycle limit" for run()
 UNMAPPED_READ = 0xFF             # what a MOVX read outside xram returns (floating bus, pulled up)
 
 # run() results
@@ -38,46 +121,6 @@ STOP_POWERDOWN = 5
 STOP_NAMES = {STOP_LIMIT: "limit", STOP_CYCLE: "cycle", STOP_PORT: "port", STOP_TX: "tx",
               STOP_ERROR: "error", STOP_POWERDOWN: "powerdown"}
 
-# --- indices into the int64 state vector `st` -------------------------------------------------
-S_PC = 0
-S_CYCLES = 1
-S_INSTR = 2
-S_ERROR_PC = 3
-S_MAX_SP = 4
-S_CPU_STATE = 5          # CPU_RUN / CPU_IDLE / CPU_PD
-S_IRQ_ACTIVE = 6         # bit 0: low-priority service in progress, bit 1: high-priority
-S_IRQ_SKIP = 7           # no interrupt is taken before this instruction count (RETI, IE/IP write, entry)
-S_TSYNC = 8              # cycle up to which the timer registers are exact
-S_FLAG_HOLD = 9          # datasheet profile: interrupts not taken before this cycle (fresh overflow)
-S_TX_BUSY = 10
-S_TX_DONE = 11           # completion cycle of the byte on TXD
-S_TX_BYTE = 12
-S_TX_COUNT = 13          # entries in the tx queue
-S_RX_HEAD = 14
-S_RX_TAIL = 15
-S_PINS_P1 = 16           # pin levels of P1 / P3 (latch & port_pins) as last seen by the peripherals
-S_PINS_P3 = 17
-S_ENTRY_CYCLES = 18      # machine cycles of the interrupt vectoring (2 datasheet, 1 uCsim)
-S_FLAG_LAG = 19          # cycles from a timer overflow to the poll that can see it (2 datasheet, 1 uCsim)
-S_IE_WRITE_BLOCKS = 20   # 1: a write to IE/IP delays interrupts by one instruction (datasheet)
-S_UNTIL = 21
-S_HORIZON = 22
-S_RX_LOST = 23           # bytes that arrived with REN=0 or RI still set
-S_IDLE_STEP = 24         # 1: idle advances one machine cycle per loop turn (reference for the fast-forward)
-N_STATE = 32
-
-CPU_RUN = 0
-CPU_IDLE = 1
-CPU_PD = 2
-
-# --- SFR addresses (index = address - 0x80) ----------------------------------------------------
-P0, SP, DPL, DPH, PCON = 0x80, 0x81, 0x82, 0x83, 0x87
-TCON, TMOD, TL0, TL1, TH0, TH1 = 0x88, 0x89, 0x8A, 0x8B, 0x8C, 0x8D
-P1, SCON, SBUF, P2, IE, P3, IP = 0x90, 0x98, 0x99, 0xA0, 0xA8, 0xB0, 0xB8
-T2CON, T2MOD, RCAP2L, RCAP2H, TL2, TH2 = 0xC8, 0xC9, 0xCA, 0xCB, 0xCC, 0xCD
-PSW, ACC, B = 0xD0, 0xE0, 0xF0
-PORT_ADDRESSES = (P0, P1, P2, P3)
-
 # SFR kinds: what an access must do besides touching sfr[]
 K_PLAIN = 0
 K_PORT = 1
@@ -87,69 +130,22 @@ K_SCON = 4
 K_SBUF = 5
 K_IEIP = 6
 K_PCON = 7
-
-_kinds = np.zeros(128, dtype=np.uint8)
-for _a in PORT_ADDRESSES:
-    _kinds[_a - 0x80] = K_PORT
-_kinds[PSW - 0x80] = K_PSW
-for _a in (TCON, TMOD, TL0, TL1, TH0, TH1, T2CON, T2MOD, RCAP2L, RCAP2H, TL2, TH2):
-    _kinds[_a - 0x80] = K_TIMER
-_kinds[SCON - 0x80] = K_SCON
-_kinds[SBUF - 0x80] = K_SBUF
-_kinds[IE - 0x80] = K_IEIP
-_kinds[IP - 0x80] = K_IEIP
-_kinds[PCON - 0x80] = K_PCON
-SFR_KIND = _kinds
+_KIND_OF = {PSW: K_PSW, SCON: K_SCON, SBUF: K_SBUF, IE: K_IEIP, IP: K_IEIP, PCON: K_PCON}
+_KIND_OF.update({a: K_PORT for a in PORT_ADDRESSES})
+_KIND_OF.update({a: K_TIMER for a in sfr_map.TIMER_ADDRESSES})
+SFR_KIND = np.zeros(128, dtype=np.uint8)
+for _a, _k in _KIND_OF.items():
+    SFR_KIND[_a - 0x80] = _k
 
 PARITY = np.array([bin(i).count("1") & 1 for i in range(256)], dtype=np.uint8)
-
-# bit masks
-PSW_CY, PSW_AC, PSW_OV, PSW_P = 0x80, 0x40, 0x04, 0x01
-IE_EA = 0x80
-IE_ET0 = 0x02
-IE_ET1 = 0x08
-IE_ET2 = 0x20
-TCON_TF1, TCON_TR1, TCON_TF0, TCON_TR0 = 0x80, 0x40, 0x20, 0x10
-TCON_IE1, TCON_IT1, TCON_IE0, TCON_IT0 = 0x08, 0x04, 0x02, 0x01
-T2_TF2, T2_EXF2, T2_RCLK, T2_TCLK, T2_EXEN2, T2_TR2, T2_CT2, T2_CPRL2 = 0x80, 0x40, 0x20, 0x10, 8, 4, 2, 1
-SCON_REN, SCON_RB8, SCON_TI, SCON_RI = 0x10, 0x04, 0x02, 0x01
-PCON_SMOD, PCON_PD, PCON_IDL = 0x80, 0x02, 0x01
-P3_INT0, P3_INT1, P3_T0, P3_T1 = 0x04, 0x08, 0x10, 0x20
-P1_T2, P1_T2EX = 0x01, 0x02
-T2_BAUD_INCREMENTS_PER_CYCLE = 6   # timer 2 as baud generator counts at Fosc/2
-CLOCKS_PER_CYCLE = 12
-
-VECTORS = np.array([0x03, 0x0B, 0x13, 0x1B, 0x23, 0x2B], dtype=np.int64)  # INT0 T0 INT1 T1 serial T2
-
-# sfr[] indices used in the jitted code
-_ACC = ACC - 0x80
-_B = B - 0x80
-_PSW = PSW - 0x80
-_SP = SP - 0x80
-_DPL = DPL - 0x80
-_DPH = DPH - 0x80
-_P2 = P2 - 0x80
-_TCON = TCON - 0x80
-_TMOD = TMOD - 0x80
-_TL0 = TL0 - 0x80
-_TL1 = TL1 - 0x80
-_TH0 = TH0 - 0x80
-_TH1 = TH1 - 0x80
-_SCON = SCON - 0x80
-_SBUF = SBUF - 0x80
-_IE = IE - 0x80
-_IP = IP - 0x80
-_PCON = PCON - 0x80
-_T2CON = T2CON - 0x80
-_RCAP2L = RCAP2L - 0x80
-_RCAP2H = RCAP2H - 0x80
-_TL2 = TL2 - 0x80
-_TH2 = TH2 - 0x80
 
 W_RELOAD = 1     # sfr_write result: horizon / interrupt state must be re-read
 W_PORT_STOP = 2  # a watched port latch bit changed
 W_SLEEP = 4      # PCON.IDL or PCON.PD set
-IRQ_SKIP_AFTER_THIS = -1   # S_IRQ_SKIP marker set by an IE/IP write inside an instruction
+IRQ_SKIP_AFTER_THIS = -1   # st.irq_skip marker set by an IE/IP write inside an instruction
+
+# MOV dir,dir: where its two direct addresses are (the table's source-first encoding, declared once)
+MOV_DIR_DIR_DEST, MOV_DIR_DIR_SOURCE = operand_offsets(instruction("MOV", "dir", "dir"))
 
 
 class ImageTooLarge(ValueError):
@@ -157,300 +153,25 @@ class ImageTooLarge(ValueError):
 
 
 # ============================================================================================
-# Timers
+# Pins, horizon, events
 # ============================================================================================
 
 @njit(cache=True, _nrt=False)
-def _advance(count, n, modulus, reload):
-    """Count n increments of a counter wrapping at modulus to reload.
-    Returns (new count, overflows, increments up to and including the last overflow)."""
-    first = modulus - count
-    if n < first:
-        return count + n, 0, 0
-    period = modulus - reload
-    rest = n - first
-    ovf = 1 + rest // period
-    return reload + rest % period, ovf, first + (ovf - 1) * period
-
-
-@njit(cache=True, _nrt=False)
-def _hold(sfr, st, t_end, last_j, per_cycle, ie_bit):
-    """Datasheet profile: an overflow that happened too recently is not yet visible to the poll.
-
-    Only an overflow whose interrupt is enabled can hold the poll: timer 1 as the baud generator
-    (TH1 = 0xFF at 57600 baud) overflows every machine cycle with ET1 = 0, and holding for it would
-    block every other interrupt forever."""
-    if (sfr[_IE] & IE_EA) == 0 or (sfr[_IE] & ie_bit) == 0:
-        return
-    if last_j > 0:
-        n_total_cycles_before = (last_j - 1) // per_cycle   # cycle offset of the overflowing increment
-        visible = st[S_TSYNC] + n_total_cycles_before + st[S_FLAG_LAG]
-        if visible > t_end and visible > st[S_FLAG_HOLD]:
-            st[S_FLAG_HOLD] = visible
-
-
-@njit(cache=True, _nrt=False)
-def _timer01_step(sfr, st, which, n, t_end):
-    """Advance timer 0 or 1 by n increments (already gated). Sets TF on overflow."""
-    tmod = sfr[_TMOD] >> (4 * which)
-    mode = tmod & 3
-    tl_i = _TL0 + which
-    th_i = _TH0 + which
-    tf = TCON_TF0 if which == 0 else TCON_TF1
-    tl = np.int64(sfr[tl_i])
-    th = np.int64(sfr[th_i])
-    if mode == 1:
-        new, ovf, last = _advance(th * 256 + tl, n, 65536, 0)
-        sfr[tl_i] = new & 0xFF
-        sfr[th_i] = new >> 8
-    elif mode == 2:
-        new, ovf, last = _advance(tl, n, 256, th)
-        sfr[tl_i] = new
-    elif mode == 0:
-        # 13 bits: TH and the low 5 bits of TL; TL's upper 3 bits survive until the first
-        # roll-over of the 5-bit prescaler (as in uCsim).
-        low = tl & 0x1F
-        new, ovf, last = _advance(th * 32 + low, n, 8192, 0)
-        if n < 32 - low:
-            sfr[tl_i] = tl + n
-        else:
-            sfr[tl_i] = new & 0x1F
-        sfr[th_i] = new >> 5
-    else:
-        if which == 1:
-            return  # timer 1 in mode 3 holds its count
-        new, ovf, last = _advance(tl, n, 256, 0)
-        sfr[tl_i] = new
-    if ovf > 0:
-        sfr[_TCON] |= tf
-        _hold(sfr, st, t_end, last, 1, IE_ET0 if which == 0 else IE_ET1)
-
-
-@njit(cache=True, _nrt=False)
-def _timer0_th_mode3(sfr, st, n, t_end):
-    new, ovf, last = _advance(np.int64(sfr[_TH0]), n, 256, 0)
-    sfr[_TH0] = new
-    if ovf > 0:
-        sfr[_TCON] |= TCON_TF1
-        _hold(sfr, st, t_end, last, 1, IE_ET1)
-
-
-@njit(cache=True, _nrt=False)
-def _timer_runs(sfr, st, which):
-    tcon = sfr[_TCON]
-    tr = TCON_TR0 if which == 0 else TCON_TR1
-    if not (tcon & tr):
-        return False
-    tmod = sfr[_TMOD] >> (4 * which)
-    if tmod & 0x08:   # GATE: count only while INTx is high
-        pin = P3_INT0 if which == 0 else P3_INT1
-        if not (st[S_PINS_P3] & pin):
-            return False
-    return True
-
-
-@njit(cache=True, _nrt=False)
-def _t2_baud(t2con):
-    return (t2con & (T2_RCLK | T2_TCLK)) != 0
-
-
-@njit(cache=True, _nrt=False)
-def _timer2_step(sfr, st, n, t_end, per_cycle):
-    t2con = sfr[_T2CON]
-    count = np.int64(sfr[_TH2]) * 256 + sfr[_TL2]
-    if _t2_baud(t2con) or not (t2con & T2_CPRL2):
-        reload = np.int64(sfr[_RCAP2H]) * 256 + sfr[_RCAP2L]
-    else:
-        reload = 0
-    new, ovf, last = _advance(count, n, 65536, reload)
-    sfr[_TL2] = new & 0xFF
-    sfr[_TH2] = new >> 8
-    if ovf > 0 and not _t2_baud(t2con):
-        sfr[_T2CON] |= T2_TF2
-        _hold(sfr, st, t_end, last, per_cycle, IE_ET2)
-
-
-@njit(cache=True, _nrt=False)
-def _sync(sfr, st, t):
-    """Bring timer 0/1/2 registers up to cycle t."""
-    dt = t - st[S_TSYNC]
-    if dt <= 0:
-        return
-    tmod = sfr[_TMOD]
-    t0_mode3 = (tmod & 3) == 3
-    if not (tmod & 0x04) and _timer_runs(sfr, st, 0):
-        _timer01_step(sfr, st, 0, dt, t)
-    if t0_mode3 and (sfr[_TCON] & TCON_TR1):
-        _timer0_th_mode3(sfr, st, dt, t)
-    if not (tmod & 0x40) and _timer_runs(sfr, st, 1):
-        _timer01_step(sfr, st, 1, dt, t)
-    t2con = sfr[_T2CON]
-    if (t2con & T2_TR2) and not (t2con & T2_CT2):
-        if _t2_baud(t2con):
-            _timer2_step(sfr, st, dt * T2_BAUD_INCREMENTS_PER_CYCLE, t, T2_BAUD_INCREMENTS_PER_CYCLE)
-        else:
-            _timer2_step(sfr, st, dt, t, 1)
-    st[S_TSYNC] = t
-
-
-@njit(cache=True, _nrt=False)
-def _first_overflow_increments(sfr, which):
-    """Increments until timer 0/1 next overflows, from its current registers."""
-    mode = (sfr[_TMOD] >> (4 * which)) & 3
-    tl = np.int64(sfr[_TL0 + which])
-    th = np.int64(sfr[_TH0 + which])
-    if mode == 1:
-        return 65536 - (th * 256 + tl)
-    if mode == 2 or mode == 3:
-        return 256 - tl
-    return 8192 - (th * 32 + (tl & 0x1F))
-
-
-# ============================================================================================
-# UART
-# ============================================================================================
-
-@njit(cache=True, _nrt=False)
-def _bit_clocks(sfr, use_t2):
-    """Oscillator clocks per bit in UART modes 1 and 3; 0 if the baud source does not run."""
-    if use_t2:
-        t2con = sfr[_T2CON]
-        if not (t2con & T2_TR2) or (t2con & T2_CT2):
-            return 0
-        rcap = np.int64(sfr[_RCAP2H]) * 256 + sfr[_RCAP2L]
-        return 32 * (65536 - rcap)
-    tcon = sfr[_TCON]
-    tmod = sfr[_TMOD] >> 4
-    if not (tcon & TCON_TR1) or (tmod & 0x04) or (tmod & 3) == 3:
-        return 0
-    mode = tmod & 3
-    if mode == 2:
-        period = 256 - np.int64(sfr[_TH1])
-    elif mode == 1:
-        period = 65536
-    else:
-        period = 8192
-    div = 16 if (sfr[_PCON] & PCON_SMOD) else 32
-    return period * div * CLOCKS_PER_CYCLE
-
-
-@njit(cache=True, _nrt=False)
-def _frame_cycles(sfr, transmit):
-    """Machine cycles of one UART frame in the current mode; 0 if the baud source is off."""
-    mode = sfr[_SCON] >> 6
-    if mode == 0:
-        return 8   # shift register: 8 bits at Fosc/12
-    if mode == 2:
-        bit = 32 if (sfr[_PCON] & PCON_SMOD) else 64
-        return (11 * bit + CLOCKS_PER_CYCLE - 1) // CLOCKS_PER_CYCLE
-    t2con = sfr[_T2CON]
-    use_t2 = (t2con & (T2_TCLK if transmit else T2_RCLK)) != 0
-    bit = _bit_clocks(sfr, use_t2)
-    if bit == 0:
-        return 0
-    bits = 10 if mode == 1 else 11
-    return (bits * bit + CLOCKS_PER_CYCLE - 1) // CLOCKS_PER_CYCLE
-
-
-@njit(cache=True, _nrt=False)
-def _horizon(sfr, st, rxq, now):
-    """Next cycle at which something can happen that the run loop must act on."""
-    h = st[S_UNTIL]
-    if st[S_TX_BUSY] and st[S_TX_DONE] < h:
-        h = st[S_TX_DONE]
-    if st[S_RX_HEAD] < st[S_RX_TAIL]:
-        arr = rxq[st[S_RX_HEAD], 1]
-        if arr < h:
-            h = arr
-    if st[S_FLAG_HOLD] > now and st[S_FLAG_HOLD] < h:
-        h = st[S_FLAG_HOLD]
-    ie = sfr[_IE]
-    if ie & IE_EA:
-        base = st[S_TSYNC]
-        lag = st[S_FLAG_LAG]
-        tmod = sfr[_TMOD]
-        if (ie & 0x02) and not (tmod & 0x04) and _timer_runs(sfr, st, 0):
-            v = base + _first_overflow_increments(sfr, 0) - 1 + lag
-            if v < h:
-                h = v
-        if (ie & 0x08):
-            if (tmod & 3) == 3:
-                if sfr[_TCON] & TCON_TR1:
-                    v = base + 256 - np.int64(sfr[_TH0]) - 1 + lag
-                    if v < h:
-                        h = v
-            elif not (tmod & 0x40) and (tmod & 0x30) != 0x30 and _timer_runs(sfr, st, 1):
-                v = base + _first_overflow_increments(sfr, 1) - 1 + lag
-                if v < h:
-                    h = v
-        t2con = sfr[_T2CON]
-        if (ie & 0x20) and (t2con & T2_TR2) and not (t2con & T2_CT2) and not _t2_baud(t2con):
-            count = np.int64(sfr[_TH2]) * 256 + sfr[_TL2]
-            v = base + 65536 - count - 1 + lag
-            if v < h:
-                h = v
-    st[S_HORIZON] = h
-    return h
-
-
-@njit(cache=True, _nrt=False)
-def _raise_hold(st, raised_in, now):
-    """An interrupt flag was raised in cycle `raised_in`: the interrupt system can see it only
-    S_FLAG_LAG cycles later (datasheet: sampled, then polled in the next cycle)."""
-    visible = raised_in + st[S_FLAG_LAG]
-    if visible > now and visible > st[S_FLAG_HOLD]:
-        st[S_FLAG_HOLD] = visible
-
-
-@njit(cache=True, _nrt=False)
-def _events(sfr, st, rxq, txq, now):
-    """Process what is due at cycle `now`. Returns STOP_TX if a byte completed, else -1."""
-    _sync(sfr, st, now)
-    result = -1
-    if st[S_TX_BUSY] and st[S_TX_DONE] <= now:
-        st[S_TX_BUSY] = 0
-        sfr[_SCON] |= SCON_TI
-        _raise_hold(st, st[S_TX_DONE] - 1, now)
-        k = st[S_TX_COUNT]
-        if k < txq.shape[0]:
-            txq[k, 0] = st[S_TX_BYTE]
-            txq[k, 1] = st[S_TX_DONE]
-            st[S_TX_COUNT] = k + 1
-        result = STOP_TX
-    while st[S_RX_HEAD] < st[S_RX_TAIL] and rxq[st[S_RX_HEAD], 1] <= now:
-        byte = rxq[st[S_RX_HEAD], 0]
-        st[S_RX_HEAD] += 1
-        scon = sfr[_SCON]
-        if (scon & SCON_REN) and not (scon & SCON_RI):
-            sfr[_SBUF] = byte
-            sfr[_SCON] = scon | SCON_RI | SCON_RB8   # RB8 = the stop bit (always 1 from the host)
-            _raise_hold(st, rxq[st[S_RX_HEAD] - 1, 1] - 1, now)
-        else:
-            st[S_RX_LOST] += 1
-    _horizon(sfr, st, rxq, now)
-    return result
-
-
-# ============================================================================================
-# Pins, SFR access
-# ============================================================================================
-
-@njit(cache=True, _nrt=False)
-def _pins_changed(sfr, st, pins, t):
+def pins_changed(sfr, st, pins, t):
     """Re-evaluate P1/P3 pin levels (latch & external level) at cycle t: INT0/INT1 flags, counter
     inputs, T2EX. Timers are synchronised first with the old levels."""
-    new3 = np.int64(sfr[P3 - 0x80] & pins[3])
-    new1 = np.int64(sfr[P1 - 0x80] & pins[1])
-    old3 = st[S_PINS_P3]
-    old1 = st[S_PINS_P1]
+    new3 = np.int64(sfr[I_P3] & pins[3])
+    new1 = np.int64(sfr[I_P1] & pins[1])
+    old3 = st.pins_p3
+    old1 = st.pins_p1
     if new3 == old3 and new1 == old1:
         return
-    _sync(sfr, st, t)
+    sync(sfr, st, t)
     fall3 = old3 & ~new3
     fall1 = old1 & ~new1
-    st[S_PINS_P3] = new3
-    st[S_PINS_P1] = new1
-    tcon = sfr[_TCON]
+    st.pins_p3 = new3
+    st.pins_p1 = new1
+    tcon = sfr[I_TCON]
     if tcon & TCON_IT0:
         if fall3 & P3_INT0:
             tcon |= TCON_IE0
@@ -465,48 +186,59 @@ def _pins_changed(sfr, st, pins, t):
         tcon &= ~TCON_IE1 & 0xFF
     else:
         tcon |= TCON_IE1
-    sfr[_TCON] = tcon
-    tmod = sfr[_TMOD]
-    if (fall3 & P3_T0) and (tmod & 0x04) and _timer_runs(sfr, st, 0):
-        _timer01_step(sfr, st, 0, 1, t)
-    if (fall3 & P3_T1) and (tmod & 0x40) and _timer_runs(sfr, st, 1):
-        _timer01_step(sfr, st, 1, 1, t)
-    t2con = sfr[_T2CON]
+    sfr[I_TCON] = tcon
+    tmod = sfr[I_TMOD]
+    if (fall3 & P3_T0) and (tmod & 0x04) and timer_runs(sfr, st, 0):
+        timer01_step(sfr, st, 0, 1, t)
+    if (fall3 & P3_T1) and (tmod & 0x40) and timer_runs(sfr, st, 1):
+        timer01_step(sfr, st, 1, 1, t)
+    t2con = sfr[I_T2CON]
     if (fall1 & P1_T2) and (t2con & T2_TR2) and (t2con & T2_CT2):
-        _timer2_step(sfr, st, 1, t, 1)
+        timer2_step(sfr, st, 1, t, 1)
     if (fall1 & P1_T2EX) and (t2con & T2_EXEN2):
-        sfr[_T2CON] |= T2_EXF2
+        sfr[I_T2CON] |= T2_EXF2
         if t2con & T2_CPRL2:
-            sfr[_RCAP2L] = sfr[_TL2]
-            sfr[_RCAP2H] = sfr[_TH2]
-        elif not _t2_baud(t2con):
-            sfr[_TL2] = sfr[_RCAP2L]
-            sfr[_TH2] = sfr[_RCAP2H]
+            sfr[I_RCAP2L] = sfr[I_TL2]
+            sfr[I_RCAP2H] = sfr[I_TH2]
+        elif not t2_baud(t2con):
+            sfr[I_TL2] = sfr[I_RCAP2L]
+            sfr[I_TH2] = sfr[I_RCAP2H]
 
+
+@njit(cache=True, _nrt=False)
+def _horizon(sfr, st, rxq, now):
+    """Next cycle at which something can happen that the run loop must act on."""
+    h = uart_horizon(st, rxq, st.until)
+    if st.flag_hold > now and st.flag_hold < h:
+        h = st.flag_hold
+    st.horizon = timer_horizon(sfr, st, h)
+    return st.horizon
+
+
+@njit(cache=True, _nrt=False)
+def _events(sfr, st, rxq, txq, now):
+    """Process what is due at cycle `now`. Returns STOP_TX if a byte completed, else -1."""
+    sync(sfr, st, now)
+    completed = uart_events(sfr, st, rxq, txq, now)
+    _horizon(sfr, st, rxq, now)
+    return STOP_TX if completed else -1
+
+
+# ============================================================================================
+# SFR access
+# ============================================================================================
 
 @njit(cache=True, _nrt=False, inline="always")
-def _sfr_read(sfr, st, pins, a, t):
-    """Read SFR a (0x80-0xFF) as an instruction operand (port pins, not latches)."""
+def _sfr_read(sfr, st, pins, a, t, latch):
+    """Read SFR a (0x80-0xFF): ports give their pins, or their latch for read-modify-write (`latch`)."""
     i = a - 0x80
     kind = SFR_KIND[i]
     if kind == K_PLAIN:
         return np.int64(sfr[i])
-    if kind == K_PORT:
+    if kind == K_PORT and not latch:
         return np.int64(sfr[i] & pins[i >> 4])
     if kind == K_PSW:
-        return np.int64((sfr[i] & 0xFE) | PARITY[sfr[_ACC]])
-    if kind == K_TIMER:
-        _sync_call(sfr, st, t)
-    return np.int64(sfr[i])
-
-
-@njit(cache=True, _nrt=False, inline="always")
-def _sfr_read_latch(sfr, st, pins, a, t):
-    """Read SFR a for a read-modify-write instruction: ports give their latch."""
-    i = a - 0x80
-    kind = SFR_KIND[i]
-    if kind == K_PSW:
-        return np.int64((sfr[i] & 0xFE) | PARITY[sfr[_ACC]])
+        return np.int64((sfr[i] & 0xFE) | PARITY[sfr[I_ACC]])
     if kind == K_TIMER:
         _sync_call(sfr, st, t)
     return np.int64(sfr[i])
@@ -525,7 +257,7 @@ def _sfr_write(sfr, st, pins, watch, rxq, a, v, t):
 
 @njit(cache=True, _nrt=False)
 def _sync_call(sfr, st, t):
-    _sync(sfr, st, t)
+    sync(sfr, st, t)
 
 
 @njit(cache=True, _nrt=False)
@@ -540,53 +272,50 @@ def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
         if (old ^ v) & watch[port]:
             r = W_PORT_STOP
         if port == 1 or port == 3:
-            _pins_changed(sfr, st, pins, t)
+            pins_changed(sfr, st, pins, t)
             r |= W_RELOAD
         return r
     if kind == K_TIMER:
-        _sync(sfr, st, t)
+        sync(sfr, st, t)
         old = sfr[i]
         sfr[i] = v
-        if (i == _TCON and (v & ~old & (TCON_TF1 | TCON_TF0 | TCON_IE1 | TCON_IE0))) or \
-                (i == _T2CON and (v & ~old & (T2_TF2 | T2_EXF2))):
-            _raise_hold(st, t - 1, t)      # software raised an interrupt flag
-        if i == _TCON:
+        if (i == I_TCON and (v & ~old & (TCON_TF1 | TCON_TF0 | TCON_IE1 | TCON_IE0))) or \
+                (i == I_T2CON and (v & ~old & (T2_TF2 | T2_EXF2))):
+            raise_hold(st, t - 1, t)      # software raised an interrupt flag
+        if i == I_TCON:
             # level-triggered external interrupts follow their pin whatever software writes
-            p3 = st[S_PINS_P3]
+            p3 = st.pins_p3
             if not (v & TCON_IT0) and not (p3 & P3_INT0):
-                sfr[_TCON] |= TCON_IE0
+                sfr[I_TCON] |= TCON_IE0
             if not (v & TCON_IT1) and not (p3 & P3_INT1):
-                sfr[_TCON] |= TCON_IE1
+                sfr[I_TCON] |= TCON_IE1
         _horizon(sfr, st, rxq, t)
         return W_RELOAD
     if kind == K_SCON:
         if v & ~sfr[i] & (SCON_TI | SCON_RI):
-            _raise_hold(st, t - 1, t)
+            raise_hold(st, t - 1, t)
         sfr[i] = v
         _horizon(sfr, st, rxq, t)
         return W_RELOAD
     if kind == K_SBUF:
         # SBUF reads give the receive buffer (kept in sfr[]); a write starts a transmission.
-        frame = _frame_cycles(sfr, True)
-        st[S_TX_BYTE] = v
-        st[S_TX_BUSY] = 1
-        st[S_TX_DONE] = t + frame if frame > 0 else NO_LIMIT
+        start_tx(sfr, st, v, t)
         _horizon(sfr, st, rxq, t)
         return W_RELOAD
     if kind == K_IEIP:
-        _sync(sfr, st, t)
+        sync(sfr, st, t)
         sfr[i] = v
-        if st[S_IE_WRITE_BLOCKS]:
-            st[S_IRQ_SKIP] = IRQ_SKIP_AFTER_THIS   # the run loop turns it into "after the next instruction"
+        if st.ie_write_blocks:
+            st.irq_skip = IRQ_SKIP_AFTER_THIS   # the run loop turns it into "after the next instruction"
         _horizon(sfr, st, rxq, t)
         return W_RELOAD
     if kind == K_PCON:
         sfr[i] = v
         if v & PCON_PD:
-            st[S_CPU_STATE] = CPU_PD
+            st.cpu_state = CPU_PD
             return W_SLEEP | W_RELOAD
         if v & PCON_IDL:
-            st[S_CPU_STATE] = CPU_IDLE
+            st.cpu_state = CPU_IDLE
             return W_SLEEP | W_RELOAD
         return 0
     sfr[i] = v
@@ -594,167 +323,93 @@ def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
 
 
 # ============================================================================================
-# Interrupts
-# ============================================================================================
-
-@njit(cache=True, _nrt=False)
-def _pick_interrupt(sfr, st):
-    """Index (0..5) of the interrupt to take now, or -1."""
-    ie = sfr[_IE]
-    if not (ie & IE_EA):
-        return -1
-    tcon = sfr[_TCON]
-    scon = sfr[_SCON]
-    t2con = sfr[_T2CON]
-    pending = 0
-    if tcon & TCON_IE0:
-        pending |= 0x01
-    if tcon & TCON_TF0:
-        pending |= 0x02
-    if tcon & TCON_IE1:
-        pending |= 0x04
-    if tcon & TCON_TF1:
-        pending |= 0x08
-    if scon & (SCON_RI | SCON_TI):
-        pending |= 0x10
-    if t2con & (T2_TF2 | T2_EXF2):
-        pending |= 0x20
-    pending &= ie & 0x3F
-    if pending == 0:
-        return -1
-    active = st[S_IRQ_ACTIVE]
-    if active & 2:
-        return -1
-    ip = sfr[_IP]
-    high = pending & ip
-    if high:
-        sel = high
-    elif active & 1:
-        return -1
-    else:
-        sel = pending
-    for k in range(6):
-        if sel & (1 << k):
-            return k
-    return -1
-
-
-# ============================================================================================
-# The run loop
+# Handlers and operand decodings
 # ============================================================================================
 
 # Handler numbers (emulator/opcodes.py HANDLER): the run loop's single switch.
 H_NOP = handler_id("NOP")
 H_AJMP = handler_id("AJMP", "addr11")
 H_LJMP = handler_id("LJMP", "addr16")
-H_RR = handler_id("RR", "A")
-H_INC_A = handler_id("INC", "A")
-H_INC_DIR = handler_id("INC", "dir")
-H_INC_IR = handler_id("INC", "@Ri")
-H_INC_RN = handler_id("INC", "Rn")
-H_JBC = handler_id("JBC", "bit", "rel")
 H_ACALL = handler_id("ACALL", "addr11")
 H_LCALL = handler_id("LCALL", "addr16")
-H_RRC = handler_id("RRC", "A")
-H_DEC_A = handler_id("DEC", "A")
-H_DEC_DIR = handler_id("DEC", "dir")
-H_DEC_IR = handler_id("DEC", "@Ri")
-H_DEC_RN = handler_id("DEC", "Rn")
-H_JB = handler_id("JB", "bit", "rel")
 H_RET = handler_id("RET")
-H_RL = handler_id("RL", "A")
-H_ADD_IMM = handler_id("ADD", "A", "#imm")
-H_ADD_DIR = handler_id("ADD", "A", "dir")
-H_ADD_IR = handler_id("ADD", "A", "@Ri")
-H_ADD_RN = handler_id("ADD", "A", "Rn")
-H_JNB = handler_id("JNB", "bit", "rel")
 H_RETI = handler_id("RETI")
-H_RLC = handler_id("RLC", "A")
-H_ADDC_IMM = handler_id("ADDC", "A", "#imm")
-H_ADDC_DIR = handler_id("ADDC", "A", "dir")
-H_ADDC_IR = handler_id("ADDC", "A", "@Ri")
-H_ADDC_RN = handler_id("ADDC", "A", "Rn")
-H_JC = handler_id("JC", "rel")
-H_ORL_DIR_A = handler_id("ORL", "dir", "A")
-H_ORL_DIR_IMM = handler_id("ORL", "dir", "#imm")
-H_ORL_IMM = handler_id("ORL", "A", "#imm")
-H_ORL_DIR = handler_id("ORL", "A", "dir")
-H_ORL_IR = handler_id("ORL", "A", "@Ri")
-H_ORL_RN = handler_id("ORL", "A", "Rn")
-H_JNC = handler_id("JNC", "rel")
-H_ANL_DIR_A = handler_id("ANL", "dir", "A")
-H_ANL_DIR_IMM = handler_id("ANL", "dir", "#imm")
-H_ANL_IMM = handler_id("ANL", "A", "#imm")
-H_ANL_DIR = handler_id("ANL", "A", "dir")
-H_ANL_IR = handler_id("ANL", "A", "@Ri")
-H_ANL_RN = handler_id("ANL", "A", "Rn")
-H_JZ = handler_id("JZ", "rel")
-H_XRL_DIR_A = handler_id("XRL", "dir", "A")
-H_XRL_DIR_IMM = handler_id("XRL", "dir", "#imm")
-H_XRL_IMM = handler_id("XRL", "A", "#imm")
-H_XRL_DIR = handler_id("XRL", "A", "dir")
-H_XRL_IR = handler_id("XRL", "A", "@Ri")
-H_XRL_RN = handler_id("XRL", "A", "Rn")
-H_JNZ = handler_id("JNZ", "rel")
-H_ORL_C_BIT = handler_id("ORL", "C", "bit")
 H_JMP_A_DPTR = handler_id("JMP", "@A+DPTR")
-H_MOV_A_IMM = handler_id("MOV", "A", "#imm")
-H_MOV_DIR_IMM = handler_id("MOV", "dir", "#imm")
-H_MOV_IR_IMM = handler_id("MOV", "@Ri", "#imm")
-H_MOV_RN_IMM = handler_id("MOV", "Rn", "#imm")
 H_SJMP = handler_id("SJMP", "rel")
-H_ANL_C_BIT = handler_id("ANL", "C", "bit")
-H_MOVC_PC = handler_id("MOVC", "A", "@A+PC")
-H_DIV = handler_id("DIV", "AB")
-H_MOV_DIR_DIR = handler_id("MOV", "dir", "dir")
-H_MOV_DIR_IR = handler_id("MOV", "dir", "@Ri")
-H_MOV_DIR_RN = handler_id("MOV", "dir", "Rn")
-H_MOV_DPTR = handler_id("MOV", "DPTR", "#imm16")
-H_MOV_BIT_C = handler_id("MOV", "bit", "C")
-H_MOVC_DPTR = handler_id("MOVC", "A", "@A+DPTR")
-H_SUBB_IMM = handler_id("SUBB", "A", "#imm")
-H_SUBB_DIR = handler_id("SUBB", "A", "dir")
-H_SUBB_IR = handler_id("SUBB", "A", "@Ri")
-H_SUBB_RN = handler_id("SUBB", "A", "Rn")
-H_ORL_C_NBIT = handler_id("ORL", "C", "/bit")
-H_MOV_C_BIT = handler_id("MOV", "C", "bit")
-H_INC_DPTR = handler_id("INC", "DPTR")
-H_MUL = handler_id("MUL", "AB")
-H_MOV_IR_DIR = handler_id("MOV", "@Ri", "dir")
-H_MOV_RN_DIR = handler_id("MOV", "Rn", "dir")
-H_ANL_C_NBIT = handler_id("ANL", "C", "/bit")
-H_CPL_BIT = handler_id("CPL", "bit")
-H_CPL_C = handler_id("CPL", "C")
+H_JC = handler_id("JC", "rel")
+H_JNC = handler_id("JNC", "rel")
+H_JZ = handler_id("JZ", "rel")
+H_JNZ = handler_id("JNZ", "rel")
+H_JB = handler_id("JB", "bit", "rel")
+H_JNB = handler_id("JNB", "bit", "rel")
+H_JBC = handler_id("JBC", "bit", "rel")
 H_CJNE_A_IMM = handler_id("CJNE", "A", "#imm", "rel")
 H_CJNE_A_DIR = handler_id("CJNE", "A", "dir", "rel")
-H_CJNE_IR_IMM = handler_id("CJNE", "@Ri", "#imm", "rel")
-H_CJNE_RN_IMM = handler_id("CJNE", "Rn", "#imm", "rel")
-H_PUSH = handler_id("PUSH", "dir")
-H_CLR_BIT = handler_id("CLR", "bit")
-H_CLR_C = handler_id("CLR", "C")
-H_SWAP = handler_id("SWAP", "A")
-H_XCH_DIR = handler_id("XCH", "A", "dir")
-H_XCH_IR = handler_id("XCH", "A", "@Ri")
-H_XCH_RN = handler_id("XCH", "A", "Rn")
-H_POP = handler_id("POP", "dir")
-H_SETB_BIT = handler_id("SETB", "bit")
-H_SETB_C = handler_id("SETB", "C")
-H_DA = handler_id("DA", "A")
+H_CJNE_REG_IMM = handler_id("CJNE", "reg", "#imm", "rel")
 H_DJNZ_DIR = handler_id("DJNZ", "dir", "rel")
-H_XCHD = handler_id("XCHD", "A", "@Ri")
-H_DJNZ_RN = handler_id("DJNZ", "Rn", "rel")
-H_MOVX_A_DPTR = handler_id("MOVX", "A", "@DPTR")
-H_MOVX_A_IR = handler_id("MOVX", "A", "@Ri")
+H_DJNZ_REG = handler_id("DJNZ", "reg", "rel")
+H_RR = handler_id("RR", "A")
+H_RRC = handler_id("RRC", "A")
+H_RL = handler_id("RL", "A")
+H_RLC = handler_id("RLC", "A")
+H_SWAP = handler_id("SWAP", "A")
+H_DA = handler_id("DA", "A")
 H_CLR_A = handler_id("CLR", "A")
-H_MOV_A_DIR = handler_id("MOV", "A", "dir")
-H_MOV_A_IR = handler_id("MOV", "A", "@Ri")
-H_MOV_A_RN = handler_id("MOV", "A", "Rn")
-H_MOVX_DPTR_A = handler_id("MOVX", "@DPTR", "A")
-H_MOVX_IR_A = handler_id("MOVX", "@Ri", "A")
 H_CPL_A = handler_id("CPL", "A")
+H_INC_A = handler_id("INC", "A")
+H_INC_DIR = handler_id("INC", "dir")
+H_INC_REG = handler_id("INC", "reg")
+H_INC_DPTR = handler_id("INC", "DPTR")
+H_DEC_A = handler_id("DEC", "A")
+H_DEC_DIR = handler_id("DEC", "dir")
+H_DEC_REG = handler_id("DEC", "reg")
+H_ADD = handler_id("ADD", "A", "src")
+H_ADDC = handler_id("ADDC", "A", "src")
+H_SUBB = handler_id("SUBB", "A", "src")
+H_ORL = handler_id("ORL", "A", "src")
+H_ANL = handler_id("ANL", "A", "src")
+H_XRL = handler_id("XRL", "A", "src")
+H_ORL_DIR_A = handler_id("ORL", "dir", "A")
+H_ANL_DIR_A = handler_id("ANL", "dir", "A")
+H_XRL_DIR_A = handler_id("XRL", "dir", "A")
+H_ORL_DIR_IMM = handler_id("ORL", "dir", "#imm")
+H_ANL_DIR_IMM = handler_id("ANL", "dir", "#imm")
+H_XRL_DIR_IMM = handler_id("XRL", "dir", "#imm")
+H_MUL = handler_id("MUL", "AB")
+H_DIV = handler_id("DIV", "AB")
+H_ORL_C_BIT = handler_id("ORL", "C", "bit")
+H_ANL_C_BIT = handler_id("ANL", "C", "bit")
+H_ORL_C_NBIT = handler_id("ORL", "C", "/bit")
+H_ANL_C_NBIT = handler_id("ANL", "C", "/bit")
+H_MOV_C_BIT = handler_id("MOV", "C", "bit")
+H_MOV_BIT_C = handler_id("MOV", "bit", "C")
+H_CPL_BIT = handler_id("CPL", "bit")
+H_CLR_BIT = handler_id("CLR", "bit")
+H_SETB_BIT = handler_id("SETB", "bit")
+H_CPL_C = handler_id("CPL", "C")
+H_CLR_C = handler_id("CLR", "C")
+H_SETB_C = handler_id("SETB", "C")
+H_MOV_A = handler_id("MOV", "A", "src")
 H_MOV_DIR_A = handler_id("MOV", "dir", "A")
-H_MOV_IR_A = handler_id("MOV", "@Ri", "A")
-H_MOV_RN_A = handler_id("MOV", "Rn", "A")
+H_MOV_REG_A = handler_id("MOV", "reg", "A")
+H_MOV_DIR_IMM = handler_id("MOV", "dir", "#imm")
+H_MOV_REG_IMM = handler_id("MOV", "reg", "#imm")
+H_MOV_DIR_DIR = handler_id("MOV", "dir", "dir")
+H_MOV_DIR_REG = handler_id("MOV", "dir", "reg")
+H_MOV_REG_DIR = handler_id("MOV", "reg", "dir")
+H_MOV_DPTR = handler_id("MOV", "DPTR", "#imm16")
+H_MOVC_PC = handler_id("MOVC", "A", "@A+PC")
+H_MOVC_DPTR = handler_id("MOVC", "A", "@A+DPTR")
+H_MOVX_A_DPTR = handler_id("MOVX", "A", "@DPTR")
+H_MOVX_A_REG = handler_id("MOVX", "A", "reg")
+H_MOVX_DPTR_A = handler_id("MOVX", "@DPTR", "A")
+H_MOVX_REG_A = handler_id("MOVX", "reg", "A")
+H_XCH_DIR = handler_id("XCH", "A", "dir")
+H_XCH_REG = handler_id("XCH", "A", "reg")
+H_XCHD = handler_id("XCHD", "A", "reg")
+H_PUSH = handler_id("PUSH", "dir")
+H_POP = handler_id("POP", "dir")
+
 
 
 @njit(cache=True, _nrt=False, inline="always")
@@ -762,7 +417,7 @@ def _rd(iram, sfr, st, pins, d, t):
     """Direct-address operand read (internal RAM below 0x80, SFR above; ports read their pins)."""
     if d < 0x80:
         return np.int64(iram[d])
-    return _sfr_read(sfr, st, pins, d, t)
+    return _sfr_read(sfr, st, pins, d, t, False)
 
 
 @njit(cache=True, _nrt=False, inline="always")
@@ -770,7 +425,7 @@ def _rd_latch(iram, sfr, st, pins, d, t):
     """Direct-address read for read-modify-write instructions (ports read their latch)."""
     if d < 0x80:
         return np.int64(iram[d])
-    return _sfr_read_latch(sfr, st, pins, d, t)
+    return _sfr_read(sfr, st, pins, d, t, True)
 
 
 @njit(cache=True, _nrt=False, inline="always")
@@ -782,6 +437,52 @@ def _wr(iram, sfr, st, pins, watch, rxq, d, v, t):
     return _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
 
 
+@njit(cache=True, _nrt=False, inline="always")
+def _reg(iram, sfr, op):
+    """Internal RAM address of a register operand (opcode columns 6-F): @R0/@R1 (6, 7) point through
+    R0/R1, R0..R7 (8-F) are in the bank PSW selects."""
+    bank = sfr[I_PSW] & PSW_BANK
+    if op & 0x08:
+        return np.int64(bank + (op & 7))
+    return np.int64(iram[bank + (op & 1)])
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _src(iram, sfr, st, pins, op, b1, t):
+    """Source operand of the "A, src" rows (b1: the operand byte): column 4 #imm, 5 dir, 6-F a register."""
+    column = op & 0x0F
+    if column >= 6:
+        return np.int64(iram[_reg(iram, sfr, op)])
+    if column == 5:
+        return _rd(iram, sfr, st, pins, b1, t)
+    return np.int64(b1)
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _bit_byte(bit):
+    """Byte address holding bit address `bit`: 0x20-0x2F below 0x80, the bit-addressable SFR above."""
+    return 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _read_bit(iram, sfr, st, pins, bit, t):
+    return (_rd(iram, sfr, st, pins, _bit_byte(bit), t) >> (bit & 7)) & 1
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _rel(pc, rel):
+    """Branch target: the (already advanced) PC plus a signed 8-bit offset."""
+    return pc + np.int64(rel) - ((rel & 0x80) << 1)
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _set_cy(sfr, c):
+    if c:
+        sfr[I_PSW] |= PSW_CY
+    else:
+        sfr[I_PSW] &= ~PSW_CY & 0xFF
+
+
 @njit(cache=True, _nrt=False)
 def _add(a, b, c, psw):
     """A + b + c: (result, PSW with CY, AC, OV)."""
@@ -791,7 +492,7 @@ def _add(a, b, c, psw):
     if s > 0xFF:
         psw |= PSW_CY
     if (a & 0xF) + (b & 0xF) + c > 0xF:
-        psw |= PSW_AC
+        psw |= 0x40
     if (a ^ r) & (b ^ r) & 0x80:
         psw |= PSW_OV
     return r, psw
@@ -806,65 +507,43 @@ def _sub(a, b, c, psw):
     if s < 0:
         psw |= PSW_CY
     if (a & 0xF) - (b & 0xF) - c < 0:
-        psw |= PSW_AC
+        psw |= 0x40
     if (a ^ b) & (a ^ r) & 0x80:
         psw |= PSW_OV
     return r, psw
 
 
-@njit(cache=True, _nrt=False)
-def _bit_op(v, m, op_kind):
-    if op_kind == 0:
-        return v ^ m          # CPL
-    if op_kind == 1:
-        return v & ~m & 0xFF  # CLR
-    return v | m              # SETB
+@njit(cache=True, _nrt=False, inline="always")
+def _logic(h, v, x):
+    if h == H_ORL_DIR_A or h == H_ORL_DIR_IMM:
+        return v | x
+    if h == H_ANL_DIR_A or h == H_ANL_DIR_IMM:
+        return v & x
+    return v ^ x
 
 
-@njit(cache=True, _nrt=False)
-def _enter_interrupt(iram, sfr, st, pc, k):
-    """Vector to interrupt k: clear the flags the hardware clears, push PC, raise the level."""
-    tcon = sfr[_TCON]
-    if k == 1:
-        tcon &= ~TCON_TF0 & 0xFF
-    elif k == 3:
-        tcon &= ~TCON_TF1 & 0xFF
-    elif k == 0 and (tcon & TCON_IT0):
-        tcon &= ~TCON_IE0 & 0xFF
-    elif k == 2 and (tcon & TCON_IT1):
-        tcon &= ~TCON_IE1 & 0xFF
-    sfr[_TCON] = tcon
-    if st[S_CPU_STATE] == CPU_IDLE:
-        st[S_CPU_STATE] = CPU_RUN
-        sfr[_PCON] &= ~PCON_IDL & 0xFF
-    sp = (sfr[_SP] + 1) & 0xFF
-    iram[sp] = pc & 0xFF
-    sp = (sp + 1) & 0xFF
-    iram[sp] = (pc >> 8) & 0xFF
-    sfr[_SP] = sp
-    if sp > st[S_MAX_SP]:
-        st[S_MAX_SP] = sp
-    st[S_IRQ_ACTIVE] |= 2 if (sfr[_IP] >> k) & 1 else 1
-    return VECTORS[k]
-
+# ============================================================================================
+# The run loop
+# ============================================================================================
 
 @njit(cache=True, _nrt=False)
-def _run(code, iram, sfr, xram, pins, watch, st, cyc, handler, rxq, txq, max_instr, until):
-    pc = st[S_PC]
-    cycles = st[S_CYCLES]
-    instr = st[S_INSTR]
+def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, txq, max_instr, until):
+    st = state[0]
+    pc = st.pc
+    cycles = st.cycles
+    instr = st.instr
     xsize = xram.shape[0]
-    st[S_UNTIL] = until
-    _pins_changed(sfr, st, pins, cycles)
+    st.until = until
+    pins_changed(sfr, st, pins, cycles)
     horizon = _horizon(sfr, st, rxq, cycles)
     irq_check = True
-    awake = st[S_CPU_STATE] == CPU_RUN
+    awake = st.cpu_state == CPU_RUN
     reason = STOP_LIMIT
     while True:
         if cycles >= horizon:
             # events due now first (a byte that arrived, one that finished), then the cycle limit
             r = _events(sfr, st, rxq, txq, cycles)
-            horizon = st[S_HORIZON]
+            horizon = st.horizon
             irq_check = True
             if r >= 0:
                 reason = r
@@ -872,19 +551,19 @@ def _run(code, iram, sfr, xram, pins, watch, st, cyc, handler, rxq, txq, max_ins
             if cycles >= until:
                 reason = STOP_CYCLE
                 break
-        if not awake and st[S_CPU_STATE] == CPU_PD:
+        if not awake and st.cpu_state == CPU_PD:
             # power-down: only RST ends it (AT89C52), no interrupt is taken
-            _sync(sfr, st, cycles)
+            sync(sfr, st, cycles)
             reason = STOP_POWERDOWN
             break
-        if irq_check and instr >= st[S_IRQ_SKIP] and cycles >= st[S_FLAG_HOLD]:
-            k = _pick_interrupt(sfr, st)
+        if irq_check and instr >= st.irq_skip and cycles >= st.flag_hold:
+            k = pick_interrupt(sfr, st)
             if k < 0:
                 irq_check = False
             else:
-                pc = _enter_interrupt(iram, sfr, st, pc, k)
-                cycles += st[S_ENTRY_CYCLES]
-                st[S_IRQ_SKIP] = instr + 1    # one instruction of the handler runs first
+                pc = enter_interrupt(iram, sfr, st, pc, k)
+                cycles += st.entry_cycles
+                st.irq_skip = instr + 1    # one instruction of the handler runs first
                 awake = True
                 continue
         if not awake:
@@ -892,7 +571,7 @@ def _run(code, iram, sfr, xram, pins, watch, st, cyc, handler, rxq, txq, max_ins
             if horizon >= NO_LIMIT:
                 reason = STOP_CYCLE   # nothing can ever wake it and no cycle limit: do not jump to 2^62
                 break
-            if st[S_IDLE_STEP]:
+            if st.idle_step:
                 cycles += 1
             else:
                 cycles = horizon
@@ -902,406 +581,108 @@ def _run(code, iram, sfr, xram, pins, watch, st, cyc, handler, rxq, txq, max_ins
 
         op = code[pc]
         h = handler[op]
+        b1 = code[(pc + 1) & 0xFFFF]   # operand bytes
+        b2 = code[(pc + 2) & 0xFFFF]
+        here = pc
+        pc += length[op]          # the table's length; only jumps, calls and returns set the PC below
         t = cycles + 1            # when this instruction's SFR accesses happen
         w = 0                     # SFR write flags
-        p1 = (pc + 1) & 0xFFFF
-        p2 = (pc + 2) & 0xFFFF
         if h == H_NOP:
-            pc += 1
+            pass
         elif h == H_AJMP:
-            pc = ((pc + 2) & 0xF800) | ((op & 0xE0) << 3) | code[p1]
+            pc = (pc & 0xF800) | ((op & 0xE0) << 3) | b1
         elif h == H_LJMP:
-            pc = np.int64(code[p1]) * 256 + code[p2]
-        elif h == H_RR:
-            a = sfr[_ACC]
-            sfr[_ACC] = ((a >> 1) | (a << 7)) & 0xFF
-            pc += 1
-        elif h == H_INC_A:
-            sfr[_ACC] = (sfr[_ACC] + 1) & 0xFF
-            pc += 1
-        elif h == H_INC_DIR:
-            d = code[p1]
-            w = _wr(iram, sfr, st, pins, watch, rxq, d, (_rd_latch(iram, sfr, st, pins, d, t) + 1) & 0xFF, t)
-            pc += 2
-        elif h == H_INC_IR:
-            ra = iram[(sfr[_PSW] & 0x18) + (op & 1)]
-            iram[ra] = (iram[ra] + 1) & 0xFF
-            pc += 1
-        elif h == H_INC_RN:
-            ra = (sfr[_PSW] & 0x18) + (op & 7)
-            iram[ra] = (iram[ra] + 1) & 0xFF
-            pc += 1
-        elif h == H_JBC:
-            bit = code[p1]
-            rel = np.int64(code[p2])
-            m = 1 << (bit & 7)
-            ba = 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8
-            v = _rd_latch(iram, sfr, st, pins, ba, t)
-            pc += 3
-            if v & m:
-                w = _wr(iram, sfr, st, pins, watch, rxq, ba, v & ~m & 0xFF, t)
-                pc += rel - ((rel & 0x80) << 1)
+            pc = np.int64(b1) * 256 + b2
         elif h == H_ACALL or h == H_LCALL:
+            push_return_address(iram, sfr, st, pc & 0xFFFF)
             if h == H_ACALL:
-                target = ((pc + 2) & 0xF800) | ((op & 0xE0) << 3) | code[p1]
-                ret = (pc + 2) & 0xFFFF
+                pc = (pc & 0xF800) | ((op & 0xE0) << 3) | b1
             else:
-                target = np.int64(code[p1]) * 256 + code[p2]
-                ret = (pc + 3) & 0xFFFF
-            sp = (sfr[_SP] + 1) & 0xFF
-            iram[sp] = ret & 0xFF
-            sp = (sp + 1) & 0xFF
-            iram[sp] = ret >> 8
-            sfr[_SP] = sp
-            if sp > st[S_MAX_SP]:
-                st[S_MAX_SP] = sp
-            pc = target
-        elif h == H_RRC:
-            a = sfr[_ACC]
-            psw = sfr[_PSW]
-            c = 0x80 if (psw & PSW_CY) else 0
-            sfr[_PSW] = (psw | PSW_CY) if (a & 1) else (psw & ~PSW_CY & 0xFF)
-            sfr[_ACC] = (a >> 1) | c
-            pc += 1
-        elif h == H_DEC_A:
-            sfr[_ACC] = (sfr[_ACC] - 1) & 0xFF
-            pc += 1
-        elif h == H_DEC_DIR:
-            d = code[p1]
-            w = _wr(iram, sfr, st, pins, watch, rxq, d, (_rd_latch(iram, sfr, st, pins, d, t) - 1) & 0xFF, t)
-            pc += 2
-        elif h == H_DEC_IR:
-            ra = iram[(sfr[_PSW] & 0x18) + (op & 1)]
-            iram[ra] = (iram[ra] - 1) & 0xFF
-            pc += 1
-        elif h == H_DEC_RN:
-            ra = (sfr[_PSW] & 0x18) + (op & 7)
-            iram[ra] = (iram[ra] - 1) & 0xFF
-            pc += 1
-        elif h == H_JB or h == H_JNB:
-            bit = code[p1]
-            rel = np.int64(code[p2])
-            v = _rd(iram, sfr, st, pins, 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8, t)
-            pc += 3
-            if ((v >> (bit & 7)) & 1) == (1 if h == H_JB else 0):
-                pc += rel - ((rel & 0x80) << 1)
+                pc = np.int64(b1) * 256 + b2
         elif h == H_RET or h == H_RETI:
-            sp = sfr[_SP]
+            sp = sfr[I_SP]
             hi8 = np.int64(iram[sp])
             sp = (sp - 1) & 0xFF
             lo8 = np.int64(iram[sp])
-            sfr[_SP] = (sp - 1) & 0xFF
+            sfr[I_SP] = (sp - 1) & 0xFF
             pc = hi8 * 256 + lo8
             if h == H_RETI:
-                act = st[S_IRQ_ACTIVE]
-                st[S_IRQ_ACTIVE] = act & 1 if act & 2 else 0
-                st[S_IRQ_SKIP] = instr + 2    # counts after RETI itself and one more instruction
+                act = st.irq_active
+                st.irq_active = act & 1 if act & 2 else 0
+                st.irq_skip = instr + 2    # counts after RETI itself and one more instruction
                 irq_check = True
-        elif h == H_RL:
-            a = sfr[_ACC]
-            sfr[_ACC] = ((a << 1) | (a >> 7)) & 0xFF
-            pc += 1
-        elif h == H_ADD_IMM:
-            sfr[_ACC], sfr[_PSW] = _add(np.int64(sfr[_ACC]), np.int64(code[p1]), 0, sfr[_PSW])
-            pc += 2
-        elif h == H_ADD_DIR:
-            b = _rd(iram, sfr, st, pins, code[p1], t)
-            sfr[_ACC], sfr[_PSW] = _add(np.int64(sfr[_ACC]), b, 0, sfr[_PSW])
-            pc += 2
-        elif h == H_ADD_IR:
-            b = np.int64(iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]])
-            sfr[_ACC], sfr[_PSW] = _add(np.int64(sfr[_ACC]), b, 0, sfr[_PSW])
-            pc += 1
-        elif h == H_ADD_RN:
-            b = np.int64(iram[(sfr[_PSW] & 0x18) + (op & 7)])
-            sfr[_ACC], sfr[_PSW] = _add(np.int64(sfr[_ACC]), b, 0, sfr[_PSW])
-            pc += 1
-        elif h == H_RLC:
-            a = sfr[_ACC]
-            psw = sfr[_PSW]
-            c = 1 if (psw & PSW_CY) else 0
-            sfr[_PSW] = (psw | PSW_CY) if (a & 0x80) else (psw & ~PSW_CY & 0xFF)
-            sfr[_ACC] = ((a << 1) | c) & 0xFF
-            pc += 1
-        elif h == H_ADDC_IMM:
-            psw = sfr[_PSW]
-            sfr[_ACC], sfr[_PSW] = _add(np.int64(sfr[_ACC]), np.int64(code[p1]), (psw >> 7) & 1, psw)
-            pc += 2
-        elif h == H_ADDC_DIR:
-            b = _rd(iram, sfr, st, pins, code[p1], t)
-            psw = sfr[_PSW]
-            sfr[_ACC], sfr[_PSW] = _add(np.int64(sfr[_ACC]), b, (psw >> 7) & 1, psw)
-            pc += 2
-        elif h == H_ADDC_IR:
-            b = np.int64(iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]])
-            psw = sfr[_PSW]
-            sfr[_ACC], sfr[_PSW] = _add(np.int64(sfr[_ACC]), b, (psw >> 7) & 1, psw)
-            pc += 1
-        elif h == H_ADDC_RN:
-            b = np.int64(iram[(sfr[_PSW] & 0x18) + (op & 7)])
-            psw = sfr[_PSW]
-            sfr[_ACC], sfr[_PSW] = _add(np.int64(sfr[_ACC]), b, (psw >> 7) & 1, psw)
-            pc += 1
-        elif h == H_JC or h == H_JNC or h == H_JZ or h == H_JNZ or h == H_SJMP:
-            rel = np.int64(code[p1])
-            pc += 2
+        elif h == H_JMP_A_DPTR:
+            pc = (np.int64(sfr[I_DPH]) * 256 + sfr[I_DPL] + sfr[I_ACC]) & 0xFFFF
+        elif h == H_SJMP or h == H_JC or h == H_JNC or h == H_JZ or h == H_JNZ:
             if h == H_JC:
-                take = (sfr[_PSW] & PSW_CY) != 0
+                take = (sfr[I_PSW] & PSW_CY) != 0
             elif h == H_JNC:
-                take = (sfr[_PSW] & PSW_CY) == 0
+                take = (sfr[I_PSW] & PSW_CY) == 0
             elif h == H_JZ:
-                take = sfr[_ACC] == 0
+                take = sfr[I_ACC] == 0
             elif h == H_JNZ:
-                take = sfr[_ACC] != 0
+                take = sfr[I_ACC] != 0
             else:
                 take = True
             if take:
-                pc += rel - ((rel & 0x80) << 1)
-        elif h == H_ORL_DIR_A or h == H_ANL_DIR_A or h == H_XRL_DIR_A:
-            d = code[p1]
-            v = _rd_latch(iram, sfr, st, pins, d, t)
-            a = sfr[_ACC]
-            if h == H_ORL_DIR_A:
-                v |= a
-            elif h == H_ANL_DIR_A:
-                v &= a
-            else:
-                v ^= a
-            w = _wr(iram, sfr, st, pins, watch, rxq, d, v, t)
-            pc += 2
-        elif h == H_ORL_DIR_IMM or h == H_ANL_DIR_IMM or h == H_XRL_DIR_IMM:
-            d = code[p1]
-            v = _rd_latch(iram, sfr, st, pins, d, t)
-            imm = code[p2]
-            if h == H_ORL_DIR_IMM:
-                v |= imm
-            elif h == H_ANL_DIR_IMM:
-                v &= imm
-            else:
-                v ^= imm
-            w = _wr(iram, sfr, st, pins, watch, rxq, d, v, t)
-            pc += 3
-        elif h == H_ORL_IMM:
-            sfr[_ACC] |= code[p1]
-            pc += 2
-        elif h == H_ORL_DIR:
-            sfr[_ACC] |= _rd(iram, sfr, st, pins, code[p1], t)
-            pc += 2
-        elif h == H_ORL_IR:
-            sfr[_ACC] |= iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]]
-            pc += 1
-        elif h == H_ORL_RN:
-            sfr[_ACC] |= iram[(sfr[_PSW] & 0x18) + (op & 7)]
-            pc += 1
-        elif h == H_ANL_IMM:
-            sfr[_ACC] &= code[p1]
-            pc += 2
-        elif h == H_ANL_DIR:
-            sfr[_ACC] &= _rd(iram, sfr, st, pins, code[p1], t)
-            pc += 2
-        elif h == H_ANL_IR:
-            sfr[_ACC] &= iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]]
-            pc += 1
-        elif h == H_ANL_RN:
-            sfr[_ACC] &= iram[(sfr[_PSW] & 0x18) + (op & 7)]
-            pc += 1
-        elif h == H_XRL_IMM:
-            sfr[_ACC] ^= code[p1]
-            pc += 2
-        elif h == H_XRL_DIR:
-            sfr[_ACC] ^= _rd(iram, sfr, st, pins, code[p1], t)
-            pc += 2
-        elif h == H_XRL_IR:
-            sfr[_ACC] ^= iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]]
-            pc += 1
-        elif h == H_XRL_RN:
-            sfr[_ACC] ^= iram[(sfr[_PSW] & 0x18) + (op & 7)]
-            pc += 1
-        elif h == H_ORL_C_BIT or h == H_ANL_C_BIT or h == H_ORL_C_NBIT or h == H_ANL_C_NBIT:
-            bit = code[p1]
-            v = _rd(iram, sfr, st, pins, 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8, t)
-            b1 = (v >> (bit & 7)) & 1
-            if h == H_ORL_C_NBIT or h == H_ANL_C_NBIT:
-                b1 ^= 1
-            if h == H_ORL_C_BIT or h == H_ORL_C_NBIT:
-                if b1:
-                    sfr[_PSW] |= PSW_CY
-            elif not b1:
-                sfr[_PSW] &= ~PSW_CY & 0xFF
-            pc += 2
-        elif h == H_JMP_A_DPTR:
-            pc = (np.int64(sfr[_DPH]) * 256 + sfr[_DPL] + sfr[_ACC]) & 0xFFFF
-        elif h == H_MOV_A_IMM:
-            sfr[_ACC] = code[p1]
-            pc += 2
-        elif h == H_MOV_DIR_IMM:
-            w = _wr(iram, sfr, st, pins, watch, rxq, code[p1], code[p2], t)
-            pc += 3
-        elif h == H_MOV_IR_IMM:
-            iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]] = code[p1]
-            pc += 2
-        elif h == H_MOV_RN_IMM:
-            iram[(sfr[_PSW] & 0x18) + (op & 7)] = code[p1]
-            pc += 2
-        elif h == H_MOVC_PC:
-            sfr[_ACC] = code[(pc + 1 + sfr[_ACC]) & 0xFFFF]
-            pc += 1
-        elif h == H_DIV:
-            a = np.int64(sfr[_ACC])
-            b = np.int64(sfr[_B])
-            psw = sfr[_PSW] & 0x7B
-            if b == 0:
-                psw |= PSW_OV   # A and B are left unchanged
-            else:
-                sfr[_ACC] = a // b
-                sfr[_B] = a % b
-            sfr[_PSW] = psw
-            pc += 1
-        elif h == H_MOV_DIR_DIR:   # source byte first
-            v = _rd(iram, sfr, st, pins, code[p1], t)
-            w = _wr(iram, sfr, st, pins, watch, rxq, code[p2], v, t)
-            pc += 3
-        elif h == H_MOV_DIR_IR:
-            v = iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]]
-            w = _wr(iram, sfr, st, pins, watch, rxq, code[p1], v, t)
-            pc += 2
-        elif h == H_MOV_DIR_RN:
-            v = iram[(sfr[_PSW] & 0x18) + (op & 7)]
-            w = _wr(iram, sfr, st, pins, watch, rxq, code[p1], v, t)
-            pc += 2
-        elif h == H_MOV_DPTR:
-            sfr[_DPH] = code[p1]
-            sfr[_DPL] = code[p2]
-            pc += 3
-        elif h == H_MOV_BIT_C:   # read-modify-write
-            bit = code[p1]
-            m = 1 << (bit & 7)
-            ba = 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8
+                pc = _rel(pc, b1)
+        elif h == H_JB or h == H_JNB:
+            if _read_bit(iram, sfr, st, pins, b1, t) == (1 if h == H_JB else 0):
+                pc = _rel(pc, b2)
+        elif h == H_JBC:   # read-modify-write
+            ba = _bit_byte(b1)
+            m = 1 << (b1 & 7)
             v = _rd_latch(iram, sfr, st, pins, ba, t)
-            v = (v | m) if (sfr[_PSW] & PSW_CY) else (v & ~m & 0xFF)
-            w = _wr(iram, sfr, st, pins, watch, rxq, ba, v, t)
-            pc += 2
-        elif h == H_MOVC_DPTR:
-            sfr[_ACC] = code[(np.int64(sfr[_DPH]) * 256 + sfr[_DPL] + sfr[_ACC]) & 0xFFFF]
-            pc += 1
-        elif h == H_SUBB_IMM:
-            psw = sfr[_PSW]
-            sfr[_ACC], sfr[_PSW] = _sub(np.int64(sfr[_ACC]), np.int64(code[p1]), (psw >> 7) & 1, psw)
-            pc += 2
-        elif h == H_SUBB_DIR:
-            b = _rd(iram, sfr, st, pins, code[p1], t)
-            psw = sfr[_PSW]
-            sfr[_ACC], sfr[_PSW] = _sub(np.int64(sfr[_ACC]), b, (psw >> 7) & 1, psw)
-            pc += 2
-        elif h == H_SUBB_IR:
-            b = np.int64(iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]])
-            psw = sfr[_PSW]
-            sfr[_ACC], sfr[_PSW] = _sub(np.int64(sfr[_ACC]), b, (psw >> 7) & 1, psw)
-            pc += 1
-        elif h == H_SUBB_RN:
-            b = np.int64(iram[(sfr[_PSW] & 0x18) + (op & 7)])
-            psw = sfr[_PSW]
-            sfr[_ACC], sfr[_PSW] = _sub(np.int64(sfr[_ACC]), b, (psw >> 7) & 1, psw)
-            pc += 1
-        elif h == H_MOV_C_BIT:
-            bit = code[p1]
-            v = _rd(iram, sfr, st, pins, 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8, t)
-            if (v >> (bit & 7)) & 1:
-                sfr[_PSW] |= PSW_CY
-            else:
-                sfr[_PSW] &= ~PSW_CY & 0xFF
-            pc += 2
-        elif h == H_INC_DPTR:
-            dp = (np.int64(sfr[_DPH]) * 256 + sfr[_DPL] + 1) & 0xFFFF
-            sfr[_DPH] = dp >> 8
-            sfr[_DPL] = dp & 0xFF
-            pc += 1
-        elif h == H_MUL:
-            prod = np.int64(sfr[_ACC]) * np.int64(sfr[_B])
-            sfr[_ACC] = prod & 0xFF
-            sfr[_B] = prod >> 8
-            sfr[_PSW] = (sfr[_PSW] & 0x7B) | (PSW_OV if prod > 0xFF else 0)
-            pc += 1
-        elif h == H_MOV_IR_DIR:
-            ra = iram[(sfr[_PSW] & 0x18) + (op & 1)]
-            iram[ra] = _rd(iram, sfr, st, pins, code[p1], t)
-            pc += 2
-        elif h == H_MOV_RN_DIR:
-            iram[(sfr[_PSW] & 0x18) + (op & 7)] = _rd(iram, sfr, st, pins, code[p1], t)
-            pc += 2
-        elif h == H_CPL_BIT or h == H_CLR_BIT or h == H_SETB_BIT:   # read-modify-write
-            bit = code[p1]
-            ba = 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8
-            v = _rd_latch(iram, sfr, st, pins, ba, t)
-            kind = 0 if h == H_CPL_BIT else (1 if h == H_CLR_BIT else 2)
-            w = _wr(iram, sfr, st, pins, watch, rxq, ba, _bit_op(v, 1 << (bit & 7), kind), t)
-            pc += 2
-        elif h == H_CPL_C:
-            sfr[_PSW] ^= PSW_CY
-            pc += 1
-        elif h == H_CJNE_A_IMM or h == H_CJNE_A_DIR or h == H_CJNE_IR_IMM or h == H_CJNE_RN_IMM:
+            if v & m:
+                w = _wr(iram, sfr, st, pins, watch, rxq, ba, v & ~m & 0xFF, t)
+                pc = _rel(pc, b2)
+        elif h == H_CJNE_A_IMM or h == H_CJNE_A_DIR or h == H_CJNE_REG_IMM:
             if h == H_CJNE_A_IMM:
-                x = np.int64(sfr[_ACC])
-                y = np.int64(code[p1])
+                x = np.int64(sfr[I_ACC])
+                y = np.int64(b1)
             elif h == H_CJNE_A_DIR:
-                y = _rd(iram, sfr, st, pins, code[p1], t)
-                x = np.int64(sfr[_ACC])
-            elif h == H_CJNE_IR_IMM:
-                x = np.int64(iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]])
-                y = np.int64(code[p1])
+                y = _rd(iram, sfr, st, pins, b1, t)
+                x = np.int64(sfr[I_ACC])
             else:
-                x = np.int64(iram[(sfr[_PSW] & 0x18) + (op & 7)])
-                y = np.int64(code[p1])
-            rel = np.int64(code[p2])
-            if x < y:
-                sfr[_PSW] |= PSW_CY
-            else:
-                sfr[_PSW] &= ~PSW_CY & 0xFF
-            pc += 3
+                x = np.int64(iram[_reg(iram, sfr, op)])
+                y = np.int64(b1)
+            _set_cy(sfr, x < y)
             if x != y:
-                pc += rel - ((rel & 0x80) << 1)
-        elif h == H_PUSH:   # SP is incremented before the operand is read (PUSH SP pushes SP+1, as uCsim)
-            sp = (sfr[_SP] + 1) & 0xFF
-            sfr[_SP] = sp
-            iram[sp] = _rd(iram, sfr, st, pins, code[p1], t)
-            if sp > st[S_MAX_SP]:
-                st[S_MAX_SP] = sp
-            pc += 2
-        elif h == H_CLR_C:
-            sfr[_PSW] &= ~PSW_CY & 0xFF
-            pc += 1
+                pc = _rel(pc, b2)
+        elif h == H_DJNZ_DIR:   # read-modify-write
+            v = (_rd_latch(iram, sfr, st, pins, b1, t) - 1) & 0xFF
+            w = _wr(iram, sfr, st, pins, watch, rxq, b1, v, t)
+            if v != 0:
+                pc = _rel(pc, b2)
+        elif h == H_DJNZ_REG:
+            ra = _reg(iram, sfr, op)
+            v = (iram[ra] - 1) & 0xFF
+            iram[ra] = v
+            if v != 0:
+                pc = _rel(pc, b1)
+        elif h == H_RR:
+            a = sfr[I_ACC]
+            sfr[I_ACC] = ((a >> 1) | (a << 7)) & 0xFF
+        elif h == H_RRC:
+            a = sfr[I_ACC]
+            c = 0x80 if (sfr[I_PSW] & PSW_CY) else 0
+            _set_cy(sfr, a & 1)
+            sfr[I_ACC] = (a >> 1) | c
+        elif h == H_RL:
+            a = sfr[I_ACC]
+            sfr[I_ACC] = ((a << 1) | (a >> 7)) & 0xFF
+        elif h == H_RLC:
+            a = sfr[I_ACC]
+            c = 1 if (sfr[I_PSW] & PSW_CY) else 0
+            _set_cy(sfr, a & 0x80)
+            sfr[I_ACC] = ((a << 1) | c) & 0xFF
         elif h == H_SWAP:
-            a = sfr[_ACC]
-            sfr[_ACC] = ((a << 4) | (a >> 4)) & 0xFF
-            pc += 1
-        elif h == H_XCH_DIR:
-            d = code[p1]
-            a = sfr[_ACC]
-            v = _rd(iram, sfr, st, pins, d, t)
-            w = _wr(iram, sfr, st, pins, watch, rxq, d, a, t)
-            if d != ACC:
-                sfr[_ACC] = v
-            pc += 2
-        elif h == H_XCH_IR or h == H_XCH_RN:
-            rb = sfr[_PSW] & 0x18
-            ra = iram[rb + (op & 1)] if h == H_XCH_IR else rb + (op & 7)
-            v = iram[ra]
-            iram[ra] = sfr[_ACC]
-            sfr[_ACC] = v
-            pc += 1
-        elif h == H_POP:
-            sp = sfr[_SP]
-            v = iram[sp]
-            sfr[_SP] = (sp - 1) & 0xFF
-            w = _wr(iram, sfr, st, pins, watch, rxq, code[p1], v, t)
-            pc += 2
-        elif h == H_SETB_C:
-            sfr[_PSW] |= PSW_CY
-            pc += 1
+            a = sfr[I_ACC]
+            sfr[I_ACC] = ((a << 4) | (a >> 4)) & 0xFF
         elif h == H_DA:
-            a = np.int64(sfr[_ACC])
-            psw = sfr[_PSW]
-            if (a & 0x0F) > 9 or (psw & PSW_AC):
+            a = np.int64(sfr[I_ACC])
+            psw = sfr[I_PSW]
+            if (a & 0x0F) > 9 or (psw & 0x40):
                 a += 0x06
                 if a > 0xFF:
                     psw |= PSW_CY
@@ -1311,96 +692,177 @@ def _run(code, iram, sfr, xram, pins, watch, st, cyc, handler, rxq, txq, max_ins
                 if a > 0xFF:
                     psw |= PSW_CY
                 a &= 0xFF
-            sfr[_PSW] = psw
-            sfr[_ACC] = a
-            pc += 1
-        elif h == H_DJNZ_DIR:   # read-modify-write
-            d = code[p1]
-            rel = np.int64(code[p2])
-            v = (_rd_latch(iram, sfr, st, pins, d, t) - 1) & 0xFF
-            w = _wr(iram, sfr, st, pins, watch, rxq, d, v, t)
-            pc += 3
-            if v != 0:
-                pc += rel - ((rel & 0x80) << 1)
-        elif h == H_XCHD:
-            ra = iram[(sfr[_PSW] & 0x18) + (op & 1)]
-            v = iram[ra]
-            a = sfr[_ACC]
-            iram[ra] = (v & 0xF0) | (a & 0x0F)
-            sfr[_ACC] = (a & 0xF0) | (v & 0x0F)
-            pc += 1
-        elif h == H_DJNZ_RN:
-            ra = (sfr[_PSW] & 0x18) + (op & 7)
-            v = (iram[ra] - 1) & 0xFF
-            iram[ra] = v
-            rel = np.int64(code[p1])
-            pc += 2
-            if v != 0:
-                pc += rel - ((rel & 0x80) << 1)
-        elif h == H_MOVX_A_DPTR:
-            xa = np.int64(sfr[_DPH]) * 256 + sfr[_DPL]
-            sfr[_ACC] = xram[xa] if xa < xsize else UNMAPPED_READ
-            pc += 1
-        elif h == H_MOVX_A_IR:   # high address byte from the P2 latch
-            xa = np.int64(sfr[_P2]) * 256 + iram[(sfr[_PSW] & 0x18) + (op & 1)]
-            sfr[_ACC] = xram[xa] if xa < xsize else UNMAPPED_READ
-            pc += 1
+            sfr[I_PSW] = psw
+            sfr[I_ACC] = a
         elif h == H_CLR_A:
-            sfr[_ACC] = 0
-            pc += 1
-        elif h == H_MOV_A_DIR:
-            sfr[_ACC] = _rd(iram, sfr, st, pins, code[p1], t)
-            pc += 2
-        elif h == H_MOV_A_IR:
-            sfr[_ACC] = iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]]
-            pc += 1
-        elif h == H_MOV_A_RN:
-            sfr[_ACC] = iram[(sfr[_PSW] & 0x18) + (op & 7)]
-            pc += 1
-        elif h == H_MOVX_DPTR_A:
-            xa = np.int64(sfr[_DPH]) * 256 + sfr[_DPL]
-            if xa < xsize:
-                xram[xa] = sfr[_ACC]
-            pc += 1
-        elif h == H_MOVX_IR_A:
-            xa = np.int64(sfr[_P2]) * 256 + iram[(sfr[_PSW] & 0x18) + (op & 1)]
-            if xa < xsize:
-                xram[xa] = sfr[_ACC]
-            pc += 1
+            sfr[I_ACC] = 0
         elif h == H_CPL_A:
-            sfr[_ACC] = ~sfr[_ACC] & 0xFF
-            pc += 1
+            sfr[I_ACC] = ~sfr[I_ACC] & 0xFF
+        elif h == H_INC_A:
+            sfr[I_ACC] = (sfr[I_ACC] + 1) & 0xFF
+        elif h == H_DEC_A:
+            sfr[I_ACC] = (sfr[I_ACC] - 1) & 0xFF
+        elif h == H_INC_DIR or h == H_DEC_DIR:   # read-modify-write
+            step = 1 if h == H_INC_DIR else -1
+            w = _wr(iram, sfr, st, pins, watch, rxq, b1, (_rd_latch(iram, sfr, st, pins, b1, t) + step) & 0xFF, t)
+        elif h == H_INC_REG or h == H_DEC_REG:
+            ra = _reg(iram, sfr, op)
+            iram[ra] = (iram[ra] + (1 if h == H_INC_REG else -1)) & 0xFF
+        elif h == H_INC_DPTR:
+            dp = (np.int64(sfr[I_DPH]) * 256 + sfr[I_DPL] + 1) & 0xFFFF
+            sfr[I_DPH] = dp >> 8
+            sfr[I_DPL] = dp & 0xFF
+        elif h == H_ADD or h == H_ADDC or h == H_SUBB:
+            b = _src(iram, sfr, st, pins, op, b1, t)
+            psw = sfr[I_PSW]
+            c = 0 if h == H_ADD else (psw >> 7) & 1
+            if h == H_SUBB:
+                sfr[I_ACC], sfr[I_PSW] = _sub(np.int64(sfr[I_ACC]), b, c, psw)
+            else:
+                sfr[I_ACC], sfr[I_PSW] = _add(np.int64(sfr[I_ACC]), b, c, psw)
+        elif h == H_ORL:
+            sfr[I_ACC] |= _src(iram, sfr, st, pins, op, b1, t)
+        elif h == H_ANL:
+            sfr[I_ACC] &= _src(iram, sfr, st, pins, op, b1, t)
+        elif h == H_XRL:
+            sfr[I_ACC] ^= _src(iram, sfr, st, pins, op, b1, t)
+        elif h == H_MOV_A:
+            sfr[I_ACC] = _src(iram, sfr, st, pins, op, b1, t)
+        elif (h == H_ORL_DIR_A or h == H_ANL_DIR_A or h == H_XRL_DIR_A or h == H_ORL_DIR_IMM
+              or h == H_ANL_DIR_IMM or h == H_XRL_DIR_IMM):   # read-modify-write; column 2: A, 3: #imm
+            x = sfr[I_ACC] if (op & 0x0F) == 2 else b2
+            v = _logic(h, _rd_latch(iram, sfr, st, pins, b1, t), x)
+            w = _wr(iram, sfr, st, pins, watch, rxq, b1, v, t)
+        elif h == H_MUL:
+            prod = np.int64(sfr[I_ACC]) * np.int64(sfr[I_B])
+            sfr[I_ACC] = prod & 0xFF
+            sfr[I_B] = prod >> 8
+            sfr[I_PSW] = (sfr[I_PSW] & 0x7B) | (PSW_OV if prod > 0xFF else 0)
+        elif h == H_DIV:
+            a = np.int64(sfr[I_ACC])
+            b = np.int64(sfr[I_B])
+            psw = sfr[I_PSW] & 0x7B
+            if b == 0:
+                psw |= PSW_OV   # A and B are left unchanged
+            else:
+                sfr[I_ACC] = a // b
+                sfr[I_B] = a % b
+            sfr[I_PSW] = psw
+        elif h == H_ORL_C_BIT or h == H_ANL_C_BIT or h == H_ORL_C_NBIT or h == H_ANL_C_NBIT:
+            bit_value = _read_bit(iram, sfr, st, pins, b1, t)
+            if h == H_ORL_C_NBIT or h == H_ANL_C_NBIT:
+                bit_value ^= 1
+            if h == H_ORL_C_BIT or h == H_ORL_C_NBIT:
+                if bit_value:
+                    sfr[I_PSW] |= PSW_CY
+            elif not bit_value:
+                sfr[I_PSW] &= ~PSW_CY & 0xFF
+        elif h == H_MOV_C_BIT:
+            _set_cy(sfr, _read_bit(iram, sfr, st, pins, b1, t))
+        elif h == H_MOV_BIT_C or h == H_CPL_BIT or h == H_CLR_BIT or h == H_SETB_BIT:   # read-modify-write
+            ba = _bit_byte(b1)
+            m = 1 << (b1 & 7)
+            v = _rd_latch(iram, sfr, st, pins, ba, t)
+            if h == H_CPL_BIT:
+                v ^= m
+            elif h == H_SETB_BIT or (h == H_MOV_BIT_C and (sfr[I_PSW] & PSW_CY)):
+                v |= m
+            else:
+                v &= ~m & 0xFF
+            w = _wr(iram, sfr, st, pins, watch, rxq, ba, v, t)
+        elif h == H_CPL_C:
+            sfr[I_PSW] ^= PSW_CY
+        elif h == H_CLR_C:
+            sfr[I_PSW] &= ~PSW_CY & 0xFF
+        elif h == H_SETB_C:
+            sfr[I_PSW] |= PSW_CY
         elif h == H_MOV_DIR_A:
-            w = _wr(iram, sfr, st, pins, watch, rxq, code[p1], sfr[_ACC], t)
-            pc += 2
-        elif h == H_MOV_IR_A:
-            iram[iram[(sfr[_PSW] & 0x18) + (op & 1)]] = sfr[_ACC]
-            pc += 1
-        elif h == H_MOV_RN_A:
-            iram[(sfr[_PSW] & 0x18) + (op & 7)] = sfr[_ACC]
-            pc += 1
+            w = _wr(iram, sfr, st, pins, watch, rxq, b1, sfr[I_ACC], t)
+        elif h == H_MOV_REG_A:
+            iram[_reg(iram, sfr, op)] = sfr[I_ACC]
+        elif h == H_MOV_DIR_IMM:
+            w = _wr(iram, sfr, st, pins, watch, rxq, b1, b2, t)
+        elif h == H_MOV_REG_IMM:
+            iram[_reg(iram, sfr, op)] = b1
+        elif h == H_MOV_DIR_DIR:
+            source = b1 if MOV_DIR_DIR_SOURCE == 1 else b2
+            dest = b1 if MOV_DIR_DIR_DEST == 1 else b2
+            w = _wr(iram, sfr, st, pins, watch, rxq, dest, _rd(iram, sfr, st, pins, source, t), t)
+        elif h == H_MOV_DIR_REG:
+            w = _wr(iram, sfr, st, pins, watch, rxq, b1, iram[_reg(iram, sfr, op)], t)
+        elif h == H_MOV_REG_DIR:
+            iram[_reg(iram, sfr, op)] = _rd(iram, sfr, st, pins, b1, t)
+        elif h == H_MOV_DPTR:
+            sfr[I_DPH] = b1
+            sfr[I_DPL] = b2
+        elif h == H_MOVC_PC:
+            sfr[I_ACC] = code[(pc + sfr[I_ACC]) & 0xFFFF]
+        elif h == H_MOVC_DPTR:
+            sfr[I_ACC] = code[(np.int64(sfr[I_DPH]) * 256 + sfr[I_DPL] + sfr[I_ACC]) & 0xFFFF]
+        elif h == H_MOVX_A_DPTR or h == H_MOVX_A_REG:   # MOVX @Ri: high address byte from the P2 latch
+            if h == H_MOVX_A_DPTR:
+                xa = np.int64(sfr[I_DPH]) * 256 + sfr[I_DPL]
+            else:
+                xa = np.int64(sfr[I_P2]) * 256 + _reg(iram, sfr, op)
+            sfr[I_ACC] = xram[xa] if xa < xsize else UNMAPPED_READ
+        elif h == H_MOVX_DPTR_A or h == H_MOVX_REG_A:
+            if h == H_MOVX_DPTR_A:
+                xa = np.int64(sfr[I_DPH]) * 256 + sfr[I_DPL]
+            else:
+                xa = np.int64(sfr[I_P2]) * 256 + _reg(iram, sfr, op)
+            if xa < xsize:
+                xram[xa] = sfr[I_ACC]
+        elif h == H_XCH_DIR:
+            a = sfr[I_ACC]
+            v = _rd(iram, sfr, st, pins, b1, t)
+            w = _wr(iram, sfr, st, pins, watch, rxq, b1, a, t)
+            if b1 != ACC:
+                sfr[I_ACC] = v
+        elif h == H_XCH_REG:
+            ra = _reg(iram, sfr, op)
+            v = iram[ra]
+            iram[ra] = sfr[I_ACC]
+            sfr[I_ACC] = v
+        elif h == H_XCHD:
+            ra = _reg(iram, sfr, op)
+            v = iram[ra]
+            a = sfr[I_ACC]
+            iram[ra] = (v & 0xF0) | (a & 0x0F)
+            sfr[I_ACC] = (a & 0xF0) | (v & 0x0F)
+        elif h == H_PUSH:   # SP is incremented before the operand is read (PUSH SP pushes SP+1, as uCsim)
+            sp = (sfr[I_SP] + 1) & 0xFF
+            sfr[I_SP] = sp
+            iram[sp] = _rd(iram, sfr, st, pins, b1, t)
+            if sp > st.max_sp:
+                st.max_sp = sp
+        elif h == H_POP:
+            sp = sfr[I_SP]
+            v = iram[sp]
+            sfr[I_SP] = (sp - 1) & 0xFF
+            w = _wr(iram, sfr, st, pins, watch, rxq, b1, v, t)
         else:   # the undefined opcode 0xA5
-            st[S_ERROR_PC] = pc
+            pc = here
+            st.error_pc = here
             reason = STOP_ERROR
             break
         pc &= 0xFFFF
         cycles += cyc[op]
         instr += 1
         if w != 0:
-            horizon = st[S_HORIZON]
+            horizon = st.horizon
             irq_check = True
-            if st[S_IRQ_SKIP] == IRQ_SKIP_AFTER_THIS:
-                st[S_IRQ_SKIP] = instr + 1
+            if st.irq_skip == IRQ_SKIP_AFTER_THIS:
+                st.irq_skip = instr + 1
             if w & W_SLEEP:
                 awake = False
             if w & W_PORT_STOP:
                 reason = STOP_PORT
                 break
     # parity is computed lazily: make the stored PSW.P right for everyone outside the loop
-    sfr[_PSW] = (sfr[_PSW] & 0xFE) | PARITY[sfr[_ACC]]
-    st[S_PC] = pc
-    st[S_CYCLES] = cycles
-    st[S_INSTR] = instr
+    sfr[I_PSW] = (sfr[I_PSW] & 0xFE) | PARITY[sfr[I_ACC]]
+    st.pc = pc
+    st.cycles = cycles
+    st.instr = instr
     return reason
 
 
@@ -1416,7 +878,7 @@ TX_QUEUE_SIZE = 64
 class Core:
     """An AT89C52: see docs/emulator.md (Core API)."""
 
-    def __init__(self, code: bytes, xram_size: int = DEFAULT_XRAM_SIZE, clock_hz: int = 11_059_200,
+    def __init__(self, code: bytes, xram_size: int = DEFAULT_XRAM_SIZE, clock_hz: int = CLOCK_HZ,
                  irq_timing: str = "datasheet"):
         code = bytes(code)
         if len(code) > CODE_SIZE:
@@ -1432,7 +894,8 @@ class Core:
         self.xram = np.zeros(xram_size, dtype=np.uint8)
         self.port_pins = np.full(4, 0xFF, dtype=np.uint8)
         self.watch_mask = np.zeros(4, dtype=np.uint8)
-        self.st = np.zeros(N_STATE, dtype=np.int64)
+        self.state = new_state()                       # what the compiled code reads and writes
+        self.st = self.state.view(np.recarray)[0]      # the same record, by field name
         self._rxq = np.zeros((RX_QUEUE_SIZE, 2), dtype=np.int64)
         self._txq = np.zeros((TX_QUEUE_SIZE, 2), dtype=np.int64)
         self.power_on(0)
@@ -1440,49 +903,49 @@ class Core:
     # --- scalar state -------------------------------------------------------------------------
     @property
     def pc(self) -> int:
-        return int(self.st[S_PC])
+        return int(self.st.pc)
 
     @pc.setter
     def pc(self, value: int) -> None:
-        self.st[S_PC] = value & 0xFFFF
+        self.st.pc = value & 0xFFFF
 
     @property
     def cycles(self) -> int:
-        return int(self.st[S_CYCLES])
+        return int(self.st.cycles)
 
     @property
     def instructions(self) -> int:
-        return int(self.st[S_INSTR])
+        return int(self.st.instr)
 
     @property
     def max_sp(self) -> int:
-        return int(self.st[S_MAX_SP])
+        return int(self.st.max_sp)
 
     @property
     def error_pc(self) -> int:
-        return int(self.st[S_ERROR_PC])
+        return int(self.st.error_pc)
 
     @property
     def idle(self) -> bool:
-        return int(self.st[S_CPU_STATE]) == CPU_IDLE
+        return int(self.st.cpu_state) == CPU_IDLE
 
     @property
     def powered_down(self) -> bool:
-        return int(self.st[S_CPU_STATE]) == CPU_PD
+        return int(self.st.cpu_state) == CPU_PD
 
     @property
     def idle_fast_forward(self) -> bool:
         """True (default): idle jumps to the next event; False: it steps one machine cycle at a time
         (the slow reference the fast-forward must agree with)."""
-        return not self.st[S_IDLE_STEP]
+        return not self.st.idle_step
 
     @idle_fast_forward.setter
     def idle_fast_forward(self, value: bool) -> None:
-        self.st[S_IDLE_STEP] = 0 if value else 1
+        self.st.idle_step = 0 if value else 1
 
     @property
     def rx_lost(self) -> int:
-        return int(self.st[S_RX_LOST])
+        return int(self.st.rx_lost)
 
     # --- power and reset ----------------------------------------------------------------------
     def power_on(self, seed: int = 0) -> None:
@@ -1491,14 +954,13 @@ class Core:
         rng = np.random.default_rng(seed)
         self.iram[:] = rng.integers(0, 256, size=self.iram.size, dtype=np.uint8)
         self.xram[:] = rng.integers(0, 256, size=self.xram.size, dtype=np.uint8)
-        idle_step = self.st[S_IDLE_STEP]
-        self.st[:] = 0
-        self.st[S_IDLE_STEP] = idle_step
+        idle_step = self.st.idle_step
+        self.state[:] = 0
+        self.st.idle_step = idle_step
         entry, lag, blocks = IRQ_TIMING[self.irq_timing]
-        self.st[S_ENTRY_CYCLES] = entry
-        self.st[S_FLAG_LAG] = lag
-        self.st[S_IE_WRITE_BLOCKS] = blocks
-        self._tx_pending: list[tuple[int, int]] = []
+        self.st.entry_cycles = entry
+        self.st.flag_lag = lag
+        self.st.ie_write_blocks = blocks
         self._reset_sfrs()
 
     def clear_ram(self) -> None:
@@ -1512,51 +974,50 @@ class Core:
 
     def _reset_sfrs(self) -> None:
         self.sfr[:] = 0
-        for a in PORT_ADDRESSES:
-            self.sfr[a - 0x80] = 0xFF
-        self.sfr[SP - 0x80] = 0x07
+        for address, value in sfr_map.RESET_VALUES.items():
+            self.sfr[address - 0x80] = value
         st = self.st
-        st[S_PC] = 0
-        st[S_CPU_STATE] = CPU_RUN
-        st[S_IRQ_ACTIVE] = 0
-        st[S_IRQ_SKIP] = 0
-        st[S_TSYNC] = st[S_CYCLES]
-        st[S_FLAG_HOLD] = 0
-        st[S_TX_BUSY] = 0
-        st[S_PINS_P1] = 0xFF & int(self.port_pins[1])
-        st[S_PINS_P3] = 0xFF & int(self.port_pins[3])
-        st[S_MAX_SP] = max(int(st[S_MAX_SP]), 0x07)
+        st.pc = 0
+        st.cpu_state = CPU_RUN
+        st.irq_active = 0
+        st.irq_skip = 0
+        st.tsync = st.cycles
+        st.flag_hold = 0
+        st.tx_busy = 0
+        st.pins_p1 = 0xFF & int(self.port_pins[1])
+        st.pins_p3 = 0xFF & int(self.port_pins[3])
+        st.max_sp = max(int(st.max_sp), 0x07)
 
     # --- execution ----------------------------------------------------------------------------
     def run(self, max_instructions: int = NO_LIMIT, until_cycle: int = NO_LIMIT) -> int:
         """Execute; returns one of STOP_* (docs/emulator.md)."""
-        return _run(self.code, self.iram, self.sfr, self.xram, self.port_pins, self.watch_mask, self.st,
-                    CYCLES, HANDLER, self._rxq, self._txq, self.st[S_INSTR] + max_instructions
+        return _run(self.code, self.iram, self.sfr, self.xram, self.port_pins, self.watch_mask, self.state,
+                    CYCLES, LENGTHS, HANDLER, self._rxq, self._txq, self.st.instr + max_instructions
                     if max_instructions < NO_LIMIT else NO_LIMIT, until_cycle)
 
     # --- UART host side -----------------------------------------------------------------------
     def rx_push(self, byte: int, arrival_cycle: int) -> None:
         """Queue a byte from the host whose stop bit completes at arrival_cycle (non-decreasing)."""
         st = self.st
-        head, tail = int(st[S_RX_HEAD]), int(st[S_RX_TAIL])
+        head, tail = int(st.rx_head), int(st.rx_tail)
         if tail >= self._rxq.shape[0]:
             live = self._rxq[head:tail].copy()
             if head == 0:
                 self._rxq = np.zeros((self._rxq.shape[0] * 2, 2), dtype=np.int64)
             self._rxq[: tail - head] = live
-            st[S_RX_HEAD], st[S_RX_TAIL] = 0, tail - head
+            st.rx_head, st.rx_tail = 0, tail - head
             tail -= head
-        if tail > int(st[S_RX_HEAD]) and arrival_cycle < self._rxq[tail - 1, 1]:
+        if tail > int(st.rx_head) and arrival_cycle < self._rxq[tail - 1, 1]:
             raise ValueError("rx_push arrival cycles must not decrease")
         self._rxq[tail, 0] = byte & 0xFF
         self._rxq[tail, 1] = arrival_cycle
-        st[S_RX_TAIL] = tail + 1
+        st.rx_tail = tail + 1
 
     def tx_pop(self) -> list[tuple[int, int]]:
         """Bytes completed on TXD since the last call, as (byte, completion cycle)."""
-        n = int(self.st[S_TX_COUNT])
+        n = int(self.st.tx_count)
         out = [(int(self._txq[i, 0]), int(self._txq[i, 1])) for i in range(n)]
-        self.st[S_TX_COUNT] = 0
+        self.st.tx_count = 0
         return out
 
     def uart_bit_cycles(self) -> int:
@@ -1565,14 +1026,14 @@ class Core:
         if mode == 0:
             return 1
         if mode == 2:
-            return (32 if self.sfr[PCON - 0x80] & PCON_SMOD else 64) // CLOCKS_PER_CYCLE
+            return (32 if self.sfr[PCON - 0x80] & PCON_SMOD else 64) // CLOCKS_PER_MACHINE_CYCLE
         use_t2 = bool(self.sfr[T2CON - 0x80] & T2_RCLK)
-        return int(round(_bit_clocks(self.sfr, use_t2) / CLOCKS_PER_CYCLE))
+        return int(round(bit_clocks(self.sfr, use_t2) / CLOCKS_PER_MACHINE_CYCLE))
 
     # --- helpers for tools and tests ----------------------------------------------------------
     def sync(self) -> None:
         """Bring the lazily updated timer registers up to the current cycle."""
-        _sync(self.sfr, self.st, self.st[S_CYCLES])
+        sync(self.sfr, self.state[0], self.st.cycles)
 
     def read_sfr(self, address: int) -> int:
         """An SFR as the program would read it (timers synchronised, P = parity of ACC)."""

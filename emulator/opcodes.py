@@ -2,8 +2,8 @@
 
 Each of the 256 opcodes has a mnemonic, operand kinds, a length in bytes and a machine-cycle count
 (12 oscillator clocks each, from the AT89C52 datasheet's instruction set summary). The executor in
-core.py takes its cycle counts from `CYCLES` (a numpy array built from this table), the disassembler
-formats instructions from it, and the tests check the executor's PC advance against `LENGTHS`.
+core.py takes its cycle counts from `CYCLES` and its PC advance from `LENGTHS` (numpy arrays built from
+this table), the disassembler formats instructions from it.
 
 Operand kinds (in printed order, which is also encoding order except where noted):
   fixed names   A, C, AB, DPTR, @DPTR, @A+DPTR, @A+PC, R0..R7, @R0, @R1 (no operand byte)
@@ -11,7 +11,7 @@ Operand kinds (in printed order, which is also encoding order except where noted
   "dir"         direct address (0x00-0x7F internal RAM, 0x80-0xFF SFR)
   "bit"         bit address                "/bit"    complemented bit address
   "rel"         signed 8-bit PC-relative   "addr11"  AJMP/ACALL page address   "addr16"  LJMP/LCALL
-MOV dir,dir (0x85) encodes the source byte first: its entry has `source_first=True`.
+MOV dir,dir (0x85) encodes the source byte first: its entry has `source_first=True` (`operand_offsets`).
 """
 
 from __future__ import annotations
@@ -186,19 +186,45 @@ assert sum(ins is not None for ins in TABLE) == 255
 assert TABLE[UNDEFINED_OPCODE] is None
 
 
+def operand_offsets(ins: Instruction) -> tuple[int, ...]:
+    """Byte offset (from the opcode) of each printed operand of `ins`; 0 for operands without a byte.
+    MOV dir,dir's source-first encoding is applied here, once, for the executor and the tools."""
+    order = list(range(len(ins.operands)))
+    if ins.source_first:
+        order.reverse()
+    offsets = [0] * len(ins.operands)
+    pos = 1
+    for idx in order:
+        size = _operand_bytes(ins.operands[idx])
+        offsets[idx] = pos if size else 0
+        pos += size
+    return tuple(offsets)
+
+
+def instruction(mnemonic: str, *operands: str) -> Instruction:
+    """The table entry of one instruction form, e.g. instruction("MOV", "dir", "dir")."""
+    for ins in TABLE:
+        if ins is not None and ins.mnemonic == mnemonic and ins.operands == operands:
+            return ins
+    raise KeyError(f"{mnemonic} {','.join(operands)} is not in the opcode table")
+
+
 # --- executor handlers -------------------------------------------------------------------------
-# The executor dispatches on a dense handler number (one switch / jump table) instead of the raw
-# opcode: opcodes that differ only by register number (R0..R7, @R0/@R1) or by AJMP/ACALL page share
-# one handler, which decodes the register from the opcode's low bits.
+# The executor dispatches on a dense handler number (one switch) instead of the raw opcode. Opcodes that
+# differ only in how an operand is decoded from the opcode's column share one handler, which decodes it
+# with a small helper: the register operands R0..R7 / @R0, @R1 ("reg": columns 6-F), the AJMP/ACALL
+# page, and the source of the "A, src" arithmetic/logic/MOV rows (#imm / dir / reg: columns 4-F).
+
+REGISTER_OPERANDS = ("R0", "R1", "R2", "R3", "R4", "R5", "R6", "R7", "@R0", "@R1")
+SOURCE_ROWS = ("ADD", "ADDC", "ORL", "ANL", "XRL", "SUBB", "MOV")
+
 
 def handler_key(ins: Instruction) -> tuple[str, ...]:
-    def general(kind: str) -> str:
-        if kind in ("R0", "R1", "R2", "R3", "R4", "R5", "R6", "R7"):
-            return "Rn"
-        if kind in ("@R0", "@R1"):
-            return "@Ri"
-        return kind
-    return (ins.mnemonic,) + tuple(general(k) for k in ins.operands)
+    operands = tuple("reg" if k in REGISTER_OPERANDS else k for k in ins.operands)
+    if ins.mnemonic in SOURCE_ROWS and len(operands) == 2 and operands[0] == "A" \
+            and operands[1] in ("#imm", "dir", "reg"):
+        operands = ("A", "src")
+    return (ins.mnemonic,) + operands
 
 
 HANDLER_KEYS: list[tuple[str, ...]] = []
@@ -211,5 +237,5 @@ HANDLER = np.array([HANDLER_KEYS.index(handler_key(ins)) if ins else HANDLER_UND
 
 
 def handler_id(mnemonic: str, *operands: str) -> int:
-    """The handler number of an instruction form, e.g. handler_id("MOV", "A", "Rn")."""
+    """The handler number of an instruction form, e.g. handler_id("MOV", "A", "src")."""
     return HANDLER_KEYS.index((mnemonic,) + operands)

@@ -21,7 +21,7 @@ from emulator.core import (
     ImageTooLarge,
 )
 from emulator.disasm import disassemble
-from emulator.opcodes import CYCLES, HANDLER, LENGTHS, TABLE, UNDEFINED_OPCODE
+from emulator.opcodes import CYCLES, HANDLER, HANDLER_KEYS, HANDLER_UNDEFINED, LENGTHS, TABLE, UNDEFINED_OPCODE
 
 CY, AC, OV, P = 0x80, 0x40, 0x04, 0x01
 
@@ -87,7 +87,10 @@ def test_each_opcode_advances_pc_by_its_length_and_cycles_by_the_table(op):
     assert core.instructions == 1
     if ins.mnemonic not in NON_SEQUENTIAL:
         assert core.pc == ins.length
-    assert HANDLER[op] == HANDLER[op]   # handler table is total
+    # the executor has a handler for it, and a shared handler serves one mnemonic only
+    assert HANDLER[op] != HANDLER_UNDEFINED
+    assert HANDLER_KEYS[HANDLER[op]][0] == ins.mnemonic
+    assert HANDLER[UNDEFINED_OPCODE] == HANDLER_UNDEFINED
 
 
 def test_undefined_opcode_stops_with_pc():

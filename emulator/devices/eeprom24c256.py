@@ -21,6 +21,10 @@ import os
 import tempfile
 from pathlib import Path
 
+from emulator.cpustate import CLOCKS_PER_MACHINE_CYCLE
+from emulator.devices.base import RELEASED, BoardDevice
+from emulator.pins import CLOCK_HZ, EEPROM_I2C_ADDRESS, I2C_SCL_BIT, I2C_SDA_BIT, PORT_I2C
+
 EEPROM_SIZE = 0x8000          # 256 kbit
 PAGE_SIZE = 64
 ADDRESS_MASK = EEPROM_SIZE - 1
@@ -28,7 +32,6 @@ PAGE_OFFSET_MASK = PAGE_SIZE - 1
 ERASED_BYTE = 0xFF
 DEVICE_TYPE_CODE = 0b1010     # upper nibble of the device address byte
 WRITE_CYCLE_S = 5e-3          # tWR, datasheet maximum
-CLOCKS_PER_MACHINE_CYCLE = 12
 BITS_PER_BYTE = 8
 RW_READ = 1
 
@@ -54,9 +57,12 @@ def write_cycle_cycles(clock_hz: int) -> int:
     return int(-(-WRITE_CYCLE_S * machine_hz // 1))
 
 
-class Eeprom24C256:
-    def __init__(self, path: str | os.PathLike | None = None, clock_hz: int = 11_059_200,
-                 device_address: int = 0x50):
+class Eeprom24C256(BoardDevice):
+    port = PORT_I2C
+    watch_mask = (1 << I2C_SCL_BIT) | (1 << I2C_SDA_BIT)
+
+    def __init__(self, path: str | os.PathLike | None = None, clock_hz: int = CLOCK_HZ,
+                 device_address: int = EEPROM_I2C_ADDRESS):
         self.path = Path(path) if path is not None else None
         self.device_address = device_address
         self.write_cycle = write_cycle_cycles(clock_hz)
@@ -114,7 +120,20 @@ class Eeprom24C256:
             self._write_bytes = []
             self.dirty = True
 
-    # ----- pins -----
+    # ----- pins (BoardDevice) -----
+    def on_pins(self, latch: int, cycle: int) -> None:
+        self.update(latch >> I2C_SCL_BIT, latch >> I2C_SDA_BIT, cycle)
+
+    def drive(self) -> int:
+        return RELEASED if self.sda_drive else RELEASED & ~(1 << I2C_SDA_BIT)
+
+    def reset(self, latch: int, cycle: int) -> None:
+        self.on_pins(latch, cycle)
+
+    def close(self) -> None:
+        self.finish_write()
+        self.save()
+
     def update(self, scl: int, sda: int, cycle: int) -> None:
         """The master's SCL and SDA levels changed (or were rewritten) at `cycle`."""
         if not self.powered:
@@ -263,7 +282,7 @@ class Eeprom24C256:
         self.powered = False
         self.save()
 
-    def power_on(self) -> None:
+    def power_on(self, latch: int = RELEASED) -> None:
         self._reset_bus()
         self.address_counter = 0
         self.powered = True

@@ -20,7 +20,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from emulator.pins import HALF_STEP_SEQUENCE
+from emulator.devices.base import BoardDevice
+from emulator.pins import HALF_STEP_SEQUENCE, PORT_MOTORS
 
 RELEASED = 0b0000
 COIL_MASK = 0b1111
@@ -43,9 +44,14 @@ class StepFault:
                 f"{self.to_pattern:04b}: {self.reason}")
 
 
-class StepperDecoder:
-    def __init__(self, name: str):
+class StepperDecoder(BoardDevice):
+    """One motor's four coils: bits shift..shift+3 of the port latch (the ULN2003 inputs)."""
+
+    def __init__(self, name: str, shift: int = 0, port: int = PORT_MOTORS):
         self.name = name
+        self.port = port
+        self.shift = shift
+        self.watch_mask = COIL_MASK << shift
         self.steps = 0
         self.faults: list[StepFault] = []
         self.pattern = RELEASED
@@ -56,10 +62,19 @@ class StepperDecoder:
         self.pattern = pattern & COIL_MASK
         self.position = None
 
-    def power_on(self, pattern: int) -> None:
+    def power_on(self, latch: int) -> None:
         """Power-on: like restart, and the step count starts again from 0 (faults are kept)."""
-        self.restart(pattern)
+        self.restart(latch >> self.shift)
         self.steps = 0
+
+    def power_off(self, cycle: int) -> None:
+        self.restart(RELEASED)
+
+    def reset(self, latch: int, cycle: int) -> None:
+        self.restart(latch >> self.shift)
+
+    def on_pins(self, latch: int, cycle: int) -> None:
+        self.update(latch >> self.shift, cycle)
 
     def update(self, pattern: int, cycle: int) -> None:
         pattern &= COIL_MASK

@@ -1,0 +1,47 @@
+"""The CPU's scalar state as one numpy structured record (named fields that numba compiles to offsets).
+
+`new_state()` gives a one-element array; the compiled code takes `st = state[0]` (a record that writes
+through to the array) and the Python side reads `state[0]["pc"]` etc.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+CPU_RUN = 0
+CPU_IDLE = 1
+CPU_PD = 2
+
+FIELDS = (
+    ("pc", "program counter"),
+    ("cycles", "machine cycles since power-on"),
+    ("instr", "instructions since power-on"),
+    ("error_pc", "PC of the undefined opcode (STOP_ERROR)"),
+    ("max_sp", "deepest SP since power-on"),
+    ("cpu_state", "CPU_RUN / CPU_IDLE / CPU_PD"),
+    ("irq_active", "bit 0: low-priority service in progress, bit 1: high-priority"),
+    ("irq_skip", "no interrupt is taken before this instruction count (RETI, IE/IP write, entry)"),
+    ("tsync", "cycle up to which the timer registers are exact"),
+    ("flag_hold", "datasheet profile: interrupts not taken before this cycle (fresh flag)"),
+    ("tx_busy", "a byte is being shifted out on TXD"),
+    ("tx_done", "completion cycle of the byte on TXD"),
+    ("tx_byte", "the byte on TXD"),
+    ("tx_count", "entries in the tx queue"),
+    ("rx_head", "next host byte of the rx queue"),
+    ("rx_tail", "end of the rx queue"),
+    ("pins_p1", "P1 pin levels (latch & port_pins) as last seen by the peripherals"),
+    ("pins_p3", "P3 pin levels as last seen by the peripherals"),
+    ("entry_cycles", "machine cycles of the interrupt vectoring (2 datasheet, 1 uCsim)"),
+    ("flag_lag", "cycles from a flag being raised to the poll that can see it (2 datasheet, 1 uCsim)"),
+    ("ie_write_blocks", "1: a write to IE/IP delays interrupts by one instruction (datasheet)"),
+    ("until", "run(): cycle limit"),
+    ("horizon", "next cycle at which the run loop must look at the peripherals"),
+    ("rx_lost", "host bytes that arrived with REN=0 or RI still set"),
+    ("idle_step", "1: idle advances one machine cycle per loop turn (reference for the fast-forward)"),
+)
+STATE_DTYPE = np.dtype([(name, np.int64) for name, _ in FIELDS])
+
+
+def new_state() -> np.ndarray:
+    return np.zeros(1, dtype=STATE_DTYPE)
+CLOCKS_PER_MACHINE_CYCLE = 12   # oscillator clocks per machine cycle (the 8051 core)

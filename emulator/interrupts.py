@@ -1,0 +1,122 @@
+"""Interrupts: which source is taken (priority levels, natural order) and the hardware LCALL to its vector.
+
+Flags raised in cycle k become visible to the poll `st.flag_lag` cycles later (datasheet: sampled, then
+polled in the next cycle); `raise_hold` keeps the poll away until then.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from emulator.cpustate import CPU_IDLE, CPU_RUN
+from emulator.sfr import (
+    I_IE,
+    I_IP,
+    I_PCON,
+    I_SCON,
+    I_SP,
+    I_T2CON,
+    I_TCON,
+    IE_EA,
+    PCON_IDL,
+    SCON_RI,
+    SCON_TI,
+    T2_EXF2,
+    T2_TF2,
+    TCON_IE0,
+    TCON_IE1,
+    TCON_IT0,
+    TCON_IT1,
+    TCON_TF0,
+    TCON_TF1,
+)
+
+VECTORS = np.array([0x03, 0x0B, 0x13, 0x1B, 0x23, 0x2B], dtype=np.int64)  # INT0 T0 INT1 T1 serial T2
+
+
+@njit(cache=True, _nrt=False)
+def raise_hold(st, raised_in, now):
+    """An interrupt flag was raised in cycle `raised_in`: the interrupt system can see it only
+    st.flag_lag cycles later."""
+    visible = raised_in + st.flag_lag
+    if visible > now and visible > st.flag_hold:
+        st.flag_hold = visible
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def push_return_address(iram, sfr, st, pc):
+    """Push a 16-bit PC, low byte first (LCALL, ACALL, interrupt vectoring)."""
+    sp = (sfr[I_SP] + 1) & 0xFF
+    iram[sp] = pc & 0xFF
+    sp = (sp + 1) & 0xFF
+    iram[sp] = (pc >> 8) & 0xFF
+    sfr[I_SP] = sp
+    if sp > st.max_sp:
+        st.max_sp = sp
+
+
+@njit(cache=True, _nrt=False)
+def pick_interrupt(sfr, st):
+    """Index (0..5) of the interrupt to take now, or -1."""
+    ie = sfr[I_IE]
+    if not (ie & IE_EA):
+        return -1
+    tcon = sfr[I_TCON]
+    scon = sfr[I_SCON]
+    t2con = sfr[I_T2CON]
+    pending = 0
+    if tcon & TCON_IE0:
+        pending |= 0x01
+    if tcon & TCON_TF0:
+        pending |= 0x02
+    if tcon & TCON_IE1:
+        pending |= 0x04
+    if tcon & TCON_TF1:
+        pending |= 0x08
+    if scon & (SCON_RI | SCON_TI):
+        pending |= 0x10
+    if t2con & (T2_TF2 | T2_EXF2):
+        pending |= 0x20
+    pending &= ie & 0x3F
+    if pending == 0:
+        return -1
+    active = st.irq_active
+    if active & 2:
+        return -1
+    ip = sfr[I_IP]
+    high = pending & ip
+    if high:
+        sel = high
+    elif active & 1:
+        return -1
+    else:
+        sel = pending
+    for k in range(6):
+        if sel & (1 << k):
+            return k
+    return -1
+
+
+
+@njit(cache=True, _nrt=False)
+def enter_interrupt(iram, sfr, st, pc, k):
+    """Vector to interrupt k: clear the flags the hardware clears, push PC, raise the level."""
+    tcon = sfr[I_TCON]
+    if k == 1:
+        tcon &= ~TCON_TF0 & 0xFF
+    elif k == 3:
+        tcon &= ~TCON_TF1 & 0xFF
+    elif k == 0 and (tcon & TCON_IT0):
+        tcon &= ~TCON_IE0 & 0xFF
+    elif k == 2 and (tcon & TCON_IT1):
+        tcon &= ~TCON_IE1 & 0xFF
+    sfr[I_TCON] = tcon
+    if st.cpu_state == CPU_IDLE:
+        st.cpu_state = CPU_RUN
+        sfr[I_PCON] &= ~PCON_IDL & 0xFF
+    push_return_address(iram, sfr, st, pc)
+    st.irq_active |= 2 if (sfr[I_IP] >> k) & 1 else 1
+    return VECTORS[k]
+
+
