@@ -22,6 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from emulator.board import Board  # noqa: E402
 from rig.run import RunOptions, run_scenario  # noqa: E402
 from rig.scenario import load_scenario  # noqa: E402
 
@@ -39,9 +40,10 @@ GROUPS = (("emulator", "/emulator/"), ("logging (rig/log.py, mcap, json)", "/rig
 
 def one_run(sc, logging: bool, tmp: Path, tag: str):
     opts = RunOptions(out=tmp / f"{tag}.mcap", logging=logging)
+    exits = Board.loop_exits
     t0, c0 = time.perf_counter(), time.process_time()
     res = run_scenario(sc, sc.learning.methods[-1], opts)
-    return res, time.perf_counter() - t0, time.process_time() - c0
+    return res, time.perf_counter() - t0, time.process_time() - c0, Board.loop_exits - exits
 
 
 def profile_groups(prof: cProfile.Profile) -> list[tuple[str, float]]:
@@ -66,17 +68,17 @@ def main() -> int:
     sc = load_scenario(args.scenario)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)
-        res, warm, _ = one_run(sc, True, tmp, "warmup")
+        res, warm, _, _ = one_run(sc, True, tmp, "warmup")
         print(f"warm-up run (JIT cache): {warm:.2f} s wall")
         walls = {True: [], False: []}
         cpus = {True: [], False: []}
         for i in range(args.repeat):
             for logging in (True, False):
-                res_i, wall, cpu = one_run(sc, logging, tmp, f"r{i}-{logging}")
+                res_i, wall, cpu, exits_i = one_run(sc, logging, tmp, f"r{i}-{logging}")
                 walls[logging].append(wall)
                 cpus[logging].append(cpu)
                 if logging:
-                    res = res_i
+                    res, exits = res_i, exits_i
         s = res.summary
         best_on, best_off = min(walls[True]), min(walls[False])
         robot = s["robot_time_s"]
@@ -87,6 +89,7 @@ def main() -> int:
         print(f"  wall time, logging off: {best_off:.2f} s  (runs: {', '.join(f'{w:.2f}' for w in walls[False])})")
         print(f"  robot time {robot:.1f} s; robot time / wall time = {robot / best_on:.1f}x (logging on)")
         print(f"  learning steps per wall second: {s['steps'] / best_on:.0f}")
+        print(f"  exits from the compiled loop: {exits} ({exits / s['steps']:.1f} per learning step)")
         cost = (best_on - best_off) / best_on
         cpu_on, cpu_off = min(cpus[True]), min(cpus[False])
         cpu_cost = (cpu_on - cpu_off) / cpu_on

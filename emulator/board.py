@@ -6,7 +6,12 @@ argument of the Board (advance_to, cut_power_at) and every device timestamp is i
 
 The host side of the UART is modelled here (docs/emulator.md, "The link"): bytes sent by the host are
 paced at the line's baud rate, and each byte is checked against the firmware's UART bit time when its stop
-bit completes; bytes the firmware sends are checked against the line's bit time when they complete.
+bit completes (in the compiled loop, emulator/uart.py); bytes the firmware sends are checked against the
+line's bit time when they complete.
+
+The devices (two steppers, the EEPROM) run inside the compiled loop on their pin changes
+(emulator/devices/bus.py): the loop is left only when the host must act (enough bytes for the reader, the
+cycle limit, an error, power-down).
 """
 
 from __future__ import annotations
@@ -15,26 +20,23 @@ import math
 import os
 from collections import deque
 from dataclasses import dataclass
-from fractions import Fraction
 
 import numpy as np
 
 from emulator import core as core_module
 from emulator import hexfile
-from emulator.core import STOP_ERROR, STOP_PORT, STOP_POWERDOWN, STOP_TX
+from emulator.core import NO_LIMIT, STOP_DEVICE, STOP_ERROR, STOP_POWERDOWN, TX_QUEUE_SIZE
 from emulator.cpustate import CLOCKS_PER_MACHINE_CYCLE
-from emulator.devices.base import RELEASED, BoardDevice
+from emulator.devices.base import BoardDevice
+from emulator.devices.bus import Bus, bus_drive, bus_see_latches
 from emulator.devices.eeprom24c256 import Eeprom24C256
 from emulator.devices.stepper import StepFault, StepperDecoder
 from emulator.pins import CLOCK_HZ, LEFT_MOTOR_SHIFT, RIGHT_MOTOR_SHIFT, XRAM_SIZE
-from emulator.sfr import SCON, SCON_MODE_SHIFT, port_index
+from emulator.sfr import port_index
+from emulator.uart import BAUD_TOLERANCE, LOST, resample
 
 DEFAULT_BAUD = 57600
 BITS_PER_FRAME = 10             # 8N1: start + 8 data + stop
-DATA_BITS = 8
-BAUD_TOLERANCE = 0.03           # beyond this relative bit-time mismatch, bytes are resampled (corrupted)
-SCON_MODE_SHIFT_REGISTER = 0    # mode 0: RXD is a shift-register data pin, not an asynchronous receiver
-N_PORTS = 4
 RUN_CHUNK_INSTRUCTIONS = 1 << 20   # bound on one core.run call, so Python regains control regularly
 
 # CPU states
@@ -56,24 +58,10 @@ class _HostByte:
 
 
 def uart_resample(value: int, sender_bit: float, receiver_bit: float) -> int | None:
-    """What a receiver with bit time `receiver_bit` reads from an 8N1 frame sent with `sender_bit`.
-
-    The receiver samples the middle of each of its bit cells, counted from the falling edge of the start
-    bit; after the sender's stop bit the line is idle (1). Returns None when the start-bit sample is 1
-    (the receiver rejects a false start and the byte is lost).
-    """
-    frame = [0] + [(value >> i) & 1 for i in range(DATA_BITS)] + [1]
-
-    def level(t: float) -> int:
-        cell = int(t // sender_bit)
-        return frame[cell] if cell < len(frame) else 1
-
-    if level(0.5 * receiver_bit) != 0:
-        return None
-    out = 0
-    for i in range(DATA_BITS):
-        out |= level((i + 1.5) * receiver_bit) << i
-    return out
+    """What a receiver with bit time `receiver_bit` reads from an 8N1 frame sent with `sender_bit`
+    (emulator/uart.py); None when the start-bit sample is 1 (the byte is lost)."""
+    out = int(resample(value, float(sender_bit), float(receiver_bit)))
+    return None if out == LOST else out
 
 
 def power_cycle_seed(board_seed: int, power_cycle: int) -> int:
@@ -90,28 +78,30 @@ def load_image(image: bytes | bytearray | str | os.PathLike) -> bytes:
 
 
 class Board:
+    loop_exits = 0     # core.run calls by every board of this process: how often the compiled loop was left
     def __init__(self, image, eeprom_path=None, xram_size: int = XRAM_SIZE, seed: int = 0,
                  clock_hz: int = CLOCK_HZ, baudrate: int = DEFAULT_BAUD):
         if not isinstance(seed, int) or seed < 0:
             raise EmulatorError(f"board seed must be a non-negative integer, got {seed!r}")
         self.clock_hz = clock_hz
         self.seed = seed
-        self.core = core_module.Core(load_image(image), xram_size=xram_size, clock_hz=clock_hz)
+        code = load_image(image)
         self.eeprom = Eeprom24C256(eeprom_path, clock_hz=clock_hz)
         self.left = StepperDecoder("left", shift=LEFT_MOTOR_SHIFT)
         self.right = StepperDecoder("right", shift=RIGHT_MOTOR_SHIFT)
         # The board's devices (emulator/devices/base.py): pins, power and reset reach them from here only.
         self.devices: tuple[BoardDevice, ...] = (self.left, self.right, self.eeprom)
-        self._seen = [RELEASED] * len(self.devices)   # latch each device last saw
+        self.bus = Bus.of(self.devices)        # their compiled records, run inside the CPU's loop
+        self.core = core_module.Core(code, xram_size=xram_size, clock_hz=clock_hz, bus=self.bus)
         self.power_cycles = 0
         self.state = POWERED_OFF
         self._base = 0          # board cycle at which core.cycles was 0 (valid while RUNNING)
         self._frozen = 0        # board time while the CPU does not run
         self._cut_at: int | None = None
         self._host_queue: deque[_HostByte] = deque()
-        self._line_free = Fraction(0)
         self._received: deque[tuple[int, int]] = deque()
-        self.bytes_lost = 0     # host bytes that reached a board not listening (off, reset, UART off)
+        self._lost_while_stopped = 0   # host bytes that reached a board that was off or held in reset
+        self._rejected = 0             # host bytes the UART rejected in earlier power cycles
         self.set_baudrate(baudrate)
         self.power_on()
 
@@ -142,31 +132,9 @@ class Board:
         return int(self.core.sfr[port_index(port)])
 
     def _arm_pins(self) -> None:
-        """Watch the latch bits the devices watch; remember what each saw; apply their pin drives."""
-        core = self.core
-        core.watch_mask[:] = 0
-        for i, device in enumerate(self.devices):
-            core.watch_mask[device.port] |= device.watch_mask
-            self._seen[i] = self._latch(device.port)
-        self._apply_drives()
-
-    def _apply_drives(self) -> None:
-        pins = [RELEASED] * N_PORTS
-        for device in self.devices:
-            pins[device.port] &= device.drive()
-        self.core.port_pins[:] = pins
-
-    def _service_ports(self, cycle: int) -> None:
-        """A watched latch bit was written: each device whose bits changed sees the new latch."""
-        changed = False
-        for i, device in enumerate(self.devices):
-            latch = self._latch(device.port)
-            if (latch ^ self._seen[i]) & device.watch_mask:
-                device.on_pins(latch, cycle)
-                changed = True
-            self._seen[i] = latch
-        if changed:
-            self._apply_drives()
+        """After power-on or reset: devices take the latches as seen; the pins they drive are applied."""
+        bus_see_latches(self.core.sfr, self.bus.steppers, self.bus.eeproms)
+        bus_drive(self.core.port_pins, self.bus.eeproms)
 
     # ----- power and reset -----
     def power_on(self) -> None:
@@ -174,6 +142,7 @@ class Board:
         if self.state != POWERED_OFF:
             return
         self.power_cycles += 1
+        self._rejected += self.core.rx_rejected     # the core's counters restart with it
         self.core.power_on(power_cycle_seed(self.seed, self.power_cycles))
         self._unfreeze()
         for device in self.devices:
@@ -227,64 +196,66 @@ class Board:
         if baudrate <= 0:
             raise EmulatorError(f"baud rate must be positive, got {baudrate}")
         self.baudrate = baudrate
-        self._line_bit = Fraction(self.clock_hz, CLOCKS_PER_MACHINE_CYCLE * baudrate)
-
-    @property
-    def line_bit_cycles(self) -> float:
-        return float(self._line_bit)
+        # bit time = clock / (12 * baud) cycles: line times are integers in units of 1 / (12 * baud) cycle
+        den = CLOCKS_PER_MACHINE_CYCLE * baudrate
+        free, old_den = getattr(self, "_line_free", (0, den))
+        self._line_free = (-(-free * den // old_den), den)   # (rounded up if bytes are still in flight)
+        self.line_bit_cycles = self.clock_hz / den
 
     def send(self, data: bytes) -> None:
         """Queue host bytes on RXD: byte k's stop bit completes one frame after byte k-1's (or after now)."""
-        frame = self._line_bit * BITS_PER_FRAME
+        free, den = self._line_free
+        frame = BITS_PER_FRAME * self.clock_hz
+        start = self.cycles * den
         for value in bytes(data):
-            start = max(self._line_free, Fraction(self.cycles))
-            arrival = start + frame
-            self._line_free = arrival
-            self._host_queue.append(_HostByte(value, math.ceil(arrival),
-                                              float(self._line_bit)))
+            free = max(free, start) + frame
+            self._host_queue.append(_HostByte(value, -(-free // den), self.line_bit_cycles))
+        self._line_free = (free, den)
 
     @property
     def out_waiting(self) -> int:
         return len(self._host_queue)
 
+    @property
+    def bytes_lost(self) -> int:
+        """Host bytes that reached a board not listening (off, reset, UART off, a false start bit)."""
+        return self._lost_while_stopped + self._rejected + self.core.rx_rejected
+
     def drop_unsent(self) -> None:
         """Forget host bytes that have not arrived yet (pyserial reset_output_buffer)."""
         self._host_queue.clear()
-        self._line_free = Fraction(self.cycles)
+        self._line_free = (self.cycles * self._line_free[1], self._line_free[1])
 
     def line_idle_cycle(self) -> int:
         """Board cycle at which the last queued host byte has fully arrived."""
-        return max(self.cycles, math.ceil(self._line_free))
+        free, den = self._line_free
+        return max(self.cycles, -(-free // den))
 
-    def _deliver_host_byte(self, item: _HostByte) -> None:
-        firmware_bit = 0.0
-        if self.state == RUNNING and self._uart_mode() != SCON_MODE_SHIFT_REGISTER:
-            firmware_bit = float(self.core.uart_bit_cycles())
-        if firmware_bit <= 0:
-            self.bytes_lost += 1
-            return
-        value: int | None = item.value
-        if abs(firmware_bit - item.bit_cycles) > BAUD_TOLERANCE * item.bit_cycles:
-            value = uart_resample(item.value, item.bit_cycles, firmware_bit)
-        if value is None:
-            self.bytes_lost += 1
-            return
-        self.core.rx_push(value, item.arrival - self._base)
+    def _hand_over_host_bytes(self, until: int) -> None:
+        """Host bytes whose stop bit completes by board cycle `until` reach the board: the running CPU's
+        UART queue (checked against its bit time on arrival), or nothing when the CPU does not run."""
+        queue = self._host_queue
+        while queue and queue[0].arrival <= until:
+            item = queue.popleft()
+            if self.state == RUNNING:
+                self.core.rx_push(item.value, item.arrival - self._base, item.bit_cycles)
+            else:
+                self._lost_while_stopped += 1
 
-    def _uart_mode(self) -> int:
-        return int(self.core.sfr[SCON - 0x80]) >> SCON_MODE_SHIFT
+    def _take_back_host_bytes(self) -> None:
+        """The run stopped before some handed-over bytes arrived: they are still on the line."""
+        for value, arrival, bit in reversed(self.core.rx_take_back_after(self.core.cycles)):
+            self._host_queue.appendleft(_HostByte(value, arrival + self._base, bit))
 
     def _collect_tx(self, limit: int | None = None) -> None:
         if self.state != RUNNING:
             return
-        line_bit = float(self._line_bit)
-        firmware_bit = float(self.core.uart_bit_cycles())
-        mismatch = firmware_bit > 0 and abs(firmware_bit - line_bit) > BAUD_TOLERANCE * line_bit
-        for value, cycle in self.core.tx_pop():
-            at = self._base + int(cycle)
+        line_bit = self.line_bit_cycles
+        for value, cycle, firmware_bit in self.core.tx_pop_with_bit_cycles():
+            at = self._base + cycle
             if limit is not None and at > limit:
                 continue      # completed after the power died: never reached the host
-            if mismatch:
+            if firmware_bit > 0 and abs(firmware_bit - line_bit) > BAUD_TOLERANCE * line_bit:
                 value = uart_resample(int(value), firmware_bit, line_bit)
                 if value is None:
                     continue
@@ -299,6 +270,11 @@ class Board:
     def unread(self, items: list[tuple[int, int]]) -> None:
         """Put back bytes taken by received_with_cycles() that the caller did not use (oldest first)."""
         self._received.extendleft(reversed(items))
+
+    def take_received(self, size: int) -> bytes:
+        """Up to `size` of the waiting bytes, oldest first (consumed)."""
+        n = min(size, len(self._received))
+        return bytes(self._received.popleft()[0] for _ in range(n))
 
     def received_with_cycles(self) -> list[tuple[int, int]]:
         """Like received(), with the board cycle at which each byte's stop bit completed."""
@@ -337,41 +313,30 @@ class Board:
             if self._cut_at is not None and now >= self._cut_at:
                 self._power_dies(self._cut_at)
                 continue
-            # host bytes whose stop bit has completed (pushed only now, so that the core never holds
-            # a byte across a reset or power-off)
-            while self._host_queue and self._host_queue[0].arrival <= now:
-                self._deliver_host_byte(self._host_queue.popleft())
+            self._hand_over_host_bytes(now)
             if now >= target:
                 return
-            stop_at = target
-            if self._host_queue:
-                stop_at = min(stop_at, self._host_queue[0].arrival)
-            if self._cut_at is not None:
-                stop_at = min(stop_at, self._cut_at)
+            stop_at = target if self._cut_at is None else min(target, self._cut_at)
             if self.state != RUNNING:
                 self._frozen = stop_at
                 continue
+            self._hand_over_host_bytes(stop_at)
             base = self._base
-            until_core = stop_at - base
-            cut_core = until_core if self._cut_at is None else self._cut_at - base
-            reason = core.run(RUN_CHUNK_INSTRUCTIONS, until_core)
-            # Pin changes do not move any of the limits above: service them in a tight loop (I2C
-            # bit-banging stops here for every edge).
-            while reason == STOP_PORT:
-                at = core.cycles
-                if at > cut_core:
-                    break             # written after the power died: no device sees it
-                self._service_ports(base + at)
-                reason = core.run(RUN_CHUNK_INSTRUCTIONS, until_core)
-            if reason == STOP_TX:
-                self._collect_tx(limit=self._cut_at)
-            elif reason == STOP_ERROR:
+            wanted = TX_QUEUE_SIZE if until_received is None else until_received - len(self._received)
+            reason = core.run(RUN_CHUNK_INSTRUCTIONS, stop_at - base, tx_stop=wanted, cycle_base=base,
+                              device_until=NO_LIMIT if self._cut_at is None else self._cut_at - base)
+            Board.loop_exits += 1
+            self._take_back_host_bytes()
+            self._collect_tx(limit=self._cut_at)
+            if reason == STOP_ERROR:
                 pc = int(core.error_pc)
                 raise EmulatorError(
                     f"undefined opcode 0xA5 at PC 0x{pc:04X} (board cycle {self.cycles})")
-            elif reason == STOP_POWERDOWN:
-                self._collect_tx(limit=self._cut_at)
+            if reason == STOP_POWERDOWN:
                 self._freeze(POWERED_DOWN)
+            elif reason == STOP_DEVICE:
+                for device in (self.left, self.right):
+                    device.collect_faults()
 
     def run_for(self, seconds: float, until_received: int | None = None) -> None:
         self.advance_to(self.cycles + self.seconds_to_cycles(seconds), until_received=until_received)

@@ -21,90 +21,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from emulator import sfr as sfr_map
-from emulator.cpustate import CLOCKS_PER_MACHINE_CYCLE, CPU_IDLE, CPU_PD, CPU_RUN, new_state
+from emulator import sfr as SFR
+from emulator.cpustate import CPU_IDLE, CPU_PD, CPU_RUN, new_state
+from emulator.devices.bus import Bus, bus_pins
 from emulator.interrupts import enter_interrupt, pick_interrupt, push_return_address, raise_hold
-from emulator.opcodes import CYCLES, HANDLER, LENGTHS, handler_id, instruction, operand_offsets
+from emulator.opcodes import CYCLES, HANDLER, LENGTHS, H, instruction, operand_offsets
 from emulator.pins import CLOCK_HZ
-from emulator.sfr import (  # noqa: F401  (addresses re-exported for tests and tools)
-    ACC,
-    DPH,
-    DPL,
-    I_ACC,
-    I_B,
-    I_DPH,
-    I_DPL,
-    I_IE,
-    I_IP,
-    I_P1,
-    I_P2,
-    I_P3,
-    I_PCON,
-    I_PSW,
-    I_RCAP2H,
-    I_RCAP2L,
-    I_SCON,
-    I_SP,
-    I_T2CON,
-    I_TCON,
-    I_TH2,
-    I_TL2,
-    I_TMOD,
-    IE,
-    IP,
-    P0,
-    P1,
-    P1_T2,
-    P1_T2EX,
-    P2,
-    P3,
-    P3_INT0,
-    P3_INT1,
-    P3_T0,
-    P3_T1,
-    PCON,
-    PCON_IDL,
-    PCON_PD,
-    PCON_SMOD,
-    PORT_ADDRESSES,
-    PSW,
-    PSW_BANK,
-    PSW_CY,
-    PSW_OV,
-    RCAP2H,
-    RCAP2L,
-    SBUF,
-    SCON,
-    SCON_RI,
-    SCON_TI,
-    SP,
-    T2_CPRL2,
-    T2_CT2,
-    T2_EXEN2,
-    T2_EXF2,
-    T2_RCLK,
-    T2_TF2,
-    T2_TR2,
-    T2CON,
-    T2MOD,
-    TCON,
-    TCON_IE0,
-    TCON_IE1,
-    TCON_IT0,
-    TCON_IT1,
-    TCON_TF0,
-    TCON_TF1,
-    TH0,
-    TH1,
-    TH2,
-    TL0,
-    TL1,
-    TL2,
-    TMOD,
-    B,
-)
 from emulator.timers import sync, t2_baud, timer01_step, timer2_step, timer_horizon, timer_runs
-from emulator.uart import NO_LIMIT, bit_clocks, start_tx, uart_events, uart_horizon
+from emulator.uart import NO_LIMIT, receive_bit_cycles, start_tx, uart_events, uart_horizon
 
 CODE_SIZE = 8192                 # AT89C52 on-chip flash
 CODE_SPACE = 0x10000             # 64 KB program address space; bytes beyond the image read 0xFF
@@ -118,8 +42,9 @@ STOP_PORT = 2
 STOP_TX = 3
 STOP_ERROR = 4
 STOP_POWERDOWN = 5
+STOP_DEVICE = 6      # a device's record is full (stepper fault log): the host must collect it
 STOP_NAMES = {STOP_LIMIT: "limit", STOP_CYCLE: "cycle", STOP_PORT: "port", STOP_TX: "tx",
-              STOP_ERROR: "error", STOP_POWERDOWN: "powerdown"}
+              STOP_ERROR: "error", STOP_POWERDOWN: "powerdown", STOP_DEVICE: "device"}
 
 # SFR kinds: what an access must do besides touching sfr[]
 K_PLAIN = 0
@@ -130,9 +55,9 @@ K_SCON = 4
 K_SBUF = 5
 K_IEIP = 6
 K_PCON = 7
-_KIND_OF = {PSW: K_PSW, SCON: K_SCON, SBUF: K_SBUF, IE: K_IEIP, IP: K_IEIP, PCON: K_PCON}
-_KIND_OF.update({a: K_PORT for a in PORT_ADDRESSES})
-_KIND_OF.update({a: K_TIMER for a in sfr_map.TIMER_ADDRESSES})
+_KIND_OF = {SFR.PSW: K_PSW, SFR.SCON: K_SCON, SFR.SBUF: K_SBUF, SFR.IE: K_IEIP, SFR.IP: K_IEIP, SFR.PCON: K_PCON}
+_KIND_OF.update({a: K_PORT for a in SFR.PORT_ADDRESSES})
+_KIND_OF.update({a: K_TIMER for a in SFR.TIMER_ADDRESSES})
 SFR_KIND = np.zeros(128, dtype=np.uint8)
 for _a, _k in _KIND_OF.items():
     SFR_KIND[_a - 0x80] = _k
@@ -142,6 +67,8 @@ PARITY = np.array([bin(i).count("1") & 1 for i in range(256)], dtype=np.uint8)
 W_RELOAD = 1     # sfr_write result: horizon / interrupt state must be re-read
 W_PORT_STOP = 2  # a watched port latch bit changed
 W_SLEEP = 4      # PCON.IDL or PCON.PD set
+W_DEVICE = 8     # a latch bit a board device watches changed
+WATCH_STOP, WATCH_DEVICES = 0, 1   # rows of the watch array: latch bits that stop run() / reach the bus
 IRQ_SKIP_AFTER_THIS = -1   # st.irq_skip marker set by an IE/IP write inside an instruction
 
 # MOV dir,dir: where its two direct addresses are (the table's source-first encoding, declared once)
@@ -160,8 +87,8 @@ class ImageTooLarge(ValueError):
 def pins_changed(sfr, st, pins, t):
     """Re-evaluate P1/P3 pin levels (latch & external level) at cycle t: INT0/INT1 flags, counter
     inputs, T2EX. Timers are synchronised first with the old levels."""
-    new3 = np.int64(sfr[I_P3] & pins[3])
-    new1 = np.int64(sfr[I_P1] & pins[1])
+    new3 = np.int64(sfr[SFR.I_P3] & pins[3])
+    new1 = np.int64(sfr[SFR.I_P1] & pins[1])
     old3 = st.pins_p3
     old1 = st.pins_p1
     if new3 == old3 and new1 == old1:
@@ -171,38 +98,38 @@ def pins_changed(sfr, st, pins, t):
     fall1 = old1 & ~new1
     st.pins_p3 = new3
     st.pins_p1 = new1
-    tcon = sfr[I_TCON]
-    if tcon & TCON_IT0:
-        if fall3 & P3_INT0:
-            tcon |= TCON_IE0
-    elif new3 & P3_INT0:
-        tcon &= ~TCON_IE0 & 0xFF
+    tcon = sfr[SFR.I_TCON]
+    if tcon & SFR.TCON_IT0:
+        if fall3 & SFR.P3_INT0:
+            tcon |= SFR.TCON_IE0
+    elif new3 & SFR.P3_INT0:
+        tcon &= ~SFR.TCON_IE0 & 0xFF
     else:
-        tcon |= TCON_IE0
-    if tcon & TCON_IT1:
-        if fall3 & P3_INT1:
-            tcon |= TCON_IE1
-    elif new3 & P3_INT1:
-        tcon &= ~TCON_IE1 & 0xFF
+        tcon |= SFR.TCON_IE0
+    if tcon & SFR.TCON_IT1:
+        if fall3 & SFR.P3_INT1:
+            tcon |= SFR.TCON_IE1
+    elif new3 & SFR.P3_INT1:
+        tcon &= ~SFR.TCON_IE1 & 0xFF
     else:
-        tcon |= TCON_IE1
-    sfr[I_TCON] = tcon
-    tmod = sfr[I_TMOD]
-    if (fall3 & P3_T0) and (tmod & 0x04) and timer_runs(sfr, st, 0):
+        tcon |= SFR.TCON_IE1
+    sfr[SFR.I_TCON] = tcon
+    tmod = sfr[SFR.I_TMOD]
+    if (fall3 & SFR.P3_T0) and (tmod & 0x04) and timer_runs(sfr, st, 0):
         timer01_step(sfr, st, 0, 1, t)
-    if (fall3 & P3_T1) and (tmod & 0x40) and timer_runs(sfr, st, 1):
+    if (fall3 & SFR.P3_T1) and (tmod & 0x40) and timer_runs(sfr, st, 1):
         timer01_step(sfr, st, 1, 1, t)
-    t2con = sfr[I_T2CON]
-    if (fall1 & P1_T2) and (t2con & T2_TR2) and (t2con & T2_CT2):
+    t2con = sfr[SFR.I_T2CON]
+    if (fall1 & SFR.P1_T2) and (t2con & SFR.T2_TR2) and (t2con & SFR.T2_CT2):
         timer2_step(sfr, st, 1, t, 1)
-    if (fall1 & P1_T2EX) and (t2con & T2_EXEN2):
-        sfr[I_T2CON] |= T2_EXF2
-        if t2con & T2_CPRL2:
-            sfr[I_RCAP2L] = sfr[I_TL2]
-            sfr[I_RCAP2H] = sfr[I_TH2]
+    if (fall1 & SFR.P1_T2EX) and (t2con & SFR.T2_EXEN2):
+        sfr[SFR.I_T2CON] |= SFR.T2_EXF2
+        if t2con & SFR.T2_CPRL2:
+            sfr[SFR.I_RCAP2L] = sfr[SFR.I_TL2]
+            sfr[SFR.I_RCAP2H] = sfr[SFR.I_TH2]
         elif not t2_baud(t2con):
-            sfr[I_TL2] = sfr[I_RCAP2L]
-            sfr[I_TH2] = sfr[I_RCAP2H]
+            sfr[SFR.I_TL2] = sfr[SFR.I_RCAP2L]
+            sfr[SFR.I_TH2] = sfr[SFR.I_RCAP2H]
 
 
 @njit(cache=True, _nrt=False)
@@ -216,12 +143,15 @@ def _horizon(sfr, st, rxq, now):
 
 
 @njit(cache=True, _nrt=False)
-def _events(sfr, st, rxq, txq, now):
-    """Process what is due at cycle `now`. Returns STOP_TX if a byte completed, else -1."""
+def _events(sfr, st, rxq, rxq_bit, txq, now, tx_stop):
+    """Process what is due at cycle `now`. Returns STOP_TX once `tx_stop` bytes (or a full queue) are
+    waiting for the host, else -1."""
     sync(sfr, st, now)
-    completed = uart_events(sfr, st, rxq, txq, now)
+    completed = uart_events(sfr, st, rxq, rxq_bit, txq, now)
     _horizon(sfr, st, rxq, now)
-    return STOP_TX if completed else -1
+    if completed and (st.tx_count >= tx_stop or st.tx_count >= txq.shape[0]):
+        return STOP_TX
+    return -1
 
 
 # ============================================================================================
@@ -238,7 +168,7 @@ def _sfr_read(sfr, st, pins, a, t, latch):
     if kind == K_PORT and not latch:
         return np.int64(sfr[i] & pins[i >> 4])
     if kind == K_PSW:
-        return np.int64((sfr[i] & 0xFE) | PARITY[sfr[I_ACC]])
+        return np.int64((sfr[i] & 0xFE) | PARITY[sfr[SFR.I_ACC]])
     if kind == K_TIMER:
         _sync_call(sfr, st, t)
     return np.int64(sfr[i])
@@ -269,8 +199,10 @@ def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
         old = sfr[i]
         sfr[i] = v
         r = 0
-        if (old ^ v) & watch[port]:
+        if (old ^ v) & watch[WATCH_STOP, port]:
             r = W_PORT_STOP
+        if (old ^ v) & watch[WATCH_DEVICES, port]:
+            r |= W_DEVICE
         if port == 1 or port == 3:
             pins_changed(sfr, st, pins, t)
             r |= W_RELOAD
@@ -279,20 +211,20 @@ def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
         sync(sfr, st, t)
         old = sfr[i]
         sfr[i] = v
-        if (i == I_TCON and (v & ~old & (TCON_TF1 | TCON_TF0 | TCON_IE1 | TCON_IE0))) or \
-                (i == I_T2CON and (v & ~old & (T2_TF2 | T2_EXF2))):
+        if (i == SFR.I_TCON and (v & ~old & (SFR.TCON_TF1 | SFR.TCON_TF0 | SFR.TCON_IE1 | SFR.TCON_IE0))) or \
+                (i == SFR.I_T2CON and (v & ~old & (SFR.T2_TF2 | SFR.T2_EXF2))):
             raise_hold(st, t - 1, t)      # software raised an interrupt flag
-        if i == I_TCON:
+        if i == SFR.I_TCON:
             # level-triggered external interrupts follow their pin whatever software writes
             p3 = st.pins_p3
-            if not (v & TCON_IT0) and not (p3 & P3_INT0):
-                sfr[I_TCON] |= TCON_IE0
-            if not (v & TCON_IT1) and not (p3 & P3_INT1):
-                sfr[I_TCON] |= TCON_IE1
+            if not (v & SFR.TCON_IT0) and not (p3 & SFR.P3_INT0):
+                sfr[SFR.I_TCON] |= SFR.TCON_IE0
+            if not (v & SFR.TCON_IT1) and not (p3 & SFR.P3_INT1):
+                sfr[SFR.I_TCON] |= SFR.TCON_IE1
         _horizon(sfr, st, rxq, t)
         return W_RELOAD
     if kind == K_SCON:
-        if v & ~sfr[i] & (SCON_TI | SCON_RI):
+        if v & ~sfr[i] & (SFR.SCON_TI | SFR.SCON_RI):
             raise_hold(st, t - 1, t)
         sfr[i] = v
         _horizon(sfr, st, rxq, t)
@@ -311,10 +243,10 @@ def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
         return W_RELOAD
     if kind == K_PCON:
         sfr[i] = v
-        if v & PCON_PD:
+        if v & SFR.PCON_PD:
             st.cpu_state = CPU_PD
             return W_SLEEP | W_RELOAD
-        if v & PCON_IDL:
+        if v & SFR.PCON_IDL:
             st.cpu_state = CPU_IDLE
             return W_SLEEP | W_RELOAD
         return 0
@@ -326,91 +258,7 @@ def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
 # Handlers and operand decodings
 # ============================================================================================
 
-# Handler numbers (emulator/opcodes.py HANDLER): the run loop's single switch.
-H_NOP = handler_id("NOP")
-H_AJMP = handler_id("AJMP", "addr11")
-H_LJMP = handler_id("LJMP", "addr16")
-H_ACALL = handler_id("ACALL", "addr11")
-H_LCALL = handler_id("LCALL", "addr16")
-H_RET = handler_id("RET")
-H_RETI = handler_id("RETI")
-H_JMP_A_DPTR = handler_id("JMP", "@A+DPTR")
-H_SJMP = handler_id("SJMP", "rel")
-H_JC = handler_id("JC", "rel")
-H_JNC = handler_id("JNC", "rel")
-H_JZ = handler_id("JZ", "rel")
-H_JNZ = handler_id("JNZ", "rel")
-H_JB = handler_id("JB", "bit", "rel")
-H_JNB = handler_id("JNB", "bit", "rel")
-H_JBC = handler_id("JBC", "bit", "rel")
-H_CJNE_A_IMM = handler_id("CJNE", "A", "#imm", "rel")
-H_CJNE_A_DIR = handler_id("CJNE", "A", "dir", "rel")
-H_CJNE_REG_IMM = handler_id("CJNE", "reg", "#imm", "rel")
-H_DJNZ_DIR = handler_id("DJNZ", "dir", "rel")
-H_DJNZ_REG = handler_id("DJNZ", "reg", "rel")
-H_RR = handler_id("RR", "A")
-H_RRC = handler_id("RRC", "A")
-H_RL = handler_id("RL", "A")
-H_RLC = handler_id("RLC", "A")
-H_SWAP = handler_id("SWAP", "A")
-H_DA = handler_id("DA", "A")
-H_CLR_A = handler_id("CLR", "A")
-H_CPL_A = handler_id("CPL", "A")
-H_INC_A = handler_id("INC", "A")
-H_INC_DIR = handler_id("INC", "dir")
-H_INC_REG = handler_id("INC", "reg")
-H_INC_DPTR = handler_id("INC", "DPTR")
-H_DEC_A = handler_id("DEC", "A")
-H_DEC_DIR = handler_id("DEC", "dir")
-H_DEC_REG = handler_id("DEC", "reg")
-H_ADD = handler_id("ADD", "A", "src")
-H_ADDC = handler_id("ADDC", "A", "src")
-H_SUBB = handler_id("SUBB", "A", "src")
-H_ORL = handler_id("ORL", "A", "src")
-H_ANL = handler_id("ANL", "A", "src")
-H_XRL = handler_id("XRL", "A", "src")
-H_ORL_DIR_A = handler_id("ORL", "dir", "A")
-H_ANL_DIR_A = handler_id("ANL", "dir", "A")
-H_XRL_DIR_A = handler_id("XRL", "dir", "A")
-H_ORL_DIR_IMM = handler_id("ORL", "dir", "#imm")
-H_ANL_DIR_IMM = handler_id("ANL", "dir", "#imm")
-H_XRL_DIR_IMM = handler_id("XRL", "dir", "#imm")
-H_MUL = handler_id("MUL", "AB")
-H_DIV = handler_id("DIV", "AB")
-H_ORL_C_BIT = handler_id("ORL", "C", "bit")
-H_ANL_C_BIT = handler_id("ANL", "C", "bit")
-H_ORL_C_NBIT = handler_id("ORL", "C", "/bit")
-H_ANL_C_NBIT = handler_id("ANL", "C", "/bit")
-H_MOV_C_BIT = handler_id("MOV", "C", "bit")
-H_MOV_BIT_C = handler_id("MOV", "bit", "C")
-H_CPL_BIT = handler_id("CPL", "bit")
-H_CLR_BIT = handler_id("CLR", "bit")
-H_SETB_BIT = handler_id("SETB", "bit")
-H_CPL_C = handler_id("CPL", "C")
-H_CLR_C = handler_id("CLR", "C")
-H_SETB_C = handler_id("SETB", "C")
-H_MOV_A = handler_id("MOV", "A", "src")
-H_MOV_DIR_A = handler_id("MOV", "dir", "A")
-H_MOV_REG_A = handler_id("MOV", "reg", "A")
-H_MOV_DIR_IMM = handler_id("MOV", "dir", "#imm")
-H_MOV_REG_IMM = handler_id("MOV", "reg", "#imm")
-H_MOV_DIR_DIR = handler_id("MOV", "dir", "dir")
-H_MOV_DIR_REG = handler_id("MOV", "dir", "reg")
-H_MOV_REG_DIR = handler_id("MOV", "reg", "dir")
-H_MOV_DPTR = handler_id("MOV", "DPTR", "#imm16")
-H_MOVC_PC = handler_id("MOVC", "A", "@A+PC")
-H_MOVC_DPTR = handler_id("MOVC", "A", "@A+DPTR")
-H_MOVX_A_DPTR = handler_id("MOVX", "A", "@DPTR")
-H_MOVX_A_REG = handler_id("MOVX", "A", "reg")
-H_MOVX_DPTR_A = handler_id("MOVX", "@DPTR", "A")
-H_MOVX_REG_A = handler_id("MOVX", "reg", "A")
-H_XCH_DIR = handler_id("XCH", "A", "dir")
-H_XCH_REG = handler_id("XCH", "A", "reg")
-H_XCHD = handler_id("XCHD", "A", "reg")
-H_PUSH = handler_id("PUSH", "dir")
-H_POP = handler_id("POP", "dir")
-
-
+# Handler numbers: H.<name> (emulator/opcodes.py), the run loop's single switch.
 
 @njit(cache=True, _nrt=False, inline="always")
 def _rd(iram, sfr, st, pins, d, t):
@@ -441,7 +289,7 @@ def _wr(iram, sfr, st, pins, watch, rxq, d, v, t):
 def _reg(iram, sfr, op):
     """Internal RAM address of a register operand (opcode columns 6-F): @R0/@R1 (6, 7) point through
     R0/R1, R0..R7 (8-F) are in the bank PSW selects."""
-    bank = sfr[I_PSW] & PSW_BANK
+    bank = sfr[SFR.I_PSW] & SFR.PSW_BANK
     if op & 0x08:
         return np.int64(bank + (op & 7))
     return np.int64(iram[bank + (op & 1)])
@@ -478,9 +326,9 @@ def _rel(pc, rel):
 @njit(cache=True, _nrt=False, inline="always")
 def _set_cy(sfr, c):
     if c:
-        sfr[I_PSW] |= PSW_CY
+        sfr[SFR.I_PSW] |= SFR.PSW_CY
     else:
-        sfr[I_PSW] &= ~PSW_CY & 0xFF
+        sfr[SFR.I_PSW] &= ~SFR.PSW_CY & 0xFF
 
 
 @njit(cache=True, _nrt=False)
@@ -490,11 +338,11 @@ def _add(a, b, c, psw):
     r = s & 0xFF
     psw &= 0x3B
     if s > 0xFF:
-        psw |= PSW_CY
+        psw |= SFR.PSW_CY
     if (a & 0xF) + (b & 0xF) + c > 0xF:
         psw |= 0x40
     if (a ^ r) & (b ^ r) & 0x80:
-        psw |= PSW_OV
+        psw |= SFR.PSW_OV
     return r, psw
 
 
@@ -505,19 +353,19 @@ def _sub(a, b, c, psw):
     r = s & 0xFF
     psw &= 0x3B
     if s < 0:
-        psw |= PSW_CY
+        psw |= SFR.PSW_CY
     if (a & 0xF) - (b & 0xF) - c < 0:
         psw |= 0x40
     if (a ^ b) & (a ^ r) & 0x80:
-        psw |= PSW_OV
+        psw |= SFR.PSW_OV
     return r, psw
 
 
 @njit(cache=True, _nrt=False, inline="always")
 def _logic(h, v, x):
-    if h == H_ORL_DIR_A or h == H_ORL_DIR_IMM:
+    if h == H.ORL_DIR_A or h == H.ORL_DIR_IMM:
         return v | x
-    if h == H_ANL_DIR_A or h == H_ANL_DIR_IMM:
+    if h == H.ANL_DIR_A or h == H.ANL_DIR_IMM:
         return v & x
     return v ^ x
 
@@ -527,7 +375,10 @@ def _logic(h, v, x):
 # ============================================================================================
 
 @njit(cache=True, _nrt=False)
-def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, txq, max_instr, until):
+def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, rxq_bit, txq,
+         steppers, eeproms, eeprom_memory, max_instr, until, tx_stop, cycle_base, device_until):
+    """Execute (docs/emulator.md). Board devices see their pins at board cycle cycle_base + cycles;
+    a watched write after `device_until` (the power is cut by then) stops with STOP_PORT instead."""
     st = state[0]
     pc = st.pc
     cycles = st.cycles
@@ -542,7 +393,7 @@ def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, t
     while True:
         if cycles >= horizon:
             # events due now first (a byte that arrived, one that finished), then the cycle limit
-            r = _events(sfr, st, rxq, txq, cycles)
+            r = _events(sfr, st, rxq, rxq_bit, txq, cycles, tx_stop)
             horizon = st.horizon
             irq_check = True
             if r >= 0:
@@ -587,258 +438,258 @@ def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, t
         pc += length[op]          # the table's length; only jumps, calls and returns set the PC below
         t = cycles + 1            # when this instruction's SFR accesses happen
         w = 0                     # SFR write flags
-        if h == H_NOP:
+        if h == H.NOP:
             pass
-        elif h == H_AJMP:
+        elif h == H.AJMP_ADDR11:
             pc = (pc & 0xF800) | ((op & 0xE0) << 3) | b1
-        elif h == H_LJMP:
+        elif h == H.LJMP_ADDR16:
             pc = np.int64(b1) * 256 + b2
-        elif h == H_ACALL or h == H_LCALL:
+        elif h == H.ACALL_ADDR11 or h == H.LCALL_ADDR16:
             push_return_address(iram, sfr, st, pc & 0xFFFF)
-            if h == H_ACALL:
+            if h == H.ACALL_ADDR11:
                 pc = (pc & 0xF800) | ((op & 0xE0) << 3) | b1
             else:
                 pc = np.int64(b1) * 256 + b2
-        elif h == H_RET or h == H_RETI:
-            sp = sfr[I_SP]
+        elif h == H.RET or h == H.RETI:
+            sp = sfr[SFR.I_SP]
             hi8 = np.int64(iram[sp])
             sp = (sp - 1) & 0xFF
             lo8 = np.int64(iram[sp])
-            sfr[I_SP] = (sp - 1) & 0xFF
+            sfr[SFR.I_SP] = (sp - 1) & 0xFF
             pc = hi8 * 256 + lo8
-            if h == H_RETI:
+            if h == H.RETI:
                 act = st.irq_active
                 st.irq_active = act & 1 if act & 2 else 0
                 st.irq_skip = instr + 2    # counts after RETI itself and one more instruction
                 irq_check = True
-        elif h == H_JMP_A_DPTR:
-            pc = (np.int64(sfr[I_DPH]) * 256 + sfr[I_DPL] + sfr[I_ACC]) & 0xFFFF
-        elif h == H_SJMP or h == H_JC or h == H_JNC or h == H_JZ or h == H_JNZ:
-            if h == H_JC:
-                take = (sfr[I_PSW] & PSW_CY) != 0
-            elif h == H_JNC:
-                take = (sfr[I_PSW] & PSW_CY) == 0
-            elif h == H_JZ:
-                take = sfr[I_ACC] == 0
-            elif h == H_JNZ:
-                take = sfr[I_ACC] != 0
+        elif h == H.JMP_AT_A_DPTR:
+            pc = (np.int64(sfr[SFR.I_DPH]) * 256 + sfr[SFR.I_DPL] + sfr[SFR.I_ACC]) & 0xFFFF
+        elif h == H.SJMP_REL or h == H.JC_REL or h == H.JNC_REL or h == H.JZ_REL or h == H.JNZ_REL:
+            if h == H.JC_REL:
+                take = (sfr[SFR.I_PSW] & SFR.PSW_CY) != 0
+            elif h == H.JNC_REL:
+                take = (sfr[SFR.I_PSW] & SFR.PSW_CY) == 0
+            elif h == H.JZ_REL:
+                take = sfr[SFR.I_ACC] == 0
+            elif h == H.JNZ_REL:
+                take = sfr[SFR.I_ACC] != 0
             else:
                 take = True
             if take:
                 pc = _rel(pc, b1)
-        elif h == H_JB or h == H_JNB:
-            if _read_bit(iram, sfr, st, pins, b1, t) == (1 if h == H_JB else 0):
+        elif h == H.JB_BIT_REL or h == H.JNB_BIT_REL:
+            if _read_bit(iram, sfr, st, pins, b1, t) == (1 if h == H.JB_BIT_REL else 0):
                 pc = _rel(pc, b2)
-        elif h == H_JBC:   # read-modify-write
+        elif h == H.JBC_BIT_REL:   # read-modify-write
             ba = _bit_byte(b1)
             m = 1 << (b1 & 7)
             v = _rd_latch(iram, sfr, st, pins, ba, t)
             if v & m:
                 w = _wr(iram, sfr, st, pins, watch, rxq, ba, v & ~m & 0xFF, t)
                 pc = _rel(pc, b2)
-        elif h == H_CJNE_A_IMM or h == H_CJNE_A_DIR or h == H_CJNE_REG_IMM:
-            if h == H_CJNE_A_IMM:
-                x = np.int64(sfr[I_ACC])
+        elif h == H.CJNE_A_IMM_REL or h == H.CJNE_A_DIR_REL or h == H.CJNE_REG_IMM_REL:
+            if h == H.CJNE_A_IMM_REL:
+                x = np.int64(sfr[SFR.I_ACC])
                 y = np.int64(b1)
-            elif h == H_CJNE_A_DIR:
+            elif h == H.CJNE_A_DIR_REL:
                 y = _rd(iram, sfr, st, pins, b1, t)
-                x = np.int64(sfr[I_ACC])
+                x = np.int64(sfr[SFR.I_ACC])
             else:
                 x = np.int64(iram[_reg(iram, sfr, op)])
                 y = np.int64(b1)
             _set_cy(sfr, x < y)
             if x != y:
                 pc = _rel(pc, b2)
-        elif h == H_DJNZ_DIR:   # read-modify-write
+        elif h == H.DJNZ_DIR_REL:   # read-modify-write
             v = (_rd_latch(iram, sfr, st, pins, b1, t) - 1) & 0xFF
             w = _wr(iram, sfr, st, pins, watch, rxq, b1, v, t)
             if v != 0:
                 pc = _rel(pc, b2)
-        elif h == H_DJNZ_REG:
+        elif h == H.DJNZ_REG_REL:
             ra = _reg(iram, sfr, op)
             v = (iram[ra] - 1) & 0xFF
             iram[ra] = v
             if v != 0:
                 pc = _rel(pc, b1)
-        elif h == H_RR:
-            a = sfr[I_ACC]
-            sfr[I_ACC] = ((a >> 1) | (a << 7)) & 0xFF
-        elif h == H_RRC:
-            a = sfr[I_ACC]
-            c = 0x80 if (sfr[I_PSW] & PSW_CY) else 0
+        elif h == H.RR_A:
+            a = sfr[SFR.I_ACC]
+            sfr[SFR.I_ACC] = ((a >> 1) | (a << 7)) & 0xFF
+        elif h == H.RRC_A:
+            a = sfr[SFR.I_ACC]
+            c = 0x80 if (sfr[SFR.I_PSW] & SFR.PSW_CY) else 0
             _set_cy(sfr, a & 1)
-            sfr[I_ACC] = (a >> 1) | c
-        elif h == H_RL:
-            a = sfr[I_ACC]
-            sfr[I_ACC] = ((a << 1) | (a >> 7)) & 0xFF
-        elif h == H_RLC:
-            a = sfr[I_ACC]
-            c = 1 if (sfr[I_PSW] & PSW_CY) else 0
+            sfr[SFR.I_ACC] = (a >> 1) | c
+        elif h == H.RL_A:
+            a = sfr[SFR.I_ACC]
+            sfr[SFR.I_ACC] = ((a << 1) | (a >> 7)) & 0xFF
+        elif h == H.RLC_A:
+            a = sfr[SFR.I_ACC]
+            c = 1 if (sfr[SFR.I_PSW] & SFR.PSW_CY) else 0
             _set_cy(sfr, a & 0x80)
-            sfr[I_ACC] = ((a << 1) | c) & 0xFF
-        elif h == H_SWAP:
-            a = sfr[I_ACC]
-            sfr[I_ACC] = ((a << 4) | (a >> 4)) & 0xFF
-        elif h == H_DA:
-            a = np.int64(sfr[I_ACC])
-            psw = sfr[I_PSW]
+            sfr[SFR.I_ACC] = ((a << 1) | c) & 0xFF
+        elif h == H.SWAP_A:
+            a = sfr[SFR.I_ACC]
+            sfr[SFR.I_ACC] = ((a << 4) | (a >> 4)) & 0xFF
+        elif h == H.DA_A:
+            a = np.int64(sfr[SFR.I_ACC])
+            psw = sfr[SFR.I_PSW]
             if (a & 0x0F) > 9 or (psw & 0x40):
                 a += 0x06
                 if a > 0xFF:
-                    psw |= PSW_CY
+                    psw |= SFR.PSW_CY
                 a &= 0xFF
-            if (a >> 4) > 9 or (psw & PSW_CY):
+            if (a >> 4) > 9 or (psw & SFR.PSW_CY):
                 a += 0x60
                 if a > 0xFF:
-                    psw |= PSW_CY
+                    psw |= SFR.PSW_CY
                 a &= 0xFF
-            sfr[I_PSW] = psw
-            sfr[I_ACC] = a
-        elif h == H_CLR_A:
-            sfr[I_ACC] = 0
-        elif h == H_CPL_A:
-            sfr[I_ACC] = ~sfr[I_ACC] & 0xFF
-        elif h == H_INC_A:
-            sfr[I_ACC] = (sfr[I_ACC] + 1) & 0xFF
-        elif h == H_DEC_A:
-            sfr[I_ACC] = (sfr[I_ACC] - 1) & 0xFF
-        elif h == H_INC_DIR or h == H_DEC_DIR:   # read-modify-write
-            step = 1 if h == H_INC_DIR else -1
+            sfr[SFR.I_PSW] = psw
+            sfr[SFR.I_ACC] = a
+        elif h == H.CLR_A:
+            sfr[SFR.I_ACC] = 0
+        elif h == H.CPL_A:
+            sfr[SFR.I_ACC] = ~sfr[SFR.I_ACC] & 0xFF
+        elif h == H.INC_A:
+            sfr[SFR.I_ACC] = (sfr[SFR.I_ACC] + 1) & 0xFF
+        elif h == H.DEC_A:
+            sfr[SFR.I_ACC] = (sfr[SFR.I_ACC] - 1) & 0xFF
+        elif h == H.INC_DIR or h == H.DEC_DIR:   # read-modify-write
+            step = 1 if h == H.INC_DIR else -1
             w = _wr(iram, sfr, st, pins, watch, rxq, b1, (_rd_latch(iram, sfr, st, pins, b1, t) + step) & 0xFF, t)
-        elif h == H_INC_REG or h == H_DEC_REG:
+        elif h == H.INC_REG or h == H.DEC_REG:
             ra = _reg(iram, sfr, op)
-            iram[ra] = (iram[ra] + (1 if h == H_INC_REG else -1)) & 0xFF
-        elif h == H_INC_DPTR:
-            dp = (np.int64(sfr[I_DPH]) * 256 + sfr[I_DPL] + 1) & 0xFFFF
-            sfr[I_DPH] = dp >> 8
-            sfr[I_DPL] = dp & 0xFF
-        elif h == H_ADD or h == H_ADDC or h == H_SUBB:
+            iram[ra] = (iram[ra] + (1 if h == H.INC_REG else -1)) & 0xFF
+        elif h == H.INC_DPTR:
+            dp = (np.int64(sfr[SFR.I_DPH]) * 256 + sfr[SFR.I_DPL] + 1) & 0xFFFF
+            sfr[SFR.I_DPH] = dp >> 8
+            sfr[SFR.I_DPL] = dp & 0xFF
+        elif h == H.ADD_A_SRC or h == H.ADDC_A_SRC or h == H.SUBB_A_SRC:
             b = _src(iram, sfr, st, pins, op, b1, t)
-            psw = sfr[I_PSW]
-            c = 0 if h == H_ADD else (psw >> 7) & 1
-            if h == H_SUBB:
-                sfr[I_ACC], sfr[I_PSW] = _sub(np.int64(sfr[I_ACC]), b, c, psw)
+            psw = sfr[SFR.I_PSW]
+            c = 0 if h == H.ADD_A_SRC else (psw >> 7) & 1
+            if h == H.SUBB_A_SRC:
+                sfr[SFR.I_ACC], sfr[SFR.I_PSW] = _sub(np.int64(sfr[SFR.I_ACC]), b, c, psw)
             else:
-                sfr[I_ACC], sfr[I_PSW] = _add(np.int64(sfr[I_ACC]), b, c, psw)
-        elif h == H_ORL:
-            sfr[I_ACC] |= _src(iram, sfr, st, pins, op, b1, t)
-        elif h == H_ANL:
-            sfr[I_ACC] &= _src(iram, sfr, st, pins, op, b1, t)
-        elif h == H_XRL:
-            sfr[I_ACC] ^= _src(iram, sfr, st, pins, op, b1, t)
-        elif h == H_MOV_A:
-            sfr[I_ACC] = _src(iram, sfr, st, pins, op, b1, t)
-        elif (h == H_ORL_DIR_A or h == H_ANL_DIR_A or h == H_XRL_DIR_A or h == H_ORL_DIR_IMM
-              or h == H_ANL_DIR_IMM or h == H_XRL_DIR_IMM):   # read-modify-write; column 2: A, 3: #imm
-            x = sfr[I_ACC] if (op & 0x0F) == 2 else b2
+                sfr[SFR.I_ACC], sfr[SFR.I_PSW] = _add(np.int64(sfr[SFR.I_ACC]), b, c, psw)
+        elif h == H.ORL_A_SRC:
+            sfr[SFR.I_ACC] |= _src(iram, sfr, st, pins, op, b1, t)
+        elif h == H.ANL_A_SRC:
+            sfr[SFR.I_ACC] &= _src(iram, sfr, st, pins, op, b1, t)
+        elif h == H.XRL_A_SRC:
+            sfr[SFR.I_ACC] ^= _src(iram, sfr, st, pins, op, b1, t)
+        elif h == H.MOV_A_SRC:
+            sfr[SFR.I_ACC] = _src(iram, sfr, st, pins, op, b1, t)
+        elif (h == H.ORL_DIR_A or h == H.ANL_DIR_A or h == H.XRL_DIR_A or h == H.ORL_DIR_IMM
+              or h == H.ANL_DIR_IMM or h == H.XRL_DIR_IMM):   # read-modify-write; column 2: A, 3: #imm
+            x = sfr[SFR.I_ACC] if (op & 0x0F) == 2 else b2
             v = _logic(h, _rd_latch(iram, sfr, st, pins, b1, t), x)
             w = _wr(iram, sfr, st, pins, watch, rxq, b1, v, t)
-        elif h == H_MUL:
-            prod = np.int64(sfr[I_ACC]) * np.int64(sfr[I_B])
-            sfr[I_ACC] = prod & 0xFF
-            sfr[I_B] = prod >> 8
-            sfr[I_PSW] = (sfr[I_PSW] & 0x7B) | (PSW_OV if prod > 0xFF else 0)
-        elif h == H_DIV:
-            a = np.int64(sfr[I_ACC])
-            b = np.int64(sfr[I_B])
-            psw = sfr[I_PSW] & 0x7B
+        elif h == H.MUL_AB:
+            prod = np.int64(sfr[SFR.I_ACC]) * np.int64(sfr[SFR.I_B])
+            sfr[SFR.I_ACC] = prod & 0xFF
+            sfr[SFR.I_B] = prod >> 8
+            sfr[SFR.I_PSW] = (sfr[SFR.I_PSW] & 0x7B) | (SFR.PSW_OV if prod > 0xFF else 0)
+        elif h == H.DIV_AB:
+            a = np.int64(sfr[SFR.I_ACC])
+            b = np.int64(sfr[SFR.I_B])
+            psw = sfr[SFR.I_PSW] & 0x7B
             if b == 0:
-                psw |= PSW_OV   # A and B are left unchanged
+                psw |= SFR.PSW_OV   # A and B are left unchanged
             else:
-                sfr[I_ACC] = a // b
-                sfr[I_B] = a % b
-            sfr[I_PSW] = psw
-        elif h == H_ORL_C_BIT or h == H_ANL_C_BIT or h == H_ORL_C_NBIT or h == H_ANL_C_NBIT:
+                sfr[SFR.I_ACC] = a // b
+                sfr[SFR.I_B] = a % b
+            sfr[SFR.I_PSW] = psw
+        elif h == H.ORL_C_BIT or h == H.ANL_C_BIT or h == H.ORL_C_NBIT or h == H.ANL_C_NBIT:
             bit_value = _read_bit(iram, sfr, st, pins, b1, t)
-            if h == H_ORL_C_NBIT or h == H_ANL_C_NBIT:
+            if h == H.ORL_C_NBIT or h == H.ANL_C_NBIT:
                 bit_value ^= 1
-            if h == H_ORL_C_BIT or h == H_ORL_C_NBIT:
+            if h == H.ORL_C_BIT or h == H.ORL_C_NBIT:
                 if bit_value:
-                    sfr[I_PSW] |= PSW_CY
+                    sfr[SFR.I_PSW] |= SFR.PSW_CY
             elif not bit_value:
-                sfr[I_PSW] &= ~PSW_CY & 0xFF
-        elif h == H_MOV_C_BIT:
+                sfr[SFR.I_PSW] &= ~SFR.PSW_CY & 0xFF
+        elif h == H.MOV_C_BIT:
             _set_cy(sfr, _read_bit(iram, sfr, st, pins, b1, t))
-        elif h == H_MOV_BIT_C or h == H_CPL_BIT or h == H_CLR_BIT or h == H_SETB_BIT:   # read-modify-write
+        elif h == H.MOV_BIT_C or h == H.CPL_BIT or h == H.CLR_BIT or h == H.SETB_BIT:   # read-modify-write
             ba = _bit_byte(b1)
             m = 1 << (b1 & 7)
             v = _rd_latch(iram, sfr, st, pins, ba, t)
-            if h == H_CPL_BIT:
+            if h == H.CPL_BIT:
                 v ^= m
-            elif h == H_SETB_BIT or (h == H_MOV_BIT_C and (sfr[I_PSW] & PSW_CY)):
+            elif h == H.SETB_BIT or (h == H.MOV_BIT_C and (sfr[SFR.I_PSW] & SFR.PSW_CY)):
                 v |= m
             else:
                 v &= ~m & 0xFF
             w = _wr(iram, sfr, st, pins, watch, rxq, ba, v, t)
-        elif h == H_CPL_C:
-            sfr[I_PSW] ^= PSW_CY
-        elif h == H_CLR_C:
-            sfr[I_PSW] &= ~PSW_CY & 0xFF
-        elif h == H_SETB_C:
-            sfr[I_PSW] |= PSW_CY
-        elif h == H_MOV_DIR_A:
-            w = _wr(iram, sfr, st, pins, watch, rxq, b1, sfr[I_ACC], t)
-        elif h == H_MOV_REG_A:
-            iram[_reg(iram, sfr, op)] = sfr[I_ACC]
-        elif h == H_MOV_DIR_IMM:
+        elif h == H.CPL_C:
+            sfr[SFR.I_PSW] ^= SFR.PSW_CY
+        elif h == H.CLR_C:
+            sfr[SFR.I_PSW] &= ~SFR.PSW_CY & 0xFF
+        elif h == H.SETB_C:
+            sfr[SFR.I_PSW] |= SFR.PSW_CY
+        elif h == H.MOV_DIR_A:
+            w = _wr(iram, sfr, st, pins, watch, rxq, b1, sfr[SFR.I_ACC], t)
+        elif h == H.MOV_REG_A:
+            iram[_reg(iram, sfr, op)] = sfr[SFR.I_ACC]
+        elif h == H.MOV_DIR_IMM:
             w = _wr(iram, sfr, st, pins, watch, rxq, b1, b2, t)
-        elif h == H_MOV_REG_IMM:
+        elif h == H.MOV_REG_IMM:
             iram[_reg(iram, sfr, op)] = b1
-        elif h == H_MOV_DIR_DIR:
+        elif h == H.MOV_DIR_DIR:
             source = b1 if MOV_DIR_DIR_SOURCE == 1 else b2
             dest = b1 if MOV_DIR_DIR_DEST == 1 else b2
             w = _wr(iram, sfr, st, pins, watch, rxq, dest, _rd(iram, sfr, st, pins, source, t), t)
-        elif h == H_MOV_DIR_REG:
+        elif h == H.MOV_DIR_REG:
             w = _wr(iram, sfr, st, pins, watch, rxq, b1, iram[_reg(iram, sfr, op)], t)
-        elif h == H_MOV_REG_DIR:
+        elif h == H.MOV_REG_DIR:
             iram[_reg(iram, sfr, op)] = _rd(iram, sfr, st, pins, b1, t)
-        elif h == H_MOV_DPTR:
-            sfr[I_DPH] = b1
-            sfr[I_DPL] = b2
-        elif h == H_MOVC_PC:
-            sfr[I_ACC] = code[(pc + sfr[I_ACC]) & 0xFFFF]
-        elif h == H_MOVC_DPTR:
-            sfr[I_ACC] = code[(np.int64(sfr[I_DPH]) * 256 + sfr[I_DPL] + sfr[I_ACC]) & 0xFFFF]
-        elif h == H_MOVX_A_DPTR or h == H_MOVX_A_REG:   # MOVX @Ri: high address byte from the P2 latch
-            if h == H_MOVX_A_DPTR:
-                xa = np.int64(sfr[I_DPH]) * 256 + sfr[I_DPL]
+        elif h == H.MOV_DPTR_IMM16:
+            sfr[SFR.I_DPH] = b1
+            sfr[SFR.I_DPL] = b2
+        elif h == H.MOVC_A_AT_A_PC:
+            sfr[SFR.I_ACC] = code[(pc + sfr[SFR.I_ACC]) & 0xFFFF]
+        elif h == H.MOVC_A_AT_A_DPTR:
+            sfr[SFR.I_ACC] = code[(np.int64(sfr[SFR.I_DPH]) * 256 + sfr[SFR.I_DPL] + sfr[SFR.I_ACC]) & 0xFFFF]
+        elif h == H.MOVX_A_AT_DPTR or h == H.MOVX_A_REG:   # MOVX @Ri: high address byte from the P2 latch
+            if h == H.MOVX_A_AT_DPTR:
+                xa = np.int64(sfr[SFR.I_DPH]) * 256 + sfr[SFR.I_DPL]
             else:
-                xa = np.int64(sfr[I_P2]) * 256 + _reg(iram, sfr, op)
-            sfr[I_ACC] = xram[xa] if xa < xsize else UNMAPPED_READ
-        elif h == H_MOVX_DPTR_A or h == H_MOVX_REG_A:
-            if h == H_MOVX_DPTR_A:
-                xa = np.int64(sfr[I_DPH]) * 256 + sfr[I_DPL]
+                xa = np.int64(sfr[SFR.I_P2]) * 256 + _reg(iram, sfr, op)
+            sfr[SFR.I_ACC] = xram[xa] if xa < xsize else UNMAPPED_READ
+        elif h == H.MOVX_AT_DPTR_A or h == H.MOVX_REG_A:
+            if h == H.MOVX_AT_DPTR_A:
+                xa = np.int64(sfr[SFR.I_DPH]) * 256 + sfr[SFR.I_DPL]
             else:
-                xa = np.int64(sfr[I_P2]) * 256 + _reg(iram, sfr, op)
+                xa = np.int64(sfr[SFR.I_P2]) * 256 + _reg(iram, sfr, op)
             if xa < xsize:
-                xram[xa] = sfr[I_ACC]
-        elif h == H_XCH_DIR:
-            a = sfr[I_ACC]
+                xram[xa] = sfr[SFR.I_ACC]
+        elif h == H.XCH_A_DIR:
+            a = sfr[SFR.I_ACC]
             v = _rd(iram, sfr, st, pins, b1, t)
             w = _wr(iram, sfr, st, pins, watch, rxq, b1, a, t)
-            if b1 != ACC:
-                sfr[I_ACC] = v
-        elif h == H_XCH_REG:
+            if b1 != SFR.ACC:
+                sfr[SFR.I_ACC] = v
+        elif h == H.XCH_A_REG:
             ra = _reg(iram, sfr, op)
             v = iram[ra]
-            iram[ra] = sfr[I_ACC]
-            sfr[I_ACC] = v
-        elif h == H_XCHD:
+            iram[ra] = sfr[SFR.I_ACC]
+            sfr[SFR.I_ACC] = v
+        elif h == H.XCHD_A_REG:
             ra = _reg(iram, sfr, op)
             v = iram[ra]
-            a = sfr[I_ACC]
+            a = sfr[SFR.I_ACC]
             iram[ra] = (v & 0xF0) | (a & 0x0F)
-            sfr[I_ACC] = (a & 0xF0) | (v & 0x0F)
-        elif h == H_PUSH:   # SP is incremented before the operand is read (PUSH SP pushes SP+1, as uCsim)
-            sp = (sfr[I_SP] + 1) & 0xFF
-            sfr[I_SP] = sp
+            sfr[SFR.I_ACC] = (a & 0xF0) | (v & 0x0F)
+        elif h == H.PUSH_DIR:   # SP is incremented before the operand is read (PUSH SP pushes SP+1, as uCsim)
+            sp = (sfr[SFR.I_SP] + 1) & 0xFF
+            sfr[SFR.I_SP] = sp
             iram[sp] = _rd(iram, sfr, st, pins, b1, t)
             if sp > st.max_sp:
                 st.max_sp = sp
-        elif h == H_POP:
-            sp = sfr[I_SP]
+        elif h == H.POP_DIR:
+            sp = sfr[SFR.I_SP]
             v = iram[sp]
-            sfr[I_SP] = (sp - 1) & 0xFF
+            sfr[SFR.I_SP] = (sp - 1) & 0xFF
             w = _wr(iram, sfr, st, pins, watch, rxq, b1, v, t)
         else:   # the undefined opcode 0xA5
             pc = here
@@ -855,15 +706,33 @@ def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, t
                 st.irq_skip = instr + 1
             if w & W_SLEEP:
                 awake = False
+            if w & W_DEVICE:
+                if cycles > device_until:
+                    reason = STOP_PORT     # written after the power died: no device sees it
+                    break
+                if bus_pins(sfr, pins, steppers, eeproms, eeprom_memory, cycle_base + cycles):
+                    pins_changed(sfr, st, pins, cycles)
+                horizon = _horizon(sfr, st, rxq, cycles)
+                if _device_log_full(steppers):
+                    reason = STOP_DEVICE
+                    break
             if w & W_PORT_STOP:
                 reason = STOP_PORT
                 break
     # parity is computed lazily: make the stored PSW.P right for everyone outside the loop
-    sfr[I_PSW] = (sfr[I_PSW] & 0xFE) | PARITY[sfr[I_ACC]]
+    sfr[SFR.I_PSW] = (sfr[SFR.I_PSW] & 0xFE) | PARITY[sfr[SFR.I_ACC]]
     st.pc = pc
     st.cycles = cycles
     st.instr = instr
     return reason
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _device_log_full(steppers):
+    for i in range(steppers.shape[0]):
+        if steppers[i].n_faults >= steppers[i].faults.shape[0]:
+            return True
+    return False
 
 
 # ============================================================================================
@@ -879,7 +748,7 @@ class Core:
     """An AT89C52: see docs/emulator.md (Core API)."""
 
     def __init__(self, code: bytes, xram_size: int = DEFAULT_XRAM_SIZE, clock_hz: int = CLOCK_HZ,
-                 irq_timing: str = "datasheet"):
+                 irq_timing: str = "datasheet", bus: Bus | None = None):
         code = bytes(code)
         if len(code) > CODE_SIZE:
             raise ImageTooLarge(f"code image is {len(code)} bytes; the AT89C52 has {CODE_SIZE} bytes of flash")
@@ -893,11 +762,15 @@ class Core:
         self.sfr = np.zeros(128, dtype=np.uint8)
         self.xram = np.zeros(xram_size, dtype=np.uint8)
         self.port_pins = np.full(4, 0xFF, dtype=np.uint8)
-        self.watch_mask = np.zeros(4, dtype=np.uint8)
+        self._watch = np.zeros((2, 4), dtype=np.uint8)
+        self.watch_mask = self._watch[WATCH_STOP]      # latch bits whose change stops run() (STOP_PORT)
+        self.bus = bus if bus is not None else Bus()   # the board's devices, run inside the loop
+        self._watch[WATCH_DEVICES] = self.bus.watch_masks()
         self.state = new_state()                       # what the compiled code reads and writes
         self.st = self.state.view(np.recarray)[0]      # the same record, by field name
         self._rxq = np.zeros((RX_QUEUE_SIZE, 2), dtype=np.int64)
-        self._txq = np.zeros((TX_QUEUE_SIZE, 2), dtype=np.int64)
+        self._rxq_bit = np.zeros(RX_QUEUE_SIZE, dtype=np.float64)
+        self._txq = np.zeros((TX_QUEUE_SIZE, 3), dtype=np.int64)
         self.power_on(0)
 
     # --- scalar state -------------------------------------------------------------------------
@@ -947,6 +820,10 @@ class Core:
     def rx_lost(self) -> int:
         return int(self.st.rx_lost)
 
+    @property
+    def rx_rejected(self) -> int:
+        return int(self.st.rx_rejected)
+
     # --- power and reset ----------------------------------------------------------------------
     def power_on(self, seed: int = 0) -> None:
         """Cold start: RAM filled with seeded pseudo-random bytes (as SRAM powers up), SFR reset values,
@@ -974,7 +851,7 @@ class Core:
 
     def _reset_sfrs(self) -> None:
         self.sfr[:] = 0
-        for address, value in sfr_map.RESET_VALUES.items():
+        for address, value in SFR.RESET_VALUES.items():
             self.sfr[address - 0x80] = value
         st = self.st
         st.pc = 0
@@ -989,46 +866,62 @@ class Core:
         st.max_sp = max(int(st.max_sp), 0x07)
 
     # --- execution ----------------------------------------------------------------------------
-    def run(self, max_instructions: int = NO_LIMIT, until_cycle: int = NO_LIMIT) -> int:
-        """Execute; returns one of STOP_* (docs/emulator.md)."""
-        return _run(self.code, self.iram, self.sfr, self.xram, self.port_pins, self.watch_mask, self.state,
-                    CYCLES, LENGTHS, HANDLER, self._rxq, self._txq, self.st.instr + max_instructions
-                    if max_instructions < NO_LIMIT else NO_LIMIT, until_cycle)
+    def run(self, max_instructions: int = NO_LIMIT, until_cycle: int = NO_LIMIT, tx_stop: int = 1,
+            cycle_base: int = 0, device_until: int = NO_LIMIT) -> int:
+        """Execute; returns one of STOP_* (docs/emulator.md). STOP_TX once `tx_stop` completed bytes
+        wait in tx_pop(); devices stamp pin changes with cycle_base + cycles."""
+        bus = self.bus
+        max_instr = self.st.instr + max_instructions if max_instructions < NO_LIMIT else NO_LIMIT
+        return _run(self.code, self.iram, self.sfr, self.xram, self.port_pins, self._watch, self.state,
+                    CYCLES, LENGTHS, HANDLER, self._rxq, self._rxq_bit, self._txq,
+                    bus.steppers, bus.eeproms, bus.eeprom_memory, max_instr, until_cycle, tx_stop,
+                    cycle_base, device_until)
 
     # --- UART host side -----------------------------------------------------------------------
-    def rx_push(self, byte: int, arrival_cycle: int) -> None:
-        """Queue a byte from the host whose stop bit completes at arrival_cycle (non-decreasing)."""
+    def rx_push(self, byte: int, arrival_cycle: int, line_bit_cycles: float = 0.0) -> None:
+        """Queue a byte from the host whose stop bit completes at arrival_cycle (non-decreasing).
+        With the line's bit time, the byte is checked against the UART's receive bit time on arrival
+        (resampled beyond 3 %, counted in rx_rejected when no receiver could take it)."""
         st = self.st
         head, tail = int(st.rx_head), int(st.rx_tail)
         if tail >= self._rxq.shape[0]:
-            live = self._rxq[head:tail].copy()
+            live, live_bit = self._rxq[head:tail].copy(), self._rxq_bit[head:tail].copy()
             if head == 0:
                 self._rxq = np.zeros((self._rxq.shape[0] * 2, 2), dtype=np.int64)
+                self._rxq_bit = np.zeros(self._rxq.shape[0], dtype=np.float64)
             self._rxq[: tail - head] = live
+            self._rxq_bit[: tail - head] = live_bit
             st.rx_head, st.rx_tail = 0, tail - head
             tail -= head
         if tail > int(st.rx_head) and arrival_cycle < self._rxq[tail - 1, 1]:
             raise ValueError("rx_push arrival cycles must not decrease")
         self._rxq[tail, 0] = byte & 0xFF
         self._rxq[tail, 1] = arrival_cycle
+        self._rxq_bit[tail] = line_bit_cycles
         st.rx_tail = tail + 1
+
+    def rx_take_back_after(self, cycle: int) -> list[tuple[int, int, float]]:
+        """Unqueue the host bytes that arrive after `cycle`: [(byte, arrival cycle, line bit time)]."""
+        head, tail = int(self.st.rx_head), int(self.st.rx_tail)
+        first = head + int(np.searchsorted(self._rxq[head:tail, 1], cycle, side="right"))
+        out = [(int(self._rxq[i, 0]), int(self._rxq[i, 1]), float(self._rxq_bit[i])) for i in range(first, tail)]
+        self.st.rx_tail = first
+        return out
 
     def tx_pop(self) -> list[tuple[int, int]]:
         """Bytes completed on TXD since the last call, as (byte, completion cycle)."""
+        return [(byte, cycle) for byte, cycle, _ in self.tx_pop_with_bit_cycles()]
+
+    def tx_pop_with_bit_cycles(self) -> list[tuple[int, int, int]]:
+        """Like tx_pop, with the UART's bit time (uart_bit_cycles) when each byte completed."""
         n = int(self.st.tx_count)
-        out = [(int(self._txq[i, 0]), int(self._txq[i, 1])) for i in range(n)]
+        out = [(int(b), int(c), int(bit)) for b, c, bit in self._txq[:n]]
         self.st.tx_count = 0
         return out
 
     def uart_bit_cycles(self) -> int:
         """Receive bit time in machine cycles (timer 1 with SMOD, or timer 2 with RCLK); 0 if off."""
-        mode = int(self.sfr[SCON - 0x80]) >> 6
-        if mode == 0:
-            return 1
-        if mode == 2:
-            return (32 if self.sfr[PCON - 0x80] & PCON_SMOD else 64) // CLOCKS_PER_MACHINE_CYCLE
-        use_t2 = bool(self.sfr[T2CON - 0x80] & T2_RCLK)
-        return int(round(bit_clocks(self.sfr, use_t2) / CLOCKS_PER_MACHINE_CYCLE))
+        return int(receive_bit_cycles(self.sfr))
 
     # --- helpers for tools and tests ----------------------------------------------------------
     def sync(self) -> None:
@@ -1039,6 +932,6 @@ class Core:
         """An SFR as the program would read it (timers synchronised, P = parity of ACC)."""
         self.sync()
         v = int(self.sfr[address - 0x80])
-        if address == PSW:
-            v = (v & 0xFE) | int(PARITY[self.sfr[ACC - 0x80]])
+        if address == SFR.PSW:
+            v = (v & 0xFE) | int(PARITY[self.sfr[SFR.ACC - 0x80]])
         return v

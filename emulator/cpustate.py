@@ -37,6 +37,7 @@ FIELDS = (
     ("until", "run(): cycle limit"),
     ("horizon", "next cycle at which the run loop must look at the peripherals"),
     ("rx_lost", "host bytes that arrived with REN=0 or RI still set"),
+    ("rx_rejected", "checked host bytes lost before SBUF: no asynchronous receiver, or a false start bit"),
     ("idle_step", "1: idle advances one machine cycle per loop turn (reference for the fast-forward)"),
 )
 STATE_DTYPE = np.dtype([(name, np.int64) for name, _ in FIELDS])

@@ -9,28 +9,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from emulator import sfr as SFR
 from emulator.cpustate import CPU_IDLE, CPU_RUN
-from emulator.sfr import (
-    I_IE,
-    I_IP,
-    I_PCON,
-    I_SCON,
-    I_SP,
-    I_T2CON,
-    I_TCON,
-    IE_EA,
-    PCON_IDL,
-    SCON_RI,
-    SCON_TI,
-    T2_EXF2,
-    T2_TF2,
-    TCON_IE0,
-    TCON_IE1,
-    TCON_IT0,
-    TCON_IT1,
-    TCON_TF0,
-    TCON_TF1,
-)
 
 VECTORS = np.array([0x03, 0x0B, 0x13, 0x1B, 0x23, 0x2B], dtype=np.int64)  # INT0 T0 INT1 T1 serial T2
 
@@ -47,11 +27,11 @@ def raise_hold(st, raised_in, now):
 @njit(cache=True, _nrt=False, inline="always")
 def push_return_address(iram, sfr, st, pc):
     """Push a 16-bit PC, low byte first (LCALL, ACALL, interrupt vectoring)."""
-    sp = (sfr[I_SP] + 1) & 0xFF
+    sp = (sfr[SFR.I_SP] + 1) & 0xFF
     iram[sp] = pc & 0xFF
     sp = (sp + 1) & 0xFF
     iram[sp] = (pc >> 8) & 0xFF
-    sfr[I_SP] = sp
+    sfr[SFR.I_SP] = sp
     if sp > st.max_sp:
         st.max_sp = sp
 
@@ -59,24 +39,24 @@ def push_return_address(iram, sfr, st, pc):
 @njit(cache=True, _nrt=False)
 def pick_interrupt(sfr, st):
     """Index (0..5) of the interrupt to take now, or -1."""
-    ie = sfr[I_IE]
-    if not (ie & IE_EA):
+    ie = sfr[SFR.I_IE]
+    if not (ie & SFR.IE_EA):
         return -1
-    tcon = sfr[I_TCON]
-    scon = sfr[I_SCON]
-    t2con = sfr[I_T2CON]
+    tcon = sfr[SFR.I_TCON]
+    scon = sfr[SFR.I_SCON]
+    t2con = sfr[SFR.I_T2CON]
     pending = 0
-    if tcon & TCON_IE0:
+    if tcon & SFR.TCON_IE0:
         pending |= 0x01
-    if tcon & TCON_TF0:
+    if tcon & SFR.TCON_TF0:
         pending |= 0x02
-    if tcon & TCON_IE1:
+    if tcon & SFR.TCON_IE1:
         pending |= 0x04
-    if tcon & TCON_TF1:
+    if tcon & SFR.TCON_TF1:
         pending |= 0x08
-    if scon & (SCON_RI | SCON_TI):
+    if scon & (SFR.SCON_RI | SFR.SCON_TI):
         pending |= 0x10
-    if t2con & (T2_TF2 | T2_EXF2):
+    if t2con & (SFR.T2_TF2 | SFR.T2_EXF2):
         pending |= 0x20
     pending &= ie & 0x3F
     if pending == 0:
@@ -84,7 +64,7 @@ def pick_interrupt(sfr, st):
     active = st.irq_active
     if active & 2:
         return -1
-    ip = sfr[I_IP]
+    ip = sfr[SFR.I_IP]
     high = pending & ip
     if high:
         sel = high
@@ -102,21 +82,21 @@ def pick_interrupt(sfr, st):
 @njit(cache=True, _nrt=False)
 def enter_interrupt(iram, sfr, st, pc, k):
     """Vector to interrupt k: clear the flags the hardware clears, push PC, raise the level."""
-    tcon = sfr[I_TCON]
+    tcon = sfr[SFR.I_TCON]
     if k == 1:
-        tcon &= ~TCON_TF0 & 0xFF
+        tcon &= ~SFR.TCON_TF0 & 0xFF
     elif k == 3:
-        tcon &= ~TCON_TF1 & 0xFF
-    elif k == 0 and (tcon & TCON_IT0):
-        tcon &= ~TCON_IE0 & 0xFF
-    elif k == 2 and (tcon & TCON_IT1):
-        tcon &= ~TCON_IE1 & 0xFF
-    sfr[I_TCON] = tcon
+        tcon &= ~SFR.TCON_TF1 & 0xFF
+    elif k == 0 and (tcon & SFR.TCON_IT0):
+        tcon &= ~SFR.TCON_IE0 & 0xFF
+    elif k == 2 and (tcon & SFR.TCON_IT1):
+        tcon &= ~SFR.TCON_IE1 & 0xFF
+    sfr[SFR.I_TCON] = tcon
     if st.cpu_state == CPU_IDLE:
         st.cpu_state = CPU_RUN
-        sfr[I_PCON] &= ~PCON_IDL & 0xFF
+        sfr[SFR.I_PCON] &= ~SFR.PCON_IDL & 0xFF
     push_return_address(iram, sfr, st, pc)
-    st.irq_active |= 2 if (sfr[I_IP] >> k) & 1 else 1
+    st.irq_active |= 2 if (sfr[SFR.I_IP] >> k) & 1 else 1
     return VECTORS[k]
 
 

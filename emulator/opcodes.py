@@ -16,6 +16,7 @@ MOV dir,dir (0x85) encodes the source byte first: its entry has `source_first=Tr
 
 from __future__ import annotations
 
+import types
 from dataclasses import dataclass
 
 import numpy as np
@@ -239,3 +240,16 @@ HANDLER = np.array([HANDLER_KEYS.index(handler_key(ins)) if ins else HANDLER_UND
 def handler_id(mnemonic: str, *operands: str) -> int:
     """The handler number of an instruction form, e.g. handler_id("MOV", "A", "src")."""
     return HANDLER_KEYS.index((mnemonic,) + operands)
+
+
+def handler_name(key: tuple[str, ...]) -> str:
+    """The name of a handler in `H`: ("MOV", "dir", "#imm") -> MOV_DIR_IMM, ("ORL", "C", "/bit") ->
+    ORL_C_NBIT, ("JMP", "@A+DPTR") -> JMP_AT_A_DPTR."""
+    words = [key[0]] + [k.replace("#", "").replace("/", "N").replace("@", "AT_").replace("+", "_") for k in key[1:]]
+    return "_".join(words).upper()
+
+
+# H.<name>: every handler number as a module attribute, which numba folds into constants
+H = types.ModuleType("emulator.opcodes.H", "Handler numbers by name (handler_name).")
+for _key in HANDLER_KEYS:
+    setattr(H, handler_name(_key), HANDLER_KEYS.index(_key))

@@ -10,34 +10,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from emulator.sfr import (
-    I_IE,
-    I_RCAP2H,
-    I_RCAP2L,
-    I_T2CON,
-    I_TCON,
-    I_TH0,
-    I_TH2,
-    I_TL0,
-    I_TL2,
-    I_TMOD,
-    IE_EA,
-    IE_ET0,
-    IE_ET1,
-    IE_ET2,
-    P3_INT0,
-    P3_INT1,
-    T2_CPRL2,
-    T2_CT2,
-    T2_RCLK,
-    T2_TCLK,
-    T2_TF2,
-    T2_TR2,
-    TCON_TF0,
-    TCON_TF1,
-    TCON_TR0,
-    TCON_TR1,
-)
+from emulator import sfr as SFR
 
 T2_BAUD_INCREMENTS_PER_CYCLE = 6   # timer 2 as baud generator counts at Fosc/2
 
@@ -61,7 +34,7 @@ def _hold(sfr, st, t_end, last_j, per_cycle, ie_bit):
     Only an overflow whose interrupt is enabled can hold the poll: timer 1 as the baud generator
     (TH1 = 0xFF at 57600 baud) overflows every machine cycle with ET1 = 0, and holding for it would
     block every other interrupt forever."""
-    if (sfr[I_IE] & IE_EA) == 0 or (sfr[I_IE] & ie_bit) == 0:
+    if (sfr[SFR.I_IE] & SFR.IE_EA) == 0 or (sfr[SFR.I_IE] & ie_bit) == 0:
         return
     if last_j > 0:
         n_total_cycles_before = (last_j - 1) // per_cycle   # cycle offset of the overflowing increment
@@ -73,11 +46,11 @@ def _hold(sfr, st, t_end, last_j, per_cycle, ie_bit):
 @njit(cache=True, _nrt=False)
 def timer01_step(sfr, st, which, n, t_end):
     """Advance timer 0 or 1 by n increments (already gated). Sets TF on overflow."""
-    tmod = sfr[I_TMOD] >> (4 * which)
+    tmod = sfr[SFR.I_TMOD] >> (4 * which)
     mode = tmod & 3
-    tl_i = I_TL0 + which
-    th_i = I_TH0 + which
-    tf = TCON_TF0 if which == 0 else TCON_TF1
+    tl_i = SFR.I_TL0 + which
+    th_i = SFR.I_TH0 + which
+    tf = SFR.TCON_TF0 if which == 0 else SFR.TCON_TF1
     tl = np.int64(sfr[tl_i])
     th = np.int64(sfr[th_i])
     if mode == 1:
@@ -103,28 +76,28 @@ def timer01_step(sfr, st, which, n, t_end):
         new, ovf, last = _advance(tl, n, 256, 0)
         sfr[tl_i] = new
     if ovf > 0:
-        sfr[I_TCON] |= tf
-        _hold(sfr, st, t_end, last, 1, IE_ET0 if which == 0 else IE_ET1)
+        sfr[SFR.I_TCON] |= tf
+        _hold(sfr, st, t_end, last, 1, SFR.IE_ET0 if which == 0 else SFR.IE_ET1)
 
 
 @njit(cache=True, _nrt=False)
 def _timer0_th_mode3(sfr, st, n, t_end):
-    new, ovf, last = _advance(np.int64(sfr[I_TH0]), n, 256, 0)
-    sfr[I_TH0] = new
+    new, ovf, last = _advance(np.int64(sfr[SFR.I_TH0]), n, 256, 0)
+    sfr[SFR.I_TH0] = new
     if ovf > 0:
-        sfr[I_TCON] |= TCON_TF1
-        _hold(sfr, st, t_end, last, 1, IE_ET1)
+        sfr[SFR.I_TCON] |= SFR.TCON_TF1
+        _hold(sfr, st, t_end, last, 1, SFR.IE_ET1)
 
 
 @njit(cache=True, _nrt=False)
 def timer_runs(sfr, st, which):
-    tcon = sfr[I_TCON]
-    tr = TCON_TR0 if which == 0 else TCON_TR1
+    tcon = sfr[SFR.I_TCON]
+    tr = SFR.TCON_TR0 if which == 0 else SFR.TCON_TR1
     if not (tcon & tr):
         return False
-    tmod = sfr[I_TMOD] >> (4 * which)
+    tmod = sfr[SFR.I_TMOD] >> (4 * which)
     if tmod & 0x08:   # GATE: count only while INTx is high
-        pin = P3_INT0 if which == 0 else P3_INT1
+        pin = SFR.P3_INT0 if which == 0 else SFR.P3_INT1
         if not (st.pins_p3 & pin):
             return False
     return True
@@ -132,23 +105,23 @@ def timer_runs(sfr, st, which):
 
 @njit(cache=True, _nrt=False)
 def t2_baud(t2con):
-    return (t2con & (T2_RCLK | T2_TCLK)) != 0
+    return (t2con & (SFR.T2_RCLK | SFR.T2_TCLK)) != 0
 
 
 @njit(cache=True, _nrt=False)
 def timer2_step(sfr, st, n, t_end, per_cycle):
-    t2con = sfr[I_T2CON]
-    count = np.int64(sfr[I_TH2]) * 256 + sfr[I_TL2]
-    if t2_baud(t2con) or not (t2con & T2_CPRL2):
-        reload = np.int64(sfr[I_RCAP2H]) * 256 + sfr[I_RCAP2L]
+    t2con = sfr[SFR.I_T2CON]
+    count = np.int64(sfr[SFR.I_TH2]) * 256 + sfr[SFR.I_TL2]
+    if t2_baud(t2con) or not (t2con & SFR.T2_CPRL2):
+        reload = np.int64(sfr[SFR.I_RCAP2H]) * 256 + sfr[SFR.I_RCAP2L]
     else:
         reload = 0
     new, ovf, last = _advance(count, n, 65536, reload)
-    sfr[I_TL2] = new & 0xFF
-    sfr[I_TH2] = new >> 8
+    sfr[SFR.I_TL2] = new & 0xFF
+    sfr[SFR.I_TH2] = new >> 8
     if ovf > 0 and not t2_baud(t2con):
-        sfr[I_T2CON] |= T2_TF2
-        _hold(sfr, st, t_end, last, per_cycle, IE_ET2)
+        sfr[SFR.I_T2CON] |= SFR.T2_TF2
+        _hold(sfr, st, t_end, last, per_cycle, SFR.IE_ET2)
 
 
 @njit(cache=True, _nrt=False)
@@ -157,16 +130,16 @@ def sync(sfr, st, t):
     dt = t - st.tsync
     if dt <= 0:
         return
-    tmod = sfr[I_TMOD]
+    tmod = sfr[SFR.I_TMOD]
     t0_mode3 = (tmod & 3) == 3
     if not (tmod & 0x04) and timer_runs(sfr, st, 0):
         timer01_step(sfr, st, 0, dt, t)
-    if t0_mode3 and (sfr[I_TCON] & TCON_TR1):
+    if t0_mode3 and (sfr[SFR.I_TCON] & SFR.TCON_TR1):
         _timer0_th_mode3(sfr, st, dt, t)
     if not (tmod & 0x40) and timer_runs(sfr, st, 1):
         timer01_step(sfr, st, 1, dt, t)
-    t2con = sfr[I_T2CON]
-    if (t2con & T2_TR2) and not (t2con & T2_CT2):
+    t2con = sfr[SFR.I_T2CON]
+    if (t2con & SFR.T2_TR2) and not (t2con & SFR.T2_CT2):
         if t2_baud(t2con):
             timer2_step(sfr, st, dt * T2_BAUD_INCREMENTS_PER_CYCLE, t, T2_BAUD_INCREMENTS_PER_CYCLE)
         else:
@@ -177,9 +150,9 @@ def sync(sfr, st, t):
 @njit(cache=True, _nrt=False)
 def first_overflow_increments(sfr, which):
     """Increments until timer 0/1 next overflows, from its current registers."""
-    mode = (sfr[I_TMOD] >> (4 * which)) & 3
-    tl = np.int64(sfr[I_TL0 + which])
-    th = np.int64(sfr[I_TH0 + which])
+    mode = (sfr[SFR.I_TMOD] >> (4 * which)) & 3
+    tl = np.int64(sfr[SFR.I_TL0 + which])
+    th = np.int64(sfr[SFR.I_TH0 + which])
     if mode == 1:
         return 65536 - (th * 256 + tl)
     if mode == 2 or mode == 3:
@@ -191,22 +164,22 @@ def first_overflow_increments(sfr, which):
 @njit(cache=True, _nrt=False)
 def timer_horizon(sfr, st, h):
     """The earliest of h and the cycles at which an enabled timer overflow becomes visible to the poll."""
-    ie = sfr[I_IE]
-    if not (ie & IE_EA):
+    ie = sfr[SFR.I_IE]
+    if not (ie & SFR.IE_EA):
         return h
     base = st.tsync
     lag = st.flag_lag
-    tmod = sfr[I_TMOD]
-    if (ie & IE_ET0) and not (tmod & 0x04) and timer_runs(sfr, st, 0):
+    tmod = sfr[SFR.I_TMOD]
+    if (ie & SFR.IE_ET0) and not (tmod & 0x04) and timer_runs(sfr, st, 0):
         h = min(h, base + first_overflow_increments(sfr, 0) - 1 + lag)
-    if ie & IE_ET1:
+    if ie & SFR.IE_ET1:
         if (tmod & 3) == 3:
-            if sfr[I_TCON] & TCON_TR1:
-                h = min(h, base + 256 - np.int64(sfr[I_TH0]) - 1 + lag)
+            if sfr[SFR.I_TCON] & SFR.TCON_TR1:
+                h = min(h, base + 256 - np.int64(sfr[SFR.I_TH0]) - 1 + lag)
         elif not (tmod & 0x40) and (tmod & 0x30) != 0x30 and timer_runs(sfr, st, 1):
             h = min(h, base + first_overflow_increments(sfr, 1) - 1 + lag)
-    t2con = sfr[I_T2CON]
-    if (ie & IE_ET2) and (t2con & T2_TR2) and not (t2con & T2_CT2) and not t2_baud(t2con):
-        count = np.int64(sfr[I_TH2]) * 256 + sfr[I_TL2]
+    t2con = sfr[SFR.I_T2CON]
+    if (ie & SFR.IE_ET2) and (t2con & SFR.T2_TR2) and not (t2con & SFR.T2_CT2) and not t2_baud(t2con):
+        count = np.int64(sfr[SFR.I_TH2]) * 256 + sfr[SFR.I_TL2]
         h = min(h, base + 65536 - count - 1 + lag)
     return h

@@ -1,78 +1,105 @@
 """The UART: frame timing from the baud source (timer 1 or timer 2), bytes completing on TXD and
-arriving on RXD (host bytes queued with their arrival cycle in `rxq`, completed ones collected in `txq`)."""
+arriving on RXD (host bytes queued with their arrival cycle in `rxq`, completed ones collected in `txq`).
+
+A host byte may carry the bit time of the line that sent it (`rxq_bit`, 0 = unchecked): when its stop
+bit completes it is checked against the firmware's receive bit time, and beyond `BAUD_TOLERANCE` it is
+resampled as the receiver would see the sender's waveform (garbled, or lost on a false start bit).
+"""
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit
 
+from emulator import sfr as SFR
 from emulator.cpustate import CLOCKS_PER_MACHINE_CYCLE as CLOCKS_PER_CYCLE
 from emulator.interrupts import raise_hold
-from emulator.sfr import (
-    I_PCON,
-    I_RCAP2H,
-    I_RCAP2L,
-    I_SBUF,
-    I_SCON,
-    I_T2CON,
-    I_TCON,
-    I_TH1,
-    I_TMOD,
-    PCON_SMOD,
-    SCON_RB8,
-    SCON_REN,
-    SCON_RI,
-    SCON_TI,
-    T2_CT2,
-    T2_RCLK,
-    T2_TCLK,
-    T2_TR2,
-    TCON_TR1,
-)
 
 NO_LIMIT = 1 << 62               # "never" as a cycle
+BAUD_TOLERANCE = 0.03            # beyond this relative bit-time mismatch, bytes are resampled (corrupted)
+DATA_BITS = 8
+RX_BYTE, RX_ARRIVAL = 0, 1       # rxq columns
+TX_BYTE, TX_DONE, TX_BIT = 0, 1, 2   # txq columns: byte, completion cycle, firmware bit time then
+LOST = -1
 
 
 @njit(cache=True, _nrt=False)
 def bit_clocks(sfr, use_t2):
     """Oscillator clocks per bit in UART modes 1 and 3; 0 if the baud source does not run."""
     if use_t2:
-        t2con = sfr[I_T2CON]
-        if not (t2con & T2_TR2) or (t2con & T2_CT2):
+        t2con = sfr[SFR.I_T2CON]
+        if not (t2con & SFR.T2_TR2) or (t2con & SFR.T2_CT2):
             return 0
-        rcap = np.int64(sfr[I_RCAP2H]) * 256 + sfr[I_RCAP2L]
+        rcap = np.int64(sfr[SFR.I_RCAP2H]) * 256 + sfr[SFR.I_RCAP2L]
         return 32 * (65536 - rcap)
-    tcon = sfr[I_TCON]
-    tmod = sfr[I_TMOD] >> 4
-    if not (tcon & TCON_TR1) or (tmod & 0x04) or (tmod & 3) == 3:
+    tcon = sfr[SFR.I_TCON]
+    tmod = sfr[SFR.I_TMOD] >> 4
+    if not (tcon & SFR.TCON_TR1) or (tmod & 0x04) or (tmod & 3) == 3:
         return 0
     mode = tmod & 3
     if mode == 2:
-        period = 256 - np.int64(sfr[I_TH1])
+        period = 256 - np.int64(sfr[SFR.I_TH1])
     elif mode == 1:
         period = 65536
     else:
         period = 8192
-    div = 16 if (sfr[I_PCON] & PCON_SMOD) else 32
+    div = 16 if (sfr[SFR.I_PCON] & SFR.PCON_SMOD) else 32
     return period * div * CLOCKS_PER_CYCLE
 
 
 @njit(cache=True, _nrt=False)
 def frame_cycles(sfr, transmit):
     """Machine cycles of one UART frame in the current mode; 0 if the baud source is off."""
-    mode = sfr[I_SCON] >> 6
+    mode = sfr[SFR.I_SCON] >> 6
     if mode == 0:
         return 8   # shift register: 8 bits at Fosc/12
     if mode == 2:
-        bit = 32 if (sfr[I_PCON] & PCON_SMOD) else 64
+        bit = 32 if (sfr[SFR.I_PCON] & SFR.PCON_SMOD) else 64
         return (11 * bit + CLOCKS_PER_CYCLE - 1) // CLOCKS_PER_CYCLE
-    t2con = sfr[I_T2CON]
-    use_t2 = (t2con & (T2_TCLK if transmit else T2_RCLK)) != 0
+    t2con = sfr[SFR.I_T2CON]
+    use_t2 = (t2con & (SFR.T2_TCLK if transmit else SFR.T2_RCLK)) != 0
     bit = bit_clocks(sfr, use_t2)
     if bit == 0:
         return 0
     bits = 10 if mode == 1 else 11
     return (bits * bit + CLOCKS_PER_CYCLE - 1) // CLOCKS_PER_CYCLE
+
+
+@njit(cache=True, _nrt=False)
+def receive_bit_cycles(sfr):
+    """Receive bit time in machine cycles (timer 1 with SMOD, or timer 2 with RCLK); 0 if off."""
+    mode = sfr[SFR.I_SCON] >> 6
+    if mode == 0:
+        return 1
+    if mode == 2:
+        return (32 if sfr[SFR.I_PCON] & SFR.PCON_SMOD else 64) // CLOCKS_PER_CYCLE
+    use_t2 = (sfr[SFR.I_T2CON] & SFR.T2_RCLK) != 0
+    return np.int64(round(bit_clocks(sfr, use_t2) / CLOCKS_PER_CYCLE))
+
+
+@njit(cache=True, _nrt=False)
+def resample(value, sender_bit, receiver_bit):
+    """What a receiver with bit time `receiver_bit` reads from an 8N1 frame sent with `sender_bit`.
+
+    The receiver samples the middle of each of its bit cells, counted from the falling edge of the start
+    bit; after the sender's stop bit the line is idle (1). LOST when the start-bit sample is 1 (the
+    receiver rejects a false start and the byte is lost)."""
+    if _level(value, 0.5 * receiver_bit, sender_bit) != 0:
+        return LOST
+    out = 0
+    for i in range(DATA_BITS):
+        out |= _level(value, (i + 1.5) * receiver_bit, sender_bit) << i
+    return out
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _level(value, t, sender_bit):
+    cell = int(t // sender_bit)     # 0: start bit, 1..8: data bits, then stop bit and idle line
+    if cell == 0:
+        return 0
+    if cell <= DATA_BITS:
+        return (value >> (cell - 1)) & 1
+    return 1
 
 
 @njit(cache=True, _nrt=False)
@@ -95,27 +122,39 @@ def uart_horizon(st, rxq, h):
 
 
 @njit(cache=True, _nrt=False)
-def uart_events(sfr, st, rxq, txq, now):
+def uart_events(sfr, st, rxq, rxq_bit, txq, now):
     """Complete the byte on TXD and deliver the host bytes due by `now`. True if a byte completed on TXD."""
     completed = False
     if st.tx_busy and st.tx_done <= now:
         st.tx_busy = 0
-        sfr[I_SCON] |= SCON_TI
+        sfr[SFR.I_SCON] |= SFR.SCON_TI
         raise_hold(st, st.tx_done - 1, now)
         k = st.tx_count
         if k < txq.shape[0]:
             txq[k, 0] = st.tx_byte
             txq[k, 1] = st.tx_done
+            txq[k, 2] = receive_bit_cycles(sfr)
             st.tx_count = k + 1
         completed = True
     while st.rx_head < st.rx_tail and rxq[st.rx_head, 1] <= now:
         byte = rxq[st.rx_head, 0]
         arrival = rxq[st.rx_head, 1]
+        line_bit = rxq_bit[st.rx_head]
         st.rx_head += 1
-        scon = sfr[I_SCON]
-        if (scon & SCON_REN) and not (scon & SCON_RI):
-            sfr[I_SBUF] = byte
-            sfr[I_SCON] = scon | SCON_RI | SCON_RB8   # RB8 = the stop bit (always 1 from the host)
+        if line_bit > 0:
+            firmware_bit = receive_bit_cycles(sfr) if (sfr[SFR.I_SCON] >> 6) != 0 else 0
+            if firmware_bit <= 0:        # no asynchronous receiver running: the byte is lost
+                st.rx_rejected += 1
+                continue
+            if abs(firmware_bit - line_bit) > BAUD_TOLERANCE * line_bit:
+                byte = resample(byte, line_bit, np.float64(firmware_bit))
+                if byte == LOST:
+                    st.rx_rejected += 1
+                    continue
+        scon = sfr[SFR.I_SCON]
+        if (scon & SFR.SCON_REN) and not (scon & SFR.SCON_RI):
+            sfr[SFR.I_SBUF] = byte
+            sfr[SFR.I_SCON] = scon | SFR.SCON_RI | SFR.SCON_RB8   # RB8 = the stop bit (always 1 from the host)
             raise_hold(st, arrival - 1, now)
         else:
             st.rx_lost += 1

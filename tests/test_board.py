@@ -124,7 +124,7 @@ def test_ack_polling_ends_after_twr(programs):
     k_cycle = board.peek_received()[0][1]
     assert board.eeprom.pages_written == 1
     # the reply follows the first acknowledged poll, which can only be after tWR
-    start = board.eeprom._write_start
+    start = board.eeprom.last_write_start_cycle
     assert start + T_WR < k_cycle < start + T_WR + 2000
     assert board.eeprom.image()[0x0400:0x0440] == bytes(range(PAGE_SIZE))
 

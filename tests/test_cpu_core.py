@@ -6,22 +6,18 @@ import numpy as np
 import pytest
 from cpu_asm import assemble
 
-from emulator.core import (
-    ACC,
-    CODE_SIZE,
-    DPH,
-    DPL,
-    NO_LIMIT,
-    PSW,
-    SP,
-    STOP_ERROR,
-    STOP_LIMIT,
-    B,
-    Core,
-    ImageTooLarge,
-)
+from emulator.core import CODE_SIZE, NO_LIMIT, STOP_ERROR, STOP_LIMIT, Core, ImageTooLarge
 from emulator.disasm import disassemble
-from emulator.opcodes import CYCLES, HANDLER, HANDLER_KEYS, HANDLER_UNDEFINED, LENGTHS, TABLE, UNDEFINED_OPCODE
+from emulator.opcodes import (
+    CYCLES,
+    HANDLER,
+    HANDLER_KEYS,
+    HANDLER_UNDEFINED,
+    LENGTHS,
+    TABLE,
+    UNDEFINED_OPCODE,
+)
+from emulator.sfr import ACC, DPH, DPL, PSW, SP, B
 
 CY, AC, OV, P = 0x80, 0x40, 0x04, 0x01
 

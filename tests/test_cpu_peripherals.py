@@ -10,29 +10,8 @@ import numpy as np
 import pytest
 from cpu_asm import assemble
 
-from emulator.core import (
-    IE,
-    NO_LIMIT,
-    PCON,
-    RCAP2H,
-    RCAP2L,
-    SBUF,
-    SCON,
-    STOP_CYCLE,
-    STOP_LIMIT,
-    STOP_PORT,
-    STOP_POWERDOWN,
-    STOP_TX,
-    T2CON,
-    TCON,
-    TH0,
-    TH1,
-    TH2,
-    TL0,
-    TL1,
-    TL2,
-    Core,
-)
+from emulator.core import NO_LIMIT, STOP_CYCLE, STOP_LIMIT, STOP_PORT, STOP_POWERDOWN, STOP_TX, Core
+from emulator.sfr import IE, PCON, RCAP2H, RCAP2L, SBUF, SCON, T2CON, TCON, TH0, TH1, TH2, TL0, TL1, TL2
 
 TF0, TF1, IE0 = 0x20, 0x80, 0x02
 TF2, EXF2 = 0x80, 0x40

@@ -1,10 +1,11 @@
-"""The one interface every board device implements (emu8051-style pin callbacks).
+"""The one interface every board device implements (emu8051-style pin callbacks, compiled).
 
-A device watches some bits of one port latch (`port`, `watch_mask`). The board calls `on_pins` with the
-whole latch and the board cycle when a watched bit was written to a new level, and reads back `drive()`:
-the levels the device lets that port's pins take (open drain: 1 = released, 0 = pulled low). Power and
-reset reach every device through `power_on`, `power_off` and `reset`; `close` when the board is left
-for good. Adding a device to the board = one class with these methods + one entry in Board.devices.
+A device watches some bits of one port latch (`port`, `watch_mask`) and keeps its state in a record of
+the board's compiled bus (`kind` names its record array in emulator/devices/bus.py; `attach` moves the
+device onto its row). On every write that changes a watched bit, the CPU's run loop calls the kind's
+compiled update with the latch and the board cycle, and the pins the device drives are fed back (open
+drain). Power and reset reach every device from the board through the methods below. Adding a device
+= one class with these + one entry in Board.devices (a new kind also adds its update to the bus).
 """
 
 from __future__ import annotations
@@ -13,15 +14,12 @@ RELEASED = 0xFF
 
 
 class BoardDevice:
+    kind: str = ""         # its record array in the bus ("steppers", "eeproms")
     port: int = 0          # which port latch (0..3) the device is wired to
-    watch_mask: int = 0    # latch bits the device must see change
+    watch_mask: int = 0    # latch bits whose change the device must see
 
-    def on_pins(self, latch: int, cycle: int) -> None:
-        """A watched bit of the port latch changed at board cycle `cycle`."""
-
-    def drive(self) -> int:
-        """Pin levels the device lets the port take (AND-ed with the latch by the CPU's port reads)."""
-        return RELEASED
+    def attach(self, bus, index: int) -> None:
+        """Keep the device's state in row `index` of `bus` (state carried over)."""
 
     def power_on(self, latch: int) -> None:
         """Power came on; `latch` is the port latch then (0xFF after the CPU's reset)."""

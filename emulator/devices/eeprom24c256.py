@@ -13,6 +13,10 @@ leaves the page partly programmed: the n loaded bytes are programmed one after t
 the address counter from the first loaded byte (the order the master sent them), byte i being done at
 `start + (i + 1) * tWR // n`. So a cut at cycle c leaves the bytes done at or before c new, the rest old.
 A cut before the STOP condition writes nothing (the data is only in the page buffer).
+
+The state machine runs compiled (`eeprom_update` and friends), inside the CPU's run loop on every write
+of the I2C port latch (emulator/devices/bus.py); `Eeprom24C256` is its Python face on the same record
+and memory, and owns the backing file.
 """
 
 from __future__ import annotations
@@ -20,6 +24,9 @@ from __future__ import annotations
 import os
 import tempfile
 from pathlib import Path
+
+import numpy as np
+from numba import njit
 
 from emulator.cpustate import CLOCKS_PER_MACHINE_CYCLE
 from emulator.devices.base import RELEASED, BoardDevice
@@ -36,15 +43,34 @@ BITS_PER_BYTE = 8
 RW_READ = 1
 
 # Bus states
-_IDLE = "idle"            # waiting for a START (or ignoring the bus after a NACK)
-_RECEIVE = "receive"      # shifting in a byte from the master
-_TRANSMIT = "transmit"    # shifting out a byte to the master
+IDLE = 0        # waiting for a START (or ignoring the bus after a NACK)
+RECEIVE = 1     # shifting in a byte from the master
+TRANSMIT = 2    # shifting out a byte to the master
 
 # What the byte being received is
-_DEVICE_ADDRESS = "device address"
-_WORD_ADDRESS_HIGH = "word address high"
-_WORD_ADDRESS_LOW = "word address low"
-_DATA = "data"
+DEVICE_ADDRESS = 0
+WORD_ADDRESS_HIGH = 1
+WORD_ADDRESS_LOW = 2
+DATA = 3
+
+EEPROM_DTYPE = np.dtype([
+    ("port", np.int64), ("scl_bit", np.int64), ("sda_bit", np.int64), ("mask", np.int64),  # wiring
+    ("seen", np.int64),                 # the port latch at the last call
+    ("device_address", np.int64), ("write_cycle", np.int64),
+    ("powered", np.int64),
+    ("scl", np.int64), ("sda_master", np.int64), ("sda_drive", np.int64),
+    ("bus", np.int64), ("receiving", np.int64), ("shift", np.int64), ("bits", np.int64),
+    ("address_high", np.int64), ("address_counter", np.int64),
+    ("in_ack", np.int64),               # receive: our ACK is on the line; transmit: master's ACK slot
+    ("master_acked", np.int64), ("read_mode", np.int64),
+    ("page_base", np.int64), ("first_offset", np.int64), ("page_count", np.int64),
+    ("page_loaded", np.uint8, (PAGE_SIZE,)), ("page_value", np.uint8, (PAGE_SIZE,)),
+    # the internal write cycle in progress: write_n bytes in programming order
+    ("write_n", np.int64), ("write_start", np.int64), ("write_end", np.int64),
+    ("last_write_start", np.int64),
+    ("write_address", np.int64, (PAGE_SIZE,)), ("write_value", np.uint8, (PAGE_SIZE,)),
+    ("pages_written", np.int64), ("dirty", np.int64),
+])
 
 
 class EepromFileError(Exception):
@@ -57,267 +83,336 @@ def write_cycle_cycles(clock_hz: int) -> int:
     return int(-(-WRITE_CYCLE_S * machine_hz // 1))
 
 
+# ----- the compiled state machine: `e` is one EEPROM_DTYPE record, `mem` its 32 KB -----
+
+@njit(cache=True, _nrt=False)
+def eeprom_reset_bus(e):
+    e.scl = 1
+    e.sda_master = 1
+    e.sda_drive = 1
+    e.bus = IDLE
+    e.receiving = DEVICE_ADDRESS
+    e.shift = 0
+    e.bits = 0
+    e.address_high = 0
+    e.in_ack = 0
+    e.master_acked = 0
+    e.read_mode = 0
+    _clear_page(e)
+    e.page_base = 0
+    e.first_offset = 0
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _clear_page(e):
+    if e.page_count:
+        e.page_loaded[:] = 0
+        e.page_count = 0
+
+
+@njit(cache=True, _nrt=False)
+def eeprom_settle(e, mem, cycle):
+    """Complete the internal write cycle if it has ended by `cycle`."""
+    if e.write_n and cycle >= e.write_end:
+        for i in range(e.write_n):
+            mem[e.write_address[i]] = e.write_value[i]
+        e.write_n = 0
+        e.dirty = 1
+
+
+@njit(cache=True, _nrt=False)
+def eeprom_update(e, mem, scl, sda, cycle):
+    """The master's SCL and SDA levels changed (or were rewritten) at `cycle`."""
+    if not e.powered:
+        return
+    eeprom_settle(e, mem, cycle)
+    scl &= 1
+    sda &= 1
+    if scl == e.scl:
+        _sda_change(e, mem, sda, cycle)
+    elif scl:
+        # Data set up before the clock rises (SDA first, then SCL).
+        _sda_change(e, mem, sda, cycle)
+        e.scl = 1
+        _scl_rising(e)
+    else:
+        # Data changed after the clock fell (SCL first, then SDA).
+        e.scl = 0
+        _scl_falling(e, mem, cycle)
+        _sda_change(e, mem, sda, cycle)
+
+
+@njit(cache=True, _nrt=False)
+def _sda_change(e, mem, sda, cycle):
+    before = e.sda_master & e.sda_drive
+    e.sda_master = sda
+    after = e.sda_master & e.sda_drive
+    if e.scl and before != after:
+        if after == 0:
+            _start(e)
+        else:
+            _stop(e, cycle)
+
+
+@njit(cache=True, _nrt=False)
+def _start(e):
+    # A repeated START aborts a page write that was not ended by STOP: the buffer is discarded.
+    _clear_page(e)
+    e.bus = RECEIVE
+    e.receiving = DEVICE_ADDRESS
+    e.shift = 0
+    e.bits = 0
+    e.in_ack = 0
+    e.sda_drive = 1
+
+
+@njit(cache=True, _nrt=False)
+def _stop(e, cycle):
+    if e.bus != IDLE and e.receiving == DATA and not e.read_mode and e.page_count:
+        _begin_write(e, cycle)
+    _clear_page(e)
+    e.bus = IDLE
+    e.sda_drive = 1
+
+
+@njit(cache=True, _nrt=False)
+def _scl_rising(e):
+    line = e.sda_master & e.sda_drive
+    if e.bus == RECEIVE and not e.in_ack and e.bits < BITS_PER_BYTE:
+        e.shift = ((e.shift << 1) | line) & 0xFF
+        e.bits += 1
+    elif e.bus == TRANSMIT and e.in_ack:
+        e.master_acked = 1 if line == 0 else 0
+
+
+@njit(cache=True, _nrt=False)
+def _scl_falling(e, mem, cycle):
+    if e.bus == RECEIVE:
+        if e.in_ack:
+            # End of our ACK clock: release SDA, go on with the next byte.
+            e.in_ack = 0
+            e.sda_drive = 1
+            e.shift = 0
+            e.bits = 0
+            if e.read_mode:
+                e.bus = TRANSMIT
+                _load_transmit_byte(e, mem)
+        elif e.bits == BITS_PER_BYTE:
+            if _byte_received(e, mem, e.shift, cycle):
+                e.in_ack = 1
+                e.sda_drive = 0
+            else:
+                e.bus = IDLE
+                e.sda_drive = 1
+    elif e.bus == TRANSMIT:
+        if e.in_ack:
+            e.in_ack = 0
+            if e.master_acked:
+                _load_transmit_byte(e, mem)
+            else:
+                e.bus = IDLE
+                e.sda_drive = 1
+        elif e.bits < BITS_PER_BYTE:
+            e.sda_drive = (e.shift >> (BITS_PER_BYTE - 1 - e.bits)) & 1
+            e.bits += 1
+        else:
+            e.sda_drive = 1       # the master's ACK slot
+            e.in_ack = 1
+            e.master_acked = 0
+
+
+@njit(cache=True, _nrt=False)
+def _load_transmit_byte(e, mem):
+    """Put the byte at the address counter on the bus: its first bit goes out now (SCL is low)."""
+    e.shift = mem[e.address_counter]
+    e.address_counter = (e.address_counter + 1) & ADDRESS_MASK
+    e.sda_drive = (e.shift >> (BITS_PER_BYTE - 1)) & 1
+    e.bits = 1
+
+
+@njit(cache=True, _nrt=False)
+def _byte_received(e, mem, value, cycle):
+    """A whole byte arrived; return True to acknowledge it."""
+    if e.receiving == DEVICE_ADDRESS:
+        eeprom_settle(e, mem, cycle)
+        if (value >> 1) != e.device_address or e.write_n:
+            return False
+        e.read_mode = 1 if (value & 1) == RW_READ else 0
+        if not e.read_mode:
+            e.receiving = WORD_ADDRESS_HIGH
+        return True
+    if e.receiving == WORD_ADDRESS_HIGH:
+        e.address_high = value
+        e.receiving = WORD_ADDRESS_LOW
+        return True
+    if e.receiving == WORD_ADDRESS_LOW:
+        e.address_counter = ((e.address_high << 8) | value) & ADDRESS_MASK
+        e.page_base = e.address_counter & ~PAGE_OFFSET_MASK
+        e.first_offset = e.address_counter & PAGE_OFFSET_MASK
+        _clear_page(e)
+        e.receiving = DATA
+        return True
+    # data byte for a page write: the lower 6 address bits roll over inside the page
+    offset = e.address_counter & PAGE_OFFSET_MASK
+    if not e.page_loaded[offset]:
+        e.page_loaded[offset] = 1
+        e.page_count += 1
+    e.page_value[offset] = value
+    e.address_counter = e.page_base | ((offset + 1) & PAGE_OFFSET_MASK)
+    return True
+
+
+@njit(cache=True, _nrt=False)
+def _begin_write(e, cycle):
+    # programming order: the address counter's order from the first loaded byte
+    n = 0
+    for k in range(PAGE_SIZE):
+        offset = (e.first_offset + k) & PAGE_OFFSET_MASK
+        if e.page_loaded[offset]:
+            e.write_address[n] = e.page_base | offset
+            e.write_value[n] = e.page_value[offset]
+            n += 1
+    e.write_n = n
+    e.write_start = cycle
+    e.last_write_start = cycle
+    e.write_end = cycle + e.write_cycle
+    e.pages_written += 1
+
+
+@njit(cache=True, _nrt=False)
+def eeprom_power_off(e, mem, cycle):
+    """Power dies at `cycle`: a write cycle still running is torn per the model."""
+    if not e.powered:
+        return
+    if e.write_n:
+        if cycle >= e.write_end:
+            eeprom_settle(e, mem, cycle)
+        else:
+            n = e.write_n
+            for i in range(n):
+                if e.write_start + (i + 1) * e.write_cycle // n <= cycle:
+                    mem[e.write_address[i]] = e.write_value[i]
+            e.write_n = 0
+            e.dirty = 1
+    eeprom_reset_bus(e)
+    e.powered = 0
+
+
+# ----- the Python face -----
+
 class Eeprom24C256(BoardDevice):
+    kind = "eeproms"
     port = PORT_I2C
     watch_mask = (1 << I2C_SCL_BIT) | (1 << I2C_SDA_BIT)
 
     def __init__(self, path: str | os.PathLike | None = None, clock_hz: int = CLOCK_HZ,
                  device_address: int = EEPROM_I2C_ADDRESS):
+        from emulator.devices.bus import Bus
+
         self.path = Path(path) if path is not None else None
         self.device_address = device_address
         self.write_cycle = write_cycle_cycles(clock_hz)
-        self.memory = bytearray([ERASED_BYTE]) * EEPROM_SIZE
         if self.path is not None and not self.path.parent.is_dir():
             raise EepromFileError(f"{self.path}: directory {self.path.parent} does not exist")
+        self.attach(Bus(eeproms=1), 0)
         if self.path is not None and self.path.exists():
             data = self.path.read_bytes()
             if len(data) != EEPROM_SIZE:
                 raise EepromFileError(
                     f"{self.path}: EEPROM image is {len(data)} bytes, a 24C256 holds {EEPROM_SIZE}")
-            self.memory[:] = data
-        self.dirty = False
-        self.address_counter = 0
-        # Internal write cycle in progress: list of (address, value) in programming order, start, end.
-        self._write_bytes: list[tuple[int, int]] = []
-        self._write_start = 0
-        self._write_end = 0
-        self.powered = True
-        self.pages_written = 0
-        self._reset_bus()
+            self._mem[:] = np.frombuffer(data, dtype=np.uint8)
+        rec = self.rec
+        rec.port, rec.scl_bit, rec.sda_bit, rec.mask = self.port, I2C_SCL_BIT, I2C_SDA_BIT, self.watch_mask
+        rec.device_address, rec.write_cycle, rec.powered = device_address, self.write_cycle, 1
+        eeprom_reset_bus(rec)
 
-    # ----- bus state -----
-    def _reset_bus(self) -> None:
-        self.scl = 1
-        self.sda_master = 1
-        self.sda_drive = 1
-        self._state = _IDLE
-        self._receiving = _DEVICE_ADDRESS
-        self._shift = 0
-        self._bits = 0
-        self._address_high = 0
-        self._in_ack = False        # receive: our ACK is on the line; transmit: master's ACK slot
-        self._ack_decision = False
-        self._master_acked = False
-        self._read_mode = False
-        self._page_buffer: dict[int, int] = {}   # page offset -> value, insertion = load order
-        self._page_base = 0
-        self._first_offset = 0
+    def attach(self, bus, index: int) -> None:
+        old = getattr(self, "rec", None)
+        old_mem = getattr(self, "_mem", None)
+        self.rec = bus.eeproms.view(np.recarray)[index]   # the record the compiled loop updates
+        self._mem = bus.eeprom_memory[index]
+        if old is not None:
+            bus.eeproms[index] = old
+            self._mem[:] = old_mem
+
+    # ----- state -----
+    @property
+    def memory(self) -> memoryview:
+        """The 32 KB array (writable: tests and tools may preload it)."""
+        return memoryview(self._mem)
 
     @property
     def sda_line(self) -> int:
-        return self.sda_master & self.sda_drive
+        return int(self.rec.sda_master & self.rec.sda_drive)
+
+    @property
+    def pages_written(self) -> int:
+        return int(self.rec.pages_written)
 
     def busy(self, cycle: int) -> bool:
         """True while the internal write cycle runs (the device ignores its address)."""
         self.settle(cycle)
-        return bool(self._write_bytes)
+        return bool(self.rec.write_n)
 
     def settle(self, cycle: int) -> None:
         """Complete the internal write cycle if it has ended by `cycle`."""
-        if self._write_bytes and cycle >= self._write_end:
-            for address, value in self._write_bytes:
-                self.memory[address] = value
-            self._write_bytes = []
-            self.dirty = True
+        eeprom_settle(self.rec, self._mem, cycle)
 
-    # ----- pins (BoardDevice) -----
-    def on_pins(self, latch: int, cycle: int) -> None:
+    @property
+    def write_start_cycle(self) -> int | None:
+        """Cycle of the STOP that started the running write cycle (None when idle)."""
+        return int(self.rec.write_start) if self.rec.write_n else None
+
+    @property
+    def last_write_start_cycle(self) -> int | None:
+        """Cycle of the STOP that started the latest write cycle, running or done (None if none yet)."""
+        return int(self.rec.last_write_start) if self.rec.pages_written else None
+
+    def update(self, scl: int, sda: int, cycle: int) -> None:
+        """The master's SCL and SDA levels changed (or were rewritten) at `cycle`."""
+        eeprom_update(self.rec, self._mem, scl, sda, cycle)
+
+    # ----- BoardDevice -----
+    def reset(self, latch: int, cycle: int) -> None:
         self.update(latch >> I2C_SCL_BIT, latch >> I2C_SDA_BIT, cycle)
 
-    def drive(self) -> int:
-        return RELEASED if self.sda_drive else RELEASED & ~(1 << I2C_SDA_BIT)
+    def power_off(self, cycle: int) -> None:
+        """Power dies at `cycle`: a write cycle still running is torn per the model; the file is saved."""
+        if self.rec.powered:
+            eeprom_power_off(self.rec, self._mem, cycle)
+            self.save()
 
-    def reset(self, latch: int, cycle: int) -> None:
-        self.on_pins(latch, cycle)
+    def power_on(self, latch: int = RELEASED) -> None:
+        eeprom_reset_bus(self.rec)
+        self.rec.address_counter = 0
+        self.rec.powered = 1
+
+    def finish_write(self) -> None:
+        """Let a running write cycle complete (power stays on long enough), e.g. before exiting."""
+        if self.rec.write_n:
+            self.settle(self.rec.write_end)
 
     def close(self) -> None:
         self.finish_write()
         self.save()
 
-    def update(self, scl: int, sda: int, cycle: int) -> None:
-        """The master's SCL and SDA levels changed (or were rewritten) at `cycle`."""
-        if not self.powered:
-            return
-        self.settle(cycle)
-        scl &= 1
-        sda &= 1
-        if scl == self.scl:
-            self._sda_change(sda, cycle)
-            return
-        if scl:
-            # Data set up before the clock rises (SDA first, then SCL).
-            self._sda_change(sda, cycle)
-            self.scl = 1
-            self._scl_rising()
-        else:
-            # Data changed after the clock fell (SCL first, then SDA).
-            self.scl = 0
-            self._scl_falling(cycle)
-            self._sda_change(sda, cycle)
-
-    def _sda_change(self, sda: int, cycle: int) -> None:
-        before = self.sda_line
-        self.sda_master = sda
-        after = self.sda_line
-        if self.scl and before != after:
-            if after == 0:
-                self._start()
-            else:
-                self._stop(cycle)
-
-    def _start(self) -> None:
-        # A repeated START aborts a page write that was not ended by STOP: the buffer is discarded.
-        self._page_buffer = {}
-        self._state = _RECEIVE
-        self._receiving = _DEVICE_ADDRESS
-        self._shift = 0
-        self._bits = 0
-        self._in_ack = False
-        self.sda_drive = 1
-
-    def _stop(self, cycle: int) -> None:
-        if self._state != _IDLE and self._receiving == _DATA and not self._read_mode and self._page_buffer:
-            self._begin_write(cycle)
-        self._page_buffer = {}
-        self._state = _IDLE
-        self.sda_drive = 1
-
-    def _scl_rising(self) -> None:
-        if self._state == _RECEIVE and not self._in_ack and self._bits < BITS_PER_BYTE:
-            self._shift = ((self._shift << 1) | self.sda_line) & 0xFF
-            self._bits += 1
-        elif self._state == _TRANSMIT and self._in_ack:
-            self._master_acked = self.sda_line == 0
-
-    def _scl_falling(self, cycle: int) -> None:
-        if self._state == _RECEIVE:
-            if self._in_ack:
-                # End of our ACK clock: release SDA, go on with the next byte.
-                self._in_ack = False
-                self.sda_drive = 1
-                self._shift = 0
-                self._bits = 0
-                if self._read_mode:
-                    self._state = _TRANSMIT
-                    self._load_transmit_byte()
-            elif self._bits == BITS_PER_BYTE:
-                if self._byte_received(self._shift, cycle):
-                    self._in_ack = True
-                    self.sda_drive = 0
-                else:
-                    self._state = _IDLE
-                    self.sda_drive = 1
-        elif self._state == _TRANSMIT:
-            if self._in_ack:
-                self._in_ack = False
-                if self._master_acked:
-                    self._load_transmit_byte()
-                else:
-                    self._state = _IDLE
-                    self.sda_drive = 1
-            elif self._bits < BITS_PER_BYTE:
-                self.sda_drive = (self._shift >> (BITS_PER_BYTE - 1 - self._bits)) & 1
-                self._bits += 1
-            else:
-                self.sda_drive = 1       # the master's ACK slot
-                self._in_ack = True
-                self._master_acked = False
-
-    def _load_transmit_byte(self) -> None:
-        """Put the byte at the address counter on the bus: its first bit goes out now (SCL is low)."""
-        self._shift = self.memory[self.address_counter]
-        self.address_counter = (self.address_counter + 1) & ADDRESS_MASK
-        self.sda_drive = (self._shift >> (BITS_PER_BYTE - 1)) & 1
-        self._bits = 1
-
-    def _byte_received(self, value: int, cycle: int) -> bool:
-        """A whole byte arrived; return True to acknowledge it."""
-        if self._receiving == _DEVICE_ADDRESS:
-            if (value >> 1) != self.device_address or self.busy(cycle):
-                return False
-            self._read_mode = (value & 1) == RW_READ
-            if not self._read_mode:
-                self._receiving = _WORD_ADDRESS_HIGH
-            return True
-        if self._receiving == _WORD_ADDRESS_HIGH:
-            self._address_high = value
-            self._receiving = _WORD_ADDRESS_LOW
-            return True
-        if self._receiving == _WORD_ADDRESS_LOW:
-            self.address_counter = ((self._address_high << 8) | value) & ADDRESS_MASK
-            self._page_base = self.address_counter & ~PAGE_OFFSET_MASK
-            self._first_offset = self.address_counter & PAGE_OFFSET_MASK
-            self._page_buffer = {}
-            self._receiving = _DATA
-            return True
-        # data byte for a page write: the lower 6 address bits roll over inside the page
-        offset = self.address_counter & PAGE_OFFSET_MASK
-        self._page_buffer[offset] = value
-        self.address_counter = self._page_base | ((offset + 1) & PAGE_OFFSET_MASK)
-        return True
-
-    def _begin_write(self, cycle: int) -> None:
-        offsets = sorted(self._page_buffer, key=lambda off: (off - self._first_offset) & PAGE_OFFSET_MASK)
-        self._write_bytes = [(self._page_base | off, self._page_buffer[off]) for off in offsets]
-        self._write_start = cycle
-        self._write_end = cycle + self.write_cycle
-        self.pages_written += 1
-
-    # ----- power -----
-    def power_off(self, cycle: int) -> None:
-        """Power dies at `cycle`: a write cycle still running is torn per the model."""
-        if not self.powered:
-            return
-        if self._write_bytes:
-            if cycle >= self._write_end:
-                self.settle(cycle)
-            else:
-                n = len(self._write_bytes)
-                for i, (address, value) in enumerate(self._write_bytes):
-                    if self._write_start + (i + 1) * self.write_cycle // n <= cycle:
-                        self.memory[address] = value
-                self._write_bytes = []
-                self.dirty = True
-        self._reset_bus()
-        self.powered = False
-        self.save()
-
-    def power_on(self, latch: int = RELEASED) -> None:
-        self._reset_bus()
-        self.address_counter = 0
-        self.powered = True
-
-    def finish_write(self) -> None:
-        """Let a running write cycle complete (power stays on long enough), e.g. before exiting."""
-        if self._write_bytes:
-            self.settle(self._write_end)
-
-    @property
-    def write_start_cycle(self) -> int | None:
-        """Cycle of the STOP that started the running write cycle (None when idle)."""
-        return self._write_start if self._write_bytes else None
-
-    @property
-    def write_end_cycle(self) -> int | None:
-        return self._write_end if self._write_bytes else None
-
     # ----- contents -----
     def image(self) -> bytes:
         """The 32 KB array as programmed so far (a write cycle still running is not in it yet)."""
-        return bytes(self.memory)
+        return self._mem.tobytes()
 
     def save(self) -> None:
         """Write the contents to the backing file atomically (temp file + rename), if there is one."""
-        if self.path is None or not self.dirty and self.path.exists():
+        if self.path is None or not self.rec.dirty and self.path.exists():
             return
         directory = self.path.parent if str(self.path.parent) else Path(".")
         fd, tmp = tempfile.mkstemp(prefix=self.path.name + ".", suffix=".tmp", dir=directory)
         try:
             with os.fdopen(fd, "wb") as out:
-                out.write(self.memory)
+                out.write(self._mem.tobytes())
             os.replace(tmp, self.path)
         except BaseException:
             if os.path.exists(tmp):
                 os.unlink(tmp)
             raise
-        self.dirty = False
+        self.rec.dirty = 0

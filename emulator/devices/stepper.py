@@ -14,11 +14,17 @@ Decoding rules (docs/emulator.md, docs/pin-map.md):
 - `restart(pattern)` (reset) and `power_on(pattern)` take the pattern present then as the starting point,
   unchecked: port latches are 1111 after a reset until the firmware writes them. Power-on also zeroes the
   step count (counts are "since power-on"); a reset keeps it.
+
+The decoder runs compiled (`stepper_update`), inside the CPU's run loop on every write of its port
+latch (emulator/devices/bus.py); `StepperDecoder` is its Python face on the same record.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
 
 from emulator.devices.base import BoardDevice
 from emulator.pins import HALF_STEP_SEQUENCE, PORT_MOTORS
@@ -28,7 +34,20 @@ COIL_MASK = 0b1111
 N_POSITIONS = len(HALF_STEP_SEQUENCE)
 HALF_STEP = 1
 FULL_STEP = 2
-POSITION_OF = {pattern: index for index, pattern in enumerate(HALF_STEP_SEQUENCE)}
+UNKNOWN = -1
+POSITION_OF = np.full(COIL_MASK + 1, UNKNOWN, dtype=np.int64)
+for _index, _pattern in enumerate(HALF_STEP_SEQUENCE):
+    POSITION_OF[_pattern] = _index
+
+FAULT_CAPACITY = 256          # fault records kept in compiled code until the board collects them
+NOT_A_HALF_STEP = 0           # fault "skipped" field: 0 = the pattern itself is illegal
+STEPPER_DTYPE = np.dtype([
+    ("port", np.int64), ("shift", np.int64), ("mask", np.int64),   # wiring: coils = latch bits shift..+3
+    ("seen", np.int64),            # the port latch at the last call
+    ("pattern", np.int64), ("position", np.int64), ("steps", np.int64),
+    ("n_faults", np.int64),
+    ("faults", np.int64, (FAULT_CAPACITY, 4)),   # cycle, from pattern, to pattern, positions skipped
+])
 
 
 @dataclass(frozen=True)
@@ -44,64 +63,106 @@ class StepFault:
                 f"{self.to_pattern:04b}: {self.reason}")
 
 
+@njit(cache=True, _nrt=False)
+def _fault(m, cycle, previous, pattern, skipped):
+    k = m.n_faults
+    if k < FAULT_CAPACITY:
+        m.faults[k, 0] = cycle
+        m.faults[k, 1] = previous
+        m.faults[k, 2] = pattern
+        m.faults[k, 3] = skipped
+    m.n_faults = k + 1
+    m.position = UNKNOWN
+
+
+@njit(cache=True, _nrt=False)
+def stepper_update(m, pattern, cycle):
+    """The coil pattern is now `pattern` (board cycle `cycle`)."""
+    pattern &= COIL_MASK
+    previous = m.pattern
+    if pattern == previous:
+        return
+    m.pattern = pattern
+    if pattern == RELEASED:
+        m.position = UNKNOWN
+        return
+    position = POSITION_OF[pattern]
+    if position == UNKNOWN:
+        _fault(m, cycle, previous, pattern, NOT_A_HALF_STEP)
+        return
+    if m.position == UNKNOWN:
+        m.position = position
+        return
+    distance = (position - m.position) % N_POSITIONS
+    if distance > N_POSITIONS // 2:
+        distance -= N_POSITIONS
+    if abs(distance) > FULL_STEP:
+        _fault(m, cycle, previous, pattern, abs(distance) - 1)
+        return
+    m.steps += distance
+    m.position = position
+
+
+@njit(cache=True, _nrt=False)
+def stepper_restart(m, pattern):
+    m.pattern = pattern & COIL_MASK
+    m.position = UNKNOWN
+
+
 class StepperDecoder(BoardDevice):
     """One motor's four coils: bits shift..shift+3 of the port latch (the ULN2003 inputs)."""
 
+    kind = "steppers"
+
     def __init__(self, name: str, shift: int = 0, port: int = PORT_MOTORS):
-        self.name = name
-        self.port = port
-        self.shift = shift
-        self.watch_mask = COIL_MASK << shift
-        self.steps = 0
-        self.faults: list[StepFault] = []
-        self.pattern = RELEASED
-        self.position: int | None = None
+        from emulator.devices.bus import Bus
+
+        self.name, self.port, self.shift, self.watch_mask = name, port, shift, COIL_MASK << shift
+        self._faults: list[StepFault] = []
+        self.attach(Bus(steppers=1), 0)
+        self.rec.pattern, self.rec.position = RELEASED, UNKNOWN
+
+    def attach(self, bus, index: int) -> None:
+        old = getattr(self, "rec", None)
+        self.rec = bus.steppers.view(np.recarray)[index]   # the record the compiled loop updates
+        if old is not None:
+            bus.steppers[index] = old
+        self.rec.port, self.rec.shift, self.rec.mask = self.port, self.shift, self.watch_mask
+
+    @property
+    def steps(self) -> int:
+        return int(self.rec.steps)
+
+    @property
+    def faults(self) -> list[StepFault]:
+        """Every illegal pattern or transition so far."""
+        self.collect_faults()
+        return self._faults
+
+    def collect_faults(self) -> None:
+        """Move the fault records the compiled decoder wrote into `faults`."""
+        for cycle, previous, pattern, skipped in self.rec.faults[:min(int(self.rec.n_faults), FAULT_CAPACITY)]:
+            reason = "not a half-step pattern" if skipped == NOT_A_HALF_STEP else f"skips {skipped} positions"
+            self._faults.append(StepFault(int(cycle), self.name, int(previous), int(pattern), reason))
+        self.rec.n_faults = 0
 
     def restart(self, pattern: int) -> None:
         """Reset: the current pattern is the (unchecked) starting point; the step count is kept."""
-        self.pattern = pattern & COIL_MASK
-        self.position = None
+        stepper_restart(self.rec, pattern)
 
+    def update(self, pattern: int, cycle: int) -> None:
+        stepper_update(self.rec, pattern, cycle)
+        if self.rec.n_faults >= FAULT_CAPACITY:
+            self.collect_faults()
+
+    # BoardDevice
     def power_on(self, latch: int) -> None:
         """Power-on: like restart, and the step count starts again from 0 (faults are kept)."""
         self.restart(latch >> self.shift)
-        self.steps = 0
+        self.rec.steps = 0
 
     def power_off(self, cycle: int) -> None:
         self.restart(RELEASED)
 
     def reset(self, latch: int, cycle: int) -> None:
         self.restart(latch >> self.shift)
-
-    def on_pins(self, latch: int, cycle: int) -> None:
-        self.update(latch >> self.shift, cycle)
-
-    def update(self, pattern: int, cycle: int) -> None:
-        pattern &= COIL_MASK
-        previous = self.pattern
-        if pattern == previous:
-            return
-        self.pattern = pattern
-        if pattern == RELEASED:
-            self.position = None
-            return
-        position = POSITION_OF.get(pattern)
-        if position is None:
-            self._fault(cycle, previous, pattern, "not a half-step pattern")
-            self.position = None
-            return
-        if self.position is None:
-            self.position = position
-            return
-        distance = (position - self.position) % N_POSITIONS
-        if distance > N_POSITIONS // 2:
-            distance -= N_POSITIONS
-        if abs(distance) > FULL_STEP:
-            self._fault(cycle, previous, pattern, f"skips {abs(distance) - 1} positions")
-            self.position = None
-            return
-        self.steps += distance
-        self.position = position
-
-    def _fault(self, cycle: int, previous: int, pattern: int, reason: str) -> None:
-        self.faults.append(StepFault(cycle, self.name, previous, pattern, reason))

@@ -29,7 +29,6 @@ from serial.serialutil import (
 )
 
 from emulator.board import (
-    CLOCKS_PER_MACHINE_CYCLE,
     HELD_IN_RESET,
     POWERED_DOWN,
     POWERED_OFF,
@@ -189,7 +188,7 @@ class Serial(SerialBase):
     def write(self, data) -> int:
         board = self._require_open()
         data = to_bytes(data)
-        board.send(data)
+        self._to_board(board, data)
         return len(data)
 
     def flush(self) -> None:
@@ -201,7 +200,7 @@ class Serial(SerialBase):
         if size <= 0:
             return b""
         if self._timeout == 0:
-            return self._take(board, size)
+            return self._from_board(board, size)
         if self._timeout is None:
             if board.state in (POWERED_OFF, HELD_IN_RESET, POWERED_DOWN) and board.in_waiting < size:
                 raise SerialException(
@@ -210,46 +209,50 @@ class Serial(SerialBase):
             deadline = board.cycles + board.seconds_to_cycles(READ_WITHOUT_TIMEOUT_LIMIT_S)
         else:
             deadline = board.cycles + board.seconds_to_cycles(self._timeout)
-        if self._inter_byte_timeout is None:
-            self._run(board, deadline, size)
-        else:
-            gap = board.seconds_to_cycles(self._inter_byte_timeout)
-            while board.in_waiting < size and board.cycles < deadline:
-                have = board.in_waiting
-                limit = deadline
-                if have:
-                    limit = min(deadline, board.peek_received()[-1][1] + gap)
-                    if board.cycles >= limit:
-                        break
-                self._run(board, limit, have + 1)
+        self._wait(board, size, deadline)
         if self._timeout is None and board.in_waiting < size:
             got = board.in_waiting
             raise SerialException(
                 f"emu:// read({size}) with timeout=None got {got} byte(s) in "
                 f"{READ_WITHOUT_TIMEOUT_LIMIT_S:g} emulated seconds; the firmware is not answering")
-        return self._take(board, size)
+        return self._from_board(board, size)
+
+    def _wait(self, board: Board, size: int, deadline: int) -> None:
+        """Run until `size` bytes wait or board cycle `deadline` (and the inter-byte timeout) passes."""
+        if self._inter_byte_timeout is None:
+            self._run(board, deadline, size)
+            return
+        gap = board.seconds_to_cycles(self._inter_byte_timeout)
+        while board.in_waiting < size and board.cycles < deadline:
+            have = board.in_waiting
+            limit = deadline
+            if have:
+                limit = min(deadline, board.peek_received()[-1][1] + gap)
+                if board.cycles >= limit:
+                    break
+            self._run(board, limit, have + 1)
 
     def read_until(self, expected: bytes = b"\n", size: int | None = None) -> bytes:
         """pyserial's read_until, with `timeout` counted in emulated seconds over the whole call."""
         board = self._require_open()
         line = bytearray()
-        saved = self._timeout
-        deadline = None if saved is None else board.cycles + board.seconds_to_cycles(saved)
-        try:
-            while size is None or len(line) < size:
-                if deadline is not None:
-                    left = deadline - board.cycles
-                    if left <= 0 and board.in_waiting == 0:
-                        break
-                    self._timeout = max(left, 0) * CLOCKS_PER_MACHINE_CYCLE / board.clock_hz
+        if self._timeout is None:
+            deadline = None
+        else:
+            deadline = board.cycles + board.seconds_to_cycles(self._timeout)
+        while size is None or len(line) < size:
+            if deadline is None:
                 c = self.read(1)
-                if not c:
+            else:
+                if deadline - board.cycles <= 0 and board.in_waiting == 0:
                     break
-                line += c
-                if line.endswith(expected):
-                    break
-        finally:
-            self._timeout = saved
+                self._wait(board, 1, deadline)
+                c = self._from_board(board, 1)
+            if not c:
+                break
+            line += c
+            if line.endswith(expected):
+                break
         return bytes(line)
 
     @staticmethod
@@ -259,12 +262,16 @@ class Serial(SerialBase):
         except EmulatorError as exc:
             raise SerialException(f"emu://: {exc}") from None
 
+    # The byte path, one small function each way (a line-noise model hooks in here).
     @staticmethod
-    def _take(board: Board, size: int) -> bytes:
-        waiting = board.received_with_cycles()
-        taken, rest = waiting[:size], waiting[size:]
-        board.unread(rest)
-        return bytes(v for v, _ in taken)
+    def _to_board(board: Board, data: bytes) -> None:
+        """Host -> board: the bytes go on RXD, paced at the line's baud rate."""
+        board.send(data)
+
+    @staticmethod
+    def _from_board(board: Board, size: int) -> bytes:
+        """Board -> host: up to `size` of the bytes completed on TXD."""
+        return board.take_received(size)
 
     def reset_input_buffer(self) -> None:
         self._require_open().received()
