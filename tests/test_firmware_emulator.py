@@ -230,7 +230,7 @@ def test_a_repeated_command_is_answered_again_not_executed_again(tmp_path):
         link.start()
         port = link.port
         cells = SIDE * SIDE
-        counts = lambda: sum(link.probe.read_xram(cells * P.N_ACTIONS * 2, cells * P.N_ACTIONS))  # noqa: E731
+        counts = lambda: sum(link.port.probe.read_xram(cells * P.N_ACTIONS * 2, cells * P.N_ACTIONS))  # noqa: E731
         sensor = P.encode_frame(P.T_SENSOR, 200, P.encode_sensor(9, 0, P.FLAG_EPISODE_START, 1000))
         first = exchange(port, sensor)
         assert P.decode_frame(first).type == P.T_ACK and counts() == 1
