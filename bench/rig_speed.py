@@ -34,7 +34,8 @@ GROUPS = (("emulator", "/emulator/"), ("logging (rig/log.py, mcap, json)", "/rig
           ("link (rig/link.py, rig/protocol.py, pyserial)", "/rig/protocol.py"),
           ("link (rig/link.py, rig/protocol.py, pyserial)", "/serial/"),
           ("runner and world (rig/run.py, rig/world.py)", "/rig/run.py"),
-          ("runner and world (rig/run.py, rig/world.py)", "/rig/world.py"))
+          ("runner and world (rig/run.py, rig/world.py)", "/rig/world.py"),
+          ("runner and world (rig/run.py, rig/world.py)", "/rig/judge.py"))
 
 
 def one_run(sc, logging: bool, tmp: Path, tag: str):
