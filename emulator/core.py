@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 
 from emulator import sfr as SFR
-from emulator.cpustate import CPU_IDLE, CPU_PD, CPU_RUN, new_state
+from emulator.cpustate import CPU_IDLE, CPU_PD, CPU_RUN, StateView, new_state
 from emulator.devices.bus import Bus, bus_pins
 from emulator.interrupts import enter_interrupt, pick_interrupt, push_return_address, raise_hold
 from emulator.opcodes import CYCLES, HANDLER, LENGTHS, H, instruction, operand_offsets
@@ -767,7 +767,7 @@ class Core:
         self.bus = bus if bus is not None else Bus()   # the board's devices, run inside the loop
         self._watch[WATCH_DEVICES] = self.bus.watch_masks()
         self.state = new_state()                       # what the compiled code reads and writes
-        self.st = self.state.view(np.recarray)[0]      # the same record, by field name
+        self.st = StateView(self.state)                # the same fields, by name
         self._rxq = np.zeros((RX_QUEUE_SIZE, 2), dtype=np.int64)
         self._rxq_bit = np.zeros(RX_QUEUE_SIZE, dtype=np.float64)
         self._txq = np.zeros((TX_QUEUE_SIZE, 3), dtype=np.int64)
@@ -902,7 +902,9 @@ class Core:
 
     def rx_take_back_after(self, cycle: int) -> list[tuple[int, int, float]]:
         """Unqueue the host bytes that arrive after `cycle`: [(byte, arrival cycle, line bit time)]."""
-        head, tail = int(self.st.rx_head), int(self.st.rx_tail)
+        head, tail = self.st.rx_head, self.st.rx_tail
+        if head == tail or self._rxq[tail - 1, 1] <= cycle:
+            return []
         first = head + int(np.searchsorted(self._rxq[head:tail, 1], cycle, side="right"))
         out = [(int(self._rxq[i, 0]), int(self._rxq[i, 1]), float(self._rxq_bit[i])) for i in range(first, tail)]
         self.st.rx_tail = first
@@ -914,7 +916,9 @@ class Core:
 
     def tx_pop_with_bit_cycles(self) -> list[tuple[int, int, int]]:
         """Like tx_pop, with the UART's bit time (uart_bit_cycles) when each byte completed."""
-        n = int(self.st.tx_count)
+        n = self.st.tx_count
+        if n == 0:
+            return []
         out = [(int(b), int(c), int(bit)) for b, c, bit in self._txq[:n]]
         self.st.tx_count = 0
         return out

@@ -1,7 +1,7 @@
 """The CPU's scalar state as one numpy structured record (named fields that numba compiles to offsets).
 
 `new_state()` gives a one-element array; the compiled code takes `st = state[0]` (a record that writes
-through to the array) and the Python side reads `state[0]["pc"]` etc.
+through to the array) and the Python side reads the same fields through a `StateView` (`view.pc`).
 """
 
 from __future__ import annotations
@@ -43,6 +43,24 @@ FIELDS = (
 STATE_DTYPE = np.dtype([(name, np.int64) for name, _ in FIELDS])
 
 
+FIELD_INDEX = {name: i for i, (name, _) in enumerate(FIELDS)}
+
+
 def new_state() -> np.ndarray:
     return np.zeros(1, dtype=STATE_DTYPE)
+
+
+class StateView:
+    """The record's fields by name for Python code (`view.cycles`), as ints: cheaper than a numpy record."""
+
+    __slots__ = ("_values",)
+
+    def __init__(self, state: np.ndarray):
+        object.__setattr__(self, "_values", state.view(np.int64))
+
+    def __getattr__(self, name: str) -> int:
+        return int(self._values[FIELD_INDEX[name]])
+
+    def __setattr__(self, name: str, value: int) -> None:
+        self._values[FIELD_INDEX[name]] = value
 CLOCKS_PER_MACHINE_CYCLE = 12   # oscillator clocks per machine cycle (the 8051 core)

@@ -322,14 +322,14 @@ class Eeprom24C256(BoardDevice):
                     f"{self.path}: EEPROM image is {len(data)} bytes, a 24C256 holds {EEPROM_SIZE}")
             self._mem[:] = np.frombuffer(data, dtype=np.uint8)
         rec = self.rec
-        rec.port, rec.scl_bit, rec.sda_bit, rec.mask = self.port, I2C_SCL_BIT, I2C_SDA_BIT, self.watch_mask
-        rec.device_address, rec.write_cycle, rec.powered = device_address, self.write_cycle, 1
+        rec["port"], rec["scl_bit"], rec["sda_bit"], rec["mask"] = self.port, I2C_SCL_BIT, I2C_SDA_BIT, self.watch_mask
+        rec["device_address"], rec["write_cycle"], rec["powered"] = device_address, self.write_cycle, 1
         eeprom_reset_bus(rec)
 
     def attach(self, bus, index: int) -> None:
         old = getattr(self, "rec", None)
         old_mem = getattr(self, "_mem", None)
-        self.rec = bus.eeproms.view(np.recarray)[index]   # the record the compiled loop updates
+        self.rec = bus.eeproms[index]   # the record the compiled loop updates
         self._mem = bus.eeprom_memory[index]
         if old is not None:
             bus.eeproms[index] = old
@@ -343,16 +343,16 @@ class Eeprom24C256(BoardDevice):
 
     @property
     def sda_line(self) -> int:
-        return int(self.rec.sda_master & self.rec.sda_drive)
+        return int(self.rec["sda_master"] & self.rec["sda_drive"])
 
     @property
     def pages_written(self) -> int:
-        return int(self.rec.pages_written)
+        return int(self.rec["pages_written"])
 
     def busy(self, cycle: int) -> bool:
         """True while the internal write cycle runs (the device ignores its address)."""
         self.settle(cycle)
-        return bool(self.rec.write_n)
+        return bool(self.rec["write_n"])
 
     def settle(self, cycle: int) -> None:
         """Complete the internal write cycle if it has ended by `cycle`."""
@@ -361,12 +361,12 @@ class Eeprom24C256(BoardDevice):
     @property
     def write_start_cycle(self) -> int | None:
         """Cycle of the STOP that started the running write cycle (None when idle)."""
-        return int(self.rec.write_start) if self.rec.write_n else None
+        return int(self.rec["write_start"]) if self.rec["write_n"] else None
 
     @property
     def last_write_start_cycle(self) -> int | None:
         """Cycle of the STOP that started the latest write cycle, running or done (None if none yet)."""
-        return int(self.rec.last_write_start) if self.rec.pages_written else None
+        return int(self.rec["last_write_start"]) if self.rec["pages_written"] else None
 
     def update(self, scl: int, sda: int, cycle: int) -> None:
         """The master's SCL and SDA levels changed (or were rewritten) at `cycle`."""
@@ -378,19 +378,19 @@ class Eeprom24C256(BoardDevice):
 
     def power_off(self, cycle: int) -> None:
         """Power dies at `cycle`: a write cycle still running is torn per the model; the file is saved."""
-        if self.rec.powered:
+        if self.rec["powered"]:
             eeprom_power_off(self.rec, self._mem, cycle)
             self.save()
 
     def power_on(self, latch: int = RELEASED) -> None:
         eeprom_reset_bus(self.rec)
-        self.rec.address_counter = 0
-        self.rec.powered = 1
+        self.rec["address_counter"] = 0
+        self.rec["powered"] = 1
 
     def finish_write(self) -> None:
         """Let a running write cycle complete (power stays on long enough), e.g. before exiting."""
-        if self.rec.write_n:
-            self.settle(self.rec.write_end)
+        if self.rec["write_n"]:
+            self.settle(self.rec["write_end"])
 
     def close(self) -> None:
         self.finish_write()
@@ -403,7 +403,7 @@ class Eeprom24C256(BoardDevice):
 
     def save(self) -> None:
         """Write the contents to the backing file atomically (temp file + rename), if there is one."""
-        if self.path is None or not self.rec.dirty and self.path.exists():
+        if self.path is None or not self.rec["dirty"] and self.path.exists():
             return
         directory = self.path.parent if str(self.path.parent) else Path(".")
         fd, tmp = tempfile.mkstemp(prefix=self.path.name + ".", suffix=".tmp", dir=directory)
@@ -415,4 +415,4 @@ class Eeprom24C256(BoardDevice):
             if os.path.exists(tmp):
                 os.unlink(tmp)
             raise
-        self.rec.dirty = 0
+        self.rec["dirty"] = 0

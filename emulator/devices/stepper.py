@@ -120,18 +120,18 @@ class StepperDecoder(BoardDevice):
         self.name, self.port, self.shift, self.watch_mask = name, port, shift, COIL_MASK << shift
         self._faults: list[StepFault] = []
         self.attach(Bus(steppers=1), 0)
-        self.rec.pattern, self.rec.position = RELEASED, UNKNOWN
+        self.rec["pattern"], self.rec["position"] = RELEASED, UNKNOWN
 
     def attach(self, bus, index: int) -> None:
         old = getattr(self, "rec", None)
-        self.rec = bus.steppers.view(np.recarray)[index]   # the record the compiled loop updates
+        self.rec = bus.steppers[index]   # the record the compiled loop updates
         if old is not None:
             bus.steppers[index] = old
-        self.rec.port, self.rec.shift, self.rec.mask = self.port, self.shift, self.watch_mask
+        self.rec["port"], self.rec["shift"], self.rec["mask"] = self.port, self.shift, self.watch_mask
 
     @property
     def steps(self) -> int:
-        return int(self.rec.steps)
+        return int(self.rec["steps"])
 
     @property
     def faults(self) -> list[StepFault]:
@@ -141,10 +141,12 @@ class StepperDecoder(BoardDevice):
 
     def collect_faults(self) -> None:
         """Move the fault records the compiled decoder wrote into `faults`."""
-        for cycle, previous, pattern, skipped in self.rec.faults[:min(int(self.rec.n_faults), FAULT_CAPACITY)]:
+        if not self.rec["n_faults"]:
+            return
+        for cycle, previous, pattern, skipped in self.rec["faults"][:min(int(self.rec["n_faults"]), FAULT_CAPACITY)]:
             reason = "not a half-step pattern" if skipped == NOT_A_HALF_STEP else f"skips {skipped} positions"
             self._faults.append(StepFault(int(cycle), self.name, int(previous), int(pattern), reason))
-        self.rec.n_faults = 0
+        self.rec["n_faults"] = 0
 
     def restart(self, pattern: int) -> None:
         """Reset: the current pattern is the (unchecked) starting point; the step count is kept."""
@@ -152,14 +154,14 @@ class StepperDecoder(BoardDevice):
 
     def update(self, pattern: int, cycle: int) -> None:
         stepper_update(self.rec, pattern, cycle)
-        if self.rec.n_faults >= FAULT_CAPACITY:
+        if self.rec["n_faults"] >= FAULT_CAPACITY:
             self.collect_faults()
 
     # BoardDevice
     def power_on(self, latch: int) -> None:
         """Power-on: like restart, and the step count starts again from 0 (faults are kept)."""
         self.restart(latch >> self.shift)
-        self.rec.steps = 0
+        self.rec["steps"] = 0
 
     def power_off(self, cycle: int) -> None:
         self.restart(RELEASED)
