@@ -5,13 +5,16 @@ another process (the pseudo-terminal of ``python -m emulator serve --pty``) and 
 (``/dev/ttyUSB0``), all opened with ``serial.serial_for_url``. What only the emulated board offers (memory
 probe, stepper coils, emulated time) is ``link.probe`` (docs/emulator.md), None on the others.
 
-Robustness: commands are numbered (SEQ 1..255, never 0), every wait has a deadline and a clear error, a
-command NAK'd BAD_CRC or TRUNCATED (never acted on) is sent once more, an answer with a stale SEQ is dropped,
-and a BOOT frame in the middle of a command raises RobotReset so the runner can resynchronise.
+Robustness: commands are numbered (SEQ 1..255, never 0), every wait has a deadline and a clear error; a
+command whose answer does not come, comes damaged or is a NAK for a damaged frame is sent again with the
+same SEQ (bounded: MAX_ATTEMPTS; the firmware answers a repeat from its cache, never executing twice); an
+answer with a stale SEQ is dropped; a BOOT frame in the middle of a command raises RobotReset so the runner
+can resynchronise. ``link.counters`` counts what the line did.
 """
 
 from __future__ import annotations
 
+import enum
 import struct
 import time
 from collections.abc import Callable
@@ -30,11 +33,23 @@ COMMAND_TIMEOUT_S = 1.0
 SENSOR_TIMEOUT_S = 2.0
 EEPROM_TIMEOUT_S = 10.0
 BOOT_TIMEOUT_S = 3.0
-# Consecutive malformed frames (CRC, length) from the robot before the stream counts as corrupt.
-MAX_STREAM_ERRORS = 8
+# Consecutive malformed frames (CRC, length) from the robot, over all attempts of one command, before the
+# stream counts as corrupt (a wrong baud rate, not noise: a damaged frame rarely yields more than two).
+MAX_STREAM_ERRORS = 16
+# Sends of one command (the first and the resends with the same SEQ) before the link gives up. At a 1 %
+# byte-error rate the longest exchange (Q_READ of 48 bytes: 9 + 57 bytes) fails one attempt in two:
+# 24 attempts all failing is ~2e-8. Attempts that hear nothing at all (a board gone) end it sooner.
+MAX_ATTEMPTS = 24
+MAX_SILENT_ATTEMPTS = 4
+# After a damaged frame, the line must stay quiet this long before the command is sent again (the rest of a
+# damaged frame and the robot's NAKs for it arrive first); it is also how long a frame's bytes may stop
+# before the frame counts as truncated (the robot's own limit is INTERBYTE_TIMEOUT_MS).
+REPLY_GAP_S = 2.5 * P.INTERBYTE_TIMEOUT_MS / 1000
+RESEND_TIMEOUT = "timeout"
 # EE_READ/Q_READ length limit: the ACK carries type + addr u16 + data within MAX_PAYLOAD.
 EE_ACCESS_MAX_LEN = P.MAX_PAYLOAD - 3
-RETRYABLE_NAKS = (P.NAK_BAD_CRC, P.NAK_TRUNCATED)
+# NAKs for a frame that arrived damaged (never acted on): the command is sent again.
+RETRYABLE_NAKS = (P.NAK_BAD_CRC, P.NAK_BAD_LEN, P.NAK_TRUNCATED)
 EEPROM_TYPES = (P.T_SAVE, P.T_LOAD, P.T_STATS, P.T_STATS_CLEAR, P.T_EE_WRITE, P.T_EE_READ, P.T_CONFIG)
 
 
@@ -64,6 +79,34 @@ class RobotReset(LinkError):
         self.boot = boot
         super().__init__(f"robot reset (BOOT, cause {boot.payload[2] if len(boot.payload) > 2 else '?'}) "
                          f"during {during}")
+
+
+class Wait(enum.Enum):
+    """Why RobotLink._poll returned without a frame."""
+    TIMEOUT = "timeout"
+    DAMAGED = "damaged"
+    TRUNCATED = "truncated"
+    QUIET = "quiet"
+
+
+@dataclass
+class LinkCounters:
+    """What the line did to the link's frames (the run's /link/health channel and summary)."""
+    commands: int = 0          # commands sent (each once, however many attempts)
+    retried_commands: int = 0  # commands answered only after one or more resends
+    resends: int = 0           # frames sent again with the same SEQ
+    failed_commands: int = 0   # commands with no valid answer after MAX_ATTEMPTS
+    timeouts: int = 0          # attempts with no answer in time (the command or its answer lost)
+    line_naks: int = 0         # NAK BAD_CRC/BAD_LEN/TRUNCATED: the robot received a damaged frame
+    corrupt_frames: int = 0    # malformed frames from the robot (bad CRC or length)
+    truncated_frames: int = 0  # frames from the robot whose bytes stopped coming
+    mismatched_frames: int = 0  # valid frames with our SEQ echoing another command type
+    stale_frames: int = 0      # valid frames answering nothing outstanding (late or repeated answers)
+    skipped_bytes: int = 0     # bytes outside any frame
+    lost_boots: int = 0        # BOOT frames lost on the line (the reset cause came from HELLO)
+
+    def as_dict(self) -> dict[str, int]:
+        return dict(self.__dict__)
 
 
 @dataclass(frozen=True)
@@ -111,13 +154,13 @@ class RobotLink:
         self.port = port
         self.probe = getattr(port, "probe", None)
         self.on_tx, self.on_rx = on_tx, on_rx
+        self.on_retry: Callable[[int, dict], None] | None = None   # (t_ns, what a retried command went through)
         self.decoder = P.FrameDecoder()
         self._frames: list[P.Frame] = []
         self._seq = 0
         self._t0 = time.monotonic()
-        self.stream_errors = 0
-        self.stale_frames = 0
-        self.retries = 0
+        self._consecutive_errors = 0
+        self.counters = LinkCounters()
         self.boots: list[P.Frame] = []
         self._rx_pending = bytearray()
 
@@ -145,37 +188,53 @@ class RobotLink:
             self.on_rx(self.now_ns(), bytes(self._rx_pending))
         self._rx_pending.clear()
 
-    def _next_frame(self, deadline: float, what: str) -> P.Frame:
+    def _poll(self, deadline: float, damaged: bool, what: str) -> P.Frame | Wait:
+        """The next valid frame from the board, or why there is none: the deadline passed (TIMEOUT), a
+        malformed frame arrived (DAMAGED), the line stayed quiet for REPLY_GAP_S after damage (QUIET), or a
+        frame's bytes stopped coming for REPLY_GAP_S (TRUNCATED: the partial frame is dropped)."""
         try:
-            return self._next_frame_unreported(deadline, what)
+            return self._poll_unreported(deadline, damaged, what)
         finally:
             self._flush_rx()
 
-    def _next_frame_unreported(self, deadline: float, what: str) -> P.Frame:
-        consecutive_errors = 0
+    def _poll_unreported(self, deadline: float, damaged: bool, what: str) -> P.Frame | Wait:
+        c = self.counters
         while not self._frames:
             remaining = deadline - self.now_s()
             if remaining <= 0:
-                raise LinkTimeout(f"no answer to {what} within {self._budget:g} s"
-                                  + (f" ({self.decoder.pending} byte(s) of an unfinished frame)"
-                                     if self.decoder.pending else ""))
-            self.port.timeout = remaining
+                return Wait.TIMEOUT
+            gap_s = REPLY_GAP_S if damaged or self.decoder.pending else None
+            wait = remaining if gap_s is None else min(remaining, gap_s)
+            self.port.timeout = wait
             try:
                 data = self.port.read(self.decoder.needed())
             except serial.SerialException as e:
                 raise LinkError(f"read from the board failed during {what}: {e}") from None
             if not data:
-                continue
+                if gap_s is None or wait >= remaining:
+                    continue  # the deadline check above ends it
+                if self.decoder.pending:
+                    self.decoder.drop_pending()
+                    c.truncated_frames += 1
+                    return Wait.TRUNCATED
+                return Wait.QUIET
             self._rx_pending += data
+            skipped = self.decoder.skipped
             frames, errors = self.decoder.feed(data)
+            noise = self.decoder.skipped - skipped   # bytes outside any frame: a damaged SOF, or garbage
+            c.skipped_bytes += noise
             self._frames.extend(frames)
+            if frames:
+                self._consecutive_errors = 0
+            if noise and not frames and not errors:
+                return Wait.DAMAGED
             if errors:
-                self.stream_errors += len(errors)
-                consecutive_errors += len(errors)
-                if consecutive_errors >= MAX_STREAM_ERRORS:
+                c.corrupt_frames += len(errors)
+                self._consecutive_errors += len(errors)
+                if self._consecutive_errors >= MAX_STREAM_ERRORS:
                     raise CorruptStream(f"corrupt frame stream from the board during {what}: {errors[-1]}")
-            elif frames:
-                consecutive_errors = 0
+                if not frames:
+                    return Wait.DAMAGED
         return self._frames.pop(0)
 
     # ---- commands ----
@@ -184,47 +243,106 @@ class RobotLink:
         return self._seq
 
     def command(self, ftype: int, payload: bytes = b"", timeout_s: float | None = None) -> bytes:
-        """Send one command, return the ACK result (after the echoed type). Retries once after a NAK
-        BAD_CRC/TRUNCATED; raises NakError, LinkTimeout, CorruptStream or RobotReset."""
+        """Send one command, return the ACK result (after the echoed type).
+
+        The same frame (same SEQ) is sent again, up to MAX_ATTEMPTS times in all, when no answer came within
+        timeout_s, when the robot NAKs a damaged frame (BAD_CRC, BAD_LEN, TRUNCATED, whatever SEQ and type
+        that NAK carries: they are the damaged frame's), when the answer with our SEQ echoes another type, or
+        when a malformed or truncated frame arrived and the line then went quiet. The firmware answers a
+        repeated SEQ from its cache without executing the command again (docs/protocol.md, "Repeated
+        commands"), so a resend never steps, saves or writes twice. Raises NakError for any other NAK,
+        RobotReset on a BOOT, LinkTimeout or CorruptStream when every attempt failed."""
         name = P.TYPE_NAMES.get(ftype, hex(ftype))
         if timeout_s is None:
             timeout_s = EEPROM_TIMEOUT_S if ftype in EEPROM_TYPES else (
                 SENSOR_TIMEOUT_S if ftype == P.T_SENSOR else COMMAND_TIMEOUT_S)
-        for attempt in (1, 2):
-            seq = self._new_seq()
-            self._write(P.encode_frame(ftype, seq, payload))
-            self._budget = timeout_s
-            deadline = self.now_s() + timeout_s
-            while True:
-                f = self._next_frame(deadline, name)
-                if f.type == P.T_BOOT:
-                    self.boots.append(f)
-                    raise RobotReset(f, name)
-                if f.seq != seq or f.type not in (P.T_ACK, P.T_NAK):
-                    self.stale_frames += 1
-                    continue
-                if not f.payload or f.payload[0] != ftype:
-                    raise LinkError(f"answer to {name} (seq {seq}) echoes type "
-                                    f"{f.payload[0] if f.payload else 'nothing'}")
-                if f.type == P.T_ACK:
-                    return f.payload[1:]
-                reason = f.payload[1] if len(f.payload) > 1 else 0
-                if reason in RETRYABLE_NAKS and attempt == 1:
-                    self.retries += 1
-                    break
-                raise NakError(ftype, reason)
-        raise AssertionError("unreachable")
+        c = self.counters
+        c.commands += 1
+        seq = self._new_seq()
+        frame = P.encode_frame(ftype, seq, payload)
+        self._consecutive_errors = 0
+        reasons: list[str] = []
+        silent = 0
+        for attempt in range(MAX_ATTEMPTS):
+            if silent >= MAX_SILENT_ATTEMPTS:
+                break
+            if attempt:
+                c.resends += 1
+            self._write(frame)
+            answer = self._await(ftype, seq, name, timeout_s)
+            if isinstance(answer, P.Frame):
+                if reasons:
+                    c.retried_commands += 1
+                    if self.on_retry:
+                        self.on_retry(self.now_ns(), {"command": name, "seq": seq, "attempts": attempt + 1,
+                                                      "reasons": reasons, "counters": c.as_dict()})
+                if answer.type == P.T_ACK:
+                    return answer.payload[1:]
+                raise NakError(ftype, answer.payload[1] if len(answer.payload) > 1 else 0)
+            reasons.append(answer)
+            silent = silent + 1 if answer == RESEND_TIMEOUT else 0
+        c.failed_commands += 1
+        detail = f"{len(reasons)} attempts ({', '.join(reasons)})"
+        if all(r == RESEND_TIMEOUT for r in reasons):
+            raise LinkTimeout(f"no answer to {name} within {timeout_s:g} s, {detail}")
+        raise LinkError(f"no valid answer to {name} (seq {seq}) after {detail}")
 
-    def wait_boot(self, timeout_s: float = BOOT_TIMEOUT_S) -> P.Frame:
-        """Wait for the robot's BOOT frame (after power-on or reset); other frames are dropped."""
-        self._budget = timeout_s
+    def _await(self, ftype: int, seq: int, name: str, timeout_s: float) -> P.Frame | str:
+        """Wait for the answer to the frame just sent: the ACK/NAK frame, or why to send it again."""
+        c = self.counters
         deadline = self.now_s() + timeout_s
+        damaged: str | None = None
         while True:
-            f = self._next_frame(deadline, "BOOT")
-            if f.type == P.T_BOOT:
-                self.boots.append(f)
-                return f
-            self.stale_frames += 1
+            got = self._poll(deadline, damaged is not None, name)
+            if isinstance(got, P.Frame):
+                if got.type == P.T_BOOT:
+                    self.boots.append(got)
+                    raise RobotReset(got, name)
+                if got.type == P.T_NAK and len(got.payload) > 1 and got.payload[1] in RETRYABLE_NAKS:
+                    c.line_naks += 1   # the robot got a damaged frame: ours, or line garbage
+                    damaged = damaged or f"NAK {P.NAK_NAMES[got.payload[1]]}"
+                    continue
+                if got.seq != seq or got.type not in (P.T_ACK, P.T_NAK):
+                    c.stale_frames += 1
+                    continue
+                if not got.payload or got.payload[0] != ftype:
+                    c.mismatched_frames += 1
+                    damaged = damaged or (f"answer echoes type "
+                                          f"{got.payload[0] if got.payload else 'nothing'}")
+                    continue
+                return got
+            if got is Wait.TIMEOUT:
+                c.timeouts += 1
+                return damaged or RESEND_TIMEOUT
+            if got is Wait.DAMAGED:
+                damaged = damaged or "malformed frame"
+            elif got is Wait.TRUNCATED:
+                damaged = damaged or "truncated frame"
+            elif got is Wait.QUIET and damaged:
+                return damaged
+
+    def wait_boot(self, timeout_s: float = BOOT_TIMEOUT_S, lost_ok: bool = False) -> P.Frame | None:
+        """Wait for the robot's BOOT frame (after power-on or reset); other frames are dropped. With lost_ok,
+        a wait that saw only damaged frames returns None (the BOOT was lost on the line: HELLO tells the
+        reset cause) instead of raising LinkTimeout."""
+        deadline = self.now_s() + timeout_s
+        damaged = False
+        while True:
+            got = self._poll(deadline, False, "BOOT")
+            if isinstance(got, P.Frame):
+                if got.type == P.T_BOOT:
+                    self.boots.append(got)
+                    return got
+                self.counters.stale_frames += 1
+            elif got is Wait.TIMEOUT:
+                if lost_ok and damaged:
+                    self.counters.lost_boots += 1
+                    return None
+                raise LinkTimeout(f"no answer to BOOT within {timeout_s:g} s"
+                                  + (f" ({self.decoder.pending} byte(s) of an unfinished frame)"
+                                     if self.decoder.pending else ""))
+            else:
+                damaged = True
 
     def discard_input(self) -> None:
         """Forget everything received so far (after a power cut: half a frame may be left)."""

@@ -169,6 +169,10 @@ class FrameDecoder:
     def pending(self) -> int:
         return len(self._buf)
 
+    def drop_pending(self) -> None:
+        """Forget the unfinished frame (its bytes stopped coming: it was truncated on the line)."""
+        self._buf.clear()
+
     def needed(self) -> int:
         """Bytes still missing from the frame in progress (at least 1), so a reader can ask for exactly
         that many and not block on bytes that may never come."""

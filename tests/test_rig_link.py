@@ -1,4 +1,4 @@
-"""Host side of the protocol (rig/link.py) against scripted answers: SEQ numbering, NAK retry, stale
+"""Host side of the protocol (rig/link.py) against scripted answers: SEQ numbering, resends, stale
 answers, BOOT resync, timeouts, corrupt streams. The answers are hand-written bytes for each case, not a
 model of the firmware; the real firmware is exercised in tests/test_rig_e2e.py."""
 
@@ -9,8 +9,10 @@ import pytest
 from rig import protocol as P
 from rig.link import (
     EE_ACCESS_MAX_LEN,
+    MAX_ATTEMPTS,
     MAX_STREAM_ERRORS,
     CorruptStream,
+    LinkError,
     LinkTimeout,
     NakError,
     RobotLink,
@@ -72,7 +74,7 @@ def test_seq_numbers_wrap_and_skip_zero():
     assert seqs[:3] == [1, 2, 3] and 0 not in seqs and seqs[254:257] == [255, 1, 2]
 
 
-def test_bad_crc_nak_is_retried_once():
+def test_nak_for_a_damaged_frame_resends_the_same_seq():
     calls = []
 
     def answer(f):
@@ -82,11 +84,76 @@ def test_bad_crc_nak_is_retried_once():
     port = ScriptedPort(answer)
     link = RobotLink(port)
     link.stop()
-    assert link.retries == 1 and len(calls) == 2 and calls[0].seq != calls[1].seq
+    c = link.counters
+    assert (c.retried_commands, c.resends, c.line_naks) == (1, 1, 1)
+    assert len(calls) == 2 and calls[0] == calls[1], "the resend must be the same frame, same SEQ"
     port2 = ScriptedPort(lambda f: nak(f, P.NAK_TRUNCATED))
-    with pytest.raises(NakError, match="STOP: NAK TRUNCATED"):
+    with pytest.raises(LinkError, match=r"no valid answer to STOP \(seq 1\) after 24 attempts \(NAK TRUNCATED"):
         RobotLink(port2).stop()
-    assert len(port2.sent) == 2
+    assert len(port2.sent) == MAX_ATTEMPTS
+
+
+def test_nak_bad_crc_with_a_garbled_seq_still_resends():
+    """The robot's NAK for a frame whose SEQ byte was damaged carries that damaged SEQ (and maybe type)."""
+    calls = []
+
+    def answer(f):
+        calls.append(f)
+        if len(calls) == 1:
+            return P.encode_frame(P.T_NAK, f.seq ^ 0x10, bytes([f.type ^ 0x40, P.NAK_BAD_CRC]))
+        return ack(f, bytes([1, 0, P.RESET_POWER_ON, 0, 0]))
+
+    link = RobotLink(ScriptedPort(answer))
+    assert link.hello().version_major == 1
+    assert len(calls) == 2 and link.counters.resends == 1
+
+
+def test_answer_echoing_another_type_resends():
+    calls = []
+
+    def answer(f):
+        calls.append(f)
+        if len(calls) == 1:
+            return P.encode_frame(P.T_ACK, f.seq, bytes([0x41]))
+        return ack(f)
+
+    link = RobotLink(ScriptedPort(answer))
+    link.start()
+    assert len(calls) == 2 and link.counters.mismatched_frames == 1 and link.counters.retried_commands == 1
+
+
+def test_damaged_or_cut_answer_then_quiet_resends():
+    for damage in ("crc", "cut"):
+        calls = []
+
+        def answer(f, damage=damage):
+            calls.append(f)
+            good = bytearray(ack(f))
+            if len(calls) > 1:
+                return bytes(good)
+            if damage == "crc":
+                good[3] ^= 0x01   # the SEQ byte
+                return bytes(good)
+            return bytes(good[:4])
+
+        link = RobotLink(ScriptedPort(answer))
+        link.start()
+        c = link.counters
+        assert len(calls) == 2 and c.resends == 1
+        assert (c.corrupt_frames, c.truncated_frames) == ((1, 0) if damage == "crc" else (0, 1))
+
+
+def test_lost_command_is_sent_again_after_the_timeout():
+    calls = []
+
+    def answer(f):
+        calls.append(f)
+        return b"" if len(calls) < 3 else ack(f)
+
+    port = ScriptedPort(answer)
+    link = RobotLink(port)
+    link.start()
+    assert len(calls) == 3 and link.counters.timeouts == 2 and port.probe.time_s >= 2 * 1.0
 
 
 def test_other_naks_are_not_retried():
@@ -104,7 +171,7 @@ def test_stale_answers_are_dropped():
     link = RobotLink(ScriptedPort(answer))
     r = link.sensor(5, 0, 0, 90)
     assert r == P.SensorReply(3, P.MODE_LEARNING, -1, 1234)
-    assert link.stale_frames == 1
+    assert link.counters.stale_frames == 1
 
 
 def test_boot_during_a_command_raises_robot_reset():
@@ -117,14 +184,15 @@ def test_boot_during_a_command_raises_robot_reset():
 
 def test_timeout_names_the_command():
     link = RobotLink(ScriptedPort(lambda f: b""))
-    with pytest.raises(LinkTimeout, match="no answer to SAVE within"):
+    with pytest.raises(LinkTimeout, match="no answer to SAVE within 10 s, 4 attempts"):
         link.save()
 
 
 def test_half_a_frame_then_silence_is_reported():
     link = RobotLink(ScriptedPort(lambda f: ack(f)[:5]))
-    with pytest.raises(LinkTimeout, match="unfinished frame"):
+    with pytest.raises(LinkError, match="after 24 attempts .truncated frame"):
         link.start()
+    assert link.counters.truncated_frames == MAX_ATTEMPTS
 
 
 def test_corrupt_stream():

@@ -12,6 +12,9 @@
   (cold start). The link opens powered, with DTR de-asserted (unlike pyserial's default for real ports,
   which asserts it: a rig driving a real board must de-assert DTR itself).
 - `link.probe` (docs/emulator.md) reads emulator state without running anything.
+- flip, drop, dup, noise_seed, noise_dir: deterministic line faults (line_noise.py): the probability that a
+  byte gets a bit flipped, is lost, arrives twice, in both directions (noise_dir=both) or one
+  (to-board / to-host); `link.line_noise.counts` says how many of each.
 """
 
 from __future__ import annotations
@@ -37,13 +40,14 @@ from emulator.board import (
     EmulatorError,
 )
 from emulator.devices.eeprom24c256 import EepromFileError
+from emulator.urlhandler import line_noise
 from emulator.pins import CLOCK_HZ, XRAM_SIZE
 
 SCHEME = "emu"
 # read() with timeout=None gives up after this much emulated time without the requested bytes.
 READ_WITHOUT_TIMEOUT_LIMIT_S = 60.0
 IRAM_SIZE = 256
-URL_PARAMETERS = ("image", "eeprom", "seed", "xram", "clock")
+URL_PARAMETERS = ("image", "eeprom", "seed", "xram", "clock", *line_noise.PARAMETERS)
 
 
 def _int_parameter(name: str, text: str) -> int:
@@ -60,16 +64,23 @@ def parse_url(url: str) -> dict:
     if parts.netloc or parts.path not in ("", "/"):
         raise SerialException(f"emu:// takes its settings as query parameters (emu://?image=...), got {url!r}")
     options = {"image": None, "eeprom": None, "seed": 0, "xram": XRAM_SIZE, "clock": CLOCK_HZ}
+    noise_values: dict[str, str] = {}
     for name, values in urllib.parse.parse_qs(parts.query, keep_blank_values=True, strict_parsing=False).items():
         if name not in URL_PARAMETERS:
             raise SerialException(f"emu:// unknown parameter {name!r} (known: {', '.join(URL_PARAMETERS)})")
         value = values[-1]
-        if name in ("image", "eeprom"):
+        if name in line_noise.PARAMETERS:
+            noise_values[name] = value
+        elif name in ("image", "eeprom"):
             options[name] = value
         else:
             options[name] = _int_parameter(name, value)
     if not options["image"]:
         raise SerialException(f"emu:// needs an image parameter (emu://?image=robot.ihx), got {url!r}")
+    try:
+        options["noise"] = line_noise.NoiseSettings.from_query(noise_values)
+    except line_noise.LineNoiseError as exc:
+        raise SerialException(f"emu:// {exc}") from None
     return options
 
 
@@ -130,6 +141,7 @@ class Serial(SerialBase):
     def __init__(self, *args, **kwargs):
         self._board: Board | None = None
         self.probe: Probe | None = None
+        self.line_noise: line_noise.LineNoise | None = None   # faults on the line (line_noise.py), if asked
         do_not_open = kwargs.pop("do_not_open", False)
         port = args[0] if args else kwargs.pop("port", None)
         super().__init__(None, *args[1:], **kwargs)
@@ -151,6 +163,8 @@ class Serial(SerialBase):
         except (OSError, ValueError, EmulatorError, EepromFileError) as exc:
             raise SerialException(f"emu://: {exc}") from None
         self.probe = Probe(self._board)
+        if options["noise"].active:
+            self.line_noise = line_noise.LineNoise(options["noise"])
         self._reconfigure_port()
         self.is_open = True
         self._update_dtr_state()
@@ -180,7 +194,7 @@ class Serial(SerialBase):
     # ----- data -----
     @property
     def in_waiting(self) -> int:
-        return self._require_open().in_waiting
+        return self._require_open().in_waiting + (self.line_noise.unread if self.line_noise else 0)
 
     @property
     def out_waiting(self) -> int:
@@ -189,7 +203,7 @@ class Serial(SerialBase):
     def write(self, data) -> int:
         board = self._require_open()
         data = to_bytes(data)
-        board.send(data)
+        board.send(self.line_noise.to_board(data) if self.line_noise else data)
         return len(data)
 
     def flush(self) -> None:
@@ -197,6 +211,12 @@ class Serial(SerialBase):
         self._run(board, board.line_idle_cycle(), None)
 
     def read(self, size: int = 1) -> bytes:
+        if self.line_noise is not None:
+            return self.line_noise.read(self._read_line, size)
+        return self._read_line(size)
+
+    def _read_line(self, size: int) -> bytes:
+        """read() of the bytes as the board sent them (before any line noise)."""
         board = self._require_open()
         if size <= 0:
             return b""
@@ -268,6 +288,8 @@ class Serial(SerialBase):
 
     def reset_input_buffer(self) -> None:
         self._require_open().received()
+        if self.line_noise is not None:
+            self.line_noise.discard_unread()
 
     def reset_output_buffer(self) -> None:
         self._require_open().drop_unsent()
