@@ -17,6 +17,31 @@ class CliError(Exception):
     """A one-line, user-facing failure."""
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its usage errors on one line (exit 2)."""
+
+    def error(self, message: str):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def _integer(lo: int, hi: int | None = None, what: str = ""):
+    """An argparse type: an integer (decimal or 0x hex) in lo..hi."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text, 0)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if hi is None and v < lo:
+            raise argparse.ArgumentTypeError(f"{v} is below {lo}{what}")
+        if v < lo or (hi is not None and v > hi):
+            raise argparse.ArgumentTypeError(f"{v} is outside {lo}..{hi}{what}")
+        return v
+    return parse
+
+
+XRAM_MAX = 0x10000   # MOVX addresses are 16 bits
+
+
 def _load_core(args):
     from emulator.core import Core, ImageTooLarge
     from emulator.hexfile import HexFileError, load_image
@@ -34,10 +59,12 @@ def _load_core(args):
 
 def _add_machine_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("image", help="Intel HEX code image (at most 8 KB)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the power-on RAM contents (default 0)")
+    p.add_argument("--seed", type=_integer(0, 2**64 - 1), default=0,
+                   help="seed of the power-on RAM contents (default 0)")
     p.add_argument("--clear-ram", action="store_true", help="zero internal and external RAM after power-on "
                    "instead of random bytes (to compare with uCsim)")
-    p.add_argument("--xram-size", type=lambda s: int(s, 0), default=0x8000,
+    p.add_argument("--xram-size", type=_integer(0, XRAM_MAX, " bytes (the 16-bit MOVX address space)"),
+                   default=0x8000,
                    help="external RAM size in bytes (default 0x8000)")
     p.add_argument("--irq-timing", choices=("datasheet", "ucsim"), default="datasheet",
                    help="interrupt latency profile (default: datasheet)")
@@ -137,12 +164,12 @@ def cmd_trace(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="python -m emulator", description="Cycle-exact AT89C52 emulator")
-    sub = parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="python -m emulator", description="Cycle-exact AT89C52 emulator")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("run", help="run from power-on for N instructions, write the final state as JSON")
     _add_machine_options(p)
-    p.add_argument("--max-instructions", type=int, required=True, help="instructions to execute")
+    p.add_argument("--max-instructions", type=_integer(0), required=True, help="instructions to execute")
     p.add_argument("--state-json", help="write pc, instructions, cycles, iram, sfr, xram here")
     p.set_defaults(func=cmd_run)
 
@@ -152,7 +179,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("trace", help="one line per executed instruction")
     _add_machine_options(p)
-    p.add_argument("--max-instructions", type=int, required=True)
+    p.add_argument("--max-instructions", type=_integer(0), required=True)
     p.set_defaults(func=cmd_trace)
 
     p = sub.add_parser("serve", help="the mini-robot board behind a pseudo-terminal (emulator/serve.py)")
@@ -173,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
     if argv and argv[0] == "serve":
         from emulator import serve
 
-        serve_parser = argparse.ArgumentParser(prog="python -m emulator serve")
+        serve_parser = _Parser(prog="python -m emulator serve")
         serve.add_arguments(serve_parser)
         args = serve_parser.parse_args(argv[1:])
         try:

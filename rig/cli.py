@@ -30,6 +30,16 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(f"{self.prog}: {message}")
 
 
+def _probability(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not 0.0 <= v < 1.0:   # also NaN
+        raise argparse.ArgumentTypeError(f"{text} is not a fraction of bytes in [0, 1)")
+    return v
+
+
 def _fmt(v, unit: str = "", digits: int = 1) -> str:
     if v is None:
         return "-"
@@ -85,7 +95,8 @@ def cmd_run(args) -> int:
     for method in methods:
         opts = RunOptions(out=output_paths(out, method, comparison), port=args.port, baud=args.baud,
                           seed=args.seed, power=args.power, logging=not args.no_log,
-                          eeprom=Path(args.eeprom) if args.eeprom else None)
+                          eeprom=Path(args.eeprom) if args.eeprom else None,
+                          line_noise=args.line_noise, line_seed=args.line_seed)
         label = f"{sc.name} [{method}]"
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("steps {task.fields[steps]}"),
                       TextColumn("reward {task.fields[reward]}"), TextColumn("battery {task.fields[battery]}"),
@@ -135,6 +146,10 @@ def cmd_run(args) -> int:
                       f"{s['learning_collisions']} / {_fmt(s['eval_collisions'])}")
             t.add_row("power cycles", str(s["power_cycles"]))
             t.add_row("max step_cycles", str(s["max_step_cycles"]))
+            k = s["link"]
+            t.add_row("link: retried commands / resends", f"{k['retried_commands']} / {k['resends']}"
+                      f" (lost {k['timeouts']}, damaged answers {k['corrupt_frames'] + k['truncated_frames']}, "
+                      f"damaged commands {k['line_naks']})")
         for name, ok, detail in res.expectations:
             t.add_row(("[green]ok[/green] " if ok else "[red]FAILED[/red] ") + name, detail)
         t.add_row("log", str(res.log_path) if res.log_path else "(logging off)")
@@ -200,6 +215,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="how to power-cycle: rts = the RTS line (emulator, relay rig), operator = ask")
     r.add_argument("--eeprom", help="EEPROM backing file of the emulated board to use and keep")
     r.add_argument("--no-log", action="store_true", help="write no log (to measure what logging costs)")
+    r.add_argument("--line-noise", type=_probability, metavar="RATE",
+                   help="emulated board: damage this fraction of the line's bytes (bit flipped, lost or doubled, "
+                        "both directions; docs/emulator.md)")
+    r.add_argument("--line-seed", type=int, default=0, metavar="N", help="seed of --line-noise (default 0)")
     r.set_defaults(func=cmd_run)
     e = sub.add_parser("eeprom", help="the robot's EEPROM: download, upload, show")
     esub = e.add_subparsers(dest="action", required=True, parser_class=_Parser)

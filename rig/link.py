@@ -124,11 +124,17 @@ class SlotReply:
     generation: int
 
 
-def emu_url(image: str | Path, eeprom: str | Path | None, seed: int) -> str:
+def emu_url(image: str | Path, eeprom: str | Path | None, seed: int, line_noise: float | None = None,
+            line_seed: int = 0) -> str:
+    """The emu:// URL of the emulated board; line_noise = the fraction of bytes damaged on the line (bit
+    flipped, lost or doubled, in both directions, seeded by line_seed: docs/emulator.md)."""
     q = f"emu://?image={quote(str(image))}"
     if eeprom is not None:
         q += f"&eeprom={quote(str(eeprom))}"
-    return q + f"&seed={seed}"
+    q += f"&seed={seed}"
+    if line_noise:
+        q += f"&noise={line_noise!r}&noise_seed={line_seed}"
+    return q
 
 
 def open_port(url: str, baud: int) -> serial.SerialBase:

@@ -51,6 +51,7 @@ CHANNELS: dict[str, str] = {
     "/power": "power",
     "/serial/tx": "serial",
     "/serial/rx": "serial",
+    "/link/health": "link_health",
     "/rig/log": "foxglove_log",
     "/run/expectation": "expectation",
     "/run/summary": "run_summary",

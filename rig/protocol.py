@@ -6,6 +6,7 @@ The constants here and in firmware/include/protocol.h must agree; tests/test_con
 from __future__ import annotations
 
 import binascii
+import math
 import struct
 from dataclasses import dataclass
 
@@ -197,19 +198,43 @@ def decode_frame(data: bytes) -> Frame:
 
 # ---- payload helpers -------------------------------------------------------------------------------------
 
+@dataclass(frozen=True)
+class FixedFormat:
+    """An unsigned fixed-point format of a CONFIG field: value = raw / 2**frac_bits, raw 0..raw_max."""
+    name: str
+    frac_bits: int
+    raw_max: int
+
+    @property
+    def step(self) -> float:
+        return 1 / (1 << self.frac_bits)
+
+    @property
+    def max_value(self) -> float:
+        return self.raw_max * self.step
+
+    def raw(self, x: float) -> int:
+        """The raw value the robot gets for x (nearest); ValueError when x does not fit."""
+        if not math.isfinite(x):
+            raise ValueError(f"{x} is not a finite number")
+        v = round(x * (1 << self.frac_bits))
+        if not 0 <= v <= self.raw_max:
+            raise ValueError(f"{x} does not fit {self.name} [0, {self.max_value:g}]")
+        return v
+
+
+Q0_8 = FixedFormat("Q0.8", 8, 0xFF)
+Q8_8 = FixedFormat("Q8.8", 8, 0xFFFF)
+SEED_MAX = 0xFFFF  # CONFIG seed is a u16 (0 is replaced by 1 on the robot)
+
+
 def q08(x: float) -> int:
     """Encode a value in [0, 1) as Q0.8."""
-    v = round(x * 256)
-    if not 0 <= v <= 255:
-        raise ValueError(f"{x} does not fit Q0.8 [0, 1)")
-    return v
+    return Q0_8.raw(x)
 
 
 def q88(x: float) -> int:
-    v = round(x * 256)
-    if not 0 <= v <= 0xFFFF:
-        raise ValueError(f"{x} does not fit Q8.8 [0, 256)")
-    return v
+    return Q8_8.raw(x)
 
 
 @dataclass(frozen=True)
@@ -227,9 +252,11 @@ class Config:
     shaping: float
 
     def encode(self) -> bytes:
+        if not 0 <= self.seed <= SEED_MAX:
+            raise ValueError(f"seed {self.seed} does not fit the robot's u16 (0..{SEED_MAX})")
         return struct.pack(
             "<BBBHHBHBBBB", self.method, q08(self.alpha), q08(self.gamma), q88(self.temperature),
-            q88(self.mu), q08(self.nu), self.seed & 0xFFFF, self.width, self.height, self.goal,
+            q88(self.mu), q08(self.nu), self.seed, self.width, self.height, self.goal,
             q08(self.shaping),
         )
 

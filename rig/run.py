@@ -53,6 +53,8 @@ class RunOptions:
     logging: bool = True
     validate_log: bool = False
     eeprom: Path | None = None  # override the scenario's EEPROM choice
+    line_noise: float | None = None  # emulated board: fraction of the line's bytes damaged (docs/emulator.md)
+    line_seed: int = 0
 
 
 @dataclass
@@ -357,8 +359,11 @@ class Runner:
         self.power_cycles += 1
         self.battery_cycle += 1
         self.log.message("/power", self.t(), {"event": "on", "battery_cycle": self.battery_cycle, "reason": reason})
-        boot = self.link.wait_boot()
-        cause = boot.payload[2] if len(boot.payload) > 2 else None
+        boot = self.link.wait_boot(lost_ok=True)
+        if boot is None:  # the BOOT frame was damaged on the line: HELLO tells the reset cause
+            cause = self.link.hello().reset_cause
+        else:
+            cause = boot.payload[2] if len(boot.payload) > 2 else None
         self.log.message("/power", self.t(), {"event": "boot", "battery_cycle": self.battery_cycle,
                                               "reason": reason, "reset_cause": cause})
         if cause != P.RESET_POWER_ON:
@@ -427,7 +432,7 @@ class Runner:
                        for m in w.moving],
             "shortest_path": w.shortest_path(), "shortest_path_length": self.shortest})
         if self.link.probe is not None:
-            boot = self.link.wait_boot()
+            boot = self.link.wait_boot(lost_ok=True)
         else:
             try:  # a real board may have booted long before the rig opened the port
                 boot = self.link.wait_boot(0.5)
@@ -503,7 +508,11 @@ class Runner:
             "eval_collisions": last.collisions if last else None, "learning_collisions": self.learn_collisions,
             "power_cycles": self.power_cycles, "max_step_cycles": self.max_step_cycles,
             "motor_faults": len(self.motor_faults) + len(self.motion_errors),
+            "link": self.link.counters.as_dict(), "line_faults": self.line_faults(),
             "ok": all(ok for _, ok, _ in expectations), "failed": [n for n, ok, _ in expectations if not ok]}
+        self.log.message("/link/health", self.t(), {
+            "event": "total", "command": None, "seq": None, "attempts": None, "reasons": [],
+            "counters": summary["link"], "line_faults": summary["line_faults"]})
         for name, ok, detail in expectations:
             self.log.message("/run/expectation", self.t(), {"name": name, "ok": ok, "detail": detail})
             if not ok:
@@ -512,6 +521,11 @@ class Runner:
                   f"{self.tally.steps} learning steps, {summary['robot_time_s']:.1f} s robot time")
         self.log.message("/run/summary", self.t(), summary)
         return RunResult(self.sc.name, self.method, summary["ok"], expectations, summary, None, None)
+
+    def line_faults(self) -> dict | None:
+        """What the emulated line's noise did (emu:// line_noise), None on a clean or real line."""
+        noise = getattr(self.link.port, "line_noise", None)
+        return noise.counts if noise is not None else None
 
     def check_final_policy(self, slot: int) -> list[str]:
         """The policy downloaded with Q_READ must equal the live table (XRAM, emulated) and the slot just
@@ -584,9 +598,12 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
             eeprom_file, keep_eeprom = eeprom_partial, False
             if eeprom_partial.exists():
                 eeprom_partial.unlink()  # our own leftover from a killed run: a fresh chip is erased
-        url = emu_url(sc.robot.firmware, eeprom_file, opts.seed if opts.seed is not None else sc.learning.seed)
+        url = emu_url(sc.robot.firmware, eeprom_file, opts.seed if opts.seed is not None else sc.learning.seed,
+                      opts.line_noise, opts.line_seed)
         port_desc = "emu://?image=" + str(sc.robot.firmware)
     else:
+        if opts.line_noise:
+            raise RigInputError("--line-noise damages the emulated line; it cannot be used with --port")
         url, port_desc, eeprom_file, keep_eeprom = opts.port, opts.port, None, True
     baud = opts.baud or sc.robot.baud
     try:  # before any file is created: a board that cannot be opened leaves nothing behind
@@ -602,6 +619,8 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
         if opts.logging:
             link.on_tx = lambda t, b: log.message("/serial/tx", t, {"hex": b.hex(), "length": len(b)})
             link.on_rx = lambda t, b: log.message("/serial/rx", t, {"hex": b.hex(), "length": len(b)})
+            link.on_retry = lambda t, d: log.message("/link/health", t, {"event": "retry", **d,
+                                                                         "line_faults": None})
         power = make_power(opts.power, port)
         if ask is not None and hasattr(power, "ask"):
             power.ask = ask
@@ -612,7 +631,9 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
         log.metadata(L.META_RUN, {"board": "emulated" if link.probe is not None else "real", "port": port_desc,
                                   "baud": str(baud), "power": opts.power,
                                   "seed": str(opts.seed if opts.seed is not None else sc.learning.seed),
-                                  "clock_hz": str(link.probe.clock_hz if link.probe is not None else sc.robot.clock_hz)})
+                                  "clock_hz": str(link.probe.clock_hz if link.probe is not None else sc.robot.clock_hz),
+                                  **({"line_noise": repr(opts.line_noise), "line_seed": str(opts.line_seed)}
+                                     if opts.line_noise else {})})
         runner = Runner(sc, method, opts, link, power, log, reporter)
         try:
             result = runner.run()

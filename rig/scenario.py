@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -127,12 +128,40 @@ class Scenario:
 
 # ---- YAML with line numbers ------------------------------------------------------------------------------
 
+# Bounds on a scenario document, so a hostile file fails in milliseconds with one line: its size, the
+# nesting of its collections (PyYAML composes recursively) and the values built from it counting every
+# alias expansion (an alias bomb: nine levels of `&a [*b, *b, ...]` is 10^9 values from a few lines).
+MAX_DOCUMENT_BYTES = 256 * 1024
+MAX_NESTING = 32
+MAX_VALUES = 100_000
+
+
+def _check_shape(filename: str, text: str) -> None:
+    """Size and nesting, from PyYAML's event stream (iterative: no recursion however deep the file)."""
+    if len(text.encode()) > MAX_DOCUMENT_BYTES:
+        raise ScenarioError(f"{filename}:1: (file): the scenario is larger than {MAX_DOCUMENT_BYTES} bytes")
+    depth = 0
+    try:
+        for event in yaml.parse(text, Loader=yaml.SafeLoader):
+            if isinstance(event, yaml.CollectionStartEvent):
+                depth += 1
+                if depth > MAX_NESTING:
+                    raise ScenarioError(f"{filename}:{event.start_mark.line + 1}: (file): collections nested "
+                                        f"deeper than {MAX_NESTING} levels")
+            elif isinstance(event, yaml.CollectionEndEvent):
+                depth -= 1
+    except yaml.YAMLError:
+        return  # the composer below reports syntax errors with their line
+
+
 class _Doc:
     """Plain values from a YAML document plus the line of every field (dotted path -> 1-based line)."""
 
     def __init__(self, filename: str, text: str):
         self.filename = filename
         self.marks: dict[str, int] = {}
+        self._values = 0
+        _check_shape(filename, text)
         loader = yaml.SafeLoader(text)
         try:
             node = loader.get_single_node()
@@ -150,6 +179,10 @@ class _Doc:
             loader.dispose()
 
     def _build(self, loader: yaml.SafeLoader, node: yaml.Node, path: str) -> Any:
+        self._values += 1
+        if self._values > MAX_VALUES:
+            raise ScenarioError(f"{self.filename}:{node.start_mark.line + 1}: {path or '(file)'}: more than "
+                                f"{MAX_VALUES} values (aliases expanded): not a scenario")
         self.marks[path] = node.start_mark.line + 1
         if isinstance(node, yaml.MappingNode):
             out: dict[str, Any] = {}
@@ -220,12 +253,32 @@ class _Section:
         v = self.raw(key, default)
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise self.doc.error(self.sub(key), f"expected a number, got {v!r}")
+        if not math.isfinite(v):
+            raise self.doc.error(self.sub(key), f"expected a finite number, got {v!r}")
         bad = (lo is not None and (v < lo or (lo_open and v == lo))) or \
               (hi is not None and (v > hi or (hi_open and v == hi)))
         if bad:
             lb = "(" if lo_open else "["
             hb = ")" if hi_open else "]"
             raise self.doc.error(self.sub(key), f"{v} is outside {lb}{lo}, {hi}{hb}")
+        return float(v)
+
+    def fixed(self, key: str, fmt: P.FixedFormat, default: Any = ..., min_raw: int = 0) -> float:
+        """A CONFIG field the robot holds in fixed point: the value must be one the format represents
+        (after rounding to its nearest step), at least min_raw steps, and not vanish (a non-zero value
+        that becomes 0 on the robot)."""
+        v = self.num(key, default)
+        step = fmt.step
+        where = f"the robot's {fmt.name} (steps of {step:g})"
+        if v < 0 or v >= fmt.max_value + step / 2:
+            raise self.doc.error(self.sub(key), f"{v:g} is outside 0..{fmt.max_value:g}, the range of {where}")
+        raw = fmt.raw(min(v, fmt.max_value))
+        if raw < min_raw:
+            raise self.doc.error(self.sub(key), f"{v:g} becomes {raw * step:g} in {where}: the smallest it "
+                                                f"takes is {min_raw * step:g}")
+        if raw == 0 and v != 0:
+            raise self.doc.error(self.sub(key), f"{v:g} becomes 0 in {where}: write 0 or at least "
+                                                f"{step:g}")
         return float(v)
 
     def bool(self, key: str, default: Any = ...) -> bool:
@@ -358,17 +411,18 @@ def _learning(doc: _Doc, s: _Section) -> LearningSpec:
 
 
 def _learning_params(s: _Section, methods: tuple[str, ...], required: bool) -> dict:
-    """The numeric learning fields present in s (all of them, with defaults, when required)."""
-    q08_max = 255 / 256
+    """The numeric learning fields present in s (all of them, with defaults, when required). Each range is
+    what the robot's fixed point holds (docs/protocol.md, CONFIG payload): alpha, temperature and (for the
+    improved method) shaping must stay above zero after rounding."""
     improved = "improved" in methods
     specs = {
-        "alpha": lambda: s.num("alpha", lo=0, hi=q08_max, lo_open=True),
-        "gamma": lambda: s.num("gamma", lo=0, hi=q08_max),
-        "temperature": lambda: s.num("temperature", lo=0, hi=0xFFFF / 256, lo_open=True),
-        "mu": lambda: s.num("mu", 0.0, lo=0, hi=0xFFFF / 256),
-        "nu": lambda: s.num("nu", 0.0, lo=0, hi=q08_max),
-        "seed": lambda: s.int("seed", 1, lo=0, hi=0xFFFF),
-        "shaping": lambda: s.num("shaping", 0.0 if not improved else ..., lo=0, hi=q08_max, lo_open=improved),
+        "alpha": lambda: s.fixed("alpha", P.Q0_8, min_raw=1),
+        "gamma": lambda: s.fixed("gamma", P.Q0_8),
+        "temperature": lambda: s.fixed("temperature", P.Q8_8, min_raw=1),
+        "mu": lambda: s.fixed("mu", P.Q8_8, 0.0),
+        "nu": lambda: s.fixed("nu", P.Q0_8, 0.0),
+        "seed": lambda: s.int("seed", 1, lo=0, hi=P.SEED_MAX),
+        "shaping": lambda: s.fixed("shaping", P.Q0_8, 0.0 if not improved else ..., min_raw=1 if improved else 0),
     }
     return {k: f() for k, f in specs.items() if required or s.has(k)}
 

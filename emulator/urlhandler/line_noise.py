@@ -25,7 +25,9 @@ class Direction(enum.Enum):
 
 # emu:// query parameters of the noise (docs/emulator.md)
 RATE_PARAMETERS = ("flip", "drop", "dup")
-PARAMETERS = (*RATE_PARAMETERS, "noise_seed", "noise_dir")
+# noise=RATE: a byte-error rate, split in equal thirds (NoiseSettings.byte_error_rate); flip/drop/dup given
+# with it override their third.
+PARAMETERS = ("noise", *RATE_PARAMETERS, "noise_seed", "noise_dir")
 
 
 class LineNoiseError(ValueError):
@@ -85,6 +87,13 @@ class NoiseSettings:
     def from_query(cls, values: dict[str, str]) -> NoiseSettings:
         """From emu:// query values (name -> text); a malformed value raises LineNoiseError naming it."""
         kw: dict = {}
+        if "noise" in values:
+            try:
+                rate = float(values["noise"])
+            except ValueError:
+                raise LineNoiseError(f"noise={values['noise']!r} is not a number") from None
+            base = cls.byte_error_rate(rate)
+            kw.update(flip=base.flip, drop=base.drop, dup=base.dup)
         for name in RATE_PARAMETERS:
             if name in values:
                 try:
