@@ -40,6 +40,17 @@ def _probability(text: str) -> float:
     return v
 
 
+def _seed(text: str) -> int:
+    from rig.protocol import SEED_MAX
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if not 0 <= v <= SEED_MAX:
+        raise argparse.ArgumentTypeError(f"{v} is outside 0..{SEED_MAX} (the robot's seed is 16 bits)")
+    return v
+
+
 def _fmt(v, unit: str = "", digits: int = 1) -> str:
     if v is None:
         return "-"
@@ -210,7 +221,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--rrd", help="also convert the log to a rerun recording")
     r.add_argument("--port", help="serial device or pyserial URL of a board (default: emulated in process)")
     r.add_argument("--baud", type=int, help="baud rate of --port (default: the scenario's)")
-    r.add_argument("--seed", type=int, help="override the scenario's learning seed (and the emulator's)")
+    r.add_argument("--seed", type=_seed, help="override the scenario's learning seed (and the emulator's), "
+                   "0..65535 (the robot's seed is 16 bits)")
     r.add_argument("--power", choices=POWER_KINDS, default="rts",
                    help="how to power-cycle: rts = the RTS line (emulator, relay rig), operator = ask")
     r.add_argument("--eeprom", help="EEPROM backing file of the emulated board to use and keep")

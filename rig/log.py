@@ -126,13 +126,21 @@ class _DirectFile:
     holding back finished chunks a killed run would then lose)."""
 
     def __init__(self, path: str):
+        self.path = path
+        self.failed: str | None = None  # the first write error: nothing more is written after it
         self._f = open(path, "wb", buffering=0)  # noqa: SIM115 - closed in close()
 
     def write(self, data) -> int:
+        if self.failed:
+            raise LogError(f"{self.path}: {self.failed}")
         view = memoryview(data)
-        while view:  # a raw write may be partial
-            n = self._f.write(view)
-            view = view[n:]
+        try:
+            while view:  # a raw write may be partial
+                n = self._f.write(view)
+                view = view[n:]
+        except OSError as e:
+            self.failed = f"write failed: {e.strerror or e}"
+            raise LogError(f"{self.path}: {self.failed}") from None
         return len(data)
 
     def tell(self) -> int:
@@ -275,12 +283,24 @@ class LogWriter:
         if self._pending >= threshold:
             self.flush()
 
+    @property
+    def write_error(self) -> str | None:
+        """The write error that stopped the log (the file then holds the chunks completed before it)."""
+        return self._file.failed
+
     def close(self) -> None:
+        """Finish the file (summary, indexes, footer). After a write error only the file is closed: what
+        is in it stays as written (rig recover turns it into a complete log)."""
         if self.closed:
             return
         self.closed = True
-        self._writer.finish()
-        self._file.close()
+        try:
+            if not self._file.failed:
+                self._writer.finish()
+        except LogError:
+            pass  # recorded in write_error; the caller reports it
+        finally:
+            self._file.close()
 
     def __enter__(self) -> LogWriter:
         return self

@@ -19,7 +19,10 @@ from pathlib import Path
 
 from intelhex import IntelHex, IntelHexError
 
+from serial import SerialException
+
 from rig import log as L
+from rig import places
 from rig import protocol as P
 from rig.check import RunFacts, evaluate_expectations, evaluation_passes
 from rig.eeprom_layout import EEPROM_SIZE, SLOT_ADDRS, SLOT_SIZE, XRAM_Q_ADDR, PolicySlot, Stats
@@ -583,12 +586,27 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
                  ask: Callable[[str], str] | None = None) -> RunResult:
     """Run one method of a scenario. The log is written to <out>.partial and renamed at the end: over <out>
     when the run passed (or <out> does not exist yet), otherwise to a free <out-stem>.failed[-N].mcap, so
-    an existing log is never replaced by a failed run."""
+    an existing log is never replaced by a failed run. The places written are checked before the board is
+    opened (rig/places.py); another run's .partial is never reused. A write error during the run ends it
+    with RigInputError naming the file; the .partial then keeps every chunk completed before it."""
     out = opts.out
     fw = firmware_info(sc.robot.firmware)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    partial = out.with_name(out.name + ".partial")
-    eeprom_partial = out.with_name(out.stem + ".eeprom.partial")
+    if opts.seed is not None and not 0 <= opts.seed <= P.SEED_MAX:
+        raise RigInputError(f"--seed {opts.seed} is outside 0..{P.SEED_MAX} (the robot's seed is 16 bits)")
+    try:
+        places.check_out(out)
+        if opts.port is None and opts.eeprom is not None:
+            places.check_eeprom_file(opts.eeprom)
+        elif opts.port is None and sc.robot.eeprom != "fresh":
+            places.check_eeprom_file(Path(sc.robot.eeprom), f"{sc.path}: robot.eeprom")
+        claimed = places.claim_partials(out, create_log=opts.logging)
+    except places.PlaceError as e:
+        raise RigInputError(str(e)) from None
+    partial, eeprom_partial = claimed.log, claimed.eeprom
+    rep = reporter or Reporter()
+    if claimed.displaced is not None:
+        rep.message(f"{claimed.displaced} is another run's log (killed or still running; `rig recover` "
+                    f"it): this run writes {partial}")
     if opts.port is None:
         if opts.eeprom is not None:
             eeprom_file, keep_eeprom = opts.eeprom, True
@@ -596,24 +614,33 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
             eeprom_file, keep_eeprom = Path(sc.robot.eeprom), True
         else:
             eeprom_file, keep_eeprom = eeprom_partial, False
-            if eeprom_partial.exists():
-                eeprom_partial.unlink()  # our own leftover from a killed run: a fresh chip is erased
         url = emu_url(sc.robot.firmware, eeprom_file, opts.seed if opts.seed is not None else sc.learning.seed,
                       opts.line_noise, opts.line_seed)
         port_desc = "emu://?image=" + str(sc.robot.firmware)
     else:
         if opts.line_noise:
+            _unlink(partial)
             raise RigInputError("--line-noise damages the emulated line; it cannot be used with --port")
         url, port_desc, eeprom_file, keep_eeprom = opts.port, opts.port, None, True
     baud = opts.baud or sc.robot.baud
-    try:  # before any file is created: a board that cannot be opened leaves nothing behind
+    try:  # a board that cannot be opened leaves nothing behind
         port = open_port(url, baud)
     except LinkError as e:
-        if not keep_eeprom and eeprom_partial.exists():
-            eeprom_partial.unlink()
+        if not keep_eeprom:
+            _unlink(eeprom_partial)
+        _unlink(partial)
         raise RigInputError(str(e)) from None
-    log: L.LogWriter | L.NullLog = L.LogWriter(partial, validate=opts.validate_log) if opts.logging else L.NullLog()
+    try:
+        log: L.LogWriter | L.NullLog = (L.LogWriter(partial, validate=opts.validate_log) if opts.logging
+                                        else L.NullLog())
+    except L.LogError as e:
+        port.close()
+        _unlink(partial)
+        if not keep_eeprom:
+            _unlink(eeprom_partial)
+        raise RigInputError(f"--out {out}: {e}") from None
     result: RunResult | None = None
+    failure: str | None = None   # a write error: reported once the files are in order
     try:
         link = RobotLink(port)
         if opts.logging:
@@ -634,7 +661,7 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
                                   "clock_hz": str(link.probe.clock_hz if link.probe is not None else sc.robot.clock_hz),
                                   **({"line_noise": repr(opts.line_noise), "line_seed": str(opts.line_seed)}
                                      if opts.line_noise else {})})
-        runner = Runner(sc, method, opts, link, power, log, reporter)
+        runner = Runner(sc, method, opts, link, power, log, rep)
         try:
             result = runner.run()
         except RunAborted as e:
@@ -646,27 +673,52 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
         except KeyboardInterrupt:
             log.log(link.now_ns(), L.LOG_FATAL, "interrupted")
             raise
+    except (L.LogError, OSError) as e:   # the log or the EEPROM file could not be written
+        failure = (f"{e}" if isinstance(e, L.LogError) else
+                   f"{getattr(e, 'filename', None) or 'a file'}: write failed: {e.strerror or e}") + "; the run stopped"
     finally:
         try:
-            port.close()
+            port.close()    # saves the emulated board's EEPROM file
+        except (OSError, SerialException) as e:
+            if failure is None and keep_eeprom and eeprom_file is not None:
+                failure = f"{eeprom_file}: the EEPROM file was not saved: {str(e).splitlines()[0]}"
         except Exception:  # noqa: BLE001 - closing must not hide the run's outcome
             pass
         log.close()
+        write_error = getattr(log, "write_error", None)
         final_log = final_eeprom = None
-        if opts.logging and partial.exists():
+        if write_error:
+            result = None
+            failure = failure or f"{partial}: {write_error}; the run stopped"
+            final_log = partial if partial.exists() else None   # kept as written: readable, recoverable
+        elif opts.logging and partial.exists():
             if result is not None and result.ok:
                 final_log = out
             else:
                 final_log = out if not out.exists() else _free_name(out.with_name(out.stem + ".failed" + out.suffix))
             os.replace(partial, final_log)
         if not keep_eeprom and eeprom_partial.exists():
-            target = (final_log or out).with_suffix(".eeprom.bin")
+            target = (out if write_error else (final_log or out)).with_suffix(".eeprom.bin")
             if target.exists() and not (result is not None and result.ok):
                 target = _free_name(target)
-            os.replace(eeprom_partial, target)
-            final_eeprom = target
+            try:
+                os.replace(eeprom_partial, target)
+                final_eeprom = target
+            except OSError:
+                final_eeprom = eeprom_partial
         elif keep_eeprom and eeprom_file is not None:
             final_eeprom = Path(eeprom_file)
         if result is not None:
             result.log_path, result.eeprom_path = final_log, final_eeprom
+    if failure is not None:
+        kept = (f"; {final_log} keeps what was written (rig recover {final_log})"
+                if final_log is not None and final_log.suffix == places.PARTIAL_SUFFIX else "")
+        raise RigInputError(failure + kept)
     return result
+
+
+def _unlink(path: Path) -> None:
+    try:
+        path.unlink()
+    except FileNotFoundError:
+        pass

@@ -52,7 +52,7 @@ def test_malformed_scenario(tmp_path, capsys):
 
 def test_missing_scenario_and_bad_arguments(tmp_path, capsys):
     assert "no such scenario file" in one_line_error(capsys, ["run", str(tmp_path / "none.yaml")])
-    assert "invalid int value" in one_line_error(capsys, ["run", "x.yaml", "--seed", "abc"])
+    assert "--seed: 'abc' is not an integer" in one_line_error(capsys, ["run", "x.yaml", "--seed", "abc"])
     assert "invalid choice" in one_line_error(capsys, ["frobnicate"])
     p = write_scenario(tmp_path)
     assert "must be a .mcap file" in one_line_error(capsys, ["run", str(p), "--out", str(tmp_path / "x.txt")])
