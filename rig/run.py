@@ -623,22 +623,20 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
             raise RigInputError("--line-noise damages the emulated line; it cannot be used with --port")
         url, port_desc, eeprom_file, keep_eeprom = opts.port, opts.port, None, True
     baud = opts.baud or sc.robot.baud
+    try:  # the log's header first: a disk that cannot take it fails before the board runs
+        log: L.LogWriter | L.NullLog = (L.LogWriter(partial, validate=opts.validate_log) if opts.logging
+                                        else L.NullLog())
+    except L.LogError as e:
+        _unlink(partial)
+        raise RigInputError(f"--out {out}: {e}") from None
     try:  # a board that cannot be opened leaves nothing behind
         port = open_port(url, baud)
     except LinkError as e:
+        log.close()
         if not keep_eeprom:
             _unlink(eeprom_partial)
         _unlink(partial)
         raise RigInputError(str(e)) from None
-    try:
-        log: L.LogWriter | L.NullLog = (L.LogWriter(partial, validate=opts.validate_log) if opts.logging
-                                        else L.NullLog())
-    except L.LogError as e:
-        port.close()
-        _unlink(partial)
-        if not keep_eeprom:
-            _unlink(eeprom_partial)
-        raise RigInputError(f"--out {out}: {e}") from None
     result: RunResult | None = None
     failure: str | None = None   # a write error: reported once the files are in order
     try:

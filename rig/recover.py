@@ -1,0 +1,147 @@
+"""`rig recover LOG.partial [--out LOG.mcap]`: a complete, indexed MCAP from a log whose writer died.
+
+A run killed (SIGKILL, power loss, a full disk) leaves ``<out>.partial``: a header, the schemas and
+channels, every chunk finished before the end, and maybe half a chunk; no summary, no indexes, no footer.
+The mcap library's indexed reader (``make_reader(f).iter_messages()``) cannot read that. Recovery reads
+the file record by record with mcap's StreamReader up to the first incomplete or damaged record and writes
+everything before it (schemas, channels, messages with their times and sequence numbers, metadata,
+attachments) through mcap's Writer, which adds the chunk indexes, the summary and the footer, as the mcap
+CLI's `recover` does. The .partial itself is left as it is; an existing file is never replaced.
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
+from mcap.stream_reader import StreamReader
+from mcap.writer import CompressionType, Writer
+
+from rig import log as L
+from rig.places import PARTIAL_SUFFIX
+
+EXIT_OK, EXIT_BAD_INPUT = 0, 2
+
+
+class RecoverError(Exception):
+    """A file that cannot be recovered, or a place that cannot be written (one line)."""
+
+
+@dataclass(frozen=True)
+class Recovered:
+    path: Path
+    messages: int
+    attachments: int
+    metadata: int
+    complete: bool  # the source had its footer: nothing was lost
+    stopped_at: str  # what ended the readable part ('' when complete)
+
+
+def default_output(partial: Path) -> Path:
+    """LOG.mcap.partial -> LOG.mcap, or LOG.recovered[-N].mcap when that exists (never replaced)."""
+    name = partial.name.removesuffix(PARTIAL_SUFFIX) if partial.name.endswith(PARTIAL_SUFFIX) else partial.name
+    base = partial.with_name(name if name.endswith(".mcap") else name + ".mcap")
+    if not base.exists():
+        return base
+    n = 1
+    while True:
+        cand = base.with_name(f"{base.stem}.recovered{'' if n == 1 else f'-{n}'}.mcap")
+        if not cand.exists():
+            return cand
+        n += 1
+
+
+def recover(partial: Path, out: Path | None = None) -> Recovered:
+    try:
+        raw = partial.read_bytes()
+    except OSError as e:
+        raise RecoverError(f"{partial}: cannot read: {e.strerror}") from None
+    out = out or default_output(partial)
+    if out.exists():
+        raise RecoverError(f"--out {out}: exists (recover never replaces a file)")
+    records = StreamReader(io.BytesIO(raw), validate_crcs=True).records
+    header: Header | None = None
+    body: list = []
+    complete, stopped = False, ""
+    while True:
+        try:
+            record = next(records)
+        except StopIteration:
+            break
+        except Exception as e:  # noqa: BLE001 - EOF, half a chunk (zstd, struct, CRC): the end of the data
+            stopped = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+            break
+        if isinstance(record, Header):
+            header = record
+        elif isinstance(record, Footer):
+            complete = True
+        elif isinstance(record, Schema | Channel | Message | Metadata | Attachment):
+            body.append(record)
+    if header is None:
+        raise RecoverError(f"{partial}: not an MCAP log (no header: {stopped or 'empty'})")
+    tmp = out.with_name(out.name + ".tmp")
+    try:
+        n_msg = n_att = n_meta = 0
+        with open(tmp, "xb") as f:
+            w = Writer(f, chunk_size=L.CHUNK_SIZE, compression=CompressionType.ZSTD)
+            w.start(profile=header.profile, library=header.library)
+            schema_ids: dict[int, int] = {}
+            channel_ids: dict[int, int] = {}
+            for r in body:
+                if isinstance(r, Schema):
+                    if r.id not in schema_ids:
+                        schema_ids[r.id] = w.register_schema(r.name, r.encoding, r.data)
+                elif isinstance(r, Channel):
+                    if r.id not in channel_ids:
+                        channel_ids[r.id] = w.register_channel(r.topic, r.message_encoding,
+                                                               schema_ids.get(r.schema_id, 0), dict(r.metadata))
+                elif isinstance(r, Message):
+                    if r.channel_id not in channel_ids:
+                        raise RecoverError(f"{partial}: message on unknown channel id {r.channel_id}")
+                    w.add_message(channel_ids[r.channel_id], log_time=r.log_time, data=r.data,
+                                  publish_time=r.publish_time, sequence=r.sequence)
+                    n_msg += 1
+                elif isinstance(r, Metadata):
+                    w.add_metadata(r.name, dict(r.metadata))
+                    n_meta += 1
+                elif isinstance(r, Attachment):
+                    w.add_attachment(create_time=r.create_time, log_time=r.log_time, name=r.name,
+                                     media_type=r.media_type, data=r.data)
+                    n_att += 1
+            w.finish()
+        os.replace(tmp, out)
+    except FileExistsError:
+        raise RecoverError(f"--out {out}: {tmp} exists (another recovery running?)") from None
+    except OSError as e:
+        try:
+            tmp.unlink()
+        except OSError:
+            pass
+        raise RecoverError(f"--out {out}: cannot write: {e.strerror or e}") from None
+    except RecoverError:
+        tmp.unlink(missing_ok=True)
+        raise
+    return Recovered(out, n_msg, n_att, n_meta, complete, stopped)
+
+
+def cmd_recover(args) -> int:
+    try:
+        r = recover(Path(args.partial), Path(args.out) if args.out else None)
+    except RecoverError as e:
+        print(f"rig recover: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    ending = "the source was complete" if r.complete else f"the source ends in an incomplete record ({r.stopped_at})"
+    print(f"{r.path}: {r.messages} messages, {r.attachments} attachments, {r.metadata} metadata records "
+          f"recovered; {ending}")
+    return EXIT_OK
+
+
+def register(sub) -> None:
+    p = sub.add_parser("recover", help="make a complete, indexed MCAP from a killed run's .partial log")
+    p.add_argument("partial", metavar="LOG.partial")
+    p.add_argument("--out", metavar="LOG.mcap", help="default: the name without .partial (never replaced)")
+    p.set_defaults(func=cmd_recover)
