@@ -77,6 +77,9 @@ class Eeprom24C256:
         self._write_end = 0
         self.powered = True
         self.pages_written = 0
+        # When a list: the board cycle at which each byte on the bus (address or data, either direction)
+        # ended with its ACK clock. Off by default (it grows with every byte); tests turn it on.
+        self.byte_ends: list[int] | None = None
         self._reset_bus()
 
     # ----- bus state -----
@@ -174,6 +177,8 @@ class Eeprom24C256:
         if self._state == _RECEIVE:
             if self._in_ack:
                 # End of our ACK clock: release SDA, go on with the next byte.
+                if self.byte_ends is not None:
+                    self.byte_ends.append(cycle)
                 self._in_ack = False
                 self.sda_drive = 1
                 self._shift = 0
@@ -190,6 +195,8 @@ class Eeprom24C256:
                     self.sda_drive = 1
         elif self._state == _TRANSMIT:
             if self._in_ack:
+                if self.byte_ends is not None:
+                    self.byte_ends.append(cycle)
                 self._in_ack = False
                 if self._master_acked:
                     self._load_transmit_byte()

@@ -134,6 +134,14 @@ class Probe:
     def cut_power_at(self, cycle: int) -> None:
         self._board.cut_power_at(cycle)
 
+    def record_i2c_bytes(self, on: bool = True) -> None:
+        """Start (or stop) recording the cycle at which each byte on the EEPROM's I2C bus ends."""
+        self._board.eeprom.byte_ends = [] if on else None
+
+    def i2c_byte_ends(self) -> list[int]:
+        """Board cycles at which each I2C byte ended (with its ACK clock) since record_i2c_bytes()."""
+        return list(self._board.eeprom.byte_ends or [])
+
 
 class Serial(SerialBase):
     """The emulated board as a pyserial port."""
