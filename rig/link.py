@@ -93,6 +93,7 @@ class Wait(enum.Enum):
 class LinkCounters:
     """What the line did to the link's frames (the run's /link/health channel and summary)."""
     commands: int = 0          # commands sent (each once, however many attempts)
+    frames_received: int = 0   # valid frames from the robot (answers, late or repeated answers, BOOT)
     retried_commands: int = 0  # commands answered only after one or more resends
     resends: int = 0           # frames sent again with the same SEQ
     failed_commands: int = 0   # commands with no valid answer after MAX_ATTEMPTS
@@ -230,6 +231,7 @@ class RobotLink:
             noise = self.decoder.skipped - skipped   # bytes outside any frame: a damaged SOF, or garbage
             c.skipped_bytes += noise
             self._frames.extend(frames)
+            c.frames_received += len(frames)
             if frames:
                 self._consecutive_errors = 0
             if noise and not frames and not errors:

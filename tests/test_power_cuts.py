@@ -46,7 +46,8 @@ def episodes(link: L.RobotLink, world: World, n: int) -> None:
                 break
             flags = P.FLAG_BUMP if world.step(reply.action).bump else 0
             steps += 1
-            world.energy = ENERGY
+            if world.energy < ENERGY // 2:
+                world.energy = ENERGY   # a fresh battery; the rewards come from the energy's changes
 
 
 def q_table(link: L.RobotLink) -> bytes:

@@ -1,0 +1,125 @@
+"""Soak: a long learning run with power cycles on the emulated board, through the rig's own runner and log.
+
+    nice -n 19 .venv/bin/python bench/soak.py [--steps 1000000] [--battery 4000] [--keep LOG.mcap]
+
+The world is the largest grid the firmware takes (16x16), start and goal in opposite corners (15 moves
+apart) and a step limit of 10, so every learning episode is exactly 10 moves and --steps sets the number of
+learning steps; a battery of --battery energy units forces a power cycle (SAVE, power off, power on, LOAD,
+policy check) every few hundred episodes. Prints the host memory (resident set) after the first episode and
+at the end (the requirement: growth under 10 %), the log size per learning step, steps per wall second, and
+the run's own checks (statistics and policy preserved at every power cycle).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from rig.run import Reporter, RunOptions, run_scenario  # noqa: E402
+from rig.scenario import MIN_BATTERY_CAPACITY, parse_scenario  # noqa: E402
+
+STEP_LIMIT = 10
+MAX_EPISODES = 100_000   # rig.scenario's limit: 10^6 steps at 10 per episode
+MEMORY_GROWTH_BUDGET = 0.10
+
+SCENARIO = """\
+name: soak
+description: every episode 10 moves on a 16x16 grid, a small battery, for a long time
+world:
+  size: [16, 16]
+  start: [15, 0]
+  goal: [0, 15]
+robot:
+  firmware: {firmware}
+learning:
+  method: improved
+  alpha: 0.5
+  gamma: 0.9
+  temperature: 0.05
+  mu: 0.05
+  nu: 0.5
+  seed: 9
+  shaping: 0.3
+run:
+  episodes: {episodes}
+  step_limit: {step_limit}
+  evaluate_every: {episodes}
+  stop_on_convergence: false
+  battery:
+    capacity: {battery}
+expect:
+  eeprom_stats_match: true
+  policy_preserved: true
+  no_motor_faults: true
+"""
+
+
+def rss_bytes() -> int:
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+
+
+class Sampler(Reporter):
+    def __init__(self, total: int):
+        self.total = total
+        self.after_first: int | None = None
+        self.t0 = time.perf_counter()
+        self.last_print = self.t0
+
+    def episode_started(self, episode: int, total: int) -> None:
+        if episode == 2 and self.after_first is None:
+            self.after_first = rss_bytes()
+        now = time.perf_counter()
+        if now - self.last_print > 60:
+            self.last_print = now
+            print(f"  episode {episode}/{total}, RSS {rss_bytes() / 2**20:.1f} MiB, {now - self.t0:.0f} s",
+                  flush=True)
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--steps", type=int, default=1_000_000, help="learning steps (a multiple of 10)")
+    ap.add_argument("--battery", type=int, default=4000, help="battery capacity (energy units)")
+    ap.add_argument("--keep", type=Path, help="keep the log here (default: a temporary directory)")
+    a = ap.parse_args()
+    episodes = math.ceil(a.steps / STEP_LIMIT)
+    if not 1 <= episodes <= MAX_EPISODES or a.battery < MIN_BATTERY_CAPACITY:
+        ap.error(f"--steps 1..{MAX_EPISODES * STEP_LIMIT}, --battery >= {MIN_BATTERY_CAPACITY}")
+    with tempfile.TemporaryDirectory() as tmp:
+        text = SCENARIO.format(firmware=ROOT / "firmware" / "robot.ihx", episodes=episodes,
+                               step_limit=STEP_LIMIT, battery=a.battery)
+        sc = parse_scenario(text, str(Path(tmp) / "soak.yaml"))
+        out = a.keep or Path(tmp) / "soak.mcap"
+        sampler = Sampler(episodes)
+        start = rss_bytes()
+        t0 = time.perf_counter()
+        res = run_scenario(sc, "improved", RunOptions(out=out), sampler)
+        wall = time.perf_counter() - t0
+        end = rss_bytes()
+        size = res.log_path.stat().st_size
+    s = res.summary
+    first = sampler.after_first or start
+    growth = end / first - 1
+    print(f"soak: {s['steps']} learning steps, {s['episodes']} episodes, {s['power_cycles']} power cycles, "
+          f"robot time {s['robot_time_s']:.0f} s, wall {wall:.0f} s ({s['steps'] / wall:.0f} steps/s)")
+    print(f"host memory (RSS): {start / 2**20:.1f} MiB before the run, {first / 2**20:.1f} MiB after the first "
+          f"episode, {end / 2**20:.1f} MiB at the end: growth {100 * growth:+.1f} % "
+          f"(budget {100 * MEMORY_GROWTH_BUDGET:.0f} %)")
+    print(f"log: {size} bytes, {size / max(1, s['steps']):.0f} bytes per learning step")
+    print(f"link: {s['link']}")
+    for name, ok, detail in res.expectations:
+        print(f"  {'ok' if ok else 'FAILED'} {name}: {detail}")
+    checks_ok = all(ok for n, ok, _ in res.expectations if n not in ("converged_within", "eval_path"))
+    return 0 if growth < MEMORY_GROWTH_BUDGET and checks_ok else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
