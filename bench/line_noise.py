@@ -28,6 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from rig import link as L  # noqa: E402
 from rig import log as LOG  # noqa: E402
+from rig import messages as M  # noqa: E402
 from rig import protocol as P  # noqa: E402
 from rig.eeprom_layout import XRAM_Q_ADDR  # noqa: E402
 from rig.run import RunOptions, run_scenario  # noqa: E402
@@ -48,7 +49,7 @@ def scenario_figures(path: Path, rate: float, seed: int, tmp: Path) -> bool:
                            RunOptions(out=tmp / f"{label.replace(' ', '-')}.mcap", line_noise=noise, line_seed=seed))
         wall = time.perf_counter() - t0
         log = LOG.read_log(res.log_path)
-        q = log.data("/learning/q")[-1]["q"]
+        q = log.data(M.Q_TABLE.topic)[-1]["q"]
         runs[label] = (res, wall, q)
         s = res.summary
         print(f"{sc.name} {label}: {'PASS' if res.ok else 'FAIL ' + ', '.join(res.failed)}; "
@@ -86,7 +87,7 @@ def frozen_table(link: L.RobotLink) -> bytes:
             if world.energy < 15000:
                 world.energy = 30000
     link.stop()   # behaving: the table no longer changes
-    return link.probe.read_xram(XRAM_Q_ADDR, SIDE * SIDE * P.N_ACTIONS * 2)
+    return link.port.probe.read_xram(XRAM_Q_ADDR, SIDE * SIDE * P.N_ACTIONS * 2)
 
 
 def frame_figures(rate: float, seed: int, commands: int) -> bool:

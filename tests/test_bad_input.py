@@ -24,6 +24,7 @@ import pytest
 
 from emulator import cli as emu_cli
 from rig import log as L
+from rig import messages as M
 from rig.cli import main as rig_main
 from rig.recover import recover
 
@@ -204,7 +205,7 @@ def test_bad_input_is_one_line_naming_the_problem_and_place(case: Case, capsys):
         elif case.after == "partial_readable":
             partial = d / "r.mcap.partial"
             log = L.read_log(partial)
-            assert log.truncated and log.data("/episode/summary"), "nothing readable kept"
+            assert log.truncated and log.data(M.EPISODE_SUMMARY.topic), "nothing readable kept"
             rec = recover(partial)
             assert rec.messages == len(log.messages) and rec.path == d / "r.mcap"
     finally:

@@ -187,7 +187,7 @@ def test_ee_read_answers_are_checked_over_noise(tmp_path):
     ee.write_bytes(image)
     link = booted(L.emu_url(IMAGE, ee, seed=1) + NoiseSettings.byte_error_rate(0.02, 5).url_query())
     try:
-        image = link.probe.eeprom_image()   # as the firmware left it after its boot
+        image = link.port.probe.eeprom_image()   # as the firmware left it after its boot
         for addr in range(0, 48 * 60, 48):
             assert link.ee_read(addr, 48) == image[addr:addr + 48]
         assert link.counters.failed_commands == 0 and link.counters.retried_commands > 0

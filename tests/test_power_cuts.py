@@ -69,16 +69,16 @@ def up_to_the_save(cut_offset: int | None = None):
     episodes(link, world, 2)
     link.stop()
     q_new = q_table(link)
-    start = link.probe.cycles
+    start = link.port.probe.cycles
     facts = {"previous": previous, "q_previous": q_previous, "q_new": q_new, "start": start}
     if cut_offset is None:
-        link.probe.record_i2c_bytes()
+        link.port.probe.record_i2c_bytes()
         facts["new"] = link.save()
-        facts["end"] = link.probe.cycles
-        facts["byte_ends"] = link.probe.i2c_byte_ends()
-        link.probe.record_i2c_bytes(False)
+        facts["end"] = link.port.probe.cycles
+        facts["byte_ends"] = link.port.probe.i2c_byte_ends()
+        link.port.probe.record_i2c_bytes(False)
     else:
-        link.probe.cut_power_at(start + cut_offset)
+        link.port.probe.cut_power_at(start + cut_offset)
         try:
             facts["answer"] = link.command(P.T_SAVE, timeout_s=SAVE_TIMEOUT_S)
         except L.LinkError:

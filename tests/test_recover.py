@@ -9,6 +9,7 @@ import pytest
 from mcap.reader import make_reader
 
 from rig import log as L
+from rig import messages as M
 from rig.cli import main
 from rig.recover import RecoverError, recover
 
@@ -86,5 +87,5 @@ def test_a_new_run_never_clobbers_another_runs_partial(tmp_path, capsys):
     text = capsys.readouterr().out
     assert other.read_bytes() == b"another run's log, still being written"
     assert f"{other} is another run's log" in " ".join(text.split()), text
-    assert L.read_log(out).data("/run/summary")[-1]["ok"]
+    assert L.read_log(out).data(M.RUN_SUMMARY.topic)[-1]["ok"]
     assert not (tmp_path / "r-2.mcap.partial").exists(), "this run's own partial was not renamed"

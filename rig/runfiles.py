@@ -1,0 +1,88 @@
+"""The files of one run: the log written to <out>.partial and renamed at the end, and the emulated
+EEPROM's file (docs/scenarios.md "Output files").
+
+The log goes over <out> when the run passed (or <out> does not exist yet), otherwise to a free
+<out-stem>.failed[-N].mcap, so an existing log is never replaced by a failed run. A fresh emulated EEPROM
+lives in <out-stem>.eeprom.partial during the run and is kept next to the log as <log-stem>.eeprom.bin.
+The places are checked and the partial names claimed by rig/places.py (another run's are never reused).
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+from rig import places
+
+
+def free_name(path: Path) -> Path:
+    """path, or the first path-N.ext that does not exist."""
+    if not path.exists():
+        return path
+    n = 2
+    while True:
+        cand = path.with_name(f"{path.stem}-{n}{path.suffix}")
+        if not cand.exists():
+            return cand
+        n += 1
+
+
+def output_paths(out: Path, method: str, comparison: bool) -> Path:
+    return out.with_name(f"{out.stem}-{method}{out.suffix}") if comparison else out
+
+
+@dataclass
+class RunFiles:
+    out: Path
+    eeprom: Path | None  # the EEPROM file the emulated board uses (None: a real board keeps its own)
+    keep_eeprom: bool  # the EEPROM file is the user's: used in place, never moved
+    partial_log: Path  # this run's own <out>.partial (or <out-stem>-N.mcap.partial, rig/places.py)
+    displaced: Path | None = None  # another run's .partial found at <out>.partial (left untouched)
+
+    @classmethod
+    def plan(cls, out: Path, emulated: bool, eeprom_override: Path | None, scenario_eeprom: str,
+             logging: bool = True, scenario_eeprom_where: str = "robot.eeprom") -> RunFiles:
+        """Check the places (PlaceError, one line) and claim this run's partial names."""
+        places.check_out(out)
+        if emulated and eeprom_override is not None:
+            places.check_eeprom_file(eeprom_override)
+        elif emulated and scenario_eeprom != "fresh":
+            places.check_eeprom_file(Path(scenario_eeprom), scenario_eeprom_where)
+        claimed = places.claim_partials(out, create_log=logging)
+        if not emulated:
+            return cls(out, None, True, claimed.log, claimed.displaced)
+        if eeprom_override is not None:
+            return cls(out, eeprom_override, True, claimed.log, claimed.displaced)
+        if scenario_eeprom != "fresh":
+            return cls(out, Path(scenario_eeprom), True, claimed.log, claimed.displaced)
+        return cls(out, claimed.eeprom, False, claimed.log, claimed.displaced)   # a fresh (erased) chip
+
+    def abandon(self) -> None:
+        """Nothing could be opened: leave nothing behind."""
+        if not self.keep_eeprom and self.eeprom.exists():
+            self.eeprom.unlink()
+        if self.partial_log.exists():
+            self.partial_log.unlink()
+
+    def finish(self, logged: bool, passed: bool, keep_partial: bool = False) -> tuple[Path | None, Path | None]:
+        """Rename the partial files; returns (log, EEPROM file). keep_partial: the log stopped at a write
+        error and stays the .partial it is (readable, `rig recover` completes it)."""
+        out, log = self.out, None
+        if keep_partial:
+            log = self.partial_log if self.partial_log.exists() else None
+        elif logged and self.partial_log.exists():
+            log = out if passed or not out.exists() else free_name(out.with_name(out.stem + ".failed" + out.suffix))
+            os.replace(self.partial_log, log)
+        if self.keep_eeprom:
+            return log, self.eeprom
+        if not self.eeprom.exists():
+            return log, None
+        target = (out if keep_partial else (log or out)).with_suffix(".eeprom.bin")
+        if target.exists() and not passed:
+            target = free_name(target)
+        try:
+            os.replace(self.eeprom, target)
+        except OSError:
+            return log, self.eeprom
+        return log, target
