@@ -20,7 +20,9 @@ def test_rts_power_cycle_is_a_cold_start_that_keeps_the_eeprom(tmp_path):
     try:
         link = RobotLink(port)
         assert link.wait_boot().payload[2] == P.RESET_POWER_ON
-        assert all(link.caps.has(a) for a in Ability)  # the emulated board offers every ability
+        # the emulated board offers every probe ability; line faults only when its line is noisy
+        assert all(link.caps.has(a) for a in Ability if a is not Ability.LINE_FAULTS)
+        assert not link.caps.has(Ability.LINE_FAULTS)
         cycles_before = port.probe.power_cycles
         power = make_power("rts", port, link.caps)
         assert isinstance(power, LinePower)
