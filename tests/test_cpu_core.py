@@ -6,22 +6,18 @@ import numpy as np
 import pytest
 from cpu_asm import assemble
 
-from emulator.core import (
-    ACC,
-    CODE_SIZE,
-    DPH,
-    DPL,
-    NO_LIMIT,
-    PSW,
-    SP,
-    STOP_ERROR,
-    STOP_LIMIT,
-    B,
-    Core,
-    ImageTooLarge,
-)
+from emulator.core import CODE_SIZE, NO_LIMIT, STOP_ERROR, STOP_LIMIT, Core, ImageTooLarge
 from emulator.disasm import disassemble
-from emulator.opcodes import CYCLES, HANDLER, LENGTHS, TABLE, UNDEFINED_OPCODE
+from emulator.opcodes import (
+    CYCLES,
+    HANDLER,
+    HANDLER_KEYS,
+    HANDLER_UNDEFINED,
+    LENGTHS,
+    TABLE,
+    UNDEFINED_OPCODE,
+)
+from emulator.sfr import ACC, DPH, DPL, PSW, SP, B
 
 CY, AC, OV, P = 0x80, 0x40, 0x04, 0x01
 
@@ -87,7 +83,10 @@ def test_each_opcode_advances_pc_by_its_length_and_cycles_by_the_table(op):
     assert core.instructions == 1
     if ins.mnemonic not in NON_SEQUENTIAL:
         assert core.pc == ins.length
-    assert HANDLER[op] == HANDLER[op]   # handler table is total
+    # the executor has a handler for it, and a shared handler serves one mnemonic only
+    assert HANDLER[op] != HANDLER_UNDEFINED
+    assert HANDLER_KEYS[HANDLER[op]][0] == ins.mnemonic
+    assert HANDLER[UNDEFINED_OPCODE] == HANDLER_UNDEFINED
 
 
 def test_undefined_opcode_stops_with_pc():
