@@ -86,7 +86,8 @@ class Sampler(Reporter):
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=1_000_000, help="learning steps (a multiple of 10)")
+    ap.add_argument("--steps", type=int, default=1_000_000,
+                    help="learning steps: episodes of 10 moves (an episode cut short by a spent battery has fewer)")
     ap.add_argument("--battery", type=int, default=4000, help="battery capacity (energy units)")
     ap.add_argument("--keep", type=Path, help="keep the log here (default: a temporary directory)")
     a = ap.parse_args()
@@ -115,9 +116,9 @@ def main() -> int:
           f"(budget {100 * MEMORY_GROWTH_BUDGET:.0f} %)")
     print(f"log: {size} bytes, {size / max(1, s['steps']):.0f} bytes per learning step")
     print(f"link: {s['link']}")
-    for name, ok, detail in res.expectations:
-        print(f"  {'ok' if ok else 'FAILED'} {name}: {detail}")
-    checks_ok = all(ok for n, ok, _ in res.expectations if n not in ("converged_within", "eval_path"))
+    for v in res.expectations:
+        print(f"  {'ok' if v.ok else 'FAILED'} {v.name}: {v.detail}")
+    checks_ok = all(v.ok for v in res.expectations)
     return 0 if growth < MEMORY_GROWTH_BUDGET and checks_ok else 1
 
 
