@@ -13,7 +13,7 @@ from rig.eeprom_layout import EEPROM_SIZE, XRAM_Q_ADDR
 from rig.link import LinkError, RobotLink, SlotReply, open_port
 from rig.power import Power, make_power
 
-FIRMWARE_VERSION_MAJOR = 1  # the protocol version this rig speaks (HELLO must report it)
+FIRMWARE_VERSION_MAJOR = P.FIRMWARE_VERSION_MAJOR  # the protocol version this rig speaks (HELLO must report it)
 BOOT_PROBE_S = 0.5  # a real board may have booted long before the rig opened its port: wait this long
 
 

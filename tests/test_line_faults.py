@@ -82,7 +82,7 @@ def test_one_flipped_bit_in_a_command_is_resent(byte, name):
     link = booted(write_damage={1: flip(byte, 4)})
     try:
         hello = link.hello()
-        assert (hello.version_major, hello.reset_cause) == (1, P.RESET_POWER_ON)
+        assert (hello.version_major, hello.reset_cause) == (P.FIRMWARE_VERSION_MAJOR, P.RESET_POWER_ON)
         assert link.counters.resends == 1 and link.counters.retried_commands == 1, name
     finally:
         link.close()
@@ -93,7 +93,7 @@ def test_one_flipped_bit_in_an_answer_is_resent(byte):
     # read 1 is the first piece of the HELLO answer (6 bytes), read 2 the rest
     link = booted(read_damage={1: flip(byte, 0)})
     try:
-        assert link.hello().version_major == 1
+        assert link.hello().version_major == P.FIRMWARE_VERSION_MAJOR
         assert link.counters.resends == 1
         c = link.counters
         assert c.corrupt_frames + c.truncated_frames + c.skipped_bytes > 0, c
@@ -109,7 +109,7 @@ def test_truncated_frame_followed_at_once_by_hello():
         link.wait_boot()
         cut = P.encode_frame(P.T_SENSOR, 200, bytes(5))[:6]   # stops after 6 of its 11 bytes
         port.write(cut)
-        assert link.hello().version_major == 1
+        assert link.hello().version_major == P.FIRMWARE_VERSION_MAJOR
         link.configure(CONFIG)
         link.start()
         reply = link.sensor(0, 0, P.FLAG_EPISODE_START, 100)
