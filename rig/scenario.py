@@ -288,6 +288,9 @@ class _Section:
         if v < 0 or v >= fmt.max_value + step / 2:
             raise self.doc.error(self.sub(key), f"{v:g} is outside 0..{fmt.max_value:g}, the range of {where}")
         raw = fmt.raw(min(v, fmt.max_value))
+        if v == 0 and min_raw:
+            raise self.doc.error(self.sub(key), f"0 is outside (0, {fmt.max_value:g}]: the smallest value of "
+                                                f"{where} it takes is {min_raw * step:g}")
         if raw < min_raw:
             raise self.doc.error(self.sub(key), f"{v:g} becomes {raw * step:g} in {where}: the smallest it "
                                                 f"takes is {min_raw * step:g}")
