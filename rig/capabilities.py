@@ -31,10 +31,16 @@ class BoardClock(Protocol):  # exact machine cycles: the rig's time is the board
     clock_hz: int
 
 
+@runtime_checkable
+class LineFaults(Protocol):  # what the emulated line's noise did (emu:// noise=..., docs/emulator.md)
+    counts: dict
+
+
 class Ability(Enum):
     MEMORY = MemoryProbe
     COILS = CoilProbe
     CLOCK = BoardClock
+    LINE_FAULTS = LineFaults
 
 
 @dataclass(frozen=True)
@@ -59,6 +65,7 @@ NONE = Capabilities({})
 
 
 def bind(port: Any) -> Capabilities:
-    """The abilities of an open port: each protocol its driver object (``port.probe``) implements."""
-    driver = getattr(port, "probe", None)
-    return Capabilities({a: driver for a in Ability if isinstance(driver, a.value)})
+    """The abilities of an open port: each protocol its driver objects (``port.probe``, and
+    ``port.line_noise`` when the emulated line is noisy) implement."""
+    drivers = [d for d in (getattr(port, "probe", None), getattr(port, "line_noise", None)) if d is not None]
+    return Capabilities({a: d for a in Ability for d in drivers if isinstance(d, a.value)})

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import serial
+
 from rig import protocol as P
 from rig.capabilities import Ability, Capabilities
 from rig.eeprom_layout import EEPROM_SIZE, XRAM_Q_ADDR
@@ -34,11 +36,21 @@ class Connection:
         if ask is not None and hasattr(self.power, "ask"):
             self.power.ask = ask
 
-    def close(self) -> None:
+    def close(self) -> str | None:
+        """Close the port (the emulated board saves its EEPROM file now). Returns why that failed, if it did
+        (a file that could not be written must not pass unnoticed)."""
         try:
             self.port.close()
+        except (OSError, serial.SerialException) as e:
+            return str(e).splitlines()[0] if str(e) else type(e).__name__
         except Exception:  # noqa: BLE001 - closing must not hide the run's outcome
             pass
+        return None
+
+    @property
+    def line_faults(self) -> dict | None:
+        """What the emulated line's noise did to the bytes, per direction (None: a clean or real line)."""
+        return self.caps.get(Ability.LINE_FAULTS).counts if self.caps.has(Ability.LINE_FAULTS) else None
 
     @property
     def clock_hz(self) -> int | None:
@@ -47,7 +59,7 @@ class Connection:
     def first_boot(self) -> P.Frame | None:
         """The BOOT frame after the port opened (None: a real board that booted before)."""
         if self.caps.has(Ability.CLOCK):  # the emulated board powers on with the port
-            return self.link.wait_boot()
+            return self.link.wait_boot(lost_ok=True)   # None: damaged on a noisy line (HELLO tells)
         try:
             return self.link.wait_boot(BOOT_PROBE_S)
         except LinkError:

@@ -56,12 +56,14 @@ EXPECTATION = Channel("/run/expectation", "expectation", ("name", "ok", "detail"
 RUN_SUMMARY = Channel("/run/summary", "run_summary", (
     "scenario", "method", "episodes", "steps", "robot_time_s", "converged_episode", "converged_steps",
     "converged_time_s", "eval_path_length", "shortest_path_length", "eval_collisions", "learning_collisions",
-    "power_cycles", "max_step_cycles", "motor_faults", "ok", "failed"))
+    "power_cycles", "max_step_cycles", "motor_faults", "ok", "failed", "link", "line_faults"))
+LINK_HEALTH = Channel("/link/health", "link_health", ("event", "command", "seq", "attempts", "reasons",
+                                                      "counters", "line_faults"))
 
 # The order fixes the channel ids of a log (append new channels at the end).
 CHANNELS: tuple[Channel, ...] = (WORLD_MAP, WORLD_STATE, SENSORS, ACTION, MOTORS, Q_TABLE, EPISODE_SUMMARY,
                                  EVALUATION, EEPROM_STATS, POWER, SERIAL_TX, SERIAL_RX, RIG_LOG, EXPECTATION,
-                                 RUN_SUMMARY)
+                                 RUN_SUMMARY, LINK_HEALTH)
 BY_TOPIC: dict[str, Channel] = {c.topic: c for c in CHANNELS}
 SERIAL = (SERIAL_TX, SERIAL_RX)
 

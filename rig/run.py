@@ -33,6 +33,7 @@ from rig.judge import RESYNC_SUFFIX, Judge, RunFacts, Verdict, flag_names, stats
 from rig.link import LinkError, RobotReset, emu_url
 from rig.mcu import CODE_SIZE
 from rig.power import PowerError
+from rig.places import PARTIAL_SUFFIX, PlaceError
 from rig.runfiles import RunFiles
 from rig.scenario import Scenario
 from rig.world import BATTERY_RESERVE, Tally, World, reward_from_energy
@@ -52,6 +53,8 @@ class RunOptions:
     logging: bool = True
     validate_log: bool = False
     eeprom: Path | None = None  # override the scenario's EEPROM choice
+    line_noise: float | None = None  # emulated board: fraction of the line's bytes damaged (docs/emulator.md)
+    line_seed: int = 0
 
 
 @dataclass
@@ -314,8 +317,11 @@ class Runner:
         self.board.power_cut()
         self.battery_cycle += 1
         self.power_event("on", reason)
-        boot = self.link.wait_boot()
-        cause = boot.payload[2] if len(boot.payload) > 2 else None
+        boot = self.link.wait_boot(lost_ok=True)
+        if boot is None:  # the BOOT frame was damaged on the line: HELLO tells the reset cause
+            cause = self.link.hello().reset_cause
+        else:
+            cause = boot.payload[2] if len(boot.payload) > 2 else None
         self.violations(self.power_event("boot", reason, reset_cause=cause))
         load = self.handshake(reason)
         problems = self.judge.policy_cycle_problems(load.slot, load.generation, q_before, self.read_q(via_link=True))
@@ -434,7 +440,12 @@ class Runner:
             "eval_path_length": last.length if last else None, "shortest_path_length": self.shortest,
             "eval_collisions": last.collisions if last else None, "learning_collisions": self.learn_collisions,
             "power_cycles": self.power_cycles, "max_step_cycles": f.max_step_cycles,
-            "motor_faults": len(f.motor_faults) + len(f.motion_errors), "ok": not failed, "failed": failed}
+            "motor_faults": len(f.motor_faults) + len(f.motion_errors),
+            "link": self.link.counters.as_dict(), "line_faults": self.board.line_faults,
+            "ok": not failed, "failed": failed}
+        self.emit(M.LINK_HEALTH, self.t(), {
+            "event": "total", "command": None, "seq": None, "attempts": None, "reasons": [],
+            "counters": summary["link"], "line_faults": summary["line_faults"]})
         for v in expectations:
             self.emit(M.EXPECTATION, self.t(), v.record())
             if not v.ok:
@@ -449,36 +460,62 @@ class Runner:
 
 def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter | None = None,
                  ask: Callable[[str], str] | None = None) -> RunResult:
-    """Run one method of a scenario; the files are named and kept as rig/runfiles.py says."""
+    """Run one method of a scenario; the files are named and kept as rig/runfiles.py says. The places
+    written are checked before the board is opened (rig/places.py); another run's .partial is never
+    reused. A write error during the run ends it with RigInputError naming the file; the .partial then
+    keeps every chunk completed before it."""
     fw = firmware_info(sc.robot.firmware)
+    if opts.seed is not None and not 0 <= opts.seed <= P.SEED_MAX:
+        raise RigInputError(f"--seed {opts.seed} is outside 0..{P.SEED_MAX} (the robot's seed is 16 bits)")
+    if opts.line_noise and opts.port is not None:
+        raise RigInputError("--line-noise damages the emulated line; it cannot be used with --port")
     seed = opts.seed if opts.seed is not None else sc.learning.seed
-    files = RunFiles.plan(opts.out, opts.port is None, opts.eeprom, sc.robot.eeprom)
+    try:
+        files = RunFiles.plan(opts.out, opts.port is None, opts.eeprom, sc.robot.eeprom, opts.logging,
+                              f"{sc.path}: robot.eeprom")
+    except PlaceError as e:
+        raise RigInputError(str(e)) from None
+    rep = reporter or Reporter()
+    if files.displaced is not None:
+        rep.message(f"{files.displaced} is another run's log (killed or still running; `rig recover` "
+                    f"it): this run writes {files.partial_log}")
     if opts.port is None:
-        url, port_desc = emu_url(sc.robot.firmware, files.eeprom, seed), "emu://?image=" + str(sc.robot.firmware)
+        url = emu_url(sc.robot.firmware, files.eeprom, seed, opts.line_noise, opts.line_seed)
+        port_desc = "emu://?image=" + str(sc.robot.firmware)
     else:
         url = port_desc = opts.port
     baud = opts.baud or sc.robot.baud
-    try:  # before any file is created: a board that cannot be opened leaves nothing behind
+    try:  # the log's header first: a disk that cannot take it fails before the board runs
+        log: L.LogWriter | L.NullLog = L.LogWriter(files.partial_log, validate=opts.validate_log) \
+            if opts.logging else L.NullLog()
+    except L.LogError as e:
+        files.abandon()
+        raise RigInputError(f"--out {opts.out}: {e}") from None
+    try:  # a board that cannot be opened leaves nothing behind
         board = Connection(url, baud, opts.power, ask)
     except (LinkError, PowerError) as e:
+        log.close()
         files.abandon()
         raise RigInputError(str(e)) from None
-    log: L.LogWriter | L.NullLog = L.LogWriter(files.partial_log, validate=opts.validate_log) if opts.logging \
-        else L.NullLog()
     result: RunResult | None = None
+    failure: str | None = None   # a write error: reported once the files are in order
     try:
         link = board.link
         if opts.logging:
             link.on_tx = lambda t, b: log.message(M.SERIAL_TX.topic, t, {"hex": b.hex(), "length": len(b)})
             link.on_rx = lambda t, b: log.message(M.SERIAL_RX.topic, t, {"hex": b.hex(), "length": len(b)})
+            link.on_retry = lambda t, d: log.message(M.LINK_HEALTH.topic, t, {"event": "retry", **d,
+                                                                               "line_faults": None})
         log.metadata(L.META_SCENARIO, {"name": sc.name, "path": str(sc.path), "text": sc.text,
                                        "sha256": sc.sha256, "method": method})
         log.metadata(L.META_FIRMWARE, fw)
         log.metadata(L.META_VERSIONS, versions())
         log.metadata(L.META_RUN, {"board": board.caps.board, "port": port_desc, "baud": str(baud),
                                   "power": opts.power, "seed": str(seed),
-                                  "clock_hz": str(board.clock_hz or sc.robot.clock_hz)})
-        runner = Runner(sc, method, opts, board, log, reporter)
+                                  "clock_hz": str(board.clock_hz or sc.robot.clock_hz),
+                                  **({"line_noise": repr(opts.line_noise), "line_seed": str(opts.line_seed)}
+                                     if opts.line_noise else {})})
+        runner = Runner(sc, method, opts, board, log, rep)
         try:
             result = runner.run()
         except RunAborted as e:
@@ -490,11 +527,24 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
         except KeyboardInterrupt:
             log.log(link.now_ns(), L.LOG_FATAL, "interrupted")
             raise
+    except (L.LogError, OSError) as e:   # the log or the EEPROM file could not be written
+        failure = (f"{e}" if isinstance(e, L.LogError) else
+                   f"{getattr(e, 'filename', None) or 'a file'}: write failed: {e.strerror or e}") + "; the run stopped"
     finally:
-        board.close()
+        not_saved = board.close()    # the emulated board saves its EEPROM file now
+        if not_saved and failure is None and files.keep_eeprom and files.eeprom is not None:
+            failure = f"{files.eeprom}: the EEPROM file was not saved: {not_saved}"
         log.close()
+        write_error = getattr(log, "write_error", None)
+        if write_error:
+            result = None
+            failure = failure or f"{files.partial_log}: {write_error}; the run stopped"
         passed = result is not None and result.ok
-        log_path, eeprom_path = files.finish(opts.logging, passed)
+        log_path, eeprom_path = files.finish(opts.logging, passed, keep_partial=bool(write_error))
         if result is not None:
             result.log_path, result.eeprom_path = log_path, eeprom_path
+    if failure is not None:
+        kept = (f"; {log_path} keeps what was written (rig recover {log_path})"
+                if log_path is not None and log_path.suffix == PARTIAL_SUFFIX else "")
+        raise RigInputError(failure + kept)
     return result

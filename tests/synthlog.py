@@ -303,6 +303,6 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
             "shortest_path_length": shortest, "eval_collisions": facts.last_eval[2] if facts.last_eval else None,
             "learning_collisions": tally.collisions, "power_cycles": power_cycles, "max_step_cycles": max_cycles,
             "motor_faults": len(facts.motion_errors), "ok": all(v.ok for v in expectations),
-            "failed": [v.name for v in expectations if not v.ok]})
+            "failed": [v.name for v in expectations if not v.ok], "link": {"commands": 0}, "line_faults": None})
         w.log(now(), L.LOG_INFO, "synthetic run finished")
     return path

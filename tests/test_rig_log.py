@@ -53,7 +53,10 @@ SAMPLES = {
                      "converged_episode": None, "converged_steps": None, "converged_time_s": None,
                      "eval_path_length": None, "shortest_path_length": 2, "eval_collisions": None,
                      "learning_collisions": 0, "power_cycles": 0, "max_step_cycles": 1500, "motor_faults": 0,
-                     "ok": True, "failed": []},
+                     "ok": True, "failed": [], "link": {"commands": 3, "resends": 1},
+                     "line_faults": {"to_board": {"bytes": 30, "flipped": 1, "dropped": 0, "duplicated": 0}}},
+    M.LINK_HEALTH.topic: {"event": "retry", "command": "SENSOR", "seq": 7, "attempts": 2,
+                          "reasons": ["NAK BAD_CRC"], "counters": {"commands": 3, "resends": 1}, "line_faults": None},
 }
 
 

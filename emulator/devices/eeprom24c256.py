@@ -53,6 +53,7 @@ WORD_ADDRESS_HIGH = 1
 WORD_ADDRESS_LOW = 2
 DATA = 3
 
+BYTE_LOG = 1024
 EEPROM_DTYPE = np.dtype([
     ("port", np.int64), ("scl_bit", np.int64), ("sda_bit", np.int64), ("mask", np.int64),  # wiring
     ("seen", np.int64),                 # the port latch at the last call
@@ -70,6 +71,9 @@ EEPROM_DTYPE = np.dtype([
     ("last_write_start", np.int64),
     ("write_address", np.int64, (PAGE_SIZE,)), ("write_value", np.uint8, (PAGE_SIZE,)),
     ("pages_written", np.int64), ("dirty", np.int64),
+    # the board cycle at which each of the last BYTE_LOG bytes on the bus ended (its ACK clock), and how many
+    # ended in all (the power-cut tests cut at every byte boundary: probe.i2c_byte_ends)
+    ("byte_count", np.int64), ("byte_end", np.int64, (BYTE_LOG,)),
 ])
 
 
@@ -190,6 +194,7 @@ def _scl_falling(e, mem, cycle):
     if e.bus == RECEIVE:
         if e.in_ack:
             # End of our ACK clock: release SDA, go on with the next byte.
+            _byte_ended(e, cycle)
             e.in_ack = 0
             e.sda_drive = 1
             e.shift = 0
@@ -206,6 +211,7 @@ def _scl_falling(e, mem, cycle):
                 e.sda_drive = 1
     elif e.bus == TRANSMIT:
         if e.in_ack:
+            _byte_ended(e, cycle)
             e.in_ack = 0
             if e.master_acked:
                 _load_transmit_byte(e, mem)
@@ -219,6 +225,12 @@ def _scl_falling(e, mem, cycle):
             e.sda_drive = 1       # the master's ACK slot
             e.in_ack = 1
             e.master_acked = 0
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def _byte_ended(e, cycle):
+    e.byte_end[e.byte_count % BYTE_LOG] = cycle
+    e.byte_count += 1
 
 
 @njit(cache=True, _nrt=False)
