@@ -1,17 +1,8 @@
 """The mini-robot board: AT89C52 core + 24C256 EEPROM + two steppers + the UART line to the host.
 
-Time: `board.cycles` counts machine cycles since the board was created and keeps counting across power
-cycles, resets and power-off periods (the core's own counter restarts at each power-on). Every cycle
-argument of the Board (advance_to, cut_power_at) and every device timestamp is in board cycles.
-
-The host side of the UART is modelled here (docs/emulator.md, "The link"): bytes sent by the host are
-paced at the line's baud rate, and each byte is checked against the firmware's UART bit time when its stop
-bit completes (in the compiled loop, emulator/uart.py); bytes the firmware sends are checked against the
-line's bit time when they complete.
-
-The devices (two steppers, the EEPROM) run inside the compiled loop on their pin changes
-(emulator/devices/bus.py): the loop is left only when the host must act (enough bytes for the reader, the
-cycle limit, an error, power-down).
+Board time (`board.cycles`, monotonic across power cycles: every cycle argument and device timestamp is a
+board cycle), the host side of the UART and the devices inside the compiled loop: docs/emulator.md,
+"Board API" and "The link".
 """
 
 from __future__ import annotations
@@ -263,9 +254,7 @@ class Board:
 
     def received(self) -> bytes:
         """Bytes the firmware sent on TXD since the last call (consumed)."""
-        out = bytes(v for v, _ in self._received)
-        self._received.clear()
-        return out
+        return bytes(v for v, _ in self.received_with_cycles())
 
     def unread(self, items: list[tuple[int, int]]) -> None:
         """Put back bytes taken by received_with_cycles() that the caller did not use (oldest first)."""

@@ -155,15 +155,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-instructions", type=int, required=True)
     p.set_defaults(func=cmd_trace)
 
-    p = sub.add_parser("serve", help="the mini-robot board behind a pseudo-terminal (emulator/serve.py)")
-    p.set_defaults(func=_cmd_serve, serve_parser=p)
+    # listed for --help only: main() hands `serve` and its own options to emulator/serve.py
+    sub.add_parser("serve", help="the mini-robot board behind a pseudo-terminal (emulator/serve.py)")
     return parser
-
-
-def _cmd_serve(args) -> int:
-    from emulator import serve
-
-    return serve.main(args) or 0
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -1,19 +1,8 @@
 """AT89C52 CPU core: state in numpy arrays and one structured record, one numba-compiled run loop.
 
-Timing model (machine cycles, 12 oscillator clocks each):
-- every instruction takes `opcodes.CYCLES[op]` cycles and advances the PC by `opcodes.LENGTHS[op]`
-  bytes; only jumps, calls and returns set the PC themselves;
-- timers are lazy (emulator/timers.py): their registers are brought up to date only when the program
-  touches a timer SFR, when a pin they depend on changes, or at the event horizon (the next cycle at
-  which something can happen: an enabled timer overflow becoming visible to the interrupt system, a
-  UART byte completing or arriving, `until_cycle`). The hot loop pays one compare per instruction;
-- an SFR access inside an instruction happens one machine cycle after the instruction starts
-  (the timer has counted the instruction's first cycle, as in uCsim);
-- interrupts (emulator/interrupts.py) are polled at the end of every instruction. Two timing profiles
-  exist (`Core.irq_timing`): "datasheet" (default: a flag raised in cycle k is seen by the poll in cycle
-  k+1, which must be the last cycle of an instruction; the hardware LCALL takes 2 cycles; no interrupt
-  right after RETI or a write to IE/IP) and "ucsim" (uCsim 0.6.4: a flag raised during an instruction is
-  taken at its end, the vectoring takes 1 cycle, only RETI blocks) for the differential tests.
+Timing model (cycles from emulator/opcodes.py, lazy timers in emulator/timers.py, the event horizon, SFR
+accesses one cycle into the instruction, the "datasheet" and "ucsim" interrupt profiles of
+emulator/interrupts.py): docs/emulator.md, "Core internals". The hot loop pays one compare per instruction.
 """
 
 from __future__ import annotations
@@ -35,26 +24,13 @@ CODE_SPACE = 0x10000             # 64 KB program address space; bytes beyond the
 DEFAULT_XRAM_SIZE = 0x8000
 UNMAPPED_READ = 0xFF             # what a MOVX read outside xram returns (floating bus, pulled up)
 
-# run() results
-STOP_LIMIT = 0
-STOP_CYCLE = 1
-STOP_PORT = 2
-STOP_TX = 3
-STOP_ERROR = 4
-STOP_POWERDOWN = 5
-STOP_DEVICE = 6      # a device's record is full (stepper fault log): the host must collect it
-STOP_NAMES = {STOP_LIMIT: "limit", STOP_CYCLE: "cycle", STOP_PORT: "port", STOP_TX: "tx",
-              STOP_ERROR: "error", STOP_POWERDOWN: "powerdown", STOP_DEVICE: "device"}
+# run() results (docs/emulator.md); STOP_DEVICE: a device's record is full (stepper fault log), the host
+# must collect it
+STOP_LIMIT, STOP_CYCLE, STOP_PORT, STOP_TX, STOP_ERROR, STOP_POWERDOWN, STOP_DEVICE = range(7)
+STOP_NAMES = dict(enumerate(("limit", "cycle", "port", "tx", "error", "powerdown", "device")))
 
 # SFR kinds: what an access must do besides touching sfr[]
-K_PLAIN = 0
-K_PORT = 1
-K_PSW = 2
-K_TIMER = 3
-K_SCON = 4
-K_SBUF = 5
-K_IEIP = 6
-K_PCON = 7
+K_PLAIN, K_PORT, K_PSW, K_TIMER, K_SCON, K_SBUF, K_IEIP, K_PCON = range(8)
 _KIND_OF = {SFR.PSW: K_PSW, SFR.SCON: K_SCON, SFR.SBUF: K_SBUF, SFR.IE: K_IEIP, SFR.IP: K_IEIP, SFR.PCON: K_PCON}
 _KIND_OF.update({a: K_PORT for a in SFR.PORT_ADDRESSES})
 _KIND_OF.update({a: K_TIMER for a in SFR.TIMER_ADDRESSES})
@@ -79,9 +55,15 @@ class ImageTooLarge(ValueError):
     """The code image does not fit the AT89C52's 8 KB of on-chip flash."""
 
 
-# ============================================================================================
-# Pins, horizon, events
-# ============================================================================================
+# ----- Pins, horizon, events -----
+
+@njit(cache=True, _nrt=False, inline="always")
+def _external_flag(tcon, it, ie, pin, fall3, new3):
+    """IEx after a P3 pin change: set on a falling edge (ITx = 1), else it follows the pin's low level."""
+    if tcon & it:
+        return tcon | ie if fall3 & pin else tcon
+    return tcon & ~ie & 0xFF if new3 & pin else tcon | ie
+
 
 @njit(cache=True, _nrt=False)
 def pins_changed(sfr, st, pins, t):
@@ -98,22 +80,8 @@ def pins_changed(sfr, st, pins, t):
     fall1 = old1 & ~new1
     st.pins_p3 = new3
     st.pins_p1 = new1
-    tcon = sfr[SFR.I_TCON]
-    if tcon & SFR.TCON_IT0:
-        if fall3 & SFR.P3_INT0:
-            tcon |= SFR.TCON_IE0
-    elif new3 & SFR.P3_INT0:
-        tcon &= ~SFR.TCON_IE0 & 0xFF
-    else:
-        tcon |= SFR.TCON_IE0
-    if tcon & SFR.TCON_IT1:
-        if fall3 & SFR.P3_INT1:
-            tcon |= SFR.TCON_IE1
-    elif new3 & SFR.P3_INT1:
-        tcon &= ~SFR.TCON_IE1 & 0xFF
-    else:
-        tcon |= SFR.TCON_IE1
-    sfr[SFR.I_TCON] = tcon
+    tcon = _external_flag(sfr[SFR.I_TCON], SFR.TCON_IT0, SFR.TCON_IE0, SFR.P3_INT0, fall3, new3)
+    sfr[SFR.I_TCON] = _external_flag(tcon, SFR.TCON_IT1, SFR.TCON_IE1, SFR.P3_INT1, fall3, new3)
     tmod = sfr[SFR.I_TMOD]
     if (fall3 & SFR.P3_T0) and (tmod & 0x04) and timer_runs(sfr, st, 0):
         timer01_step(sfr, st, 0, 1, t)
@@ -154,9 +122,7 @@ def _events(sfr, st, rxq, rxq_bit, txq, now, tx_stop):
     return -1
 
 
-# ============================================================================================
-# SFR access
-# ============================================================================================
+# ----- SFR access -----
 
 @njit(cache=True, _nrt=False, inline="always")
 def _sfr_read(sfr, st, pins, a, t, latch):
@@ -221,42 +187,29 @@ def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
                 sfr[SFR.I_TCON] |= SFR.TCON_IE0
             if not (v & SFR.TCON_IT1) and not (p3 & SFR.P3_INT1):
                 sfr[SFR.I_TCON] |= SFR.TCON_IE1
-        _horizon(sfr, st, rxq, t)
-        return W_RELOAD
-    if kind == K_SCON:
+    elif kind == K_SCON:
         if v & ~sfr[i] & (SFR.SCON_TI | SFR.SCON_RI):
             raise_hold(st, t - 1, t)
         sfr[i] = v
-        _horizon(sfr, st, rxq, t)
-        return W_RELOAD
-    if kind == K_SBUF:
+    elif kind == K_SBUF:
         # SBUF reads give the receive buffer (kept in sfr[]); a write starts a transmission.
         start_tx(sfr, st, v, t)
-        _horizon(sfr, st, rxq, t)
-        return W_RELOAD
-    if kind == K_IEIP:
+    elif kind == K_IEIP:
         sync(sfr, st, t)
         sfr[i] = v
         if st.ie_write_blocks:
             st.irq_skip = IRQ_SKIP_AFTER_THIS   # the run loop turns it into "after the next instruction"
-        _horizon(sfr, st, rxq, t)
-        return W_RELOAD
-    if kind == K_PCON:
+    else:
         sfr[i] = v
-        if v & SFR.PCON_PD:
-            st.cpu_state = CPU_PD
-            return W_SLEEP | W_RELOAD
-        if v & SFR.PCON_IDL:
-            st.cpu_state = CPU_IDLE
-            return W_SLEEP | W_RELOAD
-        return 0
-    sfr[i] = v
-    return 0
+        if kind != K_PCON or not v & (SFR.PCON_PD | SFR.PCON_IDL):
+            return 0
+        st.cpu_state = CPU_PD if v & SFR.PCON_PD else CPU_IDLE
+        return W_SLEEP | W_RELOAD
+    _horizon(sfr, st, rxq, t)
+    return W_RELOAD
 
 
-# ============================================================================================
-# Handlers and operand decodings
-# ============================================================================================
+# ----- Handlers and operand decodings -----
 
 # Handler numbers: H.<name> (emulator/opcodes.py), the run loop's single switch.
 
@@ -346,21 +299,6 @@ def _add(a, b, c, psw):
     return r, psw
 
 
-@njit(cache=True, _nrt=False)
-def _sub(a, b, c, psw):
-    """A - b - c (SUBB): (result, PSW with CY, AC, OV)."""
-    s = a - b - c
-    r = s & 0xFF
-    psw &= 0x3B
-    if s < 0:
-        psw |= SFR.PSW_CY
-    if (a & 0xF) - (b & 0xF) - c < 0:
-        psw |= 0x40
-    if (a ^ b) & (a ^ r) & 0x80:
-        psw |= SFR.PSW_OV
-    return r, psw
-
-
 @njit(cache=True, _nrt=False, inline="always")
 def _logic(h, v, x):
     if h == H.ORL_DIR_A or h == H.ORL_DIR_IMM:
@@ -370,9 +308,7 @@ def _logic(h, v, x):
     return v ^ x
 
 
-# ============================================================================================
-# The run loop
-# ============================================================================================
+# ----- The run loop -----
 
 @njit(cache=True, _nrt=False)
 def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, rxq_bit, txq,
@@ -465,14 +401,10 @@ def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, r
         elif h == H.JMP_AT_A_DPTR:
             pc = (np.int64(sfr[SFR.I_DPH]) * 256 + sfr[SFR.I_DPL] + sfr[SFR.I_ACC]) & 0xFFFF
         elif h == H.SJMP_REL or h == H.JC_REL or h == H.JNC_REL or h == H.JZ_REL or h == H.JNZ_REL:
-            if h == H.JC_REL:
-                take = (sfr[SFR.I_PSW] & SFR.PSW_CY) != 0
-            elif h == H.JNC_REL:
-                take = (sfr[SFR.I_PSW] & SFR.PSW_CY) == 0
-            elif h == H.JZ_REL:
-                take = sfr[SFR.I_ACC] == 0
-            elif h == H.JNZ_REL:
-                take = sfr[SFR.I_ACC] != 0
+            if h == H.JC_REL or h == H.JNC_REL:
+                take = ((sfr[SFR.I_PSW] & SFR.PSW_CY) != 0) == (h == H.JC_REL)
+            elif h == H.JZ_REL or h == H.JNZ_REL:
+                take = (sfr[SFR.I_ACC] == 0) == (h == H.JZ_REL)
             else:
                 take = True
             if take:
@@ -488,15 +420,8 @@ def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, r
                 w = _wr(iram, sfr, st, pins, watch, rxq, ba, v & ~m & 0xFF, t)
                 pc = _rel(pc, b2)
         elif h == H.CJNE_A_IMM_REL or h == H.CJNE_A_DIR_REL or h == H.CJNE_REG_IMM_REL:
-            if h == H.CJNE_A_IMM_REL:
-                x = np.int64(sfr[SFR.I_ACC])
-                y = np.int64(b1)
-            elif h == H.CJNE_A_DIR_REL:
-                y = _rd(iram, sfr, st, pins, b1, t)
-                x = np.int64(sfr[SFR.I_ACC])
-            else:
-                x = np.int64(iram[_reg(iram, sfr, op)])
-                y = np.int64(b1)
+            x = np.int64(iram[_reg(iram, sfr, op)]) if h == H.CJNE_REG_IMM_REL else np.int64(sfr[SFR.I_ACC])
+            y = _rd(iram, sfr, st, pins, b1, t) if h == H.CJNE_A_DIR_REL else np.int64(b1)
             _set_cy(sfr, x < y)
             if x != y:
                 pc = _rel(pc, b2)
@@ -549,10 +474,8 @@ def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, r
             sfr[SFR.I_ACC] = 0
         elif h == H.CPL_A:
             sfr[SFR.I_ACC] = ~sfr[SFR.I_ACC] & 0xFF
-        elif h == H.INC_A:
-            sfr[SFR.I_ACC] = (sfr[SFR.I_ACC] + 1) & 0xFF
-        elif h == H.DEC_A:
-            sfr[SFR.I_ACC] = (sfr[SFR.I_ACC] - 1) & 0xFF
+        elif h == H.INC_A or h == H.DEC_A:
+            sfr[SFR.I_ACC] = (sfr[SFR.I_ACC] + (1 if h == H.INC_A else -1)) & 0xFF
         elif h == H.INC_DIR or h == H.DEC_DIR:   # read-modify-write
             step = 1 if h == H.INC_DIR else -1
             w = _wr(iram, sfr, st, pins, watch, rxq, b1, (_rd_latch(iram, sfr, st, pins, b1, t) + step) & 0xFF, t)
@@ -567,8 +490,9 @@ def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, r
             b = _src(iram, sfr, st, pins, op, b1, t)
             psw = sfr[SFR.I_PSW]
             c = 0 if h == H.ADD_A_SRC else (psw >> 7) & 1
-            if h == H.SUBB_A_SRC:
-                sfr[SFR.I_ACC], sfr[SFR.I_PSW] = _sub(np.int64(sfr[SFR.I_ACC]), b, c, psw)
+            if h == H.SUBB_A_SRC:   # A - b - c = A + ~b + (1 - c) - 256: CY and AC are borrows, not carries
+                r, psw = _add(np.int64(sfr[SFR.I_ACC]), ~b & 0xFF, 1 - c, psw)
+                sfr[SFR.I_ACC], sfr[SFR.I_PSW] = r, psw ^ (SFR.PSW_CY | SFR.PSW_AC)
             else:
                 sfr[SFR.I_ACC], sfr[SFR.I_PSW] = _add(np.int64(sfr[SFR.I_ACC]), b, c, psw)
         elif h == H.ORL_A_SRC:
@@ -735,13 +659,16 @@ def _device_log_full(steppers):
     return False
 
 
-# ============================================================================================
-# Python-side object
-# ============================================================================================
+# ----- Python-side object -----
 
 IRQ_TIMING = {"datasheet": (2, 2, 1), "ucsim": (1, 1, 0)}   # entry cycles, flag lag, IE write blocks
 RX_QUEUE_SIZE = 4096
 TX_QUEUE_SIZE = 64
+
+
+def _field(name: str) -> property:
+    """A read-only Core attribute: one field of the state record (StateView gives it as an int)."""
+    return property(lambda self: getattr(self.st, name))
 
 
 class Core:
@@ -776,27 +703,18 @@ class Core:
     # --- scalar state -------------------------------------------------------------------------
     @property
     def pc(self) -> int:
-        return int(self.st.pc)
+        return self.st.pc
 
     @pc.setter
     def pc(self, value: int) -> None:
         self.st.pc = value & 0xFFFF
 
-    @property
-    def cycles(self) -> int:
-        return int(self.st.cycles)
-
-    @property
-    def instructions(self) -> int:
-        return int(self.st.instr)
-
-    @property
-    def max_sp(self) -> int:
-        return int(self.st.max_sp)
-
-    @property
-    def error_pc(self) -> int:
-        return int(self.st.error_pc)
+    cycles = _field("cycles")
+    instructions = _field("instr")
+    max_sp = _field("max_sp")
+    error_pc = _field("error_pc")
+    rx_lost = _field("rx_lost")
+    rx_rejected = _field("rx_rejected")
 
     @property
     def idle(self) -> bool:
@@ -816,14 +734,6 @@ class Core:
     def idle_fast_forward(self, value: bool) -> None:
         self.st.idle_step = 0 if value else 1
 
-    @property
-    def rx_lost(self) -> int:
-        return int(self.st.rx_lost)
-
-    @property
-    def rx_rejected(self) -> int:
-        return int(self.st.rx_rejected)
-
     # --- power and reset ----------------------------------------------------------------------
     def power_on(self, seed: int = 0) -> None:
         """Cold start: RAM filled with seeded pseudo-random bytes (as SRAM powers up), SFR reset values,
@@ -834,10 +744,7 @@ class Core:
         idle_step = self.st.idle_step
         self.state[:] = 0
         self.st.idle_step = idle_step
-        entry, lag, blocks = IRQ_TIMING[self.irq_timing]
-        self.st.entry_cycles = entry
-        self.st.flag_lag = lag
-        self.st.ie_write_blocks = blocks
+        self.st.entry_cycles, self.st.flag_lag, self.st.ie_write_blocks = IRQ_TIMING[self.irq_timing]
         self._reset_sfrs()
 
     def clear_ram(self) -> None:

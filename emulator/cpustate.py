@@ -8,9 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-CPU_RUN = 0
-CPU_IDLE = 1
-CPU_PD = 2
+CPU_RUN, CPU_IDLE, CPU_PD = range(3)
 
 FIELDS = (
     ("pc", "program counter"),
@@ -41,8 +39,6 @@ FIELDS = (
     ("idle_step", "1: idle advances one machine cycle per loop turn (reference for the fast-forward)"),
 )
 STATE_DTYPE = np.dtype([(name, np.int64) for name, _ in FIELDS])
-
-
 FIELD_INDEX = {name: i for i, (name, _) in enumerate(FIELDS)}
 
 

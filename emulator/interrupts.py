@@ -45,20 +45,11 @@ def pick_interrupt(sfr, st):
     tcon = sfr[SFR.I_TCON]
     scon = sfr[SFR.I_SCON]
     t2con = sfr[SFR.I_T2CON]
-    pending = 0
-    if tcon & SFR.TCON_IE0:
-        pending |= 0x01
-    if tcon & SFR.TCON_TF0:
-        pending |= 0x02
-    if tcon & SFR.TCON_IE1:
-        pending |= 0x04
-    if tcon & SFR.TCON_TF1:
-        pending |= 0x08
-    if scon & (SFR.SCON_RI | SFR.SCON_TI):
-        pending |= 0x10
-    if t2con & (SFR.T2_TF2 | SFR.T2_EXF2):
-        pending |= 0x20
-    pending &= ie & 0x3F
+    # one bit per source in vector order, masked by its IE enable bit (same positions)
+    pending = ((0x01 if tcon & SFR.TCON_IE0 else 0) | (0x02 if tcon & SFR.TCON_TF0 else 0)
+               | (0x04 if tcon & SFR.TCON_IE1 else 0) | (0x08 if tcon & SFR.TCON_TF1 else 0)
+               | (0x10 if scon & (SFR.SCON_RI | SFR.SCON_TI) else 0)
+               | (0x20 if t2con & (SFR.T2_TF2 | SFR.T2_EXF2) else 0)) & ie & 0x3F
     if pending == 0:
         return -1
     active = st.irq_active
@@ -76,7 +67,6 @@ def pick_interrupt(sfr, st):
         if sel & (1 << k):
             return k
     return -1
-
 
 
 @njit(cache=True, _nrt=False)
@@ -98,5 +88,3 @@ def enter_interrupt(iram, sfr, st, pc, k):
     push_return_address(iram, sfr, st, pc)
     st.irq_active |= 2 if (sfr[SFR.I_IP] >> k) & 1 else 1
     return VECTORS[k]
-
-

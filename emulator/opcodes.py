@@ -53,15 +53,17 @@ def _build() -> list[Instruction | None]:
     regs = [f"R{n}" for n in range(8)]
     ind = ["@R0", "@R1"]
 
+    def put_reg(op, mnemonic, operands, cycles):
+        """The ten register forms of a row: @R0, @R1 at op, op + 1, then R0..R7 ("reg" in `operands`)."""
+        for k, reg in enumerate(ind + regs):
+            put(op + k, mnemonic, tuple(reg if kind == "reg" else kind for kind in operands), cycles)
+
     # The eight arithmetic/logic "A, src" rows: columns 4 (#imm), 5 (dir), 6-7 (@Ri), 8-F (Rn).
     for base, mnemonic in ((0x20, "ADD"), (0x30, "ADDC"), (0x40, "ORL"), (0x50, "ANL"),
                            (0x60, "XRL"), (0x90, "SUBB")):
         put(base + 4, mnemonic, ("A", "#imm"), 1)
         put(base + 5, mnemonic, ("A", "dir"), 1)
-        for i in range(2):
-            put(base + 6 + i, mnemonic, ("A", ind[i]), 1)
-        for n in range(8):
-            put(base + 8 + n, mnemonic, ("A", regs[n]), 1)
+        put_reg(base + 6, mnemonic, ("A", "reg"), 1)
 
     # AJMP / ACALL: one per 2 KB page bit pattern in the top three opcode bits.
     for page in range(8):
@@ -73,17 +75,13 @@ def _build() -> list[Instruction | None]:
     put(0x03, "RR", ("A",), 1)
     put(0x04, "INC", ("A",), 1)
     put(0x05, "INC", ("dir",), 1)
-    for i in range(2):
-        put(0x06 + i, "INC", (ind[i],), 1)
-        put(0x16 + i, "DEC", (ind[i],), 1)
-    for n in range(8):
-        put(0x08 + n, "INC", (regs[n],), 1)
-        put(0x18 + n, "DEC", (regs[n],), 1)
+    put_reg(0x06, "INC", ("reg",), 1)
     put(0x10, "JBC", ("bit", "rel"), 2)
     put(0x12, "LCALL", ("addr16",), 2)
     put(0x13, "RRC", ("A",), 1)
     put(0x14, "DEC", ("A",), 1)
     put(0x15, "DEC", ("dir",), 1)
+    put_reg(0x16, "DEC", ("reg",), 1)
     put(0x20, "JB", ("bit", "rel"), 2)
     put(0x22, "RET", (), 2)
     put(0x23, "RL", ("A",), 1)
@@ -104,19 +102,13 @@ def _build() -> list[Instruction | None]:
     put(0x73, "JMP", ("@A+DPTR",), 2)
     put(0x74, "MOV", ("A", "#imm"), 1)
     put(0x75, "MOV", ("dir", "#imm"), 2)
-    for i in range(2):
-        put(0x76 + i, "MOV", (ind[i], "#imm"), 1)
-    for n in range(8):
-        put(0x78 + n, "MOV", (regs[n], "#imm"), 1)
+    put_reg(0x76, "MOV", ("reg", "#imm"), 1)
     put(0x80, "SJMP", ("rel",), 2)
     put(0x82, "ANL", ("C", "bit"), 2)
     put(0x83, "MOVC", ("A", "@A+PC"), 2)
     put(0x84, "DIV", ("AB",), 4)
     put(0x85, "MOV", ("dir", "dir"), 2, source_first=True)
-    for i in range(2):
-        put(0x86 + i, "MOV", ("dir", ind[i]), 2)
-    for n in range(8):
-        put(0x88 + n, "MOV", ("dir", regs[n]), 2)
+    put_reg(0x86, "MOV", ("dir", "reg"), 2)
     put(0x90, "MOV", ("DPTR", "#imm16"), 2)
     put(0x92, "MOV", ("bit", "C"), 2)
     put(0x93, "MOVC", ("A", "@A+DPTR"), 2)
@@ -124,28 +116,19 @@ def _build() -> list[Instruction | None]:
     put(0xA2, "MOV", ("C", "bit"), 1)
     put(0xA3, "INC", ("DPTR",), 2)
     put(0xA4, "MUL", ("AB",), 4)
-    for i in range(2):
-        put(0xA6 + i, "MOV", (ind[i], "dir"), 2)
-    for n in range(8):
-        put(0xA8 + n, "MOV", (regs[n], "dir"), 2)
+    put_reg(0xA6, "MOV", ("reg", "dir"), 2)
     put(0xB0, "ANL", ("C", "/bit"), 2)
     put(0xB2, "CPL", ("bit",), 1)
     put(0xB3, "CPL", ("C",), 1)
     put(0xB4, "CJNE", ("A", "#imm", "rel"), 2)
     put(0xB5, "CJNE", ("A", "dir", "rel"), 2)
-    for i in range(2):
-        put(0xB6 + i, "CJNE", (ind[i], "#imm", "rel"), 2)
-    for n in range(8):
-        put(0xB8 + n, "CJNE", (regs[n], "#imm", "rel"), 2)
+    put_reg(0xB6, "CJNE", ("reg", "#imm", "rel"), 2)
     put(0xC0, "PUSH", ("dir",), 2)
     put(0xC2, "CLR", ("bit",), 1)
     put(0xC3, "CLR", ("C",), 1)
     put(0xC4, "SWAP", ("A",), 1)
     put(0xC5, "XCH", ("A", "dir"), 1)
-    for i in range(2):
-        put(0xC6 + i, "XCH", ("A", ind[i]), 1)
-    for n in range(8):
-        put(0xC8 + n, "XCH", ("A", regs[n]), 1)
+    put_reg(0xC6, "XCH", ("A", "reg"), 1)
     put(0xD0, "POP", ("dir",), 2)
     put(0xD2, "SETB", ("bit",), 1)
     put(0xD3, "SETB", ("C",), 1)
@@ -160,19 +143,13 @@ def _build() -> list[Instruction | None]:
         put(0xE2 + i, "MOVX", ("A", ind[i]), 2)
     put(0xE4, "CLR", ("A",), 1)
     put(0xE5, "MOV", ("A", "dir"), 1)
-    for i in range(2):
-        put(0xE6 + i, "MOV", ("A", ind[i]), 1)
-    for n in range(8):
-        put(0xE8 + n, "MOV", ("A", regs[n]), 1)
+    put_reg(0xE6, "MOV", ("A", "reg"), 1)
     put(0xF0, "MOVX", ("@DPTR", "A"), 2)
     for i in range(2):
         put(0xF2 + i, "MOVX", (ind[i], "A"), 2)
     put(0xF4, "CPL", ("A",), 1)
     put(0xF5, "MOV", ("dir", "A"), 1)
-    for i in range(2):
-        put(0xF6 + i, "MOV", (ind[i], "A"), 1)
-    for n in range(8):
-        put(0xF8 + n, "MOV", (regs[n], "A"), 1)
+    put_reg(0xF6, "MOV", ("reg", "A"), 1)
     return table
 
 
@@ -235,11 +212,6 @@ for _ins in TABLE:
 HANDLER_UNDEFINED = len(HANDLER_KEYS)
 HANDLER = np.array([HANDLER_KEYS.index(handler_key(ins)) if ins else HANDLER_UNDEFINED for ins in TABLE],
                    dtype=np.int64)
-
-
-def handler_id(mnemonic: str, *operands: str) -> int:
-    """The handler number of an instruction form, e.g. handler_id("MOV", "A", "src")."""
-    return HANDLER_KEYS.index((mnemonic,) + operands)
 
 
 def handler_name(key: tuple[str, ...]) -> str:

@@ -81,15 +81,6 @@ def timer01_step(sfr, st, which, n, t_end):
 
 
 @njit(cache=True, _nrt=False)
-def _timer0_th_mode3(sfr, st, n, t_end):
-    new, ovf, last = _advance(np.int64(sfr[SFR.I_TH0]), n, 256, 0)
-    sfr[SFR.I_TH0] = new
-    if ovf > 0:
-        sfr[SFR.I_TCON] |= SFR.TCON_TF1
-        _hold(sfr, st, t_end, last, 1, SFR.IE_ET1)
-
-
-@njit(cache=True, _nrt=False)
 def timer_runs(sfr, st, which):
     tcon = sfr[SFR.I_TCON]
     tr = SFR.TCON_TR0 if which == 0 else SFR.TCON_TR1
@@ -134,8 +125,12 @@ def sync(sfr, st, t):
     t0_mode3 = (tmod & 3) == 3
     if not (tmod & 0x04) and timer_runs(sfr, st, 0):
         timer01_step(sfr, st, 0, dt, t)
-    if t0_mode3 and (sfr[SFR.I_TCON] & SFR.TCON_TR1):
-        _timer0_th_mode3(sfr, st, dt, t)
+    if t0_mode3 and (sfr[SFR.I_TCON] & SFR.TCON_TR1):   # mode 3: TH0 is an 8-bit timer on TR1 and TF1
+        new, ovf, last = _advance(np.int64(sfr[SFR.I_TH0]), dt, 256, 0)
+        sfr[SFR.I_TH0] = new
+        if ovf > 0:
+            sfr[SFR.I_TCON] |= SFR.TCON_TF1
+            _hold(sfr, st, t, last, 1, SFR.IE_ET1)
     if not (tmod & 0x40) and timer_runs(sfr, st, 1):
         timer01_step(sfr, st, 1, dt, t)
     t2con = sfr[SFR.I_T2CON]
@@ -158,7 +153,6 @@ def first_overflow_increments(sfr, which):
     if mode == 2 or mode == 3:
         return 256 - tl
     return 8192 - (th * 32 + (tl & 0x1F))
-
 
 
 @njit(cache=True, _nrt=False)

@@ -1,11 +1,8 @@
 """The one interface every board device implements (emu8051-style pin callbacks, compiled).
 
-A device watches some bits of one port latch (`port`, `watch_mask`) and keeps its state in a record of
-the board's compiled bus (`kind` names its record array in emulator/devices/bus.py; `attach` moves the
-device onto its row). On every write that changes a watched bit, the CPU's run loop calls the kind's
-compiled update with the latch and the board cycle, and the pins the device drives are fed back (open
-drain). Power and reset reach every device from the board through the methods below. Adding a device
-= one class with these + one entry in Board.devices (a new kind also adds its update to the bus).
+A device watches `watch_mask` bits of one port latch and keeps its state in its `kind`'s record array of
+the board's compiled bus (emulator/devices/bus.py); power and reset reach it from the board through the
+methods below (docs/emulator.md, "Board API").
 """
 
 from __future__ import annotations

@@ -1,12 +1,8 @@
 """The board's devices as compiled records, run by the CPU's loop on every write of a watched port latch.
 
-Each device kind keeps its state in a numpy structured array (one record per instance) that the
-compiled code updates in place; the Python device objects (emulator/devices/*.py) are views on their row.
-`bus_pins` is what the run loop calls: every device whose watched latch bits changed gets its update,
-and the pins the devices drive (open drain) are recomputed. A Core without a board has an empty bus.
-
-Adding an instance of an existing kind = one registration (Board.devices). Adding a new kind = its
-record dtype + compiled update here + its Python class (emulator/devices/base.py).
+Each device kind keeps its state in a numpy structured array (one record per instance) that the compiled
+code updates in place; the Python device objects are views on their row. A Core without a board has an
+empty bus. How to add a device: docs/emulator.md, "Board API".
 """
 
 from __future__ import annotations
@@ -45,9 +41,6 @@ class Bus:
             for rec in records:
                 masks[rec["port"]] |= rec["mask"]
         return masks
-
-    def arrays(self) -> tuple:
-        return self.steppers, self.eeproms, self.eeprom_memory
 
 
 @njit(cache=True, _nrt=False)

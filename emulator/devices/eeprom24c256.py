@@ -1,22 +1,11 @@
 """24C256 I2C EEPROM (32 KB, 64-byte pages) on two open-drain pins, seen through pin levels and cycles.
 
-The device is driven by `update(scl, sda, cycle)`: the levels the master (the 8051 port latches) puts on
-SCL and SDA, with the machine cycle of the change. `sda_drive` is what the device itself does to SDA
-(1 = released, 0 = pulled low); the line level is the AND of both, which the board feeds back into the
-CPU's port pins. The device never stretches SCL.
-
-Timing is in machine cycles. The internal write cycle (tWR) lasts `WRITE_CYCLE_S` (the datasheet maximum,
-5 ms); during it the device does not acknowledge its address (ACK polling).
-
-Torn-write model (docs/emulator.md): the chip programs a page in one internal cycle. A power cut during tWR
-leaves the page partly programmed: the n loaded bytes are programmed one after the other in the order of
-the address counter from the first loaded byte (the order the master sent them), byte i being done at
-`start + (i + 1) * tWR // n`. So a cut at cycle c leaves the bytes done at or before c new, the rest old.
-A cut before the STOP condition writes nothing (the data is only in the page buffer).
-
-The state machine runs compiled (`eeprom_update` and friends), inside the CPU's run loop on every write
-of the I2C port latch (emulator/devices/bus.py); `Eeprom24C256` is its Python face on the same record
-and memory, and owns the backing file.
+The model (addressing, SDA/SCL sampling, tWR = `WRITE_CYCLE_S` with ACK polling, torn writes,
+persistence) is docs/emulator.md, "The 24C256 model". `sda_drive` is what the device does to SDA
+(1 = released, 0 = pulled low); the line level is the AND with the master's. The state machine runs
+compiled (`eeprom_update`), inside the CPU's run loop on every write of the I2C port latch
+(emulator/devices/bus.py); `Eeprom24C256` is its Python face on the same record and memory, and owns
+the backing file.
 """
 
 from __future__ import annotations
@@ -87,20 +76,11 @@ def write_cycle_cycles(clock_hz: int) -> int:
 
 @njit(cache=True, _nrt=False)
 def eeprom_reset_bus(e):
-    e.scl = 1
-    e.sda_master = 1
-    e.sda_drive = 1
-    e.bus = IDLE
-    e.receiving = DEVICE_ADDRESS
-    e.shift = 0
-    e.bits = 0
-    e.address_high = 0
-    e.in_ack = 0
-    e.master_acked = 0
-    e.read_mode = 0
+    e.scl = e.sda_master = e.sda_drive = 1
+    e.bus, e.receiving = IDLE, DEVICE_ADDRESS
+    e.shift = e.bits = e.address_high = e.in_ack = e.master_acked = e.read_mode = 0
     _clear_page(e)
-    e.page_base = 0
-    e.first_offset = 0
+    e.page_base = e.first_offset = 0
 
 
 @njit(cache=True, _nrt=False, inline="always")
@@ -114,10 +94,19 @@ def _clear_page(e):
 def eeprom_settle(e, mem, cycle):
     """Complete the internal write cycle if it has ended by `cycle`."""
     if e.write_n and cycle >= e.write_end:
-        for i in range(e.write_n):
+        _program(e, mem, cycle)
+
+
+@njit(cache=True, _nrt=False)
+def _program(e, mem, cycle):
+    """End the write cycle at `cycle`: byte i of n is programmed once `start + (i + 1) * tWR // n` has
+    passed (all of them at write_end; a power cut before leaves the rest old, the torn-write model)."""
+    n = e.write_n
+    for i in range(n):
+        if e.write_start + (i + 1) * e.write_cycle // n <= cycle:
             mem[e.write_address[i]] = e.write_value[i]
-        e.write_n = 0
-        e.dirty = 1
+    e.write_n = 0
+    e.dirty = 1
 
 
 @njit(cache=True, _nrt=False)
@@ -158,11 +147,8 @@ def _sda_change(e, mem, sda, cycle):
 def _start(e):
     # A repeated START aborts a page write that was not ended by STOP: the buffer is discarded.
     _clear_page(e)
-    e.bus = RECEIVE
-    e.receiving = DEVICE_ADDRESS
-    e.shift = 0
-    e.bits = 0
-    e.in_ack = 0
+    e.bus, e.receiving = RECEIVE, DEVICE_ADDRESS
+    e.shift = e.bits = e.in_ack = 0
     e.sda_drive = 1
 
 
@@ -285,15 +271,7 @@ def eeprom_power_off(e, mem, cycle):
     if not e.powered:
         return
     if e.write_n:
-        if cycle >= e.write_end:
-            eeprom_settle(e, mem, cycle)
-        else:
-            n = e.write_n
-            for i in range(n):
-                if e.write_start + (i + 1) * e.write_cycle // n <= cycle:
-                    mem[e.write_address[i]] = e.write_value[i]
-            e.write_n = 0
-            e.dirty = 1
+        _program(e, mem, cycle)
     eeprom_reset_bus(e)
     e.powered = 0
 
@@ -387,13 +365,10 @@ class Eeprom24C256(BoardDevice):
         self.rec["address_counter"] = 0
         self.rec["powered"] = 1
 
-    def finish_write(self) -> None:
-        """Let a running write cycle complete (power stays on long enough), e.g. before exiting."""
+    def close(self) -> None:
+        """A running write cycle completes (power stays on long enough), then the file is saved."""
         if self.rec["write_n"]:
             self.settle(self.rec["write_end"])
-
-    def close(self) -> None:
-        self.finish_write()
         self.save()
 
     # ----- contents -----

@@ -1,22 +1,10 @@
 """Unipolar stepper coil decoding: four coil levels in, signed half-step count and fault reports out.
 
-Decoding rules (docs/emulator.md, docs/pin-map.md):
-- A coil pattern (coils A..D = bits 0..3) is one of the eight half-step positions of
-  `HALF_STEP_SEQUENCE`, or 0000 (released), or illegal.
-- From position p to position q, the move is the signed shortest distance d = q - p (mod 8, in -3..4):
-  d = +-1 is a half step (counted +-1), d = +-2 is a full step (the rotor moves two positions of the
-  half-step table, through the valid intermediate position; counted +-2 half-steps). This covers the
-  one-phase-on (wave) and two-phase-on full-step patterns, which are every other entry of the table.
-  d = +-3 or 4 is an illegal transition (the rotor cannot follow; direction undefined).
-- 0000 releases the motor; the next pattern sets the position without counting a step.
-- An illegal pattern or transition is reported (`StepFault`) and leaves the position unknown: the next
-  valid pattern restarts from wherever it lands, like after a release.
-- `restart(pattern)` (reset) and `power_on(pattern)` take the pattern present then as the starting point,
-  unchecked: port latches are 1111 after a reset until the firmware writes them. Power-on also zeroes the
-  step count (counts are "since power-on"); a reset keeps it.
-
-The decoder runs compiled (`stepper_update`), inside the CPU's run loop on every write of its port
-latch (emulator/devices/bus.py); `StepperDecoder` is its Python face on the same record.
+The rules (positions of `HALF_STEP_SEQUENCE`, the signed shortest distance, release, faults) are
+docs/emulator.md, "Stepper decoding". `restart` (reset) and `power_on` take the pattern present then
+as the unchecked starting point (latches are 1111 after a reset until the firmware writes them); only
+power-on zeroes the step count. The decoder runs compiled (`stepper_update`), inside the CPU's run loop
+on every write of its port latch (emulator/devices/bus.py); `StepperDecoder` is its Python face.
 """
 
 from __future__ import annotations
@@ -103,12 +91,6 @@ def stepper_update(m, pattern, cycle):
     m.position = position
 
 
-@njit(cache=True, _nrt=False)
-def stepper_restart(m, pattern):
-    m.pattern = pattern & COIL_MASK
-    m.position = UNKNOWN
-
-
 class StepperDecoder(BoardDevice):
     """One motor's four coils: bits shift..shift+3 of the port latch (the ULN2003 inputs)."""
 
@@ -120,7 +102,7 @@ class StepperDecoder(BoardDevice):
         self.name, self.port, self.shift, self.watch_mask = name, port, shift, COIL_MASK << shift
         self._faults: list[StepFault] = []
         self.attach(Bus(steppers=1), 0)
-        self.rec["pattern"], self.rec["position"] = RELEASED, UNKNOWN
+        self.restart(RELEASED)
 
     def attach(self, bus, index: int) -> None:
         old = getattr(self, "rec", None)
@@ -150,7 +132,7 @@ class StepperDecoder(BoardDevice):
 
     def restart(self, pattern: int) -> None:
         """Reset: the current pattern is the (unchecked) starting point; the step count is kept."""
-        stepper_restart(self.rec, pattern)
+        self.rec["pattern"], self.rec["position"] = pattern & COIL_MASK, UNKNOWN
 
     def update(self, pattern: int, cycle: int) -> None:
         stepper_update(self.rec, pattern, cycle)

@@ -78,21 +78,10 @@ class Probe:
     def __init__(self, board: Board):
         self._board = board
 
-    @property
-    def cycles(self) -> int:
-        return self._board.cycles
-
-    @property
-    def clock_hz(self) -> int:
-        return self._board.clock_hz
-
-    @property
-    def time_s(self) -> float:
-        return self._board.time_s
-
-    @property
-    def power_cycles(self) -> int:
-        return self._board.power_cycles
+    cycles = property(lambda self: self._board.cycles)
+    clock_hz = property(lambda self: self._board.clock_hz)
+    time_s = property(lambda self: self._board.time_s)
+    power_cycles = property(lambda self: self._board.power_cycles)
 
     def read_xram(self, addr: int, n: int) -> bytes:
         xram = self._board.core.xram
