@@ -2,7 +2,9 @@
 
 The writer is deterministic: it stamps messages with the time the caller gives (emulated time on the
 emulated board), serialises JSON with sorted keys, registers every channel up front in a fixed order and
-writes fixed header strings, so two runs with the same messages give byte-identical files.
+writes fixed header strings, so two runs with the same messages give byte-identical files. The MCAP records
+are written by rig/mcap_writer.py (the file layout fixed there, not by an mcap release); the mcap library
+reads them back.
 
 The reader reads a file record by record, so a log whose writer was killed still yields everything up to
 the last complete chunk (``LogData.truncated`` says so).
@@ -13,18 +15,16 @@ from __future__ import annotations
 import io
 import json
 import os
-import struct
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
 from typing import Any
 
 import jsonschema
-from mcap._chunk_builder import ChunkBuilder
-from mcap.opcode import Opcode
-from mcap.records import Attachment, Channel, Footer, Header, Message, MessageIndex, Metadata, Schema
+from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
+
+from rig.mcap_writer import McapWriter
 
 LOG_FORMAT_VERSION = "1"
 PROFILE = "qrobot-rig"
@@ -121,8 +121,8 @@ def log_record(t_ns: int, level: int, message: str, name: str = "rig", file: str
 
 
 class _DirectFile:
-    """An unbuffered file the mcap writer writes to as is (it would wrap a raw FileIO in a BufferedWriter,
-    holding back finished chunks a killed run would then lose)."""
+    """An unbuffered file: every record the writer completes is in the file at once (a killed run keeps
+    every finished chunk)."""
 
     def __init__(self, path: str):
         self._f = open(path, "wb", buffering=0)  # noqa: SIM115 - closed in close()
@@ -144,96 +144,25 @@ class _DirectFile:
         self._f.close()
 
 
-class _FastChunkBuilder(ChunkBuilder):
-    """mcap's ChunkBuilder with a one-pack Message record: the same bytes as Message.write, about twice as
-    fast (the per-step channels write several messages per step). tests/test_rig_log.py checks the bytes
-    against the plain writer."""
-
-    _HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log_time, publish_time
-    _FIXED = 2 + 4 + 8 + 8
-
-    def add_message(self, message: Message) -> None:
-        self.add_raw(message.channel_id, message.sequence, message.log_time, message.publish_time, message.data)
-
-    def add_raw(self, channel_id: int, sequence: int, t: int, publish_time: int, data: bytes) -> int:
-        """Append one Message record; returns the chunk's size so far."""
-        if self.num_messages == 0:
-            self.message_start_time = t
-        elif t < self.message_start_time:
-            self.message_start_time = t
-        if t > self.message_end_time:
-            self.message_end_time = t
-        index = self.message_indices.get(channel_id)
-        if not index:
-            index = self.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
-        buf = self.record_writer._buffer
-        index.records.append((t, buf.tell()))
-        self.num_messages += 1
-        buf.write(self._HEAD.pack(Opcode.MESSAGE, self._FIXED + len(data), channel_id, sequence, t, publish_time))
-        buf.write(data)
-        return buf.tell()
-
-
-class _FastPath:
-    """Writer.add_message without its per-call Message object: the same statistics, chunk and bytes."""
-
-    def __init__(self, writer: Writer, builder: _FastChunkBuilder, chunk_size: int):
-        self.stats = writer._Writer__statistics
-        self.finalize = writer._Writer__finalize_chunk
-        self.builder = builder
-        self.chunk_size = chunk_size
-
-    def add(self, channel_id: int, t: int, data: bytes, sequence: int) -> None:
-        st = self.stats
-        if st.message_count == 0:
-            st.message_start_time = t
-        elif t < st.message_start_time:
-            st.message_start_time = t
-        if t > st.message_end_time:
-            st.message_end_time = t
-        st.channel_message_counts[channel_id] += 1
-        st.message_count += 1
-        if self.builder.add_raw(channel_id, sequence, t, t, data) > self.chunk_size:
-            self.finalize()
-
-
-def _install_fast_chunks(writer: Writer, chunk_size: int) -> _FastPath | None:
-    """Swap in _FastChunkBuilder when this mcap version has the internals it relies on (else keep mcap's)."""
-    name = "_Writer__chunk_builder"
-    builder = getattr(writer, name, None)
-    if (type(builder) is not ChunkBuilder or not hasattr(builder.record_writer, "_buffer")
-            or not hasattr(writer, "_Writer__statistics") or not hasattr(writer, "_Writer__finalize_chunk")):
-        return None
-    fast = _FastChunkBuilder()
-    setattr(writer, name, fast)
-    return _FastPath(writer, fast, chunk_size)
-
-
 class LogWriter:
     """Writes one run log. Use as a context manager or call close()."""
 
-    def __init__(self, path: str | os.PathLike, *, validate: bool = False, chunk_size: int = CHUNK_SIZE,
-                 fast: bool = True):
+    def __init__(self, path: str | os.PathLike, *, validate: bool = False, chunk_size: int = CHUNK_SIZE):
         self.path = os.fspath(path)
         self.validate = validate
-        self.fast = False
         try:
-            # Unbuffered: every chunk the writer finishes is in the file at once (a killed run keeps it).
             self._file = _DirectFile(self.path)
         except OSError as e:
             raise LogError(f"{self.path}: cannot create log: {e.strerror}") from None
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        self._fast_path = _install_fast_chunks(self._writer, chunk_size) if fast else None
-        self.fast = self._fast_path is not None
-        self._writer.start(profile=PROFILE, library=LIBRARY)
+        self._writer = McapWriter(self._file, profile=PROFILE, library=LIBRARY, chunk_size=chunk_size)
         self._channel_ids: dict[str, int] = {}
         self._sequence: dict[str, int] = {}
         schema_ids: dict[str, int] = {}
         for topic, name in CHANNELS.items():
             if name not in schema_ids:
                 title = schema(name)["title"]
-                schema_ids[name] = self._writer.register_schema(title, SCHEMA_ENCODING, schema_text(name).encode())
-            self._channel_ids[topic] = self._writer.register_channel(topic, MESSAGE_ENCODING, schema_ids[name])
+                schema_ids[name] = self._writer.add_schema(title, SCHEMA_ENCODING, schema_text(name).encode())
+            self._channel_ids[topic] = self._writer.add_channel(topic, MESSAGE_ENCODING, schema_ids[name])
             self._sequence[topic] = 0
         self._pending = 0
         self.message_count = 0
@@ -248,10 +177,7 @@ class LogWriter:
             raise LogError(f"unknown log channel {topic}") from None
         payload = encode_json(data)
         seq = self._sequence[topic] = self._sequence[topic] + 1
-        if self._fast_path is not None:
-            self._fast_path.add(cid, t_ns, payload, seq)
-        else:
-            self._writer.add_message(cid, log_time=t_ns, data=payload, publish_time=t_ns, sequence=seq)
+        self._writer.add_message(cid, t_ns, payload, t_ns, seq)
         self._pending += len(payload)
         self.message_count += 1
 
@@ -262,8 +188,7 @@ class LogWriter:
         self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
 
     def attachment(self, name: str, t_ns: int, data: bytes, media_type: str = ATTACHMENT_MEDIA_TYPE) -> None:
-        self._writer.add_attachment(create_time=t_ns, log_time=t_ns, name=name, media_type=media_type,
-                                    data=bytes(data))
+        self._writer.add_attachment(name, media_type, bytes(data), log_time=t_ns, create_time=t_ns)
 
     def flush(self) -> None:
         """Close the chunk in progress and push it to the file."""

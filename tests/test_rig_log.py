@@ -169,17 +169,3 @@ def test_timestamps_helpers():
     rec = L.log_record(2_000_000_001, L.LOG_WARNING, "x")
     assert rec["timestamp"] == {"sec": 2, "nsec": 1}
     L.validate_message("/rig/log", rec)
-
-
-def test_fast_chunk_builder_writes_the_same_bytes_as_mcap(tmp_path):
-    def write(path, fast):
-        with L.LogWriter(path, fast=fast, chunk_size=2048) as w:
-            for i in range(400):
-                topic = list(SAMPLES)[i % len(SAMPLES)]
-                w.message(topic, 1000 * (i // 3), SAMPLES[topic])
-                if i % 150 == 0:
-                    w.flush()
-            return w.fast
-    assert write(tmp_path / "fast.mcap", True)
-    assert not write(tmp_path / "plain.mcap", False)
-    assert (tmp_path / "fast.mcap").read_bytes() == (tmp_path / "plain.mcap").read_bytes()

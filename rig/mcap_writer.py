@@ -1,0 +1,244 @@
+"""The rig's own MCAP writer: the records of the MCAP specification (https://mcap.dev/spec), nothing else.
+
+Why not ``mcap.writer.Writer``: its per-message path (a ``Message`` object, five small writes with a seek
+back for the length, a statistics update) costs about twice the JSON encoding of the message, and it cannot
+be made faster through its public API; the bytes it writes are also its own choice and may change with an
+mcap release, which would silently change every log. This writer packs each Message record with one
+``struct.pack`` into the open chunk and fixes the file layout here, so the log's bytes depend only on the
+messages and on zstd. It is checked against the mcap library's readers (the stream reader with CRCs, the
+indexed reader with the summary) and against @mcap/core's indexed reader in Node
+(tests/test_mcap_writer.py).
+
+Layout: magic, Header, the Schema and Channel records (outside any chunk: a truncated file still names its
+channels), then Chunks (zstd, records = Message records) each followed by one MessageIndex per channel
+that has messages in it (channel id order), Metadata and Attachment records between chunks (the open chunk
+is closed first), DataEnd (with the data section's CRC-32), the summary (Schemas, Channels, Statistics,
+ChunkIndexes, AttachmentIndexes, MetadataIndexes, then the SummaryOffsets of those groups), Footer (with
+the summary CRC), magic.
+"""
+
+from __future__ import annotations
+
+import struct
+import zlib
+from dataclasses import dataclass, field
+from typing import BinaryIO
+
+import zstandard
+from mcap.opcode import Opcode
+
+MAGIC = b"\x89MCAP0\r\n"
+ZSTD_LEVEL = 3  # zstd's default level
+_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
+_RECORD_HEAD = struct.Struct("<BQ")
+# opcode, record length, channel id, sequence, log_time, publish_time: the fixed part of a Message record
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+_MESSAGE_FIXED = _MESSAGE_HEAD.size - _RECORD_HEAD.size
+
+
+def _string(s: str) -> bytes:
+    b = s.encode()
+    return _U32.pack(len(b)) + b
+
+
+def _string_map(m: dict[str, str]) -> bytes:
+    body = b"".join(_string(k) + _string(v) for k, v in m.items())
+    return _U32.pack(len(body)) + body
+
+
+def _record(opcode: int, body: bytes) -> bytes:
+    return _RECORD_HEAD.pack(opcode, len(body)) + body
+
+
+@dataclass
+class _ChunkIndex:
+    start: int
+    end: int
+    offset: int
+    length: int
+    index_offsets: dict[int, int]
+    index_length: int
+    compressed_size: int
+    uncompressed_size: int
+
+
+@dataclass
+class _OpenChunk:
+    buf: bytearray = field(default_factory=bytearray)
+    start: int = 0
+    end: int = 0
+    messages: int = 0
+    index: dict[int, list[int]] = field(default_factory=dict)  # channel id -> [t, offset, t, offset, ...]
+
+
+class McapWriter:
+    """Writes one MCAP file to a binary stream with ``write`` and ``tell`` (not closed here).
+
+    Schemas and channels are registered before the first message (``add_schema``, ``add_channel`` return
+    the ids 1, 2, ...). A chunk closes when its records pass ``chunk_size`` bytes, on ``flush`` and before a
+    metadata or attachment record; every record is written to the stream as soon as it is complete.
+    """
+
+    def __init__(self, stream: BinaryIO, *, profile: str, library: str, chunk_size: int = 256 * 1024):
+        self._out = stream
+        self._chunk_size = chunk_size
+        self._crc = 0  # CRC-32 of the data section so far
+        self._schemas: list[bytes] = []
+        self._channels: list[bytes] = []
+        self._chunk = _OpenChunk()
+        self._chunk_indexes: list[_ChunkIndex] = []
+        self._attachment_indexes: list[bytes] = []
+        self._metadata_indexes: list[bytes] = []
+        self._message_counts: dict[int, int] = {}
+        self._message_count = 0
+        self._start = 0
+        self._end = 0
+        self._compressor = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+        self._messages_added = False
+        self._finished = False
+        self._emit(MAGIC)
+        self._emit(_record(Opcode.HEADER, _string(profile) + _string(library)))
+
+    def _emit(self, data: bytes) -> None:
+        self._crc = zlib.crc32(data, self._crc)
+        self._out.write(data)
+
+    # ---- registration ----
+    def add_schema(self, name: str, encoding: str, data: bytes) -> int:
+        sid = len(self._schemas) + 1
+        rec = _record(Opcode.SCHEMA, _U16.pack(sid) + _string(name) + _string(encoding) + _U32.pack(len(data)) + data)
+        self._schemas.append(rec)
+        self._emit(rec)
+        return sid
+
+    def add_channel(self, topic: str, message_encoding: str, schema_id: int,
+                    metadata: dict[str, str] | None = None) -> int:
+        if self._messages_added:
+            raise ValueError("channels are registered before the first message")
+        cid = len(self._channels) + 1
+        rec = _record(Opcode.CHANNEL, _U16.pack(cid) + _U16.pack(schema_id) + _string(topic)
+                      + _string(message_encoding) + _string_map(metadata or {}))
+        self._channels.append(rec)
+        self._message_counts[cid] = 0
+        self._emit(rec)
+        return cid
+
+    # ---- messages (the hot path) ----
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
+        ch = self._chunk
+        buf = ch.buf
+        if ch.messages == 0:
+            ch.start = ch.end = log_time
+        elif log_time < ch.start:
+            ch.start = log_time
+        elif log_time > ch.end:
+            ch.end = log_time
+        index = ch.index.get(channel_id)
+        if index is None:
+            index = ch.index[channel_id] = []
+        index += (log_time, len(buf))
+        ch.messages += 1
+        self._messages_added = True
+        self._message_counts[channel_id] += 1
+        buf += _MESSAGE_HEAD.pack(Opcode.MESSAGE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time,
+                                  publish_time)
+        buf += data
+        if len(buf) > self._chunk_size:
+            self._close_chunk()
+
+    def _close_chunk(self) -> None:
+        ch = self._chunk
+        if ch.messages == 0:
+            return
+        records = bytes(ch.buf)
+        compressed = self._compressor.compress(records)
+        body = (_U64.pack(ch.start) + _U64.pack(ch.end) + _U64.pack(len(records))
+                + _U32.pack(zlib.crc32(records)) + _string("zstd") + _U64.pack(len(compressed)) + compressed)
+        chunk_offset = self._out.tell()
+        chunk_record = _record(Opcode.CHUNK, body)
+        index_offsets: dict[int, int] = {}
+        indexes = bytearray()
+        index_start = chunk_offset + len(chunk_record)
+        for cid in sorted(ch.index):
+            entries = ch.index[cid]
+            index_offsets[cid] = index_start + len(indexes)
+            pairs = struct.pack(f"<{len(entries)}Q", *entries)
+            indexes += _record(Opcode.MESSAGE_INDEX, _U16.pack(cid) + _U32.pack(len(pairs)) + pairs)
+        self._emit(chunk_record + indexes)  # one write: the chunk and its indexes land together
+        if self._message_count == 0:
+            self._start, self._end = ch.start, ch.end
+        else:
+            self._start, self._end = min(self._start, ch.start), max(self._end, ch.end)
+        self._message_count += ch.messages
+        self._chunk_indexes.append(_ChunkIndex(ch.start, ch.end, chunk_offset, len(chunk_record), index_offsets,
+                                               len(indexes), len(compressed), len(records)))
+        self._chunk = _OpenChunk()
+
+    def flush(self) -> None:
+        """Close the open chunk (it is then in the stream)."""
+        self._close_chunk()
+
+    # ---- records outside chunks ----
+    def add_metadata(self, name: str, metadata: dict[str, str]) -> None:
+        self._close_chunk()
+        offset = self._out.tell()
+        rec = _record(Opcode.METADATA, _string(name) + _string_map(metadata))
+        self._emit(rec)
+        self._metadata_indexes.append(_record(Opcode.METADATA_INDEX, _U64.pack(offset) + _U64.pack(len(rec))
+                                              + _string(name)))
+
+    def add_attachment(self, name: str, media_type: str, data: bytes, log_time: int, create_time: int) -> None:
+        self._close_chunk()
+        offset = self._out.tell()
+        fields = (_U64.pack(log_time) + _U64.pack(create_time) + _string(name) + _string(media_type)
+                  + _U64.pack(len(data)) + data)
+        rec = _record(Opcode.ATTACHMENT, fields + _U32.pack(zlib.crc32(fields)))
+        self._emit(rec)
+        self._attachment_indexes.append(_record(
+            Opcode.ATTACHMENT_INDEX, _U64.pack(offset) + _U64.pack(len(rec)) + _U64.pack(log_time)
+            + _U64.pack(create_time) + _U64.pack(len(data)) + _string(name) + _string(media_type)))
+
+    # ---- the end ----
+    def finish(self) -> None:
+        if self._finished:
+            return
+        self._finished = True
+        self._close_chunk()
+        self._emit(_record(Opcode.DATA_END, _U32.pack(self._crc)))
+        summary_start = self._out.tell()
+        summary = bytearray()
+        offsets = bytearray()
+
+        def group(opcode: int, records: list[bytes]) -> None:
+            if not records:
+                return
+            start = len(summary)
+            for r in records:
+                summary.extend(r)
+            offsets.extend(_record(Opcode.SUMMARY_OFFSET, bytes((opcode,)) + _U64.pack(summary_start + start)
+                                   + _U64.pack(len(summary) - start)))
+
+        counts = b"".join(_U16.pack(cid) + _U64.pack(n) for cid, n in sorted(self._message_counts.items()) if n)
+        statistics = _record(Opcode.STATISTICS, _U64.pack(self._message_count) + _U16.pack(len(self._schemas))
+                             + _U32.pack(len(self._channels)) + _U32.pack(len(self._attachment_indexes))
+                             + _U32.pack(len(self._metadata_indexes)) + _U32.pack(len(self._chunk_indexes))
+                             + _U64.pack(self._start) + _U64.pack(self._end) + _U32.pack(len(counts)) + counts)
+        group(Opcode.SCHEMA, self._schemas)
+        group(Opcode.CHANNEL, self._channels)
+        group(Opcode.STATISTICS, [statistics])
+        group(Opcode.CHUNK_INDEX, [self._chunk_index_record(c) for c in self._chunk_indexes])
+        group(Opcode.ATTACHMENT_INDEX, self._attachment_indexes)
+        group(Opcode.METADATA_INDEX, self._metadata_indexes)
+        summary_offset_start = summary_start + len(summary)
+        summary += offsets
+        footer_head = _RECORD_HEAD.pack(Opcode.FOOTER, 8 + 8 + 4) + _U64.pack(summary_start) \
+            + _U64.pack(summary_offset_start)
+        summary_crc = zlib.crc32(footer_head, zlib.crc32(summary))
+        self._out.write(bytes(summary) + footer_head + _U32.pack(summary_crc) + MAGIC)
+
+    @staticmethod
+    def _chunk_index_record(c: _ChunkIndex) -> bytes:
+        offsets = b"".join(_U16.pack(cid) + _U64.pack(off) for cid, off in c.index_offsets.items())
+        return _record(Opcode.CHUNK_INDEX, _U64.pack(c.start) + _U64.pack(c.end) + _U64.pack(c.offset)
+                       + _U64.pack(c.length) + _U32.pack(len(offsets)) + offsets + _U64.pack(c.index_length)
+                       + _string("zstd") + _U64.pack(c.compressed_size) + _U64.pack(c.uncompressed_size))
