@@ -1,6 +1,6 @@
 """Every shipped scenario (scenarios/*.yaml) is a test case: replay it on the emulated board, check its
 expectations (as the runner judged them and as `rig check` re-derives them from the new log) and compare the
-new log with its golden recording (logs/golden/). A deliberately broken firmware, built with SDCC from a
+new log with its golden recording (logs/golden/), through the pytest plugin's rig_run fixture. A deliberately broken firmware, built with SDCC from a
 patched copy of firmware/ in a temp dir, must make the replay fail (docs/viewing-and-checks.md)."""
 
 from __future__ import annotations
@@ -12,13 +12,12 @@ from pathlib import Path
 import pytest
 from known_failures import KNOWN_FAILING_EXPECTATIONS
 
-from rig.check import check_log
-from rig.golden import golden_paths_for, shipped_scenarios
-from rig.run import RunOptions, run_scenario
-from rig.scenario import load_scenario, parse_scenario
+from rig.golden import shipped_scenarios
+from rig.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 IMAGE = ROOT / "firmware" / "robot.ihx"
+GOLDEN_DIR = ROOT / "logs" / "golden"  # named explicitly: found without an editable install
 SCENARIOS = shipped_scenarios(ROOT / "scenarios")
 needs_image = pytest.mark.skipif(not IMAGE.exists(), reason="firmware/robot.ihx not built yet")
 needs_sdcc = pytest.mark.skipif(shutil.which("sdcc") is None, reason="sdcc not installed")
@@ -42,38 +41,27 @@ BROKEN_FIRMWARE = [
 ]
 
 
-def _replay(scenario_path: Path, tmp_path: Path):
-    sc = load_scenario(scenario_path)
-    out = []
-    for method, golden in golden_paths_for(scenario_path):
-        res = run_scenario(sc, method, RunOptions(out=tmp_path / golden.name))
-        out.append((method, golden, res))
-    return out
-
-
 @needs_image
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=[p.stem for p in SCENARIOS])
-def test_replay_matches_expectations_and_golden(scenario, tmp_path):
+def test_replay_matches_expectations_and_golden(scenario, rig_run):
+    """Through the pytest plugin's rig_run fixture (rig/pytest_plugin.py): what `pytest scenarios/
+    --rig-golden logs/golden` runs, with the known failures allowed."""
     problems = []
     judged: set[str] = set()
     failed_somewhere: set[str] = set()
-    for method, golden, res in _replay(scenario, tmp_path):
-        if not golden.exists():
-            problems.append(f"{golden} missing: record it with `rig record-golden {scenario}`")
-            continue
-        # the expectations again, from the log, and the golden (schemas: validated when goldens are recorded
-        # and in tests/test_check.py; skipped here, it would double the replay time)
-        report = check_log(res.log_path, golden=golden, validate=False)
+    known = set(KNOWN_FAILING_EXPECTATIONS)
+    for method in load_scenario(scenario).learning.methods:
+        # the expectations again from the log (rig check) and the golden (schemas: validated when goldens
+        # are recorded and in tests/test_check.py; skipped here, it would double the replay time)
+        run = rig_run(scenario, method, golden=GOLDEN_DIR)
         # exactly the known failures (tests/known_failures.py) may fail, each only where it does fail today
-        known = set(KNOWN_FAILING_EXPECTATIONS)
-        unexpected = sorted(set(res.failed) - known) + sorted(set(report.failed) - known)
-        clean = (not report.truncated and not report.disagreements and report.divergence is None
-                 and set(res.failed) == set(report.failed))
-        if unexpected or not clean:
-            problems.append(f"[{method}] the run failed {res.failed}; rig check:\n" + "\n".join(report.lines()))
-        judged |= known & {n for n, _, _ in res.expectations}
-        failed_somewhere |= set(res.failed)
+        unexpected = sorted(set(run.failed) - known)
+        if unexpected or run.errors:
+            lines = run.report.lines() if run.report is not None else []
+            problems.append(f"[{method}] the run failed {unexpected}\n" + "\n".join(run.errors + lines))
+        judged |= known & {n for n, _, _ in run.verdicts}
+        failed_somewhere |= set(run.failed)
     # A known failure that now holds for every method of the scenario (the simplified method's lighter
     # steps already meet the budget, so one method holding is not enough) must leave known_failures.py.
     gone = judged - failed_somewhere
@@ -102,22 +90,14 @@ def build_patched_firmware(tmp_path: Path, source: str, old: str, new: str) -> P
 @pytest.mark.slow
 @pytest.mark.parametrize("name, scenario, source, old, new, failing", BROKEN_FIRMWARE,
                          ids=[b[0] for b in BROKEN_FIRMWARE])
-def test_broken_firmware_fails_the_replay(tmp_path, name, scenario, source, old, new, failing):
+def test_broken_firmware_fails_the_replay(tmp_path, rig_run, name, scenario, source, old, new, failing):
     image = build_patched_firmware(tmp_path, source, old, new)
-    # The shipped scenario text unchanged, read from tmp_path/scenarios/: its ../firmware/robot.ihx is then
-    # the broken image, and the log differs from the golden one only by what the board does.
-    shutil.copyfile(image, tmp_path / "firmware" / "robot.ihx")
-    (tmp_path / "scenarios").mkdir()  # the kernel resolves scenarios/.. only through an existing directory
-    shipped_path = ROOT / "scenarios" / scenario
-    shipped = load_scenario(shipped_path)
-    sc = parse_scenario(shipped.text, str(tmp_path / "scenarios" / scenario))
-    assert sc.robot.firmware.resolve() == (tmp_path / "firmware" / "robot.ihx").resolve()
-    (method,) = sc.learning.methods
-    ((_, golden),) = golden_paths_for(shipped_path)
-    res = run_scenario(sc, method, RunOptions(out=tmp_path / "broken.mcap"))
-    assert not res.ok
-    assert failing <= set(res.failed), res.expectations
-    report = check_log(res.log_path, golden=golden, validate=False)
+    # The shipped scenario, its text unchanged, on the broken image (the plugin's image override): the log
+    # differs from the golden one only by what the board does.
+    run = rig_run(ROOT / "scenarios" / scenario, image=image, golden=GOLDEN_DIR)
+    assert not run.ok
+    assert failing <= set(run.failed), run.verdicts
+    report = run.report
     assert not report.ok
     assert failing <= set(report.failed), report.lines()  # rig check finds it in the log alone
     # and the log departs from the golden one in what the board did, not in its metadata

@@ -1,0 +1,255 @@
+"""pytest plugin (entry point ``pytest11``: ``rig``): scenario YAML files as test items, and fixtures.
+
+In any directory, ``pytest path/to/scenarios/`` collects every scenario file (a YAML mapping with ``world``,
+``robot`` and ``learning``; other YAML files are left alone) as one item per learning method. An item runs
+the scenario on the emulated board (or ``--rig-port``) and passes exactly when ``rig run`` would exit 0:
+every expectation holds and the run raised no input or link error. A failure names the failed
+expectations with their details; with ``--rig-golden DIR`` the item also fails on the first divergence of
+the new log from ``DIR/<golden name>`` (rig/golden.py names the files) and names it.
+
+Fixtures:
+- ``rig_run(scenario, method=None, *, image=None, seed=None, overrides=None, golden=None) -> RigRun``:
+  runs one method of a scenario file (``overrides``: ``{"run.episodes": 5}``, dotted keys into the YAML);
+  the result holds the verdicts, the log path and, with a golden, the ``rig check`` report.
+- ``rig_board(image=None, *, eeprom=None, seed=0) -> RobotLink``: an open link to an emulated board running
+  that image (default ``--rig-image``), its BOOT frame already read; with ``--rig-port``, the real board.
+
+Options: ``--rig-image`` (firmware for every scenario instead of each one's ``robot.firmware``),
+``--rig-port``/``--rig-baud`` (a real board), ``--rig-golden DIR``, ``--rig-log-dir DIR`` (keep the logs).
+
+Importing this module is cheap (no emulator, no numba): it is loaded into every pytest session of an
+environment where the rig is installed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+SCENARIO_KEYS = frozenset({"world", "robot", "learning"})
+MARKER = "rig_scenario"
+
+
+@dataclasses.dataclass
+class RigRun:
+    """One method of a scenario, run: what `rig run` and `rig check --golden` would say."""
+
+    scenario: str
+    method: str
+    verdicts: list[tuple[str, bool, str]]  # (expectation, ok, detail), as the runner judged them
+    log_path: Path | None
+    summary: dict
+    report: Any = None  # rig.check report against the golden log, when one was given
+    golden: Path | None = None
+    # What fails it besides an expectation, one line each: an input or link error (`rig run` exits 2), and
+    # with a golden: a truncated log, rig check disagreeing with the run, the first divergence.
+    errors: list[str] = dataclasses.field(default_factory=list)
+
+    @property
+    def failed(self) -> list[str]:
+        return [n for n, ok, _ in self.verdicts if not ok]
+
+    @property
+    def problems(self) -> list[str]:
+        return [f"FAILED {n}: {detail}" for n, ok, detail in self.verdicts if not ok] + self.errors
+
+    @property
+    def ok(self) -> bool:
+        """`rig run` exits 0 (and, with a golden, `rig check --golden` agrees and finds no divergence)."""
+        return not self.problems
+
+
+class RigScenarioFailure(Exception):
+    """An item whose run failed; str() is what pytest prints (no traceback)."""
+
+
+def _options(config) -> dict[str, Any]:
+    get = config.getoption
+    return {"image": get("rig_image"), "port": get("rig_port"), "baud": get("rig_baud"),
+            "golden": get("rig_golden"), "log_dir": get("rig_log_dir")}
+
+
+def load_with_overrides(path: str | os.PathLike, image: str | os.PathLike | None = None,
+                        overrides: dict[str, Any] | None = None):
+    """The scenario of a file, with dotted-key overrides applied to its YAML and another firmware image."""
+    from rig.scenario import ScenarioError, load_scenario, parse_scenario
+    path = Path(path)
+    if overrides:
+        import yaml
+        doc = yaml.safe_load(path.read_text())
+        for dotted, value in overrides.items():
+            node = doc
+            *parents, leaf = dotted.split(".")
+            for key in parents:
+                node = node.setdefault(key, {})
+                if not isinstance(node, dict):
+                    raise ScenarioError(f"{path}:1: {dotted}: {key} is not a mapping")
+            node[leaf] = value
+        sc = parse_scenario(yaml.safe_dump(doc, sort_keys=False), str(path), path.parent)
+    else:
+        sc = load_scenario(path)
+    if image is not None:
+        sc = dataclasses.replace(sc, robot=dataclasses.replace(sc.robot, firmware=Path(image).resolve()))
+    return sc
+
+
+def run_one(sc, method: str, out: Path, *, port: str | None = None, baud: int | None = None,
+            seed: int | None = None, golden_dir: str | os.PathLike | None = None) -> RigRun:
+    """Run one method of a scenario as `rig run` does and judge it as the items do."""
+    from rig.check import check_log
+    from rig.golden import golden_path
+    from rig.link import LinkError
+    from rig.power import PowerError
+    from rig.run import RigInputError, RunOptions, run_scenario
+
+    try:
+        res = run_scenario(sc, method, RunOptions(out=out, port=port, baud=baud, seed=seed))
+    except (RigInputError, LinkError, PowerError) as e:  # `rig run` exits 2
+        return RigRun(sc.name, method, [], None, {}, errors=[f"rig run: {e}"])
+    run = RigRun(sc.name, method, list(res.expectations), res.log_path, res.summary)
+    if golden_dir is not None and res.log_path is not None:
+        run.golden = golden_path(sc.name, method, len(sc.learning.methods) > 1, Path(golden_dir))
+        if not run.golden.exists():
+            run.errors.append(f"no golden log {run.golden}: record it with `rig record-golden`")
+            return run
+        run.report = report = check_log(res.log_path, golden=run.golden, validate=False)
+        if report.truncated:
+            run.errors.append("the log is truncated")
+        run.errors += [f"rig check disagrees with the run: {d}" for d in report.disagreements]
+        if set(report.failed) != set(run.failed):
+            run.errors.append(f"rig check fails {sorted(report.failed)}, the run failed {sorted(run.failed)}")
+        if report.divergence is not None:
+            run.errors.append(f"golden {run.golden.name}: {report.divergence}")
+    return run
+
+
+# ---- options, collection --------------------------------------------------------------------------------
+
+def pytest_addoption(parser) -> None:
+    g = parser.getgroup("rig", "qrobot-rig scenarios")
+    g.addoption("--rig-image", metavar="IHX", help="firmware image for every scenario (default: each "
+                "scenario's robot.firmware) and the default of the rig_board fixture")
+    g.addoption("--rig-port", metavar="PORT", help="run on a real board at this serial device or pyserial URL")
+    g.addoption("--rig-baud", type=int, metavar="BAUD", help="baud rate of --rig-port (default: the scenario's)")
+    g.addoption("--rig-golden", metavar="DIR", help="compare every run log with the golden log in DIR")
+    g.addoption("--rig-log-dir", metavar="DIR", help="keep the run logs in DIR (default: pytest's tmp dir)")
+
+
+def pytest_configure(config) -> None:
+    config.addinivalue_line("markers", f"{MARKER}: a scenario YAML file run on the board (qrobot-rig)")
+
+
+def _is_scenario(path: Path) -> bool:
+    import yaml
+    try:
+        doc = yaml.safe_load(path.read_text())
+    except (OSError, UnicodeDecodeError, yaml.YAMLError):
+        return False
+    return isinstance(doc, dict) and SCENARIO_KEYS <= doc.keys()
+
+
+def pytest_collect_file(file_path: Path, parent):
+    if file_path.suffix in (".yaml", ".yml") and _is_scenario(file_path):
+        return ScenarioFile.from_parent(parent, path=file_path)
+    return None
+
+
+class ScenarioFile(pytest.File):
+    def collect(self) -> Iterator[ScenarioItem]:
+        from rig.scenario import ScenarioError
+        try:
+            sc = load_with_overrides(self.path, self.config.getoption("rig_image"))
+        except ScenarioError as e:
+            raise self.CollectError(str(e)) from None
+        for method in sc.learning.methods:
+            yield ScenarioItem.from_parent(self, name=method, scenario=sc, method=method)
+
+
+class ScenarioItem(pytest.Item):
+    def __init__(self, *, scenario, method: str, **kw):
+        super().__init__(**kw)
+        self.scenario = scenario
+        self.method = method
+        self.add_marker(MARKER)
+        self.rig: RigRun | None = None
+
+    def runtest(self) -> None:
+        o = _options(self.config)
+        if o["log_dir"]:
+            out_dir = Path(o["log_dir"])
+        else:
+            out_dir = self.config._tmp_path_factory.mktemp(f"rig-{self.scenario.name}-{self.method}")
+        comparison = len(self.scenario.learning.methods) > 1
+        out = out_dir / (f"{self.scenario.name}-{self.method}.mcap" if comparison else f"{self.scenario.name}.mcap")
+        self.rig = run_one(self.scenario, self.method, out, port=o["port"], baud=o["baud"], golden_dir=o["golden"])
+        self.user_properties.append(("rig_log", str(self.rig.log_path)))
+        if not self.rig.ok:
+            raise RigScenarioFailure("\n".join(self.rig.problems))
+
+    def repr_failure(self, excinfo, style=None):
+        if isinstance(excinfo.value, RigScenarioFailure):
+            tail = f"\nlog: {self.rig.log_path}" if self.rig and self.rig.log_path else ""
+            return f"{self.scenario.name} [{self.method}]:\n{excinfo.value}{tail}"
+        return super().repr_failure(excinfo, style=style)
+
+    def reportinfo(self):
+        return self.path, None, f"scenario {self.scenario.name} [{self.method}]"
+
+
+# ---- fixtures ---------------------------------------------------------------------------------------------
+
+@pytest.fixture
+def rig_run(request, tmp_path) -> Callable[..., RigRun]:
+    """Run one method of a scenario file: ``rig_run(path, method=None, *, image=None, seed=None,
+    overrides=None, golden=None)``; golden is a directory of golden logs (default ``--rig-golden``)."""
+    o = _options(request.config)
+
+    def run(scenario: str | os.PathLike, method: str | None = None, *, image: str | os.PathLike | None = None,
+            seed: int | None = None, overrides: dict[str, Any] | None = None,
+            golden: str | os.PathLike | None = None) -> RigRun:
+        sc = load_with_overrides(scenario, image if image is not None else o["image"], overrides)
+        methods = sc.learning.methods
+        if method is None:
+            if len(methods) != 1:
+                raise ValueError(f"{scenario}: a comparison scenario; name one of {', '.join(methods)}")
+            method = methods[0]
+        elif method not in methods:
+            raise ValueError(f"{scenario}: no method {method!r} (it runs {', '.join(methods)})")
+        out_dir = Path(o["log_dir"]) if o["log_dir"] else tmp_path
+        name = f"{sc.name}-{method}.mcap" if len(methods) > 1 else f"{sc.name}.mcap"
+        return run_one(sc, method, out_dir / name, port=o["port"], baud=o["baud"], seed=seed,
+                       golden_dir=golden if golden is not None else o["golden"])
+
+    return run
+
+
+@pytest.fixture
+def rig_board(request) -> Iterator[Callable[..., Any]]:
+    """Open a board: ``rig_board(image=None, *, eeprom=None, seed=0)`` -> RobotLink, BOOT already read. The
+    emulated board runs ``image`` (default ``--rig-image``); with ``--rig-port`` it is the real board."""
+    from rig.link import RobotLink, emu_url, open_port
+    o = _options(request.config)
+    links: list[RobotLink] = []
+
+    def open_board(image: str | os.PathLike | None = None, *, eeprom: str | os.PathLike | None = None,
+                   seed: int = 0) -> RobotLink:
+        if o["port"]:
+            link = RobotLink(open_port(o["port"], o["baud"] or 57600))
+            links.append(link)
+            return link
+        image = image if image is not None else o["image"]
+        if image is None:
+            raise ValueError("rig_board: no firmware image (pass one, or --rig-image)")
+        link = RobotLink(open_port(emu_url(Path(image).resolve(), eeprom, seed), 57600))
+        links.append(link)
+        link.wait_boot()
+        return link
+
+    yield open_board
+    for link in links:
+        link.close()
