@@ -6,6 +6,13 @@ runs flat out to catch up, in bounded slices so that host bytes keep flowing). B
 master go to RXD paced at --baud; bytes the firmware sends on TXD are written to the master. Any serial tool
 opens the printed slave path like a real port (the pty's own baud setting is ignored: the line runs at
 --baud). Ctrl-C or SIGTERM: a running EEPROM write cycle completes, the EEPROM file is saved, exit 0.
+
+The board is held in reset (RST high, as a DTR-driven reset line would) until a client first opens the
+pty: a board that booted before anyone listened would send its BOOT frame into the void, and a client
+opening the port later (pyserial flushes its input on open) would never see it. The first open is seen
+as the end of the master's hang-up (POLLHUP while no slave fd is open); from then on the server keeps a
+slave fd of its own, so a client closing and reopening the port does not hang up the line. Bytes a client
+writes at once wait in the pty until the firmware has had WARM_UP_S to boot.
 """
 
 from __future__ import annotations
@@ -23,7 +30,7 @@ from emulator.devices.eeprom24c256 import EepromFileError
 
 EXIT_USAGE = 2
 POLL_INTERVAL_S = 0.001           # how often the loop looks at the pty and the clock
-WARM_UP_S = 0.050                 # emulated time run before the pty path is printed
+WARM_UP_S = 0.050                 # emulated time a throw-away board runs before the pty path is printed
 MAX_SLICE_S = 0.010               # most emulated time run between two looks at the pty
 PTY_READ_SIZE = 4096
 MAX_PENDING_OUTPUT = 1 << 16      # TXD bytes nobody reads beyond this are lost, like on a real line
@@ -55,28 +62,36 @@ def main(args) -> int:
         return EXIT_USAGE
     try:
         board = Board(args.image, eeprom_path=args.eeprom, seed=args.seed, baudrate=args.baud)
+        board.set_reset(True)         # held in reset from power-on until a client opens the pty
     except LOAD_ERRORS as exc:
         print(f"emulator serve: {exc}", file=sys.stderr)
         return EXIT_USAGE
 
     try:
-        # Warm up before any client can connect: loads the compiled executor (that takes wall time) and
-        # lets the firmware boot, so that real-time pacing starts with a board ready to listen.
-        board.run_for(WARM_UP_S)
-    except EmulatorError as exc:
+        # Warm up before any client can connect: loading the compiled executor takes wall time, which
+        # would otherwise fall into the real-time pacing after the first open. A throw-away board (same
+        # image, erased EEPROM, no file) pays it, so the served board's EEPROM and boot stay untouched.
+        Board(args.image, seed=args.seed, baudrate=args.baud).run_for(WARM_UP_S)
+    except LOAD_ERRORS as exc:
         print(f"emulator serve: {exc}", file=sys.stderr)
         return EXIT_USAGE
 
     master, slave = os.openpty()
-    tty.setraw(slave)                 # no echo, no line editing, no CR/LF translation
+    tty.setraw(slave)                 # no echo, no line editing, no CR/LF translation (kept by the pty)
     os.set_blocking(master, False)
-    print(os.ttyname(slave), flush=True)
+    slave_path = os.ttyname(slave)
+    os.close(slave)                   # no slave fd open: the master hangs up until a client opens it
+    slave = -1
+    print(slave_path, flush=True)
 
     def on_sigterm(signum, frame):
         raise _Stop()
 
     previous = signal.signal(signal.SIGTERM, on_sigterm)
     try:
+        _wait_first_open(master)
+        slave = os.open(slave_path, os.O_RDWR | os.O_NOCTTY)  # ours: later closes do not hang up the line
+        board.set_reset(False)
         _serve(board, master)
     except (KeyboardInterrupt, _Stop):
         pass
@@ -87,9 +102,18 @@ def main(args) -> int:
     finally:
         signal.signal(signal.SIGTERM, previous)
         os.close(master)
-        os.close(slave)
+        if slave >= 0:
+            os.close(slave)
     board.close()
     return 0
+
+
+def _wait_first_open(master: int) -> None:
+    """Return once a client has opened the slave side (the master no longer reports POLLHUP)."""
+    poll = select.poll()
+    poll.register(master, select.POLLIN)
+    while any(ev & select.POLLHUP for _, ev in poll.poll(0)):
+        time.sleep(POLL_INTERVAL_S)
 
 
 def _serve(board: Board, master: int) -> None:
@@ -97,8 +121,15 @@ def _serve(board: Board, master: int) -> None:
     slice_cycles = board.seconds_to_cycles(MAX_SLICE_S)
     wall_start = time.monotonic()
     cycle_start = board.cycles
+    # A client that writes as soon as it opened the pty would talk to a CPU still booting: its bytes wait
+    # in the pty until the board has run WARM_UP_S since the reset was released (the BOOT frame flows).
+    listen_from = cycle_start + board.seconds_to_cycles(WARM_UP_S)
     while True:
-        readable, _, _ = select.select([master], [], [], POLL_INTERVAL_S)
+        if board.cycles < listen_from:
+            time.sleep(POLL_INTERVAL_S)
+            readable = []
+        else:
+            readable, _, _ = select.select([master], [], [], POLL_INTERVAL_S)
         if readable:
             try:
                 data = os.read(master, PTY_READ_SIZE)
