@@ -24,6 +24,7 @@ import jsonschema
 from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
+from rig import foxglove as FX
 from rig.mcap_writer import McapWriter
 
 LOG_FORMAT_VERSION = "1"
@@ -56,6 +57,12 @@ CHANNELS: dict[str, str] = {
     "/run/summary": "run_summary",
 }
 
+# Log times are this fixed epoch plus the rig's clock (emulated time on the emulated board), so Foxglove shows
+# a date that means nothing but is not 1970, and the log stays bit-reproducible. Written in the `time`
+# metadata record; read_log subtracts it, so LogMessage.log_time is the rig's clock again.
+TIME_EPOCH_NS = 1_767_225_600 * 1_000_000_000  # 2026-01-01T00:00:00Z
+TIME_EPOCH_UTC = "2026-01-01T00:00:00Z"
+
 # foxglove.LogLevel
 LOG_DEBUG, LOG_INFO, LOG_WARNING, LOG_ERROR, LOG_FATAL = 1, 2, 3, 4, 5
 
@@ -64,6 +71,7 @@ META_SCENARIO = "scenario"
 META_FIRMWARE = "firmware"
 META_VERSIONS = "versions"
 META_RUN = "run"
+META_TIME = "time"
 ATTACHMENT_MEDIA_TYPE = "application/octet-stream"
 
 
@@ -115,8 +123,9 @@ def seconds_to_ns(t_s: float) -> int:
 
 
 def log_record(t_ns: int, level: int, message: str, name: str = "rig", file: str = "", line: int = 0) -> dict:
-    """A foxglove.Log message body."""
-    return {"timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}, "level": level,
+    """A foxglove.Log message body; its timestamp is the log time (TIME_EPOCH_NS + t_ns), as Foxglove shows."""
+    stamp = TIME_EPOCH_NS + t_ns
+    return {"timestamp": {"sec": stamp // 1_000_000_000, "nsec": stamp % 1_000_000_000}, "level": level,
             "message": message, "name": name, "file": file, "line": line}
 
 
@@ -164,6 +173,19 @@ class LogWriter:
                 schema_ids[name] = self._writer.add_schema(title, SCHEMA_ENCODING, schema_text(name).encode())
             self._channel_ids[topic] = self._writer.add_channel(topic, MESSAGE_ENCODING, schema_ids[name])
             self._sequence[topic] = 0
+        # Foxglove's well-known channels, derived from the messages above (rig/foxglove.py)
+        self._mirror = FX.FoxgloveMirror(TIME_EPOCH_NS)
+        self._fx_ids: dict[str, int] = {}
+        fx_schema_ids: dict[str, int] = {}
+        for topic, fx in FX.schemas().items():
+            if fx.name not in fx_schema_ids:
+                fx_schema_ids[fx.name] = self._writer.add_schema(fx.name, fx.encoding, bytes(fx.data))
+            self._fx_ids[topic] = self._writer.add_channel(topic, FX.MESSAGE_ENCODING, fx_schema_ids[fx.name])
+            self._sequence[topic] = 0
+        self._writer.add_metadata(META_TIME, {"epoch_ns": str(TIME_EPOCH_NS), "epoch_utc": TIME_EPOCH_UTC,
+                                              "clock": "log_time = epoch_ns + the rig's clock (emulated time on "
+                                                       "the emulated board, host time since the link opened on a "
+                                                       "real one)"})
         self._pending = 0
         self.message_count = 0
         self.closed = False
@@ -177,9 +199,14 @@ class LogWriter:
             raise LogError(f"unknown log channel {topic}") from None
         payload = encode_json(data)
         seq = self._sequence[topic] = self._sequence[topic] + 1
-        self._writer.add_message(cid, t_ns, payload, t_ns, seq)
+        t = TIME_EPOCH_NS + t_ns
+        self._writer.add_message(cid, t, payload, t, seq)
         self._pending += len(payload)
         self.message_count += 1
+        for fx_topic, fx_payload in self._mirror.derive(topic, t_ns, data):
+            seq = self._sequence[fx_topic] = self._sequence[fx_topic] + 1
+            self._writer.add_message(self._fx_ids[fx_topic], t, fx_payload, t, seq)
+            self._pending += len(fx_payload)
 
     def log(self, t_ns: int, level: int, message: str) -> None:
         self.message("/rig/log", t_ns, log_record(t_ns, level, message))
@@ -188,7 +215,8 @@ class LogWriter:
         self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
 
     def attachment(self, name: str, t_ns: int, data: bytes, media_type: str = ATTACHMENT_MEDIA_TYPE) -> None:
-        self._writer.add_attachment(name, media_type, bytes(data), log_time=t_ns, create_time=t_ns)
+        t = TIME_EPOCH_NS + t_ns
+        self._writer.add_attachment(name, media_type, bytes(data), log_time=t, create_time=t)
 
     def flush(self) -> None:
         """Close the chunk in progress and push it to the file."""
@@ -274,6 +302,10 @@ class LogData:
     schemas: dict[str, dict] = field(default_factory=dict)  # topic -> JSON schema as stored in the file
     truncated: bool = False  # the file ends before its footer (a killed writer)
     truncation: str = ""  # what the reader hit at the end of a truncated file
+    epoch_ns: int = 0  # subtracted from every log time (the `time` metadata record; 0 in older logs)
+    # the channels in another encoding than JSON (Foxglove's, rig/foxglove.py): topic -> [(log_time, bytes)]
+    derived: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)
+    derived_schemas: dict[str, Schema] = field(default_factory=dict)  # topic -> the schema record
 
     def topic(self, topic: str) -> list[LogMessage]:
         return [m for m in self.messages if m.topic == topic]
@@ -328,10 +360,17 @@ def read_log(path: str | os.PathLike, *, validate: bool = False) -> LogData:
                 out.schemas[record.topic] = s
                 if validate:
                     validators[record.id] = jsonschema.validators.validator_for(s)(s)
+            elif record.message_encoding != MESSAGE_ENCODING:
+                out.derived.setdefault(record.topic, [])  # the summary repeats the channel
+                if sch is not None:
+                    out.derived_schemas[record.topic] = sch
         elif isinstance(record, Message):
             ch = channels.get(record.channel_id)
             if ch is None:
                 raise LogError(f"{path}: message on unknown channel id {record.channel_id}")
+            if ch.message_encoding != MESSAGE_ENCODING:
+                out.derived[ch.topic].append((record.log_time - out.epoch_ns, record.data))
+                continue
             try:
                 data = json.loads(record.data)
             except ValueError as e:
@@ -341,11 +380,13 @@ def read_log(path: str | os.PathLike, *, validate: bool = False) -> LogData:
                 if err is not None:
                     where = "/".join(str(p) for p in err.absolute_path) or "(message)"
                     raise LogError(f"{path}: {ch.topic} message {record.sequence}: {where}: {err.message}")
-            out.messages.append(LogMessage(ch.topic, record.log_time, record.sequence, data))
+            out.messages.append(LogMessage(ch.topic, record.log_time - out.epoch_ns, record.sequence, data))
         elif isinstance(record, Metadata):
             out.metadata[record.name] = dict(record.metadata)
+            if record.name == META_TIME:  # written before any message
+                out.epoch_ns = int(record.metadata.get("epoch_ns", "0"))
         elif isinstance(record, Attachment):
-            out.attachments.append(LogAttachment(record.name, record.log_time, record.media_type,
+            out.attachments.append(LogAttachment(record.name, record.log_time - out.epoch_ns, record.media_type,
                                                  bytes(record.data)))
         elif isinstance(record, Footer):
             seen_footer = True

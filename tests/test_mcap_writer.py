@@ -20,6 +20,7 @@ from mcap.records import Attachment, Chunk, DataEnd, Footer, Header, Message, Me
 from mcap.stream_reader import StreamReader
 from synthlog import write_synthetic_log
 
+from rig import foxglove as FX
 from rig import log as L
 from rig.mcap_writer import MAGIC, McapWriter
 
@@ -153,17 +154,20 @@ def test_mcap_core_reads_a_run_log(tmp_path):
     d = _digest(path)
     ours = L.read_log(path)
     assert d["header"] == {"profile": L.PROFILE, "library": L.LIBRARY}
-    assert [c[1] for c in d["channels"]] == list(L.CHANNELS)
-    assert {s[1] for s in d["schemas"]} == {L.schema(n)["title"] for n in L.CHANNELS.values()}
-    assert d["statistics"]["messageCount"] == len(ours.messages) == len(d["messages"])
+    assert [c[1] for c in d["channels"]] == list(L.CHANNELS) + list(FX.CHANNELS)
+    assert {s[1] for s in d["schemas"]} == {L.schema(n)["title"] for n in L.CHANNELS.values()} | \
+        {c.get_schema().name for c in FX.CHANNELS.values()}
+    derived = sum(len(v) for v in ours.derived.values())
+    assert derived > 0 and d["statistics"]["messageCount"] == len(ours.messages) + derived == len(d["messages"])
     assert d["statistics"]["chunkCount"] >= 1 and d["dataSectionCrc"] not in (None, 0)
-    theirs = sorted((topic, int(t), seq, json.loads(data)) for topic, t, seq, data in d["messages"])
+    theirs = sorted((topic, int(t) - L.TIME_EPOCH_NS, seq, json.loads(data)) for topic, t, seq, data in d["messages"]
+                    if topic in L.CHANNELS)
     mine = sorted((m.topic, m.log_time, m.sequence, m.data) for m in ours.messages)
     assert theirs == mine
     assert d["metadata"] == ours.metadata
-    assert [(a[0], a[1], int(a[2]), a[3]) for a in d["attachments"]] == \
+    assert [(a[0], a[1], int(a[2]) - L.TIME_EPOCH_NS, a[3]) for a in d["attachments"]] == \
         [(a.name, a.media_type, a.log_time, len(a.data)) for a in ours.attachments]
-    assert d["streamed"]["Footer"] == 1 and d["streamed"]["Message"] == len(ours.messages)
+    assert d["streamed"]["Footer"] == 1 and d["streamed"]["Message"] == len(d["messages"])
 
 
 @needs_mcap_core

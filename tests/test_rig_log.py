@@ -88,7 +88,10 @@ def test_round_trip(tmp_path):
         reader = make_reader(f)
         summary = reader.get_summary()
         assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
-        assert sum(1 for _ in reader.iter_messages()) == len(SAMPLES)
+        json_messages = [m for _, ch, m in reader.iter_messages() if ch.message_encoding == "json"]
+        assert len(json_messages) == len(SAMPLES)
+        assert json_messages[0].log_time == L.TIME_EPOCH_NS  # the file's times carry the fixed epoch
+    assert d.messages[0].log_time == 0 and d.epoch_ns == L.TIME_EPOCH_NS  # read_log takes it off again
 
 
 def test_writer_rejects_a_message_that_breaks_its_schema(tmp_path):
@@ -167,5 +170,5 @@ def test_every_channel_is_documented():
 def test_timestamps_helpers():
     assert L.seconds_to_ns(1.5) == 1_500_000_000
     rec = L.log_record(2_000_000_001, L.LOG_WARNING, "x")
-    assert rec["timestamp"] == {"sec": 2, "nsec": 1}
+    assert rec["timestamp"] == {"sec": L.TIME_EPOCH_NS // 10**9 + 2, "nsec": 1}  # Foxglove's time: the log time
     L.validate_message("/rig/log", rec)
