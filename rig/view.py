@@ -41,6 +41,9 @@ RECORDING_ID_NAMESPACE = uuid.UUID("5d1c0b8e-3f7a-4b8e-9c41-7a52f0e2b1d3")
 TIMELINE_STEP = "step"
 TIMELINE_EPISODE = "episode"
 TIMELINE_TIME = "emulated_time"
+ALL_TIMELINES = (TIMELINE_STEP, TIMELINE_EPISODE, TIMELINE_TIME)
+EPISODE_ONLY = (TIMELINE_EPISODE,)  # per-episode and per-evaluation curves: x = the learning episode
+STEP_AND_TIME = (TIMELINE_STEP, TIMELINE_TIME)  # per-step curves: x = the step (or the emulated time)
 Q_ONE = 1 << 12  # Q3.12 raw -> value
 
 # Colours (RGBA)
@@ -54,10 +57,25 @@ COLOR_SHORTEST = (40, 170, 70, 120)
 COLOR_LEARN = (230, 80, 60, 255)
 COLOR_EVAL = (60, 110, 220, 255)
 COLOR_POLICY = (255, 255, 255, 255)
+COLOR_FREE = (235, 235, 235)
+# One colour per curve (entity -> RGBA), distinct within each view
+CURVE_COLORS = {
+    "/curves/episode/steps": (31, 119, 180, 255),
+    "/curves/episode/reward": (44, 160, 44, 255),
+    "/curves/episode/collisions": (214, 39, 40, 255),
+    "/curves/episode/max_q": (148, 103, 189, 255),
+    "/curves/episode/battery_cycle": (255, 127, 14, 255),
+    "/curves/evaluation/path_length": (31, 119, 180, 255),
+    "/curves/evaluation/shortest": (44, 160, 44, 255),
+    "/curves/evaluation/collisions": (214, 39, 40, 255),
+    "/curves/step/energy": (255, 127, 14, 255),
+    "/curves/step/step_cycles": (140, 86, 75, 255),
+}
 ROBOT_RADIUS = 0.3
 PATH_RADIUS = 0.06
 ARROW_LENGTH = 0.4
 DRAW_GRID, DRAW_OBSTACLE, DRAW_PATH, DRAW_ROBOT, DRAW_HEAT, DRAW_ARROWS = 1.0, 2.0, 3.0, 4.0, 0.5, 5.0
+DRAW_CELLS = 0.1  # the filled cells, under the Q heat map
 LEVEL_NAMES = {L.LOG_DEBUG: "DEBUG", L.LOG_INFO: "INFO", L.LOG_WARNING: "WARN", L.LOG_ERROR: "ERROR",
                L.LOG_FATAL: "CRITICAL"}
 
@@ -94,13 +112,20 @@ class _Timelines:
         i = self.step_at(t_ns)
         return self.episodes[i] if i >= 0 else 0
 
-    def columns(self, times: list[int], steps: list[int] | None = None, episodes: list[int] | None = None):
+    def columns(self, times: list[int], steps: list[int] | None = None, episodes: list[int] | None = None,
+                timelines: tuple[str, ...] = ALL_TIMELINES):
+        """Time columns of these rows on the given timelines (a curve is on the one it is a function of)."""
         import rerun as rr
-        steps = [self.step_at(t) for t in times] if steps is None else steps
-        episodes = [self.episode_at(t) for t in times] if episodes is None else episodes
-        return [rr.TimeColumn(TIMELINE_STEP, sequence=np.asarray(steps, dtype=np.int64)),
-                rr.TimeColumn(TIMELINE_EPISODE, sequence=np.asarray(episodes, dtype=np.int64)),
-                rr.TimeColumn(TIMELINE_TIME, duration=np.asarray(times, dtype="timedelta64[ns]"))]
+        out = []
+        if TIMELINE_STEP in timelines:
+            steps = [self.step_at(t) for t in times] if steps is None else steps
+            out.append(rr.TimeColumn(TIMELINE_STEP, sequence=np.asarray(steps, dtype=np.int64)))
+        if TIMELINE_EPISODE in timelines:
+            episodes = [self.episode_at(t) for t in times] if episodes is None else episodes
+            out.append(rr.TimeColumn(TIMELINE_EPISODE, sequence=np.asarray(episodes, dtype=np.int64)))
+        if TIMELINE_TIME in timelines:
+            out.append(rr.TimeColumn(TIMELINE_TIME, duration=np.asarray(times, dtype="timedelta64[ns]")))
+        return out
 
 
 def _xy(row: int, col: int) -> tuple[float, float]:
@@ -121,25 +146,49 @@ def _viridis(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
 
 
 def blueprint():
+    """The default layout: the world and the final Q table on the left; each quantity of its own scale in
+    its own plot on the right (per episode and per evaluation against the episode; the per-step ones, in
+    tabs, against the step); the rig's log, the serial traffic, the EEPROM statistics and the run in tabs.
+    The episode is the active timeline."""
     import rerun.blueprint as rrb
+
+    def plot(name: str, *entities: str):
+        return rrb.TimeSeriesView(origin="/curves", contents=list(entities), name=name)
+
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
                 rrb.Spatial2DView(origin="/", contents=["/world/**"], name="World"),
-                rrb.Spatial2DView(origin="/", contents=["/q/**", "/world/grid/**"], name="Q values and policy"),
+                rrb.Tabs(
+                    rrb.Spatial2DView(origin="/", contents=["/q/final/**", "/world/grid/**"],
+                                      name="Q values and policy (final table)"),
+                    rrb.Spatial2DView(origin="/", contents=["/q/heatmap", "/q/policy", "/world/grid/**"],
+                                      name="Q values and policy (at the time cursor)"),
+                ),
+                row_shares=[3, 2],
             ),
             rrb.Vertical(
-                rrb.TimeSeriesView(origin="/curves/episode", name="Per episode"),
-                rrb.TimeSeriesView(origin="/curves/evaluation", name="Evaluation path length"),
-                rrb.TimeSeriesView(origin="/curves/step", name="Battery and step cycles"),
+                plot("Steps per episode", "/curves/episode/steps"),
+                plot("Reward per episode", "/curves/episode/reward"),
+                plot("Collisions and battery cycles per episode", "/curves/episode/collisions",
+                     "/curves/episode/battery_cycle"),
+                plot("Max Q after each episode", "/curves/episode/max_q"),
+                plot("Evaluation path length against the shortest", "/curves/evaluation/**"),
                 rrb.Tabs(
-                    rrb.TextLogView(origin="/log", name="Rig log, power, serial"),
+                    # on the step and emulated_time timelines only: pick one of those in the time panel
+                    plot("Battery energy per step (timeline step)", "/curves/step/energy"),
+                    plot("Step cycles per step (timeline step)", "/curves/step/step_cycles"),
+                ),
+                rrb.Tabs(
+                    rrb.TextLogView(origin="/log", contents=["/log/rig", "/log/power"], name="Rig log and power"),
+                    rrb.TextLogView(origin="/log/serial", name="Serial traffic"),
                     rrb.TextDocumentView(origin="/eeprom", name="EEPROM statistics"),
                     rrb.TextDocumentView(origin="/run", name="Run"),
                 ),
             ),
             column_shares=[3, 2],
         ),
+        rrb.TimePanel(timeline=TIMELINE_EPISODE),
         collapse_panels=True,
     )
 
@@ -173,6 +222,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
 
     def static(entity: str, *archetypes) -> None:
         rec.log(entity, *archetypes, static=True)
+        rec.flush()  # one chunk per static log: the micro-batcher would group them by wall-clock timing
         rows[entity] = rows.get(entity, 0) + 1
 
     def columns(entity: str, index, cols, n: int) -> None:
@@ -203,6 +253,15 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
     if wmap["shortest_path"]:
         static("/world/shortest_path", rr.LineStrips2D([[_centre(c, width) for c in wmap["shortest_path"]]],
                                                        colors=COLOR_SHORTEST, radii=0.15, draw_order=DRAW_PATH))
+    # filled cells: one pixel per cell (pixel (col, row) = the cell's square), under everything else
+    cells = np.tile(np.array(COLOR_FREE, np.uint8), (height, width, 1))
+    for r, c in wmap["obstacles"]:
+        cells[r, c] = COLOR_OBSTACLE[:3]
+    cells[wmap["start"][0], wmap["start"][1]] = COLOR_START[:3]
+    cells[wmap["goal"][0], wmap["goal"][1]] = COLOR_GOAL[:3]
+    static("/world/grid/cells", rr.Image(cells, color_model="RGB", draw_order=DRAW_CELLS))
+    for entity, color in CURVE_COLORS.items():
+        static(entity, rr.SeriesLines(colors=[color], names=[entity.rsplit("/", 1)[1].replace("_", " ")]))
     if scenario.get("text"):
         static("/run/scenario", rr.TextDocument(f"```yaml\n{scenario['text']}\n```", media_type="text/markdown"))
 
@@ -220,7 +279,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         heads = np.array([P.DIRECTIONS[m.data["heading"]][::-1] for m in states], dtype=np.float32) * ARROW_LENGTH
         columns("/world/robot/heading", tl.columns(times, steps, eps),
                 rr.Arrows2D.columns(origins=pos, vectors=heads), len(states))
-        columns("/curves/step/energy", tl.columns(times, steps, eps),
+        columns("/curves/step/energy", tl.columns(times, steps, eps, STEP_AND_TIME),
                 rr.Scalars.columns(scalars=np.array([m.data["energy"] for m in states], dtype=np.float64)), len(states))
         if wmap["moving"]:
             lengths = [len(m.data["moving_obstacles"]) for m in states]
@@ -233,7 +292,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
     actions = log.topic("/robot/action")
     if actions:
         times = [m.log_time for m in actions]
-        columns("/curves/step/step_cycles", tl.columns(times, None, [m.data["episode"] for m in actions]),
+        columns("/curves/step/step_cycles", tl.columns(times, None, None, STEP_AND_TIME),
                 rr.Scalars.columns(scalars=np.array([m.data["step_cycles"] for m in actions], dtype=np.float64)),
                 len(actions))
 
@@ -244,7 +303,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         eps = [m.data["episode"] for m in summaries]
         for field, entity in (("reward_sum", "reward"), ("steps", "steps"), ("collisions", "collisions"),
                               ("battery_cycle", "battery_cycle")):
-            columns(f"/curves/episode/{entity}", tl.columns(times, None, eps),
+            columns(f"/curves/episode/{entity}", tl.columns(times, None, eps, EPISODE_ONLY),
                     rr.Scalars.columns(scalars=np.array([m.data[field] for m in summaries], dtype=np.float64)),
                     len(summaries))
     _episode_paths(rec, tl, states, columns, width)
@@ -271,8 +330,12 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
                 rr.Arrows2D.columns(origins=np.tile(origins, (len(qs), 1)), vectors=vec,
                                     colors=np.tile(np.array(COLOR_POLICY, np.uint8), (len(qs) * len(free), 1)))
                 .partition([len(free)] * len(qs)), len(qs))
-        columns("/curves/episode/max_q", tl.columns(times, None, eps),
+        columns("/curves/episode/max_q", tl.columns(times, None, eps, EPISODE_ONLY),
                 rr.Scalars.columns(scalars=best.reshape(len(qs), -1).max(axis=1)), len(qs))
+        # the last table, static: the Q view shows it whatever the time cursor
+        static("/q/final/heatmap", rr.Image(heat[-1], color_model="RGB", draw_order=DRAW_HEAT))
+        static("/q/final/policy", rr.Arrows2D(origins=origins, vectors=vec[-len(free):] if free else np.zeros((0, 2)),
+                                              colors=COLOR_POLICY, draw_order=DRAW_ARROWS))
         static("/q/range", rr.TextDocument(f"heat map: max Q over actions, {lo:.3f} (dark) .. {hi:.3f} (yellow)"))
 
     evals = log.topic("/evaluation")
@@ -282,7 +345,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         for field, entity in (("path_length", "path_length"), ("shortest_path_length", "shortest"),
                               ("collisions", "collisions")):
             vals = [m.data[field] if m.data[field] is not None else np.nan for m in evals]
-            columns(f"/curves/evaluation/{entity}", tl.columns(times, None, eps),
+            columns(f"/curves/evaluation/{entity}", tl.columns(times, None, eps, EPISODE_ONLY),
                     rr.Scalars.columns(scalars=np.array(vals, dtype=np.float64)), len(evals))
         strips = [[_centre(c, width) for c in m.data["path"]] for m in evals]
         columns("/world/path/evaluation", tl.columns(times, None, eps),
@@ -379,10 +442,50 @@ def view(mcap_path: str | os.PathLike, save: str | os.PathLike | None = None) ->
     return stats
 
 
+SCREENSHOT_SIZE = (1600, 1000)
+SCREENSHOT_TIMEOUT_S = 300  # a software renderer on a loaded machine is slow
+
+
+def screenshot(mcap_path: str | os.PathLike, png_path: str | os.PathLike,
+               size: tuple[int, int] = SCREENSHOT_SIZE) -> Path:
+    """A PNG of the viewer on a log, with the default layout (rerun's --screenshot-to). The viewer needs a
+    window and a GPU driver: without a display it runs under Xvfb (``xvfb-run``, Debian package xvfb), and
+    without a GPU on Mesa's software Vulkan driver (lavapipe, Debian package mesa-vulkan-drivers; Mesa's GL
+    driver lacks the R32Float render target rerun needs)."""
+    png = Path(png_path)
+    if not png.parent.is_dir():
+        raise ViewError(f"{png}: the directory {png.parent} does not exist")
+    with tempfile.TemporaryDirectory(prefix="rig-shot-") as d:
+        rrd = Path(d) / (Path(mcap_path).stem + ".rrd")
+        mcap_to_rrd(mcap_path, rrd)
+        tmp = Path(d) / "shot.png"
+        w, h = size
+        cmd = [rerun_executable(), "--screenshot-to", str(tmp), "--window-size", f"{w}x{h}", str(rrd)]
+        if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+            xvfb = shutil.which("xvfb-run")
+            if xvfb is None:
+                raise ViewError("no display to run the viewer on, and no xvfb-run (Debian package xvfb)")
+            cmd = [xvfb, "-a", "-s", f"-screen 0 {w}x{h}x24", *cmd]
+        env = dict(os.environ, RERUN_ANALYTICS="0", RUST_LOG=os.environ.get("RUST_LOG", "error"))
+        try:
+            p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=SCREENSHOT_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            raise ViewError(f"the rerun viewer took more than {SCREENSHOT_TIMEOUT_S} s for the screenshot") from None
+        if p.returncode != 0 or not tmp.exists():
+            why = [ln for ln in (p.stderr + p.stdout).splitlines() if "rror" in ln or "panicked" in ln]
+            raise ViewError("the rerun viewer made no screenshot: "
+                            + (why[-1].strip() if why else f"exit {p.returncode}")[:300])
+        shutil.move(tmp, png)
+    return png
+
+
 # ---- CLI -------------------------------------------------------------------------------------------------
 
 def cmd_view(args) -> int:
     try:
+        if args.screenshot:
+            print(f"{screenshot(args.log, args.screenshot)}: screenshot of the viewer")
+            return 0
         stats = view(args.log, args.save)
     except ViewError as e:
         print(f"rig view: {e}", file=sys.stderr)
@@ -402,4 +505,6 @@ def register(sub) -> None:
     v = sub.add_parser("view", help="open a recorded log in the rerun viewer (or --save it as .rrd)")
     v.add_argument("log", metavar="LOG.mcap")
     v.add_argument("--save", metavar="RUN.rrd", help="write the rerun recording there instead of opening a viewer")
+    v.add_argument("--screenshot", metavar="OUT.png",
+                   help="write a PNG of the viewer with the default layout instead (no screen needed: Xvfb)")
     v.set_defaults(func=cmd_view)

@@ -3,6 +3,7 @@ compare). The logs are synthetic test data written through the real writer (test
 
 import os
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -22,12 +23,16 @@ CHUNK_LINE = re.compile(r"^Chunk\(\S+\) with (\d+) rows \([^)]*\) - (\S+) - ")
 
 # What the recording must show (docs/viewing-and-checks.md)
 STATIC_ENTITIES = {"/world/grid/walls", "/world/grid/obstacles", "/world/grid/start", "/world/grid/goal",
-                   "/world/shortest_path", "/run/scenario"}
+                   "/world/grid/cells", "/world/shortest_path", "/run/scenario", "/q/final/heatmap",
+                   "/q/final/policy"}
+# each curve on the timeline it is a function of; everything else that changes on all three
+EPISODE_CURVES = {"/curves/episode/reward", "/curves/episode/steps", "/curves/episode/collisions",
+                  "/curves/episode/battery_cycle", "/curves/episode/max_q", "/curves/evaluation/path_length",
+                  "/curves/evaluation/shortest", "/curves/evaluation/collisions"}
+STEP_CURVES = {"/curves/step/energy", "/curves/step/step_cycles"}
 TIMED_ENTITIES = {"/world/robot", "/world/robot/heading", "/world/path/learn", "/world/path/evaluation",
-                  "/q/heatmap", "/q/policy", "/curves/episode/reward", "/curves/episode/steps",
-                  "/curves/episode/battery_cycle", "/curves/evaluation/path_length", "/curves/evaluation/shortest",
-                  "/curves/step/energy", "/curves/step/step_cycles", "/log/rig", "/log/power", "/log/serial/tx",
-                  "/log/serial/rx", "/eeprom/stats", "/run/result"}
+                  "/q/heatmap", "/q/policy", "/log/rig", "/log/power", "/log/serial/tx",
+                  "/log/serial/rx", "/eeprom/stats", "/run/result"} | EPISODE_CURVES | STEP_CURVES
 
 
 def rrd(*args: str) -> subprocess.CompletedProcess:
@@ -78,10 +83,26 @@ def test_recording_verifies_and_has_the_expected_entities(converted):
 def test_every_timed_entity_is_on_all_three_timelines_and_static_ones_on_none(converted):
     _, path, _ = converted
     found = chunks(path)
-    for e in TIMED_ENTITIES:
+    for e in TIMED_ENTITIES - EPISODE_CURVES - STEP_CURVES:
         assert found[e]["timelines"] == TIMELINES, (e, found[e]["timelines"])
+    for e in EPISODE_CURVES:  # the series style (colour, name) is static: the data chunk has the timeline
+        assert found[e]["timelines"] == {V.TIMELINE_EPISODE}, (e, found[e]["timelines"])
+    for e in STEP_CURVES:
+        assert found[e]["timelines"] == {V.TIMELINE_STEP, V.TIMELINE_TIME}, (e, found[e]["timelines"])
     for e in STATIC_ENTITIES:
         assert found[e]["timelines"] == set(), e
+
+
+def test_curves_sharing_a_view_have_distinct_colours():
+    bp_views = {
+        "collisions and battery": ("/curves/episode/collisions", "/curves/episode/battery_cycle"),
+        "evaluation": ("/curves/evaluation/path_length", "/curves/evaluation/shortest",
+                       "/curves/evaluation/collisions"),
+    }
+    for entities in bp_views.values():
+        colours = [V.CURVE_COLORS[e] for e in entities]
+        assert len(set(colours)) == len(colours)
+    assert set(V.CURVE_COLORS) == EPISODE_CURVES | STEP_CURVES
 
 
 def test_row_counts_follow_the_log(converted):
@@ -90,7 +111,7 @@ def test_row_counts_follow_the_log(converted):
     d = read_log(log)
     found = chunks(path)
     assert found["/world/robot"]["rows"] == len(d.topic("/world/state"))
-    assert found["/curves/episode/reward"]["rows"] == len(d.topic("/episode/summary"))
+    assert found["/curves/episode/reward"]["rows"] == len(d.topic("/episode/summary")) + 1  # + its series style
     assert found["/q/policy"]["rows"] == found["/q/heatmap"]["rows"] - 1 == len(d.topic("/learning/q"))  # + format
     assert found["/world/path/evaluation"]["rows"] == len(d.topic("/evaluation"))
     assert found["/log/serial/tx"]["rows"] == len(d.topic("/serial/tx"))
@@ -162,3 +183,30 @@ def test_save_into_a_missing_directory_is_bad_input(converted, tmp_path):
     log, _, _ = converted
     with pytest.raises(V.ViewError, match="does not exist"):
         V.mcap_to_rrd(log, tmp_path / "nope" / "x.rrd")
+
+
+needs_screen = pytest.mark.skipif(
+    not (os.environ.get("DISPLAY") or shutil.which("xvfb-run")),
+    reason="no display and no xvfb-run (Debian xvfb; a GPU-less machine also needs mesa-vulkan-drivers)")
+
+
+@needs_screen
+@pytest.mark.slow  # a software renderer: 1-3 min
+def test_screenshot_shows_the_layout(converted, tmp_path, capsys):
+    """`rig view LOG --screenshot OUT.png`: a picture of the viewer, not a blank one: the world view's
+    filled cells and the plots' colours are in it."""
+    import numpy as np
+    from PIL import Image
+    log, _, _ = converted
+    out = tmp_path / "shot.png"
+    assert rig_main(["view", str(log), "--screenshot", str(out)]) == 0, capsys.readouterr().err
+    img = np.asarray(Image.open(out).convert("RGB")).astype(int)
+    assert img.shape[0] >= V.SCREENSHOT_SIZE[1] and img.shape[1] >= V.SCREENSHOT_SIZE[0]
+    assert img.std() > 20  # not a blank or black frame
+    colours = {tuple(c) for c in img.reshape(-1, 3)[::7]}
+    assert len(colours) > 200
+    # the free cells' grey (the world view) and a curve colour (the plots) are drawn
+    def near(rgb, tol=12):
+        return bool((np.abs(img - np.array(rgb)).max(axis=2) <= tol).any())
+    assert near(V.COLOR_FREE)
+    assert near(V.CURVE_COLORS["/curves/episode/steps"][:3])
