@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import foxglove.messages as fm
 
+from rig import messages as M
 from rig import protocol as P
 
 FRAME_GRID = "grid"
@@ -112,14 +113,14 @@ class FoxgloveMirror:
         self._learn_episode = 0
         self._visits: list[int] = []
         self._handlers: dict[str, Callable[[int, dict], list[tuple[str, bytes]]]] = {
-            "/world/map": self._map, "/world/state": self._state, "/episode/summary": self._episode,
-            "/evaluation": self._evaluation, "/learning/q": self._q, "/power": self._power,
-            "/run/expectation": self._expectation,
+            M.WORLD_MAP.topic: self._map, M.WORLD_STATE.topic: self._state, M.EPISODE_SUMMARY.topic: self._episode,
+            M.EVALUATION.topic: self._evaluation, M.Q_TABLE.topic: self._q, M.POWER.topic: self._power,
+            M.EXPECTATION.topic: self._expectation,
         }
 
     def derive(self, topic: str, t_ns: int, data: dict) -> list[tuple[str, bytes]]:
         handler = self._handlers.get(topic)
-        if handler is None or (self.world is None and topic != "/world/map"):
+        if handler is None or (self.world is None and topic != M.WORLD_MAP.topic):
             return []
         return handler(self.epoch_ns + t_ns, data)
 
@@ -168,7 +169,7 @@ class FoxgloveMirror:
                                            pose=fm.Pose(position=_vec(pos), orientation=rot)).encode()),
                (TF, fm.FrameTransform(timestamp=ts, parent_frame_id=FRAME_GRID, child_frame_id=FRAME_ROBOT,
                                       translation=_vec(pos), rotation=rot).encode())]
-        if d["phase"] == "learn":
+        if d["phase"] == M.LEARN:
             if d["episode"] != self._learn_episode:
                 self._learn_episode, self._learn_path = d["episode"], []
             if not self._learn_path or self._learn_path[-1] != d["cell"]:

@@ -25,6 +25,7 @@ from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata,
 from mcap.stream_reader import StreamReader
 
 from rig import foxglove as FX
+from rig import messages as M
 from rig.mcap_writer import McapWriter
 
 LOG_FORMAT_VERSION = "1"
@@ -38,24 +39,8 @@ SCHEMA_ENCODING = "jsonschema"
 CHUNK_SIZE = 256 * 1024
 EPISODE_FLUSH_BYTES = 64 * 1024
 
-# topic -> schema file (rig/schemas/<name>.json). The order fixes the channel ids.
-CHANNELS: dict[str, str] = {
-    "/world/map": "world_map",
-    "/world/state": "world_state",
-    "/robot/sensors": "sensors",
-    "/robot/action": "action",
-    "/robot/motors": "motors",
-    "/learning/q": "q_table",
-    "/episode/summary": "episode_summary",
-    "/evaluation": "evaluation",
-    "/eeprom/stats": "eeprom_stats",
-    "/power": "power",
-    "/serial/tx": "serial",
-    "/serial/rx": "serial",
-    "/rig/log": "foxglove_log",
-    "/run/expectation": "expectation",
-    "/run/summary": "run_summary",
-}
+# topic -> schema file (rig/schemas/<name>.json), from rig/messages.py. The order fixes the channel ids.
+CHANNELS: dict[str, str] = {c.topic: c.schema for c in M.CHANNELS}
 
 # Log times are this fixed epoch plus the rig's clock (emulated time on the emulated board), so Foxglove shows
 # a date that means nothing but is not 1970, and the log stays bit-reproducible. Written in the `time`
@@ -95,10 +80,6 @@ def _validator(name: str) -> jsonschema.protocols.Validator:
     cls = jsonschema.validators.validator_for(s)
     cls.check_schema(s)
     return cls(s)
-
-
-def topic_schema(topic: str) -> dict:
-    return schema(CHANNELS[topic])
 
 
 def validate_message(topic: str, data: Any) -> None:
@@ -209,7 +190,7 @@ class LogWriter:
             self._pending += len(fx_payload)
 
     def log(self, t_ns: int, level: int, message: str) -> None:
-        self.message("/rig/log", t_ns, log_record(t_ns, level, message))
+        self.message(M.RIG_LOG.topic, t_ns, log_record(t_ns, level, message))
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
         self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})

@@ -41,7 +41,7 @@ class RigRun:
 
     scenario: str
     method: str
-    verdicts: list[tuple[str, bool, str]]  # (expectation, ok, detail), as the runner judged them
+    verdicts: list  # rig.judge.Verdict (name, state, detail) of each expectation, as the runner judged them
     log_path: Path | None
     summary: dict
     report: Any = None  # rig.check report against the golden log, when one was given
@@ -52,11 +52,11 @@ class RigRun:
 
     @property
     def failed(self) -> list[str]:
-        return [n for n, ok, _ in self.verdicts if not ok]
+        return [v.name for v in self.verdicts if not v.ok]
 
     @property
     def problems(self) -> list[str]:
-        return [f"FAILED {n}: {detail}" for n, ok, detail in self.verdicts if not ok] + self.errors
+        return [f"FAILED {v.name}: {v.detail}" for v in self.verdicts if not v.ok] + self.errors
 
     @property
     def ok(self) -> bool:
@@ -184,8 +184,9 @@ class ScenarioItem(pytest.Item):
             out_dir = Path(o["log_dir"])
         else:
             out_dir = self.config._tmp_path_factory.mktemp(f"rig-{self.scenario.name}-{self.method}")
+        from rig.runfiles import output_paths
         comparison = len(self.scenario.learning.methods) > 1
-        out = out_dir / (f"{self.scenario.name}-{self.method}.mcap" if comparison else f"{self.scenario.name}.mcap")
+        out = output_paths(out_dir / f"{self.scenario.name}.mcap", self.method, comparison)
         self.rig = run_one(self.scenario, self.method, out, port=o["port"], baud=o["baud"], golden_dir=o["golden"])
         self.user_properties.append(("rig_log", str(self.rig.log_path)))
         if not self.rig.ok:
@@ -220,9 +221,10 @@ def rig_run(request, tmp_path) -> Callable[..., RigRun]:
             method = methods[0]
         elif method not in methods:
             raise ValueError(f"{scenario}: no method {method!r} (it runs {', '.join(methods)})")
+        from rig.runfiles import output_paths
         out_dir = Path(o["log_dir"]) if o["log_dir"] else tmp_path
-        name = f"{sc.name}-{method}.mcap" if len(methods) > 1 else f"{sc.name}.mcap"
-        return run_one(sc, method, out_dir / name, port=o["port"], baud=o["baud"], seed=seed,
+        out = output_paths(out_dir / f"{sc.name}.mcap", method, len(methods) > 1)
+        return run_one(sc, method, out, port=o["port"], baud=o["baud"], seed=seed,
                        golden_dir=golden if golden is not None else o["golden"])
 
     return run

@@ -16,6 +16,7 @@ from synthlog import write_synthetic_log
 
 from rig import foxglove as FX
 from rig import log as L
+from rig import messages as M
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUT = ROOT / "docs" / "foxglove-layout.json"
@@ -54,7 +55,7 @@ def test_every_channel_is_written_with_the_sdk_schema(log):
 
 
 def test_world_scene(log):
-    (wm,) = log.data("/world/map")
+    (wm,) = log.data(M.WORLD_MAP.topic)
     ((t, scene),) = decoded(log, FX.WORLD)
     ents = {e.id: e for e in scene.entities}
     assert {"cells", "obstacles", "start", "goal", "shortest_path"} <= set(ents)
@@ -73,11 +74,11 @@ def test_world_scene(log):
 
 
 def test_robot_pose_and_transform_follow_the_world_state(log):
-    states = log.topic("/world/state")
+    states = log.topic(M.WORLD_STATE.topic)
     poses = decoded(log, FX.ROBOT_POSE)
     tfs = decoded(log, FX.TF)
     assert len(poses) == len(tfs) == len(states)
-    h = log.data("/world/map")[0]["height"]
+    h = log.data(M.WORLD_MAP.topic)[0]["height"]
     for m, (t, pose), (_, tf) in zip(states, poses, tfs, strict=True):
         assert t == m.log_time and stamp_ns(pose.timestamp) == m.log_time + L.TIME_EPOCH_NS
         d = m.data
@@ -90,15 +91,15 @@ def test_robot_pose_and_transform_follow_the_world_state(log):
 
 
 def test_paths(log):
-    wm = log.data("/world/map")[0]
-    evals = log.data("/evaluation")
+    wm = log.data(M.WORLD_MAP.topic)[0]
+    evals = log.data(M.EVALUATION.topic)
     paths = decoded(log, FX.PATH_EVALUATION)
     assert len(paths) == len(evals)
     for e, (_, p) in zip(evals, paths, strict=True):
         assert [(q.position.x, q.position.y) for q in p.poses] == \
             [(c % wm["width"] + 0.5, wm["height"] - c // wm["width"] - 0.5) for c in e["path"]]
     learn = decoded(log, FX.PATH_LEARN)
-    summaries = log.data("/episode/summary")
+    summaries = log.data(M.EPISODE_SUMMARY.topic)
     assert len(learn) == len(summaries)
     # the learning path of an episode starts at the start cell and has one pose per cell entered
     r, c = wm["start"]
@@ -108,10 +109,10 @@ def test_paths(log):
 
 
 def test_q_grid_holds_max_q_visits_and_greedy_action(log):
-    qs = log.topic("/learning/q")
+    qs = log.topic(M.Q_TABLE.topic)
     grids = decoded(log, FX.Q_GRID)
     assert len(grids) == len(qs)
-    wm = log.data("/world/map")[0]
+    wm = log.data(M.WORLD_MAP.topic)[0]
     obstacles = {r * wm["width"] + c for r, c in wm["obstacles"]}
     m, (_, g) = qs[-1], grids[-1]
     q = m.data
@@ -137,8 +138,8 @@ def test_q_grid_holds_max_q_visits_and_greedy_action(log):
 def test_events_carry_power_and_verdicts(log):
     events = [e for _, e in decoded(log, FX.EVENTS)]
     texts = [e.message for e in events]
-    assert sum(t.startswith("power ") for t in texts) == len(log.data("/power"))
-    verdicts = log.data("/run/expectation")
+    assert sum(t.startswith("power ") for t in texts) == len(log.data(M.POWER.topic))
+    verdicts = log.data(M.EXPECTATION.topic)
     for v in verdicts:
         (e,) = [e for e in events if e.message.startswith(f"expectation {v['name']}:")]
         assert e.level == (fm.LogLevel.Info.value if v["ok"] else fm.LogLevel.Error.value)
@@ -146,7 +147,7 @@ def test_events_carry_power_and_verdicts(log):
 
 def test_a_failed_verdict_is_an_error_event(tmp_path):
     log = L.read_log(write_synthetic_log(tmp_path / "bad.mcap", stats_fault_at_episode=5))
-    failed = [v["name"] for v in log.data("/run/expectation") if not v["ok"]]
+    failed = [v["name"] for v in log.data(M.EXPECTATION.topic) if not v["ok"]]
     assert failed
     errors = [e.message for _, e in decoded(log, FX.EVENTS) if e.level == fm.LogLevel.Error.value]
     assert [m.split(":")[0] for m in errors] == [f"expectation {n}" for n in failed]
@@ -182,4 +183,4 @@ def test_layout_opens_the_world_the_curves_and_the_log():
         topic, field = s.rsplit(".", 1)
         assert field in L.schema(L.CHANNELS[topic])["properties"], s
     logs = {p["config"].get("topicToRender") for p in panels if p["panelType"] == "Log"}
-    assert logs == {"/rig/log", FX.EVENTS}
+    assert logs == {M.RIG_LOG.topic, FX.EVENTS}

@@ -109,7 +109,7 @@ def test_fixtures_rig_run_with_overrides_and_rig_board(pytester):
             run = rig_run({str(d / "good.yaml")!r}, overrides={{"run.episodes": 2, "expect.converged_within": 1}})
             assert run.summary["episodes"] == 2
             assert not run.ok and "converged_within" in run.failed and run.log_path.exists()
-            names = [n for n, _, _ in run.verdicts]
+            names = [v.name for v in run.verdicts]
             assert {{"converged_within", "eval_path", "step_cycles_max", "protocol"}} <= set(names)
 
         def test_board(rig_board):

@@ -60,7 +60,7 @@ def test_replay_matches_expectations_and_golden(scenario, rig_run):
         if unexpected or run.errors:
             lines = run.report.lines() if run.report is not None else []
             problems.append(f"[{method}] the run failed {unexpected}\n" + "\n".join(run.errors + lines))
-        judged |= known & {n for n, _, _ in run.verdicts}
+        judged |= known & {v.name for v in run.verdicts}
         failed_somewhere |= set(run.failed)
     # A known failure that now holds for every method of the scenario (the simplified method's lighter
     # steps already meet the budget, so one method holding is not enough) must leave known_failures.py.

@@ -17,6 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from rig import foxglove as FX  # noqa: E402
+from rig import messages as M  # noqa: E402
 
 OUT = ROOT / "docs" / "foxglove-layout.json"
 
@@ -33,18 +34,18 @@ def layout() -> fl.Layout:
                                                         color_map="turbo"),
         }))
     per_episode = fl.PlotPanel(title="per learning episode", config=fl.PlotConfig(paths=[
-        fl.PlotSeries(value="/episode/summary.reward_sum", label="reward"),
-        fl.PlotSeries(value="/episode/summary.collisions", label="collisions"),
+        fl.PlotSeries(value=f"{M.EPISODE_SUMMARY.topic}.reward_sum", label="reward"),
+        fl.PlotSeries(value=f"{M.EPISODE_SUMMARY.topic}.collisions", label="collisions"),
     ]))
     steps = fl.PlotPanel(title="steps per episode", config=fl.PlotConfig(paths=[
-        fl.PlotSeries(value="/episode/summary.steps", label="steps"),
+        fl.PlotSeries(value=f"{M.EPISODE_SUMMARY.topic}.steps", label="steps"),
     ]))
     evaluation = fl.PlotPanel(title="greedy evaluation", config=fl.PlotConfig(paths=[
-        fl.PlotSeries(value="/evaluation.path_length", label="path length"),
-        fl.PlotSeries(value="/evaluation.shortest_path_length", label="shortest"),
+        fl.PlotSeries(value=f"{M.EVALUATION.topic}.path_length", label="path length"),
+        fl.PlotSeries(value=f"{M.EVALUATION.topic}.shortest_path_length", label="shortest"),
     ]))
     events = fl.LogPanel(title="power events and verdicts", config=fl.LogConfig(topic_to_render=FX.EVENTS))
-    rig_log = fl.LogPanel(title="rig log", config=fl.LogConfig(topic_to_render="/rig/log"))
+    rig_log = fl.LogPanel(title="rig log", config=fl.LogConfig(topic_to_render=M.RIG_LOG.topic))
     curves = fl.SplitContainer(direction="column", items=[
         fl.SplitItem(content=per_episode), fl.SplitItem(content=steps), fl.SplitItem(content=evaluation)])
     logs = fl.SplitContainer(direction="row", items=[fl.SplitItem(content=rig_log), fl.SplitItem(content=events)])
