@@ -234,6 +234,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
 
     scenario = log.metadata.get(L.META_SCENARIO, {})
     rec.send_recording_name(f"{scenario.get('name', Path(mcap_path).stem)} ({scenario.get('method', '?')})")
+    rec.flush()  # through the micro-batcher like a static log: its own chunk, before the bulk columns
     sensors = log.topic(M.SENSORS.topic)
     tl = _Timelines(sensors)
 
@@ -321,7 +322,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         for r, c in wmap["obstacles"]:
             heat[:, r, c] = COLOR_OBSTACLE[:3]
         fmt = rr.components.ImageFormat(width=width, height=height, color_model="RGB", channel_datatype="U8")
-        rec.log("/q/heatmap", rr.Image.from_fields(format=fmt, draw_order=DRAW_HEAT), static=True)
+        static("/q/heatmap", rr.Image.from_fields(format=fmt, draw_order=DRAW_HEAT))
         columns("/q/heatmap", tl.columns(times, None, eps),
                 rr.Image.columns(buffer=heat.reshape(len(qs), -1)), len(qs))
         origins = np.array([_centre(c, width) for c in free], dtype=np.float32)
