@@ -26,6 +26,7 @@ lint: $(STAMP)
 bench: $(STAMP)
 	$(BIN)/python bench/emulator_speed.py
 	$(BIN)/python bench/rig_speed.py
+	$(BIN)/python bench/log_writer_speed.py
 
 firmware:
 	$(MAKE) -C firmware
