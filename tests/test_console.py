@@ -23,7 +23,7 @@ from rig.link import RobotLink
 ROOT = Path(__file__).resolve().parents[1]
 IMAGE = ROOT / "firmware" / "robot.ihx"
 pytestmark = pytest.mark.skipif(not IMAGE.exists(), reason="firmware/robot.ihx not built yet")
-SERVE_START_TIMEOUT_S = 240  # a fresh numba cache compiles the core first
+SERVE_START_TIMEOUT_S = 600  # a cold numba cache compiles the core first: minutes on a loaded machine
 CONFIG_8X8 = ["method=improved", "alpha=0.5", "gamma=0.9", "temperature=0.5", "mu=0.5", "nu=0.5", "seed=3",
               "width=8", "height=8", "goal=63", "shaping=0.25"]
 
