@@ -18,7 +18,7 @@ from rig.judge import State
 from rig.scenario import ScenarioError, load_scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
-SUBCOMMANDS = ("rig.view", "rig.check", "rig.golden", "rig.plots", "rig.recover")  # modules with register(subparsers)
+SUBCOMMANDS = ("rig.view", "rig.check", "rig.golden", "rig.plots", "rig.recover", "rig.console")  # modules with register(subparsers)
 DEFAULT_LOG_DIR = Path("logs")
 VERDICT_MARKUP = {State.HOLDS: "[green]ok[/green] ", State.FAILS: "[red]FAILED[/red] ",
                   State.NOT_OBSERVABLE: "[yellow]n/a[/yellow] "}

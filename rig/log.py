@@ -2,7 +2,9 @@
 
 The writer is deterministic: it stamps messages with the time the caller gives (emulated time on the
 emulated board), serialises JSON with sorted keys, registers every channel up front in a fixed order and
-writes fixed header strings, so two runs with the same messages give byte-identical files.
+writes fixed header strings, so two runs with the same messages give byte-identical files. The MCAP records
+are written by rig/mcap_writer.py (the file layout fixed there, not by an mcap release); the mcap library
+reads them back.
 
 The reader reads a file record by record, so a log whose writer was killed still yields everything up to
 the last complete chunk (``LogData.truncated`` says so).
@@ -13,20 +15,18 @@ from __future__ import annotations
 import io
 import json
 import os
-import struct
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
 from typing import Any
 
 import jsonschema
-from mcap._chunk_builder import ChunkBuilder
-from mcap.opcode import Opcode
-from mcap.records import Attachment, Channel, Footer, Header, Message, MessageIndex, Metadata, Schema
+from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
 
+from rig import foxglove as FX
 from rig import messages as M
+from rig.mcap_writer import McapWriter
 
 LOG_FORMAT_VERSION = "1"
 PROFILE = "qrobot-rig"
@@ -42,6 +42,12 @@ EPISODE_FLUSH_BYTES = 64 * 1024
 # topic -> schema file (rig/schemas/<name>.json), from rig/messages.py. The order fixes the channel ids.
 CHANNELS: dict[str, str] = {c.topic: c.schema for c in M.CHANNELS}
 
+# Log times are this fixed epoch plus the rig's clock (emulated time on the emulated board), so Foxglove shows
+# a date that means nothing but is not 1970, and the log stays bit-reproducible. Written in the `time`
+# metadata record; read_log subtracts it, so LogMessage.log_time is the rig's clock again.
+TIME_EPOCH_NS = 1_767_225_600 * 1_000_000_000  # 2026-01-01T00:00:00Z
+TIME_EPOCH_UTC = "2026-01-01T00:00:00Z"
+
 # foxglove.LogLevel
 LOG_DEBUG, LOG_INFO, LOG_WARNING, LOG_ERROR, LOG_FATAL = 1, 2, 3, 4, 5
 
@@ -50,6 +56,7 @@ META_SCENARIO = "scenario"
 META_FIRMWARE = "firmware"
 META_VERSIONS = "versions"
 META_RUN = "run"
+META_TIME = "time"
 ATTACHMENT_MEDIA_TYPE = "application/octet-stream"
 
 
@@ -97,14 +104,15 @@ def seconds_to_ns(t_s: float) -> int:
 
 
 def log_record(t_ns: int, level: int, message: str, name: str = "rig", file: str = "", line: int = 0) -> dict:
-    """A foxglove.Log message body."""
-    return {"timestamp": {"sec": t_ns // 1_000_000_000, "nsec": t_ns % 1_000_000_000}, "level": level,
+    """A foxglove.Log message body; its timestamp is the log time (TIME_EPOCH_NS + t_ns), as Foxglove shows."""
+    stamp = TIME_EPOCH_NS + t_ns
+    return {"timestamp": {"sec": stamp // 1_000_000_000, "nsec": stamp % 1_000_000_000}, "level": level,
             "message": message, "name": name, "file": file, "line": line}
 
 
 class _DirectFile:
-    """An unbuffered file the mcap writer writes to as is (it would wrap a raw FileIO in a BufferedWriter,
-    holding back finished chunks a killed run would then lose)."""
+    """An unbuffered file: every record the writer completes is in the file at once (a killed run keeps
+    every finished chunk)."""
 
     def __init__(self, path: str):
         self.path = path
@@ -134,97 +142,39 @@ class _DirectFile:
         self._f.close()
 
 
-class _FastChunkBuilder(ChunkBuilder):
-    """mcap's ChunkBuilder with a one-pack Message record: the same bytes as Message.write, about twice as
-    fast (the per-step channels write several messages per step). tests/test_rig_log.py checks the bytes
-    against the plain writer."""
-
-    _HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel id, sequence, log_time, publish_time
-    _FIXED = 2 + 4 + 8 + 8
-
-    def add_message(self, message: Message) -> None:
-        self.add_raw(message.channel_id, message.sequence, message.log_time, message.publish_time, message.data)
-
-    def add_raw(self, channel_id: int, sequence: int, t: int, publish_time: int, data: bytes) -> int:
-        """Append one Message record; returns the chunk's size so far."""
-        if self.num_messages == 0:
-            self.message_start_time = t
-        elif t < self.message_start_time:
-            self.message_start_time = t
-        if t > self.message_end_time:
-            self.message_end_time = t
-        index = self.message_indices.get(channel_id)
-        if not index:
-            index = self.message_indices[channel_id] = MessageIndex(channel_id=channel_id, records=[])
-        buf = self.record_writer._buffer
-        index.records.append((t, buf.tell()))
-        self.num_messages += 1
-        buf.write(self._HEAD.pack(Opcode.MESSAGE, self._FIXED + len(data), channel_id, sequence, t, publish_time))
-        buf.write(data)
-        return buf.tell()
-
-
-class _FastPath:
-    """Writer.add_message without its per-call Message object: the same statistics, chunk and bytes."""
-
-    def __init__(self, writer: Writer, builder: _FastChunkBuilder, chunk_size: int):
-        self.stats = writer._Writer__statistics
-        self.finalize = writer._Writer__finalize_chunk
-        self.builder = builder
-        self.chunk_size = chunk_size
-
-    def add(self, channel_id: int, t: int, data: bytes, sequence: int) -> None:
-        st = self.stats
-        if st.message_count == 0:
-            st.message_start_time = t
-        elif t < st.message_start_time:
-            st.message_start_time = t
-        if t > st.message_end_time:
-            st.message_end_time = t
-        st.channel_message_counts[channel_id] += 1
-        st.message_count += 1
-        if self.builder.add_raw(channel_id, sequence, t, t, data) > self.chunk_size:
-            self.finalize()
-
-
-def _install_fast_chunks(writer: Writer, chunk_size: int) -> _FastPath | None:
-    """Swap in _FastChunkBuilder when this mcap version has the internals it relies on (else keep mcap's)."""
-    name = "_Writer__chunk_builder"
-    builder = getattr(writer, name, None)
-    if (type(builder) is not ChunkBuilder or not hasattr(builder.record_writer, "_buffer")
-            or not hasattr(writer, "_Writer__statistics") or not hasattr(writer, "_Writer__finalize_chunk")):
-        return None
-    fast = _FastChunkBuilder()
-    setattr(writer, name, fast)
-    return _FastPath(writer, fast, chunk_size)
-
-
 class LogWriter:
     """Writes one run log. Use as a context manager or call close()."""
 
-    def __init__(self, path: str | os.PathLike, *, validate: bool = False, chunk_size: int = CHUNK_SIZE,
-                 fast: bool = True):
+    def __init__(self, path: str | os.PathLike, *, validate: bool = False, chunk_size: int = CHUNK_SIZE):
         self.path = os.fspath(path)
         self.validate = validate
-        self.fast = False
         try:
-            # Unbuffered: every chunk the writer finishes is in the file at once (a killed run keeps it).
             self._file = _DirectFile(self.path)
         except OSError as e:
             raise LogError(f"{self.path}: cannot create log: {e.strerror}") from None
-        self._writer = Writer(self._file, chunk_size=chunk_size, compression=CompressionType.ZSTD)
-        self._fast_path = _install_fast_chunks(self._writer, chunk_size) if fast else None
-        self.fast = self._fast_path is not None
-        self._writer.start(profile=PROFILE, library=LIBRARY)
+        self._writer = McapWriter(self._file, profile=PROFILE, library=LIBRARY, chunk_size=chunk_size)
         self._channel_ids: dict[str, int] = {}
         self._sequence: dict[str, int] = {}
         schema_ids: dict[str, int] = {}
         for topic, name in CHANNELS.items():
             if name not in schema_ids:
                 title = schema(name)["title"]
-                schema_ids[name] = self._writer.register_schema(title, SCHEMA_ENCODING, schema_text(name).encode())
-            self._channel_ids[topic] = self._writer.register_channel(topic, MESSAGE_ENCODING, schema_ids[name])
+                schema_ids[name] = self._writer.add_schema(title, SCHEMA_ENCODING, schema_text(name).encode())
+            self._channel_ids[topic] = self._writer.add_channel(topic, MESSAGE_ENCODING, schema_ids[name])
             self._sequence[topic] = 0
+        # Foxglove's well-known channels, derived from the messages above (rig/foxglove.py)
+        self._mirror = FX.FoxgloveMirror(TIME_EPOCH_NS)
+        self._fx_ids: dict[str, int] = {}
+        fx_schema_ids: dict[str, int] = {}
+        for topic, fx in FX.schemas().items():
+            if fx.name not in fx_schema_ids:
+                fx_schema_ids[fx.name] = self._writer.add_schema(fx.name, fx.encoding, bytes(fx.data))
+            self._fx_ids[topic] = self._writer.add_channel(topic, FX.MESSAGE_ENCODING, fx_schema_ids[fx.name])
+            self._sequence[topic] = 0
+        self._writer.add_metadata(META_TIME, {"epoch_ns": str(TIME_EPOCH_NS), "epoch_utc": TIME_EPOCH_UTC,
+                                              "clock": "log_time = epoch_ns + the rig's clock (emulated time on "
+                                                       "the emulated board, host time since the link opened on a "
+                                                       "real one)"})
         self._pending = 0
         self.message_count = 0
         self.closed = False
@@ -238,12 +188,14 @@ class LogWriter:
             raise LogError(f"unknown log channel {topic}") from None
         payload = encode_json(data)
         seq = self._sequence[topic] = self._sequence[topic] + 1
-        if self._fast_path is not None:
-            self._fast_path.add(cid, t_ns, payload, seq)
-        else:
-            self._writer.add_message(cid, log_time=t_ns, data=payload, publish_time=t_ns, sequence=seq)
+        t = TIME_EPOCH_NS + t_ns
+        self._writer.add_message(cid, t, payload, t, seq)
         self._pending += len(payload)
         self.message_count += 1
+        for fx_topic, fx_payload in self._mirror.derive(topic, t_ns, data):
+            seq = self._sequence[fx_topic] = self._sequence[fx_topic] + 1
+            self._writer.add_message(self._fx_ids[fx_topic], t, fx_payload, t, seq)
+            self._pending += len(fx_payload)
 
     def log(self, t_ns: int, level: int, message: str) -> None:
         self.message(M.RIG_LOG.topic, t_ns, log_record(t_ns, level, message))
@@ -252,8 +204,8 @@ class LogWriter:
         self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
 
     def attachment(self, name: str, t_ns: int, data: bytes, media_type: str = ATTACHMENT_MEDIA_TYPE) -> None:
-        self._writer.add_attachment(create_time=t_ns, log_time=t_ns, name=name, media_type=media_type,
-                                    data=bytes(data))
+        t = TIME_EPOCH_NS + t_ns
+        self._writer.add_attachment(name, media_type, bytes(data), log_time=t, create_time=t)
 
     def flush(self) -> None:
         """Close the chunk in progress and push it to the file."""
@@ -351,6 +303,10 @@ class LogData:
     schemas: dict[str, dict] = field(default_factory=dict)  # topic -> JSON schema as stored in the file
     truncated: bool = False  # the file ends before its footer (a killed writer)
     truncation: str = ""  # what the reader hit at the end of a truncated file
+    epoch_ns: int = 0  # subtracted from every log time (the `time` metadata record; 0 in older logs)
+    # the channels in another encoding than JSON (Foxglove's, rig/foxglove.py): topic -> [(log_time, bytes)]
+    derived: dict[str, list[tuple[int, bytes]]] = field(default_factory=dict)
+    derived_schemas: dict[str, Schema] = field(default_factory=dict)  # topic -> the schema record
 
     def topic(self, topic: str) -> list[LogMessage]:
         return [m for m in self.messages if m.topic == topic]
@@ -405,10 +361,17 @@ def read_log(path: str | os.PathLike, *, validate: bool = False) -> LogData:
                 out.schemas[record.topic] = s
                 if validate:
                     validators[record.id] = jsonschema.validators.validator_for(s)(s)
+            elif record.message_encoding != MESSAGE_ENCODING:
+                out.derived.setdefault(record.topic, [])  # the summary repeats the channel
+                if sch is not None:
+                    out.derived_schemas[record.topic] = sch
         elif isinstance(record, Message):
             ch = channels.get(record.channel_id)
             if ch is None:
                 raise LogError(f"{path}: message on unknown channel id {record.channel_id}")
+            if ch.message_encoding != MESSAGE_ENCODING:
+                out.derived[ch.topic].append((record.log_time - out.epoch_ns, record.data))
+                continue
             try:
                 data = json.loads(record.data)
             except ValueError as e:
@@ -418,11 +381,13 @@ def read_log(path: str | os.PathLike, *, validate: bool = False) -> LogData:
                 if err is not None:
                     where = "/".join(str(p) for p in err.absolute_path) or "(message)"
                     raise LogError(f"{path}: {ch.topic} message {record.sequence}: {where}: {err.message}")
-            out.messages.append(LogMessage(ch.topic, record.log_time, record.sequence, data))
+            out.messages.append(LogMessage(ch.topic, record.log_time - out.epoch_ns, record.sequence, data))
         elif isinstance(record, Metadata):
             out.metadata[record.name] = dict(record.metadata)
+            if record.name == META_TIME:  # written before any message
+                out.epoch_ns = int(record.metadata.get("epoch_ns", "0"))
         elif isinstance(record, Attachment):
-            out.attachments.append(LogAttachment(record.name, record.log_time, record.media_type,
+            out.attachments.append(LogAttachment(record.name, record.log_time - out.epoch_ns, record.media_type,
                                                  bytes(record.data)))
         elif isinstance(record, Footer):
             seen_footer = True
