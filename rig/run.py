@@ -92,6 +92,7 @@ class Reporter:
     def episode_started(self, episode: int, total: int) -> None: ...
     def step(self, episode: int, steps: int, reward: int, energy: int, capacity: int) -> None: ...
     def message(self, text: str) -> None: ...
+    def episode_ended(self, summary: dict) -> None: ...  # the /episode/summary message (logged or not)
 
 
 def firmware_info(path: Path) -> dict[str, str]:
@@ -461,11 +462,13 @@ class Runner:
             if ended in ("goal", "step_limit"):
                 self.tally.episode_end(moves, ended == "goal")
                 self.saved_tally = copy.deepcopy(self.tally)  # the robot writes its statistics now
-            self.log.message("/episode/summary", self.t(), {
+            episode_summary = {
                 "episode": self.episode, "steps": moves, "ended_by": ended, "reward_sum": reward_sum,
                 "collisions": collisions, "reached_goal": ended == "goal", "energy": self.world.energy,
                 "t_start_s": t0, "duration_s": self.link.now_s() - t0, "battery_cycle": self.battery_cycle,
-                "max_step_cycles": self.max_step_cycles})
+                "max_step_cycles": self.max_step_cycles}
+            self.log.message("/episode/summary", self.t(), episode_summary)
+            self.rep.episode_ended(episode_summary)
             self.log_q(LEARN)
             if ended == "power":
                 self.power_cycle("battery")
