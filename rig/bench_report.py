@@ -312,7 +312,7 @@ def table1_markdown(summary: dict) -> str:
         err = f" ({c['errors']} errors)" if c["errors"] else ""
         lines.append(f"| {c['scenario']} | {c['method']} | {c['variant']} | {c['firmware']} | {c['runs']}{err} | "
                      f"{succ} | {_mci(c['episode'])} | {_mci(c['learning_steps'])} | "
-                     f"{_mci(c['robot_time_s'], 0)} | {c['max_step_cycles']} |")
+                     f"{_mci(c['robot_time_s'], 0)} | {c['max_step_cycles'] if c['max_step_cycles'] is not None else '-'} |")
     lines.append("")
     if summary["variant_effects"]:
         ref = summary["variants"][0]

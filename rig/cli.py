@@ -17,7 +17,7 @@ from pathlib import Path
 from rig.scenario import ScenarioError, load_scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
-PLUGINS = ("rig.view", "rig.check", "rig.golden", "rig.plots")
+PLUGINS = ("rig.view", "rig.check", "rig.golden", "rig.plots", "rig.bench")
 DEFAULT_LOG_DIR = Path("logs")
 
 

@@ -103,8 +103,9 @@ class Sweep:
         return out
 
 
-def derived_text(sc: Scenario, method: str, overrides: dict[str, Any], firmware: Path | None) -> str:
-    """The scenario file of one run: one method, its own overrides folded in, the variant's on top."""
+def derived_text(sc: Scenario, method: str, overrides: dict[str, Any], firmware: str | None) -> str:
+    """The scenario file of one run: one method, its own overrides folded in, the variant's on top, and the
+    firmware image named `firmware` (as written: relative to the directory the text is parsed in)."""
     d = yaml.safe_load(sc.text)
     learning = dict(d.get("learning") or {})
     learning.pop("methods", None)
@@ -116,12 +117,13 @@ def derived_text(sc: Scenario, method: str, overrides: dict[str, Any], firmware:
     learning.update(overrides)
     d["learning"] = learning
     if firmware is not None:
-        d.setdefault("robot", {})["firmware"] = str(firmware.resolve())
+        d.setdefault("robot", {})["firmware"] = firmware
     return yaml.safe_dump(d, sort_keys=False)
 
 
 def derive_scenario(sc: Scenario, method: str, overrides: dict[str, Any], firmware: Path | None) -> Scenario:
-    return parse_scenario(derived_text(sc, method, overrides, firmware), str(sc.path), sc.path.parent)
+    fw = str(firmware.resolve()) if firmware is not None else None
+    return parse_scenario(derived_text(sc, method, overrides, fw), str(sc.path), sc.path.parent)
 
 
 def _problem(e: ScenarioError) -> str:
