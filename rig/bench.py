@@ -86,7 +86,7 @@ def make_tasks(sweep: Sweep, keep_logs: bool, port: str | None = None, baud: int
                 raise BenchError(f"{sc.path}: firmware {fw_path}: {e.strerror}") from None
         tkey = (job.scenario_path, job.key.method, job.key.variant)
         if tkey not in texts:
-            texts[tkey] = derived_text(sc, job.key.method, job.overrides, FIRMWARE_FILE)
+            texts[tkey] = derived_text(sc, job.key.method, job.overrides, FIRMWARE_FILE, job.episodes)
         out.append(Task(job.key, str(sc.path), texts[tkey], images[fw_path], job.timeout_s, keep_logs, port, baud))
     return out
 

@@ -29,7 +29,7 @@ from rig.scenario import (
 
 BASE_VARIANT = "base"  # the variant without overrides
 SCENARIO_FIRMWARE = "scenario"  # the firmware name of a sweep that names no images: each scenario's own
-TOP = ("scenarios", "methods", "variants", "seeds", "firmwares", "timeout_s")
+TOP = ("scenarios", "methods", "variants", "seeds", "firmwares", "episodes", "timeout_s")
 DEFAULT_TIMEOUT_S = 900.0  # wall seconds one run may take before it becomes an error row
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")  # names that are safe in file names and CSV cells
 _SEED_RANGE = re.compile(r"^\s*(\d+)\s*\.\.\s*(\d+)\s*$")
@@ -70,11 +70,12 @@ class Job:
     scenario_path: str
     overrides: dict[str, Any]  # learning overrides of the variant for this method
     firmware_path: str | None  # None: the scenario's own image
+    episodes: int | None  # the sweep's cap on learning episodes
     timeout_s: float
 
     def scenario(self) -> Scenario:
         return derive_scenario(load_scenario(self.scenario_path), self.key.method, self.overrides,
-                               Path(self.firmware_path) if self.firmware_path else None)
+                               Path(self.firmware_path) if self.firmware_path else None, self.episodes)
 
 
 @dataclass(frozen=True)
@@ -87,6 +88,7 @@ class Sweep:
     variants: tuple[Variant, ...]
     seeds: tuple[int, ...]
     firmwares: tuple[tuple[str, Path | None], ...]  # (name, image); one (SCENARIO_FIRMWARE, None) by default
+    episodes: int | None  # cap on each run's learning episodes (None: each scenario's run.episodes)
     timeout_s: float
 
     def jobs(self) -> list[Job]:
@@ -99,13 +101,16 @@ class Sweep:
                         for seed in self.seeds:
                             out.append(Job(RunKey(sc_name, method, v.name, fw_name, seed), str(sc_path),
                                            v.for_method(method), str(fw_path) if fw_path else None,
-                                           self.timeout_s))
+                                           self.episodes, self.timeout_s))
         return out
 
 
-def derived_text(sc: Scenario, method: str, overrides: dict[str, Any], firmware: str | None) -> str:
-    """The scenario file of one run: one method, its own overrides folded in, the variant's on top, and the
-    firmware image named `firmware` (as written: relative to the directory the text is parsed in)."""
+def derived_text(sc: Scenario, method: str, overrides: dict[str, Any], firmware: str | None,
+                 episodes: int | None = None) -> str:
+    """The scenario file of one run: one method, its own overrides folded in, the variant's on top, the
+    firmware image named `firmware` (as written: relative to the directory the text is parsed in), and at
+    most `episodes` learning episodes. The cap only cuts a run short: the runs are deterministic, so a run
+    that converges within the cap converges at the same episode and step as without it."""
     d = yaml.safe_load(sc.text)
     learning = dict(d.get("learning") or {})
     learning.pop("methods", None)
@@ -118,12 +123,23 @@ def derived_text(sc: Scenario, method: str, overrides: dict[str, Any], firmware:
     d["learning"] = learning
     if firmware is not None:
         d.setdefault("robot", {})["firmware"] = firmware
+    if episodes is not None and episodes < sc.run.episodes:
+        run = d["run"]
+        run["episodes"] = episodes
+        run["evaluate_every"] = min(run["evaluate_every"], episodes)
+        cycles = [c for c in run.get("battery", {}).get("cycle_at_episodes", []) if c <= episodes]
+        if "battery" in run and "cycle_at_episodes" in run["battery"]:
+            run["battery"]["cycle_at_episodes"] = cycles
+        expect = d.get("expect") or {}
+        if expect.get("converged_within", 0) > episodes:
+            expect["converged_within"] = episodes
     return yaml.safe_dump(d, sort_keys=False)
 
 
-def derive_scenario(sc: Scenario, method: str, overrides: dict[str, Any], firmware: Path | None) -> Scenario:
+def derive_scenario(sc: Scenario, method: str, overrides: dict[str, Any], firmware: Path | None,
+                    episodes: int | None = None) -> Scenario:
     fw = str(firmware.resolve()) if firmware is not None else None
-    return parse_scenario(derived_text(sc, method, overrides, fw), str(sc.path), sc.path.parent)
+    return parse_scenario(derived_text(sc, method, overrides, fw, episodes), str(sc.path), sc.path.parent)
 
 
 def _problem(e: ScenarioError) -> str:
@@ -249,17 +265,22 @@ def parse_sweep(text: str, filename: str = "<sweep>", base_dir: Path | None = No
                 raise doc.error(where, str(e)) from None
             firmwares.append((name, fp))
     timeout = top.num("timeout_s", DEFAULT_TIMEOUT_S, lo=1, hi=86_400)
+    episodes = top.int("episodes", None, lo=1, hi=100_000)
+    for sc in loaded:
+        if sc.robot.eeprom != "fresh":
+            raise doc.error("scenarios", f"{sc.name}: robot.eeprom names a file: the runs of a sweep each start "
+                            "from a fresh EEPROM (a shared file would carry one run's policy into the next)")
     # every run's scenario must be valid: its errors are the variant's
     for sc in loaded:
         for m in methods:
             for v in variants:
                 try:
-                    derive_scenario(sc, m, v.for_method(m), None)
+                    derive_scenario(sc, m, v.for_method(m), None, episodes)
                 except ScenarioError as e:
                     where = f"variants.{v.name}" if v.name != BASE_VARIANT or top.has("variants") else "methods"
                     raise doc.error(where, f"{sc.name} [{m}]: {_problem(e)}") from None
     return Sweep(Path(filename), text, tuple(paths), tuple(names), methods, variants, seeds, tuple(firmwares),
-                 timeout)
+                 episodes, timeout)
 
 
 def load_sweep(path: str | Path) -> Sweep:
