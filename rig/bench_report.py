@@ -88,7 +88,7 @@ def wilson(k: int, n: int) -> tuple[float, float] | None:
     d = 1 + Z95 ** 2 / n
     c = (p + Z95 ** 2 / (2 * n)) / d
     h = Z95 * math.sqrt(p * (1 - p) / n + Z95 ** 2 / (4 * n * n)) / d
-    return max(0.0, c - h), min(1.0, c + h)
+    return (0.0 if k == 0 else max(0.0, c - h)), (1.0 if k == n else min(1.0, c + h))
 
 
 def _finite(x: float | None) -> float | None:
