@@ -250,4 +250,5 @@ def test_bootstrap_interval_covers_the_true_median_and_is_reproducible():
     assert a == b
     lo, hi = a["ci"]
     assert lo < 100 * math.log(2) < hi and lo < a["median"] < hi
-    assert R.median_ci(x, "another cell")["ci"] != a["ci"]  # seeded by the cell's name, not shared
+    # each cell's resamples come from a generator seeded by its name (not one stream shared in report order)
+    assert R._rng("cell").integers(1 << 62) != R._rng("another cell").integers(1 << 62)
