@@ -115,7 +115,7 @@ def execute_run(sc, method: str, seed: int, out: Path, logging: bool, port: str 
                        _Collect())
     if not res.summary:  # aborted: the reason is its only expectation
         raise RuntimeError("; ".join(d for _, ok, d in res.expectations if not ok) or "run aborted")
-    return {**res.summary, "failed": res.failed, "episodes": episodes, "log_path": res.log_path}
+    return {**res.summary, "failed": res.failed, "episode_summaries": episodes, "log_path": res.log_path}
 
 
 def run_task(task: Task) -> TaskResult:
@@ -144,7 +144,7 @@ def run_task(task: Task) -> TaskResult:
             "shortest": s["shortest_path_length"], "max_step_cycles": s["max_step_cycles"],
             "failed": ";".join(s["failed"]), "error": ""})
         result.episodes = [(e["episode"], e["steps"], e["reward_sum"], e["t_start_s"] + e["duration_s"])
-                           for e in s["episodes"]]
+                           for e in s["episode_summaries"]]
         if s["log_path"] is not None:
             result.log = Path(s["log_path"]).read_bytes()
             ee = Path(s["log_path"]).with_suffix(".eeprom.bin")

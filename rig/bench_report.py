@@ -6,8 +6,9 @@ Statistics (docs/paper-reproduction.md "Statistics"):
   counted apart;
 - 95 % intervals are percentile bootstraps (BOOTSTRAP_RESAMPLES resamples) from a generator seeded with
   BOOTSTRAP_SEED and the cell's name: the same results give the same report, byte for byte;
-- the improved/simplified ratio of medians and a firmware's difference of medians resample both groups
-  independently; the success rate's interval is Wilson's.
+- the improved/simplified ratio of medians resamples both methods' runs independently (the methods draw
+  their random numbers differently: a seed does not pair them); a firmware's difference of medians
+  resamples seeds, each with its run on both images (paired); the success rate's interval is Wilson's.
 """
 
 from __future__ import annotations
@@ -70,14 +71,16 @@ def ratio_ci(num: list[float], den: list[float], label: str) -> dict[str, Any]:
     return {"ratio": None if math.isnan(point) else point, "ci": _interval(samples)}
 
 
-def difference_ci(new: list[float], old: list[float], label: str) -> dict[str, Any]:
+def paired_difference_ci(new: list[float], old: list[float], label: str) -> dict[str, Any]:
+    """median(new) - median(old) for runs paired by seed (new[i] and old[i] share a seed): the resamples draw
+    seeds, so two images that learn identically differ by exactly 0."""
     a, b = np.asarray(new, dtype=float), np.asarray(old, dtype=float)
-    if len(a) == 0 or len(b) == 0:
+    if len(a) == 0 or len(a) != len(b):
         return {"difference": None, "ci": None}
-    rng = _rng(label)
+    idx = _rng(label).integers(0, len(a), size=(BOOTSTRAP_RESAMPLES, len(a)))
     with np.errstate(invalid="ignore"):
         point = float(np.median(a) - np.median(b))
-        samples = _medians(a, rng) - _medians(b, rng)
+        samples = np.median(a[idx], axis=1) - np.median(b[idx], axis=1)
     return {"difference": None if math.isnan(point) else point, "ci": _interval(samples)}
 
 
@@ -195,12 +198,14 @@ def report(sweep, rows: list[dict[str, str]], episodes: list[dict[str, str]], ou
         for s in scenarios:
             for m in methods:
                 for v in variants:
-                    old = by_cell.get((s, m, v, ref), [])
+                    old = {r["seed"]: r for r in by_cell.get((s, m, v, ref), []) if not r["error"]}
                     for f in firmwares[1:]:
-                        new = by_cell.get((s, m, v, f), [])
+                        new = {r["seed"]: r for r in by_cell.get((s, m, v, f), []) if not r["error"]}
+                        seeds = [x for x in new if x in old]
                         for metric, _ in METRICS:
-                            d = difference_ci(_values(new, metric), _values(old, metric),
-                                              f"firmware/{s}/{m}/{v}/{f}/{metric}")
+                            d = paired_difference_ci([_value(new[x], metric) for x in seeds],
+                                                     [_value(old[x], metric) for x in seeds],
+                                                     f"firmware/{s}/{m}/{v}/{f}/{metric}")
                             firmware_diffs.append({"scenario": s, "method": m, "variant": v, "firmware": f,
                                                    "against": ref, "metric": metric, **d})
     summary = {

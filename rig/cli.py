@@ -56,6 +56,9 @@ class RichReporter:
     def message(self, text: str) -> None:
         self.progress.console.print(f"[yellow]{text}[/yellow]")
 
+    def episode_ended(self, summary: dict) -> None:  # the bar moves on at the next episode_started
+        pass
+
 
 def cmd_run(args) -> int:
     from rich.console import Console

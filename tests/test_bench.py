@@ -12,7 +12,6 @@ from pathlib import Path
 
 import pytest
 
-from rig import bench as B
 from rig import bench_report as R
 from rig import log as L
 from rig.cli import main
@@ -130,21 +129,27 @@ def run_summary(log: Path) -> dict:
 
 def test_each_row_equals_rig_run_with_that_seed_and_variant(tmp_path):
     sc = tiny(tmp_path)
-    warm = write(tmp_path, "tiny-warm.yaml", sc.read_text().replace("temperature: 0.05", "temperature: 0.1"))
+    # a variant's override is what every method runs with: it beats the scenario's per-method block
+    warm = write(tmp_path, "tiny-warm.yaml", sc.read_text().replace("temperature: 0.05", "temperature: 0.1")
+                 .replace("{temperature: 0.3}", "{temperature: 0.1}"))
     sweep = write(tmp_path, "sweep.yaml", "scenarios: [tiny.yaml]\nmethods: [simplified, improved]\n"
                   "variants: {base: {}, warm: {temperature: 0.1}}\nseeds: [3]\n")
     assert main(["bench", str(sweep), "--out", str(tmp_path / "out"), "--workers", "2", "--logs"]) == 0
     rows = {(r["method"], r["variant"]): r for r in rows_of(tmp_path / "out" / "results.csv")}
     assert main(["run", str(sc), "--seed", "3", "--out", str(tmp_path / "rr" / "base.mcap")]) == 0
-    assert main(["run", str(warm), "--seed", "3", "--out", str(tmp_path / "rr" / "warm.mcap")]) == 0
+    main(["run", str(warm), "--seed", "3", "--out", str(tmp_path / "rr" / "warm.mcap")])  # may not converge
     for method in ("simplified", "improved"):
         for variant in ("base", "warm"):
-            want = run_summary(tmp_path / "rr" / f"{variant}-{method}.mcap")
+            logs = sorted((tmp_path / "rr").glob(f"{variant}*-{method}.mcap"))  # a failed run: .failed.mcap
+            want = run_summary(logs[0])
             got = rows[(method, variant)]
-            assert want["converged_episode"] is not None
+            conv = want["converged_episode"] is not None
+            assert conv or variant == "warm"
             assert (got["converged"], int(got["episode"]), int(got["learning_steps"]), float(got["robot_time_s"]),
                     int(got["collisions"]), int(got["eval_path"]), int(got["max_step_cycles"])) == \
-                   ("true", want["converged_episode"], want["converged_steps"], want["converged_time_s"],
+                   ("true" if conv else "false", want["converged_episode"] if conv else want["episodes"],
+                    want["converged_steps"] if conv else want["steps"],
+                    want["converged_time_s"] if conv else want["robot_time_s"],
                     want["learning_collisions"], want["eval_path_length"], want["max_step_cycles"]), (method, variant)
             kept = tmp_path / "out" / "logs" / f"tiny-{method}-{variant}-scenario-s3.mcap"
             assert run_summary(kept)["converged_steps"] == want["converged_steps"]  # --logs keeps each MCAP
