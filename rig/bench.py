@@ -14,6 +14,7 @@ gives the same file (wall_s aside) whatever the engine, the worker count or the 
 from __future__ import annotations
 
 import csv
+import dataclasses
 import os
 import shutil
 import sys
@@ -25,7 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from rig.sweep import RunKey, Sweep, SweepError, load_sweep
+from rig.sweep import RunKey, Sweep, SweepError, load_sweep, parse_seeds
 
 RESULT_COLUMNS = ("scenario", "method", "variant", "firmware", "seed", "converged", "episode", "learning_steps",
                   "robot_time_s", "collisions", "eval_path", "shortest", "max_step_cycles", "failed", "wall_s",
@@ -385,6 +386,11 @@ def cmd_bench(args) -> int:
         sweep = load_sweep(args.sweep)
     except SweepError as e:
         raise UsageError(str(e)) from None
+    if args.seeds is not None:
+        try:
+            sweep = dataclasses.replace(sweep, seeds=parse_seeds(args.seeds))
+        except ValueError as e:
+            raise UsageError(f"rig bench: --seeds {e}") from None
     out = Path(args.out)
     opts = BenchOptions(out, args.workers, args.scheduler, args.port, args.baud, args.resume, args.logs)
     console = Console(stderr=True)
@@ -416,6 +422,7 @@ def register(sub) -> None:
     b = sub.add_parser("bench", help="run a sweep (scenarios x methods x variants x seeds): Table 1, figures")
     b.add_argument("sweep", help="sweep YAML file")
     b.add_argument("--out", required=True, help="directory for results.csv, summary.json, table1.md, PNGs")
+    b.add_argument("--seeds", help="run these seeds instead of the sweep's (FIRST..LAST or A,B,C)")
     b.add_argument("--workers", type=int, help="local worker processes (default: the core count)")
     b.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT: runs go to its workers")
     b.add_argument("--port", help="a real board: the runs one after another on it")

@@ -208,8 +208,18 @@ def report(sweep, rows: list[dict[str, str]], episodes: list[dict[str, str]], ou
                                                      f"firmware/{s}/{m}/{v}/{f}/{metric}")
                             firmware_diffs.append({"scenario": s, "method": m, "variant": v, "firmware": f,
                                                    "against": ref, "metric": metric, **d})
+    images = {}
+    for name, path in sweep.firmwares:
+        if path is not None:
+            images[name] = hashlib.sha256(Path(path).read_bytes()).hexdigest()
+        else:
+            from rig.scenario import load_scenario
+            for sp in sweep.scenarios:
+                fw = load_scenario(sp).robot.firmware
+                images[f"{name}:{sp.name}"] = hashlib.sha256(fw.read_bytes()).hexdigest()
     summary = {
         "sweep": str(sweep.path), "sweep_sha256": hashlib.sha256(sweep.text.encode()).hexdigest(),
+        "firmware_sha256": images,
         "scenarios": scenarios, "methods": methods, "variants": variants, "firmwares": firmwares,
         "seeds": list(sweep.seeds), "runs": len(rows), "errors": sum(bool(r["error"]) for r in rows),
         "runs_this_call": runs_this_call, "engine": engine, "wall_s": round(wall_s, 1),

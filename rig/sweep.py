@@ -147,6 +147,24 @@ def _problem(e: ScenarioError) -> str:
     return re.sub(r"^.*?:\d+: ", "", str(e), count=1)
 
 
+def parse_seeds(text: str) -> tuple[int, ...]:
+    """`FIRST..LAST` or `A,B,C` (the command line's --seeds); raises ValueError with the problem."""
+    m = _SEED_RANGE.match(text)
+    if m:
+        lo, hi = int(m[1]), int(m[2])
+        if lo > hi:
+            raise ValueError(f"{text!r}: the first seed is larger than the last")
+        seeds = tuple(range(lo, hi + 1))
+    else:
+        try:
+            seeds = tuple(int(x) for x in text.split(","))
+        except ValueError:
+            raise ValueError(f"{text!r}: expected FIRST..LAST or A,B,C") from None
+    if len(set(seeds)) != len(seeds) or any(not 0 <= x <= MAX_SEED for x in seeds):
+        raise ValueError(f"{text!r}: seeds must be distinct, in 0..{MAX_SEED}")
+    return seeds
+
+
 def _seeds(doc: _Doc, v: Any) -> tuple[int, ...]:
     if isinstance(v, str):
         m = _SEED_RANGE.match(v)
