@@ -68,7 +68,9 @@ def ratio_ci(num: list[float], den: list[float], label: str) -> dict[str, Any]:
     with np.errstate(invalid="ignore", divide="ignore"):
         point = float(np.median(a) / np.median(b))
         samples = _medians(a, rng) / _medians(b, rng)
-    return {"ratio": None if math.isnan(point) else point, "ci": _interval(samples)}
+    if not (math.isfinite(np.median(a)) and math.isfinite(np.median(b))):
+        return {"ratio": None, "ci": None}  # a median not reached: no ratio
+    return {"ratio": point, "ci": _interval(samples)}
 
 
 def paired_difference_ci(new: list[float], old: list[float], label: str) -> dict[str, Any]:
@@ -259,7 +261,7 @@ def _mci(d: dict[str, Any], digits: int = 0, unit: str = "") -> str:
     text = f"{m:.{digits}f}{unit}"
     if ci is not None:
         lo, hi = ci
-        text += f" [{_num(lo, digits)}-{_num(hi, digits)}]" if lo is not None else ""
+        text += f" [{_num(lo, digits)}-{_num(hi, digits)}]"
     else:
         text += " [interval undefined]"
     return text
