@@ -115,7 +115,7 @@ def execute_run(sc, method: str, seed: int, out: Path, logging: bool, port: str 
     res = run_scenario(sc, method, RunOptions(out=out, port=port, baud=baud, seed=seed, logging=logging),
                        _Collect())
     if not res.summary:  # aborted: the reason is its only expectation
-        raise RuntimeError("; ".join(d for _, ok, d in res.expectations if not ok) or "run aborted")
+        raise RuntimeError("; ".join(v.detail for v in res.expectations if not v.ok) or "run aborted")
     return {**res.summary, "failed": res.failed, "episode_summaries": episodes, "log_path": res.log_path}
 
 
