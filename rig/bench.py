@@ -288,6 +288,7 @@ class BenchOptions:
     resume: bool = False
     keep_logs: bool = False
     report: bool = True
+    report_only: bool = False  # no runs: the report of what results.csv holds (error rows left out)
 
 
 def run_sweep(sweep: Sweep, opts: BenchOptions,
@@ -300,30 +301,37 @@ def run_sweep(sweep: Sweep, opts: BenchOptions,
     wanted = {(t.key.scenario, t.key.method, t.key.variant, t.key.firmware, t.key.seed) for t in tasks}
     done: dict[tuple, dict[str, str]] = {}
     if results_path.exists():
-        if not opts.resume:
+        if not opts.resume and not opts.report_only:
             raise BenchError(f"{results_path} exists: --resume to continue it, or another --out")
         for r in read_results(results_path):
             k = row_key(r)
             if k not in wanted:
                 raise BenchError(f"{results_path}: holds a run this sweep does not make ({'/'.join(map(str, k))}): "
                                  "another sweep's results")
-            if not r["error"]:  # an error row is run again
+            if not r["error"] or opts.report_only:  # an error row is run again
                 done[k] = r
         # keep only the finished rows (and their episodes) before appending
-        _write_csv_atomic(results_path, RESULT_COLUMNS, done.values())
-        eps = [e for e in read_episodes(episodes_path) if row_key(e) in done]
-        _write_csv_atomic(episodes_path, EPISODE_COLUMNS, eps)
+        if not opts.report_only:
+            _write_csv_atomic(results_path, RESULT_COLUMNS, done.values())
+            eps = [e for e in read_episodes(episodes_path) if row_key(e) in done]
+            _write_csv_atomic(episodes_path, EPISODE_COLUMNS, eps)
     out.mkdir(parents=True, exist_ok=True)
     todo = [t for t in tasks if (t.key.scenario, t.key.method, t.key.variant, t.key.firmware, t.key.seed)
             not in done]
+    if opts.report_only:
+        if not results_path.exists():
+            raise BenchError(f"{results_path}: no results to report")
+        todo = []
     if opts.keep_logs:
         (out / LOG_DIR).mkdir(exist_ok=True)
-    if opts.port is not None:
+    if not todo:
+        engine: Iterator[TaskResult] = iter(())
+    elif opts.port is not None:
         engine = run_serial(todo)
     elif opts.scheduler is not None:
         engine = run_dask(todo, opts.scheduler)
     else:
-        engine = run_local(todo, opts.workers or os.cpu_count() or 1) if todo else iter(())
+        engine = run_local(todo, opts.workers or os.cpu_count() or 1)
     results = _Appender(results_path, RESULT_COLUMNS)
     episodes = _Appender(episodes_path, EPISODE_COLUMNS)
     t_start = time.monotonic()
@@ -392,7 +400,8 @@ def cmd_bench(args) -> int:
         except ValueError as e:
             raise UsageError(f"rig bench: --seeds {e}") from None
     out = Path(args.out)
-    opts = BenchOptions(out, args.workers, args.scheduler, args.port, args.baud, args.resume, args.logs)
+    opts = BenchOptions(out, args.workers, args.scheduler, args.port, args.baud, args.resume, args.logs,
+                        report_only=args.report_only)
     console = Console(stderr=True)
     n_runs = len(sweep.jobs())
     errors = 0
@@ -429,6 +438,8 @@ def register(sub) -> None:
     b.add_argument("--baud", type=int, help="baud rate of --port (default: each scenario's)")
     b.add_argument("--resume", action="store_true", help="keep the runs already in DIR/results.csv "
                    "(rows with an error are run again)")
+    b.add_argument("--report-only", action="store_true", help="run nothing: write the report (summary.json, "
+                   "table1.md, PNGs) of what DIR/results.csv holds")
     b.add_argument("--logs", action="store_true", help="keep every run's MCAP log in DIR/logs/")
     b.set_defaults(func=cmd_bench)
 
