@@ -2,7 +2,7 @@
 # with one part switched off at a time, all three off (= the simplified method at the improved method's
 # temperature), and the paper's random Q-table start; held-out seeds.
 #   rig bench bench/ablation.yaml --out bench/results/ablation
-scenarios: [../scenarios/table1-8x8-empty.yaml, ../scenarios/maze-wall-far-gap.yaml]
+scenarios: [../scenarios/table1-8x8-empty.yaml, ../scenarios/mazes/maze-wall-far-gap.yaml]
 methods: [improved]
 variants:
   full: {temperature: 0.05, mu: 0.05, shaping: 0.3}

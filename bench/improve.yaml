@@ -2,7 +2,7 @@
 # state matrix (mask), what lowers the improved method's median steps to convergence - on the tuning
 # seeds; the best is then reported on held-out seeds with bench/table1.yaml's layout.
 #   rig bench bench/improve.yaml --out bench/results/improve
-scenarios: [../scenarios/table1-8x8-empty.yaml, ../scenarios/maze-wall-far-gap.yaml]
+scenarios: [../scenarios/table1-8x8-empty.yaml, ../scenarios/mazes/maze-wall-far-gap.yaml]
 methods: [improved]
 variants:
   full: {temperature: 0.05, mu: 0.05, shaping: 0.3}

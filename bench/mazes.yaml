@@ -1,7 +1,7 @@
-# Held-out seeds on mazes of our own (scenarios/maze-*.yaml), both methods at the tuned settings.
+# Held-out seeds on mazes of our own (scenarios/mazes/*.yaml), both methods at the tuned settings.
 #   rig bench bench/mazes.yaml --out bench/results/mazes
-scenarios: [../scenarios/maze-wall-far-gap.yaml, ../scenarios/maze-dead-end-cup.yaml,
-            ../scenarios/maze-narrow-gaps.yaml]
+scenarios: [../scenarios/mazes/maze-wall-far-gap.yaml, ../scenarios/mazes/maze-dead-end-cup.yaml,
+            ../scenarios/mazes/maze-narrow-gaps.yaml]
 methods: [simplified, improved]
 variants:
   tuned: {simplified: {temperature: 0.3}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.3}}

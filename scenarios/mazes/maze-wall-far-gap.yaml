@@ -12,7 +12,7 @@ world:
     ........
     S.......
 robot:
-  firmware: ../firmware/robot.ihx
+  firmware: ../../firmware/robot.ihx
   baud: 57600
 learning:
   methods: [simplified, improved]

@@ -1,18 +1,18 @@
-# A maze beyond the paper's two: the robot starts inside a cup (a dead end) that opens away from the goal.
-name: maze-dead-end-cup
-description: "8x8, start inside a U of obstacles open to the south, goal north-east: a detour out of the dead end and around it"
+# A maze beyond the paper's two: two walls with one-cell gaps at opposite ends (a zig-zag through narrow gaps).
+name: maze-narrow-gaps
+description: "8x8, walls across rows 2 and 5, each with a single-cell gap, the gaps at opposite sides"
 world:
   map: |
     .......G
     ........
-    ..#####.
-    ..#...#.
-    ..#.S.#.
-    ..#...#.
+    .#######
     ........
     ........
+    ######.#
+    ........
+    S.......
 robot:
-  firmware: ../firmware/robot.ihx
+  firmware: ../../firmware/robot.ihx
   baud: 57600
 learning:
   methods: [simplified, improved]
