@@ -1,30 +1,23 @@
-"""Regression checks on recorded run logs, without a board (docs/viewing-and-checks.md).
-
-``rig check LOG.mcap`` feeds the log, message by message, to the run's judge (rig/judge.py, the one the
-runner fed live) and judges the scenario's expectations (the scenario text is in the log's metadata); a
-verdict that differs from the one the rig logged (``/run/expectation``) fails the check.
-
-``rig check LOG.mcap --golden GOLDEN.mcap`` also reports the first divergence from a golden recording:
-channel, episode/step/phase and field. Logs of the emulated board must match exactly (emulated time is
-deterministic); when either log comes from a real board (metadata ``run.board == real``), timing fields are
-compared within tolerances and the serial traffic as one byte stream per direction (host reads split it
-at arbitrary points).
-
-Exit codes: 0 ok, 1 a failed expectation, a disagreement or a divergence, 2 bad input (one line).
+"""``rig check LOG.mcap [--golden GOLDEN.mcap]``: the run's judge (rig/judge.py, the one the runner fed live)
+over a recorded log, and the first divergence from a golden log (docs/viewing-and-checks.md says what is
+compared and within which tolerances on a real board). A verdict that differs from the one the rig logged
+fails the check. Exit codes: 0 ok, 1 a failed expectation, a disagreement or a divergence, 2 bad input.
 """
 
 from __future__ import annotations
 
 import os
 import sys
+from bisect import bisect_right
 from dataclasses import dataclass, field
+from itertools import accumulate
 from pathlib import Path
 from typing import Any
 
 from rig import log as L
 from rig import messages as M
-from rig.judge import Judge, RunFacts, State, Verdict
-from rig.scenario import Scenario, ScenarioError, parse_scenario
+from rig.judge import Judge, State, Verdict
+from rig.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -72,12 +65,6 @@ def judge_log(log: L.LogData, sc: Scenario) -> Judge:
     return judge
 
 
-def facts_from_log(log: L.LogData, sc: Scenario) -> RunFacts:
-    judge = judge_log(log, sc)
-    judge.verdicts()  # completes the facts (the final policy)
-    return judge.facts
-
-
 # ---- golden comparison -----------------------------------------------------------------------------------
 
 @dataclass
@@ -103,14 +90,10 @@ def _short(v: Any, limit: int = 80) -> str:
 
 
 def _where(d: Any) -> str:
-    if isinstance(d, dict) and "episode" in d:
-        parts = [f"episode {d['episode']}"]
-        if "phase" in d:
-            parts.append(str(d["phase"]))
-        if "step" in d:
-            parts.append(f"step {d['step']}")
-        return " ".join(parts)
-    return ""
+    if not isinstance(d, dict) or "episode" not in d:
+        return ""
+    return " ".join([f"episode {d['episode']}", *([str(d["phase"])] if "phase" in d else []),
+                     *([f"step {d['step']}"] if "step" in d else [])])
 
 
 def _within(key: str, a: Any, b: Any) -> bool:
@@ -155,16 +138,15 @@ def compare_with_golden(log: L.LogData, golden: L.LogData) -> Divergence | None:
     """The earliest (in the log's time) divergence of log from golden, or None."""
     real = "real" in (log.metadata.get(L.META_RUN, {}).get("board"), golden.metadata.get(L.META_RUN, {}).get("board"))
     for name in sorted(set(log.metadata) | set(golden.metadata)):
-        if name in IGNORED_METADATA and IGNORED_METADATA[name] is None:
+        ignored = IGNORED_METADATA.get(name, set())
+        if ignored is None:
             continue
-        ignored = IGNORED_METADATA.get(name) or set()
-        if real and name == L.META_RUN:
-            ignored = ignored | {"board"}
+        ignored = ignored | ({"board"} if real and name == L.META_RUN else set())
         g = {k: v for k, v in golden.metadata.get(name, {}).items() if k not in ignored}
         a = {k: v for k, v in log.metadata.get(name, {}).items() if k not in ignored}
         d = _first_difference(g, a, "", False)
         if d:
-            return Divergence(f"metadata {name}", 1, None, "", d[0], d[1], d[2])
+            return Divergence(f"metadata {name}", 1, None, "", *d)
     found: list[Divergence] = []
     for topic in L.CHANNELS:
         gm, am = golden.topic(topic), log.topic(topic)
@@ -174,12 +156,7 @@ def compare_with_golden(log: L.LogData, golden: L.LogData) -> Divergence | None:
                 i = next((k for k, (x, y) in enumerate(zip(gs, as_, strict=False)) if x != y), min(len(gs), len(as_)))
                 i -= i % 2
                 # the message of this log that holds the byte (or its last one): its number and time
-                n, pos = len(am), 0
-                for k, m in enumerate(am):
-                    pos += len(m.data["hex"])
-                    if pos > i:
-                        n = k + 1
-                        break
+                n = min(bisect_right(list(accumulate(len(m.data["hex"]) for m in am)), i) + 1, len(am))
                 t = am[n - 1].log_time if am else None
                 found.append(Divergence(topic, n, t, "", f"byte {i // 2} of the stream",
                                         gs[i:i + 2] or "<end>", as_[i:i + 2] or "<end>"))
@@ -194,7 +171,7 @@ def compare_with_golden(log: L.LogData, golden: L.LogData) -> Divergence | None:
             if d is None and g.log_time != a.log_time and not (real and _within("log_time", g.log_time, a.log_time)):
                 d = ("log_time", g.log_time, a.log_time)
             if d:
-                found.append(Divergence(topic, i + 1, a.log_time, _where(a.data), d[0], d[1], d[2]))
+                found.append(Divergence(topic, i + 1, a.log_time, _where(a.data), *d))
                 break
         else:
             if len(gm) != len(am):
@@ -280,7 +257,6 @@ def check_log(path: str | os.PathLike, golden: str | os.PathLike | None = None,
     validated when it was recorded)."""
     log = _read(path, "log", validate)
     if scenario is not None:
-        from rig.scenario import load_scenario
         try:
             sc = load_scenario(scenario)
         except ScenarioError as e:

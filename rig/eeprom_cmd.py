@@ -4,6 +4,8 @@ over the link, to and from files, and decoded for people."""
 from __future__ import annotations
 
 import os
+from contextlib import closing
+from functools import reduce
 from pathlib import Path
 
 from rig import protocol as P
@@ -14,6 +16,7 @@ from rig.eeprom_layout import (
     HEADER_ADDR,
     LAYOUT_VERSION,
     MAGIC,
+    PAGE_SIZE,
     SLOT_ADDRS,
     SLOT_SIZE,
     STATS_ADDR,
@@ -58,11 +61,8 @@ def _connect(port: str, baud: int) -> RobotLink:
 def download(port: str, baud: int, out: Path, force: bool = False) -> int:
     if out.exists() and not force:
         raise EepromCommandError(f"{out}: exists (use --force to replace it)")
-    link = _connect(port, baud)
-    try:
+    with closing(_connect(port, baud)) as link:
         data = link.ee_read(0, EEPROM_SIZE)
-    finally:
-        link.close()
     tmp = out.with_name(out.name + ".partial")
     tmp.write_bytes(data)
     os.replace(tmp, out)
@@ -70,40 +70,32 @@ def download(port: str, baud: int, out: Path, force: bool = False) -> int:
 
 
 def upload(port: str, baud: int, src: Path) -> int:
-    """Write the whole image (only the 64-byte pages that are not blank, then verify them)."""
+    """Write the whole image (only the pages that are not blank, then verify them)."""
     data = read_image(src)
-    link = _connect(port, baud)
     written = 0
-    try:
-        page = 64
-        for addr in range(0, EEPROM_SIZE, page):
-            chunk = data[addr:addr + page]
-            if chunk == b"\xff" * page:
+    with closing(_connect(port, baud)) as link:
+        for addr in range(0, EEPROM_SIZE, PAGE_SIZE):
+            chunk = data[addr:addr + PAGE_SIZE]
+            if chunk == b"\xff" * PAGE_SIZE:
                 continue
             link.ee_write(addr, chunk)
-            if link.ee_read(addr, page) != chunk:
+            if link.ee_read(addr, PAGE_SIZE) != chunk:
                 raise EepromCommandError(f"verify failed at {addr:#06x}: the robot's EEPROM did not take the write")
-            written += page
-    finally:
-        link.close()
+            written += PAGE_SIZE
     return written
+
+
+def _greedy_arrow(slot: PolicySlot, cell: int) -> str:
+    q, mask = slot.q[cell], slot.blocked[cell]
+    if not any(q) and not any(slot.n[cell]):
+        return UNVISITED
+    allowed = [a for a in range(P.N_ACTIONS) if not mask & (1 << a)] or list(range(P.N_ACTIONS))
+    return ARROWS[max(allowed, key=lambda a: (q[a], -a))]
 
 
 def policy_arrows(slot: PolicySlot) -> list[str]:
     """Greedy action per cell (among actions not masked as blocked) as an arrow grid, north at the top."""
-    rows = []
-    for r in range(slot.height):
-        line = []
-        for c in range(slot.width):
-            cell = r * slot.width + c
-            q, mask = slot.q[cell], slot.blocked[cell]
-            allowed = [a for a in range(P.N_ACTIONS) if not mask & (1 << a)] or list(range(P.N_ACTIONS))
-            if all(v == 0 for v in q) and not any(slot.n[cell]):
-                line.append(UNVISITED)
-            else:
-                line.append(ARROWS[max(allowed, key=lambda a, q=q: (q[a], -a))])
-        rows.append(" ".join(line))
-    return rows
+    return [" ".join(_greedy_arrow(slot, r * slot.width + c) for c in range(slot.width)) for r in range(slot.height)]
 
 
 def show(path: Path) -> str:
@@ -123,10 +115,7 @@ def show(path: Path) -> str:
     out.append(f"  recent episode lengths (oldest first): {st.recent_episode_steps()}")
     slots = [PolicySlot.decode(i, data[a:a + SLOT_SIZE]) for i, a in enumerate(SLOT_ADDRS)]
     valid = [s for s in slots if s.valid]
-    newest = None
-    for s in valid:
-        if newest is None or newer_generation(s.generation, newest.generation):
-            newest = s
+    newest = reduce(lambda a, b: b if newer_generation(b.generation, a.generation) else a, valid) if valid else None
     for s in slots:
         name = "AB"[s.index]
         if not s.valid:

@@ -1,10 +1,8 @@
-"""The run's verdicts: one judge for the live run and for ``rig check`` (docs/viewing-and-checks.md).
-
-It consumes exactly what goes to the log, in order (``feed`` each message, ``attachment`` each EEPROM image):
-the runner feeds it as it logs (with logging off too), ``rig check`` feeds it a recorded log. It keeps the
-facts and judges the expectations; every rule is written here once, and the runner asks the judge what its
-messages need (a convergence peek, the statistics comparison, a power cycle's policy check). A verdict holds,
-fails, or is not observable (logged ``ok: true``, detail "not observable ...", so emulated logs are as before).
+"""The run's verdicts: one judge for the live run and for ``rig check`` (docs/viewing-and-checks.md lists the
+facts and where each comes from). It consumes exactly what goes to the log, in order: the runner feeds it as
+it logs (with logging off too), ``rig check`` feeds it a recorded log, so every rule is written here once.
+A verdict that is not observable is logged ``ok: true`` with a "not observable ..." detail, so the emulated
+board's logs are as before.
 """
 
 from __future__ import annotations
@@ -201,10 +199,7 @@ class Judge:
     def policy_cycle_problems(self, load_slot: int, load_generation: int, q_before: bytes, q_after: bytes) -> list[str]:
         """A power cycle keeps the policy: LOAD takes what the last SAVE wrote, and the table read back
         after LOAD is the one read before SAVE."""
-        problems = []
-        slot = self._slot_problem(load_slot, load_generation)
-        if slot:
-            problems.append(slot)
+        problems = [p for p in (self._slot_problem(load_slot, load_generation),) if p]
         if q_after != q_before:
             diff = sum(a != b for a, b in zip(q_before, q_after, strict=True))
             problems.append(f"policy after LOAD differs from the one before SAVE in {diff} byte(s)")
@@ -293,10 +288,9 @@ class Judge:
                                   f"no convergence in {f.episodes} episodes"))
         last = f.last_eval
         if ex.eval_path_shortest or ex.eval_path_within is not None:
-            slack = ex.eval_path_within or 0
-            ok = last is not None and last[1] and last[0] <= (f.shortest or 0) + slack
-            want = "the shortest" if not slack else f"at most shortest + {slack}"
-            out.append(Verdict.of("eval_path", ok, "no evaluation ran" if last is None else
+            want = f"at most shortest + {ex.eval_path_within}" if ex.eval_path_within else "the shortest"
+            out.append(Verdict.of("eval_path", last is not None and self.evaluation_passes(last[1], last[0]),
+                                  "no evaluation ran" if last is None else
                                   f"last evaluation {last[0]} moves ({'reached' if last[1] else 'missed'} the "
                                   f"goal), shortest {f.shortest}, wanted {want}"))
         if ex.eval_no_collisions:

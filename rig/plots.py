@@ -8,14 +8,14 @@ no Software/date metadata in the file (``PNG_METADATA``).
 from __future__ import annotations
 
 import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
 from rig import log as L
 from rig import messages as M
 
-FIG_SIZE_IN = (8.0, 9.0)
-COMPARISON_FIG_SIZE_IN = (8.0, 9.0)
+FIG_SIZE_IN = (8.0, 9.0)  # one log and a comparison alike
 DPI = 100
 PNG_METADATA = {"Software": None}  # no matplotlib version in the file: the same log gives the same bytes
 METHOD_COLORS = {"simplified": "tab:orange", "improved": "tab:blue"}
@@ -49,6 +49,7 @@ def png_path_for(mcap_path: str | os.PathLike) -> Path:
 
 
 def load_curves(mcap_path: str | os.PathLike) -> Curves:
+    """The curves of one log; PlotError when it is not a run log or has no episode to plot."""
     try:
         log = L.read_log(mcap_path)
     except L.LogError as e:
@@ -58,6 +59,8 @@ def load_curves(mcap_path: str | os.PathLike) -> Curves:
     maps = log.data(M.WORLD_MAP.topic)
     if not maps:
         raise PlotError(f"{mcap_path}: no /world/map message (not a run log)")
+    if not summaries:
+        raise PlotError(f"{mcap_path}: no /episode/summary message: nothing to plot")
     scen = log.metadata.get(L.META_SCENARIO, {})
     method = scen.get("method", "")
     run = log.data(M.RUN_SUMMARY.topic)
@@ -85,23 +88,20 @@ def _running_mean(values: list[int], n: int) -> list[float]:
     return out
 
 
-def _figure(size):
+def _figure():
     import matplotlib
     matplotlib.use("Agg", force=True)
     from matplotlib.figure import Figure
-    fig = Figure(figsize=size, dpi=DPI, layout="constrained")
-    axes = fig.subplots(3, 1, sharex=True)
-    return fig, axes
+    fig = Figure(figsize=FIG_SIZE_IN, dpi=DPI, layout="constrained")
+    return fig, fig.subplots(3, 1, sharex=True)
 
 
 def _draw(axes, c: Curves, color: str, label_prefix: str = "", mark_events: bool = True) -> None:
     ax_r, ax_s, ax_e = axes
-    ax_r.plot(c.episodes, c.rewards, color=color, alpha=0.35, linewidth=1)
-    ax_r.plot(c.episodes, _running_mean(c.rewards, SMOOTH_EPISODES), color=color, linewidth=2,
-              label=f"{label_prefix}mean of {SMOOTH_EPISODES}")
-    ax_s.plot(c.episodes, c.steps, color=color, alpha=0.35, linewidth=1)
-    ax_s.plot(c.episodes, _running_mean(c.steps, SMOOTH_EPISODES), color=color, linewidth=2,
-              label=f"{label_prefix}mean of {SMOOTH_EPISODES}")
+    for ax, values in ((ax_r, c.rewards), (ax_s, c.steps)):
+        ax.plot(c.episodes, values, color=color, alpha=0.35, linewidth=1)
+        ax.plot(c.episodes, _running_mean(values, SMOOTH_EPISODES), color=color, linewidth=2,
+                label=f"{label_prefix}mean of {SMOOTH_EPISODES}")
     missed = [(e, n) for e, n, ok in zip(c.eval_episodes, c.eval_lengths, c.eval_reached, strict=True) if not ok]
     ax_e.plot(c.eval_episodes, c.eval_lengths, color=color, linewidth=1.5, marker="o", markersize=4,
               label=f"{label_prefix}greedy evaluation path")
@@ -141,9 +141,7 @@ def _finish(fig, axes, title: str, shortest: int | None, png_path: str | os.Path
 def plot_log(mcap_path: str | os.PathLike, png_path: str | os.PathLike) -> Path:
     """Reward per episode, steps per episode and evaluation path length against the shortest for one log."""
     c = load_curves(mcap_path)
-    if not c.episodes:
-        raise PlotError(f"{mcap_path}: no /episode/summary message: nothing to plot")
-    fig, axes = _figure(FIG_SIZE_IN)
+    fig, axes = _figure()
     _draw(axes, c, METHOD_COLORS.get(c.method, DEFAULT_COLOR))
     conv = f"converged after episode {c.converged_episode}" if c.converged_episode else "not converged"
     return _finish(fig, axes, f"{c.label}: {len(c.episodes)} episodes, {conv}", c.shortest, png_path,
@@ -155,10 +153,7 @@ def plot_comparison(mcap_paths: list[str | os.PathLike], png_path: str | os.Path
     if not mcap_paths:
         raise PlotError("plot_comparison: no logs given")
     curves = [load_curves(p) for p in mcap_paths]
-    for p, c in zip(mcap_paths, curves, strict=True):
-        if not c.episodes:
-            raise PlotError(f"{p}: no /episode/summary message: nothing to plot")
-    fig, axes = _figure(COMPARISON_FIG_SIZE_IN)
+    fig, axes = _figure()
     for i, c in enumerate(curves):
         color = METHOD_COLORS.get(c.method, f"C{i}")
         _draw(axes, c, color, label_prefix=f"{c.method or c.label}: ", mark_events=False)
@@ -174,7 +169,6 @@ def plot_comparison(mcap_paths: list[str | os.PathLike], png_path: str | os.Path
 # ---- CLI -------------------------------------------------------------------------------------------------
 
 def cmd_plot(args) -> int:
-    import sys
     try:
         if len(args.logs) == 1:
             out = plot_log(args.logs[0], args.out or png_path_for(args.logs[0]))

@@ -1,9 +1,5 @@
-"""Power-cycling a board: one interface, one implementation per kind of rig (docs/scenarios.md "Power").
-
-- ``LinePower`` (default): the serial line's RTS drives the power. On the emulated board (``emu://`` and
-  ``python -m emulator serve --pty``) RTS de-asserted is a cold power cut (RAM lost, EEPROM kept); on the
-  real rig RTS switches the relay of the bench supply that stands in for the battery.
-- ``OperatorPower``: the operator switches the robot off and on when asked (a real board without a relay).
+"""Power-cycling a board: one interface, one implementation per kind of rig (docs/scenarios.md "Power" says
+what each does on the emulated and the real board).
 
 Both wait ``off_time_s`` with the power off so the supply's capacitors drain; on the emulated board the
 wait is emulated time (a read with the board off advances the clock), elsewhere it is host time.
@@ -22,7 +18,6 @@ from rig.capabilities import NONE, Ability, Capabilities
 # Long enough for a real board's supply to drop below the brown-out level; on the emulator it is the
 # emulated time the board spends switched off.
 DEFAULT_OFF_TIME_S = 0.2
-POWER_KINDS = ("rts", "operator")
 
 
 class PowerError(Exception):
@@ -62,18 +57,19 @@ class Power(ABC):
 class LinePower(Power):
     name = "rts"
 
-    def off(self) -> None:
+    def _switch(self, on: bool) -> None:
         try:
-            self.port.rts = False
+            if on:
+                self.port.dtr = False  # not held in reset
+            self.port.rts = on
         except (serial.SerialException, OSError) as e:
-            raise PowerError(f"cannot switch the power off with RTS: {e}") from None
+            raise PowerError(f"cannot switch the power {'on' if on else 'off'} with RTS: {e}") from None
+
+    def off(self) -> None:
+        self._switch(False)
 
     def on(self) -> None:
-        try:
-            self.port.dtr = False  # not held in reset
-            self.port.rts = True
-        except (serial.SerialException, OSError) as e:
-            raise PowerError(f"cannot switch the power on with RTS: {e}") from None
+        self._switch(True)
 
 
 class OperatorPower(Power):
@@ -97,9 +93,11 @@ class OperatorPower(Power):
         self._prompt("Switch the robot ON, then press Enter: ")
 
 
+POWERS = {p.name: p for p in (LinePower, OperatorPower)}
+POWER_KINDS = tuple(POWERS)
+
+
 def make_power(kind: str, port: serial.SerialBase, caps: Capabilities = NONE) -> Power:
-    if kind == "rts":
-        return LinePower(port, caps=caps)
-    if kind == "operator":
-        return OperatorPower(port, caps=caps)
-    raise PowerError(f"unknown power control {kind!r} (choose {', '.join(POWER_KINDS)})")
+    if kind not in POWERS:
+        raise PowerError(f"unknown power control {kind!r} (choose {', '.join(POWER_KINDS)})")
+    return POWERS[kind](port, caps=caps)

@@ -1,16 +1,6 @@
-"""The grid world the rig simulates around the robot: walls, static and moving obstacles, the goal, the
-battery (docs/protocol.md "Energy"), the BFS shortest path, and the world's own count of what the robot's
-statistics record should say.
-
-Rules (docs/scenarios.md):
-- 8 neighbour moves (directions of rig.protocol.DIRECTIONS); a move may cut a corner between two obstacles.
-- A move off the grid or into an obstacle is a collision: the robot stays, BUMP is set, the battery drains
-  ENERGY_COLLISION_DRAIN on top of the move's ENERGY_MOVE_COST.
-- Moving obstacles advance one path cell every ``period_steps`` world steps of the episode (their clock
-  restarts at every EPISODE_START, so each episode and each evaluation sees the same sequence). A move is
-  checked against where the moving obstacles are after that step (they move at the same time as the
-  robot), so a proximity reading can miss an obstacle that is about to arrive.
-- Entering the goal charges ENERGY_GOAL_CHARGE.
+"""The grid world the rig simulates around the robot: obstacles (static and moving), the goal, the battery,
+the BFS shortest path, and the world's own count of what the robot's statistics record should say. Its
+rules are docs/scenarios.md "The world"; the energy and reward rules are docs/protocol.md "Energy".
 """
 
 from __future__ import annotations
@@ -156,13 +146,7 @@ class World:
     def proximity(self) -> int:
         """Bit d set = the neighbour in direction d is blocked now."""
         r, c = self.pos
-        bits = 0
-        now = self.moving_at(self.t)
-        for d, (dr, dc) in enumerate(DIRECTIONS):
-            n = (r + dr, c + dc)
-            if not self.inside(n) or n in self.obstacles or n in now:
-                bits |= 1 << d
-        return bits
+        return sum(1 << d for d, (dr, dc) in enumerate(DIRECTIONS) if self.blocked((r + dr, c + dc)))
 
     def shortest_path(self) -> list[int]:
         """Cells of one shortest path start..goal by BFS over the static obstacles (moves in direction
@@ -266,7 +250,7 @@ def parse_ascii_map(text: str) -> tuple[int, int, Cell | None, Cell | None, list
     if not rows:
         raise WorldError("empty map")
     width = len(rows[0])
-    start = goal = None
+    ends: dict[str, Cell | None] = {"S": None, "G": None}  # start, goal
     obstacles: list[Cell] = []
     for r, line in enumerate(rows):
         if len(line) != width:
@@ -274,14 +258,10 @@ def parse_ascii_map(text: str) -> tuple[int, int, Cell | None, Cell | None, list
         for c, ch in enumerate(line):
             if ch == "#":
                 obstacles.append((r, c))
-            elif ch == "S":
-                if start is not None:
-                    raise WorldError(f"map row {r} col {c}: a second start 'S'")
-                start = (r, c)
-            elif ch == "G":
-                if goal is not None:
-                    raise WorldError(f"map row {r} col {c}: a second goal 'G'")
-                goal = (r, c)
+            elif ch in ends:
+                if ends[ch] is not None:
+                    raise WorldError(f"map row {r} col {c}: a second {'start' if ch == 'S' else 'goal'} {ch!r}")
+                ends[ch] = (r, c)
             elif ch != ".":
                 raise WorldError(f"map row {r} col {c}: unknown character {ch!r} (use . # S G)")
-    return width, len(rows), start, goal, obstacles
+    return width, len(rows), ends["S"], ends["G"], obstacles

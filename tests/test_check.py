@@ -35,7 +35,7 @@ def test_a_good_log_passes_and_agrees_with_the_logged_verdicts(good, capsys):
 
 def test_recomputed_facts_match_the_data(good):
     log = L.read_log(good)
-    f = C.facts_from_log(log, C.scenario_of(log))
+    f = C.judge_log(log, C.scenario_of(log)).facts
     assert f.max_step_cycles == max(a["step_cycles"] for a in log.data(M.ACTION.topic))
     assert f.power_cycles == 1 and f.policy_checks == [(1, True, "")]
     assert f.converged_episode == log.data(M.RUN_SUMMARY.topic)[0]["converged_episode"]
