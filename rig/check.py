@@ -224,8 +224,7 @@ class CheckReport:
         out = [f"{self.path}: scenario {self.scenario} [{self.method}], {self.board} board"]
         if self.truncated:
             out.append("FAILED log_complete: the log is truncated (the run was killed)")
-        for v in self.expectations:
-            out.append(f"{VERDICT_MARK[v.state]} {v.name}: {v.detail}")
+        out += [f"{VERDICT_MARK[v.state]} {v.name}: {v.detail}" for v in self.expectations]
         out += [f"FAILED logged verdict: {d}" for d in self.disagreements]
         out += [f"note: {n}" for n in self.notes]
         if self.golden_path is not None:
@@ -251,10 +250,9 @@ def _read(path: str | os.PathLike, what: str, validate: bool) -> L.LogData:
 
 def check_log(path: str | os.PathLike, golden: str | os.PathLike | None = None,
               scenario: str | os.PathLike | None = None, validate: bool = True) -> CheckReport:
-    """Evaluate a log's expectations (with another scenario file's expectations when given) and compare
-    it with a golden log. Raises CheckError on bad input. With validate, every message of the log is
-    checked against its schema (jsonschema: about 0.1-0.3 ms a message); the golden log is not (it was
-    validated when it was recorded)."""
+    """Evaluate a log's expectations (with another scenario file's expectations when given) and compare it
+    with a golden log; raises CheckError on bad input. With validate, every message of the log (not of the
+    golden, validated when it was recorded) is checked against its schema."""
     log = _read(path, "log", validate)
     if scenario is not None:
         try:

@@ -4,7 +4,7 @@ over the link, to and from files, and decoded for people."""
 from __future__ import annotations
 
 import os
-from contextlib import closing
+from contextlib import closing, suppress
 from functools import reduce
 from pathlib import Path
 
@@ -50,10 +50,8 @@ def read_image(path: Path) -> bytes:
 
 def _connect(port: str, baud: int) -> RobotLink:
     link = RobotLink(open_port(port, baud))
-    try:  # a board that was just powered sends BOOT; one that runs already does not
+    with suppress(LinkError):  # a board that was just powered sends BOOT; one that runs already does not
         link.wait_boot(BOOT_TIMEOUT_S if link.caps.has(Ability.CLOCK) else BOOT_PROBE_S)
-    except LinkError:
-        pass
     link.hello()
     return link
 

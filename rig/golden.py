@@ -12,8 +12,9 @@ from pathlib import Path
 
 from rig import log as L
 from rig.check import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, compare_with_golden
+from rig.link import LinkError
 from rig.runfiles import output_paths
-from rig.scenario import Scenario, load_scenario
+from rig.scenario import Scenario, ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN_DIR = ROOT / "logs" / "golden"
@@ -83,9 +84,7 @@ def record(scenario_path: str | os.PathLike, *, force: bool = False, accept_fail
 
 
 def cmd_record_golden(args) -> int:
-    from rig.link import LinkError
     from rig.run import RigInputError
-    from rig.scenario import ScenarioError
     paths = [Path(p) for p in args.scenarios] or shipped_scenarios()
     results: list[GoldenResult] = []
     try:

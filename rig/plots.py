@@ -1,15 +1,13 @@
-"""PNG plots of run logs (matplotlib, Agg): the paper's figures 4 and 7 (reward per episode), 8 (actions,
-i.e. steps, per episode/iteration), and the greedy evaluation's path length against the BFS shortest path.
-
-The PNG bytes depend only on the log: the Agg backend, a fixed size and DPI, matplotlib's bundled font and
-no Software/date metadata in the file (``PNG_METADATA``).
-"""
+"""PNG plots of run logs: the paper's figures 4 and 7 (reward per episode), 8 (steps per episode) and the
+greedy evaluation's path length against the shortest. The bytes depend only on the log: the Agg backend, a
+fixed size and DPI, matplotlib's bundled font and no Software/date metadata (``PNG_METADATA``)."""
 
 from __future__ import annotations
 
 import os
 import sys
 from dataclasses import dataclass
+from itertools import accumulate
 from pathlib import Path
 
 from rig import log as L
@@ -79,13 +77,8 @@ def load_curves(mcap_path: str | os.PathLike) -> Curves:
 
 
 def _running_mean(values: list[int], n: int) -> list[float]:
-    out, acc = [], 0.0
-    for i, v in enumerate(values):
-        acc += v
-        if i >= n:
-            acc -= values[i - n]
-        out.append(acc / min(i + 1, n))
-    return out
+    sums = [0, *accumulate(values)]
+    return [(sums[i + 1] - sums[max(0, i + 1 - n)]) / min(i + 1, n) for i in range(len(values))]
 
 
 def _figure():

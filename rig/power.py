@@ -1,9 +1,5 @@
 """Power-cycling a board: one interface, one implementation per kind of rig (docs/scenarios.md "Power" says
-what each does on the emulated and the real board).
-
-Both wait ``off_time_s`` with the power off so the supply's capacitors drain; on the emulated board the
-wait is emulated time (a read with the board off advances the clock), elsewhere it is host time.
-"""
+what each does on the emulated and the real board, and how long the power stays off)."""
 
 from __future__ import annotations
 

@@ -114,8 +114,7 @@ class World:
                     raise WorldError(f"moving obstacle {i}: cell {list(c)} is outside the grid")
                 if c in self.obstacles or c == self.goal or c == self.start:
                     raise WorldError(f"moving obstacle {i}: cell {list(c)} is on an obstacle, the start or the goal")
-            steps = list(zip(m.path, m.path[1:] + (m.path[:1] if m.mode == "loop" else ()), strict=False))
-            for a, b in steps:
+            for a, b in zip(m.path, m.path[1:] + (m.path[:1] if m.mode == "loop" else ()), strict=False):
                 if max(abs(a[0] - b[0]), abs(a[1] - b[1])) > 1:
                     raise WorldError(f"moving obstacle {i}: {list(a)} -> {list(b)} is not a move to a neighbour")
         self.pos = self.start
@@ -139,9 +138,7 @@ class World:
 
     def blocked(self, c: Cell, t: int | None = None) -> bool:
         """Wall, static obstacle, or a moving obstacle at world step t (default: now)."""
-        if not self.inside(c) or c in self.obstacles:
-            return True
-        return c in self.moving_at(self.t if t is None else t)
+        return not self.inside(c) or c in self.obstacles or c in self.moving_at(self.t if t is None else t)
 
     def proximity(self) -> int:
         """Bit d set = the neighbour in direction d is blocked now."""
@@ -210,10 +207,8 @@ class World:
 
 @dataclass
 class Tally:
-    """What the robot's statistics record must say (docs/eeprom-layout.md), counted by the world the same
-    way the robot counts: steps = learning moves; a move's reward is counted when the next SENSOR frame
-    delivers it (a move cut off by a power cycle is never rewarded); episodes = ended by AT_GOAL or
-    EPISODE_END."""
+    """What the robot's statistics record must say (docs/eeprom-layout.md), counted the way the robot counts
+    (docs/scenarios.md: a move's reward counts when the next SENSOR frame delivers it)."""
 
     episodes: int = 0
     steps: int = 0
@@ -245,8 +240,7 @@ class Tally:
 def parse_ascii_map(text: str) -> tuple[int, int, Cell | None, Cell | None, list[Cell]]:
     """An ASCII map: one line per row (north first), '.' free, '#' obstacle, 'S' start, 'G' goal.
     Returns (width, height, start, goal, obstacles); raises WorldError naming the row and column."""
-    rows = [line.strip() for line in text.strip("\n").splitlines()]
-    rows = [r for r in rows if r]
+    rows = [r for r in (line.strip() for line in text.splitlines()) if r]
     if not rows:
         raise WorldError("empty map")
     width = len(rows[0])
