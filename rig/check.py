@@ -181,8 +181,7 @@ def compare_with_golden(log: L.LogData, golden: L.LogData) -> Divergence | None:
                                         len(gm), len(am)))
     if found:
         return min(found, key=lambda d: (d.log_time if d.log_time is not None else -1, list(L.CHANNELS).index(d.channel)))
-    ga = {a.name: a for a in golden.attachments}
-    la = {a.name: a for a in log.attachments}
+    ga, la = ({a.name: a for a in x.attachments} for x in (golden, log))
     for name in sorted(set(ga) | set(la)):
         if name not in ga or name not in la:
             return Divergence(f"attachment {name}", 0, None, "", "(presence)", name in ga, name in la)

@@ -124,8 +124,7 @@ def show(path: Path) -> str:
         out.append(f"slot {name}: valid, generation {s.generation}{' (newest: LOAD takes it)' if s is newest else ''}, "
                    f"{s.width}x{s.height}, method {METHODS.get(s.method, s.method)}, {visited} cell(s) visited, "
                    f"{blocked} action(s) masked")
-        out.append("  greedy policy:")
-        out.extend("    " + line for line in policy_arrows(s))
+        out += ["  greedy policy:", *("    " + line for line in policy_arrows(s))]
     if not valid:
         out.append("no valid policy: LOAD starts fresh")
     return "\n".join(out)

@@ -47,10 +47,9 @@ class Stats:
     def decode(cls, raw: bytes) -> Stats:
         if len(raw) != STATS_LEN:
             raise ValueError(f"statistics record of {len(raw)} bytes, expected {STATS_LEN}")
-        episodes, steps, collisions, goals, reward_sum, head, count = struct.unpack_from("<HIHHhBB", raw, 0)
-        ring = struct.unpack_from(f"<{STATS_RING_LEN}H", raw, 14)
+        counts = struct.unpack_from("<HIHHhBB", raw, 0)  # episodes .. reward_sum, ring head, ring count
         (crc,) = struct.unpack_from("<H", raw, 46)
-        return cls(episodes, steps, collisions, goals, reward_sum, head, count, ring, crc == crc16(raw[:46]))
+        return cls(*counts, struct.unpack_from(f"<{STATS_RING_LEN}H", raw, 14), crc == crc16(raw[:46]))
 
     def recent_episode_steps(self) -> list[int]:
         """Ring entries oldest first."""
