@@ -86,10 +86,8 @@ def record(scenario_path: str | os.PathLike, *, force: bool = False, accept_fail
 def cmd_record_golden(args) -> int:
     from rig.run import RigInputError
     paths = [Path(p) for p in args.scenarios] or shipped_scenarios()
-    results: list[GoldenResult] = []
     try:
-        for p in paths:
-            results += record(p, force=args.force, accept_failing=args.accept_failing)
+        results = [r for p in paths for r in record(p, force=args.force, accept_failing=args.accept_failing)]
     except (ScenarioError, RigInputError, LinkError) as e:
         print(f"rig record-golden: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

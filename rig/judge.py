@@ -112,8 +112,7 @@ class Judge:
     # ---- the stream ----
     def feed(self, topic: str, t_ns: int, data: dict) -> list[str]:
         """Consume one message; returns the protocol violations it shows (the runner logs them)."""
-        handler = self._on.get(topic)
-        return (handler(data) or []) if handler is not None else []
+        return (self._on[topic](data) or []) if topic in self._on else []
 
     def attachment(self, name: str, data: bytes) -> None:
         if name == M.EEPROM_END:

@@ -162,14 +162,12 @@ def plot_comparison(mcap_paths: list[str | os.PathLike], png_path: str | os.Path
 # ---- CLI -------------------------------------------------------------------------------------------------
 
 def cmd_plot(args) -> int:
+    if len(args.logs) > 1 and not args.out:
+        print("rig plot: several logs need --out (the comparison PNG)", file=sys.stderr)
+        return 2
     try:
-        if len(args.logs) == 1:
-            out = plot_log(args.logs[0], args.out or png_path_for(args.logs[0]))
-        else:
-            if not args.out:
-                print("rig plot: several logs need --out (the comparison PNG)", file=sys.stderr)
-                return 2
-            out = plot_comparison(args.logs, args.out)
+        out = (plot_log(args.logs[0], args.out or png_path_for(args.logs[0])) if len(args.logs) == 1
+               else plot_comparison(args.logs, args.out))
     except PlotError as e:
         print(f"rig plot: {e}", file=sys.stderr)
         return 2

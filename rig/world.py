@@ -38,8 +38,7 @@ class MovingObstacle:
 
     def position(self, t: int) -> Cell:
         """Cell at world step t of the episode (t = 0 at EPISODE_START)."""
-        k = t // self.period_steps
-        n = len(self.path)
+        k, n = t // self.period_steps, len(self.path)
         if n == 1:
             return self.path[0]
         if self.mode == "bounce":
