@@ -1,16 +1,6 @@
-"""The grid world the rig simulates around the robot: walls, static and moving obstacles, the goal, the
-battery (docs/protocol.md "Energy"), the BFS shortest path, and the world's own count of what the robot's
-statistics record should say.
-
-Rules (docs/scenarios.md):
-- 8 neighbour moves (directions of rig.protocol.DIRECTIONS); a move may cut a corner between two obstacles.
-- A move off the grid or into an obstacle is a collision: the robot stays, BUMP is set, the battery drains
-  ENERGY_COLLISION_DRAIN on top of the move's ENERGY_MOVE_COST.
-- Moving obstacles advance one path cell every ``period_steps`` world steps of the episode (their clock
-  restarts at every EPISODE_START, so each episode and each evaluation sees the same sequence). A move is
-  checked against where the moving obstacles are after that step (they move at the same time as the
-  robot), so a proximity reading can miss an obstacle that is about to arrive.
-- Entering the goal charges ENERGY_GOAL_CHARGE.
+"""The grid world the rig simulates around the robot: obstacles (static and moving), the goal, the battery,
+the BFS shortest path, and the world's own count of what the robot's statistics record should say. Its
+rules are docs/scenarios.md "The world"; the energy and reward rules are docs/protocol.md "Energy".
 """
 
 from __future__ import annotations
@@ -48,8 +38,7 @@ class MovingObstacle:
 
     def position(self, t: int) -> Cell:
         """Cell at world step t of the episode (t = 0 at EPISODE_START)."""
-        k = t // self.period_steps
-        n = len(self.path)
+        k, n = t // self.period_steps, len(self.path)
         if n == 1:
             return self.path[0]
         if self.mode == "bounce":
@@ -124,8 +113,7 @@ class World:
                     raise WorldError(f"moving obstacle {i}: cell {list(c)} is outside the grid")
                 if c in self.obstacles or c == self.goal or c == self.start:
                     raise WorldError(f"moving obstacle {i}: cell {list(c)} is on an obstacle, the start or the goal")
-            steps = list(zip(m.path, m.path[1:] + (m.path[:1] if m.mode == "loop" else ()), strict=False))
-            for a, b in steps:
+            for a, b in zip(m.path, m.path[1:] + (m.path[:1] if m.mode == "loop" else ()), strict=False):
                 if max(abs(a[0] - b[0]), abs(a[1] - b[1])) > 1:
                     raise WorldError(f"moving obstacle {i}: {list(a)} -> {list(b)} is not a move to a neighbour")
         self.pos = self.start
@@ -149,20 +137,12 @@ class World:
 
     def blocked(self, c: Cell, t: int | None = None) -> bool:
         """Wall, static obstacle, or a moving obstacle at world step t (default: now)."""
-        if not self.inside(c) or c in self.obstacles:
-            return True
-        return c in self.moving_at(self.t if t is None else t)
+        return not self.inside(c) or c in self.obstacles or c in self.moving_at(self.t if t is None else t)
 
     def proximity(self) -> int:
         """Bit d set = the neighbour in direction d is blocked now."""
         r, c = self.pos
-        bits = 0
-        now = self.moving_at(self.t)
-        for d, (dr, dc) in enumerate(DIRECTIONS):
-            n = (r + dr, c + dc)
-            if not self.inside(n) or n in self.obstacles or n in now:
-                bits |= 1 << d
-        return bits
+        return sum(1 << d for d, (dr, dc) in enumerate(DIRECTIONS) if self.blocked((r + dr, c + dc)))
 
     def shortest_path(self) -> list[int]:
         """Cells of one shortest path start..goal by BFS over the static obstacles (moves in direction
@@ -226,10 +206,8 @@ class World:
 
 @dataclass
 class Tally:
-    """What the robot's statistics record must say (docs/eeprom-layout.md), counted by the world the same
-    way the robot counts: steps = learning moves; a move's reward is counted when the next SENSOR frame
-    delivers it (a move cut off by a power cycle is never rewarded); episodes = ended by AT_GOAL or
-    EPISODE_END."""
+    """What the robot's statistics record must say (docs/eeprom-layout.md), counted the way the robot counts
+    (docs/scenarios.md: a move's reward counts when the next SENSOR frame delivers it)."""
 
     episodes: int = 0
     steps: int = 0
@@ -261,12 +239,11 @@ class Tally:
 def parse_ascii_map(text: str) -> tuple[int, int, Cell | None, Cell | None, list[Cell]]:
     """An ASCII map: one line per row (north first), '.' free, '#' obstacle, 'S' start, 'G' goal.
     Returns (width, height, start, goal, obstacles); raises WorldError naming the row and column."""
-    rows = [line.strip() for line in text.strip("\n").splitlines()]
-    rows = [r for r in rows if r]
+    rows = [r for r in (line.strip() for line in text.splitlines()) if r]
     if not rows:
         raise WorldError("empty map")
     width = len(rows[0])
-    start = goal = None
+    ends: dict[str, Cell | None] = {"S": None, "G": None}  # start, goal
     obstacles: list[Cell] = []
     for r, line in enumerate(rows):
         if len(line) != width:
@@ -274,14 +251,10 @@ def parse_ascii_map(text: str) -> tuple[int, int, Cell | None, Cell | None, list
         for c, ch in enumerate(line):
             if ch == "#":
                 obstacles.append((r, c))
-            elif ch == "S":
-                if start is not None:
-                    raise WorldError(f"map row {r} col {c}: a second start 'S'")
-                start = (r, c)
-            elif ch == "G":
-                if goal is not None:
-                    raise WorldError(f"map row {r} col {c}: a second goal 'G'")
-                goal = (r, c)
+            elif ch in ends:
+                if ends[ch] is not None:
+                    raise WorldError(f"map row {r} col {c}: a second {'start' if ch == 'S' else 'goal'} {ch!r}")
+                ends[ch] = (r, c)
             elif ch != ".":
                 raise WorldError(f"map row {r} col {c}: unknown character {ch!r} (use . # S G)")
-    return width, len(rows), start, goal, obstacles
+    return width, len(rows), ends["S"], ends["G"], obstacles
