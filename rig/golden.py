@@ -32,9 +32,14 @@ class GoldenResult:
     size: int
 
 
+def golden_path(scenario_name: str, method: str, comparison: bool, golden_dir: Path) -> Path:
+    """The golden log of one method, named like `rig run`'s logs."""
+    return output_paths(golden_dir / f"{scenario_name}.mcap", method, comparison)
+
+
 def _golden_paths(sc: Scenario, golden_dir: Path) -> list[tuple[str, Path]]:
-    comparison = len(sc.learning.methods) > 1  # named like `rig run`'s logs
-    return [(m, output_paths(golden_dir / f"{sc.name}.mcap", m, comparison)) for m in sc.learning.methods]
+    comparison = len(sc.learning.methods) > 1
+    return [(m, golden_path(sc.name, m, comparison, golden_dir)) for m in sc.learning.methods]
 
 
 def golden_paths_for(scenario_path: str | os.PathLike, golden_dir: Path = GOLDEN_DIR) -> list[tuple[str, Path]]:

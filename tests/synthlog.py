@@ -17,6 +17,7 @@ from rig import messages as M
 from rig import protocol as P
 from rig.eeprom_layout import EEPROM_SIZE, Q_FRAC_BITS, SLOT_ADDRS, SLOT_HEADER_LEN
 from rig.judge import Judge, flag_names
+from rig.link import LinkCounters
 from rig.mcu import CLOCK_HZ, STEP_BUDGET_CYCLES
 from rig.scenario import parse_scenario
 from rig.world import Tally, reward_from_energy
@@ -303,6 +304,6 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
             "shortest_path_length": shortest, "eval_collisions": facts.last_eval[2] if facts.last_eval else None,
             "learning_collisions": tally.collisions, "power_cycles": power_cycles, "max_step_cycles": max_cycles,
             "motor_faults": len(facts.motion_errors), "ok": all(v.ok for v in expectations),
-            "failed": [v.name for v in expectations if not v.ok], "link": {"commands": 0}, "line_faults": None})
+            "failed": [v.name for v in expectations if not v.ok], "link": LinkCounters().as_dict(), "line_faults": None})
         w.log(now(), L.LOG_INFO, "synthetic run finished")
     return path

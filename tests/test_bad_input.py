@@ -207,7 +207,7 @@ def test_bad_input_is_one_line_naming_the_problem_and_place(case: Case, capsys):
             log = L.read_log(partial)
             assert log.truncated and log.data(M.EPISODE_SUMMARY.topic), "nothing readable kept"
             rec = recover(partial)
-            assert rec.messages == len(log.messages) and rec.path == d / "r.mcap"
+            assert rec.messages >= len(log.messages) and rec.path == d / "r.mcap"   # >=: the Foxglove mirror too
     finally:
         shutil.rmtree(d, ignore_errors=True)
 

@@ -14,6 +14,7 @@ import pytest
 
 from rig import bench_report as R
 from rig import log as L
+from rig import messages as M
 from rig.cli import main
 from rig.sweep import load_sweep
 
@@ -124,7 +125,7 @@ seeds: 1..3
 # ---- every run is `rig run SCENARIO --seed S` --------------------------------------------------------------
 
 def run_summary(log: Path) -> dict:
-    return L.read_log(log).data("/run/summary")[-1]
+    return L.read_log(log).data(M.RUN_SUMMARY.topic)[-1]
 
 
 def test_each_row_equals_rig_run_with_that_seed_and_variant(tmp_path):
@@ -156,7 +157,7 @@ def test_each_row_equals_rig_run_with_that_seed_and_variant(tmp_path):
     # per-episode curves are the runs' own episode summaries
     eps = [e for e in csv.DictReader(open(tmp_path / "out" / "episodes.csv"))
            if (e["method"], e["variant"]) == ("improved", "base")]
-    logged = L.read_log(tmp_path / "rr" / "base-improved.mcap").data("/episode/summary")
+    logged = L.read_log(tmp_path / "rr" / "base-improved.mcap").data(M.EPISODE_SUMMARY.topic)
     assert [(int(e["episode"]), int(e["steps"]), int(e["reward_sum"])) for e in eps] == \
            [(s["episode"], s["steps"], s["reward_sum"]) for s in logged]
     table = (tmp_path / "out" / "table1.md").read_text()

@@ -23,7 +23,7 @@ def mcap_messages(path: Path) -> list[tuple[str, int, int, bytes]]:
         return [(ch.topic, m.log_time, m.sequence, m.data) for _, ch, m in make_reader(f).iter_messages()]
 
 
-@pytest.mark.parametrize("fraction", [0.05, 0.3, 0.61, 0.97])
+@pytest.mark.parametrize("fraction", [0.1, 0.3, 0.61, 0.97])  # 0.1: past the schemas (Foxglove descriptors) and the first chunk
 def test_recovered_log_has_every_complete_message_and_mcap_reads_it(tmp_path, fraction):
     raw = GOLDEN.read_bytes()
     partial = tmp_path / "run.mcap.partial"
@@ -33,9 +33,9 @@ def test_recovered_log_has_every_complete_message_and_mcap_reads_it(tmp_path, fr
     ours = L.read_log(partial)
     assert ours.truncated and ours.messages
     r = recover(partial)
-    assert r.path == tmp_path / "run.mcap" and not r.complete and r.messages == len(ours.messages)
-    got = mcap_messages(r.path)
-    want = sorted((m.topic, m.log_time, m.sequence, L.encode_json(m.data)) for m in ours.messages)
+    assert r.path == tmp_path / "run.mcap" and not r.complete
+    got = [m for m in mcap_messages(r.path) if m[0] in M.BY_TOPIC]   # the Foxglove mirror aside
+    want = sorted((m.topic, L.TIME_EPOCH_NS + m.log_time, m.sequence, L.encode_json(m.data)) for m in ours.messages)
     assert sorted(got) == want
     back = L.read_log(r.path, validate=True)
     assert not back.truncated and back.metadata == ours.metadata

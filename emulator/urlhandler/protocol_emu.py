@@ -124,18 +124,18 @@ class Probe:
 
     def record_i2c_bytes(self, on: bool = True) -> None:
         """Mark where i2c_byte_ends() starts: the bytes on the EEPROM's I2C bus from now on."""
-        self._i2c_from = int(self._board.eeprom.rec.byte_count) if on else None
+        self._i2c_from = int(self._board.eeprom.rec["byte_count"]) if on else None
 
     def i2c_byte_ends(self) -> list[int]:
         """Board cycles at which each I2C byte ended (with its ACK clock) since record_i2c_bytes(); the
         device keeps the last BYTE_LOG of them (ValueError if more ended since)."""
         rec = self._board.eeprom.rec
-        start, count = getattr(self, "_i2c_from", None), int(rec.byte_count)
+        start, count = getattr(self, "_i2c_from", None), int(rec["byte_count"])
         if start is None:
             return []
         if count - start > BYTE_LOG:
             raise ValueError(f"{count - start} I2C bytes since record_i2c_bytes(): only the last {BYTE_LOG} are kept")
-        return [int(rec.byte_end[i % BYTE_LOG]) for i in range(start, count)]
+        return [int(rec["byte_end"][i % BYTE_LOG]) for i in range(start, count)]
 
 
 class Serial(SerialBase):
