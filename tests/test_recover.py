@@ -86,6 +86,7 @@ def test_a_new_run_never_clobbers_another_runs_partial(tmp_path, capsys):
     assert main(["run", str(sc), "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert other.read_bytes() == b"another run's log, still being written"
-    assert f"{other} is another run's log" in " ".join(text.split()), text
+    squeeze = "".join   # rich folds long paths at any character: compare without whitespace
+    assert squeeze(f"{other} is another run's log".split()) in squeeze(text.split()), text
     assert L.read_log(out).data(M.RUN_SUMMARY.topic)[-1]["ok"]
     assert not (tmp_path / "r-2.mcap.partial").exists(), "this run's own partial was not renamed"
