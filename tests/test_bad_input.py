@@ -158,6 +158,20 @@ def _child(how: str):
     return setup
 
 
+LIMITED_CHILD = """
+import contextlib, io, pathlib, resource, signal, sys, tempfile
+from rig.cli import main
+limit, warm_text, argv = int(sys.argv[1]), sys.argv[2], sys.argv[3:]
+with tempfile.TemporaryDirectory() as tmp, contextlib.redirect_stdout(io.StringIO()), \\
+        contextlib.redirect_stderr(io.StringIO()):
+    (pathlib.Path(tmp) / "w.yaml").write_text(warm_text)
+    main(["run", str(pathlib.Path(tmp) / "w.yaml"), "--out", str(pathlib.Path(tmp) / "w.mcap")])
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)   # EFBIG instead of death by signal
+resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+sys.exit(main(argv))
+"""
+
+
 def _run(case: Case, argv: list[str], capsys) -> tuple[int, str]:
     if case.how == "in-process":
         if case.tool == "rig":
@@ -170,6 +184,13 @@ def _run(case: Case, argv: list[str], capsys) -> tuple[int, str]:
         cap = capsys.readouterr()
         return code, cap.err
     module = "rig.cli" if case.tool == "rig" else "emulator"
+    if case.how.startswith("file-size-limit:"):
+        # The limit is set inside the child after a small warm-up run has compiled (or loaded) the emulator:
+        # numba writing its cache under the limit would fail first, and that is not the write the case is about.
+        n = int(case.how.split(":")[1])
+        proc = subprocess.run([sys.executable, "-c", LIMITED_CHILD, str(n), scenario_text(episodes=2), *argv],
+                              cwd=ROOT, capture_output=True, text=True, timeout=600)
+        return proc.returncode, proc.stderr
     proc = subprocess.run([sys.executable, "-m", module, *argv], cwd=ROOT, capture_output=True, text=True,
                           preexec_fn=_child(case.how), timeout=600)
     return proc.returncode, proc.stderr
