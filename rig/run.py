@@ -32,8 +32,8 @@ from rig.eeprom_layout import Q_FRAC_BITS, Stats
 from rig.judge import RESYNC_SUFFIX, Judge, RunFacts, Verdict, flag_names, stats_mismatches
 from rig.link import LinkError, RobotReset, emu_url
 from rig.mcu import CODE_SIZE
-from rig.power import PowerError
 from rig.places import PARTIAL_SUFFIX, PlaceError
+from rig.power import PowerError
 from rig.runfiles import RunFiles
 from rig.scenario import Scenario
 from rig.world import BATTERY_RESERVE, Tally, World, reward_from_energy

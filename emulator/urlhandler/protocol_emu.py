@@ -39,8 +39,8 @@ from emulator.board import (
     EmulatorError,
 )
 from emulator.devices.eeprom24c256 import BYTE_LOG, EepromFileError
-from emulator.urlhandler import line_noise
 from emulator.pins import CLOCK_HZ, XRAM_SIZE
+from emulator.urlhandler import line_noise
 
 SCHEME = "emu"
 # read() with timeout=None gives up after this much emulated time without the requested bytes.
