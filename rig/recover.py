@@ -15,6 +15,7 @@ import io
 import os
 import sys
 from dataclasses import dataclass
+from itertools import chain, count
 from pathlib import Path
 
 from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
@@ -23,6 +24,7 @@ from mcap.writer import CompressionType, Writer
 
 from rig import log as L
 from rig.places import PARTIAL_SUFFIX
+from rig.runfiles import first_free
 
 EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
@@ -45,14 +47,8 @@ def default_output(partial: Path) -> Path:
     """LOG.mcap.partial -> LOG.mcap, or LOG.recovered[-N].mcap when that exists (never replaced)."""
     name = partial.name.removesuffix(PARTIAL_SUFFIX) if partial.name.endswith(PARTIAL_SUFFIX) else partial.name
     base = partial.with_name(name if name.endswith(".mcap") else name + ".mcap")
-    if not base.exists():
-        return base
-    n = 1
-    while True:
-        cand = base.with_name(f"{base.stem}.recovered{'' if n == 1 else f'-{n}'}.mcap")
-        if not cand.exists():
-            return cand
-        n += 1
+    return first_free(chain([base], (base.with_name(f"{base.stem}.recovered{'' if n == 1 else f'-{n}'}.mcap")
+                                     for n in count(1))))
 
 
 def recover(partial: Path, out: Path | None = None) -> Recovered:

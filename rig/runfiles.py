@@ -10,22 +10,22 @@ The places are checked and the partial names claimed by rig/places.py (another r
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass
+from itertools import chain, count
 from pathlib import Path
 
 from rig import places
 
 
+def first_free(candidates: Iterable[Path]) -> Path:
+    """The first of the candidate paths that does not exist (an endless candidate stream ends the search)."""
+    return next(p for p in candidates if not p.exists())
+
+
 def free_name(path: Path) -> Path:
     """path, or the first path-N.ext that does not exist."""
-    if not path.exists():
-        return path
-    n = 2
-    while True:
-        cand = path.with_name(f"{path.stem}-{n}{path.suffix}")
-        if not cand.exists():
-            return cand
-        n += 1
+    return first_free(chain([path], (path.with_name(f"{path.stem}-{n}{path.suffix}") for n in count(2))))
 
 
 def output_paths(out: Path, method: str, comparison: bool) -> Path:
