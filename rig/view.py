@@ -23,6 +23,7 @@ import bisect
 import hashlib
 import os
 import shutil
+import signal
 import subprocess
 import sys
 import tempfile
@@ -449,6 +450,27 @@ SCREENSHOT_SIZE = (1600, 1000)
 SCREENSHOT_TIMEOUT_S = 300  # a software renderer on a loaded machine is slow
 
 
+def _run_group(cmd: list[str], env: dict[str, str], out: Path, timeout_s: float) -> tuple[int | None, str]:
+    """Run cmd in a process group of its own, its output to a file; on timeout kill the whole group.
+    Why not subprocess.run(timeout=...): it kills only xvfb-run, then waits for EOF on pipes that the
+    viewer and Xvfb (grandchildren) still hold open, i.e. forever. Returns (exit code or None, output)."""
+    with open(out, "w+b") as f:
+        proc = subprocess.Popen(cmd, stdin=subprocess.DEVNULL, stdout=f, stderr=subprocess.STDOUT, env=env,
+                                start_new_session=True)
+        try:
+            returncode: int | None = proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            returncode = None
+        finally:
+            try:
+                os.killpg(proc.pid, signal.SIGKILL)  # Xvfb or a viewer left behind by xvfb-run, too
+            except ProcessLookupError:
+                pass
+            proc.wait()
+        f.seek(0)
+        return returncode, f.read().decode(errors="replace")
+
+
 def screenshot(mcap_path: str | os.PathLike, png_path: str | os.PathLike,
                size: tuple[int, int] = SCREENSHOT_SIZE) -> Path:
     """A PNG of the viewer on a log, with the default layout (rerun's --screenshot-to). The viewer needs a
@@ -470,14 +492,13 @@ def screenshot(mcap_path: str | os.PathLike, png_path: str | os.PathLike,
                 raise ViewError("no display to run the viewer on, and no xvfb-run (Debian package xvfb)")
             cmd = [xvfb, "-a", "-s", f"-screen 0 {w}x{h}x24", *cmd]
         env = dict(os.environ, RERUN_ANALYTICS="0", RUST_LOG=os.environ.get("RUST_LOG", "error"))
-        try:
-            p = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=SCREENSHOT_TIMEOUT_S)
-        except subprocess.TimeoutExpired:
-            raise ViewError(f"the rerun viewer took more than {SCREENSHOT_TIMEOUT_S} s for the screenshot") from None
-        if p.returncode != 0 or not tmp.exists():
-            why = [ln for ln in (p.stderr + p.stdout).splitlines() if "rror" in ln or "panicked" in ln]
+        returncode, output = _run_group(cmd, env, Path(d) / "viewer.out", SCREENSHOT_TIMEOUT_S)
+        if returncode is None:
+            raise ViewError(f"the rerun viewer took more than {SCREENSHOT_TIMEOUT_S} s for the screenshot")
+        if returncode != 0 or not tmp.exists():
+            why = [ln for ln in output.splitlines() if "rror" in ln or "panicked" in ln]
             raise ViewError("the rerun viewer made no screenshot: "
-                            + (why[-1].strip() if why else f"exit {p.returncode}")[:300])
+                            + (why[-1].strip() if why else f"exit {returncode}")[:300])
         shutil.move(tmp, png)
     return png
 

@@ -211,3 +211,21 @@ def test_screenshot_shows_the_layout(converted, tmp_path, capsys):
         return bool((np.abs(img - np.array(rgb)).max(axis=2) <= tol).any())
     assert near(V.COLOR_FREE)
     assert near(V.CURVE_COLORS["/curves/episode/steps"][:3])
+
+
+def test_a_viewer_that_hangs_ends_the_screenshot_with_one_error(converted, tmp_path, monkeypatch):
+    """The viewer (here a stand-in that never finishes and leaves a child holding its output) is killed with
+    its whole process group at the timeout: one ViewError, promptly, never a wait on inherited pipes."""
+    import time
+    fake = tmp_path / "rerun"
+    fake.write_text("#!/bin/sh\nsleep 600 &\nsleep 600\n")
+    fake.chmod(0o755)
+    monkeypatch.setattr(V, "rerun_executable", lambda: str(fake))
+    monkeypatch.setattr(V, "SCREENSHOT_TIMEOUT_S", 1)
+    monkeypatch.setenv("DISPLAY", ":99")  # no xvfb-run: the stand-in is the whole group
+    log, _, _ = converted
+    t0 = time.monotonic()
+    with pytest.raises(V.ViewError, match="took more than 1 s"):
+        V.screenshot(log, tmp_path / "shot.png")
+    assert time.monotonic() - t0 < 30
+    assert not (tmp_path / "shot.png").exists()
