@@ -16,7 +16,7 @@ from typing import Any
 import yaml
 
 from rig import protocol as P
-from rig.mcu import CLOCK_HZ
+from rig.mcu import CLOCK_HZ, STEP_BUDGET_CYCLES
 from rig.world import Cell, MovingObstacle, World, WorldError, parse_ascii_map
 
 SUPPORTED_BAUDS = (9600, 57600)  # the firmware's timer-1 reload values (docs/protocol.md "Link")
@@ -510,10 +510,22 @@ def _expect(doc: _Doc, s: _Section, run: RunSpec) -> ExpectSpec:
         eval_no_collisions=s.bool("eval_no_collisions", False),
         eeprom_stats_match=s.bool("eeprom_stats_match", False),
         policy_preserved=s.bool("policy_preserved", False),
-        step_cycles_max=s.int("step_cycles_max", None, lo=1, hi=0xFFFF),
+        step_cycles_max=_step_cycles_max(s),
         power_cycles_min=s.int("power_cycles_min", None, lo=0, hi=10_000),
         no_motor_faults=s.bool("no_motor_faults", False),
     )
+
+
+STEP_BUDGET_WORD = "budget"  # `step_cycles_max: budget`: rig/mcu.py's real-time budget, written only there
+
+
+def _step_cycles_max(s: Any) -> int | None:
+    v = s.raw("step_cycles_max", None)
+    if v == STEP_BUDGET_WORD:
+        return STEP_BUDGET_CYCLES
+    if isinstance(v, str):
+        raise s.doc.error(s.sub("step_cycles_max"), f"expected a cycle count or {STEP_BUDGET_WORD!r}, got {v!r}")
+    return s.int("step_cycles_max", None, lo=1, hi=0xFFFF)
 
 
 def parse_scenario(text: str, filename: str = "<scenario>", base_dir: Path | None = None) -> Scenario:

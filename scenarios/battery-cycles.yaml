@@ -40,5 +40,5 @@ expect:
   eeprom_stats_match: true
   policy_preserved: true
   power_cycles_min: 3
-  step_cycles_max: 2764
+  step_cycles_max: budget      # rig/mcu.py STEP_BUDGET_CYCLES: 3 ms of machine cycles
   no_motor_faults: true

@@ -34,5 +34,5 @@ expect:
   eval_path: shortest
   eval_no_collisions: true
   eeprom_stats_match: true
-  step_cycles_max: 2764
+  step_cycles_max: budget      # rig/mcu.py STEP_BUDGET_CYCLES: 3 ms of machine cycles
   no_motor_faults: true

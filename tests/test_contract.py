@@ -108,10 +108,13 @@ def test_board_figures_in_one_python_module():
 
 
 def test_shipped_scenarios_hold_steps_to_the_budget():
-    """A scenario may override the step budget; the shipped ones judge against rig/mcu.py's figure (their
-    text is in the golden logs' metadata, so they keep spelling it)."""
+    """A scenario may set its own step limit; the shipped ones say `step_cycles_max: budget`, which is
+    rig/mcu.py's figure: the number is written there only."""
     from rig.scenario import load_scenario
 
-    for path in sorted((ROOT / "scenarios").glob("*.yaml")):
+    paths = sorted((ROOT / "scenarios").rglob("*.yaml"))
+    assert len(paths) >= 9
+    for path in paths:
         limit = load_scenario(path).expect.step_cycles_max
         assert limit in (None, mcu.STEP_BUDGET_CYCLES), f"{path.name}: step_cycles_max {limit}"
+        assert str(mcu.STEP_BUDGET_CYCLES) not in path.read_text(), f"{path.name} spells the budget's number"

@@ -55,6 +55,14 @@ def err(text):
     return msg
 
 
+def test_step_budget_word_is_the_firmware_budget():
+    """`step_cycles_max: budget` is rig/mcu.py's real-time budget; a number is taken as written."""
+    assert parse(GOOD.replace(f"step_cycles_max: {STEP_BUDGET_CYCLES}", "step_cycles_max: budget")
+                 ).expect.step_cycles_max == STEP_BUDGET_CYCLES
+    assert parse(GOOD.replace(f"step_cycles_max: {STEP_BUDGET_CYCLES}", "step_cycles_max: 2000")
+                 ).expect.step_cycles_max == 2000
+
+
 def test_good_scenario():
     s = parse(GOOD)
     assert s.name == "tiny" and s.world.width == 4 and s.world.height == 3
@@ -108,6 +116,8 @@ def test_feature_switches_reach_the_config(extra, method, features):
     ("  firmware: fw.ihx", "  firmware: fw.ihx\n  baud: 115200", r"s\.yaml:9: robot\.baud: 115200 is not a firmware baud rate"),
     ("  evaluate_every: 2\n", "", r"s\.yaml:18: run: missing field 'evaluate_every'"),
     ("  converged_within: 20", "  converged_within: 50", r"s\.yaml:26: expect\.converged_within: 50 is outside 1\.\.20"),
+    ("  step_cycles_max: 2764", "  step_cycles_max: fast", r"s\.yaml:28: expect\.step_cycles_max: expected a cycle count or 'budget'"),
+    ("  step_cycles_max: 2764", "  step_cycles_max: 0", r"s\.yaml:28: expect\.step_cycles_max: 0 is outside 1\.\.65535"),
 ])
 def test_errors_name_file_line_field(old, new, where):
     assert old in GOOD
