@@ -46,11 +46,29 @@ def _runs(episodes: list[dict[str, str]], scenario: str, method: str, variant: s
     return [sorted(v) for _, v in sorted(by_seed.items())]
 
 
-def _band(columns: list[list[float]]):
+def _draw_band(ax, xs, columns: list[list[float]], method: str, n_runs: int) -> None:
+    """The median across seeds as a line, the quartiles as a band, in the method's colour."""
     med = [float(np.median(c)) for c in columns]
-    q1 = [float(np.quantile(c, 0.25)) for c in columns]
-    q3 = [float(np.quantile(c, 0.75)) for c in columns]
-    return med, q1, q3
+    q1, q3 = ([float(np.quantile(c, q)) for c in columns] for q in (0.25, 0.75))
+    color = COLORS.get(method)
+    ax.plot(xs, med, color=color, label=f"{method} (median of {n_runs})")
+    ax.fill_between(xs, q1, q3, color=color, alpha=0.2, linewidth=0)
+
+
+def _label(ax, title: str, xlabel: str, ylabel: str | None = None) -> None:
+    ax.set_title(title, fontsize=9)
+    ax.set_xlabel(xlabel)
+    if ylabel is not None:
+        ax.set_ylabel(ylabel)
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=8)
+
+
+def _save(plt, fig, png: Path) -> Path:
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return png
 
 
 def figure8(summary: dict, episodes: list[dict[str, str]], png: Path) -> Path:
@@ -72,19 +90,9 @@ def figure8(summary: dict, episodes: list[dict[str, str]], png: Path) -> Path:
                 cols.append(col)
             if not xs:
                 continue
-            med, q1, q3 = _band(cols)
-            color = COLORS.get(m)
-            ax.plot(xs, med, color=color, label=f"{m} (median of {len(runs)})")
-            ax.fill_between(xs, q1, q3, color=color, alpha=0.2, linewidth=0)
-        ax.set_title(s, fontsize=9)
-        ax.set_xlabel("learning episode")
-        ax.set_ylabel("steps (actions) in the episode")
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
-    return png
+            _draw_band(ax, xs, cols, m, len(runs))
+        _label(ax, s, "learning episode", "steps (actions) in the episode")
+    return _save(plt, fig, png)
 
 
 def figure47(summary: dict, episodes: list[dict[str, str]], png: Path) -> Path:
@@ -107,20 +115,10 @@ def figure47(summary: dict, episodes: list[dict[str, str]], png: Path) -> Path:
                         t_ends = [e[3] for e in r]
                         col.append(r[int(np.searchsorted(t_ends, t))][2])
                 cols.append(col)
-            med, q1, q3 = _band(cols)
-            color = COLORS.get(m)
-            ax.plot(grid, med, color=color, label=f"{m} (median of {len(runs)})")
-            ax.fill_between(grid, q1, q3, color=color, alpha=0.2, linewidth=0)
+            _draw_band(ax, grid, cols, m, len(runs))
         ax.axhline(0, color="0.6", linewidth=0.6)
-        ax.set_title(s, fontsize=9)
-        ax.set_xlabel("robot time (emulated s)")
-        ax.set_ylabel("sum of rewards in the episode")
-        if ax.get_legend_handles_labels()[0]:
-            ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
-    return png
+        _label(ax, s, "robot time (emulated s)", "sum of rewards in the episode")
+    return _save(plt, fig, png)
 
 
 def ablation_chart(summary: dict, png: Path) -> Path:
@@ -148,12 +146,8 @@ def ablation_chart(summary: dict, png: Path) -> Path:
             ax.text(m, yi, f" {note}", va="center", fontsize=7)
         ax.set_yticks(y, labels, fontsize=7)
         ax.invert_yaxis()
-        ax.set_title(s, fontsize=9)
-        ax.set_xlabel("learning steps to convergence (converged/runs beside)")
-    fig.tight_layout()
-    fig.savefig(png, dpi=110)
-    plt.close(fig)
-    return png
+        _label(ax, s, "learning steps to convergence (converged/runs beside)")
+    return _save(plt, fig, png)
 
 
 def draw_all(summary: dict, rows: list[dict[str, str]], episodes: list[dict[str, str]], out: Path) -> list[Path]:
