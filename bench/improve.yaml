@@ -10,6 +10,7 @@ variants:
   mu-0.2: {temperature: 0.05, mu: 0.2, shaping: 0.3}
   nu-0.9: {temperature: 0.05, mu: 0.05, nu: 0.9, shaping: 0.3}
   shaping-0.1: {temperature: 0.05, mu: 0.05, shaping: 0.1}
+  t-0.03: {temperature: 0.03, mu: 0.05, shaping: 0.3}
   shaping-0.6: {temperature: 0.05, mu: 0.05, shaping: 0.6}
 seeds: 101..110
 episodes: 100
