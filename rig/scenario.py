@@ -553,12 +553,16 @@ def parse_scenario(text: str, filename: str = "<scenario>", base_dir: Path | Non
                     expect, doc.marks)
 
 
+def read_source(p: Path, what: str, error: type[Exception] = ScenarioError) -> str:
+    """The text of a scenario or sweep file, or `error` in the file:line form."""
+    try:
+        return p.read_text()
+    except FileNotFoundError:
+        raise error(f"{p}:1: (file): no such {what} file") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise error(f"{p}:1: (file): cannot read: {getattr(e, 'strerror', None) or e}") from None
+
+
 def load_scenario(path: str | Path) -> Scenario:
     p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise ScenarioError(f"{p}:1: (file): no such scenario file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ScenarioError(f"{p}:1: (file): cannot read: {getattr(e, 'strerror', None) or e}") from None
-    return parse_scenario(text, str(p), p.parent)
+    return parse_scenario(read_source(p, "scenario"), str(p), p.parent)

@@ -25,6 +25,7 @@ from rig.scenario import (
     _Section,
     load_scenario,
     parse_scenario,
+    read_source,
 )
 
 BASE_VARIANT = "base"  # the variant without overrides
@@ -303,12 +304,7 @@ def parse_sweep(text: str, filename: str = "<sweep>", base_dir: Path | None = No
 
 def load_sweep(path: str | Path) -> Sweep:
     p = Path(path)
-    try:
-        text = p.read_text()
-    except FileNotFoundError:
-        raise SweepError(f"{p}:1: (file): no such sweep file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise SweepError(f"{p}:1: (file): cannot read: {getattr(e, 'strerror', None) or e}") from None
+    text = read_source(p, "sweep", SweepError)
     try:
         return parse_sweep(text, str(p), p.parent)
     except SweepError:
