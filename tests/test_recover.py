@@ -6,6 +6,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from rig import log as L
@@ -28,7 +29,7 @@ def test_recovered_log_has_every_complete_message_and_mcap_reads_it(tmp_path, fr
     raw = GOLDEN.read_bytes()
     partial = tmp_path / "run.mcap.partial"
     partial.write_bytes(raw[:int(len(raw) * fraction)])
-    with pytest.raises(Exception):   # what the issue saw: the indexed reader cannot read a .partial
+    with pytest.raises(McapError):   # what the issue saw: the indexed reader cannot read a .partial
         mcap_messages(partial)
     ours = L.read_log(partial)
     assert ours.truncated and ours.messages

@@ -127,7 +127,7 @@ def test_damaged_or_cut_answer_then_quiet_resends():
     for damage in ("crc", "cut"):
         calls = []
 
-        def answer(f, damage=damage):
+        def answer(f, damage=damage, calls=calls):
             calls.append(f)
             good = bytearray(ack(f))
             if len(calls) > 1:
