@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import os
 from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -41,11 +40,9 @@ class EmulatorError(Exception):
     """The emulated board cannot go on (undefined opcode, bad image, bad request)."""
 
 
-@dataclass(frozen=True)
-class _HostByte:
-    value: int
-    arrival: int        # board cycle at which its stop bit completes
-    bit_cycles: float   # the line's bit time when it was sent
+# A host byte on its way to the board is a plain tuple (built for every byte sent: a dataclass costs more):
+# (value, board cycle at which its stop bit completes, the line's bit time when it was sent).
+HostByte = tuple[int, int, float]
 
 
 def uart_resample(value: int, sender_bit: float, receiver_bit: float) -> int | None:
@@ -89,7 +86,7 @@ class Board:
         self._base = 0          # board cycle at which core.cycles was 0 (valid while RUNNING)
         self._frozen = 0        # board time while the CPU does not run
         self._cut_at: int | None = None
-        self._host_queue: deque[_HostByte] = deque()
+        self._host_queue: deque[HostByte] = deque()
         self._received: deque[tuple[int, int]] = deque()
         self._lost_while_stopped = 0   # host bytes that reached a board that was off or held in reset
         self._rejected = 0             # host bytes the UART rejected in earlier power cycles
@@ -100,7 +97,7 @@ class Board:
     @property
     def cycles(self) -> int:
         if self.state == RUNNING:
-            return self._base + int(self.core.cycles)
+            return self._base + self.core.cycles
         return self._frozen
 
     @property
@@ -115,7 +112,7 @@ class Board:
         self.state = state
 
     def _unfreeze(self) -> None:
-        self._base = self._frozen - int(self.core.cycles)
+        self._base = self._frozen - self.core.cycles
         self.state = RUNNING
 
     # ----- pins -----
@@ -186,6 +183,8 @@ class Board:
     def set_baudrate(self, baudrate: int) -> None:
         if baudrate <= 0:
             raise EmulatorError(f"baud rate must be positive, got {baudrate}")
+        if baudrate == getattr(self, "baudrate", None):
+            return        # pyserial reconfigures the port at every timeout change: nothing to redo then
         self.baudrate = baudrate
         # bit time = clock / (12 * baud) cycles: line times are integers in units of 1 / (12 * baud) cycle
         den = CLOCKS_PER_MACHINE_CYCLE * baudrate
@@ -198,9 +197,13 @@ class Board:
         free, den = self._line_free
         frame = BITS_PER_FRAME * self.clock_hz
         start = self.cycles * den
+        bit = self.line_bit_cycles
+        append = self._host_queue.append
+        if free < start:
+            free = start
         for value in bytes(data):
-            free = max(free, start) + frame
-            self._host_queue.append(_HostByte(value, -(-free // den), self.line_bit_cycles))
+            free += frame
+            append((value, -(-free // den), bit))
         self._line_free = (free, den)
 
     @property
@@ -226,17 +229,22 @@ class Board:
         """Host bytes whose stop bit completes by board cycle `until` reach the board: the running CPU's
         UART queue (checked against its bit time on arrival), or nothing when the CPU does not run."""
         queue = self._host_queue
-        while queue and queue[0].arrival <= until:
-            item = queue.popleft()
-            if self.state == RUNNING:
-                self.core.rx_push(item.value, item.arrival - self._base, item.bit_cycles)
-            else:
+        if not queue or queue[0][1] > until:
+            return
+        if self.state != RUNNING:
+            while queue and queue[0][1] <= until:
+                queue.popleft()
                 self._lost_while_stopped += 1
+            return
+        push, base = self.core.rx_push, self._base
+        while queue and queue[0][1] <= until:
+            value, arrival, bit = queue.popleft()
+            push(value, arrival - base, bit)
 
     def _take_back_host_bytes(self) -> None:
         """The run stopped before some handed-over bytes arrived: they are still on the line."""
         for value, arrival, bit in reversed(self.core.rx_take_back_after(self.core.cycles)):
-            self._host_queue.appendleft(_HostByte(value, arrival + self._base, bit))
+            self._host_queue.appendleft((value, arrival + self._base, bit))
 
     def _collect_tx(self, limit: int | None = None) -> None:
         if self.state != RUNNING:

@@ -47,16 +47,30 @@ def new_state() -> np.ndarray:
 
 
 class StateView:
-    """The record's fields by name for Python code (`view.cycles`), as ints: cheaper than a numpy record."""
+    """The record's fields by name for Python code (`view.cycles`), as ints: cheaper than a numpy record.
+
+    One property per field (made below from FIELDS): the host side reads and writes a few fields per byte it
+    hands the UART, so the lookup is a plain attribute, not a __getattr__ fallback and a dict."""
 
     __slots__ = ("_values",)
 
     def __init__(self, state: np.ndarray):
-        object.__setattr__(self, "_values", state.view(np.int64))
+        self._values = state.view(np.int64)
 
-    def __getattr__(self, name: str) -> int:
-        return int(self._values[FIELD_INDEX[name]])
 
-    def __setattr__(self, name: str, value: int) -> None:
-        self._values[FIELD_INDEX[name]] = value
+def _field_property(index: int, doc: str) -> property:
+    def get(view: StateView) -> int:
+        return int(view._values[index])
+
+    def put(view: StateView, value: int) -> None:
+        view._values[index] = value
+
+    return property(get, put, doc=doc)
+
+
+for _name, _doc in FIELDS:
+    setattr(StateView, _name, _field_property(FIELD_INDEX[_name], _doc))
+del _name, _doc
+
+
 CLOCKS_PER_MACHINE_CYCLE = 12   # oscillator clocks per machine cycle (the 8051 core)

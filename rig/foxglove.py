@@ -112,6 +112,9 @@ class FoxgloveMirror:
         self._learn_path: list[int] = []
         self._learn_episode = 0
         self._visits: list[int] = []
+        # (row, col, heading) -> the robot's pose in the grid frame (position, rotation, Pose): built once per
+        # place and heading, not for each of the thousands of world states that repeat it
+        self._robot_poses: dict[tuple[int, int, int], tuple[fm.Vector3, fm.Quaternion, fm.Pose]] = {}
         self._handlers: dict[str, Callable[[int, dict], list[tuple[str, bytes]]]] = {
             M.WORLD_MAP.topic: self._map, M.WORLD_STATE.topic: self._state, M.EPISODE_SUMMARY.topic: self._episode,
             M.EVALUATION.topic: self._evaluation, M.Q_TABLE.topic: self._q, M.POWER.topic: self._power,
@@ -130,6 +133,7 @@ class FoxgloveMirror:
         obstacles = frozenset(r * w + c for r, c in d["obstacles"])
         self.world = world = _World(w, h, obstacles, bool(d["moving"]))
         self._visits = [0] * (w * h)
+        self._robot_poses = {}
         ts = timestamp(t)
         points: list[fm.Point3] = []
         for x in range(w + 1):
@@ -163,12 +167,16 @@ class FoxgloveMirror:
     def _state(self, t: int, d: dict) -> list[tuple[str, bytes]]:
         world = self.world
         ts = timestamp(t)
-        pos = world.center(d["row"], d["col"], 0.1)
-        rot = yaw_quaternion(heading_yaw(d["heading"]))
-        out = [(ROBOT_POSE, fm.PoseInFrame(timestamp=ts, frame_id=FRAME_GRID,
-                                           pose=fm.Pose(position=_vec(pos), orientation=rot)).encode()),
+        key = (d["row"], d["col"], d["heading"])
+        robot = self._robot_poses.get(key)
+        if robot is None:
+            position = _vec(world.center(key[0], key[1], 0.1))
+            rotation = yaw_quaternion(heading_yaw(key[2]))
+            robot = self._robot_poses[key] = (position, rotation, fm.Pose(position=position, orientation=rotation))
+        position, rotation, pose = robot
+        out = [(ROBOT_POSE, fm.PoseInFrame(timestamp=ts, frame_id=FRAME_GRID, pose=pose).encode()),
                (TF, fm.FrameTransform(timestamp=ts, parent_frame_id=FRAME_GRID, child_frame_id=FRAME_ROBOT,
-                                      translation=_vec(pos), rotation=rot).encode())]
+                                      translation=position, rotation=rotation).encode())]
         if d["phase"] == M.LEARN:
             if d["episode"] != self._learn_episode:
                 self._learn_episode, self._learn_path = d["episode"], []

@@ -18,15 +18,19 @@ import os
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-import jsonschema
 from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
 from mcap.stream_reader import StreamReader
 
-from rig import foxglove as FX
 from rig import messages as M
 from rig.mcap_writer import McapWriter
+
+if TYPE_CHECKING:
+    import jsonschema
+
+# jsonschema (validation) and foxglove-sdk (the mirror, rig/foxglove.py) are imported where they are used:
+# together they are a fifth of a second of every start-up, and `rig run --no-log` or a reader needs neither.
 
 LOG_FORMAT_VERSION = "1"
 PROFILE = "qrobot-rig"
@@ -76,6 +80,8 @@ def schema(name: str) -> dict:
 
 @cache
 def _validator(name: str) -> jsonschema.protocols.Validator:
+    import jsonschema
+
     s = schema(name)
     cls = jsonschema.validators.validator_for(s)
     cls.check_schema(s)
@@ -86,6 +92,8 @@ def validate_message(topic: str, data: Any) -> None:
     """Raise LogError naming the topic and the first schema violation."""
     if topic not in CHANNELS:
         raise LogError(f"unknown log channel {topic}")
+    import jsonschema
+
     err = jsonschema.exceptions.best_match(_validator(CHANNELS[topic]).iter_errors(data))
     if err is not None:
         where = "/".join(str(p) for p in err.absolute_path) or "(message)"
@@ -163,6 +171,8 @@ class LogWriter:
             self._channel_ids[topic] = self._writer.add_channel(topic, MESSAGE_ENCODING, schema_ids[name])
             self._sequence[topic] = 0
         # Foxglove's well-known channels, derived from the messages above (rig/foxglove.py)
+        from rig import foxglove as FX
+
         self._mirror = FX.FoxgloveMirror(TIME_EPOCH_NS)
         self._fx_ids: dict[str, int] = {}
         fx_schema_ids: dict[str, int] = {}
@@ -335,6 +345,8 @@ def read_log(path: str | os.PathLike, *, validate: bool = False) -> LogData:
     schemas: dict[int, Schema] = {}
     channels: dict[int, Channel] = {}
     validators: dict[int, Any] = {}
+    if validate:
+        import jsonschema
     seen_footer = False
     reader = StreamReader(io.BytesIO(raw), validate_crcs=True)
     records = reader.records

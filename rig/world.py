@@ -142,7 +142,14 @@ class World:
     def proximity(self) -> int:
         """Bit d set = the neighbour in direction d is blocked now."""
         r, c = self.pos
-        return sum(1 << d for d, (dr, dc) in enumerate(DIRECTIONS) if self.blocked((r + dr, c + dc)))
+        h, w, obstacles = self.height, self.width, self.obstacles
+        moving = self.moving_at(self.t) if self.moving else ()
+        bits = 0
+        for d, (dr, dc) in enumerate(DIRECTIONS):  # blocked() inlined: this runs for every SENSOR frame
+            n = (r + dr, c + dc)
+            if not (0 <= n[0] < h and 0 <= n[1] < w) or n in obstacles or n in moving:
+                bits |= 1 << d
+        return bits
 
     def shortest_path(self) -> list[int]:
         """Cells of one shortest path start..goal by BFS over the static obstacles (moves in direction
