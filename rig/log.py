@@ -20,17 +20,15 @@ from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
-
 from rig import messages as M
 from rig.mcap_writer import McapWriter
 
 if TYPE_CHECKING:
     import jsonschema
+    from mcap.records import Schema
 
-# jsonschema (validation) and foxglove-sdk (the mirror, rig/foxglove.py) are imported where they are used:
-# together they are a fifth of a second of every start-up, and `rig run --no-log` or a reader needs neither.
+# jsonschema (validation), foxglove-sdk (the mirror, rig/foxglove.py) and mcap's reader are imported where
+# they are used: together they are a quarter of a second of every start-up, and `rig run` needs at most one.
 
 LOG_FORMAT_VERSION = "1"
 PROFILE = "qrobot-rig"
@@ -335,6 +333,9 @@ def read_log(path: str | os.PathLike, *, validate: bool = False) -> LogData:
     """Read a whole log. With validate, every message is checked against its channel schema (stored in the
     file) and the first violation raises LogError. A truncated file is read up to its last complete
     record; a file that is not an MCAP log at all raises LogError."""
+    from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+
     path = os.fspath(path)
     try:
         with open(path, "rb") as f:

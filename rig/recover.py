@@ -18,10 +18,6 @@ from dataclasses import dataclass
 from itertools import chain, count
 from pathlib import Path
 
-from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
-from mcap.stream_reader import StreamReader
-from mcap.writer import CompressionType, Writer
-
 from rig import log as L
 from rig.places import PARTIAL_SUFFIX
 from rig.runfiles import first_free
@@ -59,6 +55,11 @@ def recover(partial: Path, out: Path | None = None) -> Recovered:
     out = out or default_output(partial)
     if out.exists():
         raise RecoverError(f"--out {out}: exists (recover never replaces a file)")
+    # mcap's reader and writer are imported here: every `rig` command imports this module (rig/cli.py)
+    from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
+    from mcap.stream_reader import StreamReader
+    from mcap.writer import CompressionType, Writer
+
     records = StreamReader(io.BytesIO(raw), validate_crcs=True).records
     header: Header | None = None
     body: list = []
