@@ -1,12 +1,15 @@
 """Rig speed: a scenario to convergence on the emulated board, with logging on and off.
 
-    .venv/bin/python bench/rig_speed.py [SCENARIO] [--repeat N] [--profile]
+    .venv/bin/python bench/rig_speed.py [SCENARIO] [--repeat N] [--startup N] [--profile]
 
-Prints wall time, robot (emulated) time, robot time / wall time, learning steps per wall second, and the
+Prints wall time, robot (emulated) time, robot time / wall time, learning steps per wall second, the
 cost of logging (CPU and wall time with the log against without; on a shared machine the CPU time of this
-process is the steadier measure). The first run also warms the numba JIT cache and
-is not counted. --profile adds where the wall time goes (cProfile, by module group: emulator, link,
-logging, world/runner).
+process is the steadier measure), and where the CPU time of a run without logging goes: inside the
+compiled loop (Core.run) or in the Python around it (runner, world, judge, link, the board's host side),
+per learning step. The first run also warms the numba JIT cache and is not counted. Start-up: a fresh
+`python` process that does what `rig run` does before the first frame (import the CLI, build its parser with
+every subcommand, open the emulated board, wait for BOOT), best of --startup runs, wall and CPU.
+--profile adds where the wall time goes (cProfile, by module group: emulator, link, logging, world/runner).
 """
 
 from __future__ import annotations
@@ -14,6 +17,7 @@ from __future__ import annotations
 import argparse
 import cProfile
 import pstats
+import subprocess
 import sys
 import tempfile
 import time
@@ -23,12 +27,28 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from emulator.board import Board  # noqa: E402
+from emulator.core import Core  # noqa: E402
 from rig.run import RunOptions, run_scenario  # noqa: E402
 from rig.scenario import load_scenario  # noqa: E402
 
 DEFAULT_SCENARIO = ROOT / "scenarios" / "paper-10x10-four-obstacles.yaml"
 WALL_BUDGET_S = 30.0
 LOG_COST_BUDGET = 0.10
+STARTUP_BUDGET_S = 1.0   # issue 10: start-up under 1 s with a warm cache
+# What `rig run` does before the first frame from the board, in a fresh interpreter (prints wall and CPU s).
+STARTUP_CODE = """
+import time
+t0 = time.perf_counter()
+from rig import cli
+cli.build_parser()
+from rig.connection import Connection
+from rig.link import emu_url
+from rig.scenario import load_scenario
+sc = load_scenario({scenario!r})
+board = Connection(emu_url(sc.robot.firmware, None, sc.learning.seed), sc.robot.baud, "rts", None)
+assert board.first_boot() is not None
+print(time.perf_counter() - t0, time.process_time())
+"""
 GROUPS = (("emulator", "/emulator/"), ("logging (rig/log.py, mcap, json)", "/rig/log.py"),
           ("logging (rig/log.py, mcap, json)", "/mcap/"), ("logging (rig/log.py, mcap, json)", "/json/"),
           ("link (rig/link.py, rig/protocol.py, pyserial)", "/rig/link.py"),
@@ -45,6 +65,38 @@ def one_run(sc, logging: bool, tmp: Path, tag: str):
     t0, c0 = time.perf_counter(), time.process_time()
     res = run_scenario(sc, sc.learning.methods[-1], opts)
     return res, time.perf_counter() - t0, time.process_time() - c0, Board.loop_exits - exits
+
+
+def compiled_loop_split(sc, tmp: Path) -> tuple[float, float]:
+    """(CPU s of a run without logging, CPU s of it inside Core.run)."""
+    inside = 0.0
+    run = Core.run
+
+    def timed_run(self, *args, **kwargs):
+        nonlocal inside
+        c = time.process_time()
+        try:
+            return run(self, *args, **kwargs)
+        finally:
+            inside += time.process_time() - c
+
+    Core.run = timed_run
+    try:
+        _, _, cpu, _ = one_run(sc, False, tmp, "split")
+    finally:
+        Core.run = run
+    return cpu, inside
+
+
+def startup(scenario: str, runs: int) -> tuple[float, float]:
+    """Best (wall s, CPU s) of `runs` fresh processes doing what `rig run` does up to the first frame."""
+    best = (float("inf"), float("inf"))
+    for _ in range(runs):
+        out = subprocess.run([sys.executable, "-c", STARTUP_CODE.format(scenario=scenario)], cwd=ROOT,
+                             capture_output=True, text=True, check=True).stdout.split()
+        wall, cpu = float(out[0]), float(out[1])
+        best = min(best, (wall, cpu))
+    return best
 
 
 def profile_groups(prof: cProfile.Profile) -> list[tuple[str, float]]:
@@ -64,6 +116,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenario", nargs="?", default=str(DEFAULT_SCENARIO))
     ap.add_argument("--repeat", type=int, default=2, help="timed runs per mode (the best counts)")
+    ap.add_argument("--startup", type=int, default=3, metavar="N", help="start-up runs (0: none)")
     ap.add_argument("--profile", action="store_true")
     args = ap.parse_args()
     sc = load_scenario(args.scenario)
@@ -97,9 +150,18 @@ def main() -> int:
         print(f"  CPU time (this process), logging on / off: {cpu_on:.2f} s / {cpu_off:.2f} s")
         print(f"  logging cost: {100 * cpu_cost:.1f}% of the CPU time, {100 * cost:.1f}% of the wall time "
               f"(budget {100 * LOG_COST_BUDGET:.0f}%; the wall figure includes other processes' load)")
+        cpu_all, cpu_loop = compiled_loop_split(sc, tmp)
+        print(f"  CPU time without logging: {cpu_all:.2f} s = {cpu_loop:.2f} s inside the compiled loop (Core.run) "
+              f"+ {cpu_all - cpu_loop:.2f} s of Python around it "
+              f"({1e6 * (cpu_all - cpu_loop) / s['steps']:.0f} us per learning step)")
         log_size = res.log_path.stat().st_size if res.log_path else 0
         print(f"  log size: {log_size / 1024:.0f} KB")
         print(f"  wall budget {WALL_BUDGET_S:.0f} s: {'met' if best_on <= WALL_BUDGET_S else 'MISSED'}")
+        if args.startup > 0:
+            wall, cpu = startup(str(Path(args.scenario).resolve()), args.startup)
+            print(f"  start-up to the first frame (fresh process, warm JIT cache, best of {args.startup}): "
+                  f"{wall:.2f} s wall, {cpu:.2f} s CPU (budget {STARTUP_BUDGET_S:.0f} s: "
+                  f"{'met' if wall <= STARTUP_BUDGET_S else 'MISSED'})")
         if args.profile:
             prof = cProfile.Profile()
             prof.enable()
