@@ -250,15 +250,17 @@ class Board:
         if self.state != RUNNING:
             return
         line_bit = self.line_bit_cycles
+        tolerance = BAUD_TOLERANCE * line_bit
+        base, append = self._base, self._received.append
         for value, cycle, firmware_bit in self.core.tx_pop_with_bit_cycles():
-            at = self._base + cycle
+            at = base + cycle
             if limit is not None and at > limit:
                 continue      # completed after the power died: never reached the host
-            if firmware_bit > 0 and abs(firmware_bit - line_bit) > BAUD_TOLERANCE * line_bit:
+            if firmware_bit > 0 and abs(firmware_bit - line_bit) > tolerance:
                 value = uart_resample(int(value), firmware_bit, line_bit)
                 if value is None:
                     continue
-            self._received.append((int(value), at))
+            append((int(value), at))
 
     def received(self) -> bytes:
         """Bytes the firmware sent on TXD since the last call (consumed)."""
@@ -270,8 +272,8 @@ class Board:
 
     def take_received(self, size: int) -> bytes:
         """Up to `size` of the waiting bytes, oldest first (consumed)."""
-        n = min(size, len(self._received))
-        return bytes(self._received.popleft()[0] for _ in range(n))
+        popleft = self._received.popleft
+        return bytes([popleft()[0] for _ in range(min(size, len(self._received)))])
 
     def received_with_cycles(self) -> list[tuple[int, int]]:
         """Like received(), with the board cycle at which each byte's stop bit completed."""
