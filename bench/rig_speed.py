@@ -153,7 +153,8 @@ def main() -> int:
         cpu_all, cpu_loop = compiled_loop_split(sc, tmp)
         print(f"  CPU time without logging: {cpu_all:.2f} s = {cpu_loop:.2f} s inside the compiled loop (Core.run) "
               f"+ {cpu_all - cpu_loop:.2f} s of Python around it "
-              f"({1e6 * (cpu_all - cpu_loop) / s['steps']:.0f} us per learning step)")
+              f"({1e6 * (cpu_all - cpu_loop) / s['steps']:.0f} us per learning step; Python / loop = "
+              f"{(cpu_all - cpu_loop) / cpu_loop:.2f}, the figure other processes' load disturbs least)")
         log_size = res.log_path.stat().st_size if res.log_path else 0
         print(f"  log size: {log_size / 1024:.0f} KB")
         print(f"  wall budget {WALL_BUDGET_S:.0f} s: {'met' if best_on <= WALL_BUDGET_S else 'MISSED'}")
