@@ -139,7 +139,8 @@ def ablation_chart(summary: dict, png: Path) -> Path:
             los.append(m - lo if m is not None and lo is not None else 0.0)
             his.append(hi - m if m is not None and hi is not None else 0.0)
             colors.append(COLORS.get(c["method"], "0.5"))
-            notes.append(f"{c['converged']}/{c['runs']}")
+            open_above = m is not None and hi is None  # under half the resamples converged: no upper bound
+            notes.append(f"{c['converged']}/{c['runs']}" + (", interval open above" if open_above else ""))
         y = np.arange(len(labels))
         ax.barh(y, meds, xerr=[los, his], color=colors, alpha=0.75, capsize=3)
         for yi, m, note in zip(y, meds, notes, strict=True):
