@@ -17,7 +17,7 @@ from emulator.interrupts import enter_interrupt, pick_interrupt, push_return_add
 from emulator.opcodes import CYCLES, HANDLER, LENGTHS, H, instruction, operand_offsets
 from emulator.pins import CLOCK_HZ
 from emulator.timers import sync, t2_baud, timer01_step, timer2_step, timer_horizon, timer_runs
-from emulator.uart import NO_LIMIT, receive_bit_cycles, start_tx, uart_events, uart_horizon
+from emulator.uart import NO_LIMIT, receive_bit_cycles, start_tx, tx_finish, tx_reckon, uart_events, uart_horizon
 
 CODE_SIZE = 8192                 # AT89C52 on-chip flash
 CODE_SPACE = 0x10000             # 64 KB program address space; bytes beyond the image read 0xFF
@@ -103,6 +103,8 @@ def pins_changed(sfr, st, pins, t):
 @njit(cache=True, _nrt=False)
 def _horizon(sfr, st, rxq, now):
     """Next cycle at which something can happen that the run loop must act on."""
+    if st.tx_busy and st.tx_source != 0:
+        tx_reckon(sfr, st)     # the baud source may have changed: when does the byte on TXD complete?
     h = uart_horizon(st, rxq, st.until)
     if st.flag_hold > now and st.flag_hold < h:
         h = st.flag_hold
@@ -137,6 +139,10 @@ def _sfr_read(sfr, st, pins, a, t, latch):
         return np.int64((sfr[i] & 0xFE) | PARITY[sfr[SFR.I_ACC]])
     if kind == K_TIMER:
         _sync_call(sfr, st, t)
+    elif kind == K_SCON and st.tx_busy and st.tx_done <= t + 1:
+        # a TI that comes by the end of the reading (two-cycle bit-test) instruction is seen: uCsim's
+        # JNB TI loops exit one turn earlier than a read at cycle t would (tests/test_uart_ucsim.py)
+        tx_finish(sfr, st, t + 1)
     return np.int64(sfr[i])
 
 
@@ -188,6 +194,8 @@ def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
             if not (v & SFR.TCON_IT1) and not (p3 & SFR.P3_INT1):
                 sfr[SFR.I_TCON] |= SFR.TCON_IE1
     elif kind == K_SCON:
+        if st.tx_busy and st.tx_done <= t:
+            tx_finish(sfr, st, t)     # TI was set before this write
         if v & ~sfr[i] & (SFR.SCON_TI | SFR.SCON_RI):
             raise_hold(st, t - 1, t)
         sfr[i] = v
@@ -661,7 +669,8 @@ def _device_log_full(steppers):
 
 # ----- Python-side object -----
 
-IRQ_TIMING = {"datasheet": (2, 2, 1), "ucsim": (1, 1, 0)}   # entry cycles, flag lag, IE write blocks
+# entry cycles, flag lag, IE write blocks, UART baud divider restarted by the SBUF write (and SMOD ignored)
+IRQ_TIMING = {"datasheet": (2, 2, 1, 0), "ucsim": (1, 1, 0, 1)}
 RX_QUEUE_SIZE = 4096
 TX_QUEUE_SIZE = 64
 
@@ -744,7 +753,8 @@ class Core:
         idle_step = self.st.idle_step
         self.state[:] = 0
         self.st.idle_step = idle_step
-        self.st.entry_cycles, self.st.flag_lag, self.st.ie_write_blocks = IRQ_TIMING[self.irq_timing]
+        (self.st.entry_cycles, self.st.flag_lag, self.st.ie_write_blocks,
+         self.st.uart_restart) = IRQ_TIMING[self.irq_timing]
         self._reset_sfrs()
 
     def clear_ram(self) -> None:

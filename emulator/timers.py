@@ -13,6 +13,7 @@ from numba import njit
 from emulator import sfr as SFR
 
 T2_BAUD_INCREMENTS_PER_CYCLE = 6   # timer 2 as baud generator counts at Fosc/2
+NO_LIMIT = 1 << 62                 # "never" as a cycle
 
 @njit(cache=True, _nrt=False, inline="always")
 def _advance(count, n, modulus, reload):
@@ -80,6 +81,8 @@ def timer01_step(sfr, st, which, n, t_end):
         sfr[tl_i] = new
     if ovf > 0:
         sfr[SFR.I_TCON] |= tf
+        if which == 1:
+            st.t1_overflows += ovf   # the UART's baud divider counts them
         _hold(sfr, st, t_end, last, 1, SFR.IE_ET0 if which == 0 else SFR.IE_ET1)
 
 
@@ -113,7 +116,9 @@ def timer2_step(sfr, st, n, t_end, per_cycle):
     new, ovf, last = _advance(count, n, 65536, reload)
     sfr[SFR.I_TL2] = new & 0xFF
     sfr[SFR.I_TH2] = new >> 8
-    if ovf > 0 and not t2_baud(t2con):
+    if ovf > 0 and t2_baud(t2con):
+        st.t2_overflows += ovf
+    elif ovf > 0:
         sfr[SFR.I_T2CON] |= SFR.T2_TF2
         _hold(sfr, st, t_end, last, per_cycle, SFR.IE_ET2)
 
@@ -180,3 +185,29 @@ def timer_horizon(sfr, st, h):
         count = np.int64(sfr[SFR.I_TH2]) * 256 + sfr[SFR.I_TL2]
         h = min(h, base + 65536 - count - 1 + lag)
     return h
+
+
+@njit(cache=True, _nrt=False)
+def overflow_cycle(sfr, st, which, r):
+    """Cycle at which timer 1 (which = 1) or timer 2 as baud generator (which = 2) overflows for the r-th
+    time (r >= 1) from its registers at st.tsync, if nothing is written meanwhile; NO_LIMIT if it does
+    not count machine cycles (stopped, counter input, gated off, timer 1 in mode 3)."""
+    if which == 1:
+        tmod = sfr[SFR.I_TMOD] >> 4
+        mode = tmod & 3
+        if mode == 3 or (tmod & 0x04) or not timer_runs(sfr, st, 1):
+            return NO_LIMIT
+        if mode == 2:
+            period = 256 - np.int64(sfr[SFR.I_TH1])
+        elif mode == 1:
+            period = np.int64(65536)
+        else:
+            period = np.int64(8192)
+        return st.tsync + first_overflow_increments(sfr, 1) + (r - 1) * period
+    t2con = sfr[SFR.I_T2CON]
+    if not (t2con & SFR.T2_TR2) or (t2con & SFR.T2_CT2) or not t2_baud(t2con):
+        return NO_LIMIT
+    count = np.int64(sfr[SFR.I_TH2]) * 256 + sfr[SFR.I_TL2]
+    period = 65536 - (np.int64(sfr[SFR.I_RCAP2H]) * 256 + sfr[SFR.I_RCAP2L])
+    increments = 65536 - count + (r - 1) * period
+    return st.tsync + (increments + T2_BAUD_INCREMENTS_PER_CYCLE - 1) // T2_BAUD_INCREMENTS_PER_CYCLE

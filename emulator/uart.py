@@ -14,8 +14,9 @@ from numba import njit
 from emulator import sfr as SFR
 from emulator.cpustate import CLOCKS_PER_MACHINE_CYCLE as CLOCKS_PER_CYCLE
 from emulator.interrupts import raise_hold
+from emulator.timers import NO_LIMIT, overflow_cycle, sync
 
-NO_LIMIT = 1 << 62               # "never" as a cycle
+BITS_PER_TICK = 16               # the UART's divide-by-16 counter: baud-clock ticks per bit
 BAUD_TOLERANCE = 0.03            # beyond this relative bit-time mismatch, bytes are resampled (corrupted)
 DATA_BITS = 8
 RX_BYTE, RX_ARRIVAL = 0, 1       # rxq columns
@@ -104,21 +105,71 @@ def _level(value, t, sender_bit):
 
 @njit(cache=True, _nrt=False)
 def start_tx(sfr, st, v, t):
-    """A write to SBUF at cycle t: the byte completes one frame later (never if the baud source is off)."""
-    frame = frame_cycles(sfr, True)
+    """A write to SBUF at cycle t starts a transmission (never completes if the baud source is off).
+
+    Modes 0 and 2 run at a fixed rate from the write. In modes 1 and 3 (AT89C52 datasheet) the bits are
+    clocked by the divide-by-16 counter that free-runs from the baud source's overflows (timer 1: one
+    tick every second overflow with SMOD = 0, every overflow with SMOD = 1; timer 2 with TCLK: every
+    overflow): the start bit begins at the counter's first roll-over after the write and the frame's
+    stop bit ends `bits` roll-overs later, where TI is raised and the host has the byte. With
+    st.uart_restart (uCsim 0.6.4) the counter restarts at the write and counts 16 overflows per bit
+    whatever SMOD is."""
     st.tx_byte = v
     st.tx_busy = 1
-    st.tx_done = t + frame if frame > 0 else NO_LIMIT
+    mode = sfr[SFR.I_SCON] >> 6
+    if mode == 0 or mode == 2:
+        frame = frame_cycles(sfr, True)
+        st.tx_source = 0
+        st.tx_done = t + frame
+        return
+    sync(sfr, st, t)
+    bits = 10 if mode == 1 else 11
+    if sfr[SFR.I_T2CON] & SFR.T2_TCLK:
+        st.tx_source = 2
+        done = st.t2_overflows
+        per_bit = BITS_PER_TICK
+    else:
+        st.tx_source = 1
+        done = st.t1_overflows
+        per_bit = BITS_PER_TICK if (st.uart_restart or (sfr[SFR.I_PCON] & SFR.PCON_SMOD)) else 2 * BITS_PER_TICK
+    if st.uart_restart:
+        st.tx_overflows = done + bits * per_bit
+    else:
+        st.tx_overflows = (done // per_bit + 1 + bits) * per_bit
+    st.tx_done = NO_LIMIT
+    tx_reckon(sfr, st)
+
+
+@njit(cache=True, _nrt=False)
+def tx_reckon(sfr, st):
+    """Completion cycle of the byte on TXD from the baud source's registers at st.tsync (after any write
+    that may change its rate). A completion already counted by the timers keeps its cycle."""
+    if st.tx_busy and st.tx_source != 0:
+        source = st.tx_source
+        left = st.tx_overflows - (st.t1_overflows if source == 1 else st.t2_overflows)
+        if left > 0:
+            st.tx_done = overflow_cycle(sfr, st, source, left)
 
 
 @njit(cache=True, _nrt=False, inline="always")
 def uart_horizon(st, rxq, h):
     """The earliest of h, the completion of the byte on TXD and the arrival of the next host byte."""
-    if st.tx_busy and st.tx_done < h:
-        h = st.tx_done
+    if (st.tx_busy or st.tx_unqueued) and st.tx_done < h:
+        h = st.tx_done     # (a byte finished inside an instruction is queued for the host at once)
     if st.rx_head < st.rx_tail:
         h = min(h, rxq[st.rx_head, 1])
     return h
+
+
+@njit(cache=True, _nrt=False)
+def tx_finish(sfr, st, now):
+    """The byte on TXD completed at st.tx_done (<= now): TI. The run loop queues it for the host at its
+    next event check (uart_events); an SCON access inside an instruction finishes it first, so that the
+    instruction sees TI (SFR accesses happen one cycle into the instruction, as the timers')."""
+    st.tx_busy = 0
+    st.tx_unqueued = 1
+    sfr[SFR.I_SCON] |= SFR.SCON_TI
+    raise_hold(st, st.tx_done - 1, now)
 
 
 @njit(cache=True, _nrt=False)
@@ -126,9 +177,9 @@ def uart_events(sfr, st, rxq, rxq_bit, txq, now):
     """Complete the byte on TXD and deliver the host bytes due by `now`. True if a byte completed on TXD."""
     completed = False
     if st.tx_busy and st.tx_done <= now:
-        st.tx_busy = 0
-        sfr[SFR.I_SCON] |= SFR.SCON_TI
-        raise_hold(st, st.tx_done - 1, now)
+        tx_finish(sfr, st, now)
+    if st.tx_unqueued:
+        st.tx_unqueued = 0
         k = st.tx_count
         if k < txq.shape[0]:
             txq[k, 0] = st.tx_byte
