@@ -165,20 +165,42 @@ def test_timer2_baud_generator_sets_no_tf2():
 # UART
 # ---------------------------------------------------------------------------------------------
 
-UART_T1 = ("MOV TMOD,#20h; MOV TH1,#0FDh; MOV TL1,#0FDh; SETB TR1; MOV SCON,#50h; {pcon}"
+UART_T1 = ("MOV TMOD,#20h; MOV TH1,#0FDh; MOV TL1,#0FDh; SETB TR1; MOV SCON,#50h; {pcon}{pad}"
            "MOV SBUF,#41h; loop: SJMP loop")
+T1_STARTS = 2 + 2 + 2 + 1     # SETB TR1 at [6, 7): timer 1 counts from cycle 7, overflows every 3 cycles
 
 
 @pytest.mark.parametrize("smod,bit", [(False, 96), (True, 48)])
-def test_uart_tx_completes_ten_bit_times_after_sbuf_write(smod, bit):
+def test_uart_tx_is_clocked_by_the_free_running_baud_divider(smod, bit):
+    # datasheet: the divide-by-16 counter runs from timer 1's overflows (halved with SMOD = 0) whatever the
+    # program does; the start bit begins at its first roll-over after the write and the stop bit ends ten
+    # roll-overs later. Writes at every phase of one bit time all complete on that grid.
     pcon = "MOV PCON,#80h; " if smod else ""
-    core = make(UART_T1.format(pcon=pcon))
-    write_at = 2 + 2 + 2 + 1 + 2 + (2 if smod else 0) + 1    # MOV SBUF starts at ..., writes 1 cycle later
-    assert core.run(NO_LIMIT) == STOP_TX
-    assert core.uart_bit_cycles() == bit
-    assert core.tx_pop() == [(0x41, write_at + 10 * bit)]
-    assert core.read_sfr(SCON) & TI
-    assert core.cycles - (write_at + 10 * bit) < 2       # stops at the end of that instruction
+    done = set()
+    for pad in range(0, bit + 2, 5):
+        core = make(UART_T1.format(pcon=pcon, pad="NOP; " * pad))
+        write_at = T1_STARTS + 2 + (2 if smod else 0) + pad + 1    # MOV SBUF writes 1 cycle in
+        assert core.run(NO_LIMIT) == STOP_TX
+        assert core.uart_bit_cycles() == bit
+        ((byte, cycle),) = core.tx_pop()
+        assert byte == 0x41
+        assert (cycle - T1_STARTS) % bit == 0, "not on a roll-over of the divider"
+        assert 10 * bit < cycle - write_at <= 11 * bit
+        assert core.read_sfr(SCON) & TI
+        assert core.cycles - cycle < 2       # stops at the end of that instruction
+        done.add(cycle - write_at)
+    assert len(done) > bit // 10             # the delay after the write depends on the divider's phase
+
+
+def test_uart_tx_divider_restarts_at_the_write_in_ucsim_profile():
+    # uCsim 0.6.4 counts 16 timer-1 overflows per bit from the SBUF write, with SMOD = 0 too
+    for pad in range(4):
+        core = make(UART_T1.format(pcon="", pad="NOP; " * pad), irq_timing="ucsim")
+        write_at = T1_STARTS + 2 + pad + 1
+        assert core.run(NO_LIMIT) == STOP_TX
+        ((_, cycle),) = core.tx_pop()
+        first_overflow = write_at + (3 - (write_at - T1_STARTS) % 3)
+        assert cycle == first_overflow + 159 * 3
 
 
 def test_uart_tx_with_timer2_baud():
@@ -188,7 +210,12 @@ def test_uart_tx_with_timer2_baud():
     assert core.run(NO_LIMIT) == STOP_TX
     assert core.uart_bit_cycles() == 16         # 57600 Bd at 11.0592 MHz
     (byte, cycle), = core.tx_pop()
-    assert byte == 0x55 and cycle == 2 + 2 + 2 + 2 + 1 + 160   # MOV SBUF at [8,10) writes at 9
+    # timer 2 counts 6 per cycle from cycle 5 (MOV T2CON at [4, 6) writes 1 cycle in), from 0: its first
+    # overflow after 65536 increments, then one per cycle (reload 0xFFFA); a bit every 16 overflows.
+    first = 5 + (65536 + 5) // 6                         # cycle of the first overflow
+    write_at = 2 + 2 + 2 + 2 + 1
+    assert write_at < first
+    assert byte == 0x55 and cycle == first + (16 * 11 - 1)   # 11th roll-over: overflow 176
 
 
 def test_uart_rx_delivery_and_overrun():
@@ -238,7 +265,7 @@ def test_uart_echo_program_in_mode1():
         got += core.tx_pop()
     assert core.uart_bit_cycles() == bit
     assert bytes(b for b, _ in got) == b"bcd"
-    assert all(10 * bit <= c - (1000 + 200 * i) <= 10 * bit + 12 for i, (_, c) in enumerate(got))
+    assert all(10 * bit <= c - (1000 + 200 * i) <= 11 * bit + 12 for i, (_, c) in enumerate(got))
 
 
 # ---------------------------------------------------------------------------------------------
