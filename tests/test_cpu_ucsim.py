@@ -314,3 +314,30 @@ def test_c_program_matches_ucsim(name, compiled):
     assert_same(u, core, STATE_SIZE_XRAM, name)
     # the programs really ran: their results are not all zero
     assert np.any(core.xram != 0), f"{name} wrote nothing to xram"
+
+
+UART_9600_POINTS = (3_000, 9_000, 20_000, 45_000, 90_000)   # instructions: mid-frame, between bytes, the end
+
+
+@needs_ucsim
+@needs_sdcc
+@pytest.mark.ucsim
+@pytest.mark.sdcc
+def test_uart_9600_with_timer_interrupts_matches_ucsim(compiled_uart_9600):
+    # TI comes from the baud clock (timer 1 overflows), not from a fixed delay after the SBUF write: with
+    # timer 0 and timer 2 interrupts shifting the main loop, every TI time and every interrupt around it
+    # must fall on the same cycle as in uCsim, at every point of the run.
+    image = load_image(compiled_uart_9600)
+    for steps in UART_9600_POINTS:
+        u = ucsim.run(compiled_uart_9600, steps, xram_dump=0x100)
+        core = run_core(image, u.instructions, xram_size=0x100)
+        assert_same(u, core, 0x100, f"uart_9600 after {steps} instructions")
+    log = core.xram[1:1 + 4 * 48].reshape(48, 4)   # XSEG starts at 1 (SDCC keeps xdata address 0 unused)
+    # a frame is 480 cycles in uCsim's timing (16 overflows a bit, SMOD ignored): ~96 turns of the polling loop
+    assert np.all(log[:, 0] >= 85), "a byte completed before its frame"
+    assert len(set(log[:, 1].tolist())) > 10 and log[-1, 3] > 20, "the interrupts did not run around the bytes"
+
+
+@pytest.fixture(scope="module")
+def compiled_uart_9600(tmp_path_factory):
+    return ucsim.compile_c(str(C_PROGRAMS / "uart_9600.c"), str(tmp_path_factory.mktemp("uart_9600")))
