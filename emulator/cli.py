@@ -67,7 +67,7 @@ def _add_machine_options(p: argparse.ArgumentParser) -> None:
                    default=0x8000,
                    help="external RAM size in bytes (default 0x8000)")
     p.add_argument("--irq-timing", choices=("datasheet", "ucsim"), default="datasheet",
-                   help="interrupt latency profile (default: datasheet)")
+                   help="interrupt latency and UART clock profile (default: datasheet)")
 
 
 def _state(core) -> dict:
