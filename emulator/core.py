@@ -17,7 +17,16 @@ from emulator.interrupts import enter_interrupt, pick_interrupt, push_return_add
 from emulator.opcodes import CYCLES, HANDLER, LENGTHS, H, instruction, operand_offsets
 from emulator.pins import CLOCK_HZ
 from emulator.timers import sync, t2_baud, timer01_step, timer2_step, timer_horizon, timer_runs
-from emulator.uart import NO_LIMIT, receive_bit_cycles, start_tx, tx_finish, tx_reckon, uart_events, uart_horizon
+from emulator.uart import (
+    NO_LIMIT,
+    receive_bit_cycles,
+    start_tx,
+    tx_finish,
+    tx_queue,
+    tx_reckon,
+    uart_events,
+    uart_horizon,
+)
 
 CODE_SIZE = 8192                 # AT89C52 on-chip flash
 CODE_SPACE = 0x10000             # 64 KB program address space; bytes beyond the image read 0xFF
@@ -651,6 +660,8 @@ def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, r
             if w & W_PORT_STOP:
                 reason = STOP_PORT
                 break
+    if st.tx_unqueued:
+        tx_queue(sfr, st, txq)    # finished inside the last instruction (an SCON read): the host has it
     # parity is computed lazily: make the stored PSW.P right for everyone outside the loop
     sfr[SFR.I_PSW] = (sfr[SFR.I_PSW] & 0xFE) | PARITY[sfr[SFR.I_ACC]]
     st.pc = pc

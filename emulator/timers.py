@@ -15,7 +15,7 @@ from emulator import sfr as SFR
 T2_BAUD_INCREMENTS_PER_CYCLE = 6   # timer 2 as baud generator counts at Fosc/2
 NO_LIMIT = 1 << 62                 # "never" as a cycle
 
-@njit(cache=True, _nrt=False, inline="always")
+@njit(cache=True, _nrt=False)
 def _advance(count, n, modulus, reload):
     """Count n increments of a counter wrapping at modulus to reload.
     Returns (new count, overflows, increments up to and including the last overflow)."""
@@ -31,7 +31,7 @@ def _advance(count, n, modulus, reload):
     return reload + rest % period, ovf, first + (ovf - 1) * period
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@njit(cache=True, _nrt=False)
 def _hold(sfr, st, t_end, last_j, per_cycle, ie_bit):
     """Datasheet profile: an overflow that happened too recently is not yet visible to the poll.
 
@@ -47,7 +47,7 @@ def _hold(sfr, st, t_end, last_j, per_cycle, ie_bit):
             st.flag_hold = visible
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@njit(cache=True, _nrt=False)
 def timer01_step(sfr, st, which, n, t_end):
     """Advance timer 0 or 1 by n increments (already gated). Sets TF on overflow."""
     tmod = sfr[SFR.I_TMOD] >> (4 * which)
@@ -86,7 +86,7 @@ def timer01_step(sfr, st, which, n, t_end):
         _hold(sfr, st, t_end, last, 1, SFR.IE_ET0 if which == 0 else SFR.IE_ET1)
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@njit(cache=True, _nrt=False)
 def timer_runs(sfr, st, which):
     tcon = sfr[SFR.I_TCON]
     tr = SFR.TCON_TR0 if which == 0 else SFR.TCON_TR1
@@ -100,12 +100,12 @@ def timer_runs(sfr, st, which):
     return True
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@njit(cache=True, _nrt=False)
 def t2_baud(t2con):
     return (t2con & (SFR.T2_RCLK | SFR.T2_TCLK)) != 0
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@njit(cache=True, _nrt=False)
 def timer2_step(sfr, st, n, t_end, per_cycle):
     t2con = sfr[SFR.I_T2CON]
     count = np.int64(sfr[SFR.I_TH2]) * 256 + sfr[SFR.I_TL2]
@@ -150,7 +150,7 @@ def sync(sfr, st, t):
     st.tsync = t
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@njit(cache=True, _nrt=False)
 def first_overflow_increments(sfr, which):
     """Increments until timer 0/1 next overflows, from its current registers."""
     mode = (sfr[SFR.I_TMOD] >> (4 * which)) & 3

@@ -173,19 +173,25 @@ def tx_finish(sfr, st, now):
 
 
 @njit(cache=True, _nrt=False)
+def tx_queue(sfr, st, txq):
+    """Hand the completed byte on TXD to the host (the tx queue, with the firmware's bit time)."""
+    st.tx_unqueued = 0
+    k = st.tx_count
+    if k < txq.shape[0]:
+        txq[k, 0] = st.tx_byte
+        txq[k, 1] = st.tx_done
+        txq[k, 2] = receive_bit_cycles(sfr)
+        st.tx_count = k + 1
+
+
+@njit(cache=True, _nrt=False)
 def uart_events(sfr, st, rxq, rxq_bit, txq, now):
     """Complete the byte on TXD and deliver the host bytes due by `now`. True if a byte completed on TXD."""
     completed = False
     if st.tx_busy and st.tx_done <= now:
         tx_finish(sfr, st, now)
     if st.tx_unqueued:
-        st.tx_unqueued = 0
-        k = st.tx_count
-        if k < txq.shape[0]:
-            txq[k, 0] = st.tx_byte
-            txq[k, 1] = st.tx_done
-            txq[k, 2] = receive_bit_cycles(sfr)
-            st.tx_count = k + 1
+        tx_queue(sfr, st, txq)
         completed = True
     while st.rx_head < st.rx_tail and rxq[st.rx_head, 1] <= now:
         byte = rxq[st.rx_head, 0]
