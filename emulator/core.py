@@ -112,8 +112,8 @@ def pins_changed(sfr, st, pins, t):
 @njit(cache=True, _nrt=False)
 def _horizon(sfr, st, rxq, now):
     """Next cycle at which something can happen that the run loop must act on."""
-    if st.tx_busy and st.tx_source != 0:
-        tx_reckon(sfr, st)     # the baud source may have changed: when does the byte on TXD complete?
+    if (st.tx_busy and st.tx_source != 0) or (st.line_busy and st.line_source != 0):
+        tx_reckon(sfr, st)     # the baud source may have changed: when do TI and the stop bit come?
     h = uart_horizon(st, rxq, st.until)
     if st.flag_hold > now and st.flag_hold < h:
         h = st.flag_hold
@@ -148,7 +148,7 @@ def _sfr_read(sfr, st, pins, a, t, latch):
         return np.int64((sfr[i] & 0xFE) | PARITY[sfr[SFR.I_ACC]])
     if kind == K_TIMER:
         _sync_call(sfr, st, t)
-    elif kind == K_SCON and st.tx_busy and st.tx_done <= t + 1:
+    elif kind == K_SCON and st.tx_busy and not st.line_busy and st.tx_done <= t + 1:
         # a TI that comes by the end of the reading (two-cycle bit-test) instruction is seen: uCsim's
         # JNB TI loops exit one turn earlier than a read at cycle t would (tests/test_uart_ucsim.py)
         tx_finish(sfr, st, t + 1)
@@ -203,7 +203,7 @@ def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
             if not (v & SFR.TCON_IT1) and not (p3 & SFR.P3_INT1):
                 sfr[SFR.I_TCON] |= SFR.TCON_IE1
     elif kind == K_SCON:
-        if st.tx_busy and st.tx_done <= t:
+        if st.tx_busy and not st.line_busy and st.tx_done <= t:
             tx_finish(sfr, st, t)     # TI was set before this write
         if v & ~sfr[i] & (SFR.SCON_TI | SFR.SCON_RI):
             raise_hold(st, t - 1, t)
@@ -660,8 +660,8 @@ def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, r
             if w & W_PORT_STOP:
                 reason = STOP_PORT
                 break
-    if st.tx_unqueued:
-        tx_queue(sfr, st, txq)    # finished inside the last instruction (an SCON read): the host has it
+    if st.line_busy and st.line_done <= cycles:
+        tx_queue(sfr, st, txq)    # ended inside the last instruction (uCsim timing, an SCON read): the host has it
     # parity is computed lazily: make the stored PSW.P right for everyone outside the loop
     sfr[SFR.I_PSW] = (sfr[SFR.I_PSW] & 0xFE) | PARITY[sfr[SFR.I_ACC]]
     st.pc = pc

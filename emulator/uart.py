@@ -107,23 +107,24 @@ def _level(value, t, sender_bit):
 def start_tx(sfr, st, v, t):
     """A write to SBUF at cycle t starts a transmission (never completes if the baud source is off).
 
-    Modes 0 and 2 run at a fixed rate from the write. In modes 1 and 3 (AT89C52 datasheet) the bits are
-    clocked by the divide-by-16 counter that free-runs from the baud source's overflows (timer 1: one
-    tick every second overflow with SMOD = 0, every overflow with SMOD = 1; timer 2 with TCLK: every
-    overflow): the start bit begins at the counter's first roll-over after the write and the frame's
-    stop bit ends `bits` roll-overs later, where TI is raised and the host has the byte. With
-    st.uart_restart (uCsim 0.6.4) the counter restarts at the write and counts 16 overflows per bit
-    whatever SMOD is."""
+    Modes 0 and 2 run at a fixed rate from the write (TI and the host's byte at the frame's end). In
+    modes 1 and 3 (AT89C52 datasheet) the bits are clocked by the divide-by-16 counter that free-runs
+    from the baud source's overflows (timer 1: one count every second overflow with SMOD = 0, every
+    overflow with SMOD = 1; timer 2 with TCLK: every overflow): the start bit begins at the counter's
+    first roll-over after the write, TI rises at the roll-over that begins the stop bit, and the host has
+    the byte one roll-over later, at the end of the stop bit (so an SBUF write on TI sends back to back).
+    With st.uart_restart (uCsim 0.6.4) the counter restarts at the write, counts 16 overflows per bit
+    whatever SMOD is, and TI rises at the end of the frame."""
     st.tx_byte = v
     st.tx_busy = 1
     mode = sfr[SFR.I_SCON] >> 6
     if mode == 0 or mode == 2:
-        frame = frame_cycles(sfr, True)
         st.tx_source = 0
-        st.tx_done = t + frame
+        st.tx_stop_bit = 0
+        st.tx_done = t + frame_cycles(sfr, True)
         return
     sync(sfr, st, t)
-    bits = 10 if mode == 1 else 11
+    bits = 10 if mode == 1 else 11     # start, 8 data (, TB8), stop
     if sfr[SFR.I_T2CON] & SFR.T2_TCLK:
         st.tx_source = 2
         done = st.t2_overflows
@@ -134,63 +135,89 @@ def start_tx(sfr, st, v, t):
         per_bit = BITS_PER_TICK if (st.uart_restart or (sfr[SFR.I_PCON] & SFR.PCON_SMOD)) else 2 * BITS_PER_TICK
     if st.uart_restart:
         st.tx_overflows = done + bits * per_bit
+        st.tx_stop_bit = 0
     else:
-        st.tx_overflows = (done // per_bit + 1 + bits) * per_bit
+        st.tx_overflows = (done // per_bit + bits) * per_bit   # start bit at the next roll-over, TI at the stop bit's
+        st.tx_stop_bit = per_bit
     st.tx_done = NO_LIMIT
     tx_reckon(sfr, st)
 
 
+@njit(cache=True, _nrt=False, inline="always")
+def _overflows(st, source):
+    return st.t1_overflows if source == 1 else st.t2_overflows
+
+
 @njit(cache=True, _nrt=False)
 def tx_reckon(sfr, st):
-    """Completion cycle of the byte on TXD from the baud source's registers at st.tsync (after any write
-    that may change its rate). A completion already counted by the timers keeps its cycle."""
+    """The cycles of the byte on TXD (TI) and of the stop bit still on the line (the host's byte) from the
+    baud source's registers at st.tsync, after any write that may change its rate. A roll-over already
+    counted by the timers keeps its cycle."""
     if st.tx_busy and st.tx_source != 0:
-        source = st.tx_source
-        left = st.tx_overflows - (st.t1_overflows if source == 1 else st.t2_overflows)
+        left = st.tx_overflows - _overflows(st, st.tx_source)
         if left > 0:
-            st.tx_done = overflow_cycle(sfr, st, source, left)
+            st.tx_done = overflow_cycle(sfr, st, st.tx_source, left)
+    if st.line_busy and st.line_source != 0:
+        left = st.line_overflows - _overflows(st, st.line_source)
+        if left > 0:
+            st.line_done = overflow_cycle(sfr, st, st.line_source, left)
 
 
 @njit(cache=True, _nrt=False, inline="always")
 def uart_horizon(st, rxq, h):
     """The earliest of h, the completion of the byte on TXD and the arrival of the next host byte."""
-    if (st.tx_busy or st.tx_unqueued) and st.tx_done < h:
-        h = st.tx_done     # (a byte finished inside an instruction is queued for the host at once)
+    if st.tx_busy and st.tx_done < h:
+        h = st.tx_done
+    if st.line_busy and st.line_done < h:
+        h = st.line_done
     if st.rx_head < st.rx_tail:
         h = min(h, rxq[st.rx_head, 1])
     return h
 
 
 @njit(cache=True, _nrt=False)
-def tx_finish(sfr, st, now):
-    """The byte on TXD completed at st.tx_done (<= now): TI. The run loop queues it for the host at its
-    next event check (uart_events); an SCON access inside an instruction finishes it first, so that the
-    instruction sees TI (SFR accesses happen one cycle into the instruction, as the timers')."""
-    st.tx_busy = 0
-    st.tx_unqueued = 1
-    sfr[SFR.I_SCON] |= SFR.SCON_TI
-    raise_hold(st, st.tx_done - 1, now)
-
-
-@njit(cache=True, _nrt=False)
 def tx_queue(sfr, st, txq):
-    """Hand the completed byte on TXD to the host (the tx queue, with the firmware's bit time)."""
-    st.tx_unqueued = 0
+    """The stop bit of the byte on the line ended (st.line_done): hand it to the host (the tx queue, with
+    the firmware's bit time)."""
+    st.line_busy = 0
     k = st.tx_count
     if k < txq.shape[0]:
-        txq[k, 0] = st.tx_byte
-        txq[k, 1] = st.tx_done
+        txq[k, 0] = st.line_byte
+        txq[k, 1] = st.line_done
         txq[k, 2] = receive_bit_cycles(sfr)
         st.tx_count = k + 1
 
 
 @njit(cache=True, _nrt=False)
+def tx_finish(sfr, st, now):
+    """The byte on TXD raised TI at st.tx_done (<= now); its stop bit ends tx_stop_bit overflows later
+    (at once in modes 0 and 2 and in uCsim's timing). An SCON access inside an instruction finishes it
+    first, so that the instruction sees TI (SFR accesses happen one cycle into the instruction, as the
+    timers'). The previous byte's stop bit must have ended (line_busy clear)."""
+    st.tx_busy = 0
+    sfr[SFR.I_SCON] |= SFR.SCON_TI
+    raise_hold(st, st.tx_done - 1, now)
+    st.line_busy = 1
+    st.line_byte = st.tx_byte
+    st.line_done = st.tx_done
+    st.line_source = 0
+    if st.tx_stop_bit > 0:
+        st.line_source = st.tx_source
+        st.line_overflows = st.tx_overflows + st.tx_stop_bit
+        st.line_done = NO_LIMIT
+        tx_reckon(sfr, st)
+
+
+@njit(cache=True, _nrt=False)
 def uart_events(sfr, st, rxq, rxq_bit, txq, now):
-    """Complete the byte on TXD and deliver the host bytes due by `now`. True if a byte completed on TXD."""
+    """TI of the byte on TXD, the end of the stop bit on the line (the host has the byte) and the host bytes
+    due by `now`. True if a byte reached the host."""
     completed = False
     if st.tx_busy and st.tx_done <= now:
+        if st.line_busy:
+            tx_queue(sfr, st, txq)   # the previous stop bit first (only when the baud rate changed mid-frame)
         tx_finish(sfr, st, now)
-    if st.tx_unqueued:
+    if st.line_busy and st.line_done <= now:
         tx_queue(sfr, st, txq)
         completed = True
     while st.rx_head < st.rx_tail and rxq[st.rx_head, 1] <= now:

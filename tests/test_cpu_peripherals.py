@@ -192,6 +192,31 @@ def test_uart_tx_is_clocked_by_the_free_running_baud_divider(smod, bit):
     assert len(done) > bit // 10             # the delay after the write depends on the divider's phase
 
 
+def test_uart_ti_rises_at_the_start_of_the_stop_bit():
+    core = make(UART_T1.format(pcon="", pad=""))
+    assert core.run(NO_LIMIT) == STOP_TX
+    ((_, frame_end),) = core.tx_pop()
+    core = make(UART_T1.format(pcon="", pad=""))
+    at_cycle(core, frame_end - 96 - 2)
+    assert not core.read_sfr(SCON) & TI
+    at_cycle(core, frame_end - 96 + 2)
+    assert core.read_sfr(SCON) & TI and core.tx_pop() == []   # the stop bit is still on the line
+
+
+def test_uart_tx_written_on_ti_goes_back_to_back():
+    # TI at the start of the stop bit: a byte written on TI starts at the roll-over that ends the previous
+    # stop bit, so polled transmission keeps the line busy (10 bit times a byte, no idle bit)
+    src = ("MOV TMOD,#20h; MOV TH1,#0FDh; MOV TL1,#0FDh; SETB TR1; MOV SCON,#50h; MOV R7,#5; "
+           "next: MOV SBUF,R7; w: JNB TI,w; CLR TI; DJNZ R7,next; loop: SJMP loop")
+    core = make(src)
+    got = []
+    while len(got) < 5:
+        core.run(NO_LIMIT, until_cycle=20_000)
+        got += core.tx_pop()
+    assert [b for b, _ in got] == [5, 4, 3, 2, 1]
+    assert [b - a for (_, a), (_, b) in zip(got, got[1:])] == [10 * 96] * 4
+
+
 def test_uart_tx_divider_restarts_at_the_write_in_ucsim_profile():
     # uCsim 0.6.4 counts 16 timer-1 overflows per bit from the SBUF write, with SMOD = 0 too
     for pad in range(4):
