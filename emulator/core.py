@@ -148,10 +148,8 @@ def _sfr_read(sfr, st, pins, a, t, latch):
         return np.int64((sfr[i] & 0xFE) | PARITY[sfr[SFR.I_ACC]])
     if kind == K_TIMER:
         _sync_call(sfr, st, t)
-    elif kind == K_SCON and st.tx_busy and not st.line_busy and st.tx_done <= t + 1:
-        # a TI that comes by the end of the reading (two-cycle bit-test) instruction is seen: uCsim's
-        # JNB TI loops exit one turn earlier than a read at cycle t would (tests/test_uart_ucsim.py)
-        tx_finish(sfr, st, t + 1)
+    elif kind == K_SCON:
+        _scon_read_call(sfr, st, t)
     return np.int64(sfr[i])
 
 
@@ -169,6 +167,15 @@ def _sfr_write(sfr, st, pins, watch, rxq, a, v, t):
 @njit(cache=True, _nrt=False)
 def _sync_call(sfr, st, t):
     sync(sfr, st, t)
+
+
+@njit(cache=True, _nrt=False)
+def _scon_read_call(sfr, st, t):
+    """A TI that comes by the end of the reading (two-cycle bit-test) instruction is seen: uCsim's JNB TI
+    loops exit one turn earlier than a read at cycle t would (tests/test_cpu_ucsim.py). Out of line, as
+    _sync_call: the inlined SFR read stays small in the run loop."""
+    if st.tx_busy and not st.line_busy and st.tx_done <= t + 1:
+        tx_finish(sfr, st, t + 1)
 
 
 @njit(cache=True, _nrt=False)
