@@ -214,7 +214,7 @@ def test_uart_tx_written_on_ti_goes_back_to_back():
         core.run(NO_LIMIT, until_cycle=20_000)
         got += core.tx_pop()
     assert [b for b, _ in got] == [5, 4, 3, 2, 1]
-    assert [b - a for (_, a), (_, b) in zip(got, got[1:])] == [10 * 96] * 4
+    assert [b - a for (_, a), (_, b) in zip(got, got[1:], strict=False)] == [10 * 96] * 4
 
 
 def test_uart_tx_divider_restarts_at_the_write_in_ucsim_profile():
