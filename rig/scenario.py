@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import math
+from contextlib import suppress
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -20,9 +21,9 @@ from rig.mcu import CLOCK_HZ, STEP_BUDGET_CYCLES
 from rig.world import Cell, MovingObstacle, World, WorldError, parse_ascii_map
 
 SUPPORTED_BAUDS = (9600, 57600)  # the firmware's timer-1 reload values (docs/protocol.md "Link")
-DEFAULT_EVAL_STEP_FACTOR = 2
+DEFAULT_EVAL_STEP_FACTOR = 2  # an evaluation may take this many times the shortest path before it fails
 # A battery must at least carry the robot a few moves past its reserve (rig.world.BATTERY_RESERVE).
-MIN_BATTERY_CAPACITY = 20  # an evaluation may take this many times the shortest path before it fails
+MIN_BATTERY_CAPACITY = 20
 
 
 class ScenarioError(ValueError):
@@ -109,11 +110,7 @@ class ExpectSpec:
     no_motor_faults: bool = False
 
     def names(self) -> list[str]:
-        out = []
-        for k, v in self.__dict__.items():
-            if v is not None and v is not False:
-                out.append(k)
-        return out
+        return [k for k, v in self.__dict__.items() if v is not None and v is not False]
 
 
 @dataclass(frozen=True)
@@ -404,20 +401,23 @@ def _world(doc: _Doc, s: _Section) -> WorldSpec:
     return spec
 
 
+def method_list(doc: _Doc, path: str, ms: Any) -> tuple[str, ...]:
+    """A list of distinct learning methods (a scenario's learning.methods, a sweep's methods)."""
+    names = tuple(P.METHOD_NAMES)
+    if not isinstance(ms, list) or not ms or len(set(map(str, ms))) != len(ms):
+        raise doc.error(path, f"expected a list of distinct methods from {', '.join(names)}")
+    for i, m in enumerate(ms):
+        if m not in names:
+            raise doc.error(f"{path}[{i}]", f"{m!r} is not one of {', '.join(names)}")
+    return tuple(ms)
+
+
 def _learning(doc: _Doc, s: _Section) -> LearningSpec:
     if s.has("method") and s.has("methods"):
         raise doc.error(s.sub("methods"), "give either method or methods")
     names = tuple(P.METHOD_NAMES)
-    if s.has("methods"):
-        ms = s.raw("methods")
-        if not isinstance(ms, list) or not ms or len(set(map(str, ms))) != len(ms):
-            raise doc.error(s.sub("methods"), f"expected a list of distinct methods from {', '.join(names)}")
-        for i, m in enumerate(ms):
-            if m not in names:
-                raise doc.error(f"{s.sub('methods')}[{i}]", f"{m!r} is not one of {', '.join(names)}")
-        methods = tuple(ms)
-    else:
-        methods = (s.str("method", choices=names),)
+    methods = method_list(doc, s.sub("methods"), s.raw("methods")) if s.has("methods") else \
+        (s.str("method", choices=names),)
     def shaping_off_in_own_block(m: str) -> bool:
         block = s.raw(m, None)
         return isinstance(block, dict) and block.get("shaping") is False
@@ -491,17 +491,14 @@ def _run(doc: _Doc, s: _Section, world: WorldSpec) -> RunSpec:
 def _expect(doc: _Doc, s: _Section, run: RunSpec) -> ExpectSpec:
     eval_path = s.raw("eval_path", None)
     shortest = within = None
-    if eval_path is not None:
-        if eval_path == "shortest":
-            shortest = True
-        elif isinstance(eval_path, str) and eval_path.startswith("shortest+"):
-            try:
+    if eval_path == "shortest":
+        shortest = True
+    elif eval_path is not None:
+        within = -1
+        if isinstance(eval_path, str) and eval_path.startswith("shortest+"):
+            with suppress(ValueError):
                 within = int(eval_path.removeprefix("shortest+"))
-            except ValueError:
-                within = -1
-            if within < 0:
-                raise doc.error(s.sub("eval_path"), f"expected 'shortest' or 'shortest+N', got {eval_path!r}")
-        else:
+        if within < 0:
             raise doc.error(s.sub("eval_path"), f"expected 'shortest' or 'shortest+N', got {eval_path!r}")
     return ExpectSpec(
         converged_within=s.int("converged_within", None, lo=1, hi=run.episodes),

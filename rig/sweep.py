@@ -24,6 +24,7 @@ from rig.scenario import (
     _Doc,
     _Section,
     load_scenario,
+    method_list,
     parse_scenario,
     read_source,
 )
@@ -202,7 +203,7 @@ def _variants(doc: _Doc, top: _Section, methods: tuple[str, ...]) -> tuple[Varia
     raw = top.raw("variants")
     if not isinstance(raw, dict) or not raw:
         raise doc.error("variants", "expected a mapping of variant names to learning overrides")
-    known = (*(k for k in LEARNING_PARAMS if k != "seed"), *_extra_learning_fields(), *P.METHOD_NAMES)
+    known = (*(k for k in LEARNING_PARAMS if k != "seed"), *P.METHOD_NAMES)
     out = []
     for name, body in raw.items():
         path = f"variants.{name}"
@@ -220,14 +221,6 @@ def _variants(doc: _Doc, top: _Section, methods: tuple[str, ...]) -> tuple[Varia
                 per_method[m] = dict(sub.value)
         out.append(Variant(name, common, per_method))
     return tuple(out)
-
-
-def _extra_learning_fields() -> tuple[str, ...]:
-    """Learning fields a scenario accepts beyond the numeric parameters (switches of the improved method),
-    so a variant can override whatever a scenario's learning block can say."""
-    from rig import scenario as S
-    base = set(LEARNING_PARAMS) | {"method", "methods"} | set(P.METHOD_NAMES)
-    return tuple(k for k in S.LEARNING if k not in base)
 
 
 def parse_sweep(text: str, filename: str = "<sweep>", base_dir: Path | None = None) -> Sweep:
@@ -254,14 +247,7 @@ def parse_sweep(text: str, filename: str = "<sweep>", base_dir: Path | None = No
         names.append(sc.name)
         loaded.append(sc)
     # methods
-    ms = top.raw("methods")
-    choices = tuple(P.METHOD_NAMES)
-    if not isinstance(ms, list) or not ms or len(set(map(str, ms))) != len(ms):
-        raise doc.error("methods", f"expected a list of distinct methods from {', '.join(choices)}")
-    for i, m in enumerate(ms):
-        if m not in choices:
-            raise doc.error(f"methods[{i}]", f"{m!r} is not one of {', '.join(choices)}")
-    methods = tuple(ms)
+    methods = method_list(doc, "methods", top.raw("methods"))
     variants = _variants(doc, top, methods)
     seeds = _seeds(doc, top.raw("seeds"))
     # firmwares
