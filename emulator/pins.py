@@ -9,8 +9,6 @@ RIGHT_MOTOR_SHIFT = 4    # P1.4..P1.7 = right coils A..D
 PORT_I2C = 3             # P3
 I2C_SCL_BIT = 4          # P3.4
 I2C_SDA_BIT = 5          # P3.5
-UART_RXD_BIT = 0         # P3.0
-UART_TXD_BIT = 1         # P3.1
 EEPROM_I2C_ADDRESS = 0x50
 XRAM_SIZE = 0x8000
 CLOCK_HZ = 11_059_200

@@ -63,11 +63,6 @@ def main(args) -> int:
     try:
         board = Board(args.image, eeprom_path=args.eeprom, seed=args.seed, baudrate=args.baud)
         board.set_reset(True)         # held in reset from power-on until a client opens the pty
-    except LOAD_ERRORS as exc:
-        print(f"emulator serve: {exc}", file=sys.stderr)
-        return EXIT_USAGE
-
-    try:
         # Warm up before any client can connect: loading the compiled executor takes wall time, which
         # would otherwise fall into the real-time pacing after the first open. A throw-away board (same
         # image, erased EEPROM, no file) pays it, so the served board's EEPROM and boot stay untouched.

@@ -1,14 +1,10 @@
 """`rig bench SWEEP.yaml --out DIR`: many runs of the rig (rig/sweep.py), their results in one table, the
-paper's Table 1 and figures from them (rig/bench_report.py).
+paper's Table 1 and figures from them (rig/bench_report.py). The engines (local pool, Dask, one real board),
+the outputs and the options are docs/paper-reproduction.md.
 
-Engines: a local process pool (default, ``--workers N``), a Dask cluster (``--scheduler tcp://HOST:PORT``:
-each run goes to a Dask worker that runs the emulated board in its own process), or one real board
-(``--port``: the runs one after another). Each run is a plain-data job (the run's scenario text and firmware
-image bytes), so a worker needs the installed package and nothing else; what it sends back is one row of
-results.csv, the run's per-episode curve and, with ``--logs``, the MCAP log. A run that fails or passes its
-time limit is a row with its error; rows are appended to results.csv as they arrive (nothing finished is
-lost if the sweep is killed) and the file is rewritten in the sweep's order at the end, so the same sweep
-gives the same file (wall_s aside) whatever the engine, the worker count or the order of arrival.
+Each run is a plain-data job (the run's scenario text and firmware image bytes), so a worker needs the
+installed package and nothing else; what it sends back is one row of results.csv, the run's per-episode
+curve and, with ``--logs``, the MCAP log.
 """
 
 from __future__ import annotations
@@ -17,7 +13,6 @@ import csv
 import dataclasses
 import os
 import shutil
-import sys
 import tempfile
 import time
 import traceback
@@ -125,8 +120,7 @@ def run_task(task: Task) -> TaskResult:
     from rig.scenario import parse_scenario
 
     k = task.key
-    row: dict[str, Any] = {"scenario": k.scenario, "method": k.method, "variant": k.variant,
-                           "firmware": k.firmware, "seed": k.seed}
+    row: dict[str, Any] = dataclasses.asdict(k)  # the KEY_COLUMNS
     t0 = time.monotonic()
     tmp = Path(tempfile.mkdtemp(prefix="rig-bench-"))
     result = TaskResult(row)
@@ -166,9 +160,7 @@ def run_task(task: Task) -> TaskResult:
 # ---- engines: each yields TaskResults as they arrive -----------------------------------------------------
 
 def _error_result(task: Task, error: str) -> TaskResult:
-    k = task.key
-    return TaskResult({"scenario": k.scenario, "method": k.method, "variant": k.variant, "firmware": k.firmware,
-                       "seed": k.seed, "error": error, "wall_s": 0.0})
+    return TaskResult({**dataclasses.asdict(task.key), "error": error, "wall_s": 0.0})
 
 
 def run_local(tasks: list[Task], workers: int) -> Iterator[TaskResult]:
@@ -298,7 +290,7 @@ def run_sweep(sweep: Sweep, opts: BenchOptions,
     out = opts.out
     results_path, episodes_path = out / RESULTS_CSV, out / EPISODES_CSV
     tasks = make_tasks(sweep, opts.keep_logs, opts.port, opts.baud)
-    wanted = {(t.key.scenario, t.key.method, t.key.variant, t.key.firmware, t.key.seed) for t in tasks}
+    wanted = {dataclasses.astuple(t.key) for t in tasks}  # row_key's tuples
     done: dict[tuple, dict[str, str]] = {}
     if results_path.exists():
         if not opts.resume and not opts.report_only:
@@ -316,8 +308,7 @@ def run_sweep(sweep: Sweep, opts: BenchOptions,
             eps = [e for e in read_episodes(episodes_path) if row_key(e) in done]
             _write_csv_atomic(episodes_path, EPISODE_COLUMNS, eps)
     out.mkdir(parents=True, exist_ok=True)
-    todo = [t for t in tasks if (t.key.scenario, t.key.method, t.key.variant, t.key.firmware, t.key.seed)
-            not in done]
+    todo = [t for t in tasks if dataclasses.astuple(t.key) not in done]
     if opts.report_only:
         if not results_path.exists():
             raise BenchError(f"{results_path}: no results to report")
@@ -343,7 +334,7 @@ def run_sweep(sweep: Sweep, opts: BenchOptions,
                 episodes.add({**{c: k[c] for c in KEY_COLUMNS}, "episode": ep, "steps": steps,
                               "reward_sum": reward, "t_end_s": t_end})
             if res.log is not None:
-                stem = RunKey(k["scenario"], k["method"], k["variant"], k["firmware"], k["seed"]).stem()
+                stem = RunKey(*(k[c] for c in KEY_COLUMNS)).stem()
                 (out / LOG_DIR / f"{stem}.mcap").write_bytes(res.log)
                 if res.eeprom is not None:
                     (out / LOG_DIR / f"{stem}.eeprom.bin").write_bytes(res.eeprom)
@@ -354,8 +345,7 @@ def run_sweep(sweep: Sweep, opts: BenchOptions,
         episodes.close()
         wall = time.monotonic() - t_start
     # canonical order: the sweep's, whatever the order of arrival
-    order = {(t.key.scenario, t.key.method, t.key.variant, t.key.firmware, t.key.seed): i
-             for i, t in enumerate(tasks)}
+    order = {dataclasses.astuple(t.key): i for i, t in enumerate(tasks)}
     rows = sorted(read_results(results_path), key=lambda r: order[row_key(r)])
     _write_csv_atomic(results_path, RESULT_COLUMNS, rows)
     eps = sorted(read_episodes(episodes_path), key=lambda e: (order[row_key(e)], int(e["episode"])))
@@ -442,10 +432,5 @@ def register(sub) -> None:
                    "table1.md, PNGs) of what DIR/results.csv holds")
     b.add_argument("--logs", action="store_true", help="keep every run's MCAP log in DIR/logs/")
     b.set_defaults(func=cmd_bench)
-
-
-def main(argv: list[str] | None = None) -> int:  # python -m rig.bench
-    from rig.cli import main as rig_main
-    return rig_main(["bench", *(argv if argv is not None else sys.argv[1:])])
 
 

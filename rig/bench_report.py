@@ -1,14 +1,7 @@
 """The report of a sweep (`rig bench`): statistics over seeds, summary.json, table1.md and the figures.
-
-Statistics (docs/paper-reproduction.md "Statistics"):
-- a run that did not converge counts as +inf steps / episodes / time (it is slower than every run that did),
-  so a median is finite only when at least half the runs converged; rows with an error are left out and
-  counted apart;
-- 95 % intervals are percentile bootstraps (BOOTSTRAP_RESAMPLES resamples) from a generator seeded with
-  BOOTSTRAP_SEED and the cell's name: the same results give the same report, byte for byte;
-- the improved/simplified ratio of medians resamples both methods' runs independently (the methods draw
-  their random numbers differently: a seed does not pair them); a firmware's difference of medians
-  resamples seeds, each with its run on both images (paired); the success rate's interval is Wilson's.
+The statistics (non-converged runs as +inf, seeded percentile bootstraps, independent or paired resampling,
+Wilson's interval) are docs/paper-reproduction.md, "Statistics"; rows with an error are left out and
+counted apart.
 """
 
 from __future__ import annotations

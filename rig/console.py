@@ -17,13 +17,10 @@ from dataclasses import dataclass
 
 from rig import protocol as P
 from rig.eeprom_layout import EEPROM_SIZE, Q_FRAC_BITS, Stats
-from rig.link import COMMAND_TIMEOUT_S, Hello, LinkError, NakError, RobotLink, RobotReset, open_port
+from rig.link import Hello, LinkError, NakError, RobotLink, RobotReset, open_port
 
 EXIT_OK, EXIT_NAK, EXIT_BAD_INPUT = 0, 1, 2
 DEFAULT_BAUD = 57600
-# How long a probed port may take to answer HELLO (host seconds on a real port or pty, emulated on emu://):
-# RobotLink.hello's own deadline.
-PROBE_TIMEOUT_S = COMMAND_TIMEOUT_S
 HEX_DUMP_WIDTH = 16
 RESET_CAUSE_NAMES = {P.RESET_POWER_ON: "POWER_ON", P.RESET_PIN: "RESET_PIN"}
 MODE_NAMES = {P.MODE_IDLE: "IDLE", P.MODE_LEARNING: "LEARNING", P.MODE_BEHAVING: "BEHAVING"}
@@ -79,31 +76,14 @@ def _slot_text(reply) -> str:
     return f"slot {'AB'[reply.slot] if reply.slot < 2 else reply.slot}, generation {reply.generation}"
 
 
-def _plain(ftype: int) -> Callable[[RobotLink, list[str]], list[str]]:
-    def run(link: RobotLink, args: list[str]) -> list[str]:
-        _no_args(args, P.TYPE_NAMES[ftype])
+def _plain(ftype: int) -> Callable[[RobotLink], list[str]]:
+    def run(link: RobotLink) -> list[str]:
         link.command(ftype)
         return ["ACK"]
     return run
 
 
-def _hello(link: RobotLink, args: list[str]) -> list[str]:
-    _no_args(args, "HELLO")
-    return [describe_hello(link.hello())]
-
-
-def _save(link: RobotLink, args: list[str]) -> list[str]:
-    _no_args(args, "SAVE")
-    return [_slot_text(link.save())]
-
-
-def _load(link: RobotLink, args: list[str]) -> list[str]:
-    _no_args(args, "LOAD")
-    return [_slot_text(link.load())]
-
-
-def _stats(link: RobotLink, args: list[str]) -> list[str]:
-    _no_args(args, "STATS")
+def _stats(link: RobotLink) -> list[str]:
     st = Stats.decode(link.stats())
     return [f"episodes {st.episodes}, steps {st.steps}, collisions {st.collisions}, goals {st.goals}, "
             f"reward sum {st.reward_sum} ({'CRC ok' if st.crc_ok else 'CRC BAD'})",
@@ -183,22 +163,28 @@ def _config(link: RobotLink, args: list[str]) -> list[str]:
 @dataclass(frozen=True)
 class Command:
     type: int
-    usage: str
-    run: Callable[[RobotLink, list[str]], list[str]]
+    usage: str  # "": the command takes no arguments, and run(link) takes none either
+    run: Callable[..., list[str]]
 
     @property
     def name(self) -> str:
         return P.TYPE_NAMES[self.type]
 
+    def __call__(self, link: RobotLink, args: list[str]) -> list[str]:
+        if self.usage:
+            return self.run(link, args)
+        _no_args(args, self.name)
+        return self.run(link)
+
 
 COMMANDS: dict[str, Command] = {c.name: c for c in (
-    Command(P.T_HELLO, "", _hello),
+    Command(P.T_HELLO, "", lambda link: [describe_hello(link.hello())]),
     Command(P.T_CONFIG, "method=improved alpha=0.5 gamma=0.9 temperature=1 mu=1 nu=0.5 seed=1 width=8 "
                         "height=8 goal=63 shaping=0.5", _config),
     Command(P.T_START, "", _plain(P.T_START)),
     Command(P.T_STOP, "", _plain(P.T_STOP)),
-    Command(P.T_SAVE, "", _save),
-    Command(P.T_LOAD, "", _load),
+    Command(P.T_SAVE, "", lambda link: [_slot_text(link.save())]),
+    Command(P.T_LOAD, "", lambda link: [_slot_text(link.load())]),
     Command(P.T_STATS, "", _stats),
     Command(P.T_STATS_CLEAR, "", _plain(P.T_STATS_CLEAR)),
     Command(P.T_EE_READ, "ADDR LEN", _ee_read),
@@ -218,7 +204,8 @@ def _through_boot(link: RobotLink, op: Callable[[], object]):
 
 
 def probe(port: str, baud: int = DEFAULT_BAUD) -> tuple[Hello | None, str]:
-    """(HELLO answer or None, what was seen) for one port. Waits PROBE_TIMEOUT_S for the answer."""
+    """(HELLO answer or None, what was seen) for one port, within RobotLink.hello's deadline
+    (COMMAND_TIMEOUT_S: host seconds on a real port or pty, emulated on emu://)."""
     try:
         link = RobotLink(open_port(port, baud))
     except LinkError as e:
@@ -245,7 +232,7 @@ def send(port: str, baud: int, name: str, args: list[str]) -> tuple[int, list[st
     link = RobotLink(open_port(port, baud))
     try:
         try:
-            lines = _through_boot(link, lambda: cmd.run(link, args))
+            lines = _through_boot(link, lambda: cmd(link, args))
         except NakError as e:
             return EXIT_NAK, [f"{cmd.name}: NAK {P.NAK_NAMES.get(e.reason, e.reason)}"]
         return EXIT_OK, [f"{cmd.name}: {lines[0]}", *lines[1:]]

@@ -16,6 +16,7 @@ import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import foxglove.messages as fm
 
@@ -134,27 +135,25 @@ class FoxgloveMirror:
         self.world = world = _World(w, h, obstacles, bool(d["moving"]))
         self._visits = [0] * (w * h)
         self._robot_poses = {}
-        ts = timestamp(t)
+        entity = partial(fm.SceneEntity, timestamp=timestamp(t), frame_id=FRAME_GRID)
         points: list[fm.Point3] = []
         for x in range(w + 1):
             points += [fm.Point3(x=float(x), y=0.0, z=0.0), fm.Point3(x=float(x), y=float(h), z=0.0)]
         for y in range(h + 1):
             points += [fm.Point3(x=0.0, y=float(y), z=0.0), fm.Point3(x=float(w), y=float(y), z=0.0)]
-        cells = fm.SceneEntity(timestamp=ts, frame_id=FRAME_GRID, id="cells", lines=[fm.LinePrimitive(
-            type=fm.LinePrimitiveLineType.LineList, thickness=0.03, points=points, color=GRID_LINE)])
-        blocks = fm.SceneEntity(timestamp=ts, frame_id=FRAME_GRID, id="obstacles", cubes=[
-            self._cube(world.cell_center(c, OBSTACLE_HEIGHT / 2), OBSTACLE_HEIGHT, OBSTACLE) for c in sorted(obstacles)])
-        start = fm.SceneEntity(timestamp=ts, frame_id=FRAME_GRID, id="start",
-                               cubes=[self._cube(world.center(*d["start"], 0.01), 0.02, START)])
-        goal = fm.SceneEntity(timestamp=ts, frame_id=FRAME_GRID, id="goal",
-                              cubes=[self._cube(world.center(*d["goal"], 0.01), 0.02, GOAL)])
-        entities = [cells, blocks, start, goal]
+        entities = [
+            entity(id="cells", lines=[fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineList, thickness=0.03,
+                                                       points=points, color=GRID_LINE)]),
+            entity(id="obstacles", cubes=[self._cube(world.cell_center(c, OBSTACLE_HEIGHT / 2), OBSTACLE_HEIGHT,
+                                                     OBSTACLE) for c in sorted(obstacles)]),
+            entity(id="start", cubes=[self._cube(world.center(*d["start"], 0.01), 0.02, START)]),
+            entity(id="goal", cubes=[self._cube(world.center(*d["goal"], 0.01), 0.02, GOAL)])]
         if d["shortest_path"]:
-            entities.append(fm.SceneEntity(timestamp=ts, frame_id=FRAME_GRID, id="shortest_path", lines=[
+            entities.append(entity(id="shortest_path", lines=[
                 fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.08, color=SHORTEST,
                                  points=[_pt(world.cell_center(c, 0.05)) for c in d["shortest_path"]])]))
         for i, mob in enumerate(d["moving"]):
-            entities.append(fm.SceneEntity(timestamp=ts, frame_id=FRAME_GRID, id=f"moving_path/{i}", lines=[
+            entities.append(entity(id=f"moving_path/{i}", lines=[
                 fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.04, color=MOVING_OBSTACLE,
                                  points=[_pt(world.center(r, c, 0.02)) for r, c in mob["path"]])]))
         return [(WORLD, fm.SceneUpdate(entities=entities).encode())]

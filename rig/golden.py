@@ -42,11 +42,6 @@ def _golden_paths(sc: Scenario, golden_dir: Path) -> list[tuple[str, Path]]:
     return [(m, golden_path(sc.name, m, comparison, golden_dir)) for m in sc.learning.methods]
 
 
-def golden_paths_for(scenario_path: str | os.PathLike, golden_dir: Path = GOLDEN_DIR) -> list[tuple[str, Path]]:
-    """(method, golden log) of every method of a scenario file."""
-    return _golden_paths(load_scenario(scenario_path), golden_dir)
-
-
 def shipped_scenarios(scenario_dir: Path = SCENARIO_DIR) -> list[Path]:
     return sorted(scenario_dir.glob("*.yaml"))
 

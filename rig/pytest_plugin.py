@@ -1,21 +1,6 @@
-"""pytest plugin (entry point ``pytest11``: ``rig``): scenario YAML files as test items, and fixtures.
-
-In any directory, ``pytest path/to/scenarios/`` collects every scenario file (a YAML mapping with ``world``,
-``robot`` and ``learning``; other YAML files are left alone) as one item per learning method. An item runs
-the scenario on the emulated board (or ``--rig-port``) and passes exactly when ``rig run`` would exit 0:
-every expectation holds and the run raised no input or link error. A failure names the failed
-expectations with their details; with ``--rig-golden DIR`` the item also fails on the first divergence of
-the new log from ``DIR/<golden name>`` (rig/golden.py names the files) and names it.
-
-Fixtures:
-- ``rig_run(scenario, method=None, *, image=None, seed=None, overrides=None, golden=None) -> RigRun``:
-  runs one method of a scenario file (``overrides``: ``{"run.episodes": 5}``, dotted keys into the YAML);
-  the result holds the verdicts, the log path and, with a golden, the ``rig check`` report.
-- ``rig_board(image=None, *, eeprom=None, seed=0) -> RobotLink``: an open link to an emulated board running
-  that image (default ``--rig-image``), its BOOT frame already read; with ``--rig-port``, the real board.
-
-Options: ``--rig-image`` (firmware for every scenario instead of each one's ``robot.firmware``),
-``--rig-port``/``--rig-baud`` (a real board), ``--rig-golden DIR``, ``--rig-log-dir DIR`` (keep the logs).
+"""pytest plugin (entry point ``pytest11``: ``rig``): scenario YAML files as test items (one per method,
+passing exactly when ``rig run`` would exit 0), the fixtures ``rig_run`` and ``rig_board``, and the
+``--rig-*`` options: docs/viewing-and-checks.md, "pytest plugin".
 
 Importing this module is cheap (no emulator, no numba): it is loaded into every pytest session of an
 environment where the rig is installed.
@@ -96,6 +81,12 @@ def load_with_overrides(path: str | os.PathLike, image: str | os.PathLike | None
     if image is not None:
         sc = dataclasses.replace(sc, robot=dataclasses.replace(sc.robot, firmware=Path(image).resolve()))
     return sc
+
+
+def _log_path(out_dir: str | os.PathLike, sc, method: str) -> Path:
+    """Where a run of one method logs: named like `rig run`'s logs."""
+    from rig.runfiles import output_paths
+    return output_paths(Path(out_dir) / f"{sc.name}.mcap", method, len(sc.learning.methods) > 1)
 
 
 def run_one(sc, method: str, out: Path, *, port: str | None = None, baud: int | None = None,
@@ -180,13 +171,8 @@ class ScenarioItem(pytest.Item):
 
     def runtest(self) -> None:
         o = _options(self.config)
-        if o["log_dir"]:
-            out_dir = Path(o["log_dir"])
-        else:
-            out_dir = self.config._tmp_path_factory.mktemp(f"rig-{self.scenario.name}-{self.method}")
-        from rig.runfiles import output_paths
-        comparison = len(self.scenario.learning.methods) > 1
-        out = output_paths(out_dir / f"{self.scenario.name}.mcap", self.method, comparison)
+        out_dir = o["log_dir"] or self.config._tmp_path_factory.mktemp(f"rig-{self.scenario.name}-{self.method}")
+        out = _log_path(out_dir, self.scenario, self.method)
         self.rig = run_one(self.scenario, self.method, out, port=o["port"], baud=o["baud"], golden_dir=o["golden"])
         self.user_properties.append(("rig_log", str(self.rig.log_path)))
         if not self.rig.ok:
@@ -221,10 +207,7 @@ def rig_run(request, tmp_path) -> Callable[..., RigRun]:
             method = methods[0]
         elif method not in methods:
             raise ValueError(f"{scenario}: no method {method!r} (it runs {', '.join(methods)})")
-        from rig.runfiles import output_paths
-        out_dir = Path(o["log_dir"]) if o["log_dir"] else tmp_path
-        out = output_paths(out_dir / f"{sc.name}.mcap", method, len(methods) > 1)
-        return run_one(sc, method, out, port=o["port"], baud=o["baud"], seed=seed,
+        return run_one(sc, method, _log_path(o["log_dir"] or tmp_path, sc, method), port=o["port"], baud=o["baud"], seed=seed,
                        golden_dir=golden if golden is not None else o["golden"])
 
     return run

@@ -1,12 +1,7 @@
-"""`rig recover LOG.partial [--out LOG.mcap]`: a complete, indexed MCAP from a log whose writer died.
-
-A run killed (SIGKILL, power loss, a full disk) leaves ``<out>.partial``: a header, the schemas and
-channels, every chunk finished before the end, and maybe half a chunk; no summary, no indexes, no footer.
-The mcap library's indexed reader (``make_reader(f).iter_messages()``) cannot read that. Recovery reads
-the file record by record with mcap's StreamReader up to the first incomplete or damaged record and writes
-everything before it (schemas, channels, messages with their times and sequence numbers, metadata,
-attachments) through mcap's Writer, which adds the chunk indexes, the summary and the footer, as the mcap
-CLI's `recover` does. The .partial itself is left as it is; an existing file is never replaced.
+"""`rig recover LOG.partial [--out LOG.mcap]`: a complete, indexed MCAP from a log whose writer died
+(docs/log-format.md, "A killed run"). The file is read record by record with mcap's StreamReader up to the
+first incomplete or damaged record; everything before it goes through mcap's Writer, which adds the chunk
+indexes, the summary and the footer, as the mcap CLI's `recover` does.
 """
 
 from __future__ import annotations

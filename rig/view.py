@@ -1,20 +1,7 @@
-"""Run logs in the rerun viewer: convert an MCAP run log (docs/log-format.md) into a rerun recording.
+"""Run logs in the rerun viewer: an MCAP run log (docs/log-format.md) converted into a rerun recording.
 
 rerun does not decode the JSON channels of an MCAP file by itself, so the rig converts them into rerun
-archetypes (docs/viewing-and-checks.md has the entity list):
-
-- the grid world (walls, static obstacles, start, goal, BFS shortest path) as static 2D shapes, the moving
-  obstacles and the robot per step, the robot's path after each learning episode and each evaluation;
-- the greedy policy as arrows and the Q values (max over actions) as a heat map after each episode;
-- reward, steps, collisions per episode, evaluation path length against the shortest, energy per step,
-  battery cycles, step cycles as time series;
-- power events, the serial traffic (hex), the rig's own log as text logs; EEPROM statistics, the scenario,
-  the expectations and the run summary as text documents.
-
-Three timelines: ``step`` (SENSOR frame index over the whole run, learning and evaluations), ``episode``
-(learning episodes done) and ``emulated_time`` (the log's time stamps). Every entity that changes is on all
-three. All of it is sent in bulk with ``send_columns`` (one call per entity), the default blueprint is
-embedded, and the recording id is derived from the log's bytes so the same log gives the same recording.
+archetypes; docs/viewing-and-checks.md ("rerun") has the timelines, the entities and how they are sent.
 """
 
 from __future__ import annotations
@@ -233,6 +220,9 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         rec.send_columns(entity, indexes=index, columns=cols)
         rows[entity] = rows.get(entity, 0) + n
 
+    def curve(entity: str, index, values) -> None:
+        columns(entity, index, rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)), len(values))
+
     scenario = log.metadata.get(L.META_SCENARIO, {})
     rec.send_recording_name(f"{scenario.get('name', Path(mcap_path).stem)} ({scenario.get('method', '?')})")
     rec.flush()  # through the micro-batcher like a static log: its own chunk, before the bulk columns
@@ -282,8 +272,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         heads = np.array([P.DIRECTIONS[m.data["heading"]][::-1] for m in states], dtype=np.float32) * ARROW_LENGTH
         columns("/world/robot/heading", tl.columns(times, steps, eps),
                 rr.Arrows2D.columns(origins=pos, vectors=heads), len(states))
-        columns("/curves/step/energy", tl.columns(times, steps, eps, STEP_AND_TIME),
-                rr.Scalars.columns(scalars=np.array([m.data["energy"] for m in states], dtype=np.float64)), len(states))
+        curve("/curves/step/energy", tl.columns(times, steps, eps, STEP_AND_TIME), [m.data["energy"] for m in states])
         if wmap["moving"]:
             lengths = [len(m.data["moving_obstacles"]) for m in states]
             centres = [_xy(r, c) for m in states for r, c in m.data["moving_obstacles"]]
@@ -295,9 +284,8 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
     actions = log.topic(M.ACTION.topic)
     if actions:
         times = [m.log_time for m in actions]
-        columns("/curves/step/step_cycles", tl.columns(times, None, None, STEP_AND_TIME),
-                rr.Scalars.columns(scalars=np.array([m.data["step_cycles"] for m in actions], dtype=np.float64)),
-                len(actions))
+        curve("/curves/step/step_cycles", tl.columns(times, None, None, STEP_AND_TIME),
+              [m.data["step_cycles"] for m in actions])
 
     # ---- per episode: curves, the path, Q heat map and greedy policy ----
     summaries = log.topic(M.EPISODE_SUMMARY.topic)
@@ -306,9 +294,8 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         eps = [m.data["episode"] for m in summaries]
         for field, entity in (("reward_sum", "reward"), ("steps", "steps"), ("collisions", "collisions"),
                               ("battery_cycle", "battery_cycle")):
-            columns(f"/curves/episode/{entity}", tl.columns(times, None, eps, EPISODE_ONLY),
-                    rr.Scalars.columns(scalars=np.array([m.data[field] for m in summaries], dtype=np.float64)),
-                    len(summaries))
+            curve(f"/curves/episode/{entity}", tl.columns(times, None, eps, EPISODE_ONLY),
+                  [m.data[field] for m in summaries])
     _episode_paths(rec, tl, states, columns, width)
     qs = log.topic(M.Q_TABLE.topic)
     if qs:
@@ -333,8 +320,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
                 rr.Arrows2D.columns(origins=np.tile(origins, (len(qs), 1)), vectors=vec,
                                     colors=np.tile(np.array(COLOR_POLICY, np.uint8), (len(qs) * len(free), 1)))
                 .partition([len(free)] * len(qs)), len(qs))
-        columns("/curves/episode/max_q", tl.columns(times, None, eps, EPISODE_ONLY),
-                rr.Scalars.columns(scalars=best.reshape(len(qs), -1).max(axis=1)), len(qs))
+        curve("/curves/episode/max_q", tl.columns(times, None, eps, EPISODE_ONLY), best.reshape(len(qs), -1).max(axis=1))
         # the last table, static: the Q view shows it whatever the time cursor
         static("/q/final/heatmap", rr.Image(heat[-1], color_model="RGB", draw_order=DRAW_HEAT))
         static("/q/final/policy", rr.Arrows2D(origins=origins, vectors=vec[-len(free):] if free else np.zeros((0, 2)),
@@ -347,9 +333,8 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         eps = [m.data["after_episode"] for m in evals]
         for field, entity in (("path_length", "path_length"), ("shortest_path_length", "shortest"),
                               ("collisions", "collisions")):
-            vals = [m.data[field] if m.data[field] is not None else np.nan for m in evals]
-            columns(f"/curves/evaluation/{entity}", tl.columns(times, None, eps, EPISODE_ONLY),
-                    rr.Scalars.columns(scalars=np.array(vals, dtype=np.float64)), len(evals))
+            curve(f"/curves/evaluation/{entity}", tl.columns(times, None, eps, EPISODE_ONLY),
+                  [m.data[field] if m.data[field] is not None else np.nan for m in evals])
         strips = [[_centre(c, width) for c in m.data["path"]] for m in evals]
         columns("/world/path/evaluation", tl.columns(times, None, eps),
                 rr.LineStrips2D.columns(strips=strips, colors=np.tile(np.array(COLOR_EVAL, np.uint8), (len(evals), 1)),

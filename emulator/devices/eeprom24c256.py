@@ -26,7 +26,6 @@ PAGE_SIZE = 64
 ADDRESS_MASK = EEPROM_SIZE - 1
 PAGE_OFFSET_MASK = PAGE_SIZE - 1
 ERASED_BYTE = 0xFF
-DEVICE_TYPE_CODE = 0b1010     # upper nibble of the device address byte
 WRITE_CYCLE_S = 5e-3          # tWR, datasheet maximum
 BITS_PER_BYTE = 8
 RW_READ = 1

@@ -20,8 +20,7 @@ from emulator.pins import HALF_STEP_SEQUENCE, PORT_MOTORS
 RELEASED = 0b0000
 COIL_MASK = 0b1111
 N_POSITIONS = len(HALF_STEP_SEQUENCE)
-HALF_STEP = 1
-FULL_STEP = 2
+FULL_STEP = 2  # positions; one position is a half-step
 UNKNOWN = -1
 POSITION_OF = np.full(COIL_MASK + 1, UNKNOWN, dtype=np.int64)
 for _index, _pattern in enumerate(HALF_STEP_SEQUENCE):

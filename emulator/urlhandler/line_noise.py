@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import enum
 import random
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 
 
 class Direction(enum.Enum):
@@ -40,10 +40,6 @@ class FaultCounts:
     flipped: int = 0
     dropped: int = 0
     duplicated: int = 0
-
-    def as_dict(self) -> dict[str, int]:
-        return {"bytes": self.bytes, "flipped": self.flipped, "dropped": self.dropped,
-                "duplicated": self.duplicated}
 
 
 @dataclass(frozen=True)
@@ -86,31 +82,24 @@ class NoiseSettings:
     @classmethod
     def from_query(cls, values: dict[str, str]) -> NoiseSettings:
         """From emu:// query values (name -> text); a malformed value raises LineNoiseError naming it."""
+        def value(name: str, convert, problem: str, label: str = ""):
+            try:
+                return convert(values[name])
+            except ValueError:
+                raise LineNoiseError(f"{label}{name}={values[name]!r} {problem}") from None
+
         kw: dict = {}
         if "noise" in values:
-            try:
-                rate = float(values["noise"])
-            except ValueError:
-                raise LineNoiseError(f"noise={values['noise']!r} is not a number") from None
-            base = cls.byte_error_rate(rate)
+            base = cls.byte_error_rate(value("noise", float, "is not a number"))
             kw.update(flip=base.flip, drop=base.drop, dup=base.dup)
         for name in RATE_PARAMETERS:
             if name in values:
-                try:
-                    kw[name] = float(values[name])
-                except ValueError:
-                    raise LineNoiseError(f"noise rate {name}={values[name]!r} is not a number") from None
+                kw[name] = value(name, float, "is not a number", "noise rate ")
         if "noise_seed" in values:
-            try:
-                kw["seed"] = int(values["noise_seed"], 0)
-            except ValueError:
-                raise LineNoiseError(f"noise_seed={values['noise_seed']!r} is not an integer") from None
+            kw["seed"] = value("noise_seed", lambda t: int(t, 0), "is not an integer")
         if "noise_dir" in values:
-            try:
-                kw["direction"] = Direction(values["noise_dir"])
-            except ValueError:
-                raise LineNoiseError(f"noise_dir={values['noise_dir']!r} is not one of "
-                                     f"{', '.join(d.value for d in Direction)}") from None
+            kw["direction"] = value("noise_dir", Direction,
+                                    f"is not one of {', '.join(d.value for d in Direction)}")
         return cls(**kw)
 
 
@@ -181,4 +170,4 @@ class LineNoise:
 
     @property
     def counts(self) -> dict[str, dict[str, int]]:
-        return {"to_board": self._to_board.counts.as_dict(), "to_host": self._to_host.counts.as_dict()}
+        return {"to_board": asdict(self._to_board.counts), "to_host": asdict(self._to_host.counts)}

@@ -2,19 +2,8 @@
 
     emu://?image=firmware/robot.ihx&eeprom=PATH&seed=1&xram=32768&clock=11059200
 
-- image (required): Intel HEX file. eeprom: 32 KB backing file (missing file = erased chip; without it
-  the chip is an erased in-memory one). seed: board seed (RAM contents at each power-on derive from it and
-  the power-cycle count). xram: external RAM size in bytes. clock: crystal in Hz.
-- Time is emulated: write() queues bytes on RXD paced at `baudrate` (returns at once, like an OS buffer);
-  read(n) runs the board until n bytes came back or `timeout` emulated seconds passed; in_waiting and
-  out_waiting run nothing; flush() runs until every queued byte has arrived.
-- DTR asserted = RST held high (the CPU held in reset); RTS de-asserted = power off, asserted = power on
-  (cold start). The link opens powered, with DTR de-asserted (unlike pyserial's default for real ports,
-  which asserts it: a rig driving a real board must de-assert DTR itself).
-- `link.probe` (docs/emulator.md) reads emulator state without running anything.
-- flip, drop, dup, noise_seed, noise_dir: deterministic line faults (line_noise.py): the probability that a
-  byte gets a bit flipped, is lost, arrives twice, in both directions (noise_dir=both) or one
-  (to-board / to-host); `link.line_noise.counts` says how many of each.
+The parameters, the timing of write/read/flush, DTR (reset), RTS (power), `link.probe` and the line faults
+(line_noise.py) are docs/emulator.md, "The link: `emu://` URL (pyserial)".
 """
 
 from __future__ import annotations
@@ -206,7 +195,7 @@ class Serial(SerialBase):
     def write(self, data) -> int:
         board = self._require_open()
         data = to_bytes(data)
-        self._to_board(board, self.line_noise.to_board(data) if self.line_noise else data)
+        board.send(self.line_noise.to_board(data) if self.line_noise else data)  # on RXD, paced at the baud
         return len(data)
 
     def flush(self) -> None:
@@ -224,7 +213,7 @@ class Serial(SerialBase):
         if size <= 0:
             return b""
         if self._timeout == 0:
-            return self._from_board(board, size)
+            return board.take_received(size)
         if self._timeout is None:
             if board.state in (POWERED_OFF, HELD_IN_RESET, POWERED_DOWN) and board.in_waiting < size:
                 raise SerialException(
@@ -239,7 +228,7 @@ class Serial(SerialBase):
             raise SerialException(
                 f"emu:// read({size}) with timeout=None got {got} byte(s) in "
                 f"{READ_WITHOUT_TIMEOUT_LIMIT_S:g} emulated seconds; the firmware is not answering")
-        return self._from_board(board, size)
+        return board.take_received(size)
 
     def _wait(self, board: Board, size: int, deadline: int) -> None:
         """Run until `size` bytes wait or board cycle `deadline` (and the inter-byte timeout) passes."""
@@ -274,8 +263,8 @@ class Serial(SerialBase):
                     c = self.line_noise.read(lambda n: b"", 1)
                 else:
                     self._wait(board, 1, deadline)
-                    c = (self.line_noise.read(lambda n: self._from_board(board, n), 1) if self.line_noise
-                         else self._from_board(board, 1))
+                    c = (self.line_noise.read(board.take_received, 1) if self.line_noise
+                         else board.take_received(1))
             if not c:
                 break
             line += c
@@ -289,17 +278,6 @@ class Serial(SerialBase):
             board.advance_to(target, until_received=until_received)
         except EmulatorError as exc:
             raise SerialException(f"emu://: {exc}") from None
-
-    # The byte path, one small function each way (a line-noise model hooks in here).
-    @staticmethod
-    def _to_board(board: Board, data: bytes) -> None:
-        """Host -> board: the bytes go on RXD, paced at the line's baud rate."""
-        board.send(data)
-
-    @staticmethod
-    def _from_board(board: Board, size: int) -> bytes:
-        """Board -> host: up to `size` of the bytes completed on TXD."""
-        return board.take_received(size)
 
     def reset_input_buffer(self) -> None:
         self._require_open().received()
