@@ -90,10 +90,12 @@ def cmd_run(args) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
+    from rig import plots
     from rig.link import LinkError
     from rig.power import PowerError
     from rig.run import RigInputError, RunOptions, run_scenario
     from rig.runfiles import output_paths
+    from rig.view import mcap_to_rrd  # imported already: build_parser registers every SUBCOMMANDS module
 
     sc = load_scenario(args.scenario)
     if args.baud is not None and args.port is None:
@@ -101,12 +103,6 @@ def cmd_run(args) -> int:
     out = Path(args.out) if args.out else DEFAULT_LOG_DIR / f"{sc.name}.mcap"
     if out.suffix != ".mcap":
         raise UsageError(f"rig run: --out {out}: the log must be a .mcap file")
-    if args.rrd:  # fail before a long run, not after it
-        try:
-            view = importlib.import_module("rig.view")
-            view.mcap_to_rrd  # noqa: B018
-        except (ImportError, AttributeError):
-            raise UsageError("rig run: --rrd needs rig.view.mcap_to_rrd, which is not installed") from None
     methods = sc.learning.methods
     comparison = len(methods) > 1
     console = Console(stderr=False)
@@ -130,16 +126,14 @@ def cmd_run(args) -> int:
             rrd = Path(args.rrd)
             if comparison:
                 rrd = rrd.with_name(f"{rrd.stem}-{method}{rrd.suffix}")
-            importlib.import_module("rig.view").mcap_to_rrd(res.log_path, rrd)
+            mcap_to_rrd(res.log_path, rrd)
             res.summary["rrd"] = str(rrd)
         if res.log_path is not None:  # the PNG next to each log (rig/plots.py)
-            plots = importlib.import_module("rig.plots")
             try:
                 res.summary["png"] = str(plots.plot_log(res.log_path, plots.png_path_for(res.log_path)))
             except plots.PlotError as e:
                 console.print(f"[yellow]no plot: {e}[/yellow]")
     if comparison and all(r.log_path is not None for r in results):
-        plots = importlib.import_module("rig.plots")
         try:
             comparison_png = plots.plot_comparison([r.log_path for r in results],
                                                    out.with_name(f"{out.stem}-comparison.png"))

@@ -1,13 +1,8 @@
 """Foxglove's well-known channels of a run log, derived from the rig's own messages as they are written.
 
 The qrobot.* channels (JSON, rig/schemas/) stay the one source of truth: ``FoxgloveMirror.derive`` turns each
-of those messages, as the writer gets it, into the Foxglove messages it implies (built with the foxglove-sdk
-message classes, protobuf-encoded, their schemas the SDK's own ``get_schema()``), so Foxglove's 3D, plot and
-log panels have something to draw. Nothing else writes these channels and no reader of the rig needs them.
-
-Frames: ``grid`` has x east and y north in cells (1 unit = one cell), origin at the south-west corner of the
-grid; cell (row, col) (row 0 north) is the square [col, col+1) x [height-row-1, height-row). ``robot`` is the
-robot's pose in ``grid`` (x forward).
+of those messages into the Foxglove messages it implies, so Foxglove's 3D, plot and log panels have something
+to draw. The channels, their schemas and the frames ``grid`` and ``robot``: docs/log-format.md.
 """
 
 from __future__ import annotations

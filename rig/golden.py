@@ -14,7 +14,7 @@ from rig import log as L
 from rig.check import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, compare_with_golden
 from rig.link import LinkError
 from rig.runfiles import output_paths
-from rig.scenario import Scenario, ScenarioError, load_scenario
+from rig.scenario import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN_DIR = ROOT / "logs" / "golden"
@@ -37,11 +37,6 @@ def golden_path(scenario_name: str, method: str, comparison: bool, golden_dir: P
     return output_paths(golden_dir / f"{scenario_name}.mcap", method, comparison)
 
 
-def _golden_paths(sc: Scenario, golden_dir: Path) -> list[tuple[str, Path]]:
-    comparison = len(sc.learning.methods) > 1
-    return [(m, golden_path(sc.name, m, comparison, golden_dir)) for m in sc.learning.methods]
-
-
 def shipped_scenarios(scenario_dir: Path = SCENARIO_DIR) -> list[Path]:
     return sorted(scenario_dir.glob("*.yaml"))
 
@@ -54,7 +49,8 @@ def record(scenario_path: str | os.PathLike, *, force: bool = False, accept_fail
     results = []
     golden_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="rig-golden-") as tmp:
-        for method, target in _golden_paths(sc, golden_dir):
+        for method in sc.learning.methods:
+            target = golden_path(sc.name, method, len(sc.learning.methods) > 1, golden_dir)
             new = Path(tmp) / target.name
             res = run_scenario(sc, method, RunOptions(out=new, validate_log=True))  # goldens are schema-checked
             failing = f" (the run FAILS {', '.join(res.failed)}: recorded with --accept-failing)" if not res.ok else ""

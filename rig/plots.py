@@ -32,7 +32,6 @@ class Curves:
     episodes: list[int]
     rewards: list[int]
     steps: list[int]
-    ended_by: list[str]
     eval_episodes: list[int]
     eval_lengths: list[int]
     eval_reached: list[bool]
@@ -70,7 +69,7 @@ def load_curves(mcap_path: str | os.PathLike) -> Curves:
                   for m in log.topic(M.POWER.topic) if m.data["event"] == "off"]
     return Curves(label=f"{scen.get('name', Path(mcap_path).stem)} ({method or '?'})", method=method,
                   episodes=[s["episode"] for s in summaries], rewards=[s["reward_sum"] for s in summaries],
-                  steps=[s["steps"] for s in summaries], ended_by=[s["ended_by"] for s in summaries],
+                  steps=[s["steps"] for s in summaries],
                   eval_episodes=[e["after_episode"] for e in evals], eval_lengths=[e["path_length"] for e in evals],
                   eval_reached=[e["reached_goal"] for e in evals], shortest=maps[0]["shortest_path_length"],
                   converged_episode=converged, power_off_episodes=power_offs)

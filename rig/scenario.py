@@ -311,9 +311,7 @@ class _Section:
         return v
 
     def section(self, key: str, known: tuple[str, ...], required: bool = True) -> _Section:
-        if key not in self.value and not required:
-            return _Section(self.doc, {}, self.sub(key), known)
-        return _Section(self.doc, self.raw(key), self.sub(key), known, required)
+        return _Section(self.doc, self.raw(key, ... if required else None), self.sub(key), known, required)
 
 
 def _cell(doc: _Doc, v: Any, path: str, width: int, height: int) -> Cell:

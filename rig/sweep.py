@@ -1,10 +1,6 @@
 """Sweep files (YAML, docs/paper-reproduction.md): which scenarios, methods, learning variants, seeds and
-firmware images a `rig bench` runs, validated like scenarios (errors name file, line and field).
-
-A sweep expands into runs, one per scenario x method x variant x firmware x seed. Each run is a scenario of
-its own: the scenario file with ``learning.method`` set to the run's method, that method's own overrides
-(``learning.<method>``) folded in, the variant's overrides on top, and the firmware image replaced when the
-sweep names images. Running it with the run's seed is exactly ``rig run`` of that file with ``--seed``.
+firmware images a `rig bench` runs, validated like scenarios (errors name file, line and field). How a
+sweep expands into runs, each exactly a `rig run --seed` of its derived scenario file: docs/paper-reproduction.md.
 """
 
 from __future__ import annotations

@@ -135,10 +135,7 @@ def _viridis(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
 
 
 def blueprint():
-    """The default layout: the world and the final Q table on the left; each quantity of its own scale in
-    its own plot on the right (per episode and per evaluation against the episode; the per-step ones, in
-    tabs, against the step); the rig's log, the serial traffic, the EEPROM statistics and the run in tabs.
-    The episode is the active timeline."""
+    """The default layout (docs/viewing-and-checks.md, "How it is sent"); the episode is the active timeline."""
     import rerun.blueprint as rrb
 
     def plot(name: str, *entities: str):
@@ -458,10 +455,8 @@ def _run_group(cmd: list[str], env: dict[str, str], out: Path, timeout_s: float)
 
 def screenshot(mcap_path: str | os.PathLike, png_path: str | os.PathLike,
                size: tuple[int, int] = SCREENSHOT_SIZE) -> Path:
-    """A PNG of the viewer on a log, with the default layout (rerun's --screenshot-to). The viewer needs a
-    window and a GPU driver: without a display it runs under Xvfb (``xvfb-run``, Debian package xvfb), and
-    without a GPU on Mesa's software Vulkan driver (lavapipe, Debian package mesa-vulkan-drivers; Mesa's GL
-    driver lacks the R32Float render target rerun needs)."""
+    """A PNG of the viewer on a log, with the default layout (rerun's --screenshot-to); without a display it
+    runs under Xvfb, without a GPU on Mesa's lavapipe (docs/viewing-and-checks.md, "Screenshots", says why)."""
     png = Path(png_path)
     if not png.parent.is_dir():
         raise ViewError(f"{png}: the directory {png.parent} does not exist")

@@ -16,7 +16,12 @@ class BoardDevice:
     watch_mask: int = 0    # latch bits whose change the device must see
 
     def attach(self, bus, index: int) -> None:
-        """Keep the device's state in row `index` of `bus` (state carried over)."""
+        """Keep the device's state in row `index` of `bus`'s `kind` records (state carried over)."""
+        records = getattr(bus, self.kind)
+        old = getattr(self, "rec", None)
+        self.rec = records[index]   # the record the compiled loop updates
+        if old is not None:
+            records[index] = old
 
     def power_on(self, latch: int) -> None:
         """Power came on; `latch` is the port latch then (0xFF after the CPU's reset)."""

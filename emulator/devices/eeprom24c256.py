@@ -316,12 +316,10 @@ class Eeprom24C256(BoardDevice):
         eeprom_reset_bus(rec)
 
     def attach(self, bus, index: int) -> None:
-        old = getattr(self, "rec", None)
         old_mem = getattr(self, "_mem", None)
-        self.rec = bus.eeproms[index]   # the record the compiled loop updates
+        super().attach(bus, index)
         self._mem = bus.eeprom_memory[index]
-        if old is not None:
-            bus.eeproms[index] = old
+        if old_mem is not None:
             self._mem[:] = old_mem
 
     # ----- state -----

@@ -104,10 +104,7 @@ class StepperDecoder(BoardDevice):
         self.restart(RELEASED)
 
     def attach(self, bus, index: int) -> None:
-        old = getattr(self, "rec", None)
-        self.rec = bus.steppers[index]   # the record the compiled loop updates
-        if old is not None:
-            bus.steppers[index] = old
+        super().attach(bus, index)
         self.rec["port"], self.rec["shift"], self.rec["mask"] = self.port, self.shift, self.watch_mask
 
     @property

@@ -1,13 +1,7 @@
-"""Deterministic faults on the emulated serial line: bit flips, dropped bytes, duplicated bytes.
-
-A noisy cable, reproducibly: each byte crossing the line in a direction the noise covers draws one number
-from that direction's own seeded generator and is, with the configured probabilities, passed with one bit
-flipped, dropped, or passed twice; otherwise passed unchanged. The draws depend only on the seed and on the
-order of the bytes in that direction, never on how the bytes were split into write()/read() calls or on the
-host clock, so the same run gives the same faults at the same bytes.
-
-The emu:// handler (protocol_emu.py) applies ``to_board`` to what the host writes and ``from_board`` to what
-the board sent, before the host reads it. ``counts`` says what was done to how many bytes.
+"""Deterministic faults on the emulated serial line: bit flips, dropped bytes, duplicated bytes
+(docs/emulator.md, "Line faults": the parameters, and why the draws depend only on the seed and the order of
+the bytes). The emu:// handler (protocol_emu.py) applies ``to_board`` to what the host writes and ``read``
+to what the board sent, before the host reads it.
 """
 
 from __future__ import annotations

@@ -249,10 +249,7 @@ class Serial(SerialBase):
         """pyserial's read_until, with `timeout` counted in emulated seconds over the whole call."""
         board = self._require_open()
         line = bytearray()
-        if self._timeout is None:
-            deadline = None
-        else:
-            deadline = board.cycles + board.seconds_to_cycles(self._timeout)
+        deadline = None if self._timeout is None else board.cycles + board.seconds_to_cycles(self._timeout)
         while size is None or len(line) < size:
             if deadline is None:
                 c = self.read(1)
