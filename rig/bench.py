@@ -315,19 +315,12 @@ def run_sweep(sweep: Sweep, opts: BenchOptions,
         todo = []
     if opts.keep_logs:
         (out / LOG_DIR).mkdir(exist_ok=True)
-    if not todo:
-        engine: Iterator[TaskResult] = iter(())
-    elif opts.port is not None:
-        engine = run_serial(todo)
-    elif opts.scheduler is not None:
-        engine = run_dask(todo, opts.scheduler)
-    else:
-        engine = run_local(todo, opts.workers or os.cpu_count() or 1)
+    engine_name, engine = _engine(opts, todo)  # a generator: nothing starts before the first result is asked
     results = _Appender(results_path, RESULT_COLUMNS)
     episodes = _Appender(episodes_path, EPISODE_COLUMNS)
     t_start = time.monotonic()
     try:
-        for i, res in enumerate(engine, 1):
+        for i, res in enumerate(engine if todo else (), 1):
             results.add(res.row)
             k = res.row
             for ep, steps, reward, t_end in res.episodes:
@@ -351,17 +344,18 @@ def run_sweep(sweep: Sweep, opts: BenchOptions,
     eps = sorted(read_episodes(episodes_path), key=lambda e: (order[row_key(e)], int(e["episode"])))
     _write_csv_atomic(episodes_path, EPISODE_COLUMNS, eps)
     from rig import bench_report
-    summary = bench_report.report(sweep, rows, eps, out, wall_s=wall, runs_this_call=len(todo),
-                                  engine=_engine_name(opts), figures=opts.report)
-    return summary
+    return bench_report.report(sweep, rows, eps, out, wall_s=wall, runs_this_call=len(todo), engine=engine_name,
+                               figures=opts.report)
 
 
-def _engine_name(opts: BenchOptions) -> str:
+def _engine(opts: BenchOptions, todo: list[Task]) -> tuple[str, Iterator[TaskResult]]:
+    """The engine's name (summary.json) and the results of the runs it makes, as they arrive."""
     if opts.port is not None:
-        return f"serial board {opts.port}"
+        return f"serial board {opts.port}", run_serial(todo)
     if opts.scheduler is not None:
-        return f"dask {opts.scheduler}"
-    return f"local pool, {opts.workers or os.cpu_count() or 1} workers"
+        return f"dask {opts.scheduler}", run_dask(todo, opts.scheduler)
+    workers = opts.workers or os.cpu_count() or 1
+    return f"local pool, {workers} workers", run_local(todo, workers)
 
 
 # ---- CLI ----------------------------------------------------------------------------------------------

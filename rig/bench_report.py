@@ -10,6 +10,7 @@ import json
 import math
 import zlib
 from collections import defaultdict
+from itertools import product
 from pathlib import Path
 from typing import Any
 
@@ -168,41 +169,31 @@ def report(sweep, rows: list[dict[str, str]], episodes: list[dict[str, str]], ou
     stats = {k: cell_stats(k, v) for k, v in by_cell.items()}
     ratios = []
     if "simplified" in methods and "improved" in methods:
-        for s in scenarios:
-            for v in variants:
-                for f in firmwares:
-                    imp, sim = by_cell.get((s, "improved", v, f), []), by_cell.get((s, "simplified", v, f), [])
-                    for metric, _ in METRICS:
-                        r = ratio_ci(_values(imp, metric), _values(sim, metric), f"ratio/{s}/{v}/{f}/{metric}")
-                        ratios.append({"scenario": s, "variant": v, "firmware": f, "metric": metric, **r})
+        for s, v, f in product(scenarios, variants, firmwares):
+            imp, sim = by_cell.get((s, "improved", v, f), []), by_cell.get((s, "simplified", v, f), [])
+            for metric, _ in METRICS:
+                r = ratio_ci(_values(imp, metric), _values(sim, metric), f"ratio/{s}/{v}/{f}/{metric}")
+                ratios.append({"scenario": s, "variant": v, "firmware": f, "metric": metric, **r})
     variant_effects = []
     if len(variants) > 1:
         ref = variants[0]
-        for s in scenarios:
-            for m in methods:
-                for f in firmwares:
-                    base_rows = by_cell.get((s, m, ref, f), [])
-                    for v in variants[1:]:
-                        r = ratio_ci(_values(by_cell.get((s, m, v, f), []), "learning_steps"),
-                                     _values(base_rows, "learning_steps"), f"variant/{s}/{m}/{v}/{f}")
-                        variant_effects.append({"scenario": s, "method": m, "firmware": f, "variant": v,
-                                                "against": ref, "metric": "learning_steps", **r})
+        for s, m, f, v in product(scenarios, methods, firmwares, variants[1:]):
+            r = ratio_ci(_values(by_cell.get((s, m, v, f), []), "learning_steps"),
+                         _values(by_cell.get((s, m, ref, f), []), "learning_steps"), f"variant/{s}/{m}/{v}/{f}")
+            variant_effects.append({"scenario": s, "method": m, "firmware": f, "variant": v,
+                                    "against": ref, "metric": "learning_steps", **r})
     firmware_diffs = []
     if len(firmwares) > 1:
         ref = firmwares[0]
-        for s in scenarios:
-            for m in methods:
-                for v in variants:
-                    old = {r["seed"]: r for r in by_cell.get((s, m, v, ref), []) if not r["error"]}
-                    for f in firmwares[1:]:
-                        new = {r["seed"]: r for r in by_cell.get((s, m, v, f), []) if not r["error"]}
-                        seeds = [x for x in new if x in old]
-                        for metric, _ in METRICS:
-                            d = paired_difference_ci([_value(new[x], metric) for x in seeds],
-                                                     [_value(old[x], metric) for x in seeds],
-                                                     f"firmware/{s}/{m}/{v}/{f}/{metric}")
-                            firmware_diffs.append({"scenario": s, "method": m, "variant": v, "firmware": f,
-                                                   "against": ref, "metric": metric, **d})
+        for s, m, v, f in product(scenarios, methods, variants, firmwares[1:]):
+            old = {r["seed"]: r for r in by_cell.get((s, m, v, ref), []) if not r["error"]}
+            new = {r["seed"]: r for r in by_cell.get((s, m, v, f), []) if not r["error"]}
+            seeds = [x for x in new if x in old]
+            for metric, _ in METRICS:
+                d = paired_difference_ci([_value(new[x], metric) for x in seeds],
+                                         [_value(old[x], metric) for x in seeds], f"firmware/{s}/{m}/{v}/{f}/{metric}")
+                firmware_diffs.append({"scenario": s, "method": m, "variant": v, "firmware": f,
+                                       "against": ref, "metric": metric, **d})
     images = {}
     for name, path in sweep.firmwares:
         if path is not None:

@@ -7,7 +7,6 @@ fails the check. Exit codes: 0 ok, 1 a failed expectation, a disagreement or a d
 from __future__ import annotations
 
 import os
-import sys
 from bisect import bisect_right
 from dataclasses import dataclass, field
 from itertools import accumulate
@@ -16,10 +15,9 @@ from typing import Any
 
 from rig import log as L
 from rig import messages as M
+from rig.cli import EXIT_FAILED, EXIT_OK, UsageError
 from rig.judge import Judge, State, Verdict
 from rig.scenario import Scenario, ScenarioError, load_scenario, parse_scenario
-
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
 # Real-board comparison: fields that depend on timing, and how far they may drift from the golden log.
 TIMING_FIELDS = frozenset({"step_cycles", "max_step_cycles", "duration_s", "t_s", "t_start_s", "robot_time_s",
@@ -292,8 +290,7 @@ def cmd_check(args) -> int:
     try:
         report = check_log(args.log, args.golden, args.scenario, validate=not args.no_validate)
     except CheckError as e:
-        print(f"rig check: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        raise UsageError(f"rig check: {e}") from None
     print("\n".join(report.lines()))
     return EXIT_OK if report.ok else EXIT_FAILED
 

@@ -11,15 +11,15 @@ or no answer (one line naming the port and the problem).
 from __future__ import annotations
 
 import struct
-import sys
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from rig import protocol as P
+from rig.cli import EXIT_OK, UsageError
 from rig.eeprom_layout import EEPROM_SIZE, Q_FRAC_BITS, Stats
 from rig.link import Hello, LinkError, NakError, RobotLink, RobotReset, open_port
 
-EXIT_OK, EXIT_NAK, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_NAK = 1  # rig send: the robot answered NAK (rig.cli has the other exit codes)
 DEFAULT_BAUD = 57600
 HEX_DUMP_WIDTH = 16
 RESET_CAUSE_NAMES = {P.RESET_POWER_ON: "POWER_ON", P.RESET_PIN: "RESET_PIN"}
@@ -251,11 +251,9 @@ def cmd_send(args) -> int:
             port = robots[0]
         code, lines = send(port, args.baud, args.command, args.args)
     except ConsoleError as e:
-        print(f"rig send: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        raise UsageError(f"rig send: {e}") from None
     except LinkError as e:
-        print(f"rig send: {args.port or 'port'}: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        raise UsageError(f"rig send: {args.port or 'port'}: {e}") from None
     print("\n".join(lines))
     return code
 

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import os
 import shutil
-import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 from rig import log as L
-from rig.check import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, compare_with_golden
+from rig.check import compare_with_golden
+from rig.cli import EXIT_FAILED, EXIT_OK, UsageError
 from rig.link import LinkError
 from rig.runfiles import output_paths
 from rig.scenario import ScenarioError, load_scenario
@@ -85,8 +85,7 @@ def cmd_record_golden(args) -> int:
     try:
         results = [r for p in paths for r in record(p, force=args.force, accept_failing=args.accept_failing)]
     except (ScenarioError, RigInputError, LinkError) as e:
-        print(f"rig record-golden: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        raise UsageError(f"rig record-golden: {e}") from None
     return EXIT_FAILED if any(r.status in ("refused", "failed") for r in results) else EXIT_OK
 
 

@@ -5,13 +5,13 @@ fixed size and DPI, matplotlib's bundled font and no Software/date metadata (``P
 from __future__ import annotations
 
 import os
-import sys
 from dataclasses import dataclass
 from itertools import accumulate
 from pathlib import Path
 
 from rig import log as L
 from rig import messages as M
+from rig.cli import UsageError
 
 FIG_SIZE_IN = (8.0, 9.0)  # one log and a comparison alike
 DPI = 100
@@ -162,14 +162,12 @@ def plot_comparison(mcap_paths: list[str | os.PathLike], png_path: str | os.Path
 
 def cmd_plot(args) -> int:
     if len(args.logs) > 1 and not args.out:
-        print("rig plot: several logs need --out (the comparison PNG)", file=sys.stderr)
-        return 2
+        raise UsageError("rig plot: several logs need --out (the comparison PNG)")
     try:
         out = (plot_log(args.logs[0], args.out or png_path_for(args.logs[0])) if len(args.logs) == 1
                else plot_comparison(args.logs, args.out))
     except PlotError as e:
-        print(f"rig plot: {e}", file=sys.stderr)
-        return 2
+        raise UsageError(f"rig plot: {e}") from None
     print(out)
     return 0
 

@@ -8,16 +8,14 @@ from __future__ import annotations
 
 import io
 import os
-import sys
 from dataclasses import dataclass
 from itertools import chain, count
 from pathlib import Path
 
 from rig import log as L
+from rig.cli import EXIT_OK, UsageError
 from rig.places import PARTIAL_SUFFIX
 from rig.runfiles import first_free
-
-EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
 
 class RecoverError(Exception):
@@ -124,8 +122,7 @@ def cmd_recover(args) -> int:
     try:
         r = recover(Path(args.partial), Path(args.out) if args.out else None)
     except RecoverError as e:
-        print(f"rig recover: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        raise UsageError(f"rig recover: {e}") from None
     ending = "the source was complete" if r.complete else f"the source ends in an incomplete record ({r.stopped_at})"
     print(f"{r.path}: {r.messages} messages, {r.attachments} attachments, {r.metadata} metadata records "
           f"recovered; {ending}")

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from itertools import product
 from pathlib import Path
 from typing import Any
 
@@ -31,7 +32,6 @@ TOP = ("scenarios", "methods", "variants", "seeds", "firmwares", "episodes", "ti
 DEFAULT_TIMEOUT_S = 900.0  # wall seconds one run may take before it becomes an error row
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")  # names that are safe in file names and CSV cells
 _SEED_RANGE = re.compile(r"^\s*(\d+)\s*\.\.\s*(\d+)\s*$")
-MAX_SEED = 0xFFFF
 
 
 class SweepError(ScenarioError):
@@ -91,16 +91,11 @@ class Sweep:
 
     def jobs(self) -> list[Job]:
         """Every run, in the canonical order of results.csv."""
-        out = []
-        for sc_path, sc_name in zip(self.scenarios, self.scenario_names, strict=True):
-            for method in self.methods:
-                for v in self.variants:
-                    for fw_name, fw_path in self.firmwares:
-                        for seed in self.seeds:
-                            out.append(Job(RunKey(sc_name, method, v.name, fw_name, seed), str(sc_path),
-                                           v.for_method(method), str(fw_path) if fw_path else None,
-                                           self.episodes, self.timeout_s))
-        return out
+        scenarios = zip(self.scenarios, self.scenario_names, strict=True)
+        return [Job(RunKey(sc_name, method, v.name, fw_name, seed), str(sc_path), v.for_method(method),
+                    str(fw_path) if fw_path else None, self.episodes, self.timeout_s)
+                for (sc_path, sc_name), method, v, (fw_name, fw_path), seed
+                in product(scenarios, self.methods, self.variants, self.firmwares, self.seeds)]
 
 
 def derived_text(sc: Scenario, method: str, overrides: dict[str, Any], firmware: str | None,
@@ -158,8 +153,8 @@ def parse_seeds(text: str) -> tuple[int, ...]:
             seeds = tuple(int(x) for x in text.split(","))
         except ValueError:
             raise ValueError(f"{text!r}: expected FIRST..LAST or A,B,C") from None
-    if len(set(seeds)) != len(seeds) or any(not 0 <= x <= MAX_SEED for x in seeds):
-        raise ValueError(f"{text!r}: seeds must be distinct, in 0..{MAX_SEED}")
+    if len(set(seeds)) != len(seeds) or any(not 0 <= x <= P.SEED_MAX for x in seeds):
+        raise ValueError(f"{text!r}: seeds must be distinct, in 0..{P.SEED_MAX}")
     return seeds
 
 
@@ -182,8 +177,8 @@ def _seeds(doc: _Doc, v: Any) -> tuple[int, ...]:
     else:
         raise doc.error("seeds", f"expected FIRST..LAST or a non-empty list of integers, got {v!r}")
     for s in seeds:
-        if not 0 <= s <= MAX_SEED:
-            raise doc.error("seeds", f"seed {s} is outside 0..{MAX_SEED}")
+        if not 0 <= s <= P.SEED_MAX:
+            raise doc.error("seeds", f"seed {s} is outside 0..{P.SEED_MAX}")
     return tuple(seeds)
 
 

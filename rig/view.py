@@ -23,6 +23,7 @@ import numpy as np
 from rig import log as L
 from rig import messages as M
 from rig import protocol as P
+from rig.cli import UsageError
 
 APPLICATION_ID = "qrobot-rig"
 # uuid5 namespace of the recording ids: recording id = uuid5(namespace, sha256 of the MCAP file).
@@ -492,11 +493,9 @@ def cmd_view(args) -> int:
             return 0
         stats = view(args.log, args.save)
     except ViewError as e:
-        print(f"rig view: {e}", file=sys.stderr)
-        return 2
+        raise UsageError(f"rig view: {e}") from None
     except (KeyError, ValueError, IndexError, TypeError) as e:  # schema-valid JSON that does not fit together
-        print(f"rig view: {args.log}: inconsistent log content ({type(e).__name__}: {e})", file=sys.stderr)
-        return 2
+        raise UsageError(f"rig view: {args.log}: inconsistent log content ({type(e).__name__}: {e})") from None
     if args.save:
         print(f"{stats.rrd_path}: {len(stats.entities)} entities, {sum(stats.rows.values())} rows, "
               f"recording id {stats.recording_id}")
