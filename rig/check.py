@@ -28,9 +28,9 @@ TIMING_ABS_TOL_S = 0.25  # seconds fields
 SERIAL_TOPICS = tuple(c.topic for c in M.SERIAL)
 # Real board: free text that quotes timing figures (the verdict itself, ``ok``, is still compared).
 REAL_IGNORED_FIELDS = {M.EXPECTATION.topic: {"detail"}}
+VERDICT_MARK = {State.HOLDS: "ok    ", State.FAILS: "FAILED", State.NOT_OBSERVABLE: "n/a   "}
 # Metadata that may differ between a log and its golden: host software, where the image and port were, and
 # the image itself (what matters is whether the board behaves the same; a different image is noted).
-VERDICT_MARK = {State.HOLDS: "ok    ", State.FAILS: "FAILED", State.NOT_OBSERVABLE: "n/a   "}
 IGNORED_METADATA = {L.META_VERSIONS: None, L.META_FIRMWARE: None, L.META_RUN: {"port"},
                     L.META_SCENARIO: {"path"}}
 

@@ -90,12 +90,13 @@ def cmd_run(args) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
-    from rig import plots
     from rig.link import LinkError
     from rig.power import PowerError
     from rig.run import RigInputError, RunOptions, run_scenario
     from rig.runfiles import output_paths
     from rig.view import mcap_to_rrd  # imported already: build_parser registers every SUBCOMMANDS module
+
+    plots = importlib.import_module("rig.plots")
 
     sc = load_scenario(args.scenario)
     if args.baud is not None and args.port is None:
@@ -168,9 +169,7 @@ def cmd_run(args) -> int:
         t.add_row("log", str(res.log_path) if res.log_path else "(logging off)")
         if res.eeprom_path:
             t.add_row("EEPROM file", str(res.eeprom_path))
-        if "rrd" in s:
-            t.add_row("rerun recording", s["rrd"])
-        for key, what in (("png", "plot"), ("comparison_png", "comparison plot")):
+        for key, what in (("rrd", "rerun recording"), ("png", "plot"), ("comparison_png", "comparison plot")):
             if key in s:
                 t.add_row(what, s[key])
         console.print(t)

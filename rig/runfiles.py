@@ -45,18 +45,15 @@ class RunFiles:
              logging: bool = True, scenario_eeprom_where: str = "robot.eeprom") -> RunFiles:
         """Check the places (PlaceError, one line) and claim this run's partial names."""
         places.check_out(out)
-        if emulated and eeprom_override is not None:
-            places.check_eeprom_file(eeprom_override)
-        elif emulated and scenario_eeprom != "fresh":
-            places.check_eeprom_file(Path(scenario_eeprom), scenario_eeprom_where)
+        users = eeprom_override if eeprom_override is not None else (
+            Path(scenario_eeprom) if scenario_eeprom != "fresh" else None)  # an EEPROM file kept in place
+        if emulated and users is not None:
+            places.check_eeprom_file(users, "--eeprom" if eeprom_override is not None else scenario_eeprom_where)
         claimed = places.claim_partials(out, create_log=logging)
         if not emulated:
             return cls(out, None, True, claimed.log, claimed.displaced)
-        if eeprom_override is not None:
-            return cls(out, eeprom_override, True, claimed.log, claimed.displaced)
-        if scenario_eeprom != "fresh":
-            return cls(out, Path(scenario_eeprom), True, claimed.log, claimed.displaced)
-        return cls(out, claimed.eeprom, False, claimed.log, claimed.displaced)   # a fresh (erased) chip
+        # else the user's file, or a fresh (erased) chip in this run's own partial
+        return cls(out, users or claimed.eeprom, users is not None, claimed.log, claimed.displaced)
 
     def abandon(self) -> None:
         """Nothing could be opened: leave nothing behind."""

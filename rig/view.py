@@ -237,10 +237,9 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         static("/world/grid/obstacles", rr.Boxes2D(centers=[_xy(r, c) for r, c in wmap["obstacles"]],
                                                    half_sizes=[(0.5, 0.5)] * len(wmap["obstacles"]),
                                                    colors=COLOR_OBSTACLE, draw_order=DRAW_OBSTACLE))
-    static("/world/grid/start", rr.Boxes2D(centers=[_xy(*wmap["start"])], half_sizes=[(0.45, 0.45)],
-                                           colors=COLOR_START, labels=["S"], draw_order=DRAW_OBSTACLE))
-    static("/world/grid/goal", rr.Boxes2D(centers=[_xy(*wmap["goal"])], half_sizes=[(0.45, 0.45)],
-                                          colors=COLOR_GOAL, labels=["G"], draw_order=DRAW_OBSTACLE))
+    for name, color, label in (("start", COLOR_START, "S"), ("goal", COLOR_GOAL, "G")):
+        static(f"/world/grid/{name}", rr.Boxes2D(centers=[_xy(*wmap[name])], half_sizes=[(0.45, 0.45)],
+                                                 colors=color, labels=[label], draw_order=DRAW_OBSTACLE))
     if wmap["shortest_path"]:
         static("/world/shortest_path", rr.LineStrips2D([[_centre(c, width) for c in wmap["shortest_path"]]],
                                                        colors=COLOR_SHORTEST, radii=0.15, draw_order=DRAW_PATH))

@@ -316,6 +316,4 @@ class Serial(SerialBase):
         self._require_open()
         return False          # no ring indicator on the board
 
-    @property
-    def cd(self) -> bool:
-        return self._require_open().state != POWERED_OFF
+    cd = dsr   # "carrier detect" too: the board is powered
