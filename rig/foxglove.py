@@ -1,13 +1,8 @@
 """Foxglove's well-known channels of a run log, derived from the rig's own messages as they are written.
 
 The qrobot.* channels (JSON, rig/schemas/) stay the one source of truth: ``FoxgloveMirror.derive`` turns each
-of those messages, as the writer gets it, into the Foxglove messages it implies (built with the foxglove-sdk
-message classes, protobuf-encoded, their schemas the SDK's own ``get_schema()``), so Foxglove's 3D, plot and
-log panels have something to draw. Nothing else writes these channels and no reader of the rig needs them.
-
-Frames: ``grid`` has x east and y north in cells (1 unit = one cell), origin at the south-west corner of the
-grid; cell (row, col) (row 0 north) is the square [col, col+1) x [height-row-1, height-row). ``robot`` is the
-robot's pose in ``grid`` (x forward).
+of those messages into the Foxglove messages it implies, so Foxglove's 3D, plot and log panels have something
+to draw. The channels, their schemas and the frames ``grid`` and ``robot``: docs/log-format.md.
 """
 
 from __future__ import annotations
@@ -16,6 +11,7 @@ import math
 import struct
 from collections.abc import Callable
 from dataclasses import dataclass
+from functools import partial
 
 import foxglove.messages as fm
 
@@ -134,27 +130,25 @@ class FoxgloveMirror:
         self.world = world = _World(w, h, obstacles, bool(d["moving"]))
         self._visits = [0] * (w * h)
         self._robot_poses = {}
-        ts = timestamp(t)
+        entity = partial(fm.SceneEntity, timestamp=timestamp(t), frame_id=FRAME_GRID)
         points: list[fm.Point3] = []
         for x in range(w + 1):
             points += [fm.Point3(x=float(x), y=0.0, z=0.0), fm.Point3(x=float(x), y=float(h), z=0.0)]
         for y in range(h + 1):
             points += [fm.Point3(x=0.0, y=float(y), z=0.0), fm.Point3(x=float(w), y=float(y), z=0.0)]
-        cells = fm.SceneEntity(timestamp=ts, frame_id=FRAME_GRID, id="cells", lines=[fm.LinePrimitive(
-            type=fm.LinePrimitiveLineType.LineList, thickness=0.03, points=points, color=GRID_LINE)])
-        blocks = fm.SceneEntity(timestamp=ts, frame_id=FRAME_GRID, id="obstacles", cubes=[
-            self._cube(world.cell_center(c, OBSTACLE_HEIGHT / 2), OBSTACLE_HEIGHT, OBSTACLE) for c in sorted(obstacles)])
-        start = fm.SceneEntity(timestamp=ts, frame_id=FRAME_GRID, id="start",
-                               cubes=[self._cube(world.center(*d["start"], 0.01), 0.02, START)])
-        goal = fm.SceneEntity(timestamp=ts, frame_id=FRAME_GRID, id="goal",
-                              cubes=[self._cube(world.center(*d["goal"], 0.01), 0.02, GOAL)])
-        entities = [cells, blocks, start, goal]
+        entities = [
+            entity(id="cells", lines=[fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineList, thickness=0.03,
+                                                       points=points, color=GRID_LINE)]),
+            entity(id="obstacles", cubes=[self._cube(world.cell_center(c, OBSTACLE_HEIGHT / 2), OBSTACLE_HEIGHT,
+                                                     OBSTACLE) for c in sorted(obstacles)]),
+            entity(id="start", cubes=[self._cube(world.center(*d["start"], 0.01), 0.02, START)]),
+            entity(id="goal", cubes=[self._cube(world.center(*d["goal"], 0.01), 0.02, GOAL)])]
         if d["shortest_path"]:
-            entities.append(fm.SceneEntity(timestamp=ts, frame_id=FRAME_GRID, id="shortest_path", lines=[
+            entities.append(entity(id="shortest_path", lines=[
                 fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.08, color=SHORTEST,
                                  points=[_pt(world.cell_center(c, 0.05)) for c in d["shortest_path"]])]))
         for i, mob in enumerate(d["moving"]):
-            entities.append(fm.SceneEntity(timestamp=ts, frame_id=FRAME_GRID, id=f"moving_path/{i}", lines=[
+            entities.append(entity(id=f"moving_path/{i}", lines=[
                 fm.LinePrimitive(type=fm.LinePrimitiveLineType.LineStrip, thickness=0.04, color=MOVING_OBSTACLE,
                                  points=[_pt(world.center(r, c, 0.02)) for r, c in mob["path"]])]))
         return [(WORLD, fm.SceneUpdate(entities=entities).encode())]

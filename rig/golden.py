@@ -5,16 +5,16 @@ from __future__ import annotations
 
 import os
 import shutil
-import sys
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 from rig import log as L
-from rig.check import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, compare_with_golden
+from rig.check import compare_with_golden
+from rig.cli import EXIT_FAILED, EXIT_OK, UsageError
 from rig.link import LinkError
 from rig.runfiles import output_paths
-from rig.scenario import Scenario, ScenarioError, load_scenario
+from rig.scenario import ScenarioError, load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN_DIR = ROOT / "logs" / "golden"
@@ -37,16 +37,6 @@ def golden_path(scenario_name: str, method: str, comparison: bool, golden_dir: P
     return output_paths(golden_dir / f"{scenario_name}.mcap", method, comparison)
 
 
-def _golden_paths(sc: Scenario, golden_dir: Path) -> list[tuple[str, Path]]:
-    comparison = len(sc.learning.methods) > 1
-    return [(m, golden_path(sc.name, m, comparison, golden_dir)) for m in sc.learning.methods]
-
-
-def golden_paths_for(scenario_path: str | os.PathLike, golden_dir: Path = GOLDEN_DIR) -> list[tuple[str, Path]]:
-    """(method, golden log) of every method of a scenario file."""
-    return _golden_paths(load_scenario(scenario_path), golden_dir)
-
-
 def shipped_scenarios(scenario_dir: Path = SCENARIO_DIR) -> list[Path]:
     return sorted(scenario_dir.glob("*.yaml"))
 
@@ -59,7 +49,8 @@ def record(scenario_path: str | os.PathLike, *, force: bool = False, accept_fail
     results = []
     golden_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(prefix="rig-golden-") as tmp:
-        for method, target in _golden_paths(sc, golden_dir):
+        for method in sc.learning.methods:
+            target = golden_path(sc.name, method, len(sc.learning.methods) > 1, golden_dir)
             new = Path(tmp) / target.name
             res = run_scenario(sc, method, RunOptions(out=new, validate_log=True))  # goldens are schema-checked
             failing = f" (the run FAILS {', '.join(res.failed)}: recorded with --accept-failing)" if not res.ok else ""
@@ -94,8 +85,7 @@ def cmd_record_golden(args) -> int:
     try:
         results = [r for p in paths for r in record(p, force=args.force, accept_failing=args.accept_failing)]
     except (ScenarioError, RigInputError, LinkError) as e:
-        print(f"rig record-golden: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        raise UsageError(f"rig record-golden: {e}") from None
     return EXIT_FAILED if any(r.status in ("refused", "failed") for r in results) else EXIT_OK
 
 

@@ -5,13 +5,13 @@ fixed size and DPI, matplotlib's bundled font and no Software/date metadata (``P
 from __future__ import annotations
 
 import os
-import sys
 from dataclasses import dataclass
 from itertools import accumulate
 from pathlib import Path
 
 from rig import log as L
 from rig import messages as M
+from rig.cli import UsageError
 
 FIG_SIZE_IN = (8.0, 9.0)  # one log and a comparison alike
 DPI = 100
@@ -32,7 +32,6 @@ class Curves:
     episodes: list[int]
     rewards: list[int]
     steps: list[int]
-    ended_by: list[str]
     eval_episodes: list[int]
     eval_lengths: list[int]
     eval_reached: list[bool]
@@ -70,7 +69,7 @@ def load_curves(mcap_path: str | os.PathLike) -> Curves:
                   for m in log.topic(M.POWER.topic) if m.data["event"] == "off"]
     return Curves(label=f"{scen.get('name', Path(mcap_path).stem)} ({method or '?'})", method=method,
                   episodes=[s["episode"] for s in summaries], rewards=[s["reward_sum"] for s in summaries],
-                  steps=[s["steps"] for s in summaries], ended_by=[s["ended_by"] for s in summaries],
+                  steps=[s["steps"] for s in summaries],
                   eval_episodes=[e["after_episode"] for e in evals], eval_lengths=[e["path_length"] for e in evals],
                   eval_reached=[e["reached_goal"] for e in evals], shortest=maps[0]["shortest_path_length"],
                   converged_episode=converged, power_off_episodes=power_offs)
@@ -163,14 +162,12 @@ def plot_comparison(mcap_paths: list[str | os.PathLike], png_path: str | os.Path
 
 def cmd_plot(args) -> int:
     if len(args.logs) > 1 and not args.out:
-        print("rig plot: several logs need --out (the comparison PNG)", file=sys.stderr)
-        return 2
+        raise UsageError("rig plot: several logs need --out (the comparison PNG)")
     try:
         out = (plot_log(args.logs[0], args.out or png_path_for(args.logs[0])) if len(args.logs) == 1
                else plot_comparison(args.logs, args.out))
     except PlotError as e:
-        print(f"rig plot: {e}", file=sys.stderr)
-        return 2
+        raise UsageError(f"rig plot: {e}") from None
     print(out)
     return 0
 

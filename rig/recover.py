@@ -1,28 +1,21 @@
-"""`rig recover LOG.partial [--out LOG.mcap]`: a complete, indexed MCAP from a log whose writer died.
-
-A run killed (SIGKILL, power loss, a full disk) leaves ``<out>.partial``: a header, the schemas and
-channels, every chunk finished before the end, and maybe half a chunk; no summary, no indexes, no footer.
-The mcap library's indexed reader (``make_reader(f).iter_messages()``) cannot read that. Recovery reads
-the file record by record with mcap's StreamReader up to the first incomplete or damaged record and writes
-everything before it (schemas, channels, messages with their times and sequence numbers, metadata,
-attachments) through mcap's Writer, which adds the chunk indexes, the summary and the footer, as the mcap
-CLI's `recover` does. The .partial itself is left as it is; an existing file is never replaced.
+"""`rig recover LOG.partial [--out LOG.mcap]`: a complete, indexed MCAP from a log whose writer died
+(docs/log-format.md, "A killed run"). The file is read record by record with mcap's StreamReader up to the
+first incomplete or damaged record; everything before it goes through mcap's Writer, which adds the chunk
+indexes, the summary and the footer, as the mcap CLI's `recover` does.
 """
 
 from __future__ import annotations
 
 import io
 import os
-import sys
 from dataclasses import dataclass
 from itertools import chain, count
 from pathlib import Path
 
 from rig import log as L
+from rig.cli import EXIT_OK, UsageError
 from rig.places import PARTIAL_SUFFIX
 from rig.runfiles import first_free
-
-EXIT_OK, EXIT_BAD_INPUT = 0, 2
 
 
 class RecoverError(Exception):
@@ -129,8 +122,7 @@ def cmd_recover(args) -> int:
     try:
         r = recover(Path(args.partial), Path(args.out) if args.out else None)
     except RecoverError as e:
-        print(f"rig recover: {e}", file=sys.stderr)
-        return EXIT_BAD_INPUT
+        raise UsageError(f"rig recover: {e}") from None
     ending = "the source was complete" if r.complete else f"the source ends in an incomplete record ({r.stopped_at})"
     print(f"{r.path}: {r.messages} messages, {r.attachments} attachments, {r.metadata} metadata records "
           f"recovered; {ending}")

@@ -1,16 +1,13 @@
 """Sweep files (YAML, docs/paper-reproduction.md): which scenarios, methods, learning variants, seeds and
-firmware images a `rig bench` runs, validated like scenarios (errors name file, line and field).
-
-A sweep expands into runs, one per scenario x method x variant x firmware x seed. Each run is a scenario of
-its own: the scenario file with ``learning.method`` set to the run's method, that method's own overrides
-(``learning.<method>``) folded in, the variant's overrides on top, and the firmware image replaced when the
-sweep names images. Running it with the run's seed is exactly ``rig run`` of that file with ``--seed``.
+firmware images a `rig bench` runs, validated like scenarios (errors name file, line and field). How a
+sweep expands into runs, each exactly a `rig run --seed` of its derived scenario file: docs/paper-reproduction.md.
 """
 
 from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from itertools import product
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +21,7 @@ from rig.scenario import (
     _Doc,
     _Section,
     load_scenario,
+    method_list,
     parse_scenario,
     read_source,
 )
@@ -34,7 +32,6 @@ TOP = ("scenarios", "methods", "variants", "seeds", "firmwares", "episodes", "ti
 DEFAULT_TIMEOUT_S = 900.0  # wall seconds one run may take before it becomes an error row
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")  # names that are safe in file names and CSV cells
 _SEED_RANGE = re.compile(r"^\s*(\d+)\s*\.\.\s*(\d+)\s*$")
-MAX_SEED = 0xFFFF
 
 
 class SweepError(ScenarioError):
@@ -94,16 +91,11 @@ class Sweep:
 
     def jobs(self) -> list[Job]:
         """Every run, in the canonical order of results.csv."""
-        out = []
-        for sc_path, sc_name in zip(self.scenarios, self.scenario_names, strict=True):
-            for method in self.methods:
-                for v in self.variants:
-                    for fw_name, fw_path in self.firmwares:
-                        for seed in self.seeds:
-                            out.append(Job(RunKey(sc_name, method, v.name, fw_name, seed), str(sc_path),
-                                           v.for_method(method), str(fw_path) if fw_path else None,
-                                           self.episodes, self.timeout_s))
-        return out
+        scenarios = zip(self.scenarios, self.scenario_names, strict=True)
+        return [Job(RunKey(sc_name, method, v.name, fw_name, seed), str(sc_path), v.for_method(method),
+                    str(fw_path) if fw_path else None, self.episodes, self.timeout_s)
+                for (sc_path, sc_name), method, v, (fw_name, fw_path), seed
+                in product(scenarios, self.methods, self.variants, self.firmwares, self.seeds)]
 
 
 def derived_text(sc: Scenario, method: str, overrides: dict[str, Any], firmware: str | None,
@@ -161,8 +153,8 @@ def parse_seeds(text: str) -> tuple[int, ...]:
             seeds = tuple(int(x) for x in text.split(","))
         except ValueError:
             raise ValueError(f"{text!r}: expected FIRST..LAST or A,B,C") from None
-    if len(set(seeds)) != len(seeds) or any(not 0 <= x <= MAX_SEED for x in seeds):
-        raise ValueError(f"{text!r}: seeds must be distinct, in 0..{MAX_SEED}")
+    if len(set(seeds)) != len(seeds) or any(not 0 <= x <= P.SEED_MAX for x in seeds):
+        raise ValueError(f"{text!r}: seeds must be distinct, in 0..{P.SEED_MAX}")
     return seeds
 
 
@@ -185,8 +177,8 @@ def _seeds(doc: _Doc, v: Any) -> tuple[int, ...]:
     else:
         raise doc.error("seeds", f"expected FIRST..LAST or a non-empty list of integers, got {v!r}")
     for s in seeds:
-        if not 0 <= s <= MAX_SEED:
-            raise doc.error("seeds", f"seed {s} is outside 0..{MAX_SEED}")
+        if not 0 <= s <= P.SEED_MAX:
+            raise doc.error("seeds", f"seed {s} is outside 0..{P.SEED_MAX}")
     return tuple(seeds)
 
 
@@ -202,7 +194,7 @@ def _variants(doc: _Doc, top: _Section, methods: tuple[str, ...]) -> tuple[Varia
     raw = top.raw("variants")
     if not isinstance(raw, dict) or not raw:
         raise doc.error("variants", "expected a mapping of variant names to learning overrides")
-    known = (*(k for k in LEARNING_PARAMS if k != "seed"), *_extra_learning_fields(), *P.METHOD_NAMES)
+    known = (*(k for k in LEARNING_PARAMS if k != "seed"), *P.METHOD_NAMES)
     out = []
     for name, body in raw.items():
         path = f"variants.{name}"
@@ -220,14 +212,6 @@ def _variants(doc: _Doc, top: _Section, methods: tuple[str, ...]) -> tuple[Varia
                 per_method[m] = dict(sub.value)
         out.append(Variant(name, common, per_method))
     return tuple(out)
-
-
-def _extra_learning_fields() -> tuple[str, ...]:
-    """Learning fields a scenario accepts beyond the numeric parameters (switches of the improved method),
-    so a variant can override whatever a scenario's learning block can say."""
-    from rig import scenario as S
-    base = set(LEARNING_PARAMS) | {"method", "methods"} | set(P.METHOD_NAMES)
-    return tuple(k for k in S.LEARNING if k not in base)
 
 
 def parse_sweep(text: str, filename: str = "<sweep>", base_dir: Path | None = None) -> Sweep:
@@ -254,14 +238,7 @@ def parse_sweep(text: str, filename: str = "<sweep>", base_dir: Path | None = No
         names.append(sc.name)
         loaded.append(sc)
     # methods
-    ms = top.raw("methods")
-    choices = tuple(P.METHOD_NAMES)
-    if not isinstance(ms, list) or not ms or len(set(map(str, ms))) != len(ms):
-        raise doc.error("methods", f"expected a list of distinct methods from {', '.join(choices)}")
-    for i, m in enumerate(ms):
-        if m not in choices:
-            raise doc.error(f"methods[{i}]", f"{m!r} is not one of {', '.join(choices)}")
-    methods = tuple(ms)
+    methods = method_list(doc, "methods", top.raw("methods"))
     variants = _variants(doc, top, methods)
     seeds = _seeds(doc, top.raw("seeds"))
     # firmwares

@@ -1,20 +1,7 @@
-"""Run logs in the rerun viewer: convert an MCAP run log (docs/log-format.md) into a rerun recording.
+"""Run logs in the rerun viewer: an MCAP run log (docs/log-format.md) converted into a rerun recording.
 
 rerun does not decode the JSON channels of an MCAP file by itself, so the rig converts them into rerun
-archetypes (docs/viewing-and-checks.md has the entity list):
-
-- the grid world (walls, static obstacles, start, goal, BFS shortest path) as static 2D shapes, the moving
-  obstacles and the robot per step, the robot's path after each learning episode and each evaluation;
-- the greedy policy as arrows and the Q values (max over actions) as a heat map after each episode;
-- reward, steps, collisions per episode, evaluation path length against the shortest, energy per step,
-  battery cycles, step cycles as time series;
-- power events, the serial traffic (hex), the rig's own log as text logs; EEPROM statistics, the scenario,
-  the expectations and the run summary as text documents.
-
-Three timelines: ``step`` (SENSOR frame index over the whole run, learning and evaluations), ``episode``
-(learning episodes done) and ``emulated_time`` (the log's time stamps). Every entity that changes is on all
-three. All of it is sent in bulk with ``send_columns`` (one call per entity), the default blueprint is
-embedded, and the recording id is derived from the log's bytes so the same log gives the same recording.
+archetypes; docs/viewing-and-checks.md ("rerun") has the timelines, the entities and how they are sent.
 """
 
 from __future__ import annotations
@@ -36,6 +23,7 @@ import numpy as np
 from rig import log as L
 from rig import messages as M
 from rig import protocol as P
+from rig.cli import UsageError
 
 APPLICATION_ID = "qrobot-rig"
 # uuid5 namespace of the recording ids: recording id = uuid5(namespace, sha256 of the MCAP file).
@@ -148,10 +136,7 @@ def _viridis(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
 
 
 def blueprint():
-    """The default layout: the world and the final Q table on the left; each quantity of its own scale in
-    its own plot on the right (per episode and per evaluation against the episode; the per-step ones, in
-    tabs, against the step); the rig's log, the serial traffic, the EEPROM statistics and the run in tabs.
-    The episode is the active timeline."""
+    """The default layout (docs/viewing-and-checks.md, "How it is sent"); the episode is the active timeline."""
     import rerun.blueprint as rrb
 
     def plot(name: str, *entities: str):
@@ -233,6 +218,9 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         rec.send_columns(entity, indexes=index, columns=cols)
         rows[entity] = rows.get(entity, 0) + n
 
+    def curve(entity: str, index, values) -> None:
+        columns(entity, index, rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)), len(values))
+
     scenario = log.metadata.get(L.META_SCENARIO, {})
     rec.send_recording_name(f"{scenario.get('name', Path(mcap_path).stem)} ({scenario.get('method', '?')})")
     rec.flush()  # through the micro-batcher like a static log: its own chunk, before the bulk columns
@@ -249,10 +237,9 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         static("/world/grid/obstacles", rr.Boxes2D(centers=[_xy(r, c) for r, c in wmap["obstacles"]],
                                                    half_sizes=[(0.5, 0.5)] * len(wmap["obstacles"]),
                                                    colors=COLOR_OBSTACLE, draw_order=DRAW_OBSTACLE))
-    static("/world/grid/start", rr.Boxes2D(centers=[_xy(*wmap["start"])], half_sizes=[(0.45, 0.45)],
-                                           colors=COLOR_START, labels=["S"], draw_order=DRAW_OBSTACLE))
-    static("/world/grid/goal", rr.Boxes2D(centers=[_xy(*wmap["goal"])], half_sizes=[(0.45, 0.45)],
-                                          colors=COLOR_GOAL, labels=["G"], draw_order=DRAW_OBSTACLE))
+    for name, color, label in (("start", COLOR_START, "S"), ("goal", COLOR_GOAL, "G")):
+        static(f"/world/grid/{name}", rr.Boxes2D(centers=[_xy(*wmap[name])], half_sizes=[(0.45, 0.45)],
+                                                 colors=color, labels=[label], draw_order=DRAW_OBSTACLE))
     if wmap["shortest_path"]:
         static("/world/shortest_path", rr.LineStrips2D([[_centre(c, width) for c in wmap["shortest_path"]]],
                                                        colors=COLOR_SHORTEST, radii=0.15, draw_order=DRAW_PATH))
@@ -282,8 +269,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         heads = np.array([P.DIRECTIONS[m.data["heading"]][::-1] for m in states], dtype=np.float32) * ARROW_LENGTH
         columns("/world/robot/heading", tl.columns(times, steps, eps),
                 rr.Arrows2D.columns(origins=pos, vectors=heads), len(states))
-        columns("/curves/step/energy", tl.columns(times, steps, eps, STEP_AND_TIME),
-                rr.Scalars.columns(scalars=np.array([m.data["energy"] for m in states], dtype=np.float64)), len(states))
+        curve("/curves/step/energy", tl.columns(times, steps, eps, STEP_AND_TIME), [m.data["energy"] for m in states])
         if wmap["moving"]:
             lengths = [len(m.data["moving_obstacles"]) for m in states]
             centres = [_xy(r, c) for m in states for r, c in m.data["moving_obstacles"]]
@@ -295,9 +281,8 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
     actions = log.topic(M.ACTION.topic)
     if actions:
         times = [m.log_time for m in actions]
-        columns("/curves/step/step_cycles", tl.columns(times, None, None, STEP_AND_TIME),
-                rr.Scalars.columns(scalars=np.array([m.data["step_cycles"] for m in actions], dtype=np.float64)),
-                len(actions))
+        curve("/curves/step/step_cycles", tl.columns(times, None, None, STEP_AND_TIME),
+              [m.data["step_cycles"] for m in actions])
 
     # ---- per episode: curves, the path, Q heat map and greedy policy ----
     summaries = log.topic(M.EPISODE_SUMMARY.topic)
@@ -306,9 +291,8 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         eps = [m.data["episode"] for m in summaries]
         for field, entity in (("reward_sum", "reward"), ("steps", "steps"), ("collisions", "collisions"),
                               ("battery_cycle", "battery_cycle")):
-            columns(f"/curves/episode/{entity}", tl.columns(times, None, eps, EPISODE_ONLY),
-                    rr.Scalars.columns(scalars=np.array([m.data[field] for m in summaries], dtype=np.float64)),
-                    len(summaries))
+            curve(f"/curves/episode/{entity}", tl.columns(times, None, eps, EPISODE_ONLY),
+                  [m.data[field] for m in summaries])
     _episode_paths(rec, tl, states, columns, width)
     qs = log.topic(M.Q_TABLE.topic)
     if qs:
@@ -333,8 +317,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
                 rr.Arrows2D.columns(origins=np.tile(origins, (len(qs), 1)), vectors=vec,
                                     colors=np.tile(np.array(COLOR_POLICY, np.uint8), (len(qs) * len(free), 1)))
                 .partition([len(free)] * len(qs)), len(qs))
-        columns("/curves/episode/max_q", tl.columns(times, None, eps, EPISODE_ONLY),
-                rr.Scalars.columns(scalars=best.reshape(len(qs), -1).max(axis=1)), len(qs))
+        curve("/curves/episode/max_q", tl.columns(times, None, eps, EPISODE_ONLY), best.reshape(len(qs), -1).max(axis=1))
         # the last table, static: the Q view shows it whatever the time cursor
         static("/q/final/heatmap", rr.Image(heat[-1], color_model="RGB", draw_order=DRAW_HEAT))
         static("/q/final/policy", rr.Arrows2D(origins=origins, vectors=vec[-len(free):] if free else np.zeros((0, 2)),
@@ -347,9 +330,8 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         eps = [m.data["after_episode"] for m in evals]
         for field, entity in (("path_length", "path_length"), ("shortest_path_length", "shortest"),
                               ("collisions", "collisions")):
-            vals = [m.data[field] if m.data[field] is not None else np.nan for m in evals]
-            columns(f"/curves/evaluation/{entity}", tl.columns(times, None, eps, EPISODE_ONLY),
-                    rr.Scalars.columns(scalars=np.array(vals, dtype=np.float64)), len(evals))
+            curve(f"/curves/evaluation/{entity}", tl.columns(times, None, eps, EPISODE_ONLY),
+                  [m.data[field] if m.data[field] is not None else np.nan for m in evals])
         strips = [[_centre(c, width) for c in m.data["path"]] for m in evals]
         columns("/world/path/evaluation", tl.columns(times, None, eps),
                 rr.LineStrips2D.columns(strips=strips, colors=np.tile(np.array(COLOR_EVAL, np.uint8), (len(evals), 1)),
@@ -473,10 +455,8 @@ def _run_group(cmd: list[str], env: dict[str, str], out: Path, timeout_s: float)
 
 def screenshot(mcap_path: str | os.PathLike, png_path: str | os.PathLike,
                size: tuple[int, int] = SCREENSHOT_SIZE) -> Path:
-    """A PNG of the viewer on a log, with the default layout (rerun's --screenshot-to). The viewer needs a
-    window and a GPU driver: without a display it runs under Xvfb (``xvfb-run``, Debian package xvfb), and
-    without a GPU on Mesa's software Vulkan driver (lavapipe, Debian package mesa-vulkan-drivers; Mesa's GL
-    driver lacks the R32Float render target rerun needs)."""
+    """A PNG of the viewer on a log, with the default layout (rerun's --screenshot-to); without a display it
+    runs under Xvfb, without a GPU on Mesa's lavapipe (docs/viewing-and-checks.md, "Screenshots", says why)."""
     png = Path(png_path)
     if not png.parent.is_dir():
         raise ViewError(f"{png}: the directory {png.parent} does not exist")
@@ -512,11 +492,9 @@ def cmd_view(args) -> int:
             return 0
         stats = view(args.log, args.save)
     except ViewError as e:
-        print(f"rig view: {e}", file=sys.stderr)
-        return 2
+        raise UsageError(f"rig view: {e}") from None
     except (KeyError, ValueError, IndexError, TypeError) as e:  # schema-valid JSON that does not fit together
-        print(f"rig view: {args.log}: inconsistent log content ({type(e).__name__}: {e})", file=sys.stderr)
-        return 2
+        raise UsageError(f"rig view: {args.log}: inconsistent log content ({type(e).__name__}: {e})") from None
     if args.save:
         print(f"{stats.rrd_path}: {len(stats.entities)} entities, {sum(stats.rows.values())} rows, "
               f"recording id {stats.recording_id}")

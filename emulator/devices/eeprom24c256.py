@@ -26,7 +26,6 @@ PAGE_SIZE = 64
 ADDRESS_MASK = EEPROM_SIZE - 1
 PAGE_OFFSET_MASK = PAGE_SIZE - 1
 ERASED_BYTE = 0xFF
-DEVICE_TYPE_CODE = 0b1010     # upper nibble of the device address byte
 WRITE_CYCLE_S = 5e-3          # tWR, datasheet maximum
 BITS_PER_BYTE = 8
 RW_READ = 1
@@ -317,12 +316,10 @@ class Eeprom24C256(BoardDevice):
         eeprom_reset_bus(rec)
 
     def attach(self, bus, index: int) -> None:
-        old = getattr(self, "rec", None)
         old_mem = getattr(self, "_mem", None)
-        self.rec = bus.eeproms[index]   # the record the compiled loop updates
+        super().attach(bus, index)
         self._mem = bus.eeprom_memory[index]
-        if old is not None:
-            bus.eeproms[index] = old
+        if old_mem is not None:
             self._mem[:] = old_mem
 
     # ----- state -----

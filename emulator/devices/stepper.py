@@ -20,8 +20,7 @@ from emulator.pins import HALF_STEP_SEQUENCE, PORT_MOTORS
 RELEASED = 0b0000
 COIL_MASK = 0b1111
 N_POSITIONS = len(HALF_STEP_SEQUENCE)
-HALF_STEP = 1
-FULL_STEP = 2
+FULL_STEP = 2  # positions; one position is a half-step
 UNKNOWN = -1
 POSITION_OF = np.full(COIL_MASK + 1, UNKNOWN, dtype=np.int64)
 for _index, _pattern in enumerate(HALF_STEP_SEQUENCE):
@@ -105,10 +104,7 @@ class StepperDecoder(BoardDevice):
         self.restart(RELEASED)
 
     def attach(self, bus, index: int) -> None:
-        old = getattr(self, "rec", None)
-        self.rec = bus.steppers[index]   # the record the compiled loop updates
-        if old is not None:
-            bus.steppers[index] = old
+        super().attach(bus, index)
         self.rec["port"], self.rec["shift"], self.rec["mask"] = self.port, self.shift, self.watch_mask
 
     @property
