@@ -19,11 +19,11 @@ from emulator.pins import CLOCK_HZ
 from emulator.timers import sync, t2_baud, timer01_step, timer2_step, timer_horizon, timer_runs
 from emulator.uart import (
     NO_LIMIT,
+    baud_source_changed,
     receive_bit_cycles,
     start_tx,
     tx_finish,
     tx_queue,
-    tx_reckon,
     uart_events,
     uart_horizon,
 )
@@ -107,13 +107,13 @@ def pins_changed(sfr, st, pins, t):
         elif not t2_baud(t2con):
             sfr[SFR.I_TL2] = sfr[SFR.I_RCAP2L]
             sfr[SFR.I_TH2] = sfr[SFR.I_RCAP2H]
+    baud_source_changed(sfr, st)   # a gate (INT1) or counter input of the baud timer may have changed
 
 
 @njit(cache=True, _nrt=False)
 def _horizon(sfr, st, rxq, now):
-    """Next cycle at which something can happen that the run loop must act on."""
-    if (st.tx_busy and st.tx_source != 0) or (st.line_busy and st.line_source != 0):
-        tx_reckon(sfr, st)     # the baud source may have changed: when do TI and the stop bit come?
+    """Next cycle at which something can happen that the run loop must act on (the UART's cycles are
+    re-predicted where the baud source can change: baud_source_changed)."""
     h = uart_horizon(st, rxq, st.until)
     if st.flag_hold > now and st.flag_hold < h:
         h = st.flag_hold
@@ -209,6 +209,7 @@ def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
                 sfr[SFR.I_TCON] |= SFR.TCON_IE0
             if not (v & SFR.TCON_IT1) and not (p3 & SFR.P3_INT1):
                 sfr[SFR.I_TCON] |= SFR.TCON_IE1
+        baud_source_changed(sfr, st)
     elif kind == K_SCON:
         if st.tx_busy and not st.line_busy and st.tx_done <= t:
             tx_finish(sfr, st, t)     # TI was set before this write
@@ -346,6 +347,7 @@ def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, r
     xsize = xram.shape[0]
     st.until = until
     pins_changed(sfr, st, pins, cycles)
+    baud_source_changed(sfr, st)    # the host may have set registers since the last run
     horizon = _horizon(sfr, st, rxq, cycles)
     irq_check = True
     awake = st.cpu_state == CPU_RUN

@@ -127,12 +127,11 @@ def start_tx(sfr, st, v, t):
     bits = 10 if mode == 1 else 11     # start, 8 data (, TB8), stop
     if sfr[SFR.I_T2CON] & SFR.T2_TCLK:
         st.tx_source = 2
-        done = st.t2_overflows
         per_bit = BITS_PER_TICK
     else:
         st.tx_source = 1
-        done = st.t1_overflows
         per_bit = BITS_PER_TICK if (st.uart_restart or (sfr[SFR.I_PCON] & SFR.PCON_SMOD)) else 2 * BITS_PER_TICK
+    done = _overflows(st, st.tx_source)
     if st.uart_restart:
         st.tx_overflows = done + bits * per_bit
         st.tx_stop_bit = 0
@@ -161,6 +160,15 @@ def tx_reckon(sfr, st):
         left = st.line_overflows - _overflows(st, st.line_source)
         if left > 0:
             st.line_done = overflow_cycle(sfr, st, st.line_source, left)
+
+
+@njit(cache=True, _nrt=False, inline="always")
+def baud_source_changed(sfr, st):
+    """A write that may change the baud source's rate or its running (a timer SFR, or a pin a timer is
+    gated or clocked by): while a byte or its stop bit is clocked by the baud source, re-predict their
+    cycles. Only there: the prediction does not change while the timers just count."""
+    if (st.tx_busy and st.tx_source != 0) or (st.line_busy and st.line_source != 0):
+        tx_reckon(sfr, st)
 
 
 @njit(cache=True, _nrt=False, inline="always")

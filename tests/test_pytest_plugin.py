@@ -15,7 +15,12 @@ import pytest
 
 import emulator.urlhandler.protocol_emu  # noqa: F401 - imported before pytester snapshots sys.modules (see above)
 import rig.link  # noqa: F401
+from emulator.uart import resample
 from rig.cli import main as rig_main
+
+# numba imports some of its own modules on the first load of a compiled function (its target's registries):
+# done here, before a pytester snapshot, or an inner session drops them and the next load registers twice
+resample(0x55, 10.0, 10.0)
 
 pytest_plugins = ["pytester"]
 
