@@ -90,6 +90,8 @@ class Board:
         self._received: deque[tuple[int, int]] = deque()
         self._lost_while_stopped = 0   # host bytes that reached a board that was off or held in reset
         self._rejected = 0             # host bytes the UART rejected in earlier power cycles
+        self.baudrate = 0              # none yet: set_baudrate sets it and the line's time unit
+        self._line_free = (0, 1)       # (board cycle * den at which the line is free, den)
         self.set_baudrate(baudrate)
         self.power_on()
 
@@ -183,12 +185,12 @@ class Board:
     def set_baudrate(self, baudrate: int) -> None:
         if baudrate <= 0:
             raise EmulatorError(f"baud rate must be positive, got {baudrate}")
-        if baudrate == getattr(self, "baudrate", None):
+        if baudrate == self.baudrate:
             return        # pyserial reconfigures the port at every timeout change: nothing to redo then
         self.baudrate = baudrate
         # bit time = clock / (12 * baud) cycles: line times are integers in units of 1 / (12 * baud) cycle
         den = CLOCKS_PER_MACHINE_CYCLE * baudrate
-        free, old_den = getattr(self, "_line_free", (0, den))
+        free, old_den = self._line_free
         self._line_free = (-(-free * den // old_den), den)   # (rounded up if bytes are still in flight)
         self.line_bit_cycles = self.clock_hz / den
 

@@ -8,12 +8,12 @@ emulator/interrupts.py): docs/emulator.md, "Core internals". The hot loop pays o
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from emulator import sfr as SFR
 from emulator.cpustate import CPU_IDLE, CPU_PD, CPU_RUN, StateView, new_state
 from emulator.devices.bus import Bus, bus_pins
 from emulator.interrupts import enter_interrupt, pick_interrupt, push_return_address, raise_hold
+from emulator.jit import compiled
 from emulator.opcodes import CYCLES, HANDLER, LENGTHS, H, instruction, operand_offsets
 from emulator.pins import CLOCK_HZ
 from emulator.timers import sync, t2_baud, timer01_step, timer2_step, timer_horizon, timer_runs
@@ -66,7 +66,7 @@ class ImageTooLarge(ValueError):
 
 # ----- Pins, horizon, events -----
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _external_flag(tcon, it, ie, pin, fall3, new3):
     """IEx after a P3 pin change: set on a falling edge (ITx = 1), else it follows the pin's low level."""
     if tcon & it:
@@ -74,7 +74,7 @@ def _external_flag(tcon, it, ie, pin, fall3, new3):
     return tcon & ~ie & 0xFF if new3 & pin else tcon | ie
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def pins_changed(sfr, st, pins, t):
     """Re-evaluate P1/P3 pin levels (latch & external level) at cycle t: INT0/INT1 flags, counter
     inputs, T2EX. Timers are synchronised first with the old levels."""
@@ -110,7 +110,7 @@ def pins_changed(sfr, st, pins, t):
     baud_source_changed(sfr, st)   # a gate (INT1) or counter input of the baud timer may have changed
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _horizon(sfr, st, rxq, now):
     """Next cycle at which something can happen that the run loop must act on (the UART's cycles are
     re-predicted where the baud source can change: baud_source_changed)."""
@@ -121,7 +121,7 @@ def _horizon(sfr, st, rxq, now):
     return st.horizon
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _events(sfr, st, rxq, rxq_bit, txq, now, tx_stop):
     """Process what is due at cycle `now`. Returns STOP_TX once `tx_stop` bytes (or a full queue) are
     waiting for the host, else -1."""
@@ -135,7 +135,7 @@ def _events(sfr, st, rxq, rxq_bit, txq, now, tx_stop):
 
 # ----- SFR access -----
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _sfr_read(sfr, st, pins, a, t, latch):
     """Read SFR a (0x80-0xFF): ports give their pins, or their latch for read-modify-write (`latch`)."""
     i = a - 0x80
@@ -153,7 +153,7 @@ def _sfr_read(sfr, st, pins, a, t, latch):
     return np.int64(sfr[i])
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _sfr_write(sfr, st, pins, watch, rxq, a, v, t):
     """Write SFR a (0x80-0xFF). Returns W_* flags for the run loop."""
     i = a - 0x80
@@ -164,12 +164,12 @@ def _sfr_write(sfr, st, pins, watch, rxq, a, v, t):
     return _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t)
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _sync_call(sfr, st, t):
     sync(sfr, st, t)
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _scon_read_call(sfr, st, t):
     """A TI that comes by the end of the reading (two-cycle bit-test) instruction is seen: uCsim's JNB TI
     loops exit one turn earlier than a read at cycle t would (tests/test_cpu_ucsim.py). Out of line, as
@@ -178,7 +178,7 @@ def _scon_read_call(sfr, st, t):
         tx_finish(sfr, st, t + 1)
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
     i = a - 0x80
     kind = SFR_KIND[i]
@@ -238,7 +238,7 @@ def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
 
 # Handler numbers: H.<name> (emulator/opcodes.py), the run loop's single switch.
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _rd(iram, sfr, st, pins, d, t):
     """Direct-address operand read (internal RAM below 0x80, SFR above; ports read their pins)."""
     if d < 0x80:
@@ -246,7 +246,7 @@ def _rd(iram, sfr, st, pins, d, t):
     return _sfr_read(sfr, st, pins, d, t, False)
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _rd_latch(iram, sfr, st, pins, d, t):
     """Direct-address read for read-modify-write instructions (ports read their latch)."""
     if d < 0x80:
@@ -254,7 +254,7 @@ def _rd_latch(iram, sfr, st, pins, d, t):
     return _sfr_read(sfr, st, pins, d, t, True)
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _wr(iram, sfr, st, pins, watch, rxq, d, v, t):
     """Direct-address write; returns the SFR write flags (W_*)."""
     if d < 0x80:
@@ -263,7 +263,7 @@ def _wr(iram, sfr, st, pins, watch, rxq, d, v, t):
     return _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _reg(iram, sfr, op):
     """Internal RAM address of a register operand (opcode columns 6-F): @R0/@R1 (6, 7) point through
     R0/R1, R0..R7 (8-F) are in the bank PSW selects."""
@@ -273,7 +273,7 @@ def _reg(iram, sfr, op):
     return np.int64(iram[bank + (op & 1)])
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _src(iram, sfr, st, pins, op, b1, t):
     """Source operand of the "A, src" rows (b1: the operand byte): column 4 #imm, 5 dir, 6-F a register."""
     column = op & 0x0F
@@ -284,24 +284,24 @@ def _src(iram, sfr, st, pins, op, b1, t):
     return np.int64(b1)
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _bit_byte(bit):
     """Byte address holding bit address `bit`: 0x20-0x2F below 0x80, the bit-addressable SFR above."""
     return 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _read_bit(iram, sfr, st, pins, bit, t):
     return (_rd(iram, sfr, st, pins, _bit_byte(bit), t) >> (bit & 7)) & 1
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _rel(pc, rel):
     """Branch target: the (already advanced) PC plus a signed 8-bit offset."""
     return pc + np.int64(rel) - ((rel & 0x80) << 1)
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _set_cy(sfr, c):
     if c:
         sfr[SFR.I_PSW] |= SFR.PSW_CY
@@ -309,7 +309,7 @@ def _set_cy(sfr, c):
         sfr[SFR.I_PSW] &= ~SFR.PSW_CY & 0xFF
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _add(a, b, c, psw):
     """A + b + c: (result, PSW with CY, AC, OV)."""
     s = a + b + c
@@ -324,7 +324,7 @@ def _add(a, b, c, psw):
     return r, psw
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _logic(h, v, x):
     if h == H.ORL_DIR_A or h == H.ORL_DIR_IMM:
         return v | x
@@ -335,7 +335,7 @@ def _logic(h, v, x):
 
 # ----- The run loop -----
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, rxq_bit, txq,
          steppers, eeproms, eeprom_memory, max_instr, until, tx_stop, cycle_base, device_until):
     """Execute (docs/emulator.md). Board devices see their pins at board cycle cycle_base + cycles;
@@ -679,7 +679,7 @@ def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, r
     return reason
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _device_log_full(steppers):
     for i in range(steppers.shape[0]):
         if steppers[i].n_faults >= steppers[i].faults.shape[0]:

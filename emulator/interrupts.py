@@ -7,15 +7,15 @@ polled in the next cycle); `raise_hold` keeps the poll away until then.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from emulator import sfr as SFR
 from emulator.cpustate import CPU_IDLE, CPU_RUN
+from emulator.jit import compiled
 
 VECTORS = np.array([0x03, 0x0B, 0x13, 0x1B, 0x23, 0x2B], dtype=np.int64)  # INT0 T0 INT1 T1 serial T2
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def raise_hold(st, raised_in, now):
     """An interrupt flag was raised in cycle `raised_in`: the interrupt system can see it only
     st.flag_lag cycles later."""
@@ -24,7 +24,7 @@ def raise_hold(st, raised_in, now):
         st.flag_hold = visible
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def push_return_address(iram, sfr, st, pc):
     """Push a 16-bit PC, low byte first (LCALL, ACALL, interrupt vectoring)."""
     sp = (sfr[SFR.I_SP] + 1) & 0xFF
@@ -36,7 +36,7 @@ def push_return_address(iram, sfr, st, pc):
         st.max_sp = sp
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def pick_interrupt(sfr, st):
     """Index (0..5) of the interrupt to take now, or -1."""
     ie = sfr[SFR.I_IE]
@@ -69,7 +69,7 @@ def pick_interrupt(sfr, st):
     return -1
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def enter_interrupt(iram, sfr, st, pc, k):
     """Vector to interrupt k: clear the flags the hardware clears, push PC, raise the level."""
     tcon = sfr[SFR.I_TCON]

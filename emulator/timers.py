@@ -8,14 +8,14 @@ enabled overflow becomes visible to the interrupt system.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from emulator import sfr as SFR
+from emulator.jit import compiled
 
 T2_BAUD_INCREMENTS_PER_CYCLE = 6   # timer 2 as baud generator counts at Fosc/2
 NO_LIMIT = 1 << 62                 # "never" as a cycle
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _advance(count, n, modulus, reload):
     """Count n increments of a counter wrapping at modulus to reload.
     Returns (new count, overflows, increments up to and including the last overflow)."""
@@ -31,7 +31,7 @@ def _advance(count, n, modulus, reload):
     return reload + rest % period, ovf, first + (ovf - 1) * period
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _hold(sfr, st, t_end, last_j, per_cycle, ie_bit):
     """Datasheet profile: an overflow that happened too recently is not yet visible to the poll.
 
@@ -47,7 +47,7 @@ def _hold(sfr, st, t_end, last_j, per_cycle, ie_bit):
             st.flag_hold = visible
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def timer01_step(sfr, st, which, n, t_end):
     """Advance timer 0 or 1 by n increments (already gated). Sets TF on overflow."""
     tmod = sfr[SFR.I_TMOD] >> (4 * which)
@@ -86,7 +86,7 @@ def timer01_step(sfr, st, which, n, t_end):
         _hold(sfr, st, t_end, last, 1, SFR.IE_ET0 if which == 0 else SFR.IE_ET1)
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def timer_runs(sfr, st, which):
     tcon = sfr[SFR.I_TCON]
     tr = SFR.TCON_TR0 if which == 0 else SFR.TCON_TR1
@@ -100,12 +100,12 @@ def timer_runs(sfr, st, which):
     return True
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def t2_baud(t2con):
     return (t2con & (SFR.T2_RCLK | SFR.T2_TCLK)) != 0
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def timer2_step(sfr, st, n, t_end, per_cycle):
     t2con = sfr[SFR.I_T2CON]
     count = np.int64(sfr[SFR.I_TH2]) * 256 + sfr[SFR.I_TL2]
@@ -123,7 +123,7 @@ def timer2_step(sfr, st, n, t_end, per_cycle):
         _hold(sfr, st, t_end, last, per_cycle, SFR.IE_ET2)
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def sync(sfr, st, t):
     """Bring timer 0/1/2 registers up to cycle t."""
     dt = t - st.tsync
@@ -150,7 +150,7 @@ def sync(sfr, st, t):
     st.tsync = t
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def first_overflow_increments(sfr, which):
     """Increments until timer 0/1 next overflows, from its current registers."""
     mode = (sfr[SFR.I_TMOD] >> (4 * which)) & 3
@@ -163,7 +163,7 @@ def first_overflow_increments(sfr, which):
     return 8192 - (th * 32 + (tl & 0x1F))
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def timer_horizon(sfr, st, h):
     """The earliest of h and the cycles at which an enabled timer overflow becomes visible to the poll."""
     ie = sfr[SFR.I_IE]
@@ -187,7 +187,7 @@ def timer_horizon(sfr, st, h):
     return h
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def overflow_cycle(sfr, st, which, r):
     """Cycle at which timer 1 (which = 1) or timer 2 as baud generator (which = 2) overflows for the r-th
     time (r >= 1) from its registers at st.tsync, if nothing is written meanwhile; NO_LIMIT if it does

@@ -9,11 +9,11 @@ resampled as the receiver would see the sender's waveform (garbled, or lost on a
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from emulator import sfr as SFR
 from emulator.cpustate import CLOCKS_PER_MACHINE_CYCLE as CLOCKS_PER_CYCLE
 from emulator.interrupts import raise_hold
+from emulator.jit import compiled
 from emulator.timers import NO_LIMIT, overflow_cycle, sync
 
 BITS_PER_TICK = 16               # the UART's divide-by-16 counter: baud-clock ticks per bit
@@ -24,7 +24,7 @@ TX_BYTE, TX_DONE, TX_BIT = 0, 1, 2   # txq columns: byte, completion cycle, firm
 LOST = -1
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def bit_clocks(sfr, use_t2):
     """Oscillator clocks per bit in UART modes 1 and 3; 0 if the baud source does not run."""
     if use_t2:
@@ -48,7 +48,7 @@ def bit_clocks(sfr, use_t2):
     return period * div * CLOCKS_PER_CYCLE
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def frame_cycles(sfr, transmit):
     """Machine cycles of one UART frame in the current mode; 0 if the baud source is off."""
     mode = sfr[SFR.I_SCON] >> 6
@@ -66,7 +66,7 @@ def frame_cycles(sfr, transmit):
     return (bits * bit + CLOCKS_PER_CYCLE - 1) // CLOCKS_PER_CYCLE
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def receive_bit_cycles(sfr):
     """Receive bit time in machine cycles (timer 1 with SMOD, or timer 2 with RCLK); 0 if off."""
     mode = sfr[SFR.I_SCON] >> 6
@@ -78,7 +78,7 @@ def receive_bit_cycles(sfr):
     return np.int64(round(bit_clocks(sfr, use_t2) / CLOCKS_PER_CYCLE))
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def resample(value, sender_bit, receiver_bit):
     """What a receiver with bit time `receiver_bit` reads from an 8N1 frame sent with `sender_bit`.
 
@@ -93,7 +93,7 @@ def resample(value, sender_bit, receiver_bit):
     return out
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _level(value, t, sender_bit):
     cell = int(t // sender_bit)     # 0: start bit, 1..8: data bits, then stop bit and idle line
     if cell == 0:
@@ -103,7 +103,7 @@ def _level(value, t, sender_bit):
     return 1
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def start_tx(sfr, st, v, t):
     """A write to SBUF at cycle t starts a transmission (never completes if the baud source is off).
 
@@ -142,12 +142,12 @@ def start_tx(sfr, st, v, t):
     tx_reckon(sfr, st)
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _overflows(st, source):
     return st.t1_overflows if source == 1 else st.t2_overflows
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def tx_reckon(sfr, st):
     """The cycles of the byte on TXD (TI) and of the stop bit still on the line (the host's byte) from the
     baud source's registers at st.tsync, after any write that may change its rate. A roll-over already
@@ -162,7 +162,7 @@ def tx_reckon(sfr, st):
             st.line_done = overflow_cycle(sfr, st, st.line_source, left)
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def baud_source_changed(sfr, st):
     """A write that may change the baud source's rate or its running (a timer SFR, or a pin a timer is
     gated or clocked by): while a byte or its stop bit is clocked by the baud source, re-predict their
@@ -171,7 +171,7 @@ def baud_source_changed(sfr, st):
         tx_reckon(sfr, st)
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def uart_horizon(st, rxq, h):
     """The earliest of h, the completion of the byte on TXD and the arrival of the next host byte."""
     if st.tx_busy and st.tx_done < h:
@@ -183,7 +183,7 @@ def uart_horizon(st, rxq, h):
     return h
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def tx_queue(sfr, st, txq):
     """The stop bit of the byte on the line ended (st.line_done): hand it to the host (the tx queue, with
     the firmware's bit time)."""
@@ -196,7 +196,7 @@ def tx_queue(sfr, st, txq):
         st.tx_count = k + 1
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def tx_finish(sfr, st, now):
     """The byte on TXD raised TI at st.tx_done (<= now); its stop bit ends tx_stop_bit overflows later
     (at once in modes 0 and 2 and in uCsim's timing). An SCON access inside an instruction finishes it
@@ -216,7 +216,7 @@ def tx_finish(sfr, st, now):
         tx_reckon(sfr, st)
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def uart_events(sfr, st, rxq, rxq_bit, txq, now):
     """TI of the byte on TXD, the end of the stop bit on the line (the host has the byte) and the host bytes
     due by `now`. True if a byte reached the host."""

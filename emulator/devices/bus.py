@@ -8,10 +8,10 @@ empty bus. How to add a device: docs/emulator.md, "Board API".
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from emulator.devices.eeprom24c256 import EEPROM_DTYPE, EEPROM_SIZE, ERASED_BYTE, eeprom_update
 from emulator.devices.stepper import STEPPER_DTYPE, stepper_update
+from emulator.jit import compiled
 from emulator.sfr import PORT_ADDRESSES
 
 N_PORTS = len(PORT_ADDRESSES)
@@ -43,7 +43,7 @@ class Bus:
         return masks
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def bus_see_latches(sfr, steppers, eeproms):
     """Every device takes the current latches as already seen (after power-on or reset)."""
     for i in range(steppers.shape[0]):
@@ -52,7 +52,7 @@ def bus_see_latches(sfr, steppers, eeproms):
         eeproms[i].seen = sfr[eeproms[i].port << PORT_SHIFT]
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def bus_drive(pins, eeproms):
     """Recompute the pin levels the devices let the ports take (only the EEPROM drives a pin: SDA)."""
     for port in range(N_PORTS):
@@ -63,7 +63,7 @@ def bus_drive(pins, eeproms):
             pins[e.port] &= ~(1 << e.sda_bit) & 0xFF
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def bus_pins(sfr, pins, steppers, eeproms, eeprom_memory, cycle):
     """A watched latch bit was written at board cycle `cycle`: update the devices whose bits changed.
     Returns True if a pin the devices drive changed level."""

@@ -15,10 +15,10 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-from numba import njit
 
 from emulator.cpustate import CLOCKS_PER_MACHINE_CYCLE
 from emulator.devices.base import RELEASED, BoardDevice
+from emulator.jit import compiled
 from emulator.pins import CLOCK_HZ, EEPROM_I2C_ADDRESS, I2C_SCL_BIT, I2C_SDA_BIT, PORT_I2C
 
 EEPROM_SIZE = 0x8000          # 256 kbit
@@ -78,7 +78,7 @@ def write_cycle_cycles(clock_hz: int) -> int:
 
 # ----- the compiled state machine: `e` is one EEPROM_DTYPE record, `mem` its 32 KB -----
 
-@njit(cache=True, _nrt=False)
+@compiled
 def eeprom_reset_bus(e):
     e.scl = e.sda_master = e.sda_drive = 1
     e.bus, e.receiving = IDLE, DEVICE_ADDRESS
@@ -87,21 +87,21 @@ def eeprom_reset_bus(e):
     e.page_base = e.first_offset = 0
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _clear_page(e):
     if e.page_count:
         e.page_loaded[:] = 0
         e.page_count = 0
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def eeprom_settle(e, mem, cycle):
     """Complete the internal write cycle if it has ended by `cycle`."""
     if e.write_n and cycle >= e.write_end:
         _program(e, mem, cycle)
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _program(e, mem, cycle):
     """End the write cycle at `cycle`: byte i of n is programmed once `start + (i + 1) * tWR // n` has
     passed (all of them at write_end; a power cut before leaves the rest old, the torn-write model)."""
@@ -113,7 +113,7 @@ def _program(e, mem, cycle):
     e.dirty = 1
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def eeprom_update(e, mem, scl, sda, cycle):
     """The master's SCL and SDA levels changed (or were rewritten) at `cycle`."""
     if not e.powered:
@@ -135,7 +135,7 @@ def eeprom_update(e, mem, scl, sda, cycle):
         _sda_change(e, mem, sda, cycle)
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _sda_change(e, mem, sda, cycle):
     before = e.sda_master & e.sda_drive
     e.sda_master = sda
@@ -147,7 +147,7 @@ def _sda_change(e, mem, sda, cycle):
             _stop(e, cycle)
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _start(e):
     # A repeated START aborts a page write that was not ended by STOP: the buffer is discarded.
     _clear_page(e)
@@ -156,7 +156,7 @@ def _start(e):
     e.sda_drive = 1
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _stop(e, cycle):
     if e.bus != IDLE and e.receiving == DATA and not e.read_mode and e.page_count:
         _begin_write(e, cycle)
@@ -165,7 +165,7 @@ def _stop(e, cycle):
     e.sda_drive = 1
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _scl_rising(e):
     line = e.sda_master & e.sda_drive
     if e.bus == RECEIVE and not e.in_ack and e.bits < BITS_PER_BYTE:
@@ -175,7 +175,7 @@ def _scl_rising(e):
         e.master_acked = 1 if line == 0 else 0
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _scl_falling(e, mem, cycle):
     if e.bus == RECEIVE:
         if e.in_ack:
@@ -213,13 +213,13 @@ def _scl_falling(e, mem, cycle):
             e.master_acked = 0
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _byte_ended(e, cycle):
     e.byte_end[e.byte_count % BYTE_LOG] = cycle
     e.byte_count += 1
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _load_transmit_byte(e, mem):
     """Put the byte at the address counter on the bus: its first bit goes out now (SCL is low)."""
     e.shift = mem[e.address_counter]
@@ -228,7 +228,7 @@ def _load_transmit_byte(e, mem):
     e.bits = 1
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _byte_received(e, mem, value, cycle):
     """A whole byte arrived; return True to acknowledge it."""
     if e.receiving == DEVICE_ADDRESS:
@@ -260,7 +260,7 @@ def _byte_received(e, mem, value, cycle):
     return True
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _begin_write(e, cycle):
     # programming order: the address counter's order from the first loaded byte
     n = 0
@@ -277,7 +277,7 @@ def _begin_write(e, cycle):
     e.pages_written += 1
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def eeprom_power_off(e, mem, cycle):
     """Power dies at `cycle`: a write cycle still running is torn per the model."""
     if not e.powered:

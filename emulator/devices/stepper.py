@@ -12,9 +12,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from emulator.devices.base import BoardDevice
+from emulator.jit import compiled
 from emulator.pins import HALF_STEP_SEQUENCE, PORT_MOTORS
 
 RELEASED = 0b0000
@@ -51,7 +51,7 @@ class StepFault:
                 f"{self.to_pattern:04b}: {self.reason}")
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _fault(m, cycle, previous, pattern, skipped):
     k = m.n_faults
     if k < FAULT_CAPACITY:
@@ -63,7 +63,7 @@ def _fault(m, cycle, previous, pattern, skipped):
     m.position = UNKNOWN
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def stepper_update(m, pattern, cycle):
     """The coil pattern is now `pattern` (board cycle `cycle`)."""
     pattern &= COIL_MASK
