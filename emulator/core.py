@@ -56,6 +56,12 @@ W_DEVICE = 8     # a latch bit a board device watches changed
 WATCH_STOP, WATCH_DEVICES = 0, 1   # rows of the watch array: latch bits that stop run() / reach the bus
 IRQ_SKIP_AFTER_THIS = -1   # st.irq_skip marker set by an IE/IP write inside an instruction
 
+# The run loop's one table lookup per instruction: each opcode's handler number, length and machine cycles
+# (emulator/opcodes.py) packed into one word, so that the dependent loads after the opcode fetch are one.
+DISPATCH_LENGTH_SHIFT, DISPATCH_CYCLES_SHIFT = 8, 16
+assert HANDLER.max() < 1 << DISPATCH_LENGTH_SHIFT and LENGTHS.max() < 1 << (DISPATCH_CYCLES_SHIFT - DISPATCH_LENGTH_SHIFT)
+DISPATCH = HANDLER | (LENGTHS << DISPATCH_LENGTH_SHIFT) | (CYCLES << DISPATCH_CYCLES_SHIFT)
+
 # MOV dir,dir: where its two direct addresses are (the table's source-first encoding, declared once)
 MOV_DIR_DIR_DEST, MOV_DIR_DIR_SOURCE = operand_offsets(instruction("MOV", "dir", "dir"))
 
@@ -336,7 +342,7 @@ def _logic(h, v, x):
 # ----- The run loop -----
 
 @compiled
-def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, rxq_bit, txq,
+def _run(code, iram, sfr, xram, pins, watch, state, dispatch, rxq, rxq_bit, txq,
          steppers, eeproms, eeprom_memory, max_instr, until, tx_stop, cycle_base, device_until):
     """Execute (docs/emulator.md). Board devices see their pins at board cycle cycle_base + cycles;
     a watched write after `device_until` (the power is cut by then) stops with STOP_PORT instead."""
@@ -393,11 +399,12 @@ def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, r
             break
 
         op = code[pc]
-        h = handler[op]
+        entry = dispatch[op]      # DISPATCH: handler | length << 8 | cycles << 16
+        h = entry & 0xFF
         b1 = code[(pc + 1) & 0xFFFF]   # operand bytes
         b2 = code[(pc + 2) & 0xFFFF]
         here = pc
-        pc += length[op]          # the table's length; only jumps, calls and returns set the PC below
+        pc += (entry >> DISPATCH_LENGTH_SHIFT) & 0xFF   # the table's length; only jumps, calls and returns set the PC below
         t = cycles + 1            # when this instruction's SFR accesses happen
         w = 0                     # SFR write flags
         if h == H.NOP:
@@ -647,7 +654,7 @@ def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, r
             reason = STOP_ERROR
             break
         pc &= 0xFFFF
-        cycles += cyc[op]
+        cycles += entry >> DISPATCH_CYCLES_SHIFT
         instr += 1
         if w != 0:
             horizon = st.horizon
@@ -810,7 +817,7 @@ class Core:
         bus = self.bus
         max_instr = self.st.instr + max_instructions if max_instructions < NO_LIMIT else NO_LIMIT
         return _run(self.code, self.iram, self.sfr, self.xram, self.port_pins, self._watch, self.state,
-                    CYCLES, LENGTHS, HANDLER, self._rxq, self._rxq_bit, self._txq,
+                    DISPATCH, self._rxq, self._rxq_bit, self._txq,
                     bus.steppers, bus.eeproms, bus.eeprom_memory, max_instr, until_cycle, tx_stop,
                     cycle_base, device_until)
 
