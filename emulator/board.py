@@ -238,10 +238,10 @@ class Board:
                 queue.popleft()
                 self._lost_while_stopped += 1
             return
-        push, base = self.core.rx_push, self._base
+        due = []
         while queue and queue[0][1] <= until:
-            value, arrival, bit = queue.popleft()
-            push(value, arrival - base, bit)
+            due.append(queue.popleft())
+        self.core.rx_push_many(due, offset=self._base)
 
     def _take_back_host_bytes(self) -> None:
         """The run stopped before some handed-over bytes arrived: they are still on the line."""

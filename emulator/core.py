@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from emulator import sfr as SFR
-from emulator.cpustate import CPU_IDLE, CPU_PD, CPU_RUN, StateView, new_state
+from emulator.cpustate import CPU_IDLE, CPU_PD, CPU_RUN, FIELD_INDEX, StateView, new_state
 from emulator.devices.bus import Bus, bus_pins
 from emulator.interrupts import enter_interrupt, pick_interrupt, push_return_address, raise_hold
 from emulator.jit import compiled
@@ -703,8 +703,10 @@ TX_QUEUE_SIZE = 64
 
 
 def _field(name: str) -> property:
-    """A read-only Core attribute: one field of the state record (StateView gives it as an int)."""
-    return property(lambda self: getattr(self.st, name))
+    """A read-only Core attribute: one field of the state record, as an int (read straight from the
+    record's int64 view: the board reads core.cycles several times per host read)."""
+    index = FIELD_INDEX[name]
+    return property(lambda self: int(self._values[index]))
 
 
 class Core:
@@ -731,6 +733,7 @@ class Core:
         self._watch[WATCH_DEVICES] = self.bus.watch_masks()
         self.state = new_state()                       # what the compiled code reads and writes
         self.st = StateView(self.state)                # the same fields, by name
+        self._values = self.state.view(np.int64)       # the same fields, by FIELD_INDEX
         self._rxq = np.zeros((RX_QUEUE_SIZE, 2), dtype=np.int64)
         self._rxq_bit = np.zeros(RX_QUEUE_SIZE, dtype=np.float64)
         self._txq = np.zeros((TX_QUEUE_SIZE, 3), dtype=np.int64)
@@ -826,23 +829,40 @@ class Core:
         """Queue a byte from the host whose stop bit completes at arrival_cycle (non-decreasing).
         With the line's bit time, the byte is checked against the UART's receive bit time on arrival
         (resampled beyond 3 %, counted in rx_rejected when no receiver could take it)."""
+        self.rx_push_many(((byte, arrival_cycle, line_bit_cycles),))
+
+    def rx_push_many(self, items, offset: int = 0) -> None:
+        """rx_push of every (byte, arrival cycle + offset, line bit time) of `items`, in one go (the board
+        hands over all the host bytes due before a run at once)."""
+        n = len(items)
+        if n == 0:
+            return
+        values, arrivals, bits = zip(*items, strict=True)
         st = self.st
-        head, tail = int(st.rx_head), int(st.rx_tail)
-        if tail >= self._rxq.shape[0]:
+        head, tail = st.rx_head, st.rx_tail
+        if tail + n > self._rxq.shape[0]:
             live, live_bit = self._rxq[head:tail].copy(), self._rxq_bit[head:tail].copy()
-            if head == 0:
-                self._rxq = np.zeros((self._rxq.shape[0] * 2, 2), dtype=np.int64)
-                self._rxq_bit = np.zeros(self._rxq.shape[0], dtype=np.float64)
+            size = self._rxq.shape[0]
+            while size < tail - head + n:
+                size *= 2
+            if size > self._rxq.shape[0]:
+                self._rxq = np.zeros((size, 2), dtype=np.int64)
+                self._rxq_bit = np.zeros(size, dtype=np.float64)
             self._rxq[: tail - head] = live
             self._rxq_bit[: tail - head] = live_bit
             st.rx_head, st.rx_tail = 0, tail - head
-            tail -= head
-        if tail > int(st.rx_head) and arrival_cycle < self._rxq[tail - 1, 1]:
+            head, tail = 0, tail - head
+        block = self._rxq[tail:tail + n]
+        block[:, 1] = arrivals
+        if offset:
+            block[:, 1] -= offset
+        cycles = block[:, 1]
+        if (tail > head and cycles[0] < self._rxq[tail - 1, 1]) or (n > 1 and (cycles[1:] < cycles[:-1]).any()):
             raise ValueError("rx_push arrival cycles must not decrease")
-        self._rxq[tail, 0] = byte & 0xFF
-        self._rxq[tail, 1] = arrival_cycle
-        self._rxq_bit[tail] = line_bit_cycles
-        st.rx_tail = tail + 1
+        block[:, 0] = values
+        block[:, 0] &= 0xFF
+        self._rxq_bit[tail:tail + n] = bits
+        st.rx_tail = tail + n
 
     def rx_take_back_after(self, cycle: int) -> list[tuple[int, int, float]]:
         """Unqueue the host bytes that arrive after `cycle`: [(byte, arrival cycle, line bit time)]."""
@@ -863,7 +883,7 @@ class Core:
         n = self.st.tx_count
         if n == 0:
             return []
-        out = [(int(b), int(c), int(bit)) for b, c, bit in self._txq[:n]]
+        out = list(map(tuple, self._txq[:n].tolist()))
         self.st.tx_count = 0
         return out
 
