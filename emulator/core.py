@@ -8,22 +8,22 @@ emulator/interrupts.py): docs/emulator.md, "Core internals". The hot loop pays o
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from emulator import sfr as SFR
-from emulator.cpustate import CPU_IDLE, CPU_PD, CPU_RUN, StateView, new_state
+from emulator.cpustate import CPU_IDLE, CPU_PD, CPU_RUN, FIELD_INDEX, StateView, new_state
 from emulator.devices.bus import Bus, bus_pins
 from emulator.interrupts import enter_interrupt, pick_interrupt, push_return_address, raise_hold
+from emulator.jit import compiled
 from emulator.opcodes import CYCLES, HANDLER, LENGTHS, H, instruction, operand_offsets
 from emulator.pins import CLOCK_HZ
 from emulator.timers import sync, t2_baud, timer01_step, timer2_step, timer_horizon, timer_runs
 from emulator.uart import (
     NO_LIMIT,
+    baud_source_changed,
     receive_bit_cycles,
     start_tx,
     tx_finish,
     tx_queue,
-    tx_reckon,
     uart_events,
     uart_horizon,
 )
@@ -56,6 +56,12 @@ W_DEVICE = 8     # a latch bit a board device watches changed
 WATCH_STOP, WATCH_DEVICES = 0, 1   # rows of the watch array: latch bits that stop run() / reach the bus
 IRQ_SKIP_AFTER_THIS = -1   # st.irq_skip marker set by an IE/IP write inside an instruction
 
+# The run loop's one table lookup per instruction: each opcode's handler number, length and machine cycles
+# (emulator/opcodes.py) packed into one word, so that the dependent loads after the opcode fetch are one.
+DISPATCH_LENGTH_SHIFT, DISPATCH_CYCLES_SHIFT = 8, 16
+assert HANDLER.max() < 1 << DISPATCH_LENGTH_SHIFT and LENGTHS.max() < 1 << (DISPATCH_CYCLES_SHIFT - DISPATCH_LENGTH_SHIFT)
+DISPATCH = HANDLER | (LENGTHS << DISPATCH_LENGTH_SHIFT) | (CYCLES << DISPATCH_CYCLES_SHIFT)
+
 # MOV dir,dir: where its two direct addresses are (the table's source-first encoding, declared once)
 MOV_DIR_DIR_DEST, MOV_DIR_DIR_SOURCE = operand_offsets(instruction("MOV", "dir", "dir"))
 
@@ -66,7 +72,7 @@ class ImageTooLarge(ValueError):
 
 # ----- Pins, horizon, events -----
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _external_flag(tcon, it, ie, pin, fall3, new3):
     """IEx after a P3 pin change: set on a falling edge (ITx = 1), else it follows the pin's low level."""
     if tcon & it:
@@ -74,7 +80,7 @@ def _external_flag(tcon, it, ie, pin, fall3, new3):
     return tcon & ~ie & 0xFF if new3 & pin else tcon | ie
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def pins_changed(sfr, st, pins, t):
     """Re-evaluate P1/P3 pin levels (latch & external level) at cycle t: INT0/INT1 flags, counter
     inputs, T2EX. Timers are synchronised first with the old levels."""
@@ -107,13 +113,13 @@ def pins_changed(sfr, st, pins, t):
         elif not t2_baud(t2con):
             sfr[SFR.I_TL2] = sfr[SFR.I_RCAP2L]
             sfr[SFR.I_TH2] = sfr[SFR.I_RCAP2H]
+    baud_source_changed(sfr, st)   # a gate (INT1) or counter input of the baud timer may have changed
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _horizon(sfr, st, rxq, now):
-    """Next cycle at which something can happen that the run loop must act on."""
-    if (st.tx_busy and st.tx_source != 0) or (st.line_busy and st.line_source != 0):
-        tx_reckon(sfr, st)     # the baud source may have changed: when do TI and the stop bit come?
+    """Next cycle at which something can happen that the run loop must act on (the UART's cycles are
+    re-predicted where the baud source can change: baud_source_changed)."""
     h = uart_horizon(st, rxq, st.until)
     if st.flag_hold > now and st.flag_hold < h:
         h = st.flag_hold
@@ -121,7 +127,7 @@ def _horizon(sfr, st, rxq, now):
     return st.horizon
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _events(sfr, st, rxq, rxq_bit, txq, now, tx_stop):
     """Process what is due at cycle `now`. Returns STOP_TX once `tx_stop` bytes (or a full queue) are
     waiting for the host, else -1."""
@@ -135,7 +141,7 @@ def _events(sfr, st, rxq, rxq_bit, txq, now, tx_stop):
 
 # ----- SFR access -----
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _sfr_read(sfr, st, pins, a, t, latch):
     """Read SFR a (0x80-0xFF): ports give their pins, or their latch for read-modify-write (`latch`)."""
     i = a - 0x80
@@ -153,7 +159,7 @@ def _sfr_read(sfr, st, pins, a, t, latch):
     return np.int64(sfr[i])
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _sfr_write(sfr, st, pins, watch, rxq, a, v, t):
     """Write SFR a (0x80-0xFF). Returns W_* flags for the run loop."""
     i = a - 0x80
@@ -164,12 +170,12 @@ def _sfr_write(sfr, st, pins, watch, rxq, a, v, t):
     return _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t)
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _sync_call(sfr, st, t):
     sync(sfr, st, t)
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _scon_read_call(sfr, st, t):
     """A TI that comes by the end of the reading (two-cycle bit-test) instruction is seen: uCsim's JNB TI
     loops exit one turn earlier than a read at cycle t would (tests/test_cpu_ucsim.py). Out of line, as
@@ -178,7 +184,7 @@ def _scon_read_call(sfr, st, t):
         tx_finish(sfr, st, t + 1)
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
     i = a - 0x80
     kind = SFR_KIND[i]
@@ -209,6 +215,7 @@ def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
                 sfr[SFR.I_TCON] |= SFR.TCON_IE0
             if not (v & SFR.TCON_IT1) and not (p3 & SFR.P3_INT1):
                 sfr[SFR.I_TCON] |= SFR.TCON_IE1
+        baud_source_changed(sfr, st)
     elif kind == K_SCON:
         if st.tx_busy and not st.line_busy and st.tx_done <= t:
             tx_finish(sfr, st, t)     # TI was set before this write
@@ -237,7 +244,7 @@ def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
 
 # Handler numbers: H.<name> (emulator/opcodes.py), the run loop's single switch.
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _rd(iram, sfr, st, pins, d, t):
     """Direct-address operand read (internal RAM below 0x80, SFR above; ports read their pins)."""
     if d < 0x80:
@@ -245,7 +252,7 @@ def _rd(iram, sfr, st, pins, d, t):
     return _sfr_read(sfr, st, pins, d, t, False)
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _rd_latch(iram, sfr, st, pins, d, t):
     """Direct-address read for read-modify-write instructions (ports read their latch)."""
     if d < 0x80:
@@ -253,7 +260,7 @@ def _rd_latch(iram, sfr, st, pins, d, t):
     return _sfr_read(sfr, st, pins, d, t, True)
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _wr(iram, sfr, st, pins, watch, rxq, d, v, t):
     """Direct-address write; returns the SFR write flags (W_*)."""
     if d < 0x80:
@@ -262,7 +269,7 @@ def _wr(iram, sfr, st, pins, watch, rxq, d, v, t):
     return _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _reg(iram, sfr, op):
     """Internal RAM address of a register operand (opcode columns 6-F): @R0/@R1 (6, 7) point through
     R0/R1, R0..R7 (8-F) are in the bank PSW selects."""
@@ -272,7 +279,7 @@ def _reg(iram, sfr, op):
     return np.int64(iram[bank + (op & 1)])
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _src(iram, sfr, st, pins, op, b1, t):
     """Source operand of the "A, src" rows (b1: the operand byte): column 4 #imm, 5 dir, 6-F a register."""
     column = op & 0x0F
@@ -283,24 +290,24 @@ def _src(iram, sfr, st, pins, op, b1, t):
     return np.int64(b1)
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _bit_byte(bit):
     """Byte address holding bit address `bit`: 0x20-0x2F below 0x80, the bit-addressable SFR above."""
     return 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _read_bit(iram, sfr, st, pins, bit, t):
     return (_rd(iram, sfr, st, pins, _bit_byte(bit), t) >> (bit & 7)) & 1
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _rel(pc, rel):
     """Branch target: the (already advanced) PC plus a signed 8-bit offset."""
     return pc + np.int64(rel) - ((rel & 0x80) << 1)
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _set_cy(sfr, c):
     if c:
         sfr[SFR.I_PSW] |= SFR.PSW_CY
@@ -308,7 +315,7 @@ def _set_cy(sfr, c):
         sfr[SFR.I_PSW] &= ~SFR.PSW_CY & 0xFF
 
 
-@njit(cache=True, _nrt=False)
+@compiled
 def _add(a, b, c, psw):
     """A + b + c: (result, PSW with CY, AC, OV)."""
     s = a + b + c
@@ -323,7 +330,7 @@ def _add(a, b, c, psw):
     return r, psw
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _logic(h, v, x):
     if h == H.ORL_DIR_A or h == H.ORL_DIR_IMM:
         return v | x
@@ -334,8 +341,8 @@ def _logic(h, v, x):
 
 # ----- The run loop -----
 
-@njit(cache=True, _nrt=False)
-def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, rxq_bit, txq,
+@compiled
+def _run(code, iram, sfr, xram, pins, watch, state, dispatch, rxq, rxq_bit, txq,
          steppers, eeproms, eeprom_memory, max_instr, until, tx_stop, cycle_base, device_until):
     """Execute (docs/emulator.md). Board devices see their pins at board cycle cycle_base + cycles;
     a watched write after `device_until` (the power is cut by then) stops with STOP_PORT instead."""
@@ -346,6 +353,7 @@ def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, r
     xsize = xram.shape[0]
     st.until = until
     pins_changed(sfr, st, pins, cycles)
+    baud_source_changed(sfr, st)    # the host may have set registers since the last run
     horizon = _horizon(sfr, st, rxq, cycles)
     irq_check = True
     awake = st.cpu_state == CPU_RUN
@@ -391,11 +399,12 @@ def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, r
             break
 
         op = code[pc]
-        h = handler[op]
+        entry = dispatch[op]      # DISPATCH: handler | length << 8 | cycles << 16
+        h = entry & 0xFF
         b1 = code[(pc + 1) & 0xFFFF]   # operand bytes
         b2 = code[(pc + 2) & 0xFFFF]
         here = pc
-        pc += length[op]          # the table's length; only jumps, calls and returns set the PC below
+        pc += (entry >> DISPATCH_LENGTH_SHIFT) & 0xFF   # the table's length; only jumps, calls and returns set the PC below
         t = cycles + 1            # when this instruction's SFR accesses happen
         w = 0                     # SFR write flags
         if h == H.NOP:
@@ -645,7 +654,7 @@ def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, r
             reason = STOP_ERROR
             break
         pc &= 0xFFFF
-        cycles += cyc[op]
+        cycles += entry >> DISPATCH_CYCLES_SHIFT
         instr += 1
         if w != 0:
             horizon = st.horizon
@@ -677,7 +686,7 @@ def _run(code, iram, sfr, xram, pins, watch, state, cyc, length, handler, rxq, r
     return reason
 
 
-@njit(cache=True, _nrt=False, inline="always")
+@compiled(inline="always")
 def _device_log_full(steppers):
     for i in range(steppers.shape[0]):
         if steppers[i].n_faults >= steppers[i].faults.shape[0]:
@@ -694,8 +703,10 @@ TX_QUEUE_SIZE = 64
 
 
 def _field(name: str) -> property:
-    """A read-only Core attribute: one field of the state record (StateView gives it as an int)."""
-    return property(lambda self: getattr(self.st, name))
+    """A read-only Core attribute: one field of the state record, as an int (read straight from the
+    record's int64 view: the board reads core.cycles several times per host read)."""
+    index = FIELD_INDEX[name]
+    return property(lambda self: int(self._values[index]))
 
 
 class Core:
@@ -722,6 +733,7 @@ class Core:
         self._watch[WATCH_DEVICES] = self.bus.watch_masks()
         self.state = new_state()                       # what the compiled code reads and writes
         self.st = StateView(self.state)                # the same fields, by name
+        self._values = self.state.view(np.int64)       # the same fields, by FIELD_INDEX
         self._rxq = np.zeros((RX_QUEUE_SIZE, 2), dtype=np.int64)
         self._rxq_bit = np.zeros(RX_QUEUE_SIZE, dtype=np.float64)
         self._txq = np.zeros((TX_QUEUE_SIZE, 3), dtype=np.int64)
@@ -808,7 +820,7 @@ class Core:
         bus = self.bus
         max_instr = self.st.instr + max_instructions if max_instructions < NO_LIMIT else NO_LIMIT
         return _run(self.code, self.iram, self.sfr, self.xram, self.port_pins, self._watch, self.state,
-                    CYCLES, LENGTHS, HANDLER, self._rxq, self._rxq_bit, self._txq,
+                    DISPATCH, self._rxq, self._rxq_bit, self._txq,
                     bus.steppers, bus.eeproms, bus.eeprom_memory, max_instr, until_cycle, tx_stop,
                     cycle_base, device_until)
 
@@ -817,23 +829,40 @@ class Core:
         """Queue a byte from the host whose stop bit completes at arrival_cycle (non-decreasing).
         With the line's bit time, the byte is checked against the UART's receive bit time on arrival
         (resampled beyond 3 %, counted in rx_rejected when no receiver could take it)."""
+        self.rx_push_many(((byte, arrival_cycle, line_bit_cycles),))
+
+    def rx_push_many(self, items, offset: int = 0) -> None:
+        """rx_push of every (byte, arrival cycle + offset, line bit time) of `items`, in one go (the board
+        hands over all the host bytes due before a run at once)."""
+        n = len(items)
+        if n == 0:
+            return
+        values, arrivals, bits = zip(*items, strict=True)
         st = self.st
-        head, tail = int(st.rx_head), int(st.rx_tail)
-        if tail >= self._rxq.shape[0]:
+        head, tail = st.rx_head, st.rx_tail
+        if tail + n > self._rxq.shape[0]:
             live, live_bit = self._rxq[head:tail].copy(), self._rxq_bit[head:tail].copy()
-            if head == 0:
-                self._rxq = np.zeros((self._rxq.shape[0] * 2, 2), dtype=np.int64)
-                self._rxq_bit = np.zeros(self._rxq.shape[0], dtype=np.float64)
+            size = self._rxq.shape[0]
+            while size < tail - head + n:
+                size *= 2
+            if size > self._rxq.shape[0]:
+                self._rxq = np.zeros((size, 2), dtype=np.int64)
+                self._rxq_bit = np.zeros(size, dtype=np.float64)
             self._rxq[: tail - head] = live
             self._rxq_bit[: tail - head] = live_bit
             st.rx_head, st.rx_tail = 0, tail - head
-            tail -= head
-        if tail > int(st.rx_head) and arrival_cycle < self._rxq[tail - 1, 1]:
+            head, tail = 0, tail - head
+        block = self._rxq[tail:tail + n]
+        block[:, 1] = arrivals
+        if offset:
+            block[:, 1] -= offset
+        cycles = block[:, 1]
+        if (tail > head and cycles[0] < self._rxq[tail - 1, 1]) or (n > 1 and (cycles[1:] < cycles[:-1]).any()):
             raise ValueError("rx_push arrival cycles must not decrease")
-        self._rxq[tail, 0] = byte & 0xFF
-        self._rxq[tail, 1] = arrival_cycle
-        self._rxq_bit[tail] = line_bit_cycles
-        st.rx_tail = tail + 1
+        block[:, 0] = values
+        block[:, 0] &= 0xFF
+        self._rxq_bit[tail:tail + n] = bits
+        st.rx_tail = tail + n
 
     def rx_take_back_after(self, cycle: int) -> list[tuple[int, int, float]]:
         """Unqueue the host bytes that arrive after `cycle`: [(byte, arrival cycle, line bit time)]."""
@@ -854,7 +883,7 @@ class Core:
         n = self.st.tx_count
         if n == 0:
             return []
-        out = [(int(b), int(c), int(bit)) for b, c, bit in self._txq[:n]]
+        out = list(map(tuple, self._txq[:n].tolist()))
         self.st.tx_count = 0
         return out
 
