@@ -6,8 +6,9 @@ The world is the largest grid the firmware takes (16x16), start and goal in oppo
 apart) and a step limit of 10, so every learning episode is exactly 10 moves and --steps sets the number of
 learning steps; a battery of --battery energy units forces a power cycle (SAVE, power off, power on, LOAD,
 policy check) every few hundred episodes. Prints the host memory (resident set) after the first episode and
-at the end (the requirement: growth under 10 %), the log size per learning step, steps per wall second, and
-the run's own checks (statistics and policy preserved at every power cycle).
+at the end (the requirement: growth under 10 %; exit 1 and FAIL otherwise), the log size per learning step,
+steps per CPU second, and the run's own checks (statistics and policy preserved at every power cycle). A
+progress line (steps, power cycles, RSS and its growth so far) comes every minute.
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ from rig.scenario import MIN_BATTERY_CAPACITY, parse_scenario  # noqa: E402
 STEP_LIMIT = 10
 MAX_EPISODES = 100_000   # rig.scenario's limit: 10^6 steps at 10 per episode
 MEMORY_GROWTH_BUDGET = 0.10
+PROGRESS_S = 60  # wall seconds between progress lines
 
 SCENARIO = """\
 name: soak
@@ -68,20 +70,36 @@ def rss_bytes() -> int:
 
 
 class Sampler(Reporter):
+    """Takes the baseline after the first episode and prints a progress line (steps, power cycles, RSS and
+    its growth so far) every PROGRESS_S wall seconds, so a soak stopped early still has figures."""
+
     def __init__(self, total: int):
         self.total = total
         self.after_first: int | None = None
+        self.steps = 0
+        self.power_cycles = 0
+        self._battery_cycle = 0
         self.t0 = time.perf_counter()
+        self.cpu0 = time.process_time()
         self.last_print = self.t0
 
     def episode_started(self, episode: int, total: int) -> None:
         if episode == 2 and self.after_first is None:
             self.after_first = rss_bytes()
         now = time.perf_counter()
-        if now - self.last_print > 60:
+        if now - self.last_print > PROGRESS_S:
             self.last_print = now
-            print(f"  episode {episode}/{total}, RSS {rss_bytes() / 2**20:.1f} MiB, {now - self.t0:.0f} s",
-                  flush=True)
+            rss, base = rss_bytes(), self.after_first
+            growth = f" ({100 * (rss / base - 1):+.1f} % since the first episode)" if base else ""
+            print(f"  episode {episode}/{total}: {self.steps} learning steps, {self.power_cycles} power cycles, "
+                  f"RSS {rss / 2**20:.1f} MiB{growth}, wall {now - self.t0:.0f} s, "
+                  f"CPU {time.process_time() - self.cpu0:.0f} s", flush=True)
+
+    def episode_ended(self, summary: dict) -> None:
+        self.steps += summary["steps"]
+        if summary["battery_cycle"] != self._battery_cycle:  # the previous episode ended in a power cycle
+            self.power_cycles += summary["battery_cycle"] - self._battery_cycle
+            self._battery_cycle = summary["battery_cycle"]
 
 
 def main() -> int:
@@ -109,18 +127,23 @@ def main() -> int:
     s = res.summary
     first = sampler.after_first or start
     growth = end / first - 1
+    memory_ok = growth < MEMORY_GROWTH_BUDGET
+    checks_ok = all(v.ok for v in res.expectations)
+    cpu = time.process_time() - sampler.cpu0
     print(f"soak: {s['steps']} learning steps, {s['episodes']} episodes, {s['power_cycles']} power cycles, "
-          f"robot time {s['robot_time_s']:.0f} s, wall {wall:.0f} s ({s['steps'] / wall:.0f} steps/s)")
+          f"robot time {s['robot_time_s']:.0f} s, wall {wall:.0f} s, CPU {cpu:.0f} s "
+          f"({s['steps'] / cpu:.0f} steps per CPU second)")
     print(f"host memory (RSS): {start / 2**20:.1f} MiB before the run, {first / 2**20:.1f} MiB after the first "
           f"episode, {end / 2**20:.1f} MiB at the end: growth {100 * growth:+.1f} % "
-          f"(budget {100 * MEMORY_GROWTH_BUDGET:.0f} %)")
+          f"(budget < {100 * MEMORY_GROWTH_BUDGET:.0f} %): {'PASS' if memory_ok else 'FAIL'}")
     print(f"log: {size} bytes, {size / max(1, s['steps']):.0f} bytes per learning step")
     print(f"link: {s['link']}")
     for v in res.expectations:
         print(f"  {'ok' if v.ok else 'FAILED'} {v.name}: {v.detail}")
-    checks_ok = all(v.ok for v in res.expectations)
-    return 0 if growth < MEMORY_GROWTH_BUDGET and checks_ok else 1
-
+    print(f"soak {'PASS' if memory_ok and checks_ok else 'FAIL'}"
+          + ("" if memory_ok else f": memory grew {100 * growth:.1f} % (>= {100 * MEMORY_GROWTH_BUDGET:.0f} %)")
+          + ("" if checks_ok else f": failed {', '.join(res.failed)}"))
+    return 0 if memory_ok and checks_ok else 1
 
 if __name__ == "__main__":
     sys.exit(main())

@@ -50,16 +50,21 @@ def _record(opcode: int, body: bytes) -> bytes:
     return _RECORD_HEAD.pack(opcode, len(body)) + body
 
 
-@dataclass
-class _ChunkIndex:
-    start: int
-    end: int
-    offset: int
-    length: int
-    index_offsets: dict[int, int]
-    index_length: int
-    compressed_size: int
-    uncompressed_size: int
+class _IndexRecords:
+    """The summary's index records of one kind (ChunkIndex, AttachmentIndex, MetadataIndex), encoded as
+    they are made and kept end to end in one buffer: a long run keeps a few hundred bytes per chunk, not a
+    Python object (with a dict of channel offsets) per chunk, which grew the soak's memory by ~400 bytes per
+    episode (bench/soak.py)."""
+
+    __slots__ = ("data", "count")
+
+    def __init__(self) -> None:
+        self.data = bytearray()
+        self.count = 0
+
+    def add(self, record: bytes) -> None:
+        self.data += record
+        self.count += 1
 
 
 @dataclass
@@ -86,9 +91,9 @@ class McapWriter:
         self._schemas: list[bytes] = []
         self._channels: list[bytes] = []
         self._chunk = _OpenChunk()
-        self._chunk_indexes: list[_ChunkIndex] = []
-        self._attachment_indexes: list[bytes] = []
-        self._metadata_indexes: list[bytes] = []
+        self._chunk_indexes = _IndexRecords()
+        self._attachment_indexes = _IndexRecords()
+        self._metadata_indexes = _IndexRecords()
         self._message_counts: dict[int, int] = {}
         self._message_count = 0
         self._start = 0
@@ -156,12 +161,12 @@ class McapWriter:
                 + _U32.pack(zlib.crc32(records)) + _string("zstd") + _U64.pack(len(compressed)) + compressed)
         chunk_offset = self._out.tell()
         chunk_record = _record(Opcode.CHUNK, body)
-        index_offsets: dict[int, int] = {}
+        index_offsets = bytearray()  # (channel id u16, offset u64) per MessageIndex: the ChunkIndex's map
         indexes = bytearray()
         index_start = chunk_offset + len(chunk_record)
         for cid in sorted(ch.index):
             entries = ch.index[cid]
-            index_offsets[cid] = index_start + len(indexes)
+            index_offsets += _U16.pack(cid) + _U64.pack(index_start + len(indexes))
             pairs = struct.pack(f"<{len(entries)}Q", *entries)
             indexes += _record(Opcode.MESSAGE_INDEX, _U16.pack(cid) + _U32.pack(len(pairs)) + pairs)
         self._emit(chunk_record + indexes)  # one write: the chunk and its indexes land together
@@ -170,8 +175,10 @@ class McapWriter:
         else:
             self._start, self._end = min(self._start, ch.start), max(self._end, ch.end)
         self._message_count += ch.messages
-        self._chunk_indexes.append(_ChunkIndex(ch.start, ch.end, chunk_offset, len(chunk_record), index_offsets,
-                                               len(indexes), len(compressed), len(records)))
+        self._chunk_indexes.add(_record(Opcode.CHUNK_INDEX, _U64.pack(ch.start) + _U64.pack(ch.end)
+                                        + _U64.pack(chunk_offset) + _U64.pack(len(chunk_record))
+                                        + _U32.pack(len(index_offsets)) + index_offsets + _U64.pack(len(indexes))
+                                        + _string("zstd") + _U64.pack(len(compressed)) + _U64.pack(len(records))))
         self._chunk = _OpenChunk()
 
     def flush(self) -> None:
@@ -184,8 +191,8 @@ class McapWriter:
         offset = self._out.tell()
         rec = _record(Opcode.METADATA, _string(name) + _string_map(metadata))
         self._emit(rec)
-        self._metadata_indexes.append(_record(Opcode.METADATA_INDEX, _U64.pack(offset) + _U64.pack(len(rec))
-                                              + _string(name)))
+        self._metadata_indexes.add(_record(Opcode.METADATA_INDEX, _U64.pack(offset) + _U64.pack(len(rec))
+                                           + _string(name)))
 
     def add_attachment(self, name: str, media_type: str, data: bytes, log_time: int, create_time: int) -> None:
         self._close_chunk()
@@ -194,7 +201,7 @@ class McapWriter:
                   + _U64.pack(len(data)) + data)
         rec = _record(Opcode.ATTACHMENT, fields + _U32.pack(zlib.crc32(fields)))
         self._emit(rec)
-        self._attachment_indexes.append(_record(
+        self._attachment_indexes.add(_record(
             Opcode.ATTACHMENT_INDEX, _U64.pack(offset) + _U64.pack(len(rec)) + _U64.pack(log_time)
             + _U64.pack(create_time) + _U64.pack(len(data)) + _string(name) + _string(media_type)))
 
@@ -209,36 +216,28 @@ class McapWriter:
         summary = bytearray()
         offsets = bytearray()
 
-        def group(opcode: int, records: list[bytes]) -> None:
+        def group(opcode: int, records: bytes | bytearray) -> None:
             if not records:
                 return
             start = len(summary)
-            for r in records:
-                summary.extend(r)
+            summary.extend(records)
             offsets.extend(_record(Opcode.SUMMARY_OFFSET, bytes((opcode,)) + _U64.pack(summary_start + start)
                                    + _U64.pack(len(summary) - start)))
 
         counts = b"".join(_U16.pack(cid) + _U64.pack(n) for cid, n in sorted(self._message_counts.items()) if n)
         statistics = _record(Opcode.STATISTICS, _U64.pack(self._message_count) + _U16.pack(len(self._schemas))
-                             + _U32.pack(len(self._channels)) + _U32.pack(len(self._attachment_indexes))
-                             + _U32.pack(len(self._metadata_indexes)) + _U32.pack(len(self._chunk_indexes))
+                             + _U32.pack(len(self._channels)) + _U32.pack(self._attachment_indexes.count)
+                             + _U32.pack(self._metadata_indexes.count) + _U32.pack(self._chunk_indexes.count)
                              + _U64.pack(self._start) + _U64.pack(self._end) + _U32.pack(len(counts)) + counts)
-        group(Opcode.SCHEMA, self._schemas)
-        group(Opcode.CHANNEL, self._channels)
-        group(Opcode.STATISTICS, [statistics])
-        group(Opcode.CHUNK_INDEX, [self._chunk_index_record(c) for c in self._chunk_indexes])
-        group(Opcode.ATTACHMENT_INDEX, self._attachment_indexes)
-        group(Opcode.METADATA_INDEX, self._metadata_indexes)
+        group(Opcode.SCHEMA, b"".join(self._schemas))
+        group(Opcode.CHANNEL, b"".join(self._channels))
+        group(Opcode.STATISTICS, statistics)
+        group(Opcode.CHUNK_INDEX, self._chunk_indexes.data)
+        group(Opcode.ATTACHMENT_INDEX, self._attachment_indexes.data)
+        group(Opcode.METADATA_INDEX, self._metadata_indexes.data)
         summary_offset_start = summary_start + len(summary)
         summary += offsets
         footer_head = _RECORD_HEAD.pack(Opcode.FOOTER, 8 + 8 + 4) + _U64.pack(summary_start) \
             + _U64.pack(summary_offset_start)
         summary_crc = zlib.crc32(footer_head, zlib.crc32(summary))
         self._out.write(bytes(summary) + footer_head + _U32.pack(summary_crc) + MAGIC)
-
-    @staticmethod
-    def _chunk_index_record(c: _ChunkIndex) -> bytes:
-        offsets = b"".join(_U16.pack(cid) + _U64.pack(off) for cid, off in c.index_offsets.items())
-        return _record(Opcode.CHUNK_INDEX, _U64.pack(c.start) + _U64.pack(c.end) + _U64.pack(c.offset)
-                       + _U64.pack(c.length) + _U32.pack(len(offsets)) + offsets + _U64.pack(c.index_length)
-                       + _string("zstd") + _U64.pack(c.compressed_size) + _U64.pack(c.uncompressed_size))
