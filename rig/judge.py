@@ -75,7 +75,8 @@ class RunFacts:
     reward_errors: list[str] = field(default_factory=list)
     policy_problems: list[str] = field(default_factory=list)  # the final SAVE/Q_READ consistency
     motion_errors: list[str] = field(default_factory=list)
-    motor_faults: list[str] = field(default_factory=list)
+    motor_faults: list[str] = field(default_factory=list)  # the first MAX_LISTED_ERRORS illegal coil sequences
+    motor_fault_count: int = 0  # all of them
     converged_episode: int | None = None
     last_eval: tuple[int, bool, int] | None = None  # (moves, reached goal, collisions)
     stats_checks: list[tuple[str, list[str]]] = field(default_factory=list)  # (when, mismatches)
@@ -97,7 +98,10 @@ class Judge:
         self._sensor: dict | None = None
         self._prev_sensor: dict | None = None
         self._last_action: dict | None = None
-        self._streak: list[dict] = []  # the evaluations passed in a row
+        # the evaluations passed in a row: how many, and the first (its episode is the convergence point);
+        # a count, not a list, so a long run evaluating often keeps nothing per evaluation
+        self._streak_len = 0
+        self._streak_start: int | None = None
         self._last_save: dict | None = None
         self._final_save: dict | None = None
         self._final_image: bytes | None = None
@@ -161,7 +165,9 @@ class Judge:
         exp = P.expected_motor_steps(d["heading_before"], a["action"]) if moved else \
             (d["expected_left"], d["expected_right"])
         delta = (d["delta_left"], d["delta_right"])
-        self.facts.motor_faults.extend(d["faults"])
+        for fault in d["faults"]:
+            _add(self.facts.motor_faults, fault)
+        self.facts.motor_fault_count += len(d["faults"])
         if delta != exp:
             act = P.DIRECTION_NAMES[a["action"]] if moved else "?"
             _add(self.facts.motion_errors, f"episode {d['episode']} {d['phase']} step {d['step']}: action {act} "
@@ -178,17 +184,27 @@ class Judge:
         slack = self.expect.eval_path_within or 0
         return reached_goal and self.facts.shortest is not None and length <= self.facts.shortest + slack
 
+    @property
+    def streak_start(self) -> int | None:
+        """The episode after which the current streak of passing evaluations began (None: no streak)."""
+        return self._streak_start
+
     def converges_with(self, reached_goal: bool, length: int) -> bool:
         """Whether the run counts as converged once an evaluation with this outcome is in (the /evaluation
         message's ``converged``)."""
         return self.evaluation_passes(reached_goal, length) and (
-            self.facts.converged_episode is not None or len(self._streak) + 1 >= self.converged_after)
+            self.facts.converged_episode is not None or self._streak_len + 1 >= self.converged_after)
 
     def _evaluation(self, d: dict) -> None:
         f = self.facts
-        self._streak = [*self._streak, d] if self.evaluation_passes(d["reached_goal"], d["path_length"]) else []
-        if f.converged_episode is None and len(self._streak) >= self.converged_after:
-            f.converged_episode = self._streak[0]["after_episode"]
+        if self.evaluation_passes(d["reached_goal"], d["path_length"]):
+            if self._streak_len == 0:
+                self._streak_start = d["after_episode"]
+            self._streak_len += 1
+        else:
+            self._streak_len, self._streak_start = 0, None
+        if f.converged_episode is None and self._streak_len >= self.converged_after:
+            f.converged_episode = self._streak_start
         f.last_eval = (d["path_length"], d["reached_goal"], d["collisions"])
 
     def _stats(self, d: dict) -> None:
@@ -315,5 +331,6 @@ class Judge:
             out.append(Verdict("no_motor_faults", State.NOT_OBSERVABLE,
                                f"{NOT_OBSERVABLE} on a real board (no coil probe)"))
         elif ex.no_motor_faults:
-            out.append(Verdict.of("no_motor_faults", not f.motor_faults, f"{len(f.motor_faults)} illegal coil sequence(s)"))
+            out.append(Verdict.of("no_motor_faults", not f.motor_fault_count,
+                                  f"{f.motor_fault_count} illegal coil sequence(s)"))
         return out

@@ -157,7 +157,12 @@ class Runner:
         self.saved_tally = Tally()  # the counts as of the robot's last statistics write to EEPROM
         self.battery_cycle = 0
         self.episode = 0
-        self.evaluations: list[Evaluation] = []
+        # Evaluations: how many, the last, and the one the convergence is counted from (the first of the
+        # current streak of passing ones until the run converges): none kept per evaluation.
+        self.evaluation_count = 0
+        self.last_evaluation: Evaluation | None = None
+        self._streak_start: Evaluation | None = None
+        self.converged: Evaluation | None = None
         self.learn_collisions = 0
         self._faults_seen = 0
 
@@ -191,11 +196,6 @@ class Runner:
     @property
     def power_cycles(self) -> int:
         return self.judge.facts.power_cycles
-
-    @property
-    def converged(self) -> Evaluation | None:
-        ep = self.judge.facts.converged_episode
-        return next((e for e in self.evaluations if e.after_episode == ep), None) if ep is not None else None
 
     # ---- robot I/O with bookkeeping ----
     def handshake(self, reason: str):
@@ -350,15 +350,20 @@ class Runner:
         self.link.stop()
         ended, moves, path, collisions, _ = self.drive(M.EVAL, self.sc.run.eval_step_limit)
         self.link.start()
-        ev = Evaluation(len(self.evaluations) + 1, self.episode, path, collisions, ended == "goal", t0,
+        self.evaluation_count += 1
+        ev = Evaluation(self.evaluation_count, self.episode, path, collisions, ended == "goal", t0,
                         self.link.now_s() - t0, self.tally.steps)
-        self.evaluations.append(ev)
+        self.last_evaluation = ev
         self.emit(M.EVALUATION, self.t(), {
             "index": ev.index, "after_episode": ev.after_episode, "path": path, "path_length": ev.length,
             "shortest_path_length": self.shortest, "reached_goal": ev.reached_goal, "collisions": collisions,
             "optimal": ev.reached_goal and ev.length == self.shortest and collisions == 0,
             "converged": self.judge.converges_with(ev.reached_goal, ev.length), "t_s": t0,
             "duration_s": ev.duration_s})
+        if self.judge.streak_start == ev.after_episode:
+            self._streak_start = ev
+        if self.converged is None and self.judge.facts.converged_episode is not None:
+            self.converged = self._streak_start
         return ev
 
     def start(self) -> None:
@@ -432,7 +437,7 @@ class Runner:
                                 self.read_q(via_link=False) if self.caps.has(Ability.MEMORY) else None)
         self.attach(M.EEPROM_END, self.board.eeprom_image())
         expectations = self.judge.verdicts()
-        f, last, conv = self.judge.facts, (self.evaluations[-1] if self.evaluations else None), self.converged
+        f, last, conv = self.judge.facts, self.last_evaluation, self.converged
         failed = [v.name for v in expectations if not v.ok]
         summary = {
             "scenario": self.sc.name, "method": self.method, "episodes": self.episode, "steps": self.tally.steps,
@@ -443,7 +448,7 @@ class Runner:
             "eval_path_length": last.length if last else None, "shortest_path_length": self.shortest,
             "eval_collisions": last.collisions if last else None, "learning_collisions": self.learn_collisions,
             "power_cycles": self.power_cycles, "max_step_cycles": f.max_step_cycles,
-            "motor_faults": len(f.motor_faults) + len(f.motion_errors),
+            "motor_faults": f.motor_fault_count + len(f.motion_errors),
             "link": self.link.counters.as_dict(), "line_faults": self.board.line_faults,
             "ok": not failed, "failed": failed}
         self.emit(M.LINK_HEALTH, self.t(), {
