@@ -10,9 +10,9 @@ at the end (the requirement: growth under 10 %; exit 1 and FAIL otherwise), the 
 steps per CPU second, and the run's own checks (statistics and policy preserved at every power cycle). A
 progress line (steps, power cycles, RSS and its growth so far) comes every minute.
 
-What a run keeps grows only with the log's summary: one encoded ChunkIndex record (about 200 bytes) per chunk
-of about four episodes, ~50 bytes per episode (tests/test_soak.py bounds it); the rest of the growth is the
-first episodes' warm-up (the first power cycle, Foxglove's pose cache filling up, bounded by the grid).
+What a run keeps on the Python heap (tracemalloc) grows only with the log's summary: one encoded ChunkIndex
+record (about 200 bytes) per chunk of about four episodes, ~50 bytes per episode (tests/test_soak.py bounds
+it), and Foxglove's pose cache filling up in the first episodes (bounded by the grid's cells and headings).
 """
 
 from __future__ import annotations
