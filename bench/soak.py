@@ -6,7 +6,7 @@ The world is the largest grid the firmware takes (16x16), start and goal in oppo
 apart) and a step limit of 10, so every learning episode is exactly 10 moves and --steps sets the number of
 learning steps; a battery of --battery energy units forces a power cycle (SAVE, power off, power on, LOAD,
 policy check) every few hundred episodes. Prints the host memory (resident set) after the first episode and
-at the end (the requirement: growth under 10 %; exit 1 and FAIL otherwise), the log size per learning step,
+after the last (the requirement: growth under 10 %; exit 1 and FAIL otherwise), the log size per learning step,
 steps per CPU second, and the run's own checks (statistics and policy preserved at every power cycle). A
 progress line (steps, power cycles, RSS and its growth so far) comes every minute.
 
@@ -80,6 +80,7 @@ class Sampler(Reporter):
     def __init__(self, total: int):
         self.total = total
         self.after_first: int | None = None
+        self.at_last_episode: int | None = None  # before the run's end: the log's summary is still in memory
         self.steps = 0
         self.power_cycles = 0
         self._battery_cycle = 0
@@ -101,6 +102,8 @@ class Sampler(Reporter):
 
     def episode_ended(self, summary: dict) -> None:
         self.steps += summary["steps"]
+        if summary["episode"] == self.total:
+            self.at_last_episode = rss_bytes()
         if summary["battery_cycle"] != self._battery_cycle:  # the previous episode ended in a power cycle
             self.power_cycles += summary["battery_cycle"] - self._battery_cycle
             self._battery_cycle = summary["battery_cycle"]
@@ -130,7 +133,8 @@ def main() -> int:
         size = res.log_path.stat().st_size
     s = res.summary
     first = sampler.after_first or start
-    growth = end / first - 1
+    last = sampler.at_last_episode or end
+    growth = max(last, end) / first - 1  # the last episode's RSS: what the run holds just before it ends
     memory_ok = growth < MEMORY_GROWTH_BUDGET
     checks_ok = all(v.ok for v in res.expectations)
     cpu = time.process_time() - sampler.cpu0
@@ -138,7 +142,8 @@ def main() -> int:
           f"robot time {s['robot_time_s']:.0f} s, wall {wall:.0f} s, CPU {cpu:.0f} s "
           f"({s['steps'] / cpu:.0f} steps per CPU second)")
     print(f"host memory (RSS): {start / 2**20:.1f} MiB before the run, {first / 2**20:.1f} MiB after the first "
-          f"episode, {end / 2**20:.1f} MiB at the end: growth {100 * growth:+.1f} % "
+          f"episode, {last / 2**20:.1f} MiB after the last episode, {end / 2**20:.1f} MiB after the run: "
+          f"growth {100 * growth:+.1f} % "
           f"(budget < {100 * MEMORY_GROWTH_BUDGET:.0f} %): {'PASS' if memory_ok else 'FAIL'}")
     print(f"log: {size} bytes, {size / max(1, s['steps']):.0f} bytes per learning step")
     print(f"link: {s['link']}")

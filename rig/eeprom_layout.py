@@ -20,6 +20,21 @@ LAYOUT_VERSION = 1
 STATS_ADDR = 0x0040
 STATS_LEN = 48
 STATS_RING_LEN = 16
+# The record's counts: episodes u16, steps u32, collisions u16, goals u16, reward_sum i16 (docs/eeprom-layout.md);
+# the firmware adds to them modulo their width (stats.c add_u16, increment_u32)
+STATS_COUNTS_FORMAT = "<HIHHh"
+_COUNT_WIDTHS = {"H": (16, False), "I": (32, False), "h": (16, True)}
+
+
+def as_recorded(*counts: int) -> tuple[int, ...]:
+    """Exact counts (episodes, steps, collisions, goals, reward_sum) as the statistics record holds them:
+    each wrapped at its field's width, as the firmware's additions wrap."""
+    out = []
+    for code, v in zip(STATS_COUNTS_FORMAT[1:], counts, strict=True):
+        bits, signed = _COUNT_WIDTHS[code]
+        v &= (1 << bits) - 1
+        out.append(v - (1 << bits) if signed and v >> (bits - 1) else v)
+    return tuple(out)
 SLOT_A_ADDR = 0x0100
 SLOT_B_ADDR = 0x2100
 SLOT_SIZE = 0x2000
@@ -47,7 +62,7 @@ class Stats:
     def decode(cls, raw: bytes) -> Stats:
         if len(raw) != STATS_LEN:
             raise ValueError(f"statistics record of {len(raw)} bytes, expected {STATS_LEN}")
-        counts = struct.unpack_from("<HIHHhBB", raw, 0)  # episodes .. reward_sum, ring head, ring count
+        counts = struct.unpack_from(STATS_COUNTS_FORMAT + "BB", raw, 0)  # episodes .. reward_sum, ring head, ring count
         (crc,) = struct.unpack_from("<H", raw, 46)
         return cls(*counts, struct.unpack_from(f"<{STATS_RING_LEN}H", raw, 14), crc == crc16(raw[:46]))
 

@@ -8,6 +8,7 @@ from __future__ import annotations
 from collections import deque
 from dataclasses import dataclass, field
 
+from rig.eeprom_layout import as_recorded
 from rig.protocol import (
     DIRECTIONS,
     ENERGY_COLLISION_DRAIN,
@@ -239,8 +240,12 @@ class Tally:
         del self.ring[:-RING_LEN]
 
     def as_dict(self) -> dict:
-        return {"episodes": self.episodes, "steps": self.steps, "collisions": self.collisions,
-                "goals": self.goals, "reward_sum": self.reward_sum, "recent_episode_steps": list(self.ring)}
+        """The counts as the robot's statistics record must hold them (each wrapped at its field's width: a run
+        of more than 65,535 episodes wraps the record's episode count)."""
+        episodes, steps, collisions, goals, reward_sum = as_recorded(self.episodes, self.steps, self.collisions,
+                                                                     self.goals, self.reward_sum)
+        return {"episodes": episodes, "steps": steps, "collisions": collisions, "goals": goals,
+                "reward_sum": reward_sum, "recent_episode_steps": list(self.ring)}
 
 
 def parse_ascii_map(text: str) -> tuple[int, int, Cell | None, Cell | None, list[Cell]]:

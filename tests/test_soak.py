@@ -143,3 +143,21 @@ def test_the_judge_counts_every_motor_fault_and_lists_the_first():
     assert f.motor_faults[0] == "coil A step 1: illegal sequence"
     verdict = next(v for v in j.verdicts() if v.name == "no_motor_faults")
     assert not verdict.ok and verdict.detail == "5000 illegal coil sequence(s)"
+
+
+def test_the_world_counts_wrap_as_the_robot_record_does():
+    """The soak's 100,000 episodes pass 65,535: the statistics record's u16 episode count wraps (the
+    firmware adds modulo the field's width), and the world's counts compared with it wrap the same way."""
+    from rig.judge import stats_mismatches
+    from rig.world import Tally
+
+    t = Tally()
+    for _ in range(65_836):
+        t.episode_end(10, reached_goal=False)
+    for _ in range(40):
+        t.reward(-1)
+    world = t.as_dict()
+    assert world["episodes"] == 65_836 - 65_536 and world["collisions"] == 40 and world["reward_sum"] == -40
+    robot = {**world, "crc_ok": True}
+    assert stats_mismatches(robot, world) == []
+    assert stats_mismatches({**robot, "episodes": 65_836}, world)  # an unwrapped count is a mismatch
