@@ -17,6 +17,7 @@ import hashlib
 import io
 import platform
 import struct
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -157,11 +158,11 @@ class Runner:
         self.saved_tally = Tally()  # the counts as of the robot's last statistics write to EEPROM
         self.battery_cycle = 0
         self.episode = 0
-        # Evaluations: how many, the last, and the one the convergence is counted from (the first of the
-        # current streak of passing ones until the run converges): none kept per evaluation.
+        # Evaluations: how many, and only the last `converged_after` of them (the judge's convergence episode
+        # is the first of that many passing in a row, so the converged one is among them): none kept per
+        # evaluation beyond that.
         self.evaluation_count = 0
-        self.last_evaluation: Evaluation | None = None
-        self._streak_start: Evaluation | None = None
+        self._recent: deque[Evaluation] = deque(maxlen=scenario.run.converged_after)
         self.converged: Evaluation | None = None
         self.learn_collisions = 0
         self._faults_seen = 0
@@ -353,17 +354,15 @@ class Runner:
         self.evaluation_count += 1
         ev = Evaluation(self.evaluation_count, self.episode, path, collisions, ended == "goal", t0,
                         self.link.now_s() - t0, self.tally.steps)
-        self.last_evaluation = ev
+        self._recent.append(ev)
         self.emit(M.EVALUATION, self.t(), {
             "index": ev.index, "after_episode": ev.after_episode, "path": path, "path_length": ev.length,
             "shortest_path_length": self.shortest, "reached_goal": ev.reached_goal, "collisions": collisions,
             "optimal": ev.reached_goal and ev.length == self.shortest and collisions == 0,
             "converged": self.judge.converges_with(ev.reached_goal, ev.length), "t_s": t0,
             "duration_s": ev.duration_s})
-        if self.judge.streak_start == ev.after_episode:
-            self._streak_start = ev
-        if self.converged is None and self.judge.facts.converged_episode is not None:
-            self.converged = self._streak_start
+        if self.converged is None and (episode := self.judge.facts.converged_episode) is not None:
+            self.converged = next(e for e in self._recent if e.after_episode == episode)
         return ev
 
     def start(self) -> None:
@@ -437,7 +436,7 @@ class Runner:
                                 self.read_q(via_link=False) if self.caps.has(Ability.MEMORY) else None)
         self.attach(M.EEPROM_END, self.board.eeprom_image())
         expectations = self.judge.verdicts()
-        f, last, conv = self.judge.facts, self.last_evaluation, self.converged
+        f, last, conv = self.judge.facts, (self._recent[-1] if self._recent else None), self.converged
         failed = [v.name for v in expectations if not v.ok]
         summary = {
             "scenario": self.sc.name, "method": self.method, "episodes": self.episode, "steps": self.tally.steps,
