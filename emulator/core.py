@@ -57,10 +57,23 @@ WATCH_STOP, WATCH_DEVICES = 0, 1   # rows of the watch array: latch bits that st
 IRQ_SKIP_AFTER_THIS = -1   # st.irq_skip marker set by an IE/IP write inside an instruction
 
 # The run loop's one table lookup per instruction: each opcode's handler number, length and machine cycles
-# (emulator/opcodes.py) packed into one word, so that the dependent loads after the opcode fetch are one.
+# (emulator/opcodes.py) packed into one word, and each code address's word predecoded from it with the
+# opcode and both operand bytes that follow (`predecode`): one load per instruction, and the next PC depends
+# on that load alone, not on a chain of the opcode fetch, the table load and the operand fetches.
 DISPATCH_LENGTH_SHIFT, DISPATCH_CYCLES_SHIFT = 8, 16
+DECODED_OPCODE_SHIFT, DECODED_B1_SHIFT, DECODED_B2_SHIFT = 24, 32, 40
 assert HANDLER.max() < 1 << DISPATCH_LENGTH_SHIFT and LENGTHS.max() < 1 << (DISPATCH_CYCLES_SHIFT - DISPATCH_LENGTH_SHIFT)
+assert CYCLES.max() < 1 << (DECODED_OPCODE_SHIFT - DISPATCH_CYCLES_SHIFT)
 DISPATCH = HANDLER | (LENGTHS << DISPATCH_LENGTH_SHIFT) | (CYCLES << DISPATCH_CYCLES_SHIFT)
+
+
+def predecode(code: np.ndarray) -> np.ndarray:
+    """The run loop's word for each address of the 64 KB code space: DISPATCH[opcode] | opcode << 24 |
+    first operand byte << 32 | second << 40 (the bytes that follow, wrapping at 0xFFFF as the PC does)."""
+    c = code.astype(np.int64)
+    return (DISPATCH[code] | (c << DECODED_OPCODE_SHIFT) | (np.roll(c, -1) << DECODED_B1_SHIFT)
+            | (np.roll(c, -2) << DECODED_B2_SHIFT))
+
 
 # MOV dir,dir: where its two direct addresses are (the table's source-first encoding, declared once)
 MOV_DIR_DIR_DEST, MOV_DIR_DIR_SOURCE = operand_offsets(instruction("MOV", "dir", "dir"))
@@ -330,19 +343,110 @@ def _add(a, b, c, psw):
     return r, psw
 
 
+# Read-modify-write operations of the direct-address and bit handlers, chosen by a constant at each call
+# site: the inlined helper folds to the one operation (no test of the handler number inside a handler).
+RMW_OR, RMW_AND, RMW_XOR = range(3)
+BIT_CLR, BIT_SET, BIT_CPL, BIT_FROM_C = range(4)
+
+
 @compiled(inline="always")
-def _logic(h, v, x):
-    if h == H.ORL_DIR_A or h == H.ORL_DIR_IMM:
+def _logic(kind, v, x):
+    if kind == RMW_OR:
         return v | x
-    if h == H.ANL_DIR_A or h == H.ANL_DIR_IMM:
+    if kind == RMW_AND:
         return v & x
     return v ^ x
 
 
+@compiled(inline="always")
+def _logic_dir(iram, sfr, st, pins, watch, rxq, d, x, kind, t):
+    """ORL/ANL/XRL dir, x (read-modify-write: a port gives its latch). Returns the SFR write flags."""
+    return _wr(iram, sfr, st, pins, watch, rxq, d, _logic(kind, _rd_latch(iram, sfr, st, pins, d, t), x), t)
+
+
+@compiled(inline="always")
+def _step_dir(iram, sfr, st, pins, watch, rxq, d, step, t):
+    """INC/DEC dir (read-modify-write). Returns the SFR write flags."""
+    return _wr(iram, sfr, st, pins, watch, rxq, d, (_rd_latch(iram, sfr, st, pins, d, t) + step) & 0xFF, t)
+
+
+@compiled(inline="always")
+def _write_bit(iram, sfr, st, pins, watch, rxq, bit, kind, t):
+    """CLR/SETB/CPL bit, MOV bit,C (read-modify-write of the byte holding the bit). Returns the SFR write
+    flags."""
+    ba = _bit_byte(bit)
+    m = 1 << (bit & 7)
+    v = _rd_latch(iram, sfr, st, pins, ba, t)
+    if kind == BIT_FROM_C:
+        kind = BIT_SET if sfr[SFR.I_PSW] & SFR.PSW_CY else BIT_CLR
+    if kind == BIT_CPL:
+        v ^= m
+    elif kind == BIT_SET:
+        v |= m
+    else:
+        v &= ~m & 0xFF
+    return _wr(iram, sfr, st, pins, watch, rxq, ba, v, t)
+
+
+@compiled(inline="always")
+def _carry_bit(sfr, value, orl):
+    """ORL C, bit (orl) / ANL C, bit with the bit's (possibly complemented) value."""
+    if orl:
+        if value:
+            sfr[SFR.I_PSW] |= SFR.PSW_CY
+    elif not value:
+        sfr[SFR.I_PSW] &= ~SFR.PSW_CY & 0xFF
+
+
+@compiled(inline="always")
+def _cjne(sfr, x, y):
+    """CJNE: CY = x < y; True when the operands differ (the branch is taken)."""
+    _set_cy(sfr, x < y)
+    return x != y
+
+
+@compiled(inline="always")
+def _page(pc, op, b1):
+    """AJMP/ACALL target: the page bits of the opcode and the operand byte in the (advanced) PC's 2 KB."""
+    return (pc & 0xF800) | ((op & 0xE0) << 3) | b1
+
+
+@compiled(inline="always")
+def _pop_pc(iram, sfr):
+    """RET/RETI: the return address, high byte first off the stack."""
+    sp = sfr[SFR.I_SP]
+    hi8 = np.int64(iram[sp])
+    sp = (sp - 1) & 0xFF
+    lo8 = np.int64(iram[sp])
+    sfr[SFR.I_SP] = (sp - 1) & 0xFF
+    return hi8 * 256 + lo8
+
+
+@compiled(inline="always")
+def _dptr(sfr):
+    return np.int64(sfr[SFR.I_DPH]) * 256 + sfr[SFR.I_DPL]
+
+
+@compiled(inline="always")
+def _add_acc(sfr, b, c):
+    """ADD/ADDC: A = A + b + c with CY, AC, OV."""
+    sfr[SFR.I_ACC], sfr[SFR.I_PSW] = _add(np.int64(sfr[SFR.I_ACC]), b, c, sfr[SFR.I_PSW])
+
+
+@compiled(inline="always")
+def _movx_read(sfr, xram, xa):
+    sfr[SFR.I_ACC] = xram[xa] if xa < xram.shape[0] else UNMAPPED_READ
+
+
+@compiled(inline="always")
+def _movx_write(sfr, xram, xa):
+    if xa < xram.shape[0]:
+        xram[xa] = sfr[SFR.I_ACC]
+
 # ----- The run loop -----
 
 @compiled
-def _run(code, iram, sfr, xram, pins, watch, state, dispatch, rxq, rxq_bit, txq,
+def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
          steppers, eeproms, eeprom_memory, max_instr, until, tx_stop, cycle_base, device_until):
     """Execute (docs/emulator.md). Board devices see their pins at board cycle cycle_base + cycles;
     a watched write after `device_until` (the power is cut by then) stops with STOP_PORT instead."""
@@ -350,7 +454,6 @@ def _run(code, iram, sfr, xram, pins, watch, state, dispatch, rxq, rxq_bit, txq,
     pc = st.pc
     cycles = st.cycles
     instr = st.instr
-    xsize = xram.shape[0]
     st.until = until
     pins_changed(sfr, st, pins, cycles)
     baud_source_changed(sfr, st)    # the host may have set registers since the last run
@@ -398,52 +501,59 @@ def _run(code, iram, sfr, xram, pins, watch, state, dispatch, rxq, rxq_bit, txq,
         if instr >= max_instr:
             break
 
-        op = code[pc]
-        entry = dispatch[op]      # DISPATCH: handler | length << 8 | cycles << 16
+        entry = decoded[np.uint16(pc)]   # predecode(): an unsigned index, no negative-index wrap-around code
         h = entry & 0xFF
-        b1 = code[(pc + 1) & 0xFFFF]   # operand bytes
-        b2 = code[(pc + 2) & 0xFFFF]
+        op = (entry >> DECODED_OPCODE_SHIFT) & 0xFF
+        b1 = (entry >> DECODED_B1_SHIFT) & 0xFF    # operand bytes
+        b2 = (entry >> DECODED_B2_SHIFT) & 0xFF
         here = pc
         pc += (entry >> DISPATCH_LENGTH_SHIFT) & 0xFF   # the table's length; only jumps, calls and returns set the PC below
         t = cycles + 1            # when this instruction's SFR accesses happen
         w = 0                     # SFR write flags
+        # One case per handler number, each a plain `h == H.X` (LLVM makes the chain one jump table; cases
+        # that share a body through `or` and re-test h inside split it into several switches).
         if h == H.NOP:
             pass
+        # --- jumps, calls, returns
         elif h == H.AJMP_ADDR11:
-            pc = (pc & 0xF800) | ((op & 0xE0) << 3) | b1
+            pc = _page(pc, op, b1)
         elif h == H.LJMP_ADDR16:
             pc = np.int64(b1) * 256 + b2
-        elif h == H.ACALL_ADDR11 or h == H.LCALL_ADDR16:
+        elif h == H.ACALL_ADDR11:
             push_return_address(iram, sfr, st, pc & 0xFFFF)
-            if h == H.ACALL_ADDR11:
-                pc = (pc & 0xF800) | ((op & 0xE0) << 3) | b1
-            else:
-                pc = np.int64(b1) * 256 + b2
-        elif h == H.RET or h == H.RETI:
-            sp = sfr[SFR.I_SP]
-            hi8 = np.int64(iram[sp])
-            sp = (sp - 1) & 0xFF
-            lo8 = np.int64(iram[sp])
-            sfr[SFR.I_SP] = (sp - 1) & 0xFF
-            pc = hi8 * 256 + lo8
-            if h == H.RETI:
-                act = st.irq_active
-                st.irq_active = act & 1 if act & 2 else 0
-                st.irq_skip = instr + 2    # counts after RETI itself and one more instruction
-                irq_check = True
+            pc = _page(pc, op, b1)
+        elif h == H.LCALL_ADDR16:
+            push_return_address(iram, sfr, st, pc & 0xFFFF)
+            pc = np.int64(b1) * 256 + b2
+        elif h == H.RET:
+            pc = _pop_pc(iram, sfr)
+        elif h == H.RETI:
+            pc = _pop_pc(iram, sfr)
+            act = st.irq_active
+            st.irq_active = act & 1 if act & 2 else 0
+            st.irq_skip = instr + 2    # counts after RETI itself and one more instruction
+            irq_check = True
         elif h == H.JMP_AT_A_DPTR:
-            pc = (np.int64(sfr[SFR.I_DPH]) * 256 + sfr[SFR.I_DPL] + sfr[SFR.I_ACC]) & 0xFFFF
-        elif h == H.SJMP_REL or h == H.JC_REL or h == H.JNC_REL or h == H.JZ_REL or h == H.JNZ_REL:
-            if h == H.JC_REL or h == H.JNC_REL:
-                take = ((sfr[SFR.I_PSW] & SFR.PSW_CY) != 0) == (h == H.JC_REL)
-            elif h == H.JZ_REL or h == H.JNZ_REL:
-                take = (sfr[SFR.I_ACC] == 0) == (h == H.JZ_REL)
-            else:
-                take = True
-            if take:
+            pc = (_dptr(sfr) + sfr[SFR.I_ACC]) & 0xFFFF
+        elif h == H.SJMP_REL:
+            pc = _rel(pc, b1)
+        elif h == H.JC_REL:
+            if sfr[SFR.I_PSW] & SFR.PSW_CY:
                 pc = _rel(pc, b1)
-        elif h == H.JB_BIT_REL or h == H.JNB_BIT_REL:
-            if _read_bit(iram, sfr, st, pins, b1, t) == (1 if h == H.JB_BIT_REL else 0):
+        elif h == H.JNC_REL:
+            if not sfr[SFR.I_PSW] & SFR.PSW_CY:
+                pc = _rel(pc, b1)
+        elif h == H.JZ_REL:
+            if sfr[SFR.I_ACC] == 0:
+                pc = _rel(pc, b1)
+        elif h == H.JNZ_REL:
+            if sfr[SFR.I_ACC] != 0:
+                pc = _rel(pc, b1)
+        elif h == H.JB_BIT_REL:
+            if _read_bit(iram, sfr, st, pins, b1, t):
+                pc = _rel(pc, b2)
+        elif h == H.JNB_BIT_REL:
+            if not _read_bit(iram, sfr, st, pins, b1, t):
                 pc = _rel(pc, b2)
         elif h == H.JBC_BIT_REL:   # read-modify-write
             ba = _bit_byte(b1)
@@ -452,11 +562,14 @@ def _run(code, iram, sfr, xram, pins, watch, state, dispatch, rxq, rxq_bit, txq,
             if v & m:
                 w = _wr(iram, sfr, st, pins, watch, rxq, ba, v & ~m & 0xFF, t)
                 pc = _rel(pc, b2)
-        elif h == H.CJNE_A_IMM_REL or h == H.CJNE_A_DIR_REL or h == H.CJNE_REG_IMM_REL:
-            x = np.int64(iram[_reg(iram, sfr, op)]) if h == H.CJNE_REG_IMM_REL else np.int64(sfr[SFR.I_ACC])
-            y = _rd(iram, sfr, st, pins, b1, t) if h == H.CJNE_A_DIR_REL else np.int64(b1)
-            _set_cy(sfr, x < y)
-            if x != y:
+        elif h == H.CJNE_A_IMM_REL:
+            if _cjne(sfr, np.int64(sfr[SFR.I_ACC]), np.int64(b1)):
+                pc = _rel(pc, b2)
+        elif h == H.CJNE_A_DIR_REL:
+            if _cjne(sfr, np.int64(sfr[SFR.I_ACC]), _rd(iram, sfr, st, pins, b1, t)):
+                pc = _rel(pc, b2)
+        elif h == H.CJNE_REG_IMM_REL:
+            if _cjne(sfr, np.int64(iram[_reg(iram, sfr, op)]), np.int64(b1)):
                 pc = _rel(pc, b2)
         elif h == H.DJNZ_DIR_REL:   # read-modify-write
             v = (_rd_latch(iram, sfr, st, pins, b1, t) - 1) & 0xFF
@@ -469,6 +582,7 @@ def _run(code, iram, sfr, xram, pins, watch, state, dispatch, rxq, rxq_bit, txq,
             iram[ra] = v
             if v != 0:
                 pc = _rel(pc, b1)
+        # --- accumulator
         elif h == H.RR_A:
             a = sfr[SFR.I_ACC]
             sfr[SFR.I_ACC] = ((a >> 1) | (a << 7)) & 0xFF
@@ -507,27 +621,35 @@ def _run(code, iram, sfr, xram, pins, watch, state, dispatch, rxq, rxq_bit, txq,
             sfr[SFR.I_ACC] = 0
         elif h == H.CPL_A:
             sfr[SFR.I_ACC] = ~sfr[SFR.I_ACC] & 0xFF
-        elif h == H.INC_A or h == H.DEC_A:
-            sfr[SFR.I_ACC] = (sfr[SFR.I_ACC] + (1 if h == H.INC_A else -1)) & 0xFF
-        elif h == H.INC_DIR or h == H.DEC_DIR:   # read-modify-write
-            step = 1 if h == H.INC_DIR else -1
-            w = _wr(iram, sfr, st, pins, watch, rxq, b1, (_rd_latch(iram, sfr, st, pins, b1, t) + step) & 0xFF, t)
-        elif h == H.INC_REG or h == H.DEC_REG:
+        elif h == H.INC_A:
+            sfr[SFR.I_ACC] = (sfr[SFR.I_ACC] + 1) & 0xFF
+        elif h == H.DEC_A:
+            sfr[SFR.I_ACC] = (sfr[SFR.I_ACC] - 1) & 0xFF
+        elif h == H.INC_DIR:
+            w = _step_dir(iram, sfr, st, pins, watch, rxq, b1, 1, t)
+        elif h == H.DEC_DIR:
+            w = _step_dir(iram, sfr, st, pins, watch, rxq, b1, -1, t)
+        elif h == H.INC_REG:
             ra = _reg(iram, sfr, op)
-            iram[ra] = (iram[ra] + (1 if h == H.INC_REG else -1)) & 0xFF
+            iram[ra] = (iram[ra] + 1) & 0xFF
+        elif h == H.DEC_REG:
+            ra = _reg(iram, sfr, op)
+            iram[ra] = (iram[ra] - 1) & 0xFF
         elif h == H.INC_DPTR:
-            dp = (np.int64(sfr[SFR.I_DPH]) * 256 + sfr[SFR.I_DPL] + 1) & 0xFFFF
+            dp = (_dptr(sfr) + 1) & 0xFFFF
             sfr[SFR.I_DPH] = dp >> 8
             sfr[SFR.I_DPL] = dp & 0xFF
-        elif h == H.ADD_A_SRC or h == H.ADDC_A_SRC or h == H.SUBB_A_SRC:
+        # --- arithmetic and logic
+        elif h == H.ADD_A_SRC:
+            _add_acc(sfr, _src(iram, sfr, st, pins, op, b1, t), 0)
+        elif h == H.ADDC_A_SRC:
+            b = _src(iram, sfr, st, pins, op, b1, t)
+            _add_acc(sfr, b, (sfr[SFR.I_PSW] >> 7) & 1)
+        elif h == H.SUBB_A_SRC:   # A - b - c = A + ~b + (1 - c) - 256: CY and AC are borrows, not carries
             b = _src(iram, sfr, st, pins, op, b1, t)
             psw = sfr[SFR.I_PSW]
-            c = 0 if h == H.ADD_A_SRC else (psw >> 7) & 1
-            if h == H.SUBB_A_SRC:   # A - b - c = A + ~b + (1 - c) - 256: CY and AC are borrows, not carries
-                r, psw = _add(np.int64(sfr[SFR.I_ACC]), ~b & 0xFF, 1 - c, psw)
-                sfr[SFR.I_ACC], sfr[SFR.I_PSW] = r, psw ^ (SFR.PSW_CY | SFR.PSW_AC)
-            else:
-                sfr[SFR.I_ACC], sfr[SFR.I_PSW] = _add(np.int64(sfr[SFR.I_ACC]), b, c, psw)
+            r, psw = _add(np.int64(sfr[SFR.I_ACC]), ~b & 0xFF, 1 - ((psw >> 7) & 1), psw)
+            sfr[SFR.I_ACC], sfr[SFR.I_PSW] = r, psw ^ (SFR.PSW_CY | SFR.PSW_AC)
         elif h == H.ORL_A_SRC:
             sfr[SFR.I_ACC] |= _src(iram, sfr, st, pins, op, b1, t)
         elif h == H.ANL_A_SRC:
@@ -536,11 +658,18 @@ def _run(code, iram, sfr, xram, pins, watch, state, dispatch, rxq, rxq_bit, txq,
             sfr[SFR.I_ACC] ^= _src(iram, sfr, st, pins, op, b1, t)
         elif h == H.MOV_A_SRC:
             sfr[SFR.I_ACC] = _src(iram, sfr, st, pins, op, b1, t)
-        elif (h == H.ORL_DIR_A or h == H.ANL_DIR_A or h == H.XRL_DIR_A or h == H.ORL_DIR_IMM
-              or h == H.ANL_DIR_IMM or h == H.XRL_DIR_IMM):   # read-modify-write; column 2: A, 3: #imm
-            x = sfr[SFR.I_ACC] if (op & 0x0F) == 2 else b2
-            v = _logic(h, _rd_latch(iram, sfr, st, pins, b1, t), x)
-            w = _wr(iram, sfr, st, pins, watch, rxq, b1, v, t)
+        elif h == H.ORL_DIR_A:
+            w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, sfr[SFR.I_ACC], RMW_OR, t)
+        elif h == H.ORL_DIR_IMM:
+            w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, b2, RMW_OR, t)
+        elif h == H.ANL_DIR_A:
+            w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, sfr[SFR.I_ACC], RMW_AND, t)
+        elif h == H.ANL_DIR_IMM:
+            w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, b2, RMW_AND, t)
+        elif h == H.XRL_DIR_A:
+            w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, sfr[SFR.I_ACC], RMW_XOR, t)
+        elif h == H.XRL_DIR_IMM:
+            w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, b2, RMW_XOR, t)
         elif h == H.MUL_AB:
             prod = np.int64(sfr[SFR.I_ACC]) * np.int64(sfr[SFR.I_B])
             sfr[SFR.I_ACC] = prod & 0xFF
@@ -556,34 +685,32 @@ def _run(code, iram, sfr, xram, pins, watch, state, dispatch, rxq, rxq_bit, txq,
                 sfr[SFR.I_ACC] = a // b
                 sfr[SFR.I_B] = a % b
             sfr[SFR.I_PSW] = psw
-        elif h == H.ORL_C_BIT or h == H.ANL_C_BIT or h == H.ORL_C_NBIT or h == H.ANL_C_NBIT:
-            bit_value = _read_bit(iram, sfr, st, pins, b1, t)
-            if h == H.ORL_C_NBIT or h == H.ANL_C_NBIT:
-                bit_value ^= 1
-            if h == H.ORL_C_BIT or h == H.ORL_C_NBIT:
-                if bit_value:
-                    sfr[SFR.I_PSW] |= SFR.PSW_CY
-            elif not bit_value:
-                sfr[SFR.I_PSW] &= ~SFR.PSW_CY & 0xFF
+        # --- bits and the carry
+        elif h == H.ORL_C_BIT:
+            _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t), True)
+        elif h == H.ANL_C_BIT:
+            _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t), False)
+        elif h == H.ORL_C_NBIT:
+            _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t) ^ 1, True)
+        elif h == H.ANL_C_NBIT:
+            _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t) ^ 1, False)
         elif h == H.MOV_C_BIT:
             _set_cy(sfr, _read_bit(iram, sfr, st, pins, b1, t))
-        elif h == H.MOV_BIT_C or h == H.CPL_BIT or h == H.CLR_BIT or h == H.SETB_BIT:   # read-modify-write
-            ba = _bit_byte(b1)
-            m = 1 << (b1 & 7)
-            v = _rd_latch(iram, sfr, st, pins, ba, t)
-            if h == H.CPL_BIT:
-                v ^= m
-            elif h == H.SETB_BIT or (h == H.MOV_BIT_C and (sfr[SFR.I_PSW] & SFR.PSW_CY)):
-                v |= m
-            else:
-                v &= ~m & 0xFF
-            w = _wr(iram, sfr, st, pins, watch, rxq, ba, v, t)
+        elif h == H.MOV_BIT_C:
+            w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_FROM_C, t)
+        elif h == H.CPL_BIT:
+            w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_CPL, t)
+        elif h == H.CLR_BIT:
+            w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_CLR, t)
+        elif h == H.SETB_BIT:
+            w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_SET, t)
         elif h == H.CPL_C:
             sfr[SFR.I_PSW] ^= SFR.PSW_CY
         elif h == H.CLR_C:
             sfr[SFR.I_PSW] &= ~SFR.PSW_CY & 0xFF
         elif h == H.SETB_C:
             sfr[SFR.I_PSW] |= SFR.PSW_CY
+        # --- data moves
         elif h == H.MOV_DIR_A:
             w = _wr(iram, sfr, st, pins, watch, rxq, b1, sfr[SFR.I_ACC], t)
         elif h == H.MOV_REG_A:
@@ -604,22 +731,17 @@ def _run(code, iram, sfr, xram, pins, watch, state, dispatch, rxq, rxq_bit, txq,
             sfr[SFR.I_DPH] = b1
             sfr[SFR.I_DPL] = b2
         elif h == H.MOVC_A_AT_A_PC:
-            sfr[SFR.I_ACC] = code[(pc + sfr[SFR.I_ACC]) & 0xFFFF]
+            sfr[SFR.I_ACC] = code[np.uint16(pc + sfr[SFR.I_ACC])]
         elif h == H.MOVC_A_AT_A_DPTR:
-            sfr[SFR.I_ACC] = code[(np.int64(sfr[SFR.I_DPH]) * 256 + sfr[SFR.I_DPL] + sfr[SFR.I_ACC]) & 0xFFFF]
-        elif h == H.MOVX_A_AT_DPTR or h == H.MOVX_A_REG:   # MOVX @Ri: high address byte from the P2 latch
-            if h == H.MOVX_A_AT_DPTR:
-                xa = np.int64(sfr[SFR.I_DPH]) * 256 + sfr[SFR.I_DPL]
-            else:
-                xa = np.int64(sfr[SFR.I_P2]) * 256 + _reg(iram, sfr, op)
-            sfr[SFR.I_ACC] = xram[xa] if xa < xsize else UNMAPPED_READ
-        elif h == H.MOVX_AT_DPTR_A or h == H.MOVX_REG_A:
-            if h == H.MOVX_AT_DPTR_A:
-                xa = np.int64(sfr[SFR.I_DPH]) * 256 + sfr[SFR.I_DPL]
-            else:
-                xa = np.int64(sfr[SFR.I_P2]) * 256 + _reg(iram, sfr, op)
-            if xa < xsize:
-                xram[xa] = sfr[SFR.I_ACC]
+            sfr[SFR.I_ACC] = code[np.uint16(_dptr(sfr) + sfr[SFR.I_ACC])]
+        elif h == H.MOVX_A_AT_DPTR:
+            _movx_read(sfr, xram, _dptr(sfr))
+        elif h == H.MOVX_A_REG:   # MOVX @Ri: high address byte from the P2 latch
+            _movx_read(sfr, xram, np.int64(sfr[SFR.I_P2]) * 256 + _reg(iram, sfr, op))
+        elif h == H.MOVX_AT_DPTR_A:
+            _movx_write(sfr, xram, _dptr(sfr))
+        elif h == H.MOVX_REG_A:
+            _movx_write(sfr, xram, np.int64(sfr[SFR.I_P2]) * 256 + _reg(iram, sfr, op))
         elif h == H.XCH_A_DIR:
             a = sfr[SFR.I_ACC]
             v = _rd(iram, sfr, st, pins, b1, t)
@@ -654,7 +776,7 @@ def _run(code, iram, sfr, xram, pins, watch, state, dispatch, rxq, rxq_bit, txq,
             reason = STOP_ERROR
             break
         pc &= 0xFFFF
-        cycles += entry >> DISPATCH_CYCLES_SHIFT
+        cycles += (entry >> DISPATCH_CYCLES_SHIFT) & 0xFF
         instr += 1
         if w != 0:
             horizon = st.horizon
@@ -721,6 +843,8 @@ class Core:
             raise ValueError(f"irq_timing must be one of {sorted(IRQ_TIMING)}")
         self.code = np.full(CODE_SPACE, 0xFF, dtype=np.uint8)
         self.code[:len(code)] = np.frombuffer(code, dtype=np.uint8)
+        self.code.flags.writeable = False              # flash: the program cannot write it, nor can the host now
+        self._decoded = predecode(self.code)           # the run loop's per-address words (kept in step by the above)
         self.clock_hz = clock_hz
         self.irq_timing = irq_timing
         self.iram = np.zeros(256, dtype=np.uint8)
@@ -819,8 +943,8 @@ class Core:
         wait in tx_pop(); devices stamp pin changes with cycle_base + cycles."""
         bus = self.bus
         max_instr = self.st.instr + max_instructions if max_instructions < NO_LIMIT else NO_LIMIT
-        return _run(self.code, self.iram, self.sfr, self.xram, self.port_pins, self._watch, self.state,
-                    DISPATCH, self._rxq, self._rxq_bit, self._txq,
+        return _run(self.code, self._decoded, self.iram, self.sfr, self.xram, self.port_pins, self._watch, self.state,
+                    self._rxq, self._rxq_bit, self._txq,
                     bus.steppers, bus.eeproms, bus.eeprom_memory, max_instr, until_cycle, tx_stop,
                     cycle_base, device_until)
 
