@@ -461,61 +461,67 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
     irq_check = True
     awake = st.cpu_state == CPU_RUN
     reason = STOP_LIMIT
+    # Instructions run straight on while cycles < fast_until (the horizon, when the CPU is awake and no
+    # interrupt can be pending) and instr < max_instr: one test per instruction. Anything that may change
+    # that (an event, an SFR write, RETI, an interrupt entry, idle) sets fast_until = 0, so that the checks
+    # below run again before the next instruction.
+    fast_until = 0
     while True:
-        if cycles >= horizon:
-            # events due now first (a byte that arrived, one that finished), then the cycle limit
-            r = _events(sfr, st, rxq, rxq_bit, txq, cycles, tx_stop)
-            horizon = st.horizon
-            irq_check = True
-            if r >= 0:
-                reason = r
+        if cycles >= fast_until or instr >= max_instr:
+            fast_until = 0
+            if cycles >= horizon:
+                # events due now first (a byte that arrived, one that finished), then the cycle limit
+                r = _events(sfr, st, rxq, rxq_bit, txq, cycles, tx_stop)
+                horizon = st.horizon
+                irq_check = True
+                if r >= 0:
+                    reason = r
+                    break
+                if cycles >= until:
+                    reason = STOP_CYCLE
+                    break
+            if not awake and st.cpu_state == CPU_PD:
+                # power-down: only RST ends it (AT89C52), no interrupt is taken
+                sync(sfr, st, cycles)
+                reason = STOP_POWERDOWN
                 break
-            if cycles >= until:
-                reason = STOP_CYCLE
-                break
-        if not awake and st.cpu_state == CPU_PD:
-            # power-down: only RST ends it (AT89C52), no interrupt is taken
-            sync(sfr, st, cycles)
-            reason = STOP_POWERDOWN
-            break
-        if irq_check and instr >= st.irq_skip and cycles >= st.flag_hold:
-            k = pick_interrupt(sfr, st)
-            if k < 0:
-                irq_check = False
-            else:
-                pc = enter_interrupt(iram, sfr, st, pc, k)
-                cycles += st.entry_cycles
-                st.irq_skip = instr + 1    # one instruction of the handler runs first
-                awake = True
+            if irq_check and instr >= st.irq_skip and cycles >= st.flag_hold:
+                k = pick_interrupt(sfr, st)
+                if k < 0:
+                    irq_check = False
+                else:
+                    pc = enter_interrupt(iram, sfr, st, pc, k)
+                    cycles += st.entry_cycles
+                    st.irq_skip = instr + 1    # one instruction of the handler runs first
+                    awake = True
+                    continue
+            if not awake:
+                # idle: nothing executes until the next event
+                if horizon >= NO_LIMIT:
+                    reason = STOP_CYCLE   # nothing can ever wake it and no cycle limit: do not jump to 2^62
+                    break
+                if st.idle_step:
+                    cycles += 1
+                else:
+                    cycles = horizon
                 continue
-        if not awake:
-            # idle: nothing executes until the next event
-            if horizon >= NO_LIMIT:
-                reason = STOP_CYCLE   # nothing can ever wake it and no cycle limit: do not jump to 2^62
+            if instr >= max_instr:
                 break
-            if st.idle_step:
-                cycles += 1
-            else:
-                cycles = horizon
-            continue
-        if instr >= max_instr:
-            break
+            if not irq_check:
+                fast_until = horizon
 
         entry = decoded[np.uint16(pc)]   # predecode(): an unsigned index, no negative-index wrap-around code
         h = entry & 0xFF
         op = (entry >> DECODED_OPCODE_SHIFT) & 0xFF
         b1 = (entry >> DECODED_B1_SHIFT) & 0xFF    # operand bytes
         b2 = (entry >> DECODED_B2_SHIFT) & 0xFF
-        here = pc
         pc += (entry >> DISPATCH_LENGTH_SHIFT) & 0xFF   # the table's length; only jumps, calls and returns set the PC below
         t = cycles + 1            # when this instruction's SFR accesses happen
         w = 0                     # SFR write flags
         # One case per handler number, each a plain `h == H.X` (LLVM makes the chain one jump table; cases
         # that share a body through `or` and re-test h inside split it into several switches).
-        if h == H.NOP:
-            pass
         # --- jumps, calls, returns
-        elif h == H.AJMP_ADDR11:
+        if h == H.AJMP_ADDR11:
             pc = _page(pc, op, b1)
         elif h == H.LJMP_ADDR16:
             pc = np.int64(b1) * 256 + b2
@@ -533,8 +539,7 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
             st.irq_active = act & 1 if act & 2 else 0
             st.irq_skip = instr + 2    # counts after RETI itself and one more instruction
             irq_check = True
-        elif h == H.JMP_AT_A_DPTR:
-            pc = (_dptr(sfr) + sfr[SFR.I_ACC]) & 0xFFFF
+            fast_until = 0
         elif h == H.SJMP_REL:
             pc = _rel(pc, b1)
         elif h == H.JC_REL:
@@ -555,13 +560,6 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
         elif h == H.JNB_BIT_REL:
             if not _read_bit(iram, sfr, st, pins, b1, t):
                 pc = _rel(pc, b2)
-        elif h == H.JBC_BIT_REL:   # read-modify-write
-            ba = _bit_byte(b1)
-            m = 1 << (b1 & 7)
-            v = _rd_latch(iram, sfr, st, pins, ba, t)
-            if v & m:
-                w = _wr(iram, sfr, st, pins, watch, rxq, ba, v & ~m & 0xFF, t)
-                pc = _rel(pc, b2)
         elif h == H.CJNE_A_IMM_REL:
             if _cjne(sfr, np.int64(sfr[SFR.I_ACC]), np.int64(b1)):
                 pc = _rel(pc, b2)
@@ -571,11 +569,6 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
         elif h == H.CJNE_REG_IMM_REL:
             if _cjne(sfr, np.int64(iram[_reg(iram, sfr, op)]), np.int64(b1)):
                 pc = _rel(pc, b2)
-        elif h == H.DJNZ_DIR_REL:   # read-modify-write
-            v = (_rd_latch(iram, sfr, st, pins, b1, t) - 1) & 0xFF
-            w = _wr(iram, sfr, st, pins, watch, rxq, b1, v, t)
-            if v != 0:
-                pc = _rel(pc, b2)
         elif h == H.DJNZ_REG_REL:
             ra = _reg(iram, sfr, op)
             v = (iram[ra] - 1) & 0xFF
@@ -583,14 +576,6 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
             if v != 0:
                 pc = _rel(pc, b1)
         # --- accumulator
-        elif h == H.RR_A:
-            a = sfr[SFR.I_ACC]
-            sfr[SFR.I_ACC] = ((a >> 1) | (a << 7)) & 0xFF
-        elif h == H.RRC_A:
-            a = sfr[SFR.I_ACC]
-            c = 0x80 if (sfr[SFR.I_PSW] & SFR.PSW_CY) else 0
-            _set_cy(sfr, a & 1)
-            sfr[SFR.I_ACC] = (a >> 1) | c
         elif h == H.RL_A:
             a = sfr[SFR.I_ACC]
             sfr[SFR.I_ACC] = ((a << 1) | (a >> 7)) & 0xFF
@@ -599,24 +584,6 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
             c = 1 if (sfr[SFR.I_PSW] & SFR.PSW_CY) else 0
             _set_cy(sfr, a & 0x80)
             sfr[SFR.I_ACC] = ((a << 1) | c) & 0xFF
-        elif h == H.SWAP_A:
-            a = sfr[SFR.I_ACC]
-            sfr[SFR.I_ACC] = ((a << 4) | (a >> 4)) & 0xFF
-        elif h == H.DA_A:
-            a = np.int64(sfr[SFR.I_ACC])
-            psw = sfr[SFR.I_PSW]
-            if (a & 0x0F) > 9 or (psw & 0x40):
-                a += 0x06
-                if a > 0xFF:
-                    psw |= SFR.PSW_CY
-                a &= 0xFF
-            if (a >> 4) > 9 or (psw & SFR.PSW_CY):
-                a += 0x60
-                if a > 0xFF:
-                    psw |= SFR.PSW_CY
-                a &= 0xFF
-            sfr[SFR.I_PSW] = psw
-            sfr[SFR.I_ACC] = a
         elif h == H.CLR_A:
             sfr[SFR.I_ACC] = 0
         elif h == H.CPL_A:
@@ -675,31 +642,11 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
             sfr[SFR.I_ACC] = prod & 0xFF
             sfr[SFR.I_B] = prod >> 8
             sfr[SFR.I_PSW] = (sfr[SFR.I_PSW] & 0x7B) | (SFR.PSW_OV if prod > 0xFF else 0)
-        elif h == H.DIV_AB:
-            a = np.int64(sfr[SFR.I_ACC])
-            b = np.int64(sfr[SFR.I_B])
-            psw = sfr[SFR.I_PSW] & 0x7B
-            if b == 0:
-                psw |= SFR.PSW_OV   # A and B are left unchanged
-            else:
-                sfr[SFR.I_ACC] = a // b
-                sfr[SFR.I_B] = a % b
-            sfr[SFR.I_PSW] = psw
         # --- bits and the carry
-        elif h == H.ORL_C_BIT:
-            _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t), True)
-        elif h == H.ANL_C_BIT:
-            _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t), False)
-        elif h == H.ORL_C_NBIT:
-            _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t) ^ 1, True)
-        elif h == H.ANL_C_NBIT:
-            _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t) ^ 1, False)
         elif h == H.MOV_C_BIT:
             _set_cy(sfr, _read_bit(iram, sfr, st, pins, b1, t))
         elif h == H.MOV_BIT_C:
             w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_FROM_C, t)
-        elif h == H.CPL_BIT:
-            w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_CPL, t)
         elif h == H.CLR_BIT:
             w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_CLR, t)
         elif h == H.SETB_BIT:
@@ -730,35 +677,18 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
         elif h == H.MOV_DPTR_IMM16:
             sfr[SFR.I_DPH] = b1
             sfr[SFR.I_DPL] = b2
-        elif h == H.MOVC_A_AT_A_PC:
-            sfr[SFR.I_ACC] = code[np.uint16(pc + sfr[SFR.I_ACC])]
         elif h == H.MOVC_A_AT_A_DPTR:
             sfr[SFR.I_ACC] = code[np.uint16(_dptr(sfr) + sfr[SFR.I_ACC])]
         elif h == H.MOVX_A_AT_DPTR:
             _movx_read(sfr, xram, _dptr(sfr))
-        elif h == H.MOVX_A_REG:   # MOVX @Ri: high address byte from the P2 latch
-            _movx_read(sfr, xram, np.int64(sfr[SFR.I_P2]) * 256 + _reg(iram, sfr, op))
         elif h == H.MOVX_AT_DPTR_A:
             _movx_write(sfr, xram, _dptr(sfr))
-        elif h == H.MOVX_REG_A:
-            _movx_write(sfr, xram, np.int64(sfr[SFR.I_P2]) * 256 + _reg(iram, sfr, op))
         elif h == H.XCH_A_DIR:
             a = sfr[SFR.I_ACC]
             v = _rd(iram, sfr, st, pins, b1, t)
             w = _wr(iram, sfr, st, pins, watch, rxq, b1, a, t)
             if b1 != SFR.ACC:
                 sfr[SFR.I_ACC] = v
-        elif h == H.XCH_A_REG:
-            ra = _reg(iram, sfr, op)
-            v = iram[ra]
-            iram[ra] = sfr[SFR.I_ACC]
-            sfr[SFR.I_ACC] = v
-        elif h == H.XCHD_A_REG:
-            ra = _reg(iram, sfr, op)
-            v = iram[ra]
-            a = sfr[SFR.I_ACC]
-            iram[ra] = (v & 0xF0) | (a & 0x0F)
-            sfr[SFR.I_ACC] = (a & 0xF0) | (v & 0x0F)
         elif h == H.PUSH_DIR:   # SP is incremented before the operand is read (PUSH SP pushes SP+1, as uCsim)
             sp = (sfr[SFR.I_SP] + 1) & 0xFF
             sfr[SFR.I_SP] = sp
@@ -770,9 +700,91 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
             v = iram[sp]
             sfr[SFR.I_SP] = (sp - 1) & 0xFF
             w = _wr(iram, sfr, st, pins, watch, rxq, b1, v, t)
-        else:   # the undefined opcode 0xA5
-            pc = here
-            st.error_pc = here
+
+        # --- rarely executed: LLVM folds at most 64 cases of an if-chain into one jump table, the
+        # cases after the 64th (in this order) into a second one behind it
+        elif h == H.NOP:
+            pass
+        elif h == H.RR_A:
+            a = sfr[SFR.I_ACC]
+            sfr[SFR.I_ACC] = ((a >> 1) | (a << 7)) & 0xFF
+        elif h == H.RRC_A:
+            a = sfr[SFR.I_ACC]
+            c = 0x80 if (sfr[SFR.I_PSW] & SFR.PSW_CY) else 0
+            _set_cy(sfr, a & 1)
+            sfr[SFR.I_ACC] = (a >> 1) | c
+        elif h == H.SWAP_A:
+            a = sfr[SFR.I_ACC]
+            sfr[SFR.I_ACC] = ((a << 4) | (a >> 4)) & 0xFF
+        elif h == H.DA_A:
+            a = np.int64(sfr[SFR.I_ACC])
+            psw = sfr[SFR.I_PSW]
+            if (a & 0x0F) > 9 or (psw & 0x40):
+                a += 0x06
+                if a > 0xFF:
+                    psw |= SFR.PSW_CY
+                a &= 0xFF
+            if (a >> 4) > 9 or (psw & SFR.PSW_CY):
+                a += 0x60
+                if a > 0xFF:
+                    psw |= SFR.PSW_CY
+                a &= 0xFF
+            sfr[SFR.I_PSW] = psw
+            sfr[SFR.I_ACC] = a
+        elif h == H.JMP_AT_A_DPTR:
+            pc = (_dptr(sfr) + sfr[SFR.I_ACC]) & 0xFFFF
+        elif h == H.ORL_C_BIT:
+            _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t), True)
+        elif h == H.ANL_C_BIT:
+            _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t), False)
+        elif h == H.ORL_C_NBIT:
+            _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t) ^ 1, True)
+        elif h == H.ANL_C_NBIT:
+            _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t) ^ 1, False)
+        elif h == H.MOVC_A_AT_A_PC:
+            sfr[SFR.I_ACC] = code[np.uint16(pc + sfr[SFR.I_ACC])]
+        elif h == H.DIV_AB:
+            a = np.int64(sfr[SFR.I_ACC])
+            b = np.int64(sfr[SFR.I_B])
+            psw = sfr[SFR.I_PSW] & 0x7B
+            if b == 0:
+                psw |= SFR.PSW_OV   # A and B are left unchanged
+            else:
+                sfr[SFR.I_ACC] = a // b
+                sfr[SFR.I_B] = a % b
+            sfr[SFR.I_PSW] = psw
+        elif h == H.CPL_BIT:
+            w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_CPL, t)
+        elif h == H.XCH_A_REG:
+            ra = _reg(iram, sfr, op)
+            v = iram[ra]
+            iram[ra] = sfr[SFR.I_ACC]
+            sfr[SFR.I_ACC] = v
+        elif h == H.XCHD_A_REG:
+            ra = _reg(iram, sfr, op)
+            v = iram[ra]
+            a = sfr[SFR.I_ACC]
+            iram[ra] = (v & 0xF0) | (a & 0x0F)
+            sfr[SFR.I_ACC] = (a & 0xF0) | (v & 0x0F)
+        elif h == H.DJNZ_DIR_REL:   # read-modify-write
+            v = (_rd_latch(iram, sfr, st, pins, b1, t) - 1) & 0xFF
+            w = _wr(iram, sfr, st, pins, watch, rxq, b1, v, t)
+            if v != 0:
+                pc = _rel(pc, b2)
+        elif h == H.JBC_BIT_REL:   # read-modify-write
+            ba = _bit_byte(b1)
+            m = 1 << (b1 & 7)
+            v = _rd_latch(iram, sfr, st, pins, ba, t)
+            if v & m:
+                w = _wr(iram, sfr, st, pins, watch, rxq, ba, v & ~m & 0xFF, t)
+                pc = _rel(pc, b2)
+        elif h == H.MOVX_A_REG:   # MOVX @Ri: high address byte from the P2 latch
+            _movx_read(sfr, xram, np.int64(sfr[SFR.I_P2]) * 256 + _reg(iram, sfr, op))
+        elif h == H.MOVX_REG_A:
+            _movx_write(sfr, xram, np.int64(sfr[SFR.I_P2]) * 256 + _reg(iram, sfr, op))
+        else:   # the undefined opcode 0xA5: the PC stays on it
+            pc -= (entry >> DISPATCH_LENGTH_SHIFT) & 0xFF
+            st.error_pc = pc
             reason = STOP_ERROR
             break
         pc &= 0xFFFF
@@ -781,6 +793,7 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
         if w != 0:
             horizon = st.horizon
             irq_check = True
+            fast_until = 0
             if st.irq_skip == IRQ_SKIP_AFTER_THIS:
                 st.irq_skip = instr + 1
             if w & W_SLEEP:
