@@ -14,7 +14,7 @@ from emulator.cpustate import CPU_IDLE, CPU_PD, CPU_RUN, FIELD_INDEX, StateView,
 from emulator.devices.bus import Bus, bus_pins
 from emulator.interrupts import enter_interrupt, pick_interrupt, push_return_address, raise_hold
 from emulator.jit import compiled
-from emulator.opcodes import CYCLES, HANDLER, LENGTHS, H, instruction, operand_offsets
+from emulator.opcodes import CYCLES, FREQUENT_HANDLERS, HANDLER, LENGTHS, H, instruction, operand_offsets
 from emulator.pins import CLOCK_HZ
 from emulator.timers import sync, t2_baud, timer01_step, timer2_step, timer_horizon, timer_runs
 from emulator.uart import (
@@ -65,6 +65,7 @@ DECODED_OPCODE_SHIFT, DECODED_B1_SHIFT, DECODED_B2_SHIFT = 24, 32, 40
 assert HANDLER.max() < 1 << DISPATCH_LENGTH_SHIFT and LENGTHS.max() < 1 << (DISPATCH_CYCLES_SHIFT - DISPATCH_LENGTH_SHIFT)
 assert CYCLES.max() < 1 << (DECODED_OPCODE_SHIFT - DISPATCH_CYCLES_SHIFT)
 DISPATCH = HANDLER | (LENGTHS << DISPATCH_LENGTH_SHIFT) | (CYCLES << DISPATCH_CYCLES_SHIFT)
+assert FREQUENT_HANDLERS <= 64 and HANDLER.max() - FREQUENT_HANDLERS < 64   # one jump table each (the run loop)
 
 
 def predecode(code: np.ndarray) -> np.ndarray:
@@ -445,6 +446,85 @@ def _movx_write(sfr, xram, xa):
 
 # ----- The run loop -----
 
+EVENTS_DUE = -2   # _before_instruction: the horizon is reached, the run loop must process the events first
+
+
+@compiled
+def _due_events(sfr, st, rxq, rxq_bit, txq, tx_stop):
+    """Events due at st.cycles (a byte that arrived, one that finished), then the cycle limit: a STOP_*
+    reason or -1. The interrupt system is polled next."""
+    cycles = st.cycles
+    r = _events(sfr, st, rxq, rxq_bit, txq, cycles, tx_stop)
+    st.irq_check = 1
+    if r >= 0:
+        return r
+    if cycles >= st.until:
+        return STOP_CYCLE
+    return -1
+
+
+@compiled
+def _before_instruction(iram, sfr, st):
+    """The run loop's checks before an instruction, when st.fast_until (or the instruction limit) says they
+    are due, after the events due at the horizon: power-down, an interrupt to take, idle, the instruction
+    limit. Works on st.pc, st.cycles, st.instr. Returns a STOP_* reason; EVENTS_DUE when an interrupt entry
+    or the idle CPU reached the horizon (the events first, then these checks again); or -1: execute the
+    instruction at st.pc (st.fast_until set for the instructions after it). Out of line, with few
+    arguments: its call from the loop is short."""
+    cycles = st.cycles
+    while True:
+        if st.cpu_state == CPU_PD:
+            # power-down: only RST ends it (AT89C52), no interrupt is taken
+            sync(sfr, st, cycles)
+            st.cycles = cycles
+            return STOP_POWERDOWN
+        k = -1
+        if st.irq_check and st.instr >= st.irq_skip and cycles >= st.flag_hold:
+            k = pick_interrupt(sfr, st)
+            if k < 0:
+                st.irq_check = 0
+        if k >= 0:
+            st.pc = enter_interrupt(iram, sfr, st, st.pc, k)   # wakes the CPU from idle
+            cycles += st.entry_cycles
+            st.irq_skip = st.instr + 1    # one instruction of the handler runs first
+        elif st.cpu_state != CPU_RUN:
+            # idle: nothing executes until the next event
+            if st.horizon >= NO_LIMIT:
+                st.cycles = cycles
+                return STOP_CYCLE   # nothing can ever wake it and no cycle limit: do not jump to 2^62
+            if st.idle_step:
+                cycles += 1
+            else:
+                cycles = st.horizon
+        else:
+            st.cycles = cycles
+            if st.instr >= st.max_instr:
+                return STOP_LIMIT
+            st.fast_until = 0 if st.irq_check else st.horizon
+            return -1
+        if cycles >= st.horizon:
+            st.cycles = cycles
+            return EVENTS_DUE
+
+
+@compiled
+def _after_port_write(w, sfr, st, pins, rxq, steppers, eeproms, eeprom_memory, cycle_base, device_until):
+    """After an instruction whose write changed a watched latch bit (W_DEVICE, W_PORT_STOP in w; st.cycles:
+    after it): the bus devices see the change. Returns a STOP_* reason or -1."""
+    if w & W_DEVICE:
+        cycles = st.cycles
+        if cycles > device_until:
+            return STOP_PORT     # written after the power died: no device sees it
+        if bus_pins(sfr, pins, steppers, eeproms, eeprom_memory, cycle_base + cycles):
+            pins_changed(sfr, st, pins, cycles)
+        _horizon(sfr, st, rxq, cycles)
+        if _device_log_full(steppers):
+            return STOP_DEVICE
+    if w & W_PORT_STOP:
+        return STOP_PORT
+    return -1
+
+
 @compiled
 def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
          steppers, eeproms, eeprom_memory, max_instr, until, tx_stop, cycle_base, device_until):
@@ -457,58 +537,31 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
     st.until = until
     pins_changed(sfr, st, pins, cycles)
     baud_source_changed(sfr, st)    # the host may have set registers since the last run
-    horizon = _horizon(sfr, st, rxq, cycles)
-    irq_check = True
-    awake = st.cpu_state == CPU_RUN
+    _horizon(sfr, st, rxq, cycles)
+    st.max_instr = max_instr
+    st.irq_check = 1
+    st.fast_until = 0          # the checks first
     reason = STOP_LIMIT
-    # Instructions run straight on while cycles < fast_until (the horizon, when the CPU is awake and no
-    # interrupt can be pending) and instr < max_instr: one test per instruction. Anything that may change
-    # that (an event, an SFR write, RETI, an interrupt entry, idle) sets fast_until = 0, so that the checks
-    # below run again before the next instruction.
-    fast_until = 0
     while True:
-        if cycles >= fast_until or instr >= max_instr:
-            fast_until = 0
-            if cycles >= horizon:
-                # events due now first (a byte that arrived, one that finished), then the cycle limit
-                r = _events(sfr, st, rxq, rxq_bit, txq, cycles, tx_stop)
-                horizon = st.horizon
-                irq_check = True
-                if r >= 0:
-                    reason = r
-                    break
-                if cycles >= until:
-                    reason = STOP_CYCLE
-                    break
-            if not awake and st.cpu_state == CPU_PD:
-                # power-down: only RST ends it (AT89C52), no interrupt is taken
-                sync(sfr, st, cycles)
-                reason = STOP_POWERDOWN
+        # One test per instruction on the fast path (cycles below st.fast_until: the horizon while the CPU
+        # is awake and no interrupt poll is due; the instruction limit). The checks run out of line, on the
+        # PC and counters in the state record, so that no call in the loop needs them kept across it.
+        if cycles >= st.fast_until or instr >= st.max_instr:
+            st.pc = pc
+            st.cycles = cycles
+            st.instr = instr
+            r = _due_events(sfr, st, rxq, rxq_bit, txq, tx_stop) if cycles >= st.horizon else -1
+            if r < 0:
+                r = _before_instruction(iram, sfr, st)
+                while r == EVENTS_DUE:
+                    r = _due_events(sfr, st, rxq, rxq_bit, txq, tx_stop)
+                    if r < 0:
+                        r = _before_instruction(iram, sfr, st)
+            pc = st.pc
+            cycles = st.cycles
+            if r >= 0:
+                reason = r
                 break
-            if irq_check and instr >= st.irq_skip and cycles >= st.flag_hold:
-                k = pick_interrupt(sfr, st)
-                if k < 0:
-                    irq_check = False
-                else:
-                    pc = enter_interrupt(iram, sfr, st, pc, k)
-                    cycles += st.entry_cycles
-                    st.irq_skip = instr + 1    # one instruction of the handler runs first
-                    awake = True
-                    continue
-            if not awake:
-                # idle: nothing executes until the next event
-                if horizon >= NO_LIMIT:
-                    reason = STOP_CYCLE   # nothing can ever wake it and no cycle limit: do not jump to 2^62
-                    break
-                if st.idle_step:
-                    cycles += 1
-                else:
-                    cycles = horizon
-                continue
-            if instr >= max_instr:
-                break
-            if not irq_check:
-                fast_until = horizon
 
         entry = decoded[np.uint16(pc)]   # predecode(): an unsigned index, no negative-index wrap-around code
         h = entry & 0xFF
@@ -518,299 +571,296 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
         pc += (entry >> DISPATCH_LENGTH_SHIFT) & 0xFF   # the table's length; only jumps, calls and returns set the PC below
         t = cycles + 1            # when this instruction's SFR accesses happen
         w = 0                     # SFR write flags
-        # One case per handler number, each a plain `h == H.X` (LLVM makes the chain one jump table; cases
-        # that share a body through `or` and re-test h inside split it into several switches).
-        # --- jumps, calls, returns
-        if h == H.AJMP_ADDR11:
-            pc = _page(pc, op, b1)
-        elif h == H.LJMP_ADDR16:
-            pc = np.int64(b1) * 256 + b2
-        elif h == H.ACALL_ADDR11:
-            push_return_address(iram, sfr, st, pc & 0xFFFF)
-            pc = _page(pc, op, b1)
-        elif h == H.LCALL_ADDR16:
-            push_return_address(iram, sfr, st, pc & 0xFFFF)
-            pc = np.int64(b1) * 256 + b2
-        elif h == H.RET:
-            pc = _pop_pc(iram, sfr)
-        elif h == H.RETI:
-            pc = _pop_pc(iram, sfr)
-            act = st.irq_active
-            st.irq_active = act & 1 if act & 2 else 0
-            st.irq_skip = instr + 2    # counts after RETI itself and one more instruction
-            irq_check = True
-            fast_until = 0
-        elif h == H.SJMP_REL:
-            pc = _rel(pc, b1)
-        elif h == H.JC_REL:
-            if sfr[SFR.I_PSW] & SFR.PSW_CY:
+        # One case per handler number, each a plain `h == H.X` (cases sharing a body through `or` and
+        # re-testing h inside would split the chain into several switches). LLVM turns an if-chain of at
+        # most 64 such cases into one jump table: the frequent handlers (numbered first, opcodes.py) are
+        # one chain, the seldom ones a second behind one predictable test.
+        if h < FREQUENT_HANDLERS:
+            # --- jumps, calls, returns
+            if h == H.AJMP_ADDR11:
+                pc = _page(pc, op, b1)
+            elif h == H.LJMP_ADDR16:
+                pc = np.int64(b1) * 256 + b2
+            elif h == H.ACALL_ADDR11:
+                push_return_address(iram, sfr, st, pc & 0xFFFF)
+                pc = _page(pc, op, b1)
+            elif h == H.LCALL_ADDR16:
+                push_return_address(iram, sfr, st, pc & 0xFFFF)
+                pc = np.int64(b1) * 256 + b2
+            elif h == H.RET:
+                pc = _pop_pc(iram, sfr)
+            elif h == H.RETI:
+                pc = _pop_pc(iram, sfr)
+                act = st.irq_active
+                st.irq_active = act & 1 if act & 2 else 0
+                st.irq_skip = instr + 2    # counts after RETI itself and one more instruction
+                st.irq_check = 1
+                st.fast_until = 0
+            elif h == H.SJMP_REL:
                 pc = _rel(pc, b1)
-        elif h == H.JNC_REL:
-            if not sfr[SFR.I_PSW] & SFR.PSW_CY:
-                pc = _rel(pc, b1)
-        elif h == H.JZ_REL:
-            if sfr[SFR.I_ACC] == 0:
-                pc = _rel(pc, b1)
-        elif h == H.JNZ_REL:
-            if sfr[SFR.I_ACC] != 0:
-                pc = _rel(pc, b1)
-        elif h == H.JB_BIT_REL:
-            if _read_bit(iram, sfr, st, pins, b1, t):
-                pc = _rel(pc, b2)
-        elif h == H.JNB_BIT_REL:
-            if not _read_bit(iram, sfr, st, pins, b1, t):
-                pc = _rel(pc, b2)
-        elif h == H.CJNE_A_IMM_REL:
-            if _cjne(sfr, np.int64(sfr[SFR.I_ACC]), np.int64(b1)):
-                pc = _rel(pc, b2)
-        elif h == H.CJNE_A_DIR_REL:
-            if _cjne(sfr, np.int64(sfr[SFR.I_ACC]), _rd(iram, sfr, st, pins, b1, t)):
-                pc = _rel(pc, b2)
-        elif h == H.CJNE_REG_IMM_REL:
-            if _cjne(sfr, np.int64(iram[_reg(iram, sfr, op)]), np.int64(b1)):
-                pc = _rel(pc, b2)
-        elif h == H.DJNZ_REG_REL:
-            ra = _reg(iram, sfr, op)
-            v = (iram[ra] - 1) & 0xFF
-            iram[ra] = v
-            if v != 0:
-                pc = _rel(pc, b1)
-        # --- accumulator
-        elif h == H.RL_A:
-            a = sfr[SFR.I_ACC]
-            sfr[SFR.I_ACC] = ((a << 1) | (a >> 7)) & 0xFF
-        elif h == H.RLC_A:
-            a = sfr[SFR.I_ACC]
-            c = 1 if (sfr[SFR.I_PSW] & SFR.PSW_CY) else 0
-            _set_cy(sfr, a & 0x80)
-            sfr[SFR.I_ACC] = ((a << 1) | c) & 0xFF
-        elif h == H.CLR_A:
-            sfr[SFR.I_ACC] = 0
-        elif h == H.CPL_A:
-            sfr[SFR.I_ACC] = ~sfr[SFR.I_ACC] & 0xFF
-        elif h == H.INC_A:
-            sfr[SFR.I_ACC] = (sfr[SFR.I_ACC] + 1) & 0xFF
-        elif h == H.DEC_A:
-            sfr[SFR.I_ACC] = (sfr[SFR.I_ACC] - 1) & 0xFF
-        elif h == H.INC_DIR:
-            w = _step_dir(iram, sfr, st, pins, watch, rxq, b1, 1, t)
-        elif h == H.DEC_DIR:
-            w = _step_dir(iram, sfr, st, pins, watch, rxq, b1, -1, t)
-        elif h == H.INC_REG:
-            ra = _reg(iram, sfr, op)
-            iram[ra] = (iram[ra] + 1) & 0xFF
-        elif h == H.DEC_REG:
-            ra = _reg(iram, sfr, op)
-            iram[ra] = (iram[ra] - 1) & 0xFF
-        elif h == H.INC_DPTR:
-            dp = (_dptr(sfr) + 1) & 0xFFFF
-            sfr[SFR.I_DPH] = dp >> 8
-            sfr[SFR.I_DPL] = dp & 0xFF
-        # --- arithmetic and logic
-        elif h == H.ADD_A_SRC:
-            _add_acc(sfr, _src(iram, sfr, st, pins, op, b1, t), 0)
-        elif h == H.ADDC_A_SRC:
-            b = _src(iram, sfr, st, pins, op, b1, t)
-            _add_acc(sfr, b, (sfr[SFR.I_PSW] >> 7) & 1)
-        elif h == H.SUBB_A_SRC:   # A - b - c = A + ~b + (1 - c) - 256: CY and AC are borrows, not carries
-            b = _src(iram, sfr, st, pins, op, b1, t)
-            psw = sfr[SFR.I_PSW]
-            r, psw = _add(np.int64(sfr[SFR.I_ACC]), ~b & 0xFF, 1 - ((psw >> 7) & 1), psw)
-            sfr[SFR.I_ACC], sfr[SFR.I_PSW] = r, psw ^ (SFR.PSW_CY | SFR.PSW_AC)
-        elif h == H.ORL_A_SRC:
-            sfr[SFR.I_ACC] |= _src(iram, sfr, st, pins, op, b1, t)
-        elif h == H.ANL_A_SRC:
-            sfr[SFR.I_ACC] &= _src(iram, sfr, st, pins, op, b1, t)
-        elif h == H.XRL_A_SRC:
-            sfr[SFR.I_ACC] ^= _src(iram, sfr, st, pins, op, b1, t)
-        elif h == H.MOV_A_SRC:
-            sfr[SFR.I_ACC] = _src(iram, sfr, st, pins, op, b1, t)
-        elif h == H.ORL_DIR_A:
-            w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, sfr[SFR.I_ACC], RMW_OR, t)
-        elif h == H.ORL_DIR_IMM:
-            w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, b2, RMW_OR, t)
-        elif h == H.ANL_DIR_A:
-            w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, sfr[SFR.I_ACC], RMW_AND, t)
-        elif h == H.ANL_DIR_IMM:
-            w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, b2, RMW_AND, t)
-        elif h == H.XRL_DIR_A:
-            w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, sfr[SFR.I_ACC], RMW_XOR, t)
-        elif h == H.XRL_DIR_IMM:
-            w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, b2, RMW_XOR, t)
-        elif h == H.MUL_AB:
-            prod = np.int64(sfr[SFR.I_ACC]) * np.int64(sfr[SFR.I_B])
-            sfr[SFR.I_ACC] = prod & 0xFF
-            sfr[SFR.I_B] = prod >> 8
-            sfr[SFR.I_PSW] = (sfr[SFR.I_PSW] & 0x7B) | (SFR.PSW_OV if prod > 0xFF else 0)
-        # --- bits and the carry
-        elif h == H.MOV_C_BIT:
-            _set_cy(sfr, _read_bit(iram, sfr, st, pins, b1, t))
-        elif h == H.MOV_BIT_C:
-            w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_FROM_C, t)
-        elif h == H.CLR_BIT:
-            w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_CLR, t)
-        elif h == H.SETB_BIT:
-            w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_SET, t)
-        elif h == H.CPL_C:
-            sfr[SFR.I_PSW] ^= SFR.PSW_CY
-        elif h == H.CLR_C:
-            sfr[SFR.I_PSW] &= ~SFR.PSW_CY & 0xFF
-        elif h == H.SETB_C:
-            sfr[SFR.I_PSW] |= SFR.PSW_CY
-        # --- data moves
-        elif h == H.MOV_DIR_A:
-            w = _wr(iram, sfr, st, pins, watch, rxq, b1, sfr[SFR.I_ACC], t)
-        elif h == H.MOV_REG_A:
-            iram[_reg(iram, sfr, op)] = sfr[SFR.I_ACC]
-        elif h == H.MOV_DIR_IMM:
-            w = _wr(iram, sfr, st, pins, watch, rxq, b1, b2, t)
-        elif h == H.MOV_REG_IMM:
-            iram[_reg(iram, sfr, op)] = b1
-        elif h == H.MOV_DIR_DIR:
-            source = b1 if MOV_DIR_DIR_SOURCE == 1 else b2
-            dest = b1 if MOV_DIR_DIR_DEST == 1 else b2
-            w = _wr(iram, sfr, st, pins, watch, rxq, dest, _rd(iram, sfr, st, pins, source, t), t)
-        elif h == H.MOV_DIR_REG:
-            w = _wr(iram, sfr, st, pins, watch, rxq, b1, iram[_reg(iram, sfr, op)], t)
-        elif h == H.MOV_REG_DIR:
-            iram[_reg(iram, sfr, op)] = _rd(iram, sfr, st, pins, b1, t)
-        elif h == H.MOV_DPTR_IMM16:
-            sfr[SFR.I_DPH] = b1
-            sfr[SFR.I_DPL] = b2
-        elif h == H.MOVC_A_AT_A_DPTR:
-            sfr[SFR.I_ACC] = code[np.uint16(_dptr(sfr) + sfr[SFR.I_ACC])]
-        elif h == H.MOVX_A_AT_DPTR:
-            _movx_read(sfr, xram, _dptr(sfr))
-        elif h == H.MOVX_AT_DPTR_A:
-            _movx_write(sfr, xram, _dptr(sfr))
-        elif h == H.XCH_A_DIR:
-            a = sfr[SFR.I_ACC]
-            v = _rd(iram, sfr, st, pins, b1, t)
-            w = _wr(iram, sfr, st, pins, watch, rxq, b1, a, t)
-            if b1 != SFR.ACC:
+            elif h == H.JC_REL:
+                if sfr[SFR.I_PSW] & SFR.PSW_CY:
+                    pc = _rel(pc, b1)
+            elif h == H.JNC_REL:
+                if not sfr[SFR.I_PSW] & SFR.PSW_CY:
+                    pc = _rel(pc, b1)
+            elif h == H.JZ_REL:
+                if sfr[SFR.I_ACC] == 0:
+                    pc = _rel(pc, b1)
+            elif h == H.JNZ_REL:
+                if sfr[SFR.I_ACC] != 0:
+                    pc = _rel(pc, b1)
+            elif h == H.JB_BIT_REL:
+                if _read_bit(iram, sfr, st, pins, b1, t):
+                    pc = _rel(pc, b2)
+            elif h == H.JNB_BIT_REL:
+                if not _read_bit(iram, sfr, st, pins, b1, t):
+                    pc = _rel(pc, b2)
+            elif h == H.CJNE_A_IMM_REL:
+                if _cjne(sfr, np.int64(sfr[SFR.I_ACC]), np.int64(b1)):
+                    pc = _rel(pc, b2)
+            elif h == H.CJNE_A_DIR_REL:
+                if _cjne(sfr, np.int64(sfr[SFR.I_ACC]), _rd(iram, sfr, st, pins, b1, t)):
+                    pc = _rel(pc, b2)
+            elif h == H.CJNE_REG_IMM_REL:
+                if _cjne(sfr, np.int64(iram[_reg(iram, sfr, op)]), np.int64(b1)):
+                    pc = _rel(pc, b2)
+            elif h == H.DJNZ_REG_REL:
+                ra = _reg(iram, sfr, op)
+                v = (iram[ra] - 1) & 0xFF
+                iram[ra] = v
+                if v != 0:
+                    pc = _rel(pc, b1)
+            # --- accumulator
+            elif h == H.RL_A:
+                a = sfr[SFR.I_ACC]
+                sfr[SFR.I_ACC] = ((a << 1) | (a >> 7)) & 0xFF
+            elif h == H.RLC_A:
+                a = sfr[SFR.I_ACC]
+                c = 1 if (sfr[SFR.I_PSW] & SFR.PSW_CY) else 0
+                _set_cy(sfr, a & 0x80)
+                sfr[SFR.I_ACC] = ((a << 1) | c) & 0xFF
+            elif h == H.CLR_A:
+                sfr[SFR.I_ACC] = 0
+            elif h == H.CPL_A:
+                sfr[SFR.I_ACC] = ~sfr[SFR.I_ACC] & 0xFF
+            elif h == H.INC_A:
+                sfr[SFR.I_ACC] = (sfr[SFR.I_ACC] + 1) & 0xFF
+            elif h == H.DEC_A:
+                sfr[SFR.I_ACC] = (sfr[SFR.I_ACC] - 1) & 0xFF
+            elif h == H.INC_DIR:
+                w = _step_dir(iram, sfr, st, pins, watch, rxq, b1, 1, t)
+            elif h == H.DEC_DIR:
+                w = _step_dir(iram, sfr, st, pins, watch, rxq, b1, -1, t)
+            elif h == H.INC_REG:
+                ra = _reg(iram, sfr, op)
+                iram[ra] = (iram[ra] + 1) & 0xFF
+            elif h == H.DEC_REG:
+                ra = _reg(iram, sfr, op)
+                iram[ra] = (iram[ra] - 1) & 0xFF
+            elif h == H.INC_DPTR:
+                dp = (_dptr(sfr) + 1) & 0xFFFF
+                sfr[SFR.I_DPH] = dp >> 8
+                sfr[SFR.I_DPL] = dp & 0xFF
+            # --- arithmetic and logic
+            elif h == H.ADD_A_SRC:
+                _add_acc(sfr, _src(iram, sfr, st, pins, op, b1, t), 0)
+            elif h == H.ADDC_A_SRC:
+                b = _src(iram, sfr, st, pins, op, b1, t)
+                _add_acc(sfr, b, (sfr[SFR.I_PSW] >> 7) & 1)
+            elif h == H.SUBB_A_SRC:   # A - b - c = A + ~b + (1 - c) - 256: CY and AC are borrows, not carries
+                b = _src(iram, sfr, st, pins, op, b1, t)
+                psw = sfr[SFR.I_PSW]
+                r, psw = _add(np.int64(sfr[SFR.I_ACC]), ~b & 0xFF, 1 - ((psw >> 7) & 1), psw)
+                sfr[SFR.I_ACC], sfr[SFR.I_PSW] = r, psw ^ (SFR.PSW_CY | SFR.PSW_AC)
+            elif h == H.ORL_A_SRC:
+                sfr[SFR.I_ACC] |= _src(iram, sfr, st, pins, op, b1, t)
+            elif h == H.ANL_A_SRC:
+                sfr[SFR.I_ACC] &= _src(iram, sfr, st, pins, op, b1, t)
+            elif h == H.XRL_A_SRC:
+                sfr[SFR.I_ACC] ^= _src(iram, sfr, st, pins, op, b1, t)
+            elif h == H.MOV_A_SRC:
+                sfr[SFR.I_ACC] = _src(iram, sfr, st, pins, op, b1, t)
+            elif h == H.ORL_DIR_A:
+                w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, sfr[SFR.I_ACC], RMW_OR, t)
+            elif h == H.ORL_DIR_IMM:
+                w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, b2, RMW_OR, t)
+            elif h == H.ANL_DIR_A:
+                w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, sfr[SFR.I_ACC], RMW_AND, t)
+            elif h == H.ANL_DIR_IMM:
+                w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, b2, RMW_AND, t)
+            elif h == H.XRL_DIR_A:
+                w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, sfr[SFR.I_ACC], RMW_XOR, t)
+            elif h == H.XRL_DIR_IMM:
+                w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, b2, RMW_XOR, t)
+            elif h == H.MUL_AB:
+                prod = np.int64(sfr[SFR.I_ACC]) * np.int64(sfr[SFR.I_B])
+                sfr[SFR.I_ACC] = prod & 0xFF
+                sfr[SFR.I_B] = prod >> 8
+                sfr[SFR.I_PSW] = (sfr[SFR.I_PSW] & 0x7B) | (SFR.PSW_OV if prod > 0xFF else 0)
+            # --- bits and the carry
+            elif h == H.MOV_C_BIT:
+                _set_cy(sfr, _read_bit(iram, sfr, st, pins, b1, t))
+            elif h == H.MOV_BIT_C:
+                w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_FROM_C, t)
+            elif h == H.CLR_BIT:
+                w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_CLR, t)
+            elif h == H.SETB_BIT:
+                w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_SET, t)
+            elif h == H.CPL_C:
+                sfr[SFR.I_PSW] ^= SFR.PSW_CY
+            elif h == H.CLR_C:
+                sfr[SFR.I_PSW] &= ~SFR.PSW_CY & 0xFF
+            elif h == H.SETB_C:
+                sfr[SFR.I_PSW] |= SFR.PSW_CY
+            # --- data moves
+            elif h == H.MOV_DIR_A:
+                w = _wr(iram, sfr, st, pins, watch, rxq, b1, sfr[SFR.I_ACC], t)
+            elif h == H.MOV_REG_A:
+                iram[_reg(iram, sfr, op)] = sfr[SFR.I_ACC]
+            elif h == H.MOV_DIR_IMM:
+                w = _wr(iram, sfr, st, pins, watch, rxq, b1, b2, t)
+            elif h == H.MOV_REG_IMM:
+                iram[_reg(iram, sfr, op)] = b1
+            elif h == H.MOV_DIR_DIR:
+                source = b1 if MOV_DIR_DIR_SOURCE == 1 else b2
+                dest = b1 if MOV_DIR_DIR_DEST == 1 else b2
+                w = _wr(iram, sfr, st, pins, watch, rxq, dest, _rd(iram, sfr, st, pins, source, t), t)
+            elif h == H.MOV_DIR_REG:
+                w = _wr(iram, sfr, st, pins, watch, rxq, b1, iram[_reg(iram, sfr, op)], t)
+            elif h == H.MOV_REG_DIR:
+                iram[_reg(iram, sfr, op)] = _rd(iram, sfr, st, pins, b1, t)
+            elif h == H.MOV_DPTR_IMM16:
+                sfr[SFR.I_DPH] = b1
+                sfr[SFR.I_DPL] = b2
+            elif h == H.MOVC_A_AT_A_DPTR:
+                sfr[SFR.I_ACC] = code[np.uint16(_dptr(sfr) + sfr[SFR.I_ACC])]
+            elif h == H.MOVX_A_AT_DPTR:
+                _movx_read(sfr, xram, _dptr(sfr))
+            elif h == H.MOVX_AT_DPTR_A:
+                _movx_write(sfr, xram, _dptr(sfr))
+            elif h == H.XCH_A_DIR:
+                a = sfr[SFR.I_ACC]
+                v = _rd(iram, sfr, st, pins, b1, t)
+                w = _wr(iram, sfr, st, pins, watch, rxq, b1, a, t)
+                if b1 != SFR.ACC:
+                    sfr[SFR.I_ACC] = v
+            elif h == H.PUSH_DIR:   # SP is incremented before the operand is read (PUSH SP pushes SP+1, as uCsim)
+                sp = (sfr[SFR.I_SP] + 1) & 0xFF
+                sfr[SFR.I_SP] = sp
+                iram[sp] = _rd(iram, sfr, st, pins, b1, t)
+                if sp > st.max_sp:
+                    st.max_sp = sp
+            elif h == H.POP_DIR:
+                sp = sfr[SFR.I_SP]
+                v = iram[sp]
+                sfr[SFR.I_SP] = (sp - 1) & 0xFF
+                w = _wr(iram, sfr, st, pins, watch, rxq, b1, v, t)
+        else:
+            if h == H.NOP:
+                pass
+            elif h == H.RR_A:
+                a = sfr[SFR.I_ACC]
+                sfr[SFR.I_ACC] = ((a >> 1) | (a << 7)) & 0xFF
+            elif h == H.RRC_A:
+                a = sfr[SFR.I_ACC]
+                c = 0x80 if (sfr[SFR.I_PSW] & SFR.PSW_CY) else 0
+                _set_cy(sfr, a & 1)
+                sfr[SFR.I_ACC] = (a >> 1) | c
+            elif h == H.SWAP_A:
+                a = sfr[SFR.I_ACC]
+                sfr[SFR.I_ACC] = ((a << 4) | (a >> 4)) & 0xFF
+            elif h == H.DA_A:
+                a = np.int64(sfr[SFR.I_ACC])
+                psw = sfr[SFR.I_PSW]
+                if (a & 0x0F) > 9 or (psw & 0x40):
+                    a += 0x06
+                    if a > 0xFF:
+                        psw |= SFR.PSW_CY
+                    a &= 0xFF
+                if (a >> 4) > 9 or (psw & SFR.PSW_CY):
+                    a += 0x60
+                    if a > 0xFF:
+                        psw |= SFR.PSW_CY
+                    a &= 0xFF
+                sfr[SFR.I_PSW] = psw
+                sfr[SFR.I_ACC] = a
+            elif h == H.JMP_AT_A_DPTR:
+                pc = (_dptr(sfr) + sfr[SFR.I_ACC]) & 0xFFFF
+            elif h == H.ORL_C_BIT:
+                _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t), True)
+            elif h == H.ANL_C_BIT:
+                _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t), False)
+            elif h == H.ORL_C_NBIT:
+                _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t) ^ 1, True)
+            elif h == H.ANL_C_NBIT:
+                _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t) ^ 1, False)
+            elif h == H.MOVC_A_AT_A_PC:
+                sfr[SFR.I_ACC] = code[np.uint16(pc + sfr[SFR.I_ACC])]
+            elif h == H.DIV_AB:
+                a = np.int64(sfr[SFR.I_ACC])
+                b = np.int64(sfr[SFR.I_B])
+                psw = sfr[SFR.I_PSW] & 0x7B
+                if b == 0:
+                    psw |= SFR.PSW_OV   # A and B are left unchanged
+                else:
+                    sfr[SFR.I_ACC] = a // b
+                    sfr[SFR.I_B] = a % b
+                sfr[SFR.I_PSW] = psw
+            elif h == H.CPL_BIT:
+                w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_CPL, t)
+            elif h == H.XCH_A_REG:
+                ra = _reg(iram, sfr, op)
+                v = iram[ra]
+                iram[ra] = sfr[SFR.I_ACC]
                 sfr[SFR.I_ACC] = v
-        elif h == H.PUSH_DIR:   # SP is incremented before the operand is read (PUSH SP pushes SP+1, as uCsim)
-            sp = (sfr[SFR.I_SP] + 1) & 0xFF
-            sfr[SFR.I_SP] = sp
-            iram[sp] = _rd(iram, sfr, st, pins, b1, t)
-            if sp > st.max_sp:
-                st.max_sp = sp
-        elif h == H.POP_DIR:
-            sp = sfr[SFR.I_SP]
-            v = iram[sp]
-            sfr[SFR.I_SP] = (sp - 1) & 0xFF
-            w = _wr(iram, sfr, st, pins, watch, rxq, b1, v, t)
-
-        # --- rarely executed: LLVM folds at most 64 cases of an if-chain into one jump table, the
-        # cases after the 64th (in this order) into a second one behind it
-        elif h == H.NOP:
-            pass
-        elif h == H.RR_A:
-            a = sfr[SFR.I_ACC]
-            sfr[SFR.I_ACC] = ((a >> 1) | (a << 7)) & 0xFF
-        elif h == H.RRC_A:
-            a = sfr[SFR.I_ACC]
-            c = 0x80 if (sfr[SFR.I_PSW] & SFR.PSW_CY) else 0
-            _set_cy(sfr, a & 1)
-            sfr[SFR.I_ACC] = (a >> 1) | c
-        elif h == H.SWAP_A:
-            a = sfr[SFR.I_ACC]
-            sfr[SFR.I_ACC] = ((a << 4) | (a >> 4)) & 0xFF
-        elif h == H.DA_A:
-            a = np.int64(sfr[SFR.I_ACC])
-            psw = sfr[SFR.I_PSW]
-            if (a & 0x0F) > 9 or (psw & 0x40):
-                a += 0x06
-                if a > 0xFF:
-                    psw |= SFR.PSW_CY
-                a &= 0xFF
-            if (a >> 4) > 9 or (psw & SFR.PSW_CY):
-                a += 0x60
-                if a > 0xFF:
-                    psw |= SFR.PSW_CY
-                a &= 0xFF
-            sfr[SFR.I_PSW] = psw
-            sfr[SFR.I_ACC] = a
-        elif h == H.JMP_AT_A_DPTR:
-            pc = (_dptr(sfr) + sfr[SFR.I_ACC]) & 0xFFFF
-        elif h == H.ORL_C_BIT:
-            _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t), True)
-        elif h == H.ANL_C_BIT:
-            _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t), False)
-        elif h == H.ORL_C_NBIT:
-            _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t) ^ 1, True)
-        elif h == H.ANL_C_NBIT:
-            _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t) ^ 1, False)
-        elif h == H.MOVC_A_AT_A_PC:
-            sfr[SFR.I_ACC] = code[np.uint16(pc + sfr[SFR.I_ACC])]
-        elif h == H.DIV_AB:
-            a = np.int64(sfr[SFR.I_ACC])
-            b = np.int64(sfr[SFR.I_B])
-            psw = sfr[SFR.I_PSW] & 0x7B
-            if b == 0:
-                psw |= SFR.PSW_OV   # A and B are left unchanged
-            else:
-                sfr[SFR.I_ACC] = a // b
-                sfr[SFR.I_B] = a % b
-            sfr[SFR.I_PSW] = psw
-        elif h == H.CPL_BIT:
-            w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_CPL, t)
-        elif h == H.XCH_A_REG:
-            ra = _reg(iram, sfr, op)
-            v = iram[ra]
-            iram[ra] = sfr[SFR.I_ACC]
-            sfr[SFR.I_ACC] = v
-        elif h == H.XCHD_A_REG:
-            ra = _reg(iram, sfr, op)
-            v = iram[ra]
-            a = sfr[SFR.I_ACC]
-            iram[ra] = (v & 0xF0) | (a & 0x0F)
-            sfr[SFR.I_ACC] = (a & 0xF0) | (v & 0x0F)
-        elif h == H.DJNZ_DIR_REL:   # read-modify-write
-            v = (_rd_latch(iram, sfr, st, pins, b1, t) - 1) & 0xFF
-            w = _wr(iram, sfr, st, pins, watch, rxq, b1, v, t)
-            if v != 0:
-                pc = _rel(pc, b2)
-        elif h == H.JBC_BIT_REL:   # read-modify-write
-            ba = _bit_byte(b1)
-            m = 1 << (b1 & 7)
-            v = _rd_latch(iram, sfr, st, pins, ba, t)
-            if v & m:
-                w = _wr(iram, sfr, st, pins, watch, rxq, ba, v & ~m & 0xFF, t)
-                pc = _rel(pc, b2)
-        elif h == H.MOVX_A_REG:   # MOVX @Ri: high address byte from the P2 latch
-            _movx_read(sfr, xram, np.int64(sfr[SFR.I_P2]) * 256 + _reg(iram, sfr, op))
-        elif h == H.MOVX_REG_A:
-            _movx_write(sfr, xram, np.int64(sfr[SFR.I_P2]) * 256 + _reg(iram, sfr, op))
-        else:   # the undefined opcode 0xA5: the PC stays on it
-            pc -= (entry >> DISPATCH_LENGTH_SHIFT) & 0xFF
-            st.error_pc = pc
-            reason = STOP_ERROR
-            break
+            elif h == H.XCHD_A_REG:
+                ra = _reg(iram, sfr, op)
+                v = iram[ra]
+                a = sfr[SFR.I_ACC]
+                iram[ra] = (v & 0xF0) | (a & 0x0F)
+                sfr[SFR.I_ACC] = (a & 0xF0) | (v & 0x0F)
+            elif h == H.DJNZ_DIR_REL:   # read-modify-write
+                v = (_rd_latch(iram, sfr, st, pins, b1, t) - 1) & 0xFF
+                w = _wr(iram, sfr, st, pins, watch, rxq, b1, v, t)
+                if v != 0:
+                    pc = _rel(pc, b2)
+            elif h == H.JBC_BIT_REL:   # read-modify-write
+                ba = _bit_byte(b1)
+                m = 1 << (b1 & 7)
+                v = _rd_latch(iram, sfr, st, pins, ba, t)
+                if v & m:
+                    w = _wr(iram, sfr, st, pins, watch, rxq, ba, v & ~m & 0xFF, t)
+                    pc = _rel(pc, b2)
+            elif h == H.MOVX_A_REG:   # MOVX @Ri: high address byte from the P2 latch
+                _movx_read(sfr, xram, np.int64(sfr[SFR.I_P2]) * 256 + _reg(iram, sfr, op))
+            elif h == H.MOVX_REG_A:
+                _movx_write(sfr, xram, np.int64(sfr[SFR.I_P2]) * 256 + _reg(iram, sfr, op))
+            else:   # the undefined opcode 0xA5: the PC stays on it
+                pc -= (entry >> DISPATCH_LENGTH_SHIFT) & 0xFF
+                st.error_pc = pc
+                reason = STOP_ERROR
+                break
         pc &= 0xFFFF
         cycles += (entry >> DISPATCH_CYCLES_SHIFT) & 0xFF
         instr += 1
         if w != 0:
-            horizon = st.horizon
-            irq_check = True
-            fast_until = 0
+            # the write may have changed the horizon or the interrupt state: the checks before the next one
+            st.irq_check = 1
+            st.fast_until = 0
             if st.irq_skip == IRQ_SKIP_AFTER_THIS:
                 st.irq_skip = instr + 1
-            if w & W_SLEEP:
-                awake = False
-            if w & W_DEVICE:
-                if cycles > device_until:
-                    reason = STOP_PORT     # written after the power died: no device sees it
+            if w & (W_DEVICE | W_PORT_STOP):
+                st.pc = pc
+                st.cycles = cycles
+                st.instr = instr
+                r = _after_port_write(w, sfr, st, pins, rxq, steppers, eeproms, eeprom_memory, cycle_base,
+                                      device_until)
+                pc = st.pc
+                cycles = st.cycles
+                if r >= 0:
+                    reason = r
                     break
-                if bus_pins(sfr, pins, steppers, eeproms, eeprom_memory, cycle_base + cycles):
-                    pins_changed(sfr, st, pins, cycles)
-                horizon = _horizon(sfr, st, rxq, cycles)
-                if _device_log_full(steppers):
-                    reason = STOP_DEVICE
-                    break
-            if w & W_PORT_STOP:
-                reason = STOP_PORT
-                break
     if st.line_busy and st.line_done <= cycles:
         tx_queue(sfr, st, txq)    # ended inside the last instruction (uCsim timing, an SCON read): the host has it
     # parity is computed lazily: make the stored PSW.P right for everyone outside the loop

@@ -205,10 +205,24 @@ def handler_key(ins: Instruction) -> tuple[str, ...]:
     return (ins.mnemonic,) + operands
 
 
-HANDLER_KEYS: list[tuple[str, ...]] = []
+# The handlers compiled C code seldom runs (tests/c_programs/workload.c and the robot firmware, counted per
+# executed instruction: each under 0.5 %). They are numbered after all the others, which keeps the frequent
+# ones in the run loop's first jump table (`FREQUENT_HANDLERS`, core.py).
+SELDOM_HANDLERS = (
+    ("NOP",), ("RR", "A"), ("RRC", "A"), ("SWAP", "A"), ("DA", "A"), ("JMP", "@A+DPTR"),
+    ("ORL", "C", "bit"), ("ANL", "C", "bit"), ("ORL", "C", "/bit"), ("ANL", "C", "/bit"),
+    ("MOVC", "A", "@A+PC"), ("DIV", "AB"), ("CPL", "bit"), ("XCH", "A", "reg"), ("XCHD", "A", "reg"),
+    ("DJNZ", "dir", "rel"), ("JBC", "bit", "rel"), ("MOVX", "A", "reg"), ("MOVX", "reg", "A"),
+)
+
+# Handler numbers: in the order of the table, the seldom ones last.
+_keys: list[tuple[str, ...]] = []
 for _ins in TABLE:
-    if _ins is not None and handler_key(_ins) not in HANDLER_KEYS:
-        HANDLER_KEYS.append(handler_key(_ins))
+    if _ins is not None and handler_key(_ins) not in _keys:
+        _keys.append(handler_key(_ins))
+assert set(SELDOM_HANDLERS) <= set(_keys), set(SELDOM_HANDLERS) - set(_keys)
+HANDLER_KEYS: list[tuple[str, ...]] = [k for k in _keys if k not in SELDOM_HANDLERS] + list(SELDOM_HANDLERS)
+FREQUENT_HANDLERS = len(HANDLER_KEYS) - len(SELDOM_HANDLERS)   # handler numbers below it are the frequent ones
 HANDLER_UNDEFINED = len(HANDLER_KEYS)
 HANDLER = np.array([HANDLER_KEYS.index(handler_key(ins)) if ins else HANDLER_UNDEFINED for ins in TABLE],
                    dtype=np.int64)
