@@ -233,6 +233,26 @@ def test_image_too_large():
     Core(bytes(CODE_SIZE))
 
 
+def test_code_space_is_read_only_so_the_predecoded_words_cannot_go_stale():
+    """The run loop executes words predecoded from the code bytes at creation: flash the program cannot
+    write, and the host cannot either (a write would leave the loop running the old code)."""
+    core = make("MOV A, #12h; INC A")
+    with pytest.raises(ValueError, match="read-only"):
+        core.code[1] = 0x34
+    run_to_end(core, 2)
+    assert acc(core) == 0x13
+
+
+def test_an_instruction_at_the_end_of_the_image_takes_its_operand_from_the_erased_flash_after_it():
+    """MOV A, #imm as the last byte of a full 8 KB image: its operand is the byte at 0x2000, 0xFF."""
+    image = bytearray(CODE_SIZE)            # NOPs
+    image[-1] = 0x74                        # MOV A, #imm
+    core = Core(bytes(image))
+    core.pc = CODE_SIZE - 1
+    run_to_end(core, 1)
+    assert acc(core) == 0xFF and core.pc == CODE_SIZE + 1
+
+
 def test_power_on_is_seeded_random_and_reset_keeps_ram():
     a, b, c = Core(b""), Core(b""), Core(b"")
     a.power_on(1)
