@@ -28,6 +28,10 @@ from emulator.uart import BAUD_TOLERANCE, LOST, resample
 DEFAULT_BAUD = 57600
 BITS_PER_FRAME = 10             # 8N1: start + 8 data + stop
 RUN_CHUNK_INSTRUCTIONS = 1 << 20   # bound on one core.run call, so Python regains control regularly
+# seconds_to_cycles scales by this before rounding up: a time that is a whole number of cycles up to a float's
+# rounding error (relative, a few 1e-16) is that number; any real fraction of a cycle (below 2**40 cycles, 13
+# days of board time) still rounds up
+SECONDS_ROUNDING = 1 - 1e-12
 
 # CPU states
 RUNNING = "running"
@@ -84,7 +88,10 @@ class Board:
         self.power_cycles = 0
         self.state = POWERED_OFF
         self._base = 0          # board cycle at which core.cycles was 0 (valid while RUNNING)
-        self._frozen = 0        # board time while the CPU does not run
+        # Board time now, a plain int kept up to date after every run and state change (the host side reads
+        # it several times per host read: no property chain down to the core's record)
+        self._now = 0
+        self._handed_until = 0  # board cycle at which the last host byte handed to the core arrives
         self._cut_at: int | None = None
         self._host_queue: deque[HostByte] = deque()
         self._received: deque[tuple[int, int]] = deque()
@@ -98,23 +105,24 @@ class Board:
     # ----- time -----
     @property
     def cycles(self) -> int:
-        if self.state == RUNNING:
-            return self._base + self.core.cycles
-        return self._frozen
+        return self._now
 
     @property
     def time_s(self) -> float:
-        return self.cycles * CLOCKS_PER_MACHINE_CYCLE / self.clock_hz
+        return self._now * CLOCKS_PER_MACHINE_CYCLE / self.clock_hz
 
     def seconds_to_cycles(self, seconds: float) -> int:
-        return math.ceil(seconds * self.clock_hz / CLOCKS_PER_MACHINE_CYCLE)
+        """Whole board cycles of at least `seconds`; a cycle count converted to seconds (cycles * 12 /
+        clock_hz) comes back as the same count (the float's rounding error is not a cycle more)."""
+        return math.ceil(seconds * self.clock_hz / CLOCKS_PER_MACHINE_CYCLE * SECONDS_ROUNDING)
 
     def _freeze(self, state: str, at: int | None = None) -> None:
-        self._frozen = self.cycles if at is None else at
+        if at is not None:
+            self._now = at
         self.state = state
 
     def _unfreeze(self) -> None:
-        self._base = self._frozen - self.core.cycles
+        self._base = self._now - self.core.cycles
         self.state = RUNNING
 
     # ----- pins -----
@@ -193,12 +201,13 @@ class Board:
         free, old_den = self._line_free
         self._line_free = (-(-free * den // old_den), den)   # (rounded up if bytes are still in flight)
         self.line_bit_cycles = self.clock_hz / den
+        self._line_tolerance = BAUD_TOLERANCE * self.line_bit_cycles
 
     def send(self, data: bytes) -> None:
         """Queue host bytes on RXD: byte k's stop bit completes one frame after byte k-1's (or after now)."""
         free, den = self._line_free
         frame = BITS_PER_FRAME * self.clock_hz
-        start = self.cycles * den
+        start = self._now * den
         bit = self.line_bit_cycles
         append = self._host_queue.append
         if free < start:
@@ -220,12 +229,12 @@ class Board:
     def drop_unsent(self) -> None:
         """Forget host bytes that have not arrived yet (pyserial reset_output_buffer)."""
         self._host_queue.clear()
-        self._line_free = (self.cycles * self._line_free[1], self._line_free[1])
+        self._line_free = (self._now * self._line_free[1], self._line_free[1])
 
     def line_idle_cycle(self) -> int:
         """Board cycle at which the last queued host byte has fully arrived."""
         free, den = self._line_free
-        return max(self.cycles, -(-free // den))
+        return max(self._now, -(-free // den))
 
     def _hand_over_host_bytes(self, until: int) -> None:
         """Host bytes whose stop bit completes by board cycle `until` reach the board: the running CPU's
@@ -238,31 +247,42 @@ class Board:
                 queue.popleft()
                 self._lost_while_stopped += 1
             return
-        due = []
-        while queue and queue[0][1] <= until:
-            due.append(queue.popleft())
+        if queue[-1][1] <= until:          # the usual case: the whole command is due
+            due = list(queue)
+            queue.clear()
+        else:
+            due = []
+            popleft = queue.popleft
+            while queue[0][1] <= until:
+                due.append(popleft())
+        self._handed_until = due[-1][1]
         self.core.rx_push_many(due, offset=self._base)
 
     def _take_back_host_bytes(self) -> None:
         """The run stopped before some handed-over bytes arrived: they are still on the line."""
-        for value, arrival, bit in reversed(self.core.rx_take_back_after(self.core.cycles)):
+        if self._handed_until <= self._now:
+            return        # every byte handed over has arrived (arrivals never decrease): none to take back
+        for value, arrival, bit in reversed(self.core.rx_take_back_after(self._now - self._base)):
             self._host_queue.appendleft((value, arrival + self._base, bit))
+        self._handed_until = self._now
 
     def _collect_tx(self, limit: int | None = None) -> None:
         if self.state != RUNNING:
             return
-        line_bit = self.line_bit_cycles
-        tolerance = BAUD_TOLERANCE * line_bit
+        done = self.core.tx_pop_with_bit_cycles()
+        if not done:
+            return
+        line_bit, tolerance = self.line_bit_cycles, self._line_tolerance
         base, append = self._base, self._received.append
-        for value, cycle, firmware_bit in self.core.tx_pop_with_bit_cycles():
+        for value, cycle, firmware_bit in done:
             at = base + cycle
             if limit is not None and at > limit:
                 continue      # completed after the power died: never reached the host
             if firmware_bit > 0 and abs(firmware_bit - line_bit) > tolerance:
-                value = uart_resample(int(value), firmware_bit, line_bit)
+                value = uart_resample(value, firmware_bit, line_bit)
                 if value is None:
                     continue
-            append((int(value), at))
+            append((value, at))
 
     def received(self) -> bytes:
         """Bytes the firmware sent on TXD since the last call (consumed)."""
@@ -274,8 +294,13 @@ class Board:
 
     def take_received(self, size: int) -> bytes:
         """Up to `size` of the waiting bytes, oldest first (consumed)."""
-        popleft = self._received.popleft
-        return bytes([popleft()[0] for _ in range(min(size, len(self._received)))])
+        received = self._received
+        if size >= len(received):
+            out = bytes([value for value, _ in received])
+            received.clear()
+            return out
+        popleft = received.popleft
+        return bytes([popleft()[0] for _ in range(size)])
 
     def received_with_cycles(self) -> list[tuple[int, int]]:
         """Like received(), with the board cycle at which each byte's stop bit completed."""
@@ -306,33 +331,36 @@ class Board:
         The CPU runs only while powered and out of reset; otherwise time just passes (host bytes that
         reach it then are lost). Raises EmulatorError on an undefined opcode.
         """
-        core = self.core
+        core, received, queue = self.core, self._received, self._host_queue
         while True:
-            now = self.cycles
-            if until_received is not None and len(self._received) >= until_received:
+            if until_received is not None and len(received) >= until_received:
                 return
-            if self._cut_at is not None and now >= self._cut_at:
-                self._power_dies(self._cut_at)
+            now, cut = self._now, self._cut_at
+            if cut is not None and now >= cut:
+                self._power_dies(cut)
                 continue
-            self._hand_over_host_bytes(now)
+            if queue and queue[0][1] <= now:
+                self._hand_over_host_bytes(now)
             if now >= target:
                 return
-            stop_at = target if self._cut_at is None else min(target, self._cut_at)
+            stop_at = target if cut is None or target < cut else cut
             if self.state != RUNNING:
-                self._frozen = stop_at
+                self._now = stop_at
                 continue
-            self._hand_over_host_bytes(stop_at)
+            if queue and queue[0][1] <= stop_at:
+                self._hand_over_host_bytes(stop_at)
             base = self._base
-            wanted = TX_QUEUE_SIZE if until_received is None else until_received - len(self._received)
+            wanted = TX_QUEUE_SIZE if until_received is None else until_received - len(received)
             reason = core.run(RUN_CHUNK_INSTRUCTIONS, stop_at - base, tx_stop=wanted, cycle_base=base,
-                              device_until=NO_LIMIT if self._cut_at is None else self._cut_at - base)
+                              device_until=NO_LIMIT if cut is None else cut - base)
             Board.loop_exits += 1
+            self._now = base + core.cycles
             self._take_back_host_bytes()
-            self._collect_tx(limit=self._cut_at)
+            self._collect_tx(limit=cut)
             if reason == STOP_ERROR:
                 pc = int(core.error_pc)
                 raise EmulatorError(
-                    f"undefined opcode 0xA5 at PC 0x{pc:04X} (board cycle {self.cycles})")
+                    f"undefined opcode 0xA5 at PC 0x{pc:04X} (board cycle {self._now})")
             if reason == STOP_POWERDOWN:
                 self._freeze(POWERED_DOWN)
             elif reason == STOP_DEVICE:

@@ -704,9 +704,12 @@ TX_QUEUE_SIZE = 64
 
 def _field(name: str) -> property:
     """A read-only Core attribute: one field of the state record, as an int (read straight from the
-    record's int64 view: the board reads core.cycles several times per host read)."""
+    record's int64 view, as a Python int: the board reads core.cycles after every run)."""
     index = FIELD_INDEX[name]
-    return property(lambda self: int(self._values[index]))
+    return property(lambda self: self._values.item(index))
+
+
+_RX_HEAD, _RX_TAIL, _TX_COUNT = FIELD_INDEX["rx_head"], FIELD_INDEX["rx_tail"], FIELD_INDEX["tx_count"]
 
 
 class Core:
@@ -837,9 +840,15 @@ class Core:
         n = len(items)
         if n == 0:
             return
-        values, arrivals, bits = zip(*items, strict=True)
-        st = self.st
-        head, tail = st.rx_head, st.rx_tail
+        # plain Python over a handful of bytes (a command frame): cheaper than numpy's per-call overhead
+        rows = [(value & 0xFF, arrival - offset) for value, arrival, _ in items]
+        values = self._values
+        head, tail = values.item(_RX_HEAD), values.item(_RX_TAIL)
+        previous = self._rxq.item(tail - 1, 1) if tail > head else rows[0][1]
+        for _, arrival in rows:
+            if arrival < previous:
+                raise ValueError("rx_push arrival cycles must not decrease")
+            previous = arrival
         if tail + n > self._rxq.shape[0]:
             live, live_bit = self._rxq[head:tail].copy(), self._rxq_bit[head:tail].copy()
             size = self._rxq.shape[0]
@@ -850,24 +859,16 @@ class Core:
                 self._rxq_bit = np.zeros(size, dtype=np.float64)
             self._rxq[: tail - head] = live
             self._rxq_bit[: tail - head] = live_bit
-            st.rx_head, st.rx_tail = 0, tail - head
+            values[_RX_HEAD], values[_RX_TAIL] = 0, tail - head
             head, tail = 0, tail - head
-        block = self._rxq[tail:tail + n]
-        block[:, 1] = arrivals
-        if offset:
-            block[:, 1] -= offset
-        cycles = block[:, 1]
-        if (tail > head and cycles[0] < self._rxq[tail - 1, 1]) or (n > 1 and (cycles[1:] < cycles[:-1]).any()):
-            raise ValueError("rx_push arrival cycles must not decrease")
-        block[:, 0] = values
-        block[:, 0] &= 0xFF
-        self._rxq_bit[tail:tail + n] = bits
-        st.rx_tail = tail + n
+        self._rxq[tail:tail + n] = rows
+        self._rxq_bit[tail:tail + n] = [bit for _, _, bit in items]
+        values[_RX_TAIL] = tail + n
 
     def rx_take_back_after(self, cycle: int) -> list[tuple[int, int, float]]:
         """Unqueue the host bytes that arrive after `cycle`: [(byte, arrival cycle, line bit time)]."""
-        head, tail = self.st.rx_head, self.st.rx_tail
-        if head == tail or self._rxq[tail - 1, 1] <= cycle:
+        head, tail = self._values.item(_RX_HEAD), self._values.item(_RX_TAIL)
+        if head == tail or self._rxq.item(tail - 1, 1) <= cycle:
             return []
         first = head + int(np.searchsorted(self._rxq[head:tail, 1], cycle, side="right"))
         out = [(int(self._rxq[i, 0]), int(self._rxq[i, 1]), float(self._rxq_bit[i])) for i in range(first, tail)]
@@ -880,11 +881,11 @@ class Core:
 
     def tx_pop_with_bit_cycles(self) -> list[tuple[int, int, int]]:
         """Like tx_pop, with the UART's bit time (uart_bit_cycles) when each byte completed."""
-        n = self.st.tx_count
+        n = self._values.item(_TX_COUNT)
         if n == 0:
             return []
         out = list(map(tuple, self._txq[:n].tolist()))
-        self.st.tx_count = 0
+        self._values[_TX_COUNT] = 0
         return out
 
     def uart_bit_cycles(self) -> int:

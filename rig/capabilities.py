@@ -26,8 +26,8 @@ class CoilProbe(Protocol):  # half-steps and illegal coil sequences of the stepp
 
 
 @runtime_checkable
-class BoardClock(Protocol):  # exact machine cycles: the rig's time is the board's
-    time_s: float
+class BoardClock(Protocol):  # exact machine cycles: the rig's time is the board's (rig/link.py LinkClock)
+    cycles: int      # machine cycles (CLOCKS_PER_MACHINE_CYCLE oscillator clocks each) since the board started
     clock_hz: int
 
 

@@ -15,6 +15,7 @@ can resynchronise. ``link.counters`` counts what the line did.
 from __future__ import annotations
 
 import enum
+import math
 import struct
 import time
 from collections.abc import Callable
@@ -26,6 +27,7 @@ import serial
 
 from rig import protocol as P
 from rig.capabilities import Ability, bind
+from rig.mcu import CLOCKS_PER_MACHINE_CYCLE
 
 # Seconds (emulated on the emulated board) to wait for an answer. A SENSOR ACK comes after the motors
 # finished the move (a half turn plus a diagonal is 89 half-steps of STEP_PERIOD_MS); SAVE/LOAD/STATS touch
@@ -47,6 +49,9 @@ MAX_SILENT_ATTEMPTS = 4
 # before the frame counts as truncated (the robot's own limit is INTERBYTE_TIMEOUT_MS).
 REPLY_GAP_S = 2.5 * P.INTERBYTE_TIMEOUT_MS / 1000
 RESEND_TIMEOUT = "timeout"
+# Seconds -> ticks rounds up after scaling by this: ticks converted to seconds come back as the same count
+# (as the emulated port's own conversion: emulator/board.py seconds_to_cycles)
+SECONDS_ROUNDING = 1 - 1e-12
 # EE_READ/Q_READ length limit: the ACK carries type + addr u16 + data within MAX_PAYLOAD.
 EE_ACCESS_MAX_LEN = P.MAX_PAYLOAD - 3
 # NAKs for a frame that arrived damaged (never acted on): the command is sent again.
@@ -154,6 +159,42 @@ def open_port(url: str, baud: int) -> serial.SerialBase:
     return port
 
 
+class LinkClock:
+    """The link's time as an integer count of ticks: the emulated board's machine cycles (its BoardClock),
+    else host nanoseconds since the link opened. Deadlines and waits are tick counts; seconds and log
+    nanoseconds are made from them only at the edges (a read's timeout, a message's time stamp)."""
+
+    def __init__(self, board_clock=None):
+        if board_clock is not None:
+            self._clock_hz = board_clock.clock_hz
+            self._per_s = (board_clock.clock_hz, CLOCKS_PER_MACHINE_CYCLE)   # machine cycles per second
+            self.now: Callable[[], int] = lambda: board_clock.cycles
+        else:
+            self._clock_hz = None
+            self._per_s = (1_000_000_000, 1)
+            t0 = time.monotonic_ns()
+            self.now = lambda: time.monotonic_ns() - t0
+        self._ticks: dict[float, int] = {}
+
+    def ticks(self, seconds: float) -> int:
+        """Whole ticks of at least `seconds` (each of the link's few timeouts is converted once)."""
+        t = self._ticks.get(seconds)
+        if t is None:
+            num, den = self._per_s
+            t = self._ticks[seconds] = math.ceil(seconds * num / den * SECONDS_ROUNDING)
+        return t
+
+    def seconds(self, ticks: int) -> float:
+        if self._clock_hz is not None:
+            return ticks * CLOCKS_PER_MACHINE_CYCLE / self._clock_hz   # the board's own time_s formula
+        return ticks / 1e9
+
+    def ns(self, ticks: int) -> int:
+        if self._clock_hz is not None:
+            return round(ticks * CLOCKS_PER_MACHINE_CYCLE / self._clock_hz * 1e9)
+        return ticks
+
+
 class RobotLink:
     """Protocol client over an open port. ``on_tx``/``on_rx`` get (t_ns, bytes) for the serial log."""
 
@@ -161,13 +202,13 @@ class RobotLink:
                  on_rx: Callable[[int, bytes], None] | None = None):
         self.port = port
         self.caps = bind(port)
-        self._clock = self.caps.get(Ability.CLOCK) if self.caps.has(Ability.CLOCK) else None
+        self.clock = LinkClock(self.caps.get(Ability.CLOCK) if self.caps.has(Ability.CLOCK) else None)
+        self._gap_ticks = self.clock.ticks(REPLY_GAP_S)
         self.on_tx, self.on_rx = on_tx, on_rx
         self.on_retry: Callable[[int, dict], None] | None = None   # (t_ns, what a retried command went through)
         self.decoder = P.FrameDecoder()
         self._frames: list[P.Frame] = []
         self._seq = 0
-        self._t0 = time.monotonic()
         self._consecutive_errors = 0
         self.counters = LinkCounters()
         self.boots: list[P.Frame] = []
@@ -176,10 +217,10 @@ class RobotLink:
     # ---- time ----
     def now_s(self) -> float:
         """Emulated seconds on the emulated board, host seconds since the link opened otherwise."""
-        return self._clock.time_s if self._clock is not None else time.monotonic() - self._t0
+        return self.clock.seconds(self.clock.now())
 
     def now_ns(self) -> int:
-        return round(self.now_s() * 1e9)
+        return self.clock.ns(self.clock.now())
 
     # ---- bytes ----
     def _write(self, data: bytes) -> None:
@@ -197,47 +238,51 @@ class RobotLink:
             self.on_rx(self.now_ns(), bytes(self._rx_pending))
         self._rx_pending.clear()
 
-    def _poll(self, deadline: float, damaged: bool, what: str) -> P.Frame | Wait:
+    def _poll(self, deadline: int, damaged: bool, what: str) -> P.Frame | Wait:
         """The next valid frame from the board, or why there is none: the deadline passed (TIMEOUT), a
         malformed frame arrived (DAMAGED), the line stayed quiet for REPLY_GAP_S after damage (QUIET), or a
-        frame's bytes stopped coming for REPLY_GAP_S (TRUNCATED: the partial frame is dropped)."""
+        frame's bytes stopped coming for REPLY_GAP_S (TRUNCATED: the partial frame is dropped). `deadline` is
+        in the clock's ticks."""
         try:
             return self._poll_unreported(deadline, damaged, what)
         finally:
             self._flush_rx()
 
-    def _poll_unreported(self, deadline: float, damaged: bool, what: str) -> P.Frame | Wait:
-        c = self.counters
-        while not self._frames:
-            remaining = deadline - self.now_s()
+    def _poll_unreported(self, deadline: int, damaged: bool, what: str) -> P.Frame | Wait:
+        c, port, decoder, pending = self.counters, self.port, self.decoder, self._frames
+        now, seconds = self.clock.now, self.clock.seconds
+        while not pending:
+            remaining = deadline - now()
             if remaining <= 0:
                 return Wait.TIMEOUT
-            gap_s = REPLY_GAP_S if damaged or self.decoder.pending else None
-            wait = remaining if gap_s is None else min(remaining, gap_s)
-            self.port.timeout = wait
+            gap = self._gap_ticks if damaged or decoder.pending else None
+            wait = remaining if gap is None or remaining < gap else gap
+            port.timeout = seconds(wait)   # the edge: pyserial counts seconds
             try:
-                data = self.port.read(self.decoder.needed())
+                data = port.read(decoder.needed())
             except serial.SerialException as e:
                 raise LinkError(f"read from the board failed during {what}: {e}") from None
             if not data:
-                if gap_s is None or wait >= remaining:
+                if gap is None or wait >= remaining:
                     continue  # the deadline check above ends it
-                if self.decoder.pending:
-                    self.decoder.drop_pending()
+                if decoder.pending:
+                    decoder.drop_pending()
                     c.truncated_frames += 1
                     return Wait.TRUNCATED
                 return Wait.QUIET
-            self._rx_pending += data
-            skipped = self.decoder.skipped
-            frames, errors = self.decoder.feed(data)
-            noise = self.decoder.skipped - skipped   # bytes outside any frame: a damaged SOF, or garbage
-            c.skipped_bytes += noise
-            self._frames.extend(frames)
-            c.frames_received += len(frames)
+            if self.on_rx is not None:
+                self._rx_pending += data
+            skipped = decoder.skipped
+            frames, errors = decoder.feed(data)
+            noise = decoder.skipped - skipped   # bytes outside any frame: a damaged SOF, or garbage
             if frames:
+                pending.extend(frames)
+                c.frames_received += len(frames)
                 self._consecutive_errors = 0
-            if noise and not frames and not errors:
-                return Wait.DAMAGED
+            if noise:
+                c.skipped_bytes += noise
+                if not frames and not errors:
+                    return Wait.DAMAGED
             if errors:
                 c.corrupt_frames += len(errors)
                 self._consecutive_errors += len(errors)
@@ -245,7 +290,7 @@ class RobotLink:
                     raise CorruptStream(f"corrupt frame stream from the board during {what}: {errors[-1]}")
                 if not frames:
                     return Wait.DAMAGED
-        return self._frames.pop(0)
+        return pending.pop(0)
 
     # ---- commands ----
     def _new_seq(self) -> int:
@@ -300,7 +345,7 @@ class RobotLink:
     def _await(self, ftype: int, seq: int, name: str, timeout_s: float) -> P.Frame | str:
         """Wait for the answer to the frame just sent: the ACK/NAK frame, or why to send it again."""
         c = self.counters
-        deadline = self.now_s() + timeout_s
+        deadline = self.clock.now() + self.clock.ticks(timeout_s)
         damaged: str | None = None
         while True:
             got = self._poll(deadline, damaged is not None, name)
@@ -335,7 +380,7 @@ class RobotLink:
         """Wait for the robot's BOOT frame (after power-on or reset); other frames are dropped. With lost_ok,
         a wait that saw only damaged frames returns None (the BOOT was lost on the line: HELLO tells the
         reset cause) instead of raising LinkTimeout."""
-        deadline = self.now_s() + timeout_s
+        deadline = self.clock.now() + self.clock.ticks(timeout_s)
         damaged = False
         while True:
             got = self._poll(deadline, False, "BOOT")

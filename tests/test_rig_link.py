@@ -21,8 +21,13 @@ from rig.link import (
 
 
 class Clock:
-    time_s = 0.0
+    """The board clock the link reads (rig/capabilities.py BoardClock): machine cycles."""
+    cycles = 0
     clock_hz = 11_059_200
+
+    @property
+    def time_s(self) -> float:
+        return self.cycles * 12 / self.clock_hz
 
 
 class ScriptedPort:
@@ -45,7 +50,7 @@ class ScriptedPort:
 
     def read(self, n):
         if not self.rx:
-            self.probe.time_s += self.timeout
+            self.probe.cycles += round(self.timeout * self.probe.clock_hz / 12)
             return b""
         out = bytes(self.rx[:n])
         del self.rx[:n]

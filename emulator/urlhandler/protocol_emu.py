@@ -78,7 +78,7 @@ class Probe:
     def __init__(self, board: Board):
         self._board = board
 
-    cycles = property(lambda self: self._board.cycles)
+    cycles = property(lambda self: self._board._now)   # Board.cycles without a second property call
     clock_hz = property(lambda self: self._board.clock_hz)
     time_s = property(lambda self: self._board.time_s)
     power_cycles = property(lambda self: self._board.power_cycles)
@@ -178,6 +178,23 @@ class Serial(SerialBase):
         except EmulatorError as exc:
             raise SerialException(f"emu://: {exc}") from None
 
+    # pyserial's timeout setter reconfigures the port; an emulated port has nothing to reconfigure for a
+    # timeout, and the link sets one before every read
+    @property
+    def timeout(self):
+        return self._timeout
+
+    @timeout.setter
+    def timeout(self, timeout):
+        if timeout is not None:
+            try:
+                timeout + 1
+            except TypeError:
+                raise ValueError(f"Not a valid timeout: {timeout!r}") from None
+            if timeout < 0:
+                raise ValueError(f"Not a valid timeout: {timeout!r}")
+        self._timeout = timeout
+
     def _require_open(self) -> Board:
         if not self.is_open or self._board is None:
             raise PortNotOpenError()
@@ -209,21 +226,24 @@ class Serial(SerialBase):
 
     def _read_line(self, size: int) -> bytes:
         """read() of the bytes as the board sent them (before any line noise)."""
-        board = self._require_open()
+        board = self._board
+        if board is None or not self.is_open:
+            raise PortNotOpenError()
         if size <= 0:
             return b""
-        if self._timeout == 0:
+        timeout = self._timeout
+        if timeout == 0:
             return board.take_received(size)
-        if self._timeout is None:
+        if timeout is None:
             if board.state in (POWERED_OFF, HELD_IN_RESET, POWERED_DOWN) and board.in_waiting < size:
                 raise SerialException(
                     f"emu:// read({size}) with timeout=None while the board is {board.state}: "
                     "it can never answer")
             deadline = board.cycles + board.seconds_to_cycles(READ_WITHOUT_TIMEOUT_LIMIT_S)
         else:
-            deadline = board.cycles + board.seconds_to_cycles(self._timeout)
+            deadline = board.cycles + board.seconds_to_cycles(timeout)
         self._wait(board, size, deadline)
-        if self._timeout is None and board.in_waiting < size:
+        if timeout is None and board.in_waiting < size:
             got = board.in_waiting
             raise SerialException(
                 f"emu:// read({size}) with timeout=None got {got} byte(s) in "
@@ -232,8 +252,11 @@ class Serial(SerialBase):
 
     def _wait(self, board: Board, size: int, deadline: int) -> None:
         """Run until `size` bytes wait or board cycle `deadline` (and the inter-byte timeout) passes."""
-        if self._inter_byte_timeout is None:
-            self._run(board, deadline, size)
+        if self._inter_byte_timeout is None:    # the usual case: straight to the byte that completes `size`
+            try:
+                board.advance_to(deadline, until_received=size)
+            except EmulatorError as exc:
+                raise SerialException(f"emu://: {exc}") from None
             return
         gap = board.seconds_to_cycles(self._inter_byte_timeout)
         while board.in_waiting < size and board.cycles < deadline:
