@@ -84,6 +84,11 @@ class Board:
         # The board's devices (emulator/devices/base.py): pins, power and reset reach them from here only.
         self.devices: tuple[BoardDevice, ...] = (self.left, self.right, self.eeprom)
         self.bus = Bus.of(self.devices)        # their compiled records, run inside the CPU's loop
+        # the steppers' step and fault counts as columns of their records (rows in registration order: left,
+        # right), read once per move by the rig's coil probe
+        steppers = self.bus.steppers
+        assert steppers["shift"].tolist() == [LEFT_MOTOR_SHIFT, RIGHT_MOTOR_SHIFT]
+        self._motor_steps, self._motor_fault_counts = steppers["steps"], steppers["n_faults"]
         self.core = core_module.Core(code, xram_size=xram_size, clock_hz=clock_hz, bus=self.bus)
         self.power_cycles = 0
         self.state = POWERED_OFF
@@ -94,7 +99,9 @@ class Board:
         self._handed_until = 0  # board cycle at which the last host byte handed to the core arrives
         self._cut_at: int | None = None
         self._host_queue: deque[HostByte] = deque()
-        self._received: deque[tuple[int, int]] = deque()
+        # bytes the firmware sent on TXD, not read yet: values, and the board cycle each stop bit completed
+        self._rx_values = bytearray()
+        self._rx_cycles: list[int] = []
         self._lost_while_stopped = 0   # host bytes that reached a board that was off or held in reset
         self._rejected = 0             # host bytes the UART rejected in earlier power cycles
         self.baudrate = 0              # none yet: set_baudrate sets it and the line's time unit
@@ -273,56 +280,66 @@ class Board:
         if not done:
             return
         line_bit, tolerance = self.line_bit_cycles, self._line_tolerance
-        base, append = self._base, self._received.append
+        base, values, cycles = self._base, self._rx_values, self._rx_cycles
         for value, cycle, firmware_bit in done:
             at = base + cycle
             if limit is not None and at > limit:
                 continue      # completed after the power died: never reached the host
-            if firmware_bit > 0 and abs(firmware_bit - line_bit) > tolerance:
+            if firmware_bit != line_bit and firmware_bit > 0 and abs(firmware_bit - line_bit) > tolerance:
                 value = uart_resample(value, firmware_bit, line_bit)
                 if value is None:
                     continue
-            append((value, at))
+            values.append(value)
+            cycles.append(at)
 
     def received(self) -> bytes:
         """Bytes the firmware sent on TXD since the last call (consumed)."""
-        return bytes(v for v, _ in self.received_with_cycles())
+        return self.take_received(len(self._rx_values))
 
     def unread(self, items: list[tuple[int, int]]) -> None:
         """Put back bytes taken by received_with_cycles() that the caller did not use (oldest first)."""
-        self._received.extendleft(reversed(items))
+        self._rx_values[:0] = bytes(value for value, _ in items)
+        self._rx_cycles[:0] = [cycle for _, cycle in items]
 
     def take_received(self, size: int) -> bytes:
         """Up to `size` of the waiting bytes, oldest first (consumed)."""
-        received = self._received
-        if size >= len(received):
-            out = bytes([value for value, _ in received])
-            received.clear()
+        values = self._rx_values
+        if size >= len(values):
+            out = bytes(values)
+            values.clear()
+            self._rx_cycles.clear()
             return out
-        popleft = received.popleft
-        return bytes([popleft()[0] for _ in range(size)])
+        out = bytes(values[:size])
+        del values[:size]
+        del self._rx_cycles[:size]
+        return out
 
     def received_with_cycles(self) -> list[tuple[int, int]]:
         """Like received(), with the board cycle at which each byte's stop bit completed."""
-        out = list(self._received)
-        self._received.clear()
+        out = self.peek_received()
+        self._rx_values.clear()
+        self._rx_cycles.clear()
         return out
 
     @property
     def in_waiting(self) -> int:
-        return len(self._received)
+        return len(self._rx_values)
 
     def peek_received(self) -> list[tuple[int, int]]:
-        return list(self._received)
+        return list(zip(self._rx_values, self._rx_cycles, strict=True))
 
     # ----- devices -----
     @property
     def motors(self) -> tuple[int, int]:
-        return self.left.steps, self.right.steps
+        left, right = self._motor_steps.tolist()
+        return left, right
 
     @property
     def motor_faults(self) -> list[StepFault]:
-        return sorted(self.left.faults + self.right.faults, key=lambda f: f.cycle)
+        left, right = self.left, self.right
+        if not any(self._motor_fault_counts.tolist()) and not left._faults and not right._faults:
+            return []     # the usual case, without collecting from each record
+        return sorted(left.faults + right.faults, key=lambda f: f.cycle)
 
     # ----- running -----
     def advance_to(self, target: int, until_received: int | None = None) -> None:
@@ -331,7 +348,7 @@ class Board:
         The CPU runs only while powered and out of reset; otherwise time just passes (host bytes that
         reach it then are lost). Raises EmulatorError on an undefined opcode.
         """
-        core, received, queue = self.core, self._received, self._host_queue
+        core, received, queue = self.core, self._rx_values, self._host_queue
         while True:
             if until_received is not None and len(received) >= until_received:
                 return

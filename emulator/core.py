@@ -739,6 +739,7 @@ class Core:
         self._values = self.state.view(np.int64)       # the same fields, by FIELD_INDEX
         self._rxq = np.zeros((RX_QUEUE_SIZE, 2), dtype=np.int64)
         self._rxq_bit = np.zeros(RX_QUEUE_SIZE, dtype=np.float64)
+        self._bind_rx_views()
         self._txq = np.zeros((TX_QUEUE_SIZE, 3), dtype=np.int64)
         self.power_on(0)
 
@@ -840,15 +841,8 @@ class Core:
         n = len(items)
         if n == 0:
             return
-        # plain Python over a handful of bytes (a command frame): cheaper than numpy's per-call overhead
-        rows = [(value & 0xFF, arrival - offset) for value, arrival, _ in items]
         values = self._values
         head, tail = values.item(_RX_HEAD), values.item(_RX_TAIL)
-        previous = self._rxq.item(tail - 1, 1) if tail > head else rows[0][1]
-        for _, arrival in rows:
-            if arrival < previous:
-                raise ValueError("rx_push arrival cycles must not decrease")
-            previous = arrival
         if tail + n > self._rxq.shape[0]:
             live, live_bit = self._rxq[head:tail].copy(), self._rxq_bit[head:tail].copy()
             size = self._rxq.shape[0]
@@ -857,13 +851,31 @@ class Core:
             if size > self._rxq.shape[0]:
                 self._rxq = np.zeros((size, 2), dtype=np.int64)
                 self._rxq_bit = np.zeros(size, dtype=np.float64)
+                self._bind_rx_views()
             self._rxq[: tail - head] = live
             self._rxq_bit[: tail - head] = live_bit
             values[_RX_HEAD], values[_RX_TAIL] = 0, tail - head
             head, tail = 0, tail - head
-        self._rxq[tail:tail + n] = rows
-        self._rxq_bit[tail:tail + n] = [bit for _, _, bit in items]
-        values[_RX_TAIL] = tail + n
+        # element by element through memoryviews: for the handful of bytes of a command frame, cheaper than
+        # numpy's per-call overhead
+        queue, queue_bit = self._rxq_flat, self._rxq_bit_flat
+        previous = queue[2 * tail - 1] if tail > head else -1 << 62
+        i = tail
+        for value, arrival, bit in items:
+            arrival -= offset
+            if arrival < previous:
+                raise ValueError("rx_push arrival cycles must not decrease")
+            previous = arrival
+            queue[2 * i] = value & 0xFF
+            queue[2 * i + 1] = arrival
+            queue_bit[i] = float(bit)
+            i += 1
+        values[_RX_TAIL] = i
+
+    def _bind_rx_views(self) -> None:
+        """Flat memoryviews of the host-byte queue (rows of (byte, arrival cycle)) and its bit times."""
+        self._rxq_flat = memoryview(self._rxq).cast("B").cast("q")
+        self._rxq_bit_flat = memoryview(self._rxq_bit).cast("B").cast("d")
 
     def rx_take_back_after(self, cycle: int) -> list[tuple[int, int, float]]:
         """Unqueue the host bytes that arrive after `cycle`: [(byte, arrival cycle, line bit time)]."""

@@ -25,8 +25,15 @@ RESYNC_SUFFIX = ": resynchronising"  # the runner's log line when the robot rese
 NOT_OBSERVABLE = "not observable"
 
 
-def flag_names(flags: int) -> list[str]:
+def _flag_names(flags: int) -> list[str]:
     return [n for bit, n in FLAG_NAMES if flags & bit]
+
+
+_FLAG_NAME_LISTS = tuple(tuple(_flag_names(flags)) for flags in range(16))   # every SENSOR frame names its flags
+
+
+def flag_names(flags: int) -> list[str]:
+    return list(_FLAG_NAME_LISTS[flags]) if 0 <= flags < 16 else _flag_names(flags)
 
 
 def stats_mismatches(robot: dict, world: dict) -> list[str]:

@@ -9,6 +9,7 @@ import binascii
 import math
 import struct
 from dataclasses import dataclass
+from typing import NamedTuple
 
 # Protocol 2: the 16-byte CONFIG with the feature switches; repeated commands answered from the last ACK.
 FIRMWARE_VERSION_MAJOR = 2  # HELLO and BOOT report it; the rig speaks this major version only
@@ -18,6 +19,7 @@ SOF = 0x7E
 MAX_PAYLOAD = 51  # the largest answer: ACK of EE_READ/Q_READ = type + addr u16 + 48 data bytes
 INTERBYTE_TIMEOUT_MS = 20
 FRAME_OVERHEAD = 6  # SOF LEN TYPE SEQ ... CRClo CRChi
+_SOF_BYTE = bytes((SOF,))
 
 # Host -> robot
 T_HELLO = 0x01
@@ -113,8 +115,7 @@ def crc16(data: bytes) -> int:
     return binascii.crc_hqx(data, 0xFFFF)
 
 
-@dataclass(frozen=True)
-class Frame:
+class Frame(NamedTuple):   # one per frame on the line: a named tuple is made cheaper than a frozen dataclass
     type: int
     seq: int
     payload: bytes = b""
@@ -131,7 +132,8 @@ def encode_frame(ftype: int, seq: int, payload: bytes = b"") -> bytes:
     if len(payload) > MAX_PAYLOAD:
         raise ProtocolError(f"payload of {len(payload)} bytes exceeds the maximum of {MAX_PAYLOAD}")
     body = bytes((len(payload), ftype & 0xFF, seq & 0xFF)) + bytes(payload)
-    return bytes((SOF,)) + body + struct.pack("<H", crc16(body))
+    crc = crc16(body)
+    return _SOF_BYTE + body + bytes((crc & 0xFF, crc >> 8))
 
 
 class FrameDecoder:
@@ -168,8 +170,7 @@ class FrameDecoder:
             if len(buf) < total:
                 break
             body = bytes(buf[1 : 4 + length])
-            (crc,) = struct.unpack_from("<H", buf, 4 + length)
-            if crc != crc16(body):
+            if buf[4 + length] | buf[5 + length] << 8 != crc16(body):
                 errors.append(f"CRC mismatch in frame type 0x{body[1]:02X} seq {body[2]}")
                 del buf[:1]
                 continue
@@ -288,8 +289,7 @@ def encode_sensor(cell: int, proximity: int, flags: int, energy: int) -> bytes:
     return struct.pack("<BBBH", cell, proximity, flags, max(0, min(0xFFFF, energy)))
 
 
-@dataclass(frozen=True)
-class SensorReply:
+class SensorReply(NamedTuple):   # one per learning step
     action: int
     mode: int
     reward: int
@@ -299,8 +299,10 @@ class SensorReply:
     def decode(cls, result: bytes) -> SensorReply:
         if len(result) != 5:
             raise ProtocolError(f"SENSOR ACK result of {len(result)} bytes, expected 5")
-        action, mode, reward, cycles = struct.unpack("<BBbH", result)
-        return cls(action, mode, reward, cycles)
+        return cls._make(_SENSOR_REPLY.unpack(result))
+
+
+_SENSOR_REPLY = struct.Struct("<BBbH")
 
 
 def shortest_turn(heading: int, direction: int) -> int:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 from collections import deque
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from rig.eeprom_layout import as_recorded
 from rig.protocol import (
@@ -49,8 +50,7 @@ class MovingObstacle:
         return self.path[k % n]
 
 
-@dataclass(frozen=True)
-class StepResult:
+class StepResult(NamedTuple):   # one per move: a named tuple is made cheaper than a frozen dataclass
     action: int
     moved_to: Cell
     bump: bool
@@ -118,6 +118,12 @@ class World:
                 if max(abs(a[0] - b[0]), abs(a[1] - b[1])) > 1:
                     raise WorldError(f"moving obstacle {i}: {list(a)} -> {list(b)} is not a move to a neighbour")
         self.pos = self.start
+        # per cell, the proximity bits of the walls and static obstacles (fixed for the world's life: moving
+        # obstacles are added at each proximity() call)
+        self._static_proximity = {
+            (r, c): sum(1 << d for d, (dr, dc) in enumerate(DIRECTIONS)
+                        if not self.inside((r + dr, c + dc)) or (r + dr, c + dc) in self.obstacles)
+            for r in range(self.height) for c in range(self.width)}
 
     # ---- geometry ----------------------------------------------------------------------------------------
     @property
@@ -142,14 +148,13 @@ class World:
 
     def proximity(self) -> int:
         """Bit d set = the neighbour in direction d is blocked now."""
-        r, c = self.pos
-        h, w, obstacles = self.height, self.width, self.obstacles
-        moving = self.moving_at(self.t) if self.moving else ()
-        bits = 0
-        for d, (dr, dc) in enumerate(DIRECTIONS):  # blocked() inlined: this runs for every SENSOR frame
-            n = (r + dr, c + dc)
-            if not (0 <= n[0] < h and 0 <= n[1] < w) or n in obstacles or n in moving:
-                bits |= 1 << d
+        bits = self._static_proximity[self.pos]
+        if self.moving:
+            r, c = self.pos
+            for mr, mc in self.moving_at(self.t):
+                dr, dc = mr - r, mc - c
+                if (dr or dc) and -1 <= dr <= 1 and -1 <= dc <= 1:
+                    bits |= 1 << DIRECTIONS.index((dr, dc))
         return bits
 
     def shortest_path(self) -> list[int]:
