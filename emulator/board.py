@@ -84,11 +84,12 @@ class Board:
         # The board's devices (emulator/devices/base.py): pins, power and reset reach them from here only.
         self.devices: tuple[BoardDevice, ...] = (self.left, self.right, self.eeprom)
         self.bus = Bus.of(self.devices)        # their compiled records, run inside the CPU's loop
-        # the steppers' step and fault counts as columns of their records (rows in registration order: left,
-        # right), read once per move by the rig's coil probe
+        # the steppers' step and fault counts, columns of their records (rows in registration order: left,
+        # right) read through memoryviews: the rig's coil probe reads them at every move
         steppers = self.bus.steppers
         assert steppers["shift"].tolist() == [LEFT_MOTOR_SHIFT, RIGHT_MOTOR_SHIFT]
-        self._motor_steps, self._motor_fault_counts = steppers["steps"], steppers["n_faults"]
+        self._motor_steps = memoryview(steppers["steps"])
+        self._motor_fault_counts = memoryview(steppers["n_faults"])
         self.core = core_module.Core(code, xram_size=xram_size, clock_hz=clock_hz, bus=self.bus)
         self.power_cycles = 0
         self.state = POWERED_OFF
@@ -216,13 +217,11 @@ class Board:
         frame = BITS_PER_FRAME * self.clock_hz
         start = self._now * den
         bit = self.line_bit_cycles
-        append = self._host_queue.append
         if free < start:
             free = start
-        for value in bytes(data):
-            free += frame
-            append((value, -(-free // den), bit))
-        self._line_free = (free, den)
+        data = bytes(data)
+        self._host_queue.extend([(value, -(-(free + k * frame) // den), bit) for k, value in enumerate(data, 1)])
+        self._line_free = (free + len(data) * frame, den)
 
     @property
     def out_waiting(self) -> int:
@@ -331,13 +330,14 @@ class Board:
     # ----- devices -----
     @property
     def motors(self) -> tuple[int, int]:
-        left, right = self._motor_steps.tolist()
-        return left, right
+        steps = self._motor_steps
+        return steps[0], steps[1]
 
     @property
     def motor_faults(self) -> list[StepFault]:
         left, right = self.left, self.right
-        if not any(self._motor_fault_counts.tolist()) and not left._faults and not right._faults:
+        counts = self._motor_fault_counts
+        if not counts[0] and not counts[1] and not left._faults and not right._faults:
             return []     # the usual case, without collecting from each record
         return sorted(left.faults + right.faults, key=lambda f: f.cycle)
 

@@ -703,10 +703,10 @@ TX_QUEUE_SIZE = 64
 
 
 def _field(name: str) -> property:
-    """A read-only Core attribute: one field of the state record, as an int (read straight from the
-    record's int64 view, as a Python int: the board reads core.cycles after every run)."""
+    """A read-only Core attribute: one field of the state record, as an int (read through a memoryview of
+    the record: the board reads core.cycles after every run, and a memoryview read runs no numpy code)."""
     index = FIELD_INDEX[name]
-    return property(lambda self: self._values.item(index))
+    return property(lambda self: self._fields[index])
 
 
 _RX_HEAD, _RX_TAIL, _TX_COUNT = FIELD_INDEX["rx_head"], FIELD_INDEX["rx_tail"], FIELD_INDEX["tx_count"]
@@ -737,6 +737,9 @@ class Core:
         self.state = new_state()                       # what the compiled code reads and writes
         self.st = StateView(self.state)                # the same fields, by name
         self._values = self.state.view(np.int64)       # the same fields, by FIELD_INDEX
+        # The host side's per-byte work after each run reads and writes the record and the UART queues through
+        # memoryviews (plain ints, none of numpy's per-call machinery)
+        self._fields = memoryview(self._values).cast("B").cast("q")
         self._rxq = np.zeros((RX_QUEUE_SIZE, 2), dtype=np.int64)
         self._rxq_bit = np.zeros(RX_QUEUE_SIZE, dtype=np.float64)
         self._bind_rx_views()
@@ -841,8 +844,8 @@ class Core:
         n = len(items)
         if n == 0:
             return
-        values = self._values
-        head, tail = values.item(_RX_HEAD), values.item(_RX_TAIL)
+        values = self._fields
+        head, tail = values[_RX_HEAD], values[_RX_TAIL]
         if tail + n > self._rxq.shape[0]:
             live, live_bit = self._rxq[head:tail].copy(), self._rxq_bit[head:tail].copy()
             size = self._rxq.shape[0]
@@ -879,8 +882,8 @@ class Core:
 
     def rx_take_back_after(self, cycle: int) -> list[tuple[int, int, float]]:
         """Unqueue the host bytes that arrive after `cycle`: [(byte, arrival cycle, line bit time)]."""
-        head, tail = self._values.item(_RX_HEAD), self._values.item(_RX_TAIL)
-        if head == tail or self._rxq.item(tail - 1, 1) <= cycle:
+        head, tail = self._fields[_RX_HEAD], self._fields[_RX_TAIL]
+        if head == tail or self._rxq_flat[2 * tail - 1] <= cycle:
             return []
         first = head + int(np.searchsorted(self._rxq[head:tail, 1], cycle, side="right"))
         out = [(int(self._rxq[i, 0]), int(self._rxq[i, 1]), float(self._rxq_bit[i])) for i in range(first, tail)]
@@ -891,14 +894,15 @@ class Core:
         """Bytes completed on TXD since the last call, as (byte, completion cycle)."""
         return [(byte, cycle) for byte, cycle, _ in self.tx_pop_with_bit_cycles()]
 
-    def tx_pop_with_bit_cycles(self) -> list[tuple[int, int, int]]:
-        """Like tx_pop, with the UART's bit time (uart_bit_cycles) when each byte completed."""
-        n = self._values.item(_TX_COUNT)
+    def tx_pop_with_bit_cycles(self) -> list[list[int]]:
+        """Like tx_pop, with the UART's bit time (uart_bit_cycles) when each byte completed: [byte, completion
+        cycle, bit time] rows (lists: the board unpacks them at once)."""
+        fields = self._fields
+        n = fields[_TX_COUNT]
         if n == 0:
             return []
-        out = list(map(tuple, self._txq[:n].tolist()))
-        self._values[_TX_COUNT] = 0
-        return out
+        fields[_TX_COUNT] = 0
+        return self._txq[:n].tolist()
 
     def uart_bit_cycles(self) -> int:
         """Receive bit time in machine cycles (timer 1 with SMOD, or timer 2 with RCLK); 0 if off."""

@@ -123,7 +123,8 @@ class Judge:
     # ---- the stream ----
     def feed(self, topic: str, t_ns: int, data: dict) -> list[str]:
         """Consume one message; returns the protocol violations it shows (the runner logs them)."""
-        return (self._on[topic](data) or []) if topic in self._on else []
+        handler = self._on.get(topic)
+        return (handler(data) or []) if handler is not None else []
 
     def attachment(self, name: str, data: bytes) -> None:
         if name == M.EEPROM_END:

@@ -246,7 +246,8 @@ class RobotLink:
         try:
             return self._poll_unreported(deadline, damaged, what)
         finally:
-            self._flush_rx()
+            if self._rx_pending:
+                self._flush_rx()
 
     def _poll_unreported(self, deadline: int, damaged: bool, what: str) -> P.Frame | Wait:
         c, port, decoder, pending = self.counters, self.port, self.decoder, self._frames

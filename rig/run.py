@@ -173,7 +173,8 @@ class Runner:
 
     def emit(self, channel: M.Channel, t_ns: int, body: dict) -> list[str]:
         """Log one message and show it to the judge; returns the protocol violations the judge saw in it."""
-        self.log.message(channel.topic, t_ns, body)
+        if self.logging:
+            self.log.message(channel.topic, t_ns, body)
         return self.judge.feed(channel.topic, t_ns, body)
 
     def attach(self, name: str, data: bytes) -> None:
