@@ -239,23 +239,24 @@ class Runner:
         path = [w.index(w.pos)]
         flags = P.FLAG_EPISODE_START
         prev_energy = w.energy
+        emit, now_ns = self.emit, self.link.now_ns
         while True:
             if moves > 0:
                 if w.at_goal:
                     flags |= P.FLAG_AT_GOAL
                 elif moves >= step_limit:
                     flags |= P.FLAG_EPISODE_END
-            cell, prox, energy = w.index(w.pos), w.proximity(), w.energy
-            t_send = self.t()
+            cell, prox, energy = path[-1], w.proximity(), w.energy   # path[-1]: the cell the robot is on
+            t_send = now_ns()
             if self.logging:
-                self.emit(M.WORLD_STATE, t_send, self._state(phase, moves, flags, collisions, reward_sum))
-            self.emit(M.SENSORS, t_send, {"episode": self.episode, "step": moves, "phase": phase, "cell": cell,
-                                          "proximity": prox, "flags": flags, "flag_names": flag_names(flags),
-                                          "energy": energy})
+                emit(M.WORLD_STATE, t_send, self._state(phase, moves, flags, collisions, reward_sum))
+            emit(M.SENSORS, t_send, {"episode": self.episode, "step": moves, "phase": phase, "cell": cell,
+                                     "proximity": prox, "flags": flags, "flag_names": flag_names(flags),
+                                     "energy": energy})
             before_steps = coils.motor_steps() if coils is not None else None
             reply = self.link.sensor(cell, prox, flags, energy)
-            t_ack = self.t()
-            self.violations(self.emit(M.ACTION, t_ack, {
+            t_ack = now_ns()
+            self.violations(emit(M.ACTION, t_ack, {
                 "episode": self.episode, "step": moves, "phase": phase, "action": reply.action,
                 "action_name": P.DIRECTION_NAMES[reply.action] if reply.action < P.N_ACTIONS else "none",
                 "mode": reply.mode, "reward": reply.reward, "step_cycles": reply.step_cycles}))

@@ -242,7 +242,13 @@ class Serial(SerialBase):
             deadline = board.cycles + board.seconds_to_cycles(READ_WITHOUT_TIMEOUT_LIMIT_S)
         else:
             deadline = board.cycles + board.seconds_to_cycles(timeout)
-        self._wait(board, size, deadline)
+        if self._inter_byte_timeout is None:    # the usual case: straight to the byte that completes `size`
+            try:
+                board.advance_to(deadline, until_received=size)
+            except EmulatorError as exc:
+                raise SerialException(f"emu://: {exc}") from None
+        else:
+            self._wait(board, size, deadline)
         if timeout is None and board.in_waiting < size:
             got = board.in_waiting
             raise SerialException(
@@ -252,11 +258,8 @@ class Serial(SerialBase):
 
     def _wait(self, board: Board, size: int, deadline: int) -> None:
         """Run until `size` bytes wait or board cycle `deadline` (and the inter-byte timeout) passes."""
-        if self._inter_byte_timeout is None:    # the usual case: straight to the byte that completes `size`
-            try:
-                board.advance_to(deadline, until_received=size)
-            except EmulatorError as exc:
-                raise SerialException(f"emu://: {exc}") from None
+        if self._inter_byte_timeout is None:
+            self._run(board, deadline, size)
             return
         gap = board.seconds_to_cycles(self._inter_byte_timeout)
         while board.in_waiting < size and board.cycles < deadline:
