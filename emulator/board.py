@@ -280,6 +280,11 @@ class Board:
             return
         line_bit, tolerance = self.line_bit_cycles, self._line_tolerance
         base, values, cycles = self._base, self._rx_values, self._rx_cycles
+        sent, ends, bits = zip(*done)
+        if bits.count(line_bit) == len(bits) and (limit is None or base + ends[-1] <= limit):
+            values.extend(sent)    # the usual case: every byte at the line's bit time, none after a cut
+            cycles.extend([base + end for end in ends])
+            return
         for value, cycle, firmware_bit in done:
             at = base + cycle
             if limit is not None and at > limit:
