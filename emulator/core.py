@@ -888,10 +888,13 @@ TX_QUEUE_SIZE = 64
 
 
 def _field(name: str) -> property:
-    """A read-only Core attribute: one field of the state record, as an int (read straight from the
-    record's int64 view: the board reads core.cycles several times per host read)."""
+    """A read-only Core attribute: one field of the state record, as an int (read through a memoryview of
+    the record: the board reads core.cycles after every run, and a memoryview read runs no numpy code)."""
     index = FIELD_INDEX[name]
-    return property(lambda self: int(self._values[index]))
+    return property(lambda self: self._fields[index])
+
+
+_RX_HEAD, _RX_TAIL, _TX_COUNT = FIELD_INDEX["rx_head"], FIELD_INDEX["rx_tail"], FIELD_INDEX["tx_count"]
 
 
 class Core:
@@ -921,8 +924,12 @@ class Core:
         self.state = new_state()                       # what the compiled code reads and writes
         self.st = StateView(self.state)                # the same fields, by name
         self._values = self.state.view(np.int64)       # the same fields, by FIELD_INDEX
+        # The host side's per-byte work after each run reads and writes the record and the UART queues through
+        # memoryviews (plain ints, none of numpy's per-call machinery)
+        self._fields = memoryview(self._values).cast("B").cast("q")
         self._rxq = np.zeros((RX_QUEUE_SIZE, 2), dtype=np.int64)
         self._rxq_bit = np.zeros(RX_QUEUE_SIZE, dtype=np.float64)
+        self._bind_rx_views()
         self._txq = np.zeros((TX_QUEUE_SIZE, 3), dtype=np.int64)
         self.power_on(0)
 
@@ -1024,9 +1031,8 @@ class Core:
         n = len(items)
         if n == 0:
             return
-        values, arrivals, bits = zip(*items, strict=True)
-        st = self.st
-        head, tail = st.rx_head, st.rx_tail
+        values = self._fields
+        head, tail = values[_RX_HEAD], values[_RX_TAIL]
         if tail + n > self._rxq.shape[0]:
             live, live_bit = self._rxq[head:tail].copy(), self._rxq_bit[head:tail].copy()
             size = self._rxq.shape[0]
@@ -1035,26 +1041,36 @@ class Core:
             if size > self._rxq.shape[0]:
                 self._rxq = np.zeros((size, 2), dtype=np.int64)
                 self._rxq_bit = np.zeros(size, dtype=np.float64)
+                self._bind_rx_views()
             self._rxq[: tail - head] = live
             self._rxq_bit[: tail - head] = live_bit
-            st.rx_head, st.rx_tail = 0, tail - head
+            values[_RX_HEAD], values[_RX_TAIL] = 0, tail - head
             head, tail = 0, tail - head
-        block = self._rxq[tail:tail + n]
-        block[:, 1] = arrivals
-        if offset:
-            block[:, 1] -= offset
-        cycles = block[:, 1]
-        if (tail > head and cycles[0] < self._rxq[tail - 1, 1]) or (n > 1 and (cycles[1:] < cycles[:-1]).any()):
-            raise ValueError("rx_push arrival cycles must not decrease")
-        block[:, 0] = values
-        block[:, 0] &= 0xFF
-        self._rxq_bit[tail:tail + n] = bits
-        st.rx_tail = tail + n
+        # element by element through memoryviews: for the handful of bytes of a command frame, cheaper than
+        # numpy's per-call overhead
+        queue, queue_bit = self._rxq_flat, self._rxq_bit_flat
+        previous = queue[2 * tail - 1] if tail > head else -1 << 62
+        i = tail
+        for value, arrival, bit in items:
+            arrival -= offset
+            if arrival < previous:
+                raise ValueError("rx_push arrival cycles must not decrease")
+            previous = arrival
+            queue[2 * i] = value & 0xFF
+            queue[2 * i + 1] = arrival
+            queue_bit[i] = float(bit)
+            i += 1
+        values[_RX_TAIL] = i
+
+    def _bind_rx_views(self) -> None:
+        """Flat memoryviews of the host-byte queue (rows of (byte, arrival cycle)) and its bit times."""
+        self._rxq_flat = memoryview(self._rxq).cast("B").cast("q")
+        self._rxq_bit_flat = memoryview(self._rxq_bit).cast("B").cast("d")
 
     def rx_take_back_after(self, cycle: int) -> list[tuple[int, int, float]]:
         """Unqueue the host bytes that arrive after `cycle`: [(byte, arrival cycle, line bit time)]."""
-        head, tail = self.st.rx_head, self.st.rx_tail
-        if head == tail or self._rxq[tail - 1, 1] <= cycle:
+        head, tail = self._fields[_RX_HEAD], self._fields[_RX_TAIL]
+        if head == tail or self._rxq_flat[2 * tail - 1] <= cycle:
             return []
         first = head + int(np.searchsorted(self._rxq[head:tail, 1], cycle, side="right"))
         out = [(int(self._rxq[i, 0]), int(self._rxq[i, 1]), float(self._rxq_bit[i])) for i in range(first, tail)]
@@ -1065,14 +1081,15 @@ class Core:
         """Bytes completed on TXD since the last call, as (byte, completion cycle)."""
         return [(byte, cycle) for byte, cycle, _ in self.tx_pop_with_bit_cycles()]
 
-    def tx_pop_with_bit_cycles(self) -> list[tuple[int, int, int]]:
-        """Like tx_pop, with the UART's bit time (uart_bit_cycles) when each byte completed."""
-        n = self.st.tx_count
+    def tx_pop_with_bit_cycles(self) -> list[list[int]]:
+        """Like tx_pop, with the UART's bit time (uart_bit_cycles) when each byte completed: [byte, completion
+        cycle, bit time] rows (lists: the board unpacks them at once)."""
+        fields = self._fields
+        n = fields[_TX_COUNT]
         if n == 0:
             return []
-        out = list(map(tuple, self._txq[:n].tolist()))
-        self.st.tx_count = 0
-        return out
+        fields[_TX_COUNT] = 0
+        return self._txq[:n].tolist()
 
     def uart_bit_cycles(self) -> int:
         """Receive bit time in machine cycles (timer 1 with SMOD, or timer 2 with RCLK); 0 if off."""
