@@ -116,6 +116,7 @@ class FoxgloveMirror:
             M.EVALUATION.topic: self._evaluation, M.Q_TABLE.topic: self._q, M.POWER.topic: self._power,
             M.EXPECTATION.topic: self._expectation,
         }
+        self.topics: frozenset[str] = frozenset(self._handlers)  # derive gives nothing for any other topic
 
     def derive(self, topic: str, t_ns: int, data: dict) -> list[tuple[str, bytes]]:
         handler = self._handlers.get(topic)

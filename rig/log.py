@@ -20,6 +20,8 @@ from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import orjson
+
 from rig import messages as M
 from rig.mcap_writer import McapWriter
 
@@ -98,11 +100,32 @@ def validate_message(topic: str, data: Any) -> None:
         raise LogError(f"{topic}: {where}: {err.message}")
 
 
+# The log's JSON is the json module's with these options: the bytes of every message are defined by it.
 _ENCODE = json.JSONEncoder(sort_keys=True, separators=(",", ":"), allow_nan=False).encode  # built once
+# orjson writes the same bytes about 5x faster (sorted keys, no spaces, shortest round-trip floats) except
+# in five cases, each of which shows in its output, so encode_json falls back to the json module for them:
+# a non-ASCII character (orjson writes UTF-8, json a \u escape), DEL (json escapes it), a float under 1e-4
+# (json `1e-05`, orjson `0.00001` or `1e-5`: the output then holds `0.0000` or `e-`), NaN or infinity (json
+# raises, orjson writes null) and what it cannot encode at all (TypeError: an int past 64 bits, a non-str
+# key, ...). A string holding `e-`, `null` or `0.0000` only takes the slower path. tests/test_rig_log.py
+# checks encode_json against _ENCODE on generated data of every JSON type.
+_ORJSON_OPTIONS = orjson.OPT_SORT_KEYS | orjson.OPT_PASSTHROUGH_DATACLASS | orjson.OPT_PASSTHROUGH_DATETIME
+_DUMPS = orjson.dumps
+_DEL, _MINUS, _POINT = 0x7F, ord("-"), ord(".")
 
 
 def encode_json(data: Any) -> bytes:
-    return _ENCODE(data).encode()
+    """The message as the log stores it: ``json`` with sorted keys, no spaces, ASCII only, no NaN."""
+    try:
+        out = _DUMPS(data, option=_ORJSON_OPTIONS)
+    except TypeError:
+        return _ENCODE(data).encode()
+    # (a bytes' find is several times faster than `in` here, and a byte's `in` faster still: the '-' and the
+    # '.' that a small float must hold let most messages skip the slower searches)
+    if (not out.isascii() or _DEL in out or out.find(b"null") >= 0 or (_MINUS in out and out.find(b"e-") >= 0)
+            or (_POINT in out and out.find(b"0.0000") >= 0)):
+        return _ENCODE(data).encode()
+    return out
 
 
 def seconds_to_ns(t_s: float) -> int:
@@ -183,6 +206,8 @@ class LogWriter:
                                               "clock": "log_time = epoch_ns + the rig's clock (emulated time on "
                                                        "the emulated board, host time since the link opened on a "
                                                        "real one)"})
+        self._mirrored = self._mirror.topics  # the qrobot topics that have Foxglove messages
+        self._add = self._writer.add_message
         self._pending = 0
         self.message_count = 0
         self.closed = False
@@ -195,15 +220,17 @@ class LogWriter:
         except KeyError:
             raise LogError(f"unknown log channel {topic}") from None
         payload = encode_json(data)
-        seq = self._sequence[topic] = self._sequence[topic] + 1
+        sequence = self._sequence
+        seq = sequence[topic] = sequence[topic] + 1
         t = TIME_EPOCH_NS + t_ns
-        self._writer.add_message(cid, t, payload, t, seq)
+        self._add(cid, t, payload, t, seq)
         self._pending += len(payload)
         self.message_count += 1
-        for fx_topic, fx_payload in self._mirror.derive(topic, t_ns, data):
-            seq = self._sequence[fx_topic] = self._sequence[fx_topic] + 1
-            self._writer.add_message(self._fx_ids[fx_topic], t, fx_payload, t, seq)
-            self._pending += len(fx_payload)
+        if topic in self._mirrored:
+            for fx_topic, fx_payload in self._mirror.derive(topic, t_ns, data):
+                seq = sequence[fx_topic] = sequence[fx_topic] + 1
+                self._add(self._fx_ids[fx_topic], t, fx_payload, t, seq)
+                self._pending += len(fx_payload)
 
     def log(self, t_ns: int, level: int, message: str) -> None:
         self.message(M.RIG_LOG.topic, t_ns, log_record(t_ns, level, message))

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import struct
 import zlib
-from dataclasses import dataclass, field
 from typing import BinaryIO
 
 import zstandard
@@ -34,6 +33,7 @@ _RECORD_HEAD = struct.Struct("<BQ")
 # opcode, record length, channel id, sequence, log_time, publish_time: the fixed part of a Message record
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
 _MESSAGE_FIXED = _MESSAGE_HEAD.size - _RECORD_HEAD.size
+_OP_MESSAGE = int(Opcode.MESSAGE)
 
 
 def _string(s: str) -> bytes:
@@ -67,15 +67,6 @@ class _IndexRecords:
         self.count += 1
 
 
-@dataclass
-class _OpenChunk:
-    buf: bytearray = field(default_factory=bytearray)
-    start: int = 0
-    end: int = 0
-    messages: int = 0
-    index: dict[int, list[int]] = field(default_factory=dict)  # channel id -> [t, offset, t, offset, ...]
-
-
 class McapWriter:
     """Writes one MCAP file to a binary stream with ``write`` and ``tell`` (not closed here).
 
@@ -90,7 +81,11 @@ class McapWriter:
         self._crc = 0  # CRC-32 of the data section so far
         self._schemas: list[bytes] = []
         self._channels: list[bytes] = []
-        self._chunk = _OpenChunk()
+        # The open chunk: its records, and per channel [log_time, offset, log_time, offset, ...] (the
+        # MessageIndex); its time range and message count are taken from these when it closes, not kept per
+        # message.
+        self._buf = bytearray()
+        self._index: dict[int, list[int]] = {}
         self._chunk_indexes = _IndexRecords()
         self._attachment_indexes = _IndexRecords()
         self._metadata_indexes = _IndexRecords()
@@ -99,7 +94,6 @@ class McapWriter:
         self._start = 0
         self._end = 0
         self._compressor = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
-        self._messages_added = False
         self._finished = False
         self._emit(MAGIC)
         self._emit(_record(Opcode.HEADER, _string(profile) + _string(library)))
@@ -118,7 +112,7 @@ class McapWriter:
 
     def add_channel(self, topic: str, message_encoding: str, schema_id: int,
                     metadata: dict[str, str] | None = None) -> int:
-        if self._messages_added:
+        if self._message_count or self._index:
             raise ValueError("channels are registered before the first message")
         cid = len(self._channels) + 1
         rec = _record(Opcode.CHANNEL, _U16.pack(cid) + _U16.pack(schema_id) + _string(topic)
@@ -130,56 +124,55 @@ class McapWriter:
 
     # ---- messages (the hot path) ----
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
-        ch = self._chunk
-        buf = ch.buf
-        if ch.messages == 0:
-            ch.start = ch.end = log_time
-        elif log_time < ch.start:
-            ch.start = log_time
-        elif log_time > ch.end:
-            ch.end = log_time
-        index = ch.index.get(channel_id)
-        if index is None:
-            index = ch.index[channel_id] = []
+        buf = self._buf
+        index = self._index.get(channel_id)
+        if index is None:  # the channel's first message in this chunk
+            if channel_id not in self._message_counts:
+                raise ValueError(f"message on unregistered channel id {channel_id}")
+            index = self._index[channel_id] = []
         index += (log_time, len(buf))
-        ch.messages += 1
-        self._messages_added = True
-        self._message_counts[channel_id] += 1
-        buf += _MESSAGE_HEAD.pack(Opcode.MESSAGE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time,
+        buf += _MESSAGE_HEAD.pack(_OP_MESSAGE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time,
                                   publish_time)
         buf += data
         if len(buf) > self._chunk_size:
             self._close_chunk()
 
     def _close_chunk(self) -> None:
-        ch = self._chunk
-        if ch.messages == 0:
+        chunk_index = self._index
+        if not chunk_index:
             return
-        records = bytes(ch.buf)
+        records = bytes(self._buf)
+        start = min(min(entries[0::2]) for entries in chunk_index.values())
+        end = max(max(entries[0::2]) for entries in chunk_index.values())
         compressed = self._compressor.compress(records)
-        body = (_U64.pack(ch.start) + _U64.pack(ch.end) + _U64.pack(len(records))
+        body = (_U64.pack(start) + _U64.pack(end) + _U64.pack(len(records))
                 + _U32.pack(zlib.crc32(records)) + _string("zstd") + _U64.pack(len(compressed)) + compressed)
         chunk_offset = self._out.tell()
         chunk_record = _record(Opcode.CHUNK, body)
         index_offsets = bytearray()  # (channel id u16, offset u64) per MessageIndex: the ChunkIndex's map
         indexes = bytearray()
         index_start = chunk_offset + len(chunk_record)
-        for cid in sorted(ch.index):
-            entries = ch.index[cid]
+        messages = 0
+        for cid in sorted(chunk_index):
+            entries = chunk_index[cid]
+            count = len(entries) // 2
+            messages += count
+            self._message_counts[cid] += count
             index_offsets += _U16.pack(cid) + _U64.pack(index_start + len(indexes))
             pairs = struct.pack(f"<{len(entries)}Q", *entries)
             indexes += _record(Opcode.MESSAGE_INDEX, _U16.pack(cid) + _U32.pack(len(pairs)) + pairs)
         self._emit(chunk_record + indexes)  # one write: the chunk and its indexes land together
         if self._message_count == 0:
-            self._start, self._end = ch.start, ch.end
+            self._start, self._end = start, end
         else:
-            self._start, self._end = min(self._start, ch.start), max(self._end, ch.end)
-        self._message_count += ch.messages
-        self._chunk_indexes.add(_record(Opcode.CHUNK_INDEX, _U64.pack(ch.start) + _U64.pack(ch.end)
+            self._start, self._end = min(self._start, start), max(self._end, end)
+        self._message_count += messages
+        self._chunk_indexes.add(_record(Opcode.CHUNK_INDEX, _U64.pack(start) + _U64.pack(end)
                                         + _U64.pack(chunk_offset) + _U64.pack(len(chunk_record))
                                         + _U32.pack(len(index_offsets)) + index_offsets + _U64.pack(len(indexes))
                                         + _string("zstd") + _U64.pack(len(compressed)) + _U64.pack(len(records))))
-        self._chunk = _OpenChunk()
+        self._buf = bytearray()
+        self._index = {}
 
     def flush(self) -> None:
         """Close the open chunk (it is then in the stream)."""

@@ -9,6 +9,8 @@ from pathlib import Path
 
 import jsonschema
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from rig import log as L
@@ -193,3 +195,54 @@ def test_timestamps_helpers():
     rec = L.log_record(2_000_000_001, L.LOG_WARNING, "x")
     assert rec["timestamp"] == {"sec": L.TIME_EPOCH_NS // 10**9 + 2, "nsec": 1}  # Foxglove's time: the log time
     L.validate_message(M.RIG_LOG.topic, rec)
+
+
+# ---- the message encoding: orjson's bytes, or the json module's where they would differ ----------------
+
+_REFERENCE = json.JSONEncoder(sort_keys=True, separators=(",", ":"), allow_nan=False).encode
+
+
+def _reference(data):
+    """The log's encoding as defined (docs/log-format.md): the json module's, or the error it raises."""
+    try:
+        return _REFERENCE(data).encode()
+    except (TypeError, ValueError) as e:
+        return type(e)
+
+
+def _encoded(data):
+    try:
+        return L.encode_json(data)
+    except (TypeError, ValueError) as e:
+        return type(e)
+
+
+_SCALARS = (st.none() | st.booleans() | st.integers(min_value=-(2**70), max_value=2**70)
+            | st.floats(allow_nan=True, allow_infinity=True)
+            | st.floats(min_value=-1e-3, max_value=1e-3) | st.floats(min_value=1e15, max_value=1e17)
+            | st.text() | st.text(alphabet=st.characters(max_codepoint=0x7F)) | st.sampled_from(["e-", "null", "0.0000"]))
+_JSON = st.recursive(_SCALARS, lambda inner: st.lists(inner, max_size=4)
+                     | st.dictionaries(st.text(max_size=6), inner, max_size=4), max_leaves=12)
+
+
+@settings(max_examples=400, deadline=None)
+@given(_JSON)
+def test_encode_json_writes_the_json_modules_bytes_for_any_data(data):
+    assert _encoded(data) == _reference(data)
+
+
+@pytest.mark.parametrize("data", [
+    {"t": 5e-05}, {"t": 1e-5}, {"t": 9e-08}, {"t": 5e-324}, [1e16, -1e22, 123456789012345678.0],
+    {"é": 1}, {"a": "snow ☃"}, {"a": "\x7f\x00\x1f\n\"\\"}, {"a": float("nan")}, {"a": float("inf")},
+    {"a": None, "b": [None]}, {"a": 2**64}, {"a": -(2**63) - 1}, {1: 2}, {"a": (1, 2)}, {"b": 1, "a": {"d": 1, "c": 2}},
+    {"a": b"bytes"}, {"a": {1, 2}}])
+def test_encode_json_writes_the_json_modules_bytes_where_orjson_differs(data):
+    assert _encoded(data) == _reference(data)
+
+
+@pytest.mark.parametrize("golden", ["battery-cycles.mcap", "moving-obstacle.mcap"])  # every channel between them
+def test_encode_json_of_golden_messages_is_the_stored_bytes(golden):
+    with open(ROOT / "logs" / "golden" / golden, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            if channel.message_encoding == L.MESSAGE_ENCODING:
+                assert L.encode_json(json.loads(message.data)) == message.data, channel.topic
