@@ -111,6 +111,10 @@ class FoxgloveMirror:
         # (row, col, heading) -> the robot's pose in the grid frame (position, rotation, Pose): built once per
         # place and heading, not for each of the thousands of world states that repeat it
         self._robot_poses: dict[tuple[int, int, int], tuple[fm.Vector3, fm.Quaternion, fm.Pose]] = {}
+        # (cell, next cell or None) -> the Pose of a path point: the learning paths repeat them thousands of times
+        self._path_poses: dict[tuple[int, int | None], fm.Pose] = {}
+        # the moving obstacles' places -> their cubes (the obstacles' paths repeat)
+        self._moving_cubes: dict[tuple[tuple[int, int], ...], list[fm.CubePrimitive]] = {}
         self._handlers: dict[str, Callable[[int, dict], list[tuple[str, bytes]]]] = {
             M.WORLD_MAP.topic: self._map, M.WORLD_STATE.topic: self._state, M.EPISODE_SUMMARY.topic: self._episode,
             M.EVALUATION.topic: self._evaluation, M.Q_TABLE.topic: self._q, M.POWER.topic: self._power,
@@ -131,6 +135,8 @@ class FoxgloveMirror:
         self.world = world = _World(w, h, obstacles, bool(d["moving"]))
         self._visits = [0] * (w * h)
         self._robot_poses = {}
+        self._path_poses = {}
+        self._moving_cubes = {}
         entity = partial(fm.SceneEntity, timestamp=timestamp(t), frame_id=FRAME_GRID)
         points: list[fm.Point3] = []
         for x in range(w + 1):
@@ -179,24 +185,36 @@ class FoxgloveMirror:
                 self._learn_path.append(d["cell"])
                 self._visits[d["cell"]] += 1
         if world.moving:
+            places = tuple(map(tuple, d["moving_obstacles"]))
+            cubes = self._moving_cubes.get(places)
+            if cubes is None:
+                cubes = self._moving_cubes[places] = [
+                    self._cube(world.center(r, c, OBSTACLE_HEIGHT / 2), OBSTACLE_HEIGHT, MOVING_OBSTACLE)
+                    for r, c in places]
             out.append((WORLD, fm.SceneUpdate(entities=[fm.SceneEntity(
-                timestamp=ts, frame_id=FRAME_GRID, id="moving_obstacles",
-                cubes=[self._cube(world.center(r, c, OBSTACLE_HEIGHT / 2), OBSTACLE_HEIGHT, MOVING_OBSTACLE)
-                       for r, c in d["moving_obstacles"]])]).encode()))
+                timestamp=ts, frame_id=FRAME_GRID, id="moving_obstacles", cubes=cubes)]).encode()))
         return out
 
     # ---- paths ----
     def _poses(self, t: int, cells: list[int]) -> bytes:
-        world = self.world
+        cache = self._path_poses
         poses = []
         for i, c in enumerate(cells):
-            nxt = cells[i + 1] if i + 1 < len(cells) else None
-            yaw = 0.0
-            if nxt is not None:
-                (r0, c0), (r1, c1) = divmod(c, world.width), divmod(nxt, world.width)
-                yaw = math.atan2(r0 - r1, c1 - c0)
-            poses.append(fm.Pose(position=_vec(world.cell_center(c, 0.05)), orientation=yaw_quaternion(yaw)))
+            key = (c, cells[i + 1] if i + 1 < len(cells) else None)
+            pose = cache.get(key)
+            if pose is None:
+                pose = cache[key] = self._path_pose(*key)
+            poses.append(pose)
         return fm.PosesInFrame(timestamp=timestamp(t), frame_id=FRAME_GRID, poses=poses).encode()
+
+    def _path_pose(self, cell: int, nxt: int | None) -> fm.Pose:
+        """A path point: the cell's centre, facing the next cell (east at the last)."""
+        world = self.world
+        yaw = 0.0
+        if nxt is not None:
+            (r0, c0), (r1, c1) = divmod(cell, world.width), divmod(nxt, world.width)
+            yaw = math.atan2(r0 - r1, c1 - c0)
+        return fm.Pose(position=_vec(world.cell_center(cell, 0.05)), orientation=yaw_quaternion(yaw))
 
     def _episode(self, t: int, d: dict) -> list[tuple[str, bytes]]:
         if d["episode"] != self._learn_episode or not self._learn_path:
