@@ -183,14 +183,12 @@ class LogWriter:
             raise LogError(f"{self.path}: cannot create log: {e.strerror}") from None
         self._writer = McapWriter(self._file, profile=PROFILE, library=LIBRARY, chunk_size=chunk_size)
         self._channel_ids: dict[str, int] = {}
-        self._sequence: dict[str, int] = {}
         schema_ids: dict[str, int] = {}
         for topic, name in CHANNELS.items():
             if name not in schema_ids:
                 title = schema(name)["title"]
                 schema_ids[name] = self._writer.add_schema(title, SCHEMA_ENCODING, schema_text(name).encode())
             self._channel_ids[topic] = self._writer.add_channel(topic, MESSAGE_ENCODING, schema_ids[name])
-            self._sequence[topic] = 0
         # Foxglove's well-known channels, derived from the messages above (rig/foxglove.py)
         from rig import foxglove as FX
 
@@ -201,7 +199,8 @@ class LogWriter:
             if fx.name not in fx_schema_ids:
                 fx_schema_ids[fx.name] = self._writer.add_schema(fx.name, fx.encoding, bytes(fx.data))
             self._fx_ids[topic] = self._writer.add_channel(topic, FX.MESSAGE_ENCODING, fx_schema_ids[fx.name])
-            self._sequence[topic] = 0
+        # channel id -> the sequence number of its last message (ids run 1..n: index 0 unused)
+        self._sequence = [0] * (len(self._channel_ids) + len(self._fx_ids) + 1)
         self._writer.add_metadata(META_TIME, {"epoch_ns": str(TIME_EPOCH_NS), "epoch_utc": TIME_EPOCH_UTC,
                                               "clock": "log_time = epoch_ns + the rig's clock (emulated time on "
                                                        "the emulated board, host time since the link opened on a "
@@ -221,15 +220,17 @@ class LogWriter:
             raise LogError(f"unknown log channel {topic}") from None
         payload = encode_json(data)
         sequence = self._sequence
-        seq = sequence[topic] = sequence[topic] + 1
+        sequence[cid] += 1
         t = TIME_EPOCH_NS + t_ns
-        self._add(cid, t, payload, t, seq)
+        self._add(cid, t, payload, t, sequence[cid])
         self._pending += len(payload)
         self.message_count += 1
         if topic in self._mirrored:
+            fx_ids = self._fx_ids
             for fx_topic, fx_payload in self._mirror.derive(topic, t_ns, data):
-                seq = sequence[fx_topic] = sequence[fx_topic] + 1
-                self._add(self._fx_ids[fx_topic], t, fx_payload, t, seq)
+                fx_cid = fx_ids[fx_topic]
+                sequence[fx_cid] += 1
+                self._add(fx_cid, t, fx_payload, t, sequence[fx_cid])
                 self._pending += len(fx_payload)
 
     def log(self, t_ns: int, level: int, message: str) -> None:

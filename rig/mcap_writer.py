@@ -34,6 +34,7 @@ _RECORD_HEAD = struct.Struct("<BQ")
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
 _MESSAGE_FIXED = _MESSAGE_HEAD.size - _RECORD_HEAD.size
 _OP_MESSAGE = int(Opcode.MESSAGE)
+_pack_message_head = _MESSAGE_HEAD.pack
 
 
 def _string(s: str) -> bytes:
@@ -125,13 +126,14 @@ class McapWriter:
     # ---- messages (the hot path) ----
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
         buf = self._buf
-        index = self._index.get(channel_id)
-        if index is None:  # the channel's first message in this chunk
+        try:
+            index = self._index[channel_id]
+        except KeyError:  # the channel's first message in this chunk
             if channel_id not in self._message_counts:
-                raise ValueError(f"message on unregistered channel id {channel_id}")
+                raise ValueError(f"message on unregistered channel id {channel_id}") from None
             index = self._index[channel_id] = []
         index += (log_time, len(buf))
-        buf += _MESSAGE_HEAD.pack(_OP_MESSAGE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time,
+        buf += _pack_message_head(_OP_MESSAGE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time,
                                   publish_time)
         buf += data
         if len(buf) > self._chunk_size:
