@@ -28,6 +28,7 @@ sys.path.insert(0, str(ROOT))
 
 from emulator.board import Board  # noqa: E402
 from emulator.core import Core  # noqa: E402
+from rig import log as L  # noqa: E402
 from rig.run import RunOptions, run_scenario  # noqa: E402
 from rig.scenario import load_scenario  # noqa: E402
 
@@ -86,6 +87,40 @@ def compiled_loop_split(sc, tmp: Path) -> tuple[float, float]:
     finally:
         Core.run = run
     return cpu, inside
+
+
+def log_writer_cpu(sc, tmp: Path) -> tuple[float, float, int]:
+    """(CPU s of a run with logging, CPU s of it inside the log writer: JSON, MCAP records, zstd, the
+    Foxglove mirror; messages written). Steadier than the difference of two runs on a shared machine: both
+    figures come from the same run."""
+    inside = 0.0
+    messages = 0
+    depth = 0  # LogWriter.log calls message and flush_if_pending calls flush: count the outer call only
+    originals = {name: getattr(L.LogWriter, name)
+                 for name in ("__init__", "message", "metadata", "attachment", "flush", "flush_if_pending", "close")}
+
+    def timed(method):
+        def call(self, *args, **kwargs):
+            nonlocal inside, depth, messages
+            messages += method is originals["message"]
+            depth += 1
+            c = time.process_time()
+            try:
+                return method(self, *args, **kwargs)
+            finally:
+                depth -= 1
+                if depth == 0:
+                    inside += time.process_time() - c
+        return call
+
+    for name, method in originals.items():
+        setattr(L.LogWriter, name, timed(method))
+    try:
+        _, _, cpu, _ = one_run(sc, True, tmp, "writer")
+    finally:
+        for name, method in originals.items():
+            setattr(L.LogWriter, name, method)
+    return cpu, inside, messages
 
 
 def startup(scenario: str, runs: int) -> tuple[float, float]:
@@ -155,6 +190,11 @@ def main() -> int:
               f"+ {cpu_all - cpu_loop:.2f} s of Python around it "
               f"({1e6 * (cpu_all - cpu_loop) / s['steps']:.0f} us per learning step; Python / loop = "
               f"{(cpu_all - cpu_loop) / cpu_loop:.2f}, the figure other processes' load disturbs least)")
+        cpu_logged, cpu_writer, messages = log_writer_cpu(sc, tmp)
+        print(f"  CPU time inside the log writer (rig/log.py: JSON, MCAP, zstd, Foxglove mirror): {cpu_writer:.2f} s "
+              f"of {cpu_logged:.2f} s = {100 * cpu_writer / cpu_logged:.1f}% of a run with logging, "
+              f"{messages} messages ({1e6 * cpu_writer / max(messages, 1):.1f} us each; from one run: steadier "
+              f"than the difference of two)")
         log_size = res.log_path.stat().st_size if res.log_path else 0
         print(f"  log size: {log_size / 1024:.0f} KB")
         print(f"  wall budget {WALL_BUDGET_S:.0f} s: {'met' if best_on <= WALL_BUDGET_S else 'MISSED'}")

@@ -42,6 +42,11 @@ SCHEMA_ENCODING = "jsonschema"
 # (flush_if_pending), so a killed run loses at most the episode in progress.
 CHUNK_SIZE = 256 * 1024
 EPISODE_FLUSH_BYTES = 64 * 1024
+# LogWriter.message queues the message; the queue is encoded and written every this many messages and at
+# every flush, flush_if_pending, metadata, attachment and close. Done in a row, between the emulator's runs,
+# the JSON encoding, the Foxglove mirror and the MCAP records cost about a third less CPU than one message at
+# a time (bench/rig_speed.py, "inside the log writer"); the bytes are the same.
+BATCH_MESSAGES = 512
 
 # topic -> schema file (rig/schemas/<name>.json), from rig/messages.py. The order fixes the channel ids.
 CHANNELS: dict[str, str] = {c.topic: c.schema for c in M.CHANNELS}
@@ -172,7 +177,11 @@ class _DirectFile:
 
 
 class LogWriter:
-    """Writes one run log. Use as a context manager or call close()."""
+    """Writes one run log. Use as a context manager or call close().
+
+    ``message`` checks the topic (and the schema, with validate) at once but keeps the message to encode it
+    with the next batch (BATCH_MESSAGES): the dict passed must not change afterwards. An error in encoding
+    or writing it surfaces from a later call of the writer (a write error stops the log as before)."""
 
     def __init__(self, path: str | os.PathLike, *, validate: bool = False, chunk_size: int = CHUNK_SIZE):
         self.path = os.fspath(path)
@@ -208,47 +217,65 @@ class LogWriter:
         self._mirrored = self._mirror.topics  # the qrobot topics that have Foxglove messages
         self._add = self._writer.add_message
         self._pending = 0
+        self._batch: list[tuple[str, int, dict]] = []
         self.message_count = 0
         self.closed = False
 
     def message(self, topic: str, t_ns: int, data: dict) -> None:
         if self.validate:
             validate_message(topic, data)
-        try:
-            cid = self._channel_ids[topic]
-        except KeyError:
-            raise LogError(f"unknown log channel {topic}") from None
-        payload = encode_json(data)
-        sequence = self._sequence
-        sequence[cid] += 1
-        t = TIME_EPOCH_NS + t_ns
-        self._add(cid, t, payload, t, sequence[cid])
-        self._pending += len(payload)
+        if topic not in self._channel_ids:
+            raise LogError(f"unknown log channel {topic}")
+        batch = self._batch
+        batch.append((topic, t_ns, data))
         self.message_count += 1
-        if topic in self._mirrored:
-            fx_ids = self._fx_ids
-            for fx_topic, fx_payload in self._mirror.derive(topic, t_ns, data):
-                fx_cid = fx_ids[fx_topic]
-                sequence[fx_cid] += 1
-                self._add(fx_cid, t, fx_payload, t, sequence[fx_cid])
-                self._pending += len(fx_payload)
+        if len(batch) >= BATCH_MESSAGES:
+            self._write_batch()
+
+    def _write_batch(self) -> None:
+        """Encode the queued messages, derive their Foxglove messages and add them all to the MCAP file."""
+        batch, self._batch = self._batch, []
+        channel_ids, sequence, add, mirrored, fx_ids = (self._channel_ids, self._sequence, self._add, self._mirrored,
+                                                        self._fx_ids)
+        derive = self._mirror.derive
+        pending = 0
+        try:
+            for topic, t_ns, data in batch:
+                cid = channel_ids[topic]
+                payload = encode_json(data)
+                sequence[cid] += 1
+                t = TIME_EPOCH_NS + t_ns
+                add(cid, t, payload, t, sequence[cid])
+                pending += len(payload)
+                if topic in mirrored:
+                    for fx_topic, fx_payload in derive(topic, t_ns, data):
+                        fx_cid = fx_ids[fx_topic]
+                        sequence[fx_cid] += 1
+                        add(fx_cid, t, fx_payload, t, sequence[fx_cid])
+                        pending += len(fx_payload)
+        finally:
+            self._pending += pending
 
     def log(self, t_ns: int, level: int, message: str) -> None:
         self.message(M.RIG_LOG.topic, t_ns, log_record(t_ns, level, message))
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
+        self._write_batch()
         self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
 
     def attachment(self, name: str, t_ns: int, data: bytes, media_type: str = ATTACHMENT_MEDIA_TYPE) -> None:
+        self._write_batch()
         t = TIME_EPOCH_NS + t_ns
         self._writer.add_attachment(name, media_type, bytes(data), log_time=t, create_time=t)
 
     def flush(self) -> None:
         """Close the chunk in progress and push it to the file."""
+        self._write_batch()
         self._writer.flush()
         self._pending = 0
 
     def flush_if_pending(self, threshold: int = EPISODE_FLUSH_BYTES) -> None:
+        self._write_batch()
         if self._pending >= threshold:
             self.flush()
 
@@ -265,6 +292,7 @@ class LogWriter:
         self.closed = True
         try:
             if not self._file.failed:
+                self._write_batch()
                 self._writer.finish()
         except LogError:
             pass  # recorded in write_error; the caller reports it
