@@ -23,14 +23,14 @@ from typing import TYPE_CHECKING, Any
 import orjson
 
 from rig import messages as M
-from rig.mcap_writer import McapWriter
 
 if TYPE_CHECKING:
     import jsonschema
     from mcap.records import Schema
 
-# jsonschema (validation), foxglove-sdk (the mirror, rig/foxglove.py) and mcap's reader are imported where
-# they are used: together they are a quarter of a second of every start-up, and `rig run` needs at most one.
+# jsonschema (validation), foxglove-sdk (the mirror, rig/foxglove.py), the MCAP writer (zstandard) and mcap's
+# reader are imported where they are used: together they are a quarter of a second of every start-up, and
+# `rig run` needs at most one.
 
 LOG_FORMAT_VERSION = "1"
 PROFILE = "qrobot-rig"
@@ -190,6 +190,8 @@ class LogWriter:
             self._file = _DirectFile(self.path)
         except OSError as e:
             raise LogError(f"{self.path}: cannot create log: {e.strerror}") from None
+        from rig.mcap_writer import McapWriter
+
         self._writer = McapWriter(self._file, profile=PROFILE, library=LIBRARY, chunk_size=chunk_size)
         self._channel_ids: dict[str, int] = {}
         schema_ids: dict[str, int] = {}
