@@ -20,15 +20,17 @@ from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import orjson
+
 from rig import messages as M
-from rig.mcap_writer import McapWriter
 
 if TYPE_CHECKING:
     import jsonschema
     from mcap.records import Schema
 
-# jsonschema (validation), foxglove-sdk (the mirror, rig/foxglove.py) and mcap's reader are imported where
-# they are used: together they are a quarter of a second of every start-up, and `rig run` needs at most one.
+# jsonschema (validation), foxglove-sdk (the mirror, rig/foxglove.py), the MCAP writer (zstandard) and mcap's
+# reader are imported where they are used: together they are a quarter of a second of every start-up, and
+# `rig run` needs at most one.
 
 LOG_FORMAT_VERSION = "1"
 PROFILE = "qrobot-rig"
@@ -40,6 +42,11 @@ SCHEMA_ENCODING = "jsonschema"
 # (flush_if_pending), so a killed run loses at most the episode in progress.
 CHUNK_SIZE = 256 * 1024
 EPISODE_FLUSH_BYTES = 64 * 1024
+# LogWriter.message queues the message; the queue is encoded and written every this many messages and at
+# every flush, flush_if_pending, metadata, attachment and close. Done in a row, between the emulator's runs,
+# the JSON encoding, the Foxglove mirror and the MCAP records cost about a third less CPU than one message at
+# a time (bench/rig_speed.py, "inside the log writer"); the bytes are the same.
+BATCH_MESSAGES = 512
 
 # topic -> schema file (rig/schemas/<name>.json), from rig/messages.py. The order fixes the channel ids.
 CHANNELS: dict[str, str] = {c.topic: c.schema for c in M.CHANNELS}
@@ -98,11 +105,32 @@ def validate_message(topic: str, data: Any) -> None:
         raise LogError(f"{topic}: {where}: {err.message}")
 
 
+# The log's JSON is the json module's with these options: the bytes of every message are defined by it.
 _ENCODE = json.JSONEncoder(sort_keys=True, separators=(",", ":"), allow_nan=False).encode  # built once
+# orjson writes the same bytes about 5x faster (sorted keys, no spaces, shortest round-trip floats) except
+# in five cases, each of which shows in its output, so encode_json falls back to the json module for them:
+# a non-ASCII character (orjson writes UTF-8, json a \u escape), DEL (json escapes it), a float under 1e-4
+# (json `1e-05`, orjson `0.00001` or `1e-5`: the output then holds `0.0000` or `e-`), NaN or infinity (json
+# raises, orjson writes null) and what it cannot encode at all (TypeError: an int past 64 bits, a non-str
+# key, ...). A string holding `e-`, `null` or `0.0000` only takes the slower path. tests/test_rig_log.py
+# checks encode_json against _ENCODE on generated data of every JSON type.
+_ORJSON_OPTIONS = orjson.OPT_SORT_KEYS | orjson.OPT_PASSTHROUGH_DATACLASS | orjson.OPT_PASSTHROUGH_DATETIME
+_DUMPS = orjson.dumps
+_DEL, _MINUS, _POINT = 0x7F, ord("-"), ord(".")
 
 
 def encode_json(data: Any) -> bytes:
-    return _ENCODE(data).encode()
+    """The message as the log stores it: ``json`` with sorted keys, no spaces, ASCII only, no NaN."""
+    try:
+        out = _DUMPS(data, option=_ORJSON_OPTIONS)
+    except TypeError:
+        return _ENCODE(data).encode()
+    # (a bytes' find is several times faster than `in` here, and a byte's `in` faster still: the '-' and the
+    # '.' that a small float must hold let most messages skip the slower searches)
+    if (not out.isascii() or _DEL in out or out.find(b"null") >= 0 or (_MINUS in out and out.find(b"e-") >= 0)
+            or (_POINT in out and out.find(b"0.0000") >= 0)):
+        return _ENCODE(data).encode()
+    return out
 
 
 def seconds_to_ns(t_s: float) -> int:
@@ -149,7 +177,11 @@ class _DirectFile:
 
 
 class LogWriter:
-    """Writes one run log. Use as a context manager or call close()."""
+    """Writes one run log. Use as a context manager or call close().
+
+    ``message`` checks the topic (and the schema, with validate) at once but keeps the message to encode it
+    with the next batch (BATCH_MESSAGES): the dict passed must not change afterwards. An error in encoding
+    or writing it surfaces from a later call of the writer (a write error stops the log as before)."""
 
     def __init__(self, path: str | os.PathLike, *, validate: bool = False, chunk_size: int = CHUNK_SIZE):
         self.path = os.fspath(path)
@@ -158,16 +190,16 @@ class LogWriter:
             self._file = _DirectFile(self.path)
         except OSError as e:
             raise LogError(f"{self.path}: cannot create log: {e.strerror}") from None
+        from rig.mcap_writer import McapWriter
+
         self._writer = McapWriter(self._file, profile=PROFILE, library=LIBRARY, chunk_size=chunk_size)
         self._channel_ids: dict[str, int] = {}
-        self._sequence: dict[str, int] = {}
         schema_ids: dict[str, int] = {}
         for topic, name in CHANNELS.items():
             if name not in schema_ids:
                 title = schema(name)["title"]
                 schema_ids[name] = self._writer.add_schema(title, SCHEMA_ENCODING, schema_text(name).encode())
             self._channel_ids[topic] = self._writer.add_channel(topic, MESSAGE_ENCODING, schema_ids[name])
-            self._sequence[topic] = 0
         # Foxglove's well-known channels, derived from the messages above (rig/foxglove.py)
         from rig import foxglove as FX
 
@@ -178,49 +210,74 @@ class LogWriter:
             if fx.name not in fx_schema_ids:
                 fx_schema_ids[fx.name] = self._writer.add_schema(fx.name, fx.encoding, bytes(fx.data))
             self._fx_ids[topic] = self._writer.add_channel(topic, FX.MESSAGE_ENCODING, fx_schema_ids[fx.name])
-            self._sequence[topic] = 0
+        # channel id -> the sequence number of its last message (ids run 1..n: index 0 unused)
+        self._sequence = [0] * (len(self._channel_ids) + len(self._fx_ids) + 1)
         self._writer.add_metadata(META_TIME, {"epoch_ns": str(TIME_EPOCH_NS), "epoch_utc": TIME_EPOCH_UTC,
                                               "clock": "log_time = epoch_ns + the rig's clock (emulated time on "
                                                        "the emulated board, host time since the link opened on a "
                                                        "real one)"})
+        self._mirrored = self._mirror.topics  # the qrobot topics that have Foxglove messages
+        self._add = self._writer.add_message
         self._pending = 0
+        self._batch: list[tuple[str, int, dict]] = []
         self.message_count = 0
         self.closed = False
 
     def message(self, topic: str, t_ns: int, data: dict) -> None:
         if self.validate:
             validate_message(topic, data)
-        try:
-            cid = self._channel_ids[topic]
-        except KeyError:
-            raise LogError(f"unknown log channel {topic}") from None
-        payload = encode_json(data)
-        seq = self._sequence[topic] = self._sequence[topic] + 1
-        t = TIME_EPOCH_NS + t_ns
-        self._writer.add_message(cid, t, payload, t, seq)
-        self._pending += len(payload)
+        if topic not in self._channel_ids:
+            raise LogError(f"unknown log channel {topic}")
+        batch = self._batch
+        batch.append((topic, t_ns, data))
         self.message_count += 1
-        for fx_topic, fx_payload in self._mirror.derive(topic, t_ns, data):
-            seq = self._sequence[fx_topic] = self._sequence[fx_topic] + 1
-            self._writer.add_message(self._fx_ids[fx_topic], t, fx_payload, t, seq)
-            self._pending += len(fx_payload)
+        if len(batch) >= BATCH_MESSAGES:
+            self._write_batch()
+
+    def _write_batch(self) -> None:
+        """Encode the queued messages, derive their Foxglove messages and add them all to the MCAP file."""
+        batch, self._batch = self._batch, []
+        channel_ids, sequence, add, mirrored, fx_ids = (self._channel_ids, self._sequence, self._add, self._mirrored,
+                                                        self._fx_ids)
+        derive = self._mirror.derive
+        pending = 0
+        try:
+            for topic, t_ns, data in batch:
+                cid = channel_ids[topic]
+                payload = encode_json(data)
+                sequence[cid] += 1
+                t = TIME_EPOCH_NS + t_ns
+                add(cid, t, payload, t, sequence[cid])
+                pending += len(payload)
+                if topic in mirrored:
+                    for fx_topic, fx_payload in derive(topic, t_ns, data):
+                        fx_cid = fx_ids[fx_topic]
+                        sequence[fx_cid] += 1
+                        add(fx_cid, t, fx_payload, t, sequence[fx_cid])
+                        pending += len(fx_payload)
+        finally:
+            self._pending += pending
 
     def log(self, t_ns: int, level: int, message: str) -> None:
         self.message(M.RIG_LOG.topic, t_ns, log_record(t_ns, level, message))
 
     def metadata(self, name: str, data: dict[str, str]) -> None:
+        self._write_batch()
         self._writer.add_metadata(name, {str(k): str(v) for k, v in data.items()})
 
     def attachment(self, name: str, t_ns: int, data: bytes, media_type: str = ATTACHMENT_MEDIA_TYPE) -> None:
+        self._write_batch()
         t = TIME_EPOCH_NS + t_ns
         self._writer.add_attachment(name, media_type, bytes(data), log_time=t, create_time=t)
 
     def flush(self) -> None:
         """Close the chunk in progress and push it to the file."""
+        self._write_batch()
         self._writer.flush()
         self._pending = 0
 
     def flush_if_pending(self, threshold: int = EPISODE_FLUSH_BYTES) -> None:
+        self._write_batch()
         if self._pending >= threshold:
             self.flush()
 
@@ -237,6 +294,7 @@ class LogWriter:
         self.closed = True
         try:
             if not self._file.failed:
+                self._write_batch()
                 self._writer.finish()
         except LogError:
             pass  # recorded in write_error; the caller reports it
