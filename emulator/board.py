@@ -280,7 +280,7 @@ class Board:
             return
         line_bit, tolerance = self.line_bit_cycles, self._line_tolerance
         base, values, cycles = self._base, self._rx_values, self._rx_cycles
-        sent, ends, bits = zip(*done)
+        sent, ends, bits = zip(*done, strict=True)
         if bits.count(line_bit) == len(bits) and (limit is None or base + ends[-1] <= limit):
             values.extend(sent)    # the usual case: every byte at the line's bit time, none after a cut
             cycles.extend([base + end for end in ends])

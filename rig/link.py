@@ -308,7 +308,7 @@ class RobotLink:
         repeated SEQ from its cache without executing the command again (docs/protocol.md, "Repeated
         commands"), so a resend never steps, saves or writes twice. Raises NakError for any other NAK,
         RobotReset on a BOOT, LinkTimeout or CorruptStream when every attempt failed."""
-        name = P.TYPE_NAMES.get(ftype, hex(ftype))
+        name = P.TYPE_NAMES.get(ftype) or hex(ftype)
         if timeout_s is None:
             timeout_s = EEPROM_TIMEOUT_S if ftype in EEPROM_TYPES else (
                 SENSOR_TIMEOUT_S if ftype == P.T_SENSOR else COMMAND_TIMEOUT_S)
