@@ -12,7 +12,8 @@ progress line (steps, power cycles, RSS and its growth so far) comes every minut
 
 What a run keeps on the Python heap (tracemalloc) grows only with the log's summary: one encoded ChunkIndex
 record (about 200 bytes) per chunk of about four episodes, ~50 bytes per episode (tests/test_soak.py bounds
-it), and Foxglove's pose cache filling up in the first episodes (bounded by the grid's cells and headings).
+it), and Foxglove's pose caches filling up in the first episodes (bounded by the grid's cells, headings and
+neighbours); the log writer's batch holds at most rig.log.BATCH_MESSAGES messages.
 """
 
 from __future__ import annotations
