@@ -125,8 +125,8 @@ def encode_json(data: Any) -> bytes:
         out = _DUMPS(data, option=_ORJSON_OPTIONS)
     except TypeError:
         return _ENCODE(data).encode()
-    # (a bytes' find is several times faster than `in` here, and a byte's `in` faster still: the '-' and the
-    # '.' that a small float must hold let most messages skip the slower searches)
+    # (a one-byte `in` is a memchr: only an output holding the '-' or the '.' of a small float is searched
+    # for `e-` or `0.0000`)
     if (not out.isascii() or _DEL in out or out.find(b"null") >= 0 or (_MINUS in out and out.find(b"e-") >= 0)
             or (_POINT in out and out.find(b"0.0000") >= 0)):
         return _ENCODE(data).encode()

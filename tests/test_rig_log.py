@@ -139,6 +139,30 @@ def test_two_identical_runs_give_identical_bytes(tmp_path):
     assert (tmp_path / "1.mcap").read_bytes() == (tmp_path / "2.mcap").read_bytes()
 
 
+def test_batched_messages_give_the_bytes_of_messages_written_one_at_a_time(tmp_path, monkeypatch):
+    """The writer's batches change when messages are encoded and written, not the file: flushes, metadata
+    and attachments between them land where they were called, chunks close at the same message."""
+    def write(path):
+        with L.LogWriter(path, chunk_size=2048) as w:
+            for i in range(700):
+                topic, data = list(SAMPLES.items())[i % len(SAMPLES)]
+                w.message(topic, 1000 * i, data)
+                if i % 97 == 0:
+                    w.flush_if_pending(threshold=1024)
+                if i == 300:
+                    w.metadata(L.META_RUN, {"at": "300"})
+                if i == 450:
+                    w.attachment("eeprom-power-off-1.bin", 1000 * i, bytes(range(256)))
+                if i == 600:
+                    w.flush()
+
+    write(tmp_path / "batched.mcap")
+    monkeypatch.setattr(L, "BATCH_MESSAGES", 1)
+    write(tmp_path / "single.mcap")
+    assert (tmp_path / "batched.mcap").read_bytes() == (tmp_path / "single.mcap").read_bytes()
+    assert len(L.read_log(tmp_path / "batched.mcap").messages) == 700
+
+
 def test_not_an_mcap_file(tmp_path):
     p = tmp_path / "junk.mcap"
     p.write_bytes(b"this is not a log at all")
@@ -176,8 +200,9 @@ def test_killed_writer_leaves_a_readable_log(tmp_path):
         proc.wait()
     d = L.read_log(p, validate=True)
     assert d.truncated
-    # Everything up to the last complete chunk (4 KB chunks: at most a few hundred messages lost).
-    assert len(d.messages) >= written - 500
+    # Everything up to the last complete chunk: what is lost is at most the writer's batch (BATCH_MESSAGES,
+    # not yet encoded) and the open chunk (4 KB: about a hundred of these messages).
+    assert len(d.messages) >= written - L.BATCH_MESSAGES - 150
     assert [m.log_time for m in d.messages] == list(range(len(d.messages)))
 
 
