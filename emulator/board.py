@@ -342,7 +342,7 @@ class Board:
     def motor_faults(self) -> list[StepFault]:
         left, right = self.left, self.right
         counts = self._motor_fault_counts
-        if not counts[0] and not counts[1] and not left._faults and not right._faults:
+        if not counts[0] and not counts[1] and not left.faults_collected and not right.faults_collected:
             return []     # the usual case, without collecting from each record
         return sorted(left.faults + right.faults, key=lambda f: f.cycle)
 

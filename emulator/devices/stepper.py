@@ -117,6 +117,11 @@ class StepperDecoder(BoardDevice):
         self.collect_faults()
         return self._faults
 
+    @property
+    def faults_collected(self) -> int:
+        """How many faults were already moved out of the compiled record (the record itself not read)."""
+        return len(self._faults)
+
     def collect_faults(self) -> None:
         """Move the fault records the compiled decoder wrote into `faults`."""
         if not self.rec["n_faults"]:

@@ -78,7 +78,7 @@ class Probe:
     def __init__(self, board: Board):
         self._board = board
 
-    cycles = property(lambda self: self._board._now)   # Board.cycles without a second property call
+    cycles = property(lambda self: self._board.cycles)
     clock_hz = property(lambda self: self._board.clock_hz)
     time_s = property(lambda self: self._board.time_s)
     power_cycles = property(lambda self: self._board.power_cycles)
