@@ -923,10 +923,9 @@ class Core:
         self._watch[WATCH_DEVICES] = self.bus.watch_masks()
         self.state = new_state()                       # what the compiled code reads and writes
         self.st = StateView(self.state)                # the same fields, by name
-        self._values = self.state.view(np.int64)       # the same fields, by FIELD_INDEX
-        # The host side's per-byte work after each run reads and writes the record and the UART queues through
-        # memoryviews (plain ints, none of numpy's per-call machinery)
-        self._fields = memoryview(self._values).cast("B").cast("q")
+        # The same fields by FIELD_INDEX: the host side's per-byte work after each run reads and writes the record
+        # and the UART queues through memoryviews (plain ints, none of numpy's per-call machinery)
+        self._fields = memoryview(self.state.view(np.int64)).cast("B").cast("q")
         self._rxq = np.zeros((RX_QUEUE_SIZE, 2), dtype=np.int64)
         self._rxq_bit = np.zeros(RX_QUEUE_SIZE, dtype=np.float64)
         self._bind_rx_views()
