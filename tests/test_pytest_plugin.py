@@ -12,6 +12,7 @@ import shutil
 from pathlib import Path
 
 import pytest
+from numba import njit
 
 import emulator.urlhandler.protocol_emu  # noqa: F401 - imported before pytester snapshots sys.modules (see above)
 import rig.link  # noqa: F401
@@ -21,6 +22,9 @@ from rig.cli import main as rig_main
 # numba imports some of its own modules on the first load of a compiled function (its target's registries):
 # done here, before a pytester snapshot, or an inner session drops them and the next load registers twice
 resample(0x55, 10.0, 10.0)
+# ... and on its first compilation in the process (boxing, among others): a function that is in the cache here may
+# still be compiled afresh inside an inner session (a cold cache, another numba release), so one is compiled now
+njit(lambda x: x + 1)(1)
 
 pytest_plugins = ["pytester"]
 
