@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench firmware clean-venv
+.PHONY: demo test lint bench firmware clean-venv aot
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -13,17 +13,23 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	@touch $(STAMP)
 
+# The emulator's ahead-of-time module (emulator/aot.py): built when missing or stale (its sources, numba or
+# numpy changed; a few minutes), else only said fresh. Without it (no C compiler) everything still runs, on
+# numba, with a start-up about 1.5 s longer.
+aot: $(STAMP)
+	@$(BIN)/python -m emulator aot || echo "note: no ahead-of-time module; the emulator runs on numba"
+
 # The main job: the paper's 10x10 example on the emulated board; writes logs/*.mcap, logs/*.rrd and a summary.
-demo: $(STAMP)
+demo: aot
 	$(BIN)/rig run scenarios/paper-10x10-four-obstacles.yaml --out logs/paper-10x10-four-obstacles.mcap --rrd logs/paper-10x10-four-obstacles.rrd
 
-test: $(STAMP)
+test: aot
 	$(BIN)/python -m pytest -n 2 -q
 
 lint: $(STAMP)
 	$(BIN)/ruff check .
 
-bench: $(STAMP)
+bench: aot
 	$(BIN)/python bench/emulator_speed.py
 	$(BIN)/python bench/rig_speed.py
 	$(BIN)/python bench/log_writer_speed.py

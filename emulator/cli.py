@@ -1,4 +1,4 @@
-"""Command line of the emulator: run, disasm, trace, serve (docs/emulator.md).
+"""Command line of the emulator: run, disasm, trace, serve, aot (docs/emulator.md).
 
 Every failure the user can cause (missing file, malformed HEX, oversize image, undefined opcode)
 ends with one line on stderr naming the problem and exit code 2, never a traceback.
@@ -163,6 +163,28 @@ def cmd_trace(args) -> int:
     return 0
 
 
+def cmd_aot(args) -> int:
+    """Build the ahead-of-time module of the emulator's entries (emulator/aot.py) unless it is fresh."""
+    import time
+
+    from emulator.aot import AotBuildError, build
+    from emulator.jit import compiled
+
+    path = compiled.aot_path()
+    if path.is_file():
+        print(f"fresh: {path}")
+        return 0
+    started = time.perf_counter()
+    try:
+        path = build()
+    except AotBuildError as exc:
+        raise CliError(str(exc)) from None
+    entries = sum(f.entry for f in compiled.functions)
+    print(f"built: {path} ({entries} entries, {path.stat().st_size // 1024} KB, "
+          f"{time.perf_counter() - started:.0f} s)")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="python -m emulator", description="Cycle-exact AT89C52 emulator")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -181,6 +203,9 @@ def build_parser() -> argparse.ArgumentParser:
     _add_machine_options(p)
     p.add_argument("--max-instructions", type=_integer(0), required=True)
     p.set_defaults(func=cmd_trace)
+
+    p = sub.add_parser("aot", help="build the ahead-of-time module: start-up without numba (emulator/aot.py)")
+    p.set_defaults(func=cmd_aot)
 
     # listed for --help only: main() hands `serve` and its own options to emulator/serve.py
     sub.add_parser("serve", help="the mini-robot board behind a pseudo-terminal (emulator/serve.py)")

@@ -525,7 +525,7 @@ def _after_port_write(w, sfr, st, pins, rxq, steppers, eeproms, eeprom_memory, c
     return -1
 
 
-@compiled
+@compiled(entry=True)
 def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
          steppers, eeproms, eeprom_memory, max_instr, until, tx_stop, cycle_base, device_until):
     """Execute (docs/emulator.md). Board devices see their pins at board cycle cycle_base + cycles;

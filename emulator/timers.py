@@ -123,7 +123,7 @@ def timer2_step(sfr, st, n, t_end, per_cycle):
         _hold(sfr, st, t_end, last, per_cycle, SFR.IE_ET2)
 
 
-@compiled
+@compiled(entry=True)
 def sync(sfr, st, t):
     """Bring timer 0/1/2 registers up to cycle t."""
     dt = t - st.tsync

@@ -66,7 +66,7 @@ def frame_cycles(sfr, transmit):
     return (bits * bit + CLOCKS_PER_CYCLE - 1) // CLOCKS_PER_CYCLE
 
 
-@compiled
+@compiled(entry=True)
 def receive_bit_cycles(sfr):
     """Receive bit time in machine cycles (timer 1 with SMOD, or timer 2 with RCLK); 0 if off."""
     mode = sfr[SFR.I_SCON] >> 6
@@ -78,7 +78,7 @@ def receive_bit_cycles(sfr):
     return np.int64(round(bit_clocks(sfr, use_t2) / CLOCKS_PER_CYCLE))
 
 
-@compiled
+@compiled(entry=True)
 def resample(value, sender_bit, receiver_bit):
     """What a receiver with bit time `receiver_bit` reads from an 8N1 frame sent with `sender_bit`.
 

@@ -43,7 +43,7 @@ class Bus:
         return masks
 
 
-@compiled
+@compiled(entry=True)
 def bus_see_latches(sfr, steppers, eeproms):
     """Every device takes the current latches as already seen (after power-on or reset)."""
     for i in range(steppers.shape[0]):
@@ -52,7 +52,7 @@ def bus_see_latches(sfr, steppers, eeproms):
         eeproms[i].seen = sfr[eeproms[i].port << PORT_SHIFT]
 
 
-@compiled
+@compiled(entry=True)
 def bus_drive(pins, eeproms):
     """Recompute the pin levels the devices let the ports take (only the EEPROM drives a pin: SDA)."""
     for port in range(N_PORTS):

@@ -77,7 +77,7 @@ def write_cycle_cycles(clock_hz: int) -> int:
 
 # ----- the compiled state machine: `e` is one EEPROM_DTYPE record, `mem` its 32 KB -----
 
-@compiled
+@compiled(entry=True)
 def eeprom_reset_bus(e):
     e.scl = e.sda_master = e.sda_drive = 1
     e.bus, e.receiving = IDLE, DEVICE_ADDRESS
@@ -93,7 +93,7 @@ def _clear_page(e):
         e.page_count = 0
 
 
-@compiled
+@compiled(entry=True)
 def eeprom_settle(e, mem, cycle):
     """Complete the internal write cycle if it has ended by `cycle`."""
     if e.write_n and cycle >= e.write_end:
@@ -112,7 +112,7 @@ def _program(e, mem, cycle):
     e.dirty = 1
 
 
-@compiled
+@compiled(entry=True)
 def eeprom_update(e, mem, scl, sda, cycle):
     """The master's SCL and SDA levels changed (or were rewritten) at `cycle`."""
     if not e.powered:
@@ -276,7 +276,7 @@ def _begin_write(e, cycle):
     e.pages_written += 1
 
 
-@compiled
+@compiled(entry=True)
 def eeprom_power_off(e, mem, cycle):
     """Power dies at `cycle`: a write cycle still running is torn per the model."""
     if not e.powered:

@@ -62,7 +62,7 @@ def _fault(m, cycle, previous, pattern, skipped):
     m.position = UNKNOWN
 
 
-@compiled
+@compiled(entry=True)
 def stepper_update(m, pattern, cycle):
     """The coil pattern is now `pattern` (board cycle `cycle`)."""
     pattern &= COIL_MASK
