@@ -3,7 +3,9 @@
 Builds tests/c_programs/workload.c with SDCC (sorting, CRC, 32-bit arithmetic, a timer interrupt every
 256 cycles, forever), runs N instructions in uCsim (`s51 -t C52`) and in `python -m emulator run` (both
 from zeroed RAM, the emulator with uCsim's interrupt timing so that both must end in the same state),
-and prints both rates, their ratio and the emulator's start-up time (numba cache warm).
+and prints both rates, their ratio and the emulator's start-up time (compiled code warm). The emulator runs
+on its ahead-of-time module when it is fresh (`python -m emulator aot`, emulator/aot.py), and once more on
+numba (EMULATOR_AOT=0) for comparison.
 
     .venv/bin/python bench/emulator_speed.py [--instructions 100000000]
 """
@@ -21,6 +23,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+from emulator.jit import AOT_ENV, compiled
 
 ROOT = Path(__file__).resolve().parents[1]
 WORKLOAD = ROOT / "tests" / "c_programs" / "workload.c"
@@ -55,11 +59,11 @@ def run_ucsim(hex_path: str, n: int) -> tuple[float, float, int, int, int]:
     return elapsed, cpu, pc, inst, clks // CLOCKS_PER_CYCLE
 
 
-def run_emulator(hex_path: str, n: int, state_json: str) -> tuple[float, float, dict]:
+def run_emulator(hex_path: str, n: int, state_json: str, aot: bool = True) -> tuple[float, float, dict]:
     cmd = [sys.executable, "-m", "emulator", "run", hex_path, "--max-instructions", str(n),
            "--state-json", state_json, "--clear-ram", "--irq-timing", "ucsim", "--xram-size", "0x10000"]
     t, c = time.perf_counter(), child_cpu()
-    subprocess.run(cmd, check=True, cwd=ROOT)
+    subprocess.run(cmd, check=True, cwd=ROOT, env={**os.environ, AOT_ENV: "1" if aot else "0"})
     elapsed, cpu = time.perf_counter() - t, child_cpu() - c
     with open(state_json) as f:
         return elapsed, cpu, json.load(f)
@@ -73,12 +77,14 @@ def main() -> int:
     with tempfile.TemporaryDirectory() as tmp:
         hex_path = build(tmp)
         state_json = os.path.join(tmp, "state.json")
-        run_emulator(hex_path, 1, state_json)                               # warm the numba cache
-        startup, startup_cpu, _ = run_emulator(hex_path, 1, state_json)    # import + cached JIT + 1 instruction
+        run_emulator(hex_path, 1, state_json, aot=False)                    # warm the numba cache
+        startup, startup_cpu, _ = run_emulator(hex_path, 1, state_json)    # imports + compiled code + 1 instruction
+        jit_startup, jit_startup_cpu, _ = run_emulator(hex_path, 1, state_json, aot=False)
         u_time, u_cpu, u_pc, u_inst, u_cycles = run_ucsim(hex_path, n)
         # uCsim's `step n` runs a few more instructions than n (a step that takes an interrupt also runs
         # the handler's first instruction): run the emulator for exactly as many, then compare.
         emu_time, emu_cpu, state = run_emulator(hex_path, u_inst, state_json)
+        jit_time, jit_cpu, jit_state = run_emulator(hex_path, u_inst, state_json, aot=False)
     load = os.getloadavg()[0]
     print(f"workload : {WORKLOAD.relative_to(ROOT)}, {u_inst:,} instructions, {u_cycles:,} machine cycles")
     print(f"uCsim    : {u_time:7.2f} s wall ({u_inst / u_time / 1e6:6.2f} M instr/s), "
@@ -87,8 +93,11 @@ def main() -> int:
           f"{emu_cpu:7.2f} s CPU ({u_inst / emu_cpu / 1e6:6.2f} M instr/s)   [whole process]")
     print(f"ratio    : {u_time / emu_time:.1f}x wall, {u_cpu / emu_cpu:.1f}x CPU")
     print(f"start-up : {startup:.2f} s wall, {startup_cpu:.2f} s CPU "
-          "(python -m emulator run ... --max-instructions 1, numba cache warm)")
-    same = (state["pc"], state["instructions"], state["cycles"]) == (u_pc, u_inst, u_cycles)
+          "(python -m emulator run ... --max-instructions 1, compiled code warm)")
+    print(f"code     : {compiled.engine()}")
+    print(f"on numba : {jit_time:7.2f} s wall, {jit_cpu:7.2f} s CPU whole process ({u_cpu / jit_cpu:.1f}x uCsim CPU), "
+          f"start-up {jit_startup:.2f} s wall, {jit_startup_cpu:.2f} s CPU (EMULATOR_AOT=0, numba cache warm)")
+    same = all((s["pc"], s["instructions"], s["cycles"]) == (u_pc, u_inst, u_cycles) for s in (state, jit_state))
     print(f"check    : final PC, instruction and cycle counts {'identical' if same else 'DIFFER'} "
           f"(uCsim PC {u_pc:#06x}, emulator PC {state['pc']:#06x})")
     print(f"load avg : {load:.2f} (other processes on the machine slow both wall-clock rates)")

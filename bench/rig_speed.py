@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import cProfile
+import os
 import pstats
 import subprocess
 import sys
@@ -28,6 +29,7 @@ sys.path.insert(0, str(ROOT))
 
 from emulator.board import Board  # noqa: E402
 from emulator.core import Core  # noqa: E402
+from emulator.jit import AOT_ENV, compiled  # noqa: E402
 from rig import log as L  # noqa: E402
 from rig.run import RunOptions, run_scenario  # noqa: E402
 from rig.scenario import load_scenario  # noqa: E402
@@ -123,12 +125,14 @@ def log_writer_cpu(sc, tmp: Path) -> tuple[float, float, int]:
     return cpu, inside, messages
 
 
-def startup(scenario: str, runs: int) -> tuple[float, float]:
-    """Best (wall s, CPU s) of `runs` fresh processes doing what `rig run` does up to the first frame."""
+def startup(scenario: str, runs: int, aot: bool = True) -> tuple[float, float]:
+    """Best (wall s, CPU s) of `runs` fresh processes doing what `rig run` does up to the first frame, on the
+    emulator's ahead-of-time module when it is fresh (or on numba: aot=False)."""
     best = (float("inf"), float("inf"))
     for _ in range(runs):
         out = subprocess.run([sys.executable, "-c", STARTUP_CODE.format(scenario=scenario)], cwd=ROOT,
-                             capture_output=True, text=True, check=True).stdout.split()
+                             capture_output=True, text=True, check=True,
+                             env={**os.environ, AOT_ENV: "1" if aot else "0"}).stdout.split()
         wall, cpu = float(out[0]), float(out[1])
         best = min(best, (wall, cpu))
     return best
@@ -200,9 +204,11 @@ def main() -> int:
         print(f"  wall budget {WALL_BUDGET_S:.0f} s: {'met' if best_on <= WALL_BUDGET_S else 'MISSED'}")
         if args.startup > 0:
             wall, cpu = startup(str(Path(args.scenario).resolve()), args.startup)
-            print(f"  start-up to the first frame (fresh process, warm JIT cache, best of {args.startup}): "
+            print(f"  start-up to the first frame (fresh process, compiled code warm, best of {args.startup}): "
                   f"{wall:.2f} s wall, {cpu:.2f} s CPU (budget {STARTUP_BUDGET_S:.0f} s: "
-                  f"{'met' if wall <= STARTUP_BUDGET_S else 'MISSED'})")
+                  f"{'met' if wall <= STARTUP_BUDGET_S else 'MISSED'}; {compiled.engine()})")
+            wall, cpu = startup(str(Path(args.scenario).resolve()), args.startup, aot=False)
+            print(f"  the same on numba ({AOT_ENV}=0, numba cache warm): {wall:.2f} s wall, {cpu:.2f} s CPU")
         if args.profile:
             prof = cProfile.Profile()
             prof.enable()

@@ -242,6 +242,13 @@ class CompiledSet:
                     self._aot_module = None      # built for another numpy or platform: numba instead
         return self._aot_module
 
+    def engine(self) -> str:
+        """Which compiled code a new process of this environment runs (for benchmarks and tools)."""
+        if os.environ.get(AOT_ENV, "1") == "0":
+            return f"numba ({AOT_ENV}=0)"
+        path = self.aot_path()
+        return f"ahead-of-time module {path}" if path.is_file() else "numba (no fresh ahead-of-time module)"
+
     def _make_fresh(self, cache_path: str) -> None:
         """Before the first function of a cache directory can be loaded: drop its files if they were
         compiled from other sources, and stamp it with the current key."""
