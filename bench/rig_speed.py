@@ -62,10 +62,10 @@ GROUPS = (("emulator", "/emulator/"), ("logging (rig/log.py, mcap, json)", "/rig
 
 def one_run(sc, logging: bool, tmp: Path, tag: str):
     opts = RunOptions(out=tmp / f"{tag}.mcap", logging=logging)
-    exits = Board.loop_exits
+    exits = Board.loop_exits.count
     t0, c0 = time.perf_counter(), time.process_time()
     res = run_scenario(sc, sc.learning.methods[-1], opts)
-    return res, time.perf_counter() - t0, time.process_time() - c0, Board.loop_exits - exits
+    return res, time.perf_counter() - t0, time.process_time() - c0, Board.loop_exits.count - exits
 
 
 def compiled_loop_split(sc, tmp: Path) -> tuple[float, float]:

@@ -69,8 +69,19 @@ def load_image(image: bytes | bytearray | str | os.PathLike) -> bytes:
     return hexfile.load_image(image)
 
 
+class LoopExits:
+    """A count of core.run calls, kept in an object of its own: counting in an attribute of the Board class
+    would change the class at every exit and so undo the interpreter's attribute caches for every board."""
+
+    __slots__ = ("count",)
+
+    def __init__(self) -> None:
+        self.count = 0
+
+
 class Board:
-    loop_exits = 0     # core.run calls by every board of this process: how often the compiled loop was left
+    loop_exits = LoopExits()   # core.run calls by every board of this process: how often the compiled loop was left
+
     def __init__(self, image, eeprom_path=None, xram_size: int = XRAM_SIZE, seed: int = 0,
                  clock_hz: int = CLOCK_HZ, baudrate: int = DEFAULT_BAUD):
         if not isinstance(seed, int) or seed < 0:
@@ -94,9 +105,9 @@ class Board:
         self.power_cycles = 0
         self.state = POWERED_OFF
         self._base = 0          # board cycle at which core.cycles was 0 (valid while RUNNING)
-        # Board time now, a plain int kept up to date after every run and state change (the host side reads
-        # it several times per host read: no property chain down to the core's record)
-        self._now = 0
+        # Board time now (read-only for callers), a plain int attribute kept up to date after every run and
+        # state change: the host side reads it several times per host read, and an attribute read runs no code
+        self.cycles = 0
         self._handed_until = 0  # board cycle at which the last host byte handed to the core arrives
         self._cut_at: int | None = None
         self._host_queue: deque[HostByte] = deque()
@@ -112,12 +123,8 @@ class Board:
 
     # ----- time -----
     @property
-    def cycles(self) -> int:
-        return self._now
-
-    @property
     def time_s(self) -> float:
-        return self._now * CLOCKS_PER_MACHINE_CYCLE / self.clock_hz
+        return self.cycles * CLOCKS_PER_MACHINE_CYCLE / self.clock_hz
 
     def seconds_to_cycles(self, seconds: float) -> int:
         """Whole board cycles of at least `seconds`; a cycle count converted to seconds (cycles * 12 /
@@ -126,11 +133,11 @@ class Board:
 
     def _freeze(self, state: str, at: int | None = None) -> None:
         if at is not None:
-            self._now = at
+            self.cycles = at
         self.state = state
 
     def _unfreeze(self) -> None:
-        self._base = self._now - self.core.cycles
+        self._base = self.cycles - self.core.cycles
         self.state = RUNNING
 
     # ----- pins -----
@@ -215,7 +222,7 @@ class Board:
         """Queue host bytes on RXD: byte k's stop bit completes one frame after byte k-1's (or after now)."""
         free, den = self._line_free
         frame = BITS_PER_FRAME * self.clock_hz
-        start = self._now * den
+        start = self.cycles * den
         bit = self.line_bit_cycles
         if free < start:
             free = start
@@ -235,12 +242,12 @@ class Board:
     def drop_unsent(self) -> None:
         """Forget host bytes that have not arrived yet (pyserial reset_output_buffer)."""
         self._host_queue.clear()
-        self._line_free = (self._now * self._line_free[1], self._line_free[1])
+        self._line_free = (self.cycles * self._line_free[1], self._line_free[1])
 
     def line_idle_cycle(self) -> int:
         """Board cycle at which the last queued host byte has fully arrived."""
         free, den = self._line_free
-        return max(self._now, -(-free // den))
+        return max(self.cycles, -(-free // den))
 
     def _hand_over_host_bytes(self, until: int) -> None:
         """Host bytes whose stop bit completes by board cycle `until` reach the board: the running CPU's
@@ -266,26 +273,27 @@ class Board:
 
     def _take_back_host_bytes(self) -> None:
         """The run stopped before some handed-over bytes arrived: they are still on the line."""
-        if self._handed_until <= self._now:
+        if self._handed_until <= self.cycles:
             return        # every byte handed over has arrived (arrivals never decrease): none to take back
-        for value, arrival, bit in reversed(self.core.rx_take_back_after(self._now - self._base)):
+        for value, arrival, bit in reversed(self.core.rx_take_back_after(self.cycles - self._base)):
             self._host_queue.appendleft((value, arrival + self._base, bit))
-        self._handed_until = self._now
+        self._handed_until = self.cycles
 
     def _collect_tx(self, limit: int | None = None) -> None:
         if self.state != RUNNING:
             return
-        done = self.core.tx_pop_with_bit_cycles()
+        done = self.core.tx_pop_flat()     # [byte, completion cycle, bit time, byte, ...]
         if not done:
             return
-        line_bit, tolerance = self.line_bit_cycles, self._line_tolerance
+        line_bit = self.line_bit_cycles
         base, values, cycles = self._base, self._rx_values, self._rx_cycles
-        sent, ends, bits = zip(*done, strict=True)
-        if bits.count(line_bit) == len(bits) and (limit is None or base + ends[-1] <= limit):
-            values.extend(sent)    # the usual case: every byte at the line's bit time, none after a cut
-            cycles.extend([base + end for end in ends])
+        bits = done[2::3]
+        if bits.count(line_bit) == len(bits) and (limit is None or base + done[-2] <= limit):
+            values.extend(done[0::3])  # the usual case: every byte at the line's bit time, none after a cut
+            cycles.extend([base + end for end in done[1::3]])
             return
-        for value, cycle, firmware_bit in done:
+        tolerance = self._line_tolerance
+        for value, cycle, firmware_bit in zip(done[0::3], done[1::3], bits, strict=True):
             at = base + cycle
             if limit is not None and at > limit:
                 continue      # completed after the power died: never reached the host
@@ -353,11 +361,11 @@ class Board:
         The CPU runs only while powered and out of reset; otherwise time just passes (host bytes that
         reach it then are lost). Raises EmulatorError on an undefined opcode.
         """
-        core, received, queue = self.core, self._rx_values, self._host_queue
+        core, received, queue, exits = self.core, self._rx_values, self._host_queue, self.loop_exits
         while True:
             if until_received is not None and len(received) >= until_received:
                 return
-            now, cut = self._now, self._cut_at
+            now, cut = self.cycles, self._cut_at
             if cut is not None and now >= cut:
                 self._power_dies(cut)
                 continue
@@ -367,22 +375,23 @@ class Board:
                 return
             stop_at = target if cut is None or target < cut else cut
             if self.state != RUNNING:
-                self._now = stop_at
+                self.cycles = stop_at
                 continue
             if queue and queue[0][1] <= stop_at:
                 self._hand_over_host_bytes(stop_at)
             base = self._base
             wanted = TX_QUEUE_SIZE if until_received is None else until_received - len(received)
-            reason = core.run(RUN_CHUNK_INSTRUCTIONS, stop_at - base, tx_stop=wanted, cycle_base=base,
-                              device_until=NO_LIMIT if cut is None else cut - base)
-            Board.loop_exits += 1
-            self._now = base + core.cycles
-            self._take_back_host_bytes()
-            self._collect_tx(limit=cut)
+            reason = core.run(RUN_CHUNK_INSTRUCTIONS, stop_at - base, wanted, base,
+                              NO_LIMIT if cut is None else cut - base)
+            exits.count += 1
+            self.cycles = now = base + core.cycles
+            if self._handed_until > now:     # some handed-over bytes had not arrived when the run stopped
+                self._take_back_host_bytes()
+            self._collect_tx(cut)
             if reason == STOP_ERROR:
                 pc = int(core.error_pc)
                 raise EmulatorError(
-                    f"undefined opcode 0xA5 at PC 0x{pc:04X} (board cycle {self._now})")
+                    f"undefined opcode 0xA5 at PC 0x{pc:04X} (board cycle {self.cycles})")
             if reason == STOP_POWERDOWN:
                 self._freeze(POWERED_DOWN)
             elif reason == STOP_DEVICE:

@@ -895,6 +895,7 @@ def _field(name: str) -> property:
 
 
 _RX_HEAD, _RX_TAIL, _TX_COUNT = FIELD_INDEX["rx_head"], FIELD_INDEX["rx_tail"], FIELD_INDEX["tx_count"]
+_INSTR = FIELD_INDEX["instr"]
 
 
 class Core:
@@ -930,6 +931,8 @@ class Core:
         self._rxq_bit = np.zeros(RX_QUEUE_SIZE, dtype=np.float64)
         self._bind_rx_views()
         self._txq = np.zeros((TX_QUEUE_SIZE, 3), dtype=np.int64)
+        self._txq_flat = memoryview(self._txq).cast("B").cast("q")
+        self._bind_run_arrays()
         self.power_on(0)
 
     # --- scalar state -------------------------------------------------------------------------
@@ -1010,12 +1013,16 @@ class Core:
             cycle_base: int = 0, device_until: int = NO_LIMIT) -> int:
         """Execute; returns one of STOP_* (docs/emulator.md). STOP_TX once `tx_stop` completed bytes
         wait in tx_pop(); devices stamp pin changes with cycle_base + cycles."""
+        max_instr = self._fields[_INSTR] + max_instructions if max_instructions < NO_LIMIT else NO_LIMIT
+        return _run(*self._run_arrays, max_instr, until_cycle, tx_stop, cycle_base, device_until)
+
+    def _bind_run_arrays(self) -> None:
+        """The arrays _run takes, in its order, gathered once (and again when the host-byte queue grows): the
+        board calls run() twice per command frame."""
         bus = self.bus
-        max_instr = self.st.instr + max_instructions if max_instructions < NO_LIMIT else NO_LIMIT
-        return _run(self.code, self._decoded, self.iram, self.sfr, self.xram, self.port_pins, self._watch, self.state,
-                    self._rxq, self._rxq_bit, self._txq,
-                    bus.steppers, bus.eeproms, bus.eeprom_memory, max_instr, until_cycle, tx_stop,
-                    cycle_base, device_until)
+        self._run_arrays = (self.code, self._decoded, self.iram, self.sfr, self.xram, self.port_pins, self._watch,
+                            self.state, self._rxq, self._rxq_bit, self._txq,
+                            bus.steppers, bus.eeproms, bus.eeprom_memory)
 
     # --- UART host side -----------------------------------------------------------------------
     def rx_push(self, byte: int, arrival_cycle: int, line_bit_cycles: float = 0.0) -> None:
@@ -1041,6 +1048,7 @@ class Core:
                 self._rxq = np.zeros((size, 2), dtype=np.int64)
                 self._rxq_bit = np.zeros(size, dtype=np.float64)
                 self._bind_rx_views()
+                self._bind_run_arrays()
             self._rxq[: tail - head] = live
             self._rxq_bit[: tail - head] = live_bit
             values[_RX_HEAD], values[_RX_TAIL] = 0, tail - head
@@ -1089,6 +1097,16 @@ class Core:
             return []
         fields[_TX_COUNT] = 0
         return self._txq[:n].tolist()
+
+    def tx_pop_flat(self) -> list[int]:
+        """tx_pop_with_bit_cycles as one flat list, [byte, completion cycle, bit time, byte, ...]: the board
+        takes its columns by slicing (no list per byte)."""
+        fields = self._fields
+        n = fields[_TX_COUNT]
+        if n == 0:
+            return []
+        fields[_TX_COUNT] = 0
+        return self._txq_flat[:3 * n].tolist()
 
     def uart_bit_cycles(self) -> int:
         """Receive bit time in machine cycles (timer 1 with SMOD, or timer 2 with RCLK); 0 if off."""

@@ -15,6 +15,7 @@ can resynchronise. ``link.counters`` counts what the line did.
 from __future__ import annotations
 
 import enum
+import functools
 import math
 import struct
 import time
@@ -168,7 +169,8 @@ class LinkClock:
         if board_clock is not None:
             self._clock_hz = board_clock.clock_hz
             self._per_s = (board_clock.clock_hz, CLOCKS_PER_MACHINE_CYCLE)   # machine cycles per second
-            self.now: Callable[[], int] = lambda: board_clock.cycles
+            # the board's cycle count (read before and after every read: a C partial, no Python frame)
+            self.now: Callable[[], int] = functools.partial(getattr, board_clock, "cycles")
         else:
             self._clock_hz = None
             self._per_s = (1_000_000_000, 1)

@@ -9,6 +9,7 @@ The parameters, the timing of write/read/flush, DTR (reset), RTS (power), `link.
 from __future__ import annotations
 
 import urllib.parse
+from operator import attrgetter
 
 from serial.serialutil import (
     EIGHTBITS,
@@ -78,7 +79,8 @@ class Probe:
     def __init__(self, board: Board):
         self._board = board
 
-    cycles = property(lambda self: self._board.cycles)
+    # attrgetter: the link reads the board's time at every read, and a C getter runs no Python frame
+    cycles = property(attrgetter("_board.cycles"))
     clock_hz = property(lambda self: self._board.clock_hz)
     time_s = property(lambda self: self._board.time_s)
     power_cycles = property(lambda self: self._board.power_cycles)
