@@ -10,6 +10,7 @@ from __future__ import annotations
 import math
 import os
 from collections import deque
+from itertools import repeat
 
 import numpy as np
 
@@ -216,19 +217,29 @@ class Board:
         free, old_den = self._line_free
         self._line_free = (-(-free * den // old_den), den)   # (rounded up if bytes are still in flight)
         self.line_bit_cycles = self.clock_hz / den
+        # a frame in line units, and in whole cycles when the bit time is a whole number of cycles (11.0592 MHz
+        # at the usual rates): send() then steps the arrivals by it instead of dividing each one
+        self._frame_units = BITS_PER_FRAME * self.clock_hz
+        self._frame_cycles = self._frame_units // den if self._frame_units % den == 0 else None
         self._line_tolerance = BAUD_TOLERANCE * self.line_bit_cycles
 
     def send(self, data: bytes) -> None:
         """Queue host bytes on RXD: byte k's stop bit completes one frame after byte k-1's (or after now)."""
         free, den = self._line_free
-        frame = BITS_PER_FRAME * self.clock_hz
+        frame = self._frame_units
         start = self.cycles * den
-        bit = self.line_bit_cycles
         if free < start:
             free = start
         data = bytes(data)
-        self._host_queue.extend([(value, -(-(free + k * frame) // den), bit) for k, value in enumerate(data, 1)])
-        self._line_free = (free + len(data) * frame, den)
+        n = len(data)
+        step = self._frame_cycles
+        if step is not None:    # whole cycles per frame: stop bit k completes at ceil(free / den) + k * step
+            first = -(-free // den)
+            arrivals = range(first + step, first + (n + 1) * step, step)
+        else:                   # each byte's stop bit rounded up to a whole cycle
+            arrivals = [-(-stop // den) for stop in range(free + frame, free + n * frame + 1, frame)]
+        self._host_queue.extend(zip(data, arrivals, repeat(self.line_bit_cycles)))
+        self._line_free = (free + n * frame, den)
 
     @property
     def out_waiting(self) -> int:
