@@ -11,6 +11,7 @@ import math
 import os
 from collections import deque
 from itertools import repeat
+from typing import NamedTuple
 
 import numpy as np
 
@@ -43,6 +44,16 @@ POWERED_DOWN = "power-down"
 
 class EmulatorError(Exception):
     """The emulated board cannot go on (undefined opcode, bad image, bad request)."""
+
+
+class FrameRule(NamedTuple):
+    """A length-prefixed frame as the host's protocol defines it (the board knows no protocol): `overhead`
+    bytes besides the payload, the first of them `start`, the payload's length at index `length_at` (at most
+    `length_max`). Board.advance_to_frame reads one in one run of the compiled loop."""
+    overhead: int
+    start: int
+    length_at: int
+    length_max: int
 
 
 # A host byte on its way to the board is a plain tuple (built for every byte sent: a dataclass costs more):
@@ -366,16 +377,29 @@ class Board:
         return sorted(left.faults + right.faults, key=lambda f: f.cycle)
 
     # ----- running -----
-    def advance_to(self, target: int, until_received: int | None = None) -> None:
-        """Run until board cycle `target` (or, if given, until `until_received` bytes are waiting).
+    def advance_to_frame(self, target: int, rule: FrameRule, rest_cycles: int) -> int:
+        """What advance_to(target, until_received=rule.overhead) and then, when those bytes start a frame of
+        `rule` that is longer, advance_to(min(target, that cycle + rest_cycles), until_received=its length) do,
+        in one run of the compiled loop (one exit instead of two); returns the frame's length when it went on
+        to the rest, else 0. Only when no byte is waiting: else (and when the first run stops short of
+        rule.overhead bytes for another reason) it is the first advance_to alone."""
+        bit = self.line_bit_cycles
+        plain = self._rx_values or not bit.is_integer()   # a fractional bit time: bytes are resampled on the way
+        return self.advance_to(target, rule.overhead, None if plain else (rule, rest_cycles, int(bit)))
+
+    def advance_to(self, target: int, until_received: int | None = None, frame=None) -> int:
+        """Run until board cycle `target` (or, if given, until `until_received` bytes are waiting); `frame`:
+        advance_to_frame's (rule, rest cycles, the line's bit time), for the first run. Returns the length of
+        the frame when it went on to its rest (advance_to_frame), else 0.
 
         The CPU runs only while powered and out of reset; otherwise time just passes (host bytes that
         reach it then are lost). Raises EmulatorError on an undefined opcode.
         """
         core, received, queue, exits = self.core, self._rx_values, self._host_queue, self.loop_exits
+        rest = 0
         while True:
             if until_received is not None and len(received) >= until_received:
-                return
+                return rest
             now, cut = self.cycles, self._cut_at
             if cut is not None and now >= cut:
                 self._power_dies(cut)
@@ -383,7 +407,7 @@ class Board:
             if queue and queue[0][1] <= now:
                 self._hand_over_host_bytes(now)
             if now >= target:
-                return
+                return rest
             stop_at = target if cut is None or target < cut else cut
             if self.state != RUNNING:
                 self.cycles = stop_at
@@ -392,10 +416,20 @@ class Board:
                 self._hand_over_host_bytes(stop_at)
             base = self._base
             wanted = TX_QUEUE_SIZE if until_received is None else until_received - len(received)
+            armed = frame is not None and not received   # the rule holds for the first run only
+            if armed:
+                rule, rest_cycles, bit = frame
+                core.arm_frame(rule.overhead, rule.start, rule.length_at, rule.length_max, rest_cycles, bit)
+            frame = None
             reason = core.run(RUN_CHUNK_INSTRUCTIONS, stop_at - base, wanted, base,
                               NO_LIMIT if cut is None else cut - base)
             exits.count += 1
             self.cycles = now = base + core.cycles
+            if armed:
+                total, rest_until = core.disarm_frame()
+                if total:             # it went on past the frame's first bytes: the rest, with its own limit
+                    rest = until_received = total
+                    target = min(target, base + rest_until)
             if self._handed_until > now:     # some handed-over bytes had not arrived when the run stopped
                 self._take_back_host_bytes()
             self._collect_tx(cut)

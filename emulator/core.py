@@ -149,8 +149,37 @@ def _events(sfr, st, rxq, rxq_bit, txq, now, tx_stop):
     completed = uart_events(sfr, st, rxq, rxq_bit, txq, now)
     _horizon(sfr, st, rxq, now)
     if completed and (st.tx_count >= tx_stop or st.tx_count >= txq.shape[0]):
+        if st.frame_overhead and st.tx_count < txq.shape[0] and _frame_goes_on(sfr, st, rxq, txq, now):
+            return -1
         return STOP_TX
     return -1
+
+
+@compiled
+def _frame_goes_on(sfr, st, rxq, txq, now):
+    """With a frame rule armed (Core.arm_frame), at or past the run's first tx_stop bytes: whether the run goes
+    on to the end of the frame. When those bytes start a valid frame (its start byte, a payload length within
+    the limit) that is not complete yet, the stop count becomes the frame's length and the cycle limit at most
+    frame_gap cycles from now; otherwise, and at a byte sent at another bit time than the line's (the host
+    may read it otherwise, or not at all), the run stops here, as without the rule."""
+    n = st.tx_count
+    if st.frame_total == 0:
+        for i in range(n):
+            if txq[i, 2] != st.frame_bit:
+                return False
+        length = txq[st.frame_length_at, 0]
+        if txq[0, 0] != st.frame_start or length > st.frame_length_max:
+            return False
+        total = st.frame_overhead + length
+        if n >= total:
+            return False
+        st.frame_total = total
+        st.frame_until = now + st.frame_gap
+        if st.frame_until < st.until:
+            st.until = st.frame_until
+            _horizon(sfr, st, rxq, now)
+        return True
+    return n < st.frame_total and txq[n - 1, 2] == st.frame_bit
 
 
 # ----- SFR access -----
@@ -896,6 +925,9 @@ def _field(name: str) -> property:
 
 _RX_HEAD, _RX_TAIL, _TX_COUNT = FIELD_INDEX["rx_head"], FIELD_INDEX["rx_tail"], FIELD_INDEX["tx_count"]
 _INSTR = FIELD_INDEX["instr"]
+_FRAME_TOTAL, _FRAME_UNTIL = FIELD_INDEX["frame_total"], FIELD_INDEX["frame_until"]
+_FRAME_RULE = tuple(FIELD_INDEX[name] for name in
+                    ("frame_overhead", "frame_start", "frame_length_at", "frame_length_max", "frame_gap", "frame_bit"))
 
 
 class Core:
@@ -1097,6 +1129,27 @@ class Core:
             return []
         fields[_TX_COUNT] = 0
         return self._txq[:n].tolist()
+
+    def arm_frame(self, overhead: int, start: int, length_at: int, length_max: int, gap: int, bit: int) -> None:
+        """A frame rule for the next run() calls (until disarm_frame): once the first tx_stop bytes of the tx
+        queue (from empty) start a frame, `start` then a payload length at `length_at` of at most `length_max`,
+        that is longer than them (`overhead` + length bytes), the run goes on to its last byte, or to at most
+        `gap` cycles after those first bytes, while every byte is sent at bit time `bit` (docs/emulator.md,
+        "The link")."""
+        if overhead <= 0 or not 0 <= length_at < overhead or gap < 0:
+            raise ValueError(f"arm_frame({overhead}, {start}, {length_at}, {length_max}, {gap}): not a frame rule")
+        fields = self._fields
+        for index, value in zip(_FRAME_RULE, (overhead, start, length_at, length_max, gap, bit), strict=True):
+            fields[index] = value
+        fields[_FRAME_TOTAL] = 0
+
+    def disarm_frame(self) -> tuple[int, int]:
+        """Remove the frame rule; returns (the frame's length, 0 if no run went on past its first bytes; the
+        cycle limit for the rest of it)."""
+        fields = self._fields
+        fields[_FRAME_RULE[0]] = 0
+        total, fields[_FRAME_TOTAL] = fields[_FRAME_TOTAL], 0
+        return total, fields[_FRAME_UNTIL]
 
     def tx_pop_flat(self) -> list[int]:
         """tx_pop_with_bit_cycles as one flat list, [byte, completion cycle, bit time, byte, ...]: the board

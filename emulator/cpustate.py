@@ -51,6 +51,15 @@ FIELDS = (
     ("rx_lost", "host bytes that arrived with REN=0 or RI still set"),
     ("rx_rejected", "checked host bytes lost before SBUF: no asynchronous receiver, or a false start bit"),
     ("idle_step", "1: idle advances one machine cycle per loop turn (reference for the fast-forward)"),
+    # run() with a frame rule (Core.arm_frame): reading a length-prefixed frame in one run
+    ("frame_overhead", "bytes of a frame besides its payload (0: no frame rule armed)"),
+    ("frame_start", "the byte a frame starts with"),
+    ("frame_length_at", "index in the frame of its payload length byte"),
+    ("frame_length_max", "the largest valid payload length"),
+    ("frame_gap", "cycles the rest of a frame may take after its first tx_stop bytes"),
+    ("frame_bit", "the line's bit time: a byte sent at another (the host may read it otherwise) ends the rule"),
+    ("frame_total", "the frame's length once its first tx_stop bytes are valid (0: not known, or no rule)"),
+    ("frame_until", "with frame_total: the cycle limit of the rest of the frame (frame_gap after those bytes)"),
 )
 STATE_DTYPE = np.dtype([(name, np.int64) for name, _ in FIELDS])
 FIELD_INDEX = {name: i for i, (name, _) in enumerate(FIELDS)}

@@ -36,11 +36,18 @@ class LineFaults(Protocol):  # what the emulated line's noise did (emu:// noise=
     counts: dict
 
 
+@runtime_checkable
+class FrameReads(Protocol):  # a length-prefixed frame's first bytes and its rest in one go (emu:// on a clean line)
+    def read_frame(self, overhead: int, start: int, length_at: int, length_max: int,
+                   rest_timeout: float) -> tuple[bytes, bool]: ...
+
+
 class Ability(Enum):
     MEMORY = MemoryProbe
     COILS = CoilProbe
     CLOCK = BoardClock
     LINE_FAULTS = LineFaults
+    FRAMES = FrameReads
 
 
 @dataclass(frozen=True)
@@ -65,7 +72,7 @@ NONE = Capabilities({})
 
 
 def bind(port: Any) -> Capabilities:
-    """The abilities of an open port: each protocol its driver objects (``port.probe``, and
-    ``port.line_noise`` when the emulated line is noisy) implement."""
-    drivers = [d for d in (getattr(port, "probe", None), getattr(port, "line_noise", None)) if d is not None]
+    """The abilities of an open port: each protocol its driver objects (``port.probe``, ``port.line_noise``
+    when the emulated line is noisy, ``port.frames`` when it is clean) implement."""
+    drivers = [d for d in (getattr(port, name, None) for name in ("probe", "line_noise", "frames")) if d is not None]
     return Capabilities({a: d for a in Ability for d in drivers if isinstance(d, a.value)})

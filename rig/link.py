@@ -206,6 +206,9 @@ class RobotLink:
         self.caps = bind(port)
         self.clock = LinkClock(self.caps.get(Ability.CLOCK) if self.caps.has(Ability.CLOCK) else None)
         self._gap_ticks = self.clock.ticks(REPLY_GAP_S)
+        # the emulated board on a clean line reads a frame's first bytes and its rest in one go (_poll)
+        self._frame_reader = self.caps.get(Ability.FRAMES) if self.caps.has(Ability.FRAMES) else None
+        self._gap_s = self.clock.seconds(self._gap_ticks)
         self.on_tx, self.on_rx = on_tx, on_rx
         self.on_retry: Callable[[int, dict], None] | None = None   # (t_ns, what a retried command went through)
         self.decoder = P.FrameDecoder()
@@ -253,7 +256,7 @@ class RobotLink:
 
     def _poll_unreported(self, deadline: int, damaged: bool, what: str) -> P.Frame | Wait:
         c, port, decoder, pending = self.counters, self.port, self.decoder, self._frames
-        now, seconds = self.clock.now, self.clock.seconds
+        now, seconds, reader = self.clock.now, self.clock.seconds, self._frame_reader
         while not pending:
             remaining = deadline - now()
             if remaining <= 0:
@@ -262,7 +265,13 @@ class RobotLink:
             wait = remaining if gap is None or remaining < gap else gap
             port.timeout = seconds(wait)   # the edge: pyserial counts seconds
             try:
-                data = port.read(decoder.needed())
+                if gap is None and reader is not None:
+                    # a frame's first bytes, and when they start a longer frame its rest with the gap's
+                    # timeout: the two reads of the branch below, in one go
+                    data, rest_read = reader.read_frame(P.FRAME_OVERHEAD, P.SOF, P.LENGTH_AT, P.MAX_PAYLOAD,
+                                                        self._gap_s)
+                else:
+                    data, rest_read = port.read(decoder.needed()), False
             except serial.SerialException as e:
                 raise LinkError(f"read from the board failed during {what}: {e}") from None
             if not data:
@@ -293,6 +302,10 @@ class RobotLink:
                     raise CorruptStream(f"corrupt frame stream from the board during {what}: {errors[-1]}")
                 if not frames:
                     return Wait.DAMAGED
+            if rest_read and len(data) == P.FRAME_OVERHEAD and now() < deadline:
+                decoder.drop_pending()     # the read of the rest got nothing within the gap (as above)
+                c.truncated_frames += 1
+                return Wait.TRUNCATED
         return pending.pop(0)
 
     # ---- commands ----

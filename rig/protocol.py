@@ -19,6 +19,7 @@ SOF = 0x7E
 MAX_PAYLOAD = 51  # the largest answer: ACK of EE_READ/Q_READ = type + addr u16 + 48 data bytes
 INTERBYTE_TIMEOUT_MS = 20
 FRAME_OVERHEAD = 6  # SOF LEN TYPE SEQ ... CRClo CRChi
+LENGTH_AT = 1  # the LEN byte's index in a frame
 _SOF_BYTE = bytes((SOF,))
 
 # Host -> robot
@@ -161,7 +162,7 @@ class FrameDecoder:
                 continue
             if len(buf) < 2:
                 break
-            length = buf[1]
+            length = buf[LENGTH_AT]
             if length > MAX_PAYLOAD:
                 errors.append(f"frame length {length} exceeds {MAX_PAYLOAD}")
                 del buf[:1]
@@ -192,9 +193,9 @@ class FrameDecoder:
         buf = self._buf
         if not buf or buf[0] != SOF:
             return FRAME_OVERHEAD
-        if len(buf) < 2 or buf[1] > MAX_PAYLOAD:
+        if len(buf) <= LENGTH_AT or buf[LENGTH_AT] > MAX_PAYLOAD:
             return max(1, FRAME_OVERHEAD - len(buf))
-        return max(1, FRAME_OVERHEAD + buf[1] - len(buf))
+        return max(1, FRAME_OVERHEAD + buf[LENGTH_AT] - len(buf))
 
 
 def decode_frame(data: bytes) -> Frame:

@@ -27,6 +27,7 @@ from emulator.board import (
     POWERED_OFF,
     Board,
     EmulatorError,
+    FrameRule,
 )
 from emulator.devices.eeprom24c256 import BYTE_LOG, EepromFileError
 from emulator.pins import CLOCK_HZ, XRAM_SIZE
@@ -129,6 +130,19 @@ class Probe:
         return [int(rec["byte_end"][i % BYTE_LOG]) for i in range(start, count)]
 
 
+class FrameReader:
+    """Reads a length-prefixed frame in one run of the compiled loop (Board.advance_to_frame): what reading its
+    first bytes and then its rest gives, with one exit from the loop instead of two. The port offers it on a
+    clean line only (line noise changes the bytes between the board and the reader)."""
+
+    def __init__(self, port: Serial):
+        self._port = port
+
+    def read_frame(self, overhead: int, start: int, length_at: int, length_max: int,
+                   rest_timeout: float) -> tuple[bytes, bool]:
+        return self._port.read_frame(FrameRule(overhead, start, length_at, length_max), rest_timeout)
+
+
 class Serial(SerialBase):
     """The emulated board as a pyserial port."""
 
@@ -136,6 +150,7 @@ class Serial(SerialBase):
         self._board: Board | None = None
         self.probe: Probe | None = None
         self.line_noise: line_noise.LineNoise | None = None   # faults on the line (line_noise.py), if asked
+        self.frames: FrameReader | None = None                # on a clean line
         do_not_open = kwargs.pop("do_not_open", False)
         port = args[0] if args else kwargs.pop("port", None)
         super().__init__(None, *args[1:], **kwargs)
@@ -159,6 +174,8 @@ class Serial(SerialBase):
         self.probe = Probe(self._board)
         if options["noise"].active:
             self.line_noise = line_noise.LineNoise(options["noise"])
+        else:
+            self.frames = FrameReader(self)
         self._reconfigure_port()
         self.is_open = True
         self._update_dtr_state()
@@ -257,6 +274,22 @@ class Serial(SerialBase):
                 f"emu:// read({size}) with timeout=None got {got} byte(s) in "
                 f"{READ_WITHOUT_TIMEOUT_LIMIT_S:g} emulated seconds; the firmware is not answering")
         return board.take_received(size)
+
+    def read_frame(self, rule: FrameRule, rest_timeout: float) -> tuple[bytes, bool]:
+        """read(rule.overhead), and when those bytes start a longer frame of `rule`, then read() of its rest
+        with the timeout min(the time left, rest_timeout), in one run of the board (Board.advance_to_frame).
+        Returns (the bytes of both reads, whether the second one was made). With line noise, no timeout or an
+        inter-byte timeout, it is read(rule.overhead) alone."""
+        board = self._require_open()
+        timeout = self._timeout
+        if self.line_noise is not None or not timeout or self._inter_byte_timeout is not None:
+            return self.read(rule.overhead), False
+        deadline = board.cycles + board.seconds_to_cycles(timeout)
+        try:
+            total = board.advance_to_frame(deadline, rule, board.seconds_to_cycles(rest_timeout))
+        except EmulatorError as exc:
+            raise SerialException(f"emu://: {exc}") from None
+        return board.take_received(total or rule.overhead), total > 0
 
     def _wait(self, board: Board, size: int, deadline: int) -> None:
         """Run until `size` bytes wait or board cycle `deadline` (and the inter-byte timeout) passes."""
