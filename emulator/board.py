@@ -228,8 +228,8 @@ class Board:
         free, old_den = self._line_free
         self._line_free = (-(-free * den // old_den), den)   # (rounded up if bytes are still in flight)
         self.line_bit_cycles = self.clock_hz / den
-        # a frame in line units, and in whole cycles when the bit time is a whole number of cycles (11.0592 MHz
-        # at the usual rates): send() then steps the arrivals by it instead of dividing each one
+        # a UART frame (10 bits) in line units, and in whole cycles when the bit time is a whole number of
+        # cycles (11.0592 MHz at the usual rates): send() then steps the arrivals by it instead of dividing each
         self._frame_units = BITS_PER_FRAME * self.clock_hz
         self._frame_cycles = self._frame_units // den if self._frame_units % den == 0 else None
         self._line_tolerance = BAUD_TOLERANCE * self.line_bit_cycles

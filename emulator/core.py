@@ -164,6 +164,8 @@ def _frame_goes_on(sfr, st, rxq, txq, now):
     may read it otherwise, or not at all), the run stops here, as without the rule."""
     n = st.tx_count
     if st.frame_total == 0:
+        if n <= st.frame_length_at:
+            return False         # (a tx_stop that ends before the length byte)
         for i in range(n):
             if txq[i, 2] != st.frame_bit:
                 return False
@@ -1050,7 +1052,7 @@ class Core:
 
     def _bind_run_arrays(self) -> None:
         """The arrays _run takes, in its order, gathered once (and again when the host-byte queue grows): the
-        board calls run() twice per command frame."""
+        board calls run() at every read of the host."""
         bus = self.bus
         self._run_arrays = (self.code, self._decoded, self.iram, self.sfr, self.xram, self.port_pins, self._watch,
                             self.state, self._rxq, self._rxq_bit, self._txq,

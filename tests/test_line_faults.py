@@ -30,6 +30,10 @@ class DamagingPort:
     """An emu:// port whose n-th write (or n-th read after the first write) is damaged by
     ``damage(bytes) -> bytes``."""
 
+    # Its reads are damaged: it offers no one-go frame read (emu:// offers it on a clean line only), which
+    # would read past read() and its damage
+    frames = None
+
     def __init__(self, port, write_damage=None, read_damage=None):
         self._port = port
         self.write_damage = write_damage or {}
