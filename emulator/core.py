@@ -14,7 +14,16 @@ from emulator.cpustate import CPU_IDLE, CPU_PD, CPU_RUN, FIELD_INDEX, StateView,
 from emulator.devices.bus import Bus, bus_pins
 from emulator.interrupts import enter_interrupt, pick_interrupt, push_return_address, raise_hold
 from emulator.jit import compiled
-from emulator.opcodes import CYCLES, FREQUENT_HANDLERS, HANDLER, LENGTHS, H, instruction, operand_offsets
+from emulator.opcodes import (
+    CYCLES,
+    FREQUENT_HANDLERS,
+    HANDLER,
+    LENGTHS,
+    TABLE,
+    H,
+    instruction,
+    operand_offsets,
+)
 from emulator.pins import CLOCK_HZ
 from emulator.timers import sync, t2_baud, timer01_step, timer2_step, timer_horizon, timer_runs
 from emulator.uart import (
@@ -53,6 +62,8 @@ W_RELOAD = 1     # sfr_write result: horizon / interrupt state must be re-read
 W_PORT_STOP = 2  # a watched port latch bit changed
 W_SLEEP = 4      # PCON.IDL or PCON.PD set
 W_DEVICE = 8     # a latch bit a board device watches changed
+W_DUE = 1        # _sfr_write: a special SFR write for the loop's bottom, address and value in the bits above
+W_ADDRESS_SHIFT, W_VALUE_SHIFT = 8, 16
 WATCH_STOP, WATCH_DEVICES = 0, 1   # rows of the watch array: latch bits that stop run() / reach the bus
 IRQ_SKIP_AFTER_THIS = -1   # st.irq_skip marker set by an IE/IP write inside an instruction
 
@@ -68,12 +79,46 @@ DISPATCH = HANDLER | (LENGTHS << DISPATCH_LENGTH_SHIFT) | (CYCLES << DISPATCH_CY
 assert FREQUENT_HANDLERS <= 64 and HANDLER.max() - FREQUENT_HANDLERS < 64   # one jump table each (the run loop)
 
 
+def direct_read(ins) -> tuple[int, bool] | None:
+    """The operand an instruction reads as a direct address: (its byte offset from the opcode, True if it
+    is a bit address), or None. Every dir, bit and /bit operand is read (read-modify-write instructions
+    read their destination, a port its latch), except the destination MOV dir,x and POP dir only write."""
+    offsets = operand_offsets(ins)
+    for k, kind in enumerate(ins.operands):
+        if kind == "dir" and k == 0 and ins.mnemonic in ("MOV", "POP"):
+            continue
+        if kind in ("dir", "bit", "/bit"):
+            return offsets[k], kind != "dir"
+    return None
+
+
+# Per opcode: the byte offset of the direct address it reads (0: none) and whether that is a bit address
+_READS = [direct_read(ins) if ins is not None else None for ins in TABLE]
+READ_OFFSET = np.array([r[0] if r else 0 for r in _READS], dtype=np.int64)
+READ_BIT = np.array([bool(r and r[1]) for r in _READS])
+
+# A read of a timer SFR or of SCON has a side effect (the lazy timers brought up to date, a TI due by the
+# end of the instruction raised: _read_side_effects). Which instruction words read one is known from the
+# code, so the predecoded word says so (bits from DECODED_READ_SHIFT) and the run loop does it out of line
+# before the instruction, on the PC and counters in the state record: the handlers' SFR reads then call
+# nothing, and no value of the loop is kept across a call inside an instruction.
+DECODED_READ_SHIFT = 48
+READ_SYNC, READ_SCON = 1, 2
+
+
 def predecode(code: np.ndarray) -> np.ndarray:
     """The run loop's word for each address of the 64 KB code space: DISPATCH[opcode] | opcode << 24 |
-    first operand byte << 32 | second << 40 (the bytes that follow, wrapping at 0xFFFF as the PC does)."""
+    first operand byte << 32 | second << 40 (the bytes that follow, wrapping at 0xFFFF as the PC does) |
+    READ_SYNC / READ_SCON << 48 when the instruction reads a timer SFR / SCON."""
     c = code.astype(np.int64)
-    return (DISPATCH[code] | (c << DECODED_OPCODE_SHIFT) | (np.roll(c, -1) << DECODED_B1_SHIFT)
-            | (np.roll(c, -2) << DECODED_B2_SHIFT))
+    b1, b2 = np.roll(c, -1), np.roll(c, -2)
+    offset = READ_OFFSET[code]
+    byte = np.where(offset == 1, b1, b2)
+    address = np.where(READ_BIT[code], np.where(byte < 0x80, 0x20 + (byte >> 3), byte & 0xF8), byte)
+    kind = np.where((offset > 0) & (address >= 0x80), SFR_KIND[address & 0x7F], K_PLAIN)
+    reads = np.where(kind == K_TIMER, READ_SYNC, 0) | np.where(kind == K_SCON, READ_SCON, 0)
+    return (DISPATCH[code] | (c << DECODED_OPCODE_SHIFT) | (b1 << DECODED_B1_SHIFT) | (b2 << DECODED_B2_SHIFT)
+            | (reads.astype(np.int64) << DECODED_READ_SHIFT))
 
 
 # MOV dir,dir: where its two direct addresses are (the table's source-first encoding, declared once)
@@ -156,7 +201,7 @@ def _events(sfr, st, rxq, rxq_bit, txq, now, tx_stop):
 # ----- SFR access -----
 
 @compiled(inline="always")
-def _sfr_read(sfr, st, pins, a, t, latch):
+def _sfr_read(sfr, pins, a, latch):
     """Read SFR a (0x80-0xFF): ports give their pins, or their latch for read-modify-write (`latch`)."""
     i = a - 0x80
     kind = SFR_KIND[i]
@@ -166,39 +211,38 @@ def _sfr_read(sfr, st, pins, a, t, latch):
         return np.int64(sfr[i] & pins[i >> 4])
     if kind == K_PSW:
         return np.int64((sfr[i] & 0xFE) | PARITY[sfr[SFR.I_ACC]])
-    if kind == K_TIMER:
-        _sync_call(sfr, st, t)
-    elif kind == K_SCON:
-        _scon_read_call(sfr, st, t)
-    return np.int64(sfr[i])
+    return np.int64(sfr[i])   # a timer SFR or SCON: its side effect came before the instruction (READ_SYNC)
 
 
 @compiled(inline="always")
-def _sfr_write(sfr, st, pins, watch, rxq, a, v, t):
-    """Write SFR a (0x80-0xFF). Returns W_* flags for the run loop."""
+def _sfr_write(sfr, a, v):
+    """Write SFR a (0x80-0xFF) if it is a plain byte (0 returned); any other SFR's write is left to the run
+    loop's bottom (`_sfr_write_due`), returned as W_DUE with its address and value: the instruction's one
+    out-of-line SFR write call then sits at one place, where the loop's PC and counters are in the state
+    record, not at every handler that may write an SFR (no instruction writes an SFR and then reads
+    state that write changes)."""
     i = a - 0x80
     kind = SFR_KIND[i]
     if kind == K_PLAIN or kind == K_PSW:
         sfr[i] = v
         return 0
-    return _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t)
+    return W_DUE | (np.int64(a) << W_ADDRESS_SHIFT) | (np.int64(v) << W_VALUE_SHIFT)
 
 
 @compiled
-def _sync_call(sfr, st, t):
-    sync(sfr, st, t)
-
-
-@compiled
-def _scon_read_call(sfr, st, t):
-    """A TI that comes by the end of the reading (two-cycle bit-test) instruction is seen: uCsim's JNB TI
-    loops exit one turn earlier than a read at cycle t would (tests/test_cpu_ucsim.py). Out of line, as
-    _sync_call: the inlined SFR read stays small in the run loop."""
-    if st.tx_busy and not st.line_busy and st.tx_done <= t + 1:
+def _read_side_effects(sfr, st, reads):
+    """Before an instruction that reads a timer SFR or SCON (READ_SYNC, READ_SCON in `reads`) at cycle
+    t = st.cycles + 1: the timers brought up to t; a TI that comes by the end of the reading (two-cycle
+    bit-test) instruction is seen (uCsim's JNB TI loops exit one turn earlier than a read at cycle t would:
+    tests/test_cpu_ucsim.py)."""
+    t = st.cycles + 1
+    if reads & READ_SYNC:
+        sync(sfr, st, t)
+    if reads & READ_SCON and st.tx_busy and not st.line_busy and st.tx_done <= t + 1:
         tx_finish(sfr, st, t + 1)
 
 
-@compiled
+@compiled(inline="always")
 def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
     i = a - 0x80
     kind = SFR_KIND[i]
@@ -259,28 +303,28 @@ def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
 # Handler numbers: H.<name> (emulator/opcodes.py), the run loop's single switch.
 
 @compiled(inline="always")
-def _rd(iram, sfr, st, pins, d, t):
+def _rd(iram, sfr, pins, d):
     """Direct-address operand read (internal RAM below 0x80, SFR above; ports read their pins)."""
     if d < 0x80:
         return np.int64(iram[d])
-    return _sfr_read(sfr, st, pins, d, t, False)
+    return _sfr_read(sfr, pins, d, False)
 
 
 @compiled(inline="always")
-def _rd_latch(iram, sfr, st, pins, d, t):
+def _rd_latch(iram, sfr, pins, d):
     """Direct-address read for read-modify-write instructions (ports read their latch)."""
     if d < 0x80:
         return np.int64(iram[d])
-    return _sfr_read(sfr, st, pins, d, t, True)
+    return _sfr_read(sfr, pins, d, True)
 
 
 @compiled(inline="always")
-def _wr(iram, sfr, st, pins, watch, rxq, d, v, t):
-    """Direct-address write; returns the SFR write flags (W_*)."""
+def _wr(iram, sfr, d, v):
+    """Direct-address write; returns 0 or the special SFR write due (_sfr_write)."""
     if d < 0x80:
         iram[d] = v
         return 0
-    return _sfr_write(sfr, st, pins, watch, rxq, d, v, t)
+    return _sfr_write(sfr, d, v)
 
 
 @compiled(inline="always")
@@ -294,13 +338,13 @@ def _reg(iram, sfr, op):
 
 
 @compiled(inline="always")
-def _src(iram, sfr, st, pins, op, b1, t):
+def _src(iram, sfr, pins, op, b1):
     """Source operand of the "A, src" rows (b1: the operand byte): column 4 #imm, 5 dir, 6-F a register."""
     column = op & 0x0F
     if column >= 6:
         return np.int64(iram[_reg(iram, sfr, op)])
     if column == 5:
-        return _rd(iram, sfr, st, pins, b1, t)
+        return _rd(iram, sfr, pins, b1)
     return np.int64(b1)
 
 
@@ -311,8 +355,8 @@ def _bit_byte(bit):
 
 
 @compiled(inline="always")
-def _read_bit(iram, sfr, st, pins, bit, t):
-    return (_rd(iram, sfr, st, pins, _bit_byte(bit), t) >> (bit & 7)) & 1
+def _read_bit(iram, sfr, pins, bit):
+    return (_rd(iram, sfr, pins, _bit_byte(bit)) >> (bit & 7)) & 1
 
 
 @compiled(inline="always")
@@ -329,7 +373,7 @@ def _set_cy(sfr, c):
         sfr[SFR.I_PSW] &= ~SFR.PSW_CY & 0xFF
 
 
-@compiled
+@compiled(inline="always")
 def _add(a, b, c, psw):
     """A + b + c: (result, PSW with CY, AC, OV)."""
     s = a + b + c
@@ -360,24 +404,24 @@ def _logic(kind, v, x):
 
 
 @compiled(inline="always")
-def _logic_dir(iram, sfr, st, pins, watch, rxq, d, x, kind, t):
+def _logic_dir(iram, sfr, pins, d, x, kind):
     """ORL/ANL/XRL dir, x (read-modify-write: a port gives its latch). Returns the SFR write flags."""
-    return _wr(iram, sfr, st, pins, watch, rxq, d, _logic(kind, _rd_latch(iram, sfr, st, pins, d, t), x), t)
+    return _wr(iram, sfr, d, _logic(kind, _rd_latch(iram, sfr, pins, d), x))
 
 
 @compiled(inline="always")
-def _step_dir(iram, sfr, st, pins, watch, rxq, d, step, t):
+def _step_dir(iram, sfr, pins, d, step):
     """INC/DEC dir (read-modify-write). Returns the SFR write flags."""
-    return _wr(iram, sfr, st, pins, watch, rxq, d, (_rd_latch(iram, sfr, st, pins, d, t) + step) & 0xFF, t)
+    return _wr(iram, sfr, d, (_rd_latch(iram, sfr, pins, d) + step) & 0xFF)
 
 
 @compiled(inline="always")
-def _write_bit(iram, sfr, st, pins, watch, rxq, bit, kind, t):
+def _write_bit(iram, sfr, pins, bit, kind):
     """CLR/SETB/CPL bit, MOV bit,C (read-modify-write of the byte holding the bit). Returns the SFR write
     flags."""
     ba = _bit_byte(bit)
     m = 1 << (bit & 7)
-    v = _rd_latch(iram, sfr, st, pins, ba, t)
+    v = _rd_latch(iram, sfr, pins, ba)
     if kind == BIT_FROM_C:
         kind = BIT_SET if sfr[SFR.I_PSW] & SFR.PSW_CY else BIT_CLR
     if kind == BIT_CPL:
@@ -386,7 +430,7 @@ def _write_bit(iram, sfr, st, pins, watch, rxq, bit, kind, t):
         v |= m
     else:
         v &= ~m & 0xFF
-    return _wr(iram, sfr, st, pins, watch, rxq, ba, v, t)
+    return _wr(iram, sfr, ba, v)
 
 
 @compiled(inline="always")
@@ -508,6 +552,23 @@ def _before_instruction(iram, sfr, st):
 
 
 @compiled
+def _sfr_write_due(w, t, sfr, st, pins, watch, rxq, steppers, eeproms, eeprom_memory, cycle_base, device_until):
+    """The special SFR write an instruction left due (W_DUE, _sfr_write), at cycle t, after the instruction
+    (st.cycles, st.instr: after it). Returns a STOP_* reason or -1."""
+    w = _sfr_write_special(sfr, st, pins, watch, rxq, (w >> W_ADDRESS_SHIFT) & 0xFF, w >> W_VALUE_SHIFT, t)
+    if w == 0:
+        return -1
+    # the write may have changed the horizon or the interrupt state: the checks before the next instruction
+    st.irq_check = 1
+    st.fast_until = 0
+    if st.irq_skip == IRQ_SKIP_AFTER_THIS:
+        st.irq_skip = st.instr + 1
+    if w & (W_DEVICE | W_PORT_STOP):
+        return _after_port_write(w, sfr, st, pins, rxq, steppers, eeproms, eeprom_memory, cycle_base, device_until)
+    return -1
+
+
+@compiled(inline="always")
 def _after_port_write(w, sfr, st, pins, rxq, steppers, eeproms, eeprom_memory, cycle_base, device_until):
     """After an instruction whose write changed a watched latch bit (W_DEVICE, W_PORT_STOP in w; st.cycles:
     after it): the bus devices see the change. Returns a STOP_* reason or -1."""
@@ -564,12 +625,21 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
                 break
 
         entry = decoded[np.uint16(pc)]   # predecode(): an unsigned index, no negative-index wrap-around code
+        if entry >> DECODED_READ_SHIFT:
+            # it reads a timer SFR or SCON: that read's side effect first, out of line (as the checks above)
+            st.pc = pc
+            st.cycles = cycles
+            st.instr = instr
+            _read_side_effects(sfr, st, entry >> DECODED_READ_SHIFT)
+            pc = st.pc
+            cycles = st.cycles
+            instr = st.instr
+            entry = decoded[np.uint16(pc)]
         h = entry & 0xFF
         op = (entry >> DECODED_OPCODE_SHIFT) & 0xFF
         b1 = (entry >> DECODED_B1_SHIFT) & 0xFF    # operand bytes
         b2 = (entry >> DECODED_B2_SHIFT) & 0xFF
         pc += (entry >> DISPATCH_LENGTH_SHIFT) & 0xFF   # the table's length; only jumps, calls and returns set the PC below
-        t = cycles + 1            # when this instruction's SFR accesses happen
         w = 0                     # SFR write flags
         # One case per handler number, each a plain `h == H.X` (cases sharing a body through `or` and
         # re-testing h inside would split the chain into several switches). LLVM turns an if-chain of at
@@ -611,16 +681,16 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
                 if sfr[SFR.I_ACC] != 0:
                     pc = _rel(pc, b1)
             elif h == H.JB_BIT_REL:
-                if _read_bit(iram, sfr, st, pins, b1, t):
+                if _read_bit(iram, sfr, pins, b1):
                     pc = _rel(pc, b2)
             elif h == H.JNB_BIT_REL:
-                if not _read_bit(iram, sfr, st, pins, b1, t):
+                if not _read_bit(iram, sfr, pins, b1):
                     pc = _rel(pc, b2)
             elif h == H.CJNE_A_IMM_REL:
                 if _cjne(sfr, np.int64(sfr[SFR.I_ACC]), np.int64(b1)):
                     pc = _rel(pc, b2)
             elif h == H.CJNE_A_DIR_REL:
-                if _cjne(sfr, np.int64(sfr[SFR.I_ACC]), _rd(iram, sfr, st, pins, b1, t)):
+                if _cjne(sfr, np.int64(sfr[SFR.I_ACC]), _rd(iram, sfr, pins, b1)):
                     pc = _rel(pc, b2)
             elif h == H.CJNE_REG_IMM_REL:
                 if _cjne(sfr, np.int64(iram[_reg(iram, sfr, op)]), np.int64(b1)):
@@ -649,9 +719,9 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
             elif h == H.DEC_A:
                 sfr[SFR.I_ACC] = (sfr[SFR.I_ACC] - 1) & 0xFF
             elif h == H.INC_DIR:
-                w = _step_dir(iram, sfr, st, pins, watch, rxq, b1, 1, t)
+                w = _step_dir(iram, sfr, pins, b1, 1)
             elif h == H.DEC_DIR:
-                w = _step_dir(iram, sfr, st, pins, watch, rxq, b1, -1, t)
+                w = _step_dir(iram, sfr, pins, b1, -1)
             elif h == H.INC_REG:
                 ra = _reg(iram, sfr, op)
                 iram[ra] = (iram[ra] + 1) & 0xFF
@@ -664,35 +734,35 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
                 sfr[SFR.I_DPL] = dp & 0xFF
             # --- arithmetic and logic
             elif h == H.ADD_A_SRC:
-                _add_acc(sfr, _src(iram, sfr, st, pins, op, b1, t), 0)
+                _add_acc(sfr, _src(iram, sfr, pins, op, b1), 0)
             elif h == H.ADDC_A_SRC:
-                b = _src(iram, sfr, st, pins, op, b1, t)
+                b = _src(iram, sfr, pins, op, b1)
                 _add_acc(sfr, b, (sfr[SFR.I_PSW] >> 7) & 1)
             elif h == H.SUBB_A_SRC:   # A - b - c = A + ~b + (1 - c) - 256: CY and AC are borrows, not carries
-                b = _src(iram, sfr, st, pins, op, b1, t)
+                b = _src(iram, sfr, pins, op, b1)
                 psw = sfr[SFR.I_PSW]
                 r, psw = _add(np.int64(sfr[SFR.I_ACC]), ~b & 0xFF, 1 - ((psw >> 7) & 1), psw)
                 sfr[SFR.I_ACC], sfr[SFR.I_PSW] = r, psw ^ (SFR.PSW_CY | SFR.PSW_AC)
             elif h == H.ORL_A_SRC:
-                sfr[SFR.I_ACC] |= _src(iram, sfr, st, pins, op, b1, t)
+                sfr[SFR.I_ACC] |= _src(iram, sfr, pins, op, b1)
             elif h == H.ANL_A_SRC:
-                sfr[SFR.I_ACC] &= _src(iram, sfr, st, pins, op, b1, t)
+                sfr[SFR.I_ACC] &= _src(iram, sfr, pins, op, b1)
             elif h == H.XRL_A_SRC:
-                sfr[SFR.I_ACC] ^= _src(iram, sfr, st, pins, op, b1, t)
+                sfr[SFR.I_ACC] ^= _src(iram, sfr, pins, op, b1)
             elif h == H.MOV_A_SRC:
-                sfr[SFR.I_ACC] = _src(iram, sfr, st, pins, op, b1, t)
+                sfr[SFR.I_ACC] = _src(iram, sfr, pins, op, b1)
             elif h == H.ORL_DIR_A:
-                w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, sfr[SFR.I_ACC], RMW_OR, t)
+                w = _logic_dir(iram, sfr, pins, b1, sfr[SFR.I_ACC], RMW_OR)
             elif h == H.ORL_DIR_IMM:
-                w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, b2, RMW_OR, t)
+                w = _logic_dir(iram, sfr, pins, b1, b2, RMW_OR)
             elif h == H.ANL_DIR_A:
-                w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, sfr[SFR.I_ACC], RMW_AND, t)
+                w = _logic_dir(iram, sfr, pins, b1, sfr[SFR.I_ACC], RMW_AND)
             elif h == H.ANL_DIR_IMM:
-                w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, b2, RMW_AND, t)
+                w = _logic_dir(iram, sfr, pins, b1, b2, RMW_AND)
             elif h == H.XRL_DIR_A:
-                w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, sfr[SFR.I_ACC], RMW_XOR, t)
+                w = _logic_dir(iram, sfr, pins, b1, sfr[SFR.I_ACC], RMW_XOR)
             elif h == H.XRL_DIR_IMM:
-                w = _logic_dir(iram, sfr, st, pins, watch, rxq, b1, b2, RMW_XOR, t)
+                w = _logic_dir(iram, sfr, pins, b1, b2, RMW_XOR)
             elif h == H.MUL_AB:
                 prod = np.int64(sfr[SFR.I_ACC]) * np.int64(sfr[SFR.I_B])
                 sfr[SFR.I_ACC] = prod & 0xFF
@@ -700,13 +770,13 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
                 sfr[SFR.I_PSW] = (sfr[SFR.I_PSW] & 0x7B) | (SFR.PSW_OV if prod > 0xFF else 0)
             # --- bits and the carry
             elif h == H.MOV_C_BIT:
-                _set_cy(sfr, _read_bit(iram, sfr, st, pins, b1, t))
+                _set_cy(sfr, _read_bit(iram, sfr, pins, b1))
             elif h == H.MOV_BIT_C:
-                w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_FROM_C, t)
+                w = _write_bit(iram, sfr, pins, b1, BIT_FROM_C)
             elif h == H.CLR_BIT:
-                w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_CLR, t)
+                w = _write_bit(iram, sfr, pins, b1, BIT_CLR)
             elif h == H.SETB_BIT:
-                w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_SET, t)
+                w = _write_bit(iram, sfr, pins, b1, BIT_SET)
             elif h == H.CPL_C:
                 sfr[SFR.I_PSW] ^= SFR.PSW_CY
             elif h == H.CLR_C:
@@ -715,21 +785,21 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
                 sfr[SFR.I_PSW] |= SFR.PSW_CY
             # --- data moves
             elif h == H.MOV_DIR_A:
-                w = _wr(iram, sfr, st, pins, watch, rxq, b1, sfr[SFR.I_ACC], t)
+                w = _wr(iram, sfr, b1, sfr[SFR.I_ACC])
             elif h == H.MOV_REG_A:
                 iram[_reg(iram, sfr, op)] = sfr[SFR.I_ACC]
             elif h == H.MOV_DIR_IMM:
-                w = _wr(iram, sfr, st, pins, watch, rxq, b1, b2, t)
+                w = _wr(iram, sfr, b1, b2)
             elif h == H.MOV_REG_IMM:
                 iram[_reg(iram, sfr, op)] = b1
             elif h == H.MOV_DIR_DIR:
                 source = b1 if MOV_DIR_DIR_SOURCE == 1 else b2
                 dest = b1 if MOV_DIR_DIR_DEST == 1 else b2
-                w = _wr(iram, sfr, st, pins, watch, rxq, dest, _rd(iram, sfr, st, pins, source, t), t)
+                w = _wr(iram, sfr, dest, _rd(iram, sfr, pins, source))
             elif h == H.MOV_DIR_REG:
-                w = _wr(iram, sfr, st, pins, watch, rxq, b1, iram[_reg(iram, sfr, op)], t)
+                w = _wr(iram, sfr, b1, iram[_reg(iram, sfr, op)])
             elif h == H.MOV_REG_DIR:
-                iram[_reg(iram, sfr, op)] = _rd(iram, sfr, st, pins, b1, t)
+                iram[_reg(iram, sfr, op)] = _rd(iram, sfr, pins, b1)
             elif h == H.MOV_DPTR_IMM16:
                 sfr[SFR.I_DPH] = b1
                 sfr[SFR.I_DPL] = b2
@@ -741,21 +811,21 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
                 _movx_write(sfr, xram, _dptr(sfr))
             elif h == H.XCH_A_DIR:
                 a = sfr[SFR.I_ACC]
-                v = _rd(iram, sfr, st, pins, b1, t)
-                w = _wr(iram, sfr, st, pins, watch, rxq, b1, a, t)
+                v = _rd(iram, sfr, pins, b1)
+                w = _wr(iram, sfr, b1, a)
                 if b1 != SFR.ACC:
                     sfr[SFR.I_ACC] = v
             elif h == H.PUSH_DIR:   # SP is incremented before the operand is read (PUSH SP pushes SP+1, as uCsim)
                 sp = (sfr[SFR.I_SP] + 1) & 0xFF
                 sfr[SFR.I_SP] = sp
-                iram[sp] = _rd(iram, sfr, st, pins, b1, t)
+                iram[sp] = _rd(iram, sfr, pins, b1)
                 if sp > st.max_sp:
                     st.max_sp = sp
             elif h == H.POP_DIR:
                 sp = sfr[SFR.I_SP]
                 v = iram[sp]
                 sfr[SFR.I_SP] = (sp - 1) & 0xFF
-                w = _wr(iram, sfr, st, pins, watch, rxq, b1, v, t)
+                w = _wr(iram, sfr, b1, v)
         else:
             if h == H.NOP:
                 pass
@@ -788,13 +858,13 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
             elif h == H.JMP_AT_A_DPTR:
                 pc = (_dptr(sfr) + sfr[SFR.I_ACC]) & 0xFFFF
             elif h == H.ORL_C_BIT:
-                _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t), True)
+                _carry_bit(sfr, _read_bit(iram, sfr, pins, b1), True)
             elif h == H.ANL_C_BIT:
-                _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t), False)
+                _carry_bit(sfr, _read_bit(iram, sfr, pins, b1), False)
             elif h == H.ORL_C_NBIT:
-                _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t) ^ 1, True)
+                _carry_bit(sfr, _read_bit(iram, sfr, pins, b1) ^ 1, True)
             elif h == H.ANL_C_NBIT:
-                _carry_bit(sfr, _read_bit(iram, sfr, st, pins, b1, t) ^ 1, False)
+                _carry_bit(sfr, _read_bit(iram, sfr, pins, b1) ^ 1, False)
             elif h == H.MOVC_A_AT_A_PC:
                 sfr[SFR.I_ACC] = code[np.uint16(pc + sfr[SFR.I_ACC])]
             elif h == H.DIV_AB:
@@ -808,7 +878,7 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
                     sfr[SFR.I_B] = a % b
                 sfr[SFR.I_PSW] = psw
             elif h == H.CPL_BIT:
-                w = _write_bit(iram, sfr, st, pins, watch, rxq, b1, BIT_CPL, t)
+                w = _write_bit(iram, sfr, pins, b1, BIT_CPL)
             elif h == H.XCH_A_REG:
                 ra = _reg(iram, sfr, op)
                 v = iram[ra]
@@ -821,16 +891,16 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
                 iram[ra] = (v & 0xF0) | (a & 0x0F)
                 sfr[SFR.I_ACC] = (a & 0xF0) | (v & 0x0F)
             elif h == H.DJNZ_DIR_REL:   # read-modify-write
-                v = (_rd_latch(iram, sfr, st, pins, b1, t) - 1) & 0xFF
-                w = _wr(iram, sfr, st, pins, watch, rxq, b1, v, t)
+                v = (_rd_latch(iram, sfr, pins, b1) - 1) & 0xFF
+                w = _wr(iram, sfr, b1, v)
                 if v != 0:
                     pc = _rel(pc, b2)
             elif h == H.JBC_BIT_REL:   # read-modify-write
                 ba = _bit_byte(b1)
                 m = 1 << (b1 & 7)
-                v = _rd_latch(iram, sfr, st, pins, ba, t)
+                v = _rd_latch(iram, sfr, pins, ba)
                 if v & m:
-                    w = _wr(iram, sfr, st, pins, watch, rxq, ba, v & ~m & 0xFF, t)
+                    w = _wr(iram, sfr, ba, v & ~m & 0xFF)
                     pc = _rel(pc, b2)
             elif h == H.MOVX_A_REG:   # MOVX @Ri: high address byte from the P2 latch
                 _movx_read(sfr, xram, np.int64(sfr[SFR.I_P2]) * 256 + _reg(iram, sfr, op))
@@ -842,25 +912,22 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
                 reason = STOP_ERROR
                 break
         pc &= 0xFFFF
-        cycles += (entry >> DISPATCH_CYCLES_SHIFT) & 0xFF
+        n = (entry >> DISPATCH_CYCLES_SHIFT) & 0xFF
+        cycles += n
         instr += 1
         if w != 0:
-            # the write may have changed the horizon or the interrupt state: the checks before the next one
-            st.irq_check = 1
-            st.fast_until = 0
-            if st.irq_skip == IRQ_SKIP_AFTER_THIS:
-                st.irq_skip = instr + 1
-            if w & (W_DEVICE | W_PORT_STOP):
-                st.pc = pc
-                st.cycles = cycles
-                st.instr = instr
-                r = _after_port_write(w, sfr, st, pins, rxq, steppers, eeproms, eeprom_memory, cycle_base,
-                                      device_until)
-                pc = st.pc
-                cycles = st.cycles
-                if r >= 0:
-                    reason = r
-                    break
+            # a special SFR write: out of line, on the PC and counters in the state record (no value of the
+            # loop is kept across the call); it happened one cycle into the instruction
+            st.pc = pc
+            st.cycles = cycles
+            st.instr = instr
+            r = _sfr_write_due(w, cycles - n + 1, sfr, st, pins, watch, rxq, steppers, eeproms, eeprom_memory,
+                               cycle_base, device_until)
+            pc = st.pc
+            cycles = st.cycles
+            if r >= 0:
+                reason = r
+                break
     if st.line_busy and st.line_done <= cycles:
         tx_queue(sfr, st, txq)    # ended inside the last instruction (uCsim timing, an SCON read): the host has it
     # parity is computed lazily: make the stored PSW.P right for everyone outside the loop
