@@ -94,6 +94,22 @@ def test_timer1_mode3_holds_and_mode2_reloads():
     assert core.read_sfr(TL1) == 0xFE and core.read_sfr(TCON) & TF1
 
 
+@pytest.mark.parametrize("form, result", [
+    ("MOV A,TL0", lambda c: c.sfr[0x60]), ("ADD A,TL0", lambda c: c.sfr[0x60]), ("ORL A,TL0", lambda c: c.sfr[0x60]),
+    ("XCH A,TL0", lambda c: c.sfr[0x60]), ("MOV R0,TL0", lambda c: c.iram[0]), ("MOV 30h,TL0", lambda c: c.iram[0x30]),
+    ("PUSH TL0", lambda c: c.iram[8])])
+def test_every_form_reading_a_timer_sees_its_count_at_the_read(form, result):
+    """The timers are lazy: a read brings them up to its cycle (one cycle into the instruction) whatever
+    the instruction's form (the predecoded words say which read a timer SFR: core.direct_read)."""
+    src = "MOV TMOD,#02h; MOV TH0,#0; MOV TL0,#0; SETB TR0; NOP; NOP; NOP; NOP; " + form + "; loop: SJMP loop"
+    reference = make(src)
+    reference.run(8)                      # up to the reading instruction
+    expected = reference.read_sfr(TL0) + 1
+    core = make(src)
+    core.run(9)                           # no sync from the host before the read
+    assert int(result(core)) == expected
+
+
 def test_gate_counts_only_while_int0_is_high():
     core = make(SETUP_T0.format(tmod=0x09, tl=0x00, th=0x00))
     core.port_pins[3] &= ~0x04 & 0xFF            # INT0 held low
