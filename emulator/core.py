@@ -79,6 +79,14 @@ DISPATCH = HANDLER | (LENGTHS << DISPATCH_LENGTH_SHIFT) | (CYCLES << DISPATCH_CY
 assert FREQUENT_HANDLERS <= 64 and HANDLER.max() - FREQUENT_HANDLERS < 64   # one jump table each (the run loop)
 
 
+def bit_byte_address(bit):
+    """Byte address holding bit address `bit`: 0x20-0x2F below 0x80, the bit-addressable SFR above."""
+    return 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8
+
+
+BIT_BYTE = np.array([bit_byte_address(bit) for bit in range(256)], dtype=np.int64)
+
+
 def direct_read(ins) -> tuple[int, bool] | None:
     """The operand an instruction reads as a direct address: (its byte offset from the opcode, True if it
     is a bit address), or None. Every dir, bit and /bit operand is read (read-modify-write instructions
@@ -114,7 +122,7 @@ def predecode(code: np.ndarray) -> np.ndarray:
     b1, b2 = np.roll(c, -1), np.roll(c, -2)
     offset = READ_OFFSET[code]
     byte = np.where(offset == 1, b1, b2)
-    address = np.where(READ_BIT[code], np.where(byte < 0x80, 0x20 + (byte >> 3), byte & 0xF8), byte)
+    address = np.where(READ_BIT[code], BIT_BYTE[byte], byte)
     kind = np.where((offset > 0) & (address >= 0x80), SFR_KIND[address & 0x7F], K_PLAIN)
     reads = np.where(kind == K_TIMER, READ_SYNC, 0) | np.where(kind == K_SCON, READ_SCON, 0)
     return (DISPATCH[code] | (c << DECODED_OPCODE_SHIFT) | (b1 << DECODED_B1_SHIFT) | (b2 << DECODED_B2_SHIFT)
@@ -348,10 +356,7 @@ def _src(iram, sfr, pins, op, b1):
     return np.int64(b1)
 
 
-@compiled(inline="always")
-def _bit_byte(bit):
-    """Byte address holding bit address `bit`: 0x20-0x2F below 0x80, the bit-addressable SFR above."""
-    return 0x20 + (bit >> 3) if bit < 0x80 else bit & 0xF8
+_bit_byte = compiled(inline="always")(bit_byte_address)   # the handlers' (predecode's: BIT_BYTE)
 
 
 @compiled(inline="always")
