@@ -6,8 +6,8 @@ and how it is looked for).
 
 numba's AOT compiler (numba.pycc) compiles each entry for one signature. The signatures are the ones the
 entries are really called with: `build()` first runs a short session of the board through its public API
-(the robot firmware from power-on, a command frame from the host, the steppers and the EEPROM driven
-directly, a power cut, a reset), which calls every entry from Python through numba; an entry left with no
+(the robot firmware from power-on, bytes from the host, the steppers and the EEPROM driven directly,
+a reset, a power cut), which calls every entry from Python through numba; an entry left with no
 signature or with several (its callers pass different types) is an error naming it. The module is written
 beside numba's cache under a temporary name and moved into place in one step, so a process never loads a
 half-written file; older modules of the package in that directory are removed.

@@ -41,7 +41,7 @@ from pathlib import Path
 
 STAMP_NAME = "compiled-sources.sha256"   # in each cache directory: the key its cache files were made under
 AOT_ENV = "EMULATOR_AOT"                 # "0": never load the ahead-of-time module (numba for everything)
-AOT_PREFIX = "entries_aot_"                   # the module's name: AOT_PREFIX + its key's first 16 hex digits
+AOT_PREFIX = "entries_aot_"              # the module's name: AOT_PREFIX + its key's first 16 hex digits
 
 # Every module whose functions or constants the compiled code uses (paths relative to the package),
 # this one included (it decides the compile options).
@@ -67,6 +67,11 @@ TOOLCHAIN_FILES = (("numba", "_version.py"), ("llvmlite", "_version.py"), ("nump
 
 class StaleCacheError(RuntimeError):
     """A cache directory holds code compiled from other sources and its files cannot be removed."""
+
+
+def aot_allowed() -> bool:
+    """False when the environment says EMULATOR_AOT=0 (numba for everything)."""
+    return os.environ.get(AOT_ENV, "1") != "0"
 
 
 class CompiledFunction:
@@ -156,7 +161,7 @@ class CompiledSet:
             return lambda f: self(f, inline=inline, entry=entry)
         function = CompiledFunction(self, fn, inline, entry)
         self.functions.append(function)
-        if self._njit is not None:       # numba is in already: the module's global is the dispatcher
+        if self.materialized:            # numba is in already: the module's global is the dispatcher
             self._make_dispatcher(function)
             return function.dispatcher_
         return function
@@ -170,7 +175,7 @@ class CompiledSet:
         """Import numba, make every function's dispatcher and put the dispatchers in place of the
         CompiledFunction objects in the package's modules (numba reads a caller's globals when it compiles
         it)."""
-        if self._njit is not None:
+        if self.materialized:
             return
         from numba import njit
 
@@ -195,22 +200,18 @@ class CompiledSet:
     def implementation(self, function: CompiledFunction):
         """What a call of `function` from Python runs: the ahead-of-time module's function for an entry
         while numba is not in and the module is fresh, numba's dispatcher otherwise."""
-        if function.entry and self._njit is None:
+        if function.entry and not self.materialized:
             module = self.aot_module()
             if module is not None:
                 found = getattr(module, function.export_name, None)
                 if found is not None:
                     return found
-        return self.dispatcher_of(function)
-
-    def dispatcher_of(self, function: CompiledFunction):
-        self.materialize()
-        return function.dispatcher_
+        return function.dispatcher
 
     # ----- the ahead-of-time module -----
     def aot_directory(self) -> Path:
         """Where the module is built and looked for: beside numba's cache of this package
-        (NUMBA_CACHE_DIR/<package>, or the package's __pycache__ when writable, else the user's cache)."""
+        (NUMBA_CACHE_DIR/<package>-aot, or the package's __pycache__ when writable, else the user's cache)."""
         base = os.environ.get("NUMBA_CACHE_DIR")
         if base:
             return Path(base) / f"{self.root.name}-aot"
@@ -230,7 +231,7 @@ class CompiledSet:
         """The fresh ahead-of-time module, loaded once; None when it is disabled, missing or unloadable."""
         if self._aot_module is False:
             self._aot_module = None
-            if self.aot and os.environ.get(AOT_ENV, "1") != "0":
+            if self.aot and aot_allowed():
                 try:
                     path = self.aot_path()
                     if path.is_file():
@@ -244,7 +245,7 @@ class CompiledSet:
 
     def engine(self) -> str:
         """Which compiled code a new process of this environment runs (for benchmarks and tools)."""
-        if os.environ.get(AOT_ENV, "1") == "0":
+        if not aot_allowed():
             return f"numba ({AOT_ENV}=0)"
         path = self.aot_path()
         return f"ahead-of-time module {path}" if path.is_file() else "numba (no fresh ahead-of-time module)"
