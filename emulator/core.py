@@ -63,6 +63,7 @@ W_PORT_STOP = 2  # a watched port latch bit changed
 W_SLEEP = 4      # PCON.IDL or PCON.PD set
 W_DEVICE = 8     # a latch bit a board device watches changed
 W_DUE = 1        # _sfr_write: a special SFR write for the loop's bottom, address and value in the bits above
+W_DUE_PORT = 2   # _sfr_write: ... and it is a port latch's (the bus devices may see it: _port_write_due)
 W_ADDRESS_SHIFT, W_VALUE_SHIFT = 8, 16
 WATCH_STOP, WATCH_DEVICES = 0, 1   # rows of the watch array: latch bits that stop run() / reach the bus
 IRQ_SKIP_AFTER_THIS = -1   # st.irq_skip marker set by an IE/IP write inside an instruction
@@ -265,7 +266,8 @@ def _sfr_write(sfr, a, v):
     if kind == K_PLAIN or kind == K_PSW:
         sfr[i] = v
         return 0
-    return W_DUE | (np.int64(a) << W_ADDRESS_SHIFT) | (np.int64(v) << W_VALUE_SHIFT)
+    due = W_DUE | W_DUE_PORT if kind == K_PORT else W_DUE
+    return due | (np.int64(a) << W_ADDRESS_SHIFT) | (np.int64(v) << W_VALUE_SHIFT)
 
 
 @compiled
@@ -282,22 +284,28 @@ def _read_side_effects(sfr, st, reads):
 
 
 @compiled(inline="always")
-def _sfr_write_special(sfr, st, pins, watch, rxq, a, v, t):
+def _port_latch_write(sfr, st, pins, watch, a, v, t):
+    """A port latch write (K_PORT) at cycle t: W_PORT_STOP, W_DEVICE for watched bits that changed."""
+    i = a - 0x80
+    port = i >> 4
+    old = sfr[i]
+    sfr[i] = v
+    r = 0
+    if (old ^ v) & watch[WATCH_STOP, port]:
+        r = W_PORT_STOP
+    if (old ^ v) & watch[WATCH_DEVICES, port]:
+        r |= W_DEVICE
+    if port == 1 or port == 3:
+        pins_changed(sfr, st, pins, t)
+        r |= W_RELOAD
+    return r
+
+
+@compiled(inline="always")
+def _sfr_write_special(sfr, st, rxq, a, v, t):
+    """The write of any other special SFR (timers, SCON, SBUF, IE/IP, PCON) at cycle t."""
     i = a - 0x80
     kind = SFR_KIND[i]
-    if kind == K_PORT:
-        port = i >> 4
-        old = sfr[i]
-        sfr[i] = v
-        r = 0
-        if (old ^ v) & watch[WATCH_STOP, port]:
-            r = W_PORT_STOP
-        if (old ^ v) & watch[WATCH_DEVICES, port]:
-            r |= W_DEVICE
-        if port == 1 or port == 3:
-            pins_changed(sfr, st, pins, t)
-            r |= W_RELOAD
-        return r
     if kind == K_TIMER:
         sync(sfr, st, t)
         old = sfr[i]
@@ -587,18 +595,32 @@ def _before_instruction(iram, sfr, st):
             return EVENTS_DUE
 
 
-@compiled
-def _sfr_write_due(w, t, sfr, st, pins, watch, rxq, steppers, eeproms, eeprom_memory, cycle_base, device_until):
-    """The special SFR write an instruction left due (W_DUE, _sfr_write), at cycle t, after the instruction
-    (st.cycles, st.instr: after it). Returns a STOP_* reason or -1."""
-    w = _sfr_write_special(sfr, st, pins, watch, rxq, (w >> W_ADDRESS_SHIFT) & 0xFF, w >> W_VALUE_SHIFT, t)
+@compiled(inline="always")
+def _after_special_write(w, st):
+    """After a special write that returned w != 0: it may have changed the horizon or the interrupt state,
+    so the checks run before the next instruction."""
     if w == 0:
-        return -1
-    # the write may have changed the horizon or the interrupt state: the checks before the next instruction
+        return
     st.irq_check = 1
     st.fast_until = 0
     if st.irq_skip == IRQ_SKIP_AFTER_THIS:
         st.irq_skip = st.instr + 1
+
+
+@compiled
+def _sfr_write_due(w, t, sfr, st, rxq):
+    """The special SFR write an instruction left due (W_DUE, _sfr_write) other than a port latch's, at cycle
+    t, after the instruction (st.cycles, st.instr: after it). Few arguments: the call is short, and the
+    timer and interrupt-enable writes it does come several times every firmware tick."""
+    _after_special_write(_sfr_write_special(sfr, st, rxq, (w >> W_ADDRESS_SHIFT) & 0xFF, w >> W_VALUE_SHIFT, t), st)
+
+
+@compiled
+def _port_write_due(w, t, sfr, st, pins, watch, rxq, steppers, eeproms, eeprom_memory, cycle_base, device_until):
+    """The same for a port latch write (W_DUE_PORT): then the bus devices see it. Returns a STOP_* reason
+    or -1."""
+    w = _port_latch_write(sfr, st, pins, watch, (w >> W_ADDRESS_SHIFT) & 0xFF, w >> W_VALUE_SHIFT, t)
+    _after_special_write(w, st)
     if w & (W_DEVICE | W_PORT_STOP):
         return _after_port_write(w, sfr, st, pins, rxq, steppers, eeproms, eeprom_memory, cycle_base, device_until)
     return -1
@@ -957,8 +979,12 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
             st.pc = pc
             st.cycles = cycles
             st.instr = instr
-            r = _sfr_write_due(w, cycles - n + 1, sfr, st, pins, watch, rxq, steppers, eeproms, eeprom_memory,
-                               cycle_base, device_until)
+            if w & W_DUE_PORT:
+                r = _port_write_due(w, cycles - n + 1, sfr, st, pins, watch, rxq, steppers, eeproms, eeprom_memory,
+                                    cycle_base, device_until)
+            else:
+                _sfr_write_due(w, cycles - n + 1, sfr, st, rxq)
+                r = -1
             pc = st.pc
             cycles = st.cycles
             if r >= 0:
