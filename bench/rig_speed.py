@@ -70,25 +70,27 @@ def one_run(sc, logging: bool, tmp: Path, tag: str):
     return res, time.perf_counter() - t0, time.process_time() - c0, Board.loop_exits.count - exits
 
 
-def compiled_loop_split(sc, tmp: Path) -> tuple[float, float]:
-    """(CPU s of a run without logging, CPU s of it inside Core.run)."""
+def compiled_loop_split(sc, tmp: Path) -> tuple[float, float, int]:
+    """(CPU s of a run without logging, CPU s of it inside Core.run, firmware instructions it executed)."""
     inside = 0.0
+    instructions = 0
     run = Core.run
 
     def timed_run(self, *args, **kwargs):
-        nonlocal inside
-        c = time.process_time()
+        nonlocal inside, instructions
+        c, i = time.process_time(), self.instructions
         try:
             return run(self, *args, **kwargs)
         finally:
             inside += time.process_time() - c
+            instructions += self.instructions - i
 
     Core.run = timed_run
     try:
         _, _, cpu, _ = one_run(sc, False, tmp, "split")
     finally:
         Core.run = run
-    return cpu, inside
+    return cpu, inside, instructions
 
 
 def log_writer_cpu(sc, tmp: Path) -> tuple[float, float, int]:
@@ -189,11 +191,16 @@ def main() -> int:
         print(f"  CPU time (this process), logging on / off: {cpu_on:.2f} s / {cpu_off:.2f} s")
         print(f"  logging cost: {100 * cpu_cost:.1f}% of the CPU time, {100 * cost:.1f}% of the wall time "
               f"(budget {100 * LOG_COST_BUDGET:.0f}%; the wall figure includes other processes' load)")
-        cpu_all, cpu_loop = compiled_loop_split(sc, tmp)
+        cpu_all, cpu_loop, instructions = compiled_loop_split(sc, tmp)
         print(f"  CPU time without logging: {cpu_all:.2f} s = {cpu_loop:.2f} s inside the compiled loop (Core.run) "
               f"+ {cpu_all - cpu_loop:.2f} s of Python around it "
               f"({1e6 * (cpu_all - cpu_loop) / s['steps']:.0f} us per learning step; Python / loop = "
               f"{(cpu_all - cpu_loop) / cpu_loop:.2f}, the figure other processes' load disturbs least)")
+        ticks = robot * 1000    # the firmware's 1 ms timer-0 tick (TICKS_PER_SECOND, firmware/include/board.h)
+        print(f"  firmware instructions: {instructions / 1e6:.1f} M, {instructions / ticks:.0f} per robot millisecond "
+              f"(one firmware tick), {instructions / s['steps']:.0f} per learning step; the compiled loop ran them "
+              f"at {instructions / cpu_loop / 1e6:.1f} M/s, {1e6 * cpu_loop / ticks:.2f} us CPU per robot millisecond "
+              f"(compare bench/firmware_tick.py, bench/loop_rate.py)")
         cpu_logged, cpu_writer, messages = log_writer_cpu(sc, tmp)
         print(f"  CPU time inside the log writer (rig/log.py: JSON, MCAP, zstd, Foxglove mirror): {cpu_writer:.2f} s "
               f"of {cpu_logged:.2f} s = {100 * cpu_writer / cpu_logged:.1f}% of a run with logging, "
