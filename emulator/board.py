@@ -377,7 +377,7 @@ class Board:
         return sorted(left.faults + right.faults, key=lambda f: f.cycle)
 
     # ----- running -----
-    def advance_to_frame(self, target: int, rule: FrameRule, rest_cycles: int) -> int:
+    def advance_to_frame(self, target: int, rule: FrameRule | tuple[int, int, int, int], rest_cycles: int) -> int:
         """What advance_to(target, until_received=rule.overhead) and then, when those bytes start a frame of
         `rule` that is longer, advance_to(min(target, that cycle + rest_cycles), until_received=its length) do,
         in one run of the compiled loop (one exit instead of two); returns the frame's length when it went on
@@ -385,7 +385,7 @@ class Board:
         rule.overhead bytes for another reason) it is the first advance_to alone."""
         bit = self.line_bit_cycles
         plain = self._rx_values or not bit.is_integer()   # a fractional bit time: bytes are resampled on the way
-        return self.advance_to(target, rule.overhead, None if plain else (rule, rest_cycles, int(bit)))
+        return self.advance_to(target, rule[0], None if plain else (rule, rest_cycles, int(bit)))
 
     def advance_to(self, target: int, until_received: int | None = None, frame=None) -> int:
         """Run until board cycle `target` (or, if given, until `until_received` bytes are waiting); `frame`:
@@ -419,7 +419,7 @@ class Board:
             armed = frame is not None and not received   # the rule holds for the first run only
             if armed:
                 rule, rest_cycles, bit = frame
-                core.arm_frame(rule.overhead, rule.start, rule.length_at, rule.length_max, rest_cycles, bit)
+                core.arm_frame(*rule, rest_cycles, bit)   # overhead, start, length_at, length_max
             frame = None
             reason = core.run(RUN_CHUNK_INSTRUCTIONS, stop_at - base, wanted, base,
                               NO_LIMIT if cut is None else cut - base)

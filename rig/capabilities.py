@@ -38,8 +38,9 @@ class LineFaults(Protocol):  # what the emulated line's noise did (emu:// noise=
 
 @runtime_checkable
 class FrameReads(Protocol):  # a length-prefixed frame's first bytes and its rest in one go (emu:// on a clean line)
-    def read_frame(self, overhead: int, start: int, length_at: int, length_max: int,
-                   rest_timeout: float) -> tuple[bytes, bool]: ...
+    # rule = (overhead, start byte, index of the length byte, largest length); deadline and rest_cycles in
+    # the BoardClock's cycles (a board offering it offers the clock)
+    def read_frame(self, rule: tuple[int, int, int, int], deadline: int, rest_cycles: int) -> tuple[bytes, bool]: ...
 
 
 class Ability(Enum):

@@ -57,6 +57,8 @@ SECONDS_ROUNDING = 1 - 1e-12
 EE_ACCESS_MAX_LEN = P.MAX_PAYLOAD - 3
 # NAKs for a frame that arrived damaged (never acted on): the command is sent again.
 RETRYABLE_NAKS = (P.NAK_BAD_CRC, P.NAK_BAD_LEN, P.NAK_TRUNCATED)
+# The protocol's frames as Ability.FRAMES reads them: (overhead, start byte, index of the length, largest length)
+FRAME_RULE = (P.FRAME_OVERHEAD, P.SOF, P.LENGTH_AT, P.MAX_PAYLOAD)
 EEPROM_TYPES = (P.T_SAVE, P.T_LOAD, P.T_STATS, P.T_STATS_CLEAR, P.T_EE_WRITE, P.T_EE_READ, P.T_CONFIG)
 
 
@@ -206,9 +208,10 @@ class RobotLink:
         self.caps = bind(port)
         self.clock = LinkClock(self.caps.get(Ability.CLOCK) if self.caps.has(Ability.CLOCK) else None)
         self._gap_ticks = self.clock.ticks(REPLY_GAP_S)
-        # the emulated board on a clean line reads a frame's first bytes and its rest in one go (_poll)
-        self._frame_reader = self.caps.get(Ability.FRAMES) if self.caps.has(Ability.FRAMES) else None
-        self._gap_s = self.clock.seconds(self._gap_ticks)
+        # the emulated board on a clean line reads a frame's first bytes and its rest in one go (_poll), with
+        # its limits in board cycles: the clock's ticks (a board with the one has the other)
+        self._read_frame = (self.caps.get(Ability.FRAMES).read_frame
+                            if self.caps.has(Ability.FRAMES) and self.caps.has(Ability.CLOCK) else None)
         self.on_tx, self.on_rx = on_tx, on_rx
         self.on_retry: Callable[[int, dict], None] | None = None   # (t_ns, what a retried command went through)
         self.decoder = P.FrameDecoder()
@@ -247,66 +250,62 @@ class RobotLink:
         """The next valid frame from the board, or why there is none: the deadline passed (TIMEOUT), a
         malformed frame arrived (DAMAGED), the line stayed quiet for REPLY_GAP_S after damage (QUIET), or a
         frame's bytes stopped coming for REPLY_GAP_S (TRUNCATED: the partial frame is dropped). `deadline` is
-        in the clock's ticks."""
+        in the clock's ticks. The bytes read are reported (on_rx) as one piece when it returns."""
         try:
-            return self._poll_unreported(deadline, damaged, what)
+            c, port, decoder, pending = self.counters, self.port, self.decoder, self._frames
+            now, read_frame, gap_ticks = self.clock.now, self._read_frame, self._gap_ticks
+            while not pending:
+                remaining = deadline - now()
+                if remaining <= 0:
+                    return Wait.TIMEOUT
+                gap = gap_ticks if damaged or decoder.pending else None
+                wait = remaining if gap is None or remaining < gap else gap
+                try:
+                    if gap is None and read_frame is not None:
+                        # a frame's first bytes, and when they start a longer frame its rest within the gap:
+                        # the two reads of the branch below, in one go
+                        data, rest_read = read_frame(FRAME_RULE, deadline, gap_ticks)
+                    else:
+                        port.timeout = self.clock.seconds(wait)   # the edge: pyserial counts seconds
+                        data, rest_read = port.read(decoder.needed()), False
+                except serial.SerialException as e:
+                    raise LinkError(f"read from the board failed during {what}: {e}") from None
+                if not data:
+                    if gap is None or wait >= remaining:
+                        continue  # the deadline check above ends it
+                    if decoder.pending:
+                        decoder.drop_pending()
+                        c.truncated_frames += 1
+                        return Wait.TRUNCATED
+                    return Wait.QUIET
+                if self.on_rx is not None:
+                    self._rx_pending += data
+                skipped = decoder.skipped
+                frames, errors = decoder.feed(data)
+                noise = decoder.skipped - skipped   # bytes outside any frame: a damaged SOF, or garbage
+                if frames:
+                    pending.extend(frames)
+                    c.frames_received += len(frames)
+                    self._consecutive_errors = 0
+                if noise:
+                    c.skipped_bytes += noise
+                    if not frames and not errors:
+                        return Wait.DAMAGED
+                if errors:
+                    c.corrupt_frames += len(errors)
+                    self._consecutive_errors += len(errors)
+                    if self._consecutive_errors >= MAX_STREAM_ERRORS:
+                        raise CorruptStream(f"corrupt frame stream from the board during {what}: {errors[-1]}")
+                    if not frames:
+                        return Wait.DAMAGED
+                if rest_read and len(data) == P.FRAME_OVERHEAD and now() < deadline:
+                    decoder.drop_pending()     # the read of the rest got nothing within the gap (as above)
+                    c.truncated_frames += 1
+                    return Wait.TRUNCATED
+            return pending.pop(0)
         finally:
             if self._rx_pending:
                 self._flush_rx()
-
-    def _poll_unreported(self, deadline: int, damaged: bool, what: str) -> P.Frame | Wait:
-        c, port, decoder, pending = self.counters, self.port, self.decoder, self._frames
-        now, seconds, reader = self.clock.now, self.clock.seconds, self._frame_reader
-        while not pending:
-            remaining = deadline - now()
-            if remaining <= 0:
-                return Wait.TIMEOUT
-            gap = self._gap_ticks if damaged or decoder.pending else None
-            wait = remaining if gap is None or remaining < gap else gap
-            port.timeout = seconds(wait)   # the edge: pyserial counts seconds
-            try:
-                if gap is None and reader is not None:
-                    # a frame's first bytes, and when they start a longer frame its rest with the gap's
-                    # timeout: the two reads of the branch below, in one go
-                    data, rest_read = reader.read_frame(P.FRAME_OVERHEAD, P.SOF, P.LENGTH_AT, P.MAX_PAYLOAD,
-                                                        self._gap_s)
-                else:
-                    data, rest_read = port.read(decoder.needed()), False
-            except serial.SerialException as e:
-                raise LinkError(f"read from the board failed during {what}: {e}") from None
-            if not data:
-                if gap is None or wait >= remaining:
-                    continue  # the deadline check above ends it
-                if decoder.pending:
-                    decoder.drop_pending()
-                    c.truncated_frames += 1
-                    return Wait.TRUNCATED
-                return Wait.QUIET
-            if self.on_rx is not None:
-                self._rx_pending += data
-            skipped = decoder.skipped
-            frames, errors = decoder.feed(data)
-            noise = decoder.skipped - skipped   # bytes outside any frame: a damaged SOF, or garbage
-            if frames:
-                pending.extend(frames)
-                c.frames_received += len(frames)
-                self._consecutive_errors = 0
-            if noise:
-                c.skipped_bytes += noise
-                if not frames and not errors:
-                    return Wait.DAMAGED
-            if errors:
-                c.corrupt_frames += len(errors)
-                self._consecutive_errors += len(errors)
-                if self._consecutive_errors >= MAX_STREAM_ERRORS:
-                    raise CorruptStream(f"corrupt frame stream from the board during {what}: {errors[-1]}")
-                if not frames:
-                    return Wait.DAMAGED
-            if rest_read and len(data) == P.FRAME_OVERHEAD and now() < deadline:
-                decoder.drop_pending()     # the read of the rest got nothing within the gap (as above)
-                c.truncated_frames += 1
-                return Wait.TRUNCATED
-        return pending.pop(0)
 
     # ---- commands ----
     def _new_seq(self) -> int:

@@ -149,10 +149,18 @@ class FrameDecoder:
         self.skipped = 0
 
     def feed(self, data: bytes) -> tuple[list[Frame], list[str]]:
-        self._buf.extend(data)
+        buf = self._buf
+        if not buf and len(data) >= FRAME_OVERHEAD and data[0] == SOF:
+            # the usual case, one whole valid frame and nothing else (the link reads answers frame by frame):
+            # what the loop below gives, without going through the buffer
+            length = data[LENGTH_AT]
+            if len(data) == FRAME_OVERHEAD + length and length <= MAX_PAYLOAD:
+                body = bytes(data[1 : 4 + length])
+                if data[4 + length] | data[5 + length] << 8 == crc16(body):
+                    return [Frame(body[1], body[2], body[3:])], []
+        buf.extend(data)
         frames: list[Frame] = []
         errors: list[str] = []
-        buf = self._buf
         while buf:
             if buf[0] != SOF:
                 idx = buf.find(SOF)

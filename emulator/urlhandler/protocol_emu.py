@@ -27,7 +27,6 @@ from emulator.board import (
     POWERED_OFF,
     Board,
     EmulatorError,
-    FrameRule,
 )
 from emulator.devices.eeprom24c256 import BYTE_LOG, EepromFileError
 from emulator.pins import CLOCK_HZ, XRAM_SIZE
@@ -133,14 +132,26 @@ class Probe:
 class FrameReader:
     """Reads a length-prefixed frame in one run of the compiled loop (Board.advance_to_frame): what reading its
     first bytes and then its rest gives, with one exit from the loop instead of two. The port offers it on a
-    clean line only (line noise changes the bytes between the board and the reader)."""
+    clean line only (line noise changes the bytes between the board and the reader). Its times are board
+    cycles, the probe's clock (the rig's link keeps its time in them: no conversion to seconds and back at
+    every read)."""
 
-    def __init__(self, port: Serial):
-        self._port = port
+    def __init__(self, port: Serial, board: Board):
+        self._port, self._board = port, board
 
-    def read_frame(self, overhead: int, start: int, length_at: int, length_max: int,
-                   rest_timeout: float) -> tuple[bytes, bool]:
-        return self._port.read_frame(FrameRule(overhead, start, length_at, length_max), rest_timeout)
+    def read_frame(self, rule: tuple[int, int, int, int], deadline: int, rest_cycles: int) -> tuple[bytes, bool]:
+        """read(overhead) with board cycle `deadline` as its limit, and when those bytes start a longer frame
+        of `rule` (overhead, start byte, index of the length byte, largest length: a FrameRule or its
+        tuple), then the read of its rest until min(deadline, `rest_cycles` after them), in one run of the
+        board. Returns (the bytes of both reads, whether the second one was made)."""
+        if not self._port.is_open:
+            raise PortNotOpenError()
+        board = self._board
+        try:
+            total = board.advance_to_frame(deadline, rule, rest_cycles)
+        except EmulatorError as exc:
+            raise SerialException(f"emu://: {exc}") from None
+        return board.take_received(total or rule[0]), total > 0
 
 
 class Serial(SerialBase):
@@ -175,7 +186,7 @@ class Serial(SerialBase):
         if options["noise"].active:
             self.line_noise = line_noise.LineNoise(options["noise"])
         else:
-            self.frames = FrameReader(self)
+            self.frames = FrameReader(self, self._board)
         self._reconfigure_port()
         self.is_open = True
         self._update_dtr_state()
@@ -274,22 +285,6 @@ class Serial(SerialBase):
                 f"emu:// read({size}) with timeout=None got {got} byte(s) in "
                 f"{READ_WITHOUT_TIMEOUT_LIMIT_S:g} emulated seconds; the firmware is not answering")
         return board.take_received(size)
-
-    def read_frame(self, rule: FrameRule, rest_timeout: float) -> tuple[bytes, bool]:
-        """read(rule.overhead), and when those bytes start a longer frame of `rule`, then read() of its rest
-        with the timeout min(the time left, rest_timeout), in one run of the board (Board.advance_to_frame).
-        Returns (the bytes of both reads, whether the second one was made). With line noise, no timeout or an
-        inter-byte timeout, it is read(rule.overhead) alone."""
-        board = self._require_open()
-        timeout = self._timeout
-        if self.line_noise is not None or not timeout or self._inter_byte_timeout is not None:
-            return self.read(rule.overhead), False
-        deadline = board.cycles + board.seconds_to_cycles(timeout)
-        try:
-            total = board.advance_to_frame(deadline, rule, board.seconds_to_cycles(rest_timeout))
-        except EmulatorError as exc:
-            raise SerialException(f"emu://: {exc}") from None
-        return board.take_received(total or rule.overhead), total > 0
 
     def _wait(self, board: Board, size: int, deadline: int) -> None:
         """Run until `size` bytes wait or board cycle `deadline` (and the inter-byte timeout) passes."""
