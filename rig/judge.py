@@ -92,6 +92,10 @@ class RunFacts:
     power_cycles: int = 0
 
 
+def _ignore(data: dict) -> None:
+    return None
+
+
 def _add(errors: list[str], text: str) -> None:
     if len(errors) < MAX_LISTED_ERRORS:
         errors.append(text)
@@ -125,6 +129,11 @@ class Judge:
         """Consume one message; returns the protocol violations it shows (the runner logs them)."""
         handler = self._on.get(topic)
         return (handler(data) or []) if handler is not None else []
+
+    def handler(self, topic: str):
+        """What feed does with a message of `topic`, as one callable (data -> the violations found, or None):
+        the runner calls it directly for the messages of every step."""
+        return self._on.get(topic) or _ignore
 
     def attachment(self, name: str, data: bytes) -> None:
         if name == M.EEPROM_END:

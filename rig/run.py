@@ -239,7 +239,12 @@ class Runner:
         path = [w.index(w.pos)]
         flags = P.FLAG_EPISODE_START
         prev_energy = w.energy
-        emit, now_ns = self.emit, self.link.now_ns
+        episode, tally, sensor, now_ns = self.episode, self.tally, self.link.sensor, self.link.now_ns
+        # emit, inlined for the messages of every step (thousands per run): to the log, then to the judge
+        log = self.log.message if self.logging else None
+        judge_sensors, judge_action = self.judge.handler(M.SENSORS.topic), self.judge.handler(M.ACTION.topic)
+        state_topic, sensors_topic, action_topic = M.WORLD_STATE.topic, M.SENSORS.topic, M.ACTION.topic
+        direction_names = P.DIRECTION_NAMES
         while True:
             if moves > 0:
                 if w.at_goal:
@@ -248,51 +253,57 @@ class Runner:
                     flags |= P.FLAG_EPISODE_END
             cell, prox, energy = path[-1], w.proximity(), w.energy   # path[-1]: the cell the robot is on
             t_send = now_ns()
-            if self.logging:
-                emit(M.WORLD_STATE, t_send, self._state(phase, moves, flags, collisions, reward_sum))
-            emit(M.SENSORS, t_send, {"episode": self.episode, "step": moves, "phase": phase, "cell": cell,
-                                     "proximity": prox, "flags": flags, "flag_names": flag_names(flags),
-                                     "energy": energy})
+            body = {"episode": episode, "step": moves, "phase": phase, "cell": cell, "proximity": prox,
+                    "flags": flags, "flag_names": flag_names(flags), "energy": energy}
+            if log is not None:
+                log(state_topic, t_send, self._state(phase, moves, cell, flags, collisions, reward_sum))
+                log(sensors_topic, t_send, body)
+            judge_sensors(body)
             before_steps = coils.motor_steps() if coils is not None else None
-            reply = self.link.sensor(cell, prox, flags, energy)
+            action, mode, reward, step_cycles = sensor(cell, prox, flags, energy)
             t_ack = now_ns()
-            self.violations(emit(M.ACTION, t_ack, {
-                "episode": self.episode, "step": moves, "phase": phase, "action": reply.action,
-                "action_name": P.DIRECTION_NAMES[reply.action] if reply.action < P.N_ACTIONS else "none",
-                "mode": reply.mode, "reward": reply.reward, "step_cycles": reply.step_cycles}))
+            body = {"episode": episode, "step": moves, "phase": phase, "action": action,
+                    "action_name": direction_names[action] if action < P.N_ACTIONS else "none", "mode": mode,
+                    "reward": reward, "step_cycles": step_cycles}
+            if log is not None:
+                log(action_topic, t_ack, body)
+            found = judge_action(body)
+            if found:
+                self.violations(found)
             if not flags & P.FLAG_EPISODE_START:
                 expected_reward = reward_from_energy(prev_energy, energy)
                 if learning:
-                    self.tally.reward(expected_reward)
+                    tally.reward(expected_reward)
                 reward_sum += expected_reward
             if flags & (P.FLAG_AT_GOAL | P.FLAG_EPISODE_END):
                 return ("goal" if flags & P.FLAG_AT_GOAL else "step_limit"), moves, path, collisions, reward_sum
-            if not 0 <= reply.action < P.N_ACTIONS:
-                raise RunAborted(f"robot answered action {reply.action} to a step that needs a move")
+            if not 0 <= action < P.N_ACTIONS:
+                raise RunAborted(f"robot answered action {action} to a step that needs a move")
             if coils is not None:
-                self._motion(phase, moves, w.heading, reply.action, before_steps, coils.motor_steps(), t_ack)
+                self._motion(phase, moves, w.heading, action, before_steps, coils.motor_steps(), t_ack)
             prev_energy = w.energy
-            res = w.step(reply.action)
+            bump = w.step(action).bump
             moves += 1
             path.append(w.index(w.pos))
-            if res.bump:
+            if bump:
                 collisions += 1
                 if learning:
                     self.learn_collisions += 1
             if learning:
-                self.tally.move()
-            flags = P.FLAG_BUMP if res.bump else 0
-            self.rep.step(self.episode, moves, reward_sum, w.energy, self.capacity)
+                tally.move()
+            flags = P.FLAG_BUMP if bump else 0
+            self.rep.step(episode, moves, reward_sum, w.energy, self.capacity)
             if w.battery_spent:
-                if self.logging:
-                    self.emit(M.WORLD_STATE, self.t(), self._state(phase, moves, 0, collisions, reward_sum))
+                if log is not None:
+                    self.emit(M.WORLD_STATE, self.t(), self._state(phase, moves, path[-1], 0, collisions, reward_sum))
                 return "power", moves, path, collisions, reward_sum
 
-    def _state(self, phase: str, moves: int, flags: int, collisions: int, reward_sum: int) -> dict:
+    def _state(self, phase: str, moves: int, cell: int, flags: int, collisions: int, reward_sum: int) -> dict:
         w = self.world
-        return {"episode": self.episode, "step": moves, "phase": phase, "cell": w.index(w.pos), "row": w.pos[0],
-                "col": w.pos[1], "heading": w.heading, "energy": w.energy, "bump": bool(flags & P.FLAG_BUMP),
-                "at_goal": w.at_goal, "moving_obstacles": [list(c) for c in w.moving_at(w.t)],
+        pos = w.pos
+        return {"episode": self.episode, "step": moves, "phase": phase, "cell": cell, "row": pos[0], "col": pos[1],
+                "heading": w.heading, "energy": w.energy, "bump": bool(flags & P.FLAG_BUMP), "at_goal": w.at_goal,
+                "moving_obstacles": [list(c) for c in w.moving_at(w.t)],
                 "episode_collisions": collisions, "episode_reward": reward_sum}
 
     def _motion(self, phase, moves, heading, action, before, after, t_ack) -> None:
