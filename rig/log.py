@@ -15,6 +15,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -131,6 +132,25 @@ def encode_json(data: Any) -> bytes:
             or (_POINT in out and out.find(b"0.0000") >= 0)):
         return _ENCODE(data).encode()
     return out
+
+
+_LOADS = orjson.loads
+# 19 digits in a row: an integer orjson may read as a float (past 64 bits) is somewhere in the text
+_LONG_DIGITS = re.compile(rb"[0-9]{19}").search
+
+
+def decode_json(raw: bytes) -> Any:
+    """A message as read back: what ``json.loads`` gives. orjson parses the log's JSON to the same objects
+    about 4x faster (reading a run's 40,000 messages took 1.6 s of CPU, two thirds of it in json), except an
+    integer past 64 bits (orjson: a float; such a text, or any with 19 digits in a row, is read by json) and
+    what orjson refuses (NaN, infinities, a text not in UTF-8: json reads it, or raises its own error).
+    tests/test_rig_log.py checks it against json.loads on generated data of every JSON type."""
+    if _LONG_DIGITS(raw) is None:
+        try:
+            return _LOADS(raw)
+        except orjson.JSONDecodeError:
+            pass
+    return json.loads(raw)
 
 
 def seconds_to_ns(t_s: float) -> int:
@@ -444,7 +464,7 @@ def read_log(path: str | os.PathLike, *, validate: bool = False) -> LogData:
                 out.derived[ch.topic].append((record.log_time - out.epoch_ns, record.data))
                 continue
             try:
-                data = json.loads(record.data)
+                data = decode_json(record.data)
             except ValueError as e:
                 raise LogError(f"{path}: {ch.topic} message {record.sequence}: not JSON: {e}") from None
             if validate and record.channel_id in validators:

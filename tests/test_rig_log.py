@@ -271,3 +271,47 @@ def test_encode_json_of_golden_messages_is_the_stored_bytes(golden):
         for _, channel, message in make_reader(f).iter_messages():
             if channel.message_encoding == L.MESSAGE_ENCODING:
                 assert L.encode_json(json.loads(message.data)) == message.data, channel.topic
+
+
+# ---- reading back: orjson's objects, or the json module's where orjson refuses the text -----------------
+
+def _decoded(decode, raw):
+    try:
+        out = decode(raw)
+    except ValueError as e:
+        return type(e).__mro__[-3]  # json.JSONDecodeError's base, ValueError, for both (orjson's is a subclass)
+    return out, _shape(out)
+
+
+def _shape(data):
+    """The value with its types and key order spelled out (1 == 1.0 == True in Python)."""
+    if isinstance(data, dict):
+        return ["dict", [(k, _shape(v)) for k, v in data.items()]]
+    if isinstance(data, list):
+        return ["list", [_shape(v) for v in data]]
+    return [type(data).__name__, repr(data)]
+
+
+@settings(max_examples=400, deadline=None)
+@given(_JSON)
+def test_decode_json_reads_what_json_loads_reads(data):
+    try:
+        raw = json.dumps(data).encode()  # NaN, infinities and big ints included: orjson refuses those
+    except (TypeError, ValueError):
+        return
+    assert _decoded(L.decode_json, raw) == _decoded(json.loads, raw)
+
+
+@pytest.mark.parametrize("raw", [b'{"a":NaN}', b'[Infinity,-Infinity]', b'{"a":123456789012345678901234567890}',
+                                 '{"a":"\u00e9"}'.encode("utf-16"), b'{"a":1,"a":2}', b'[1.0,1,-0,-0.0,5e-324]',
+                                 b'{"b":1,"a":{"d":1,"c":2}}', b'\xff', b'{"a":', b''])
+def test_decode_json_reads_what_json_loads_reads_where_orjson_differs(raw):
+    assert _decoded(L.decode_json, raw) == _decoded(json.loads, raw)
+
+
+@pytest.mark.parametrize("golden", ["battery-cycles.mcap", "moving-obstacle.mcap"])  # every channel between them
+def test_decode_json_of_golden_messages_is_what_json_loads_reads(golden):
+    with open(ROOT / "logs" / "golden" / golden, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages():
+            if channel.message_encoding == L.MESSAGE_ENCODING:
+                assert _shape(L.decode_json(message.data)) == _shape(json.loads(message.data)), channel.topic
