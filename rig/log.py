@@ -15,7 +15,6 @@ from __future__ import annotations
 import io
 import json
 import os
-import re
 from dataclasses import dataclass, field
 from functools import cache
 from pathlib import Path
@@ -135,8 +134,10 @@ def encode_json(data: Any) -> bytes:
 
 
 _LOADS = orjson.loads
-# 19 digits in a row: an integer orjson may read as a float (past 64 bits) is somewhere in the text
-_LONG_DIGITS = re.compile(rb"[0-9]{19}").search
+# 19 digits in a row: an integer orjson may read as a float (past 64 bits) is somewhere in the text (every
+# digit made a 0, then one find: a tenth of a regular expression's time)
+_DIGITS_AS_ZERO = bytes(0x30 if 0x30 <= b <= 0x39 else b for b in range(256))
+_LONG_DIGITS = b"0" * 19
 
 
 def decode_json(raw: bytes) -> Any:
@@ -145,7 +146,7 @@ def decode_json(raw: bytes) -> Any:
     integer past 64 bits (orjson: a float; such a text, or any with 19 digits in a row, is read by json) and
     what orjson refuses (NaN, infinities, a text not in UTF-8: json reads it, or raises its own error).
     tests/test_rig_log.py checks it against json.loads on generated data of every JSON type."""
-    if _LONG_DIGITS(raw) is None:
+    if raw.translate(_DIGITS_AS_ZERO).find(_LONG_DIGITS) < 0:
         try:
             return _LOADS(raw)
         except orjson.JSONDecodeError:
