@@ -2,6 +2,10 @@
 
 import sys
 
-from emulator.cli import main
+from emulator import one_blas_thread
+
+one_blas_thread()   # before numpy is imported (emulator/__init__.py says why)
+
+from emulator.cli import main  # noqa: E402
 
 sys.exit(main())

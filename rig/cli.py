@@ -14,6 +14,7 @@ import importlib
 import sys
 from pathlib import Path
 
+from emulator import one_blas_thread
 from rig.judge import State
 from rig.scenario import ScenarioError, load_scenario
 
@@ -252,6 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    one_blas_thread()   # before numpy is imported (emulator/__init__.py says why)
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)

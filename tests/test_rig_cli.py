@@ -172,3 +172,32 @@ def test_a_subcommand_module_that_does_not_import_fails_loudly(monkeypatch):
     monkeypatch.setitem(sys.modules, "rig.check", None)  # importing it now raises ImportError
     with pytest.raises(ImportError):
         main(["check", "x.mcap"])
+
+
+# What the process has after `rig` started and numpy was imported: its threads (OpenBLAS's pool among them)
+_THREADS_AFTER_MAIN = """
+import os, sys
+from rig.cli import main
+try:
+    main(["run", "--help"])
+except SystemExit:
+    pass
+import numpy
+print(len(os.listdir("/proc/self/task")))
+"""
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").is_dir(), reason="counts threads in /proc")
+@pytest.mark.parametrize(("setting", "threads"), [(None, 1), ("2", 2)])
+def test_rig_gives_openblas_one_thread_unless_the_environment_says(setting, threads):
+    """numpy's OpenBLAS pool spins on the other cores at import (emulator/__init__.py one_blas_thread): the
+    `rig` entry point gives it one thread, and an OPENBLAS_NUM_THREADS already set is kept."""
+    import os
+    env = {k: v for k, v in os.environ.items() if k != "OPENBLAS_NUM_THREADS"}
+    if setting is not None:
+        env["OPENBLAS_NUM_THREADS"] = setting
+    out = subprocess.run([sys.executable, "-c", _THREADS_AFTER_MAIN], cwd=ROOT, env=env, capture_output=True,
+                         text=True, check=True)
+    if setting is not None and os.cpu_count() == 1:
+        pytest.skip("one core: OpenBLAS starts no pool")
+    assert int(out.stdout.split()[-1]) == threads
