@@ -238,7 +238,7 @@ class LogWriter:
                                                        "the emulated board, host time since the link opened on a "
                                                        "real one)"})
         self._mirrored = self._mirror.topics  # the qrobot topics that have Foxglove messages
-        self._add = self._writer.add_message
+        self._add_messages = self._writer.add_messages
         self._pending = 0
         self._batch: list[tuple[str, int, dict]] = []
         self.message_count = 0
@@ -258,25 +258,27 @@ class LogWriter:
     def _write_batch(self) -> None:
         """Encode the queued messages, derive their Foxglove messages and add them all to the MCAP file."""
         batch, self._batch = self._batch, []
-        channel_ids, sequence, add, mirrored, fx_ids = (self._channel_ids, self._sequence, self._add, self._mirrored,
-                                                        self._fx_ids)
+        channel_ids, sequence, mirrored, fx_ids = self._channel_ids, self._sequence, self._mirrored, self._fx_ids
         derive = self._mirror.derive
+        records = []   # the MCAP Message records' fields (McapWriter.add_messages)
+        add = records.append
         pending = 0
         try:
             for topic, t_ns, data in batch:
                 cid = channel_ids[topic]
                 payload = encode_json(data)
-                sequence[cid] += 1
+                sequence[cid] = seq = sequence[cid] + 1
                 t = TIME_EPOCH_NS + t_ns
-                add(cid, t, payload, t, sequence[cid])
+                add((cid, seq, t, t, payload))
                 pending += len(payload)
                 if topic in mirrored:
                     for fx_topic, fx_payload in derive(topic, t_ns, data):
                         fx_cid = fx_ids[fx_topic]
-                        sequence[fx_cid] += 1
-                        add(fx_cid, t, fx_payload, t, sequence[fx_cid])
+                        sequence[fx_cid] = seq = sequence[fx_cid] + 1
+                        add((fx_cid, seq, t, t, fx_payload))
                         pending += len(fx_payload)
-        finally:
+        finally:   # what was encoded before an error is written (as when each message was added at once)
+            self._add_messages(records)
             self._pending += pending
 
     def log(self, t_ns: int, level: int, message: str) -> None:

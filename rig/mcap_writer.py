@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import struct
 import zlib
+from collections.abc import Iterable
 from typing import BinaryIO
 
 import zstandard
@@ -125,19 +126,25 @@ class McapWriter:
 
     # ---- messages (the hot path) ----
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
-        buf = self._buf
-        try:
-            index = self._index[channel_id]
-        except KeyError:  # the channel's first message in this chunk
-            if channel_id not in self._message_counts:
-                raise ValueError(f"message on unregistered channel id {channel_id}") from None
-            index = self._index[channel_id] = []
-        index += (log_time, len(buf))
-        buf += _pack_message_head(_OP_MESSAGE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time,
-                                  publish_time)
-        buf += data
-        if len(buf) > self._chunk_size:
-            self._close_chunk()
+        self.add_messages(((channel_id, sequence, log_time, publish_time, data),))
+
+    def add_messages(self, messages: Iterable[tuple[int, int, int, int, bytes]]) -> None:
+        """add_message of each (channel id, sequence, log time, publish time, data) (the Message record's
+        fields in its order), in one call: the rig's log writer adds a batch of messages at a time."""
+        buf, chunk_index, chunk_size = self._buf, self._index, self._chunk_size
+        for channel_id, sequence, log_time, publish_time, data in messages:
+            index = chunk_index.get(channel_id)
+            if index is None:  # the channel's first message in this chunk
+                if channel_id not in self._message_counts:
+                    raise ValueError(f"message on unregistered channel id {channel_id}")
+                index = chunk_index[channel_id] = []
+            index += (log_time, len(buf))
+            buf += _pack_message_head(_OP_MESSAGE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time,
+                                      publish_time)
+            buf += data
+            if len(buf) > chunk_size:
+                self._close_chunk()
+                buf, chunk_index = self._buf, self._index
 
     def _close_chunk(self) -> None:
         chunk_index = self._index

@@ -197,12 +197,16 @@ class World:
         if not 0 <= action < N_ACTIONS:
             raise WorldError(f"action {action} is not a move 0..7")
         before = self.energy
+        pos = self.pos
         dr, dc = DIRECTIONS[action]
-        target = (self.pos[0] + dr, self.pos[1] + dc)
+        target = (pos[0] + dr, pos[1] + dc)
         self.t += 1
         self.heading = action  # the move is driven in full even when it bumps (docs/protocol.md)
         energy = before - ENERGY_MOVE_COST
-        bump = self.blocked(target, self.t)
+        # blocked(target, t): a wall or a static obstacle is the proximity bit of the direction (a table made
+        # once), a moving obstacle is looked up
+        bump = bool(self._static_proximity[pos] >> action & 1) or (
+            bool(self.moving) and target in self.moving_at(self.t))
         if bump:
             energy -= ENERGY_COLLISION_DRAIN
         else:

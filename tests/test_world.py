@@ -132,3 +132,26 @@ def test_tally_counts_like_the_robot():
     d = t.as_dict()
     assert d["steps"] == 3 and d["collisions"] == 1 and d["reward_sum"] == 0 and d["goals"] == 1
     assert d["episodes"] == 21 and d["recent_episode_steps"] == list(range(4, 20))
+
+
+@given(st.data())
+def test_a_move_bumps_exactly_when_its_target_is_blocked(data):
+    """World.step's collision (from the proximity table and the moving obstacles) is blocked(target) after the
+    step, for every cell, action and obstacle layout."""
+    wd, ht = data.draw(st.integers(2, 6)), data.draw(st.integers(2, 6))
+    cells = [(r, c) for r in range(ht) for c in range(wd)]
+    start, goal = data.draw(st.sampled_from(cells)), data.draw(st.sampled_from(cells))
+    if start == goal:
+        return
+    free = [c for c in cells if c not in (start, goal)]
+    obstacles = data.draw(st.sets(st.sampled_from(free), max_size=len(free))) if free else set()
+    path = [c for c in free if c not in obstacles][:1]
+    w = World(wd, ht, start, goal, frozenset(obstacles), (MovingObstacle(tuple(path)),) if path else ())
+    for _ in range(data.draw(st.integers(1, 12))):
+        w.pos = data.draw(st.sampled_from([c for c in cells if c not in obstacles]))
+        action = data.draw(st.integers(0, 7))
+        target = (w.pos[0] + p.DIRECTIONS[action][0], w.pos[1] + p.DIRECTIONS[action][1])
+        before = w.pos
+        res = w.step(action)
+        assert res.bump == w.blocked(target, w.t)
+        assert w.pos == (before if res.bump else target)
