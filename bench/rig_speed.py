@@ -1,6 +1,6 @@
 """Rig speed: a scenario to convergence on the emulated board, with logging on and off.
 
-    .venv/bin/python bench/rig_speed.py [SCENARIO] [--repeat N] [--startup N] [--profile]
+    .venv/bin/python bench/rig_speed.py [SCENARIO] [--repeat N] [--startup N] [--cli N] [--profile]
 
 Prints wall time, robot (emulated) time, robot time / wall time, learning steps per wall second, the
 cost of logging (CPU and wall time with the log against without; on a shared machine the CPU time of this
@@ -9,6 +9,9 @@ compiled loop (Core.run) or in the Python around it (runner, world, judge, link,
 per learning step. The first run also warms the numba JIT cache and is not counted. Start-up: a fresh
 `python` process that does what `rig run` does before the first frame (import the CLI, build its parser with
 every subcommand, open the emulated board, wait for BOOT), best of --startup runs, wall and CPU.
+--cli N: the whole `rig run SCENARIO` command in a fresh process, best of N: wall and CPU (user+sys), beside the
+in-process run it contains (start-up, the run, the PNG plot of the log, the report: what the issue's wall
+figure is about).
 --profile adds where the wall time goes (cProfile, by module group: emulator, link, logging, world/runner).
 """
 
@@ -18,6 +21,7 @@ import argparse
 import cProfile
 import os
 import pstats
+import resource
 import subprocess
 import sys
 import tempfile
@@ -138,6 +142,24 @@ def startup(scenario: str, runs: int, aot: bool = True) -> tuple[float, float]:
     return best
 
 
+def cli_run(scenario: str, runs: int, tmp: Path) -> tuple[float, float]:
+    """Best (wall s, CPU s of the child: user + sys) of `runs` whole `rig run SCENARIO --out ...` processes."""
+    rig = Path(sys.executable).with_name("rig")
+    command = [str(rig)] if rig.exists() else [sys.executable, "-c", "import sys; from rig.cli import main; "
+                                                                    "sys.exit(main())"]
+    best = (float("inf"), float("inf"))
+    for i in range(runs):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
+        t0 = time.perf_counter()
+        subprocess.run([*command, "run", scenario, "--out", str(tmp / f"cli{i}.mcap")], cwd=ROOT,
+                       capture_output=True, check=True)
+        wall = time.perf_counter() - t0
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime
+        best = min(best, (wall, cpu))
+    return best
+
+
 def profile_groups(prof: cProfile.Profile) -> list[tuple[str, float]]:
     st = pstats.Stats(prof)
     totals: dict[str, float] = {}
@@ -156,6 +178,7 @@ def main() -> int:
     ap.add_argument("scenario", nargs="?", default=str(DEFAULT_SCENARIO))
     ap.add_argument("--repeat", type=int, default=2, help="timed runs per mode (the best counts)")
     ap.add_argument("--startup", type=int, default=3, metavar="N", help="start-up runs (0: none)")
+    ap.add_argument("--cli", type=int, default=0, metavar="N", help="whole `rig run` processes (0: none)")
     ap.add_argument("--profile", action="store_true")
     args = ap.parse_args()
     sc = load_scenario(args.scenario)
@@ -209,6 +232,11 @@ def main() -> int:
                   f"{'met' if wall <= STARTUP_BUDGET_S else 'MISSED'}; {compiled.engine()})")
             wall, cpu = startup(str(Path(args.scenario).resolve()), args.startup, aot=False)
             print(f"  the same on numba ({AOT_ENV}=0, numba cache warm): {wall:.2f} s wall, {cpu:.2f} s CPU")
+        if args.cli > 0:
+            wall, cpu = cli_run(str(Path(args.scenario).resolve()), args.cli, tmp)
+            print(f"  the whole `rig run` (fresh process: start-up, the run, the log's PNG plot, the report; best of "
+                  f"{args.cli}): {wall:.2f} s wall, {cpu:.2f} s CPU; the run inside it, in process: "
+                  f"{best_on:.2f} s wall, {cpu_on:.2f} s CPU")
         if args.profile:
             prof = cProfile.Profile()
             prof.enable()
