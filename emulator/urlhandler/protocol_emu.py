@@ -136,17 +136,18 @@ class FrameReader:
     cycles, the probe's clock (the rig's link keeps its time in them: no conversion to seconds and back at
     every read)."""
 
-    def __init__(self, port: Serial, board: Board):
-        self._port, self._board = port, board
+    def __init__(self, port: Serial):
+        self._port = port
 
     def read_frame(self, rule: tuple[int, int, int, int], deadline: int, rest_cycles: int) -> tuple[bytes, bool]:
         """read(overhead) with board cycle `deadline` as its limit, and when those bytes start a longer frame
         of `rule` (overhead, start byte, index of the length byte, largest length: a FrameRule or its
         tuple), then the read of its rest until min(deadline, `rest_cycles` after them), in one run of the
         board. Returns (the bytes of both reads, whether the second one was made)."""
-        if not self._port.is_open:
+        port = self._port
+        board = port._board   # the port's board now (a reopened port has a new one)
+        if board is None or not port.is_open:
             raise PortNotOpenError()
-        board = self._board
         try:
             total = board.advance_to_frame(deadline, rule, rest_cycles)
         except EmulatorError as exc:
@@ -186,7 +187,7 @@ class Serial(SerialBase):
         if options["noise"].active:
             self.line_noise = line_noise.LineNoise(options["noise"])
         else:
-            self.frames = FrameReader(self, self._board)
+            self.frames = FrameReader(self)
         self._reconfigure_port()
         self.is_open = True
         self._update_dtr_state()
