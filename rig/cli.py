@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import time
 from pathlib import Path
 
 from emulator import one_blas_thread
@@ -22,6 +23,7 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 SUBCOMMANDS = ("rig.view", "rig.check", "rig.golden", "rig.plots", "rig.recover", "rig.console",
                "rig.bench")  # modules with register(subparsers)
 DEFAULT_LOG_DIR = Path("logs")
+STEP_UPDATE_HZ = 20  # the progress bar's step fields, at most (rich redraws it 10 times a second)
 VERDICT_MARKUP = {State.HOLDS: "[green]ok[/green] ", State.FAILS: "[red]FAILED[/red] ",
                   State.NOT_OBSERVABLE: "[yellow]n/a[/yellow] "}
 
@@ -67,16 +69,25 @@ def _fmt(v, unit: str = "", digits: int = 1) -> str:
 class RichReporter:
     """Progress bar of `rig run`: episode, steps, reward, battery."""
 
-    def __init__(self, progress, label: str):
+    def __init__(self, progress, label: str, clock=time.monotonic):
         self.progress = progress
         self.label = label
         self.task = progress.add_task(label, total=None, steps=0, reward=0, battery="")
+        self._clock = clock          # the host's: when to show, never what (the log has the board's time)
+        self._next_step_update = 0.0
 
     def episode_started(self, episode: int, total: int) -> None:
         self.progress.update(self.task, total=total, completed=episode - 1,
                              description=f"{self.label} episode {episode}/{total}")
 
     def step(self, episode: int, steps: int, reward: int, energy: int, capacity: int) -> None:
+        # The emulated robot makes thousands of steps a second and rich redraws the bar 10 times a second: an
+        # update at each step (3-8 us of rich's bookkeeping) would cost more than much of the step's own Python,
+        # so the step fields are updated STEP_UPDATE_HZ times a second at most.
+        now = self._clock()
+        if now < self._next_step_update:
+            return
+        self._next_step_update = now + 1 / STEP_UPDATE_HZ
         self.progress.update(self.task, steps=steps, reward=reward, battery=f"{100 * energy / capacity:.0f}%")
 
     def message(self, text: str) -> None:

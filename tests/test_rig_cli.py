@@ -201,3 +201,30 @@ def test_rig_gives_openblas_one_thread_unless_the_environment_says(setting, thre
     if setting is not None and os.cpu_count() == 1:
         pytest.skip("one core: OpenBLAS starts no pool")
     assert int(out.stdout.split()[-1]) == threads
+
+
+class _Progress:
+    """rich.progress.Progress as RichReporter uses it, counting the updates."""
+
+    def __init__(self):
+        self.updates: list[dict] = []
+
+    def add_task(self, label, **fields):
+        return 0
+
+    def update(self, task, **fields):
+        self.updates.append(fields)
+
+
+def test_progress_bar_takes_the_steps_at_most_step_update_hz_times_a_second():
+    from rig import cli
+    now = [100.0]
+    progress = _Progress()
+    rep = cli.RichReporter(progress, "run", clock=lambda: now[0])
+    for step in range(1, 1001):       # a thousand steps within the same instant: shown once
+        rep.step(1, step, 0, 50, 100)
+    assert [u["steps"] for u in progress.updates] == [1]
+    now[0] += 1 / cli.STEP_UPDATE_HZ   # once the interval passed, the step of the moment is shown
+    rep.step(1, 1001, -2, 40, 100)
+    rep.step(1, 1002, -2, 40, 100)
+    assert progress.updates[-1] == {"steps": 1001, "reward": -2, "battery": "40%"} and len(progress.updates) == 2
