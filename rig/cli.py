@@ -67,11 +67,14 @@ def _fmt(v, unit: str = "", digits: int = 1) -> str:
 
 
 class RichReporter:
-    """Progress bar of `rig run`: episode, steps, reward, battery."""
+    """Progress bar of `rig run`: episode, steps, reward, battery; with a curve collector (rig/plots.py), the
+    curves of the plot too (the run's messages of its channels, as the runner emits them)."""
 
-    def __init__(self, progress, label: str, clock=time.monotonic):
+    def __init__(self, progress, label: str, clock=time.monotonic, curves=None):
         self.progress = progress
         self.label = label
+        self.curves = curves
+        self.channels = curves.channels if curves is not None else frozenset()
         self.task = progress.add_task(label, total=None, steps=0, reward=0, battery="")
         self._clock = clock          # the host's: when to show, never what (the log has the board's time)
         self._next_step_update = 0.0
@@ -95,6 +98,9 @@ class RichReporter:
 
     def episode_ended(self, summary: dict) -> None:  # the bar moves on at the next episode_started
         pass
+
+    def record(self, topic: str, t_ns: int, data: dict) -> None:
+        self.curves.feed(topic, t_ns, data)
 
 
 def cmd_run(args) -> int:
@@ -120,6 +126,7 @@ def cmd_run(args) -> int:
     comparison = len(methods) > 1
     console = Console(stderr=False)
     results = []
+    curves = []   # the curve collector of each run
     for method in methods:
         opts = RunOptions(out=output_paths(out, method, comparison), port=args.port, baud=args.baud,
                           seed=args.seed, power=args.power, logging=not args.no_log,
@@ -130,26 +137,30 @@ def cmd_run(args) -> int:
                       TextColumn("reward {task.fields[reward]}"), TextColumn("battery {task.fields[battery]}"),
                       TimeElapsedColumn(), console=console, transient=True,
                       disable=not console.is_terminal) as progress:
+            reporter = RichReporter(progress, label, curves=plots.CurveCollector())
             try:
-                res = run_scenario(sc, method, opts, RichReporter(progress, label))
+                res = run_scenario(sc, method, opts, reporter)
             except (RigInputError, LinkError, PowerError) as e:
                 raise UsageError(f"rig run: {e}") from None
         results.append(res)
+        curves.append(reporter.curves)
         if args.rrd and res.log_path is not None:
             rrd = Path(args.rrd)
             if comparison:
                 rrd = rrd.with_name(f"{rrd.stem}-{method}{rrd.suffix}")
             mcap_to_rrd(res.log_path, rrd)
             res.summary["rrd"] = str(rrd)
-        if res.log_path is not None:  # the PNG next to each log (rig/plots.py)
+        if res.log_path is not None:  # the PNG next to each log (rig/plots.py), from the run's messages
             try:
-                res.summary["png"] = str(plots.plot_log(res.log_path, plots.png_path_for(res.log_path)))
+                res.summary["png"] = str(plots.plot_curves(reporter.curves.curves(res.log_path, sc.name, method),
+                                                           plots.png_path_for(res.log_path)))
             except plots.PlotError as e:
                 console.print(f"[yellow]no plot: {e}[/yellow]")
     if comparison and all(r.log_path is not None for r in results):
         try:
-            comparison_png = plots.plot_comparison([r.log_path for r in results],
-                                                   out.with_name(f"{out.stem}-comparison.png"))
+            comparison_png = plots.plot_comparison_curves(
+                [c.curves(r.log_path, sc.name, r.method) for c, r in zip(curves, results, strict=True)],
+                out.with_name(f"{out.stem}-comparison.png"))
         except plots.PlotError as e:
             console.print(f"[yellow]no comparison plot: {e}[/yellow]")
         else:

@@ -45,34 +45,68 @@ def png_path_for(mcap_path: str | os.PathLike) -> Path:
     return Path(mcap_path).with_suffix(".png")
 
 
+class CurveCollector:
+    """The curves of one run from its messages (topic, t_ns, data), in the order they were logged: load_curves
+    feeds it a log, `rig run` the run's messages as the runner emits them (Reporter.channels), so a run's PNG
+    is drawn without reading its log back (the 10x10 run's log took 1.1-1.6 s of CPU to read). One derivation
+    for both, like the judge's."""
+
+    channels = frozenset({M.WORLD_MAP.topic, M.EPISODE_SUMMARY.topic, M.EVALUATION.topic, M.POWER.topic,
+                          M.RUN_SUMMARY.topic})   # what feed uses (the others it ignores)
+
+    def __init__(self) -> None:
+        self._map: dict | None = None
+        self._summaries: list[tuple[int, dict]] = []   # (log time, /episode/summary)
+        self._evals: list[dict] = []
+        self._power_offs: list[int] = []               # the log times of the power-offs
+        self._run: dict | None = None
+
+    def feed(self, topic: str, t_ns: int, data: dict) -> None:
+        if topic == M.EPISODE_SUMMARY.topic:
+            self._summaries.append((t_ns, data))
+        elif topic == M.EVALUATION.topic:
+            self._evals.append(data)
+        elif topic == M.POWER.topic:
+            if data["event"] == "off":
+                self._power_offs.append(t_ns)
+        elif topic == M.WORLD_MAP.topic:
+            if self._map is None:
+                self._map = data
+        elif topic == M.RUN_SUMMARY.topic:
+            self._run = data
+
+    def curves(self, where: str | os.PathLike, name: str, method: str) -> Curves:
+        """The curves of the run (`where`: the log, for PlotError); PlotError when it has no episode to plot."""
+        if self._map is None:
+            raise PlotError(f"{where}: no /world/map message (not a run log)")
+        if not self._summaries:
+            raise PlotError(f"{where}: no /episode/summary message: nothing to plot")
+        summaries, evals = [d for _, d in self._summaries], self._evals
+        converged = self._run["converged_episode"] if self._run is not None else next(
+            (e["after_episode"] for e in evals if e["converged"]), None)
+        # The episode at each power-off: the last episode summary logged before it.
+        power_offs = [max((d["episode"] for t, d in self._summaries if t <= off), default=0)
+                      for off in self._power_offs]
+        return Curves(label=f"{name} ({method or '?'})", method=method,
+                      episodes=[s["episode"] for s in summaries], rewards=[s["reward_sum"] for s in summaries],
+                      steps=[s["steps"] for s in summaries],
+                      eval_episodes=[e["after_episode"] for e in evals], eval_lengths=[e["path_length"] for e in evals],
+                      eval_reached=[e["reached_goal"] for e in evals], shortest=self._map["shortest_path_length"],
+                      converged_episode=converged, power_off_episodes=power_offs)
+
+
 def load_curves(mcap_path: str | os.PathLike) -> Curves:
     """The curves of one log; PlotError when it is not a run log or has no episode to plot."""
     try:
         log = L.read_log(mcap_path)
     except L.LogError as e:
         raise PlotError(str(e)) from None
-    summaries = log.data(M.EPISODE_SUMMARY.topic)
-    evals = log.data(M.EVALUATION.topic)
-    maps = log.data(M.WORLD_MAP.topic)
-    if not maps:
-        raise PlotError(f"{mcap_path}: no /world/map message (not a run log)")
-    if not summaries:
-        raise PlotError(f"{mcap_path}: no /episode/summary message: nothing to plot")
+    collector = CurveCollector()
+    for m in log.messages:
+        if m.topic in collector.channels:
+            collector.feed(m.topic, m.log_time, m.data)
     scen = log.metadata.get(L.META_SCENARIO, {})
-    method = scen.get("method", "")
-    run = log.data(M.RUN_SUMMARY.topic)
-    converged = run[-1]["converged_episode"] if run else next(
-        (e["after_episode"] for e in evals if e["converged"]), None)
-    # The episode at each power-off: the last episode summary logged before it.
-    ep_times = [(m.log_time, m.data["episode"]) for m in log.topic(M.EPISODE_SUMMARY.topic)]
-    power_offs = [max((e for t, e in ep_times if t <= m.log_time), default=0)
-                  for m in log.topic(M.POWER.topic) if m.data["event"] == "off"]
-    return Curves(label=f"{scen.get('name', Path(mcap_path).stem)} ({method or '?'})", method=method,
-                  episodes=[s["episode"] for s in summaries], rewards=[s["reward_sum"] for s in summaries],
-                  steps=[s["steps"] for s in summaries],
-                  eval_episodes=[e["after_episode"] for e in evals], eval_lengths=[e["path_length"] for e in evals],
-                  eval_reached=[e["reached_goal"] for e in evals], shortest=maps[0]["shortest_path_length"],
-                  converged_episode=converged, power_off_episodes=power_offs)
+    return collector.curves(mcap_path, scen.get("name", Path(mcap_path).stem), scen.get("method", ""))
 
 
 def _running_mean(values: list[int], n: int) -> list[float]:
@@ -132,7 +166,11 @@ def _finish(fig, axes, title: str, shortest: int | None, png_path: str | os.Path
 
 def plot_log(mcap_path: str | os.PathLike, png_path: str | os.PathLike) -> Path:
     """Reward per episode, steps per episode and evaluation path length against the shortest for one log."""
-    c = load_curves(mcap_path)
+    return plot_curves(load_curves(mcap_path), png_path)
+
+
+def plot_curves(c: Curves, png_path: str | os.PathLike) -> Path:
+    """plot_log of the run these curves come from."""
     fig, axes = _figure()
     _draw(axes, c, METHOD_COLORS.get(c.method, DEFAULT_COLOR))
     conv = f"converged after episode {c.converged_episode}" if c.converged_episode else "not converged"
@@ -144,7 +182,11 @@ def plot_comparison(mcap_paths: list[str | os.PathLike], png_path: str | os.Path
     """The logs of a comparison run (one per method) on one plot (the paper's figure 8 and table 1)."""
     if not mcap_paths:
         raise PlotError("plot_comparison: no logs given")
-    curves = [load_curves(p) for p in mcap_paths]
+    return plot_comparison_curves([load_curves(p) for p in mcap_paths], png_path)
+
+
+def plot_comparison_curves(curves: list[Curves], png_path: str | os.PathLike) -> Path:
+    """plot_comparison of the runs these curves come from."""
     fig, axes = _figure()
     for i, c in enumerate(curves):
         color = METHOD_COLORS.get(c.method, f"C{i}")

@@ -93,10 +93,15 @@ class RunResult:
 class Reporter:
     """Progress callbacks (the CLI draws a rich progress bar; tests and benchmarks pass this no-op)."""
 
+    # the topics whose messages go to record() as the runner emits them (logged or not; the messages of every
+    # step, /world/state, /robot/sensors and /robot/action, are not offered)
+    channels: frozenset[str] = frozenset()
+
     def episode_started(self, episode: int, total: int) -> None: ...
     def step(self, episode: int, steps: int, reward: int, energy: int, capacity: int) -> None: ...
     def message(self, text: str) -> None: ...
     def episode_ended(self, summary: dict) -> None: ...  # the /episode/summary message (logged or not)
+    def record(self, topic: str, t_ns: int, data: dict) -> None: ...  # a message of `channels`
 
 
 def firmware_info(path: Path) -> dict[str, str]:
@@ -147,6 +152,7 @@ class Runner:
         self.sc, self.method, self.board, self.log = scenario, method, board, log
         self.link, self.caps = board.link, board.caps
         self.rep = reporter or Reporter()
+        self._reported = self.rep.channels
         self.logging = opts.logging
         self.coils = self.caps.get(Ability.COILS) if self.caps.has(Ability.COILS) else None
         self.judge = Judge(scenario.expect, scenario.run.converged_after, coils_observed=self.coils is not None)
@@ -172,9 +178,12 @@ class Runner:
         return self.link.now_ns()
 
     def emit(self, channel: M.Channel, t_ns: int, body: dict) -> list[str]:
-        """Log one message and show it to the judge; returns the protocol violations the judge saw in it."""
+        """Log one message and show it to the judge (and to the reporter, if it asks for its channel); returns
+        the protocol violations the judge saw in it."""
         if self.logging:
             self.log.message(channel.topic, t_ns, body)
+        if channel.topic in self._reported:
+            self.rep.record(channel.topic, t_ns, body)
         return self.judge.feed(channel.topic, t_ns, body)
 
     def attach(self, name: str, data: bytes) -> None:

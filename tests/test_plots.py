@@ -96,7 +96,11 @@ def test_rig_run_writes_a_png_next_to_each_log_and_a_comparison(tmp_path, monkey
 
     def fake_run(sc, method, opts, reporter=None, ask=None):
         write_synthetic_log(opts.out, method=method, seed=7 if method == "improved" else 1)
-        summary = read_log(opts.out).data(M.RUN_SUMMARY.topic)[0]
+        log = read_log(opts.out)
+        for m in log.messages:   # what the runner shows the reporter as it emits them
+            if m.topic in reporter.channels:
+                reporter.record(m.topic, m.log_time, m.data)
+        summary = log.data(M.RUN_SUMMARY.topic)[0]
         return R.RunResult(sc.name, method, True, [Verdict.of("protocol", True, "synthetic")], summary, opts.out, None)
 
     monkeypatch.setattr(R, "run_scenario", fake_run)
@@ -108,3 +112,15 @@ def test_rig_run_writes_a_png_next_to_each_log_and_a_comparison(tmp_path, monkey
         assert png_size(tmp_path / f"cmp-{method}.png")
     assert png_size(tmp_path / "cmp-comparison.png")
     assert "comparison plot" in capsys.readouterr().out
+
+
+@pytest.mark.slow
+def test_rig_run_draws_the_png_of_its_log_from_the_run_itself(tmp_path):
+    """`rig run` draws its PNG from the messages as the runner emits them (no reading the log back): the same
+    bytes as `rig plot` of the log, on a run with power cycles (their markers) and evaluations."""
+    out = tmp_path / "battery.mcap"
+    assert rig_main(["run", str(Path(__file__).resolve().parents[1] / "scenarios" / "battery-cycles.yaml"),
+                     "--out", str(out)]) == 0
+    curves = PL.load_curves(out)
+    assert curves.power_off_episodes and curves.eval_episodes
+    assert PL.plot_log(out, tmp_path / "from-log.png").read_bytes() == PL.png_path_for(out).read_bytes()
