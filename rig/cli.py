@@ -12,8 +12,10 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+import time
 from pathlib import Path
 
+from emulator import one_blas_thread
 from rig.judge import State
 from rig.scenario import ScenarioError, load_scenario
 
@@ -21,6 +23,7 @@ EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 SUBCOMMANDS = ("rig.view", "rig.check", "rig.golden", "rig.plots", "rig.recover", "rig.console",
                "rig.bench")  # modules with register(subparsers)
 DEFAULT_LOG_DIR = Path("logs")
+STEP_UPDATE_HZ = 20  # the progress bar's step fields, at most (rich redraws it 10 times a second)
 VERDICT_MARKUP = {State.HOLDS: "[green]ok[/green] ", State.FAILS: "[red]FAILED[/red] ",
                   State.NOT_OBSERVABLE: "[yellow]n/a[/yellow] "}
 
@@ -64,18 +67,30 @@ def _fmt(v, unit: str = "", digits: int = 1) -> str:
 
 
 class RichReporter:
-    """Progress bar of `rig run`: episode, steps, reward, battery."""
+    """Progress bar of `rig run`: episode, steps, reward, battery; with a curve collector (rig/plots.py), the
+    curves of the plot too (the run's messages of its channels, as the runner emits them)."""
 
-    def __init__(self, progress, label: str):
+    def __init__(self, progress, label: str, clock=time.monotonic, curves=None):
         self.progress = progress
         self.label = label
+        self.curves = curves
+        self.channels = curves.channels if curves is not None else frozenset()
         self.task = progress.add_task(label, total=None, steps=0, reward=0, battery="")
+        self._clock = clock          # the host's: when to show, never what (the log has the board's time)
+        self._next_step_update = 0.0
 
     def episode_started(self, episode: int, total: int) -> None:
         self.progress.update(self.task, total=total, completed=episode - 1,
                              description=f"{self.label} episode {episode}/{total}")
 
     def step(self, episode: int, steps: int, reward: int, energy: int, capacity: int) -> None:
+        # The emulated robot makes thousands of steps a second and rich redraws the bar 10 times a second: an
+        # update at each step (3-8 us of rich's bookkeeping) would cost more than much of the step's own Python,
+        # so the step fields are updated STEP_UPDATE_HZ times a second at most.
+        now = self._clock()
+        if now < self._next_step_update:
+            return
+        self._next_step_update = now + 1 / STEP_UPDATE_HZ
         self.progress.update(self.task, steps=steps, reward=reward, battery=f"{100 * energy / capacity:.0f}%")
 
     def message(self, text: str) -> None:
@@ -83,6 +98,9 @@ class RichReporter:
 
     def episode_ended(self, summary: dict) -> None:  # the bar moves on at the next episode_started
         pass
+
+    def record(self, topic: str, t_ns: int, data: dict) -> None:
+        self.curves.feed(topic, t_ns, data)
 
 
 def cmd_run(args) -> int:
@@ -108,6 +126,7 @@ def cmd_run(args) -> int:
     comparison = len(methods) > 1
     console = Console(stderr=False)
     results = []
+    curves = []   # the curve collector of each run
     for method in methods:
         opts = RunOptions(out=output_paths(out, method, comparison), port=args.port, baud=args.baud,
                           seed=args.seed, power=args.power, logging=not args.no_log,
@@ -118,26 +137,30 @@ def cmd_run(args) -> int:
                       TextColumn("reward {task.fields[reward]}"), TextColumn("battery {task.fields[battery]}"),
                       TimeElapsedColumn(), console=console, transient=True,
                       disable=not console.is_terminal) as progress:
+            reporter = RichReporter(progress, label, curves=plots.CurveCollector())
             try:
-                res = run_scenario(sc, method, opts, RichReporter(progress, label))
+                res = run_scenario(sc, method, opts, reporter)
             except (RigInputError, LinkError, PowerError) as e:
                 raise UsageError(f"rig run: {e}") from None
         results.append(res)
+        curves.append(reporter.curves)
         if args.rrd and res.log_path is not None:
             rrd = Path(args.rrd)
             if comparison:
                 rrd = rrd.with_name(f"{rrd.stem}-{method}{rrd.suffix}")
             mcap_to_rrd(res.log_path, rrd)
             res.summary["rrd"] = str(rrd)
-        if res.log_path is not None:  # the PNG next to each log (rig/plots.py)
+        if res.log_path is not None:  # the PNG next to each log (rig/plots.py), from the run's messages
             try:
-                res.summary["png"] = str(plots.plot_log(res.log_path, plots.png_path_for(res.log_path)))
+                res.summary["png"] = str(plots.plot_curves(reporter.curves.curves(res.log_path, sc.name, method),
+                                                           plots.png_path_for(res.log_path)))
             except plots.PlotError as e:
                 console.print(f"[yellow]no plot: {e}[/yellow]")
     if comparison and all(r.log_path is not None for r in results):
         try:
-            comparison_png = plots.plot_comparison([r.log_path for r in results],
-                                                   out.with_name(f"{out.stem}-comparison.png"))
+            comparison_png = plots.plot_comparison_curves(
+                [c.curves(r.log_path, sc.name, r.method) for c, r in zip(curves, results, strict=True)],
+                out.with_name(f"{out.stem}-comparison.png"))
         except plots.PlotError as e:
             console.print(f"[yellow]no comparison plot: {e}[/yellow]")
         else:
@@ -252,6 +275,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
+    one_blas_thread()   # before numpy is imported (emulator/__init__.py says why)
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)

@@ -133,6 +133,27 @@ def encode_json(data: Any) -> bytes:
     return out
 
 
+_LOADS = orjson.loads
+# 19 digits in a row: an integer orjson may read as a float (past 64 bits) is somewhere in the text (every
+# digit made a 0, then one find: a tenth of a regular expression's time)
+_DIGITS_AS_ZERO = bytes(0x30 if 0x30 <= b <= 0x39 else b for b in range(256))
+_LONG_DIGITS = b"0" * 19
+
+
+def decode_json(raw: bytes) -> Any:
+    """A message as read back: what ``json.loads`` gives. orjson parses the log's JSON to the same objects
+    about 4x faster (reading a run's 40,000 messages took 1.6 s of CPU, two thirds of it in json), except an
+    integer past 64 bits (orjson: a float; such a text, or any with 19 digits in a row, is read by json) and
+    what orjson refuses (NaN, infinities, a text not in UTF-8: json reads it, or raises its own error).
+    tests/test_rig_log.py checks it against json.loads on generated data of every JSON type."""
+    if raw.translate(_DIGITS_AS_ZERO).find(_LONG_DIGITS) < 0:
+        try:
+            return _LOADS(raw)
+        except orjson.JSONDecodeError:
+            pass
+    return json.loads(raw)
+
+
 def seconds_to_ns(t_s: float) -> int:
     return round(t_s * 1e9)
 
@@ -217,7 +238,7 @@ class LogWriter:
                                                        "the emulated board, host time since the link opened on a "
                                                        "real one)"})
         self._mirrored = self._mirror.topics  # the qrobot topics that have Foxglove messages
-        self._add = self._writer.add_message
+        self._add_messages = self._writer.add_messages
         self._pending = 0
         self._batch: list[tuple[str, int, dict]] = []
         self.message_count = 0
@@ -237,25 +258,27 @@ class LogWriter:
     def _write_batch(self) -> None:
         """Encode the queued messages, derive their Foxglove messages and add them all to the MCAP file."""
         batch, self._batch = self._batch, []
-        channel_ids, sequence, add, mirrored, fx_ids = (self._channel_ids, self._sequence, self._add, self._mirrored,
-                                                        self._fx_ids)
+        channel_ids, sequence, mirrored, fx_ids = self._channel_ids, self._sequence, self._mirrored, self._fx_ids
         derive = self._mirror.derive
+        records = []   # the MCAP Message records' fields (McapWriter.add_messages)
+        add = records.append
         pending = 0
         try:
             for topic, t_ns, data in batch:
                 cid = channel_ids[topic]
                 payload = encode_json(data)
-                sequence[cid] += 1
+                sequence[cid] = seq = sequence[cid] + 1
                 t = TIME_EPOCH_NS + t_ns
-                add(cid, t, payload, t, sequence[cid])
+                add((cid, seq, t, t, payload))
                 pending += len(payload)
                 if topic in mirrored:
                     for fx_topic, fx_payload in derive(topic, t_ns, data):
                         fx_cid = fx_ids[fx_topic]
-                        sequence[fx_cid] += 1
-                        add(fx_cid, t, fx_payload, t, sequence[fx_cid])
+                        sequence[fx_cid] = seq = sequence[fx_cid] + 1
+                        add((fx_cid, seq, t, t, fx_payload))
                         pending += len(fx_payload)
-        finally:
+        finally:   # what was encoded before an error is written (as when each message was added at once)
+            self._add_messages(records)
             self._pending += pending
 
     def log(self, t_ns: int, level: int, message: str) -> None:
@@ -444,7 +467,7 @@ def read_log(path: str | os.PathLike, *, validate: bool = False) -> LogData:
                 out.derived[ch.topic].append((record.log_time - out.epoch_ns, record.data))
                 continue
             try:
-                data = json.loads(record.data)
+                data = decode_json(record.data)
             except ValueError as e:
                 raise LogError(f"{path}: {ch.topic} message {record.sequence}: not JSON: {e}") from None
             if validate and record.channel_id in validators:
