@@ -137,6 +137,15 @@ def encode_frame(ftype: int, seq: int, payload: bytes = b"") -> bytes:
     return _SOF_BYTE + body + bytes((crc & 0xFF, crc >> 8))
 
 
+def _checked_frame(data, length: int) -> Frame | None:
+    """The frame of payload `length` at the start of `data` (SOF there, all its bytes in), or None when its
+    CRC does not match."""
+    body = bytes(data[1 : 4 + length])
+    if data[4 + length] | data[5 + length] << 8 != crc16(body):
+        return None
+    return Frame(body[1], body[2], body[3:])
+
+
 class FrameDecoder:
     """Incremental decoder for a byte stream: feed bytes, collect frames and errors.
 
@@ -155,9 +164,9 @@ class FrameDecoder:
             # what the loop below gives, without going through the buffer
             length = data[LENGTH_AT]
             if len(data) == FRAME_OVERHEAD + length and length <= MAX_PAYLOAD:
-                body = bytes(data[1 : 4 + length])
-                if data[4 + length] | data[5 + length] << 8 == crc16(body):
-                    return [Frame(body[1], body[2], body[3:])], []
+                frame = _checked_frame(data, length)
+                if frame is not None:
+                    return [frame], []
         buf.extend(data)
         frames: list[Frame] = []
         errors: list[str] = []
@@ -178,12 +187,12 @@ class FrameDecoder:
             total = FRAME_OVERHEAD + length
             if len(buf) < total:
                 break
-            body = bytes(buf[1 : 4 + length])
-            if buf[4 + length] | buf[5 + length] << 8 != crc16(body):
-                errors.append(f"CRC mismatch in frame type 0x{body[1]:02X} seq {body[2]}")
+            frame = _checked_frame(buf, length)
+            if frame is None:
+                errors.append(f"CRC mismatch in frame type 0x{buf[2]:02X} seq {buf[3]}")
                 del buf[:1]
                 continue
-            frames.append(Frame(body[1], body[2], body[3:]))
+            frames.append(frame)
             del buf[:total]
         return frames, errors
 
