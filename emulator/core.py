@@ -257,10 +257,10 @@ def _sfr_read(sfr, pins, a, latch):
 @compiled(inline="always")
 def _sfr_write(sfr, a, v):
     """Write SFR a (0x80-0xFF) if it is a plain byte (0 returned); any other SFR's write is left to the run
-    loop's bottom (`_sfr_write_due`), returned as W_DUE with its address and value: the instruction's one
-    out-of-line SFR write call then sits at one place, where the loop's PC and counters are in the state
-    record, not at every handler that may write an SFR (no instruction writes an SFR and then reads
-    state that write changes)."""
+    loop's bottom (`_sfr_write_due`, or `_port_write_due` for a port latch: W_DUE_PORT), returned as W_DUE
+    with its address and value: the out-of-line SFR write calls then sit at one place, where the loop's PC
+    and counters are in the state record, not at every handler that may write an SFR (no instruction writes
+    an SFR and then reads state that write changes)."""
     i = a - 0x80
     kind = SFR_KIND[i]
     if kind == K_PLAIN or kind == K_PSW:
