@@ -1,5 +1,5 @@
 """Cells of several `rig bench` results side by side: median steps and robot time to convergence with 95 %
-bootstrap intervals, and each cell's ratio to a reference cell (rig/bench_report.py's statistics).
+bootstrap intervals, and each cell's ratio to a reference cell (rig/bench/report.py's statistics).
 
     .venv/bin/python bench/compare_results.py REF_DIR:METHOD:VARIANT DIR:METHOD:VARIANT [...]
 
@@ -16,7 +16,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rig.bench_report import _values, median_ci, ratio_ci  # noqa: E402
+from rig.bench.report import _values, median_ci, ratio_ci  # noqa: E402
 
 
 def load(spec: str) -> tuple[str, dict[str, list[dict[str, str]]]]:

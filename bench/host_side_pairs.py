@@ -36,8 +36,8 @@ from pathlib import Path
 import rig
 assert Path(rig.__file__).resolve().is_relative_to(Path({root!r}).resolve()), rig.__file__
 from emulator.core import Core
-from rig.run import RunOptions, run_scenario
-from rig.scenario import load_scenario
+from rig.run.runner import RunOptions, run_scenario
+from rig.world.scenario import load_scenario
 inside = 0.0
 run = Core.run
 def timed_run(self, *args, **kwargs):

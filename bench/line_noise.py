@@ -26,14 +26,14 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rig import link as L  # noqa: E402
 from rig import log as LOG  # noqa: E402
-from rig import messages as M  # noqa: E402
-from rig import protocol as P  # noqa: E402
-from rig.eeprom_layout import XRAM_Q_ADDR  # noqa: E402
-from rig.run import RunOptions, run_scenario  # noqa: E402
-from rig.scenario import load_scenario  # noqa: E402
-from rig.world import World  # noqa: E402
+from rig.board import link as L  # noqa: E402
+from rig.board import protocol as P  # noqa: E402
+from rig.board.eeprom_layout import XRAM_Q_ADDR  # noqa: E402
+from rig.log import channels as M  # noqa: E402
+from rig.run.runner import RunOptions, run_scenario  # noqa: E402
+from rig.world.grid import World  # noqa: E402
+from rig.world.scenario import load_scenario  # noqa: E402
 
 IMAGE = ROOT / "firmware" / "robot.ihx"
 DEFAULT_SCENARIO = ROOT / "scenarios" / "battery-cycles.yaml"

@@ -3,8 +3,8 @@ Writer (public API: add_message per message, same chunk size and zstd), CPU seco
 
     .venv/bin/python bench/log_writer_speed.py [GOLDEN.mcap] [--repeat N]
 
-Prints: the rig's LogWriter (JSON encoding + rig/mcap_writer.py + the Foxglove mirror), the same without the
-Foxglove mirror, the bare rig/mcap_writer.py on pre-encoded payloads, and mcap's Writer on the same payloads,
+Prints: the rig's LogWriter (JSON encoding + rig/log/mcap_writer.py + the Foxglove mirror), the same without the
+Foxglove mirror, the bare rig/log/mcap_writer.py on pre-encoded payloads, and mcap's Writer on the same payloads,
 with the ratio of the two bare writers and the file sizes.
 """
 
@@ -22,7 +22,7 @@ sys.path.insert(0, str(ROOT))
 from mcap.writer import CompressionType, Writer  # noqa: E402
 
 from rig import log as L  # noqa: E402
-from rig.mcap_writer import McapWriter  # noqa: E402
+from rig.log.mcap_writer import McapWriter  # noqa: E402
 
 DEFAULT_LOG = ROOT / "logs" / "golden" / "paper-10x10-four-obstacles.mcap"
 
@@ -87,7 +87,7 @@ def main() -> int:
     print(f"  LogWriter (JSON + writer + Foxglove mirror): {full:.3f} s  ({1e6 * full / n:.1f} us/message), "
           f"{full_size / 1024:.0f} KB")
     print(f"  LogWriter without the Foxglove mirror       : {no_mirror:.3f} s  (mirror: {full - no_mirror:.3f} s)")
-    print(f"  rig/mcap_writer.py, pre-encoded payloads    : {bare:.3f} s, {bare_size / 1024:.0f} KB")
+    print(f"  rig/log/mcap_writer.py, pre-encoded payloads    : {bare:.3f} s, {bare_size / 1024:.0f} KB")
     print(f"  mcap.writer.Writer, same payloads (peer)    : {lib:.3f} s, {lib_size / 1024:.0f} KB")
     print(f"  rig writer / mcap Writer: {bare / lib:.2f}x the time")
     return 0

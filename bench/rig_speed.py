@@ -35,8 +35,8 @@ from emulator.board import Board  # noqa: E402
 from emulator.core import Core  # noqa: E402
 from emulator.jit import AOT_ENV, compiled  # noqa: E402
 from rig import log as L  # noqa: E402
-from rig.run import RunOptions, run_scenario  # noqa: E402
-from rig.scenario import load_scenario  # noqa: E402
+from rig.run.runner import RunOptions, run_scenario  # noqa: E402
+from rig.world.scenario import load_scenario  # noqa: E402
 
 DEFAULT_SCENARIO = ROOT / "scenarios" / "paper-10x10-four-obstacles.yaml"
 WALL_BUDGET_S = 30.0
@@ -48,22 +48,22 @@ import time
 t0 = time.perf_counter()
 from rig import cli
 cli.build_parser()
-from rig.connection import Connection
-from rig.link import emu_url
-from rig.scenario import load_scenario
+from rig.board.connection import Connection
+from rig.board.link import emu_url
+from rig.world.scenario import load_scenario
 sc = load_scenario({scenario!r})
 board = Connection(emu_url(sc.robot.firmware, None, sc.learning.seed), sc.robot.baud, "rts", None)
 assert board.first_boot() is not None
 print(time.perf_counter() - t0, time.process_time())
 """
-GROUPS = (("emulator", "/emulator/"), ("logging (rig/log.py, mcap, json)", "/rig/log.py"),
-          ("logging (rig/log.py, mcap, json)", "/mcap/"), ("logging (rig/log.py, mcap, json)", "/json/"),
-          ("link (rig/link.py, rig/protocol.py, pyserial)", "/rig/link.py"),
-          ("link (rig/link.py, rig/protocol.py, pyserial)", "/rig/protocol.py"),
-          ("link (rig/link.py, rig/protocol.py, pyserial)", "/serial/"),
-          ("runner and world (rig/run.py, rig/world.py)", "/rig/run.py"),
-          ("runner and world (rig/run.py, rig/world.py)", "/rig/world.py"),
-          ("runner and world (rig/run.py, rig/world.py)", "/rig/judge.py"))
+GROUPS = (("emulator", "/emulator/"), ("logging (rig/log/writer.py, mcap, json)", "/rig/log/writer.py"),
+          ("logging (rig/log/writer.py, mcap, json)", "/mcap/"), ("logging (rig/log/writer.py, mcap, json)", "/json/"),
+          ("link (rig/board/link.py, rig/board/protocol.py, pyserial)", "/rig/board/link.py"),
+          ("link (rig/board/link.py, rig/board/protocol.py, pyserial)", "/rig/board/protocol.py"),
+          ("link (rig/board/link.py, rig/board/protocol.py, pyserial)", "/serial/"),
+          ("runner and world (rig/run/runner.py, rig/world/grid.py)", "/rig/run/runner.py"),
+          ("runner and world (rig/run/runner.py, rig/world/grid.py)", "/rig/world/grid.py"),
+          ("runner and world (rig/run/runner.py, rig/world/grid.py)", "/rig/judge/judge.py"))
 
 
 def one_run(sc, logging: bool, tmp: Path, tag: str):
@@ -225,7 +225,7 @@ def main() -> int:
               f"at {instructions / cpu_loop / 1e6:.1f} M/s, {1e6 * cpu_loop / ticks:.2f} us CPU per robot millisecond "
               f"(compare bench/firmware_tick.py, bench/loop_rate.py)")
         cpu_logged, cpu_writer, messages = log_writer_cpu(sc, tmp)
-        print(f"  CPU time inside the log writer (rig/log.py: JSON, MCAP, zstd, Foxglove mirror): {cpu_writer:.2f} s "
+        print(f"  CPU time inside the log writer (rig/log/writer.py: JSON, MCAP, zstd, Foxglove mirror): {cpu_writer:.2f} s "
               f"of {cpu_logged:.2f} s = {100 * cpu_writer / cpu_logged:.1f}% of a run with logging, "
               f"{messages} messages ({1e6 * cpu_writer / max(messages, 1):.1f} us each; from one run: steadier "
               f"than the difference of two)")

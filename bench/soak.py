@@ -29,11 +29,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rig.run import Reporter, RunOptions, run_scenario  # noqa: E402
-from rig.scenario import MIN_BATTERY_CAPACITY, parse_scenario  # noqa: E402
+from rig.run.runner import Reporter, RunOptions, run_scenario  # noqa: E402
+from rig.world.scenario import MIN_BATTERY_CAPACITY, parse_scenario  # noqa: E402
 
 STEP_LIMIT = 10
-MAX_EPISODES = 100_000   # rig.scenario's limit: 10^6 steps at 10 per episode
+MAX_EPISODES = 100_000   # rig.world.scenario's limit: 10^6 steps at 10 per episode
 MEMORY_GROWTH_BUDGET = 0.10
 PROGRESS_S = 60  # wall seconds between progress lines
 

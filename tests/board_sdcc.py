@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from rig.mcu import CODE_SIZE
+from rig.board.mcu import CODE_SIZE
 
 C_PROGRAMS = Path(__file__).resolve().parent / "c_programs"
 SDCC = shutil.which("sdcc")

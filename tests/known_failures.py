@@ -5,5 +5,5 @@ failure still fails it, and when a requirement starts to hold the test fails too
 "no longer fails") until its entry here is removed.
 """
 
-# The scenarios' expectation names (rig/scenario.py) that are known to fail, with why.
+# The scenarios' expectation names (rig/world/scenario.py) that are known to fail, with why.
 KNOWN_FAILING_EXPECTATIONS: dict[str, str] = {}

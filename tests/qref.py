@@ -13,7 +13,7 @@ import importlib.util
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from rig.protocol import mu_over_nu  # the host's division of equation 2's n = 0 case (CONFIG mu / nu)
+from rig.board.protocol import mu_over_nu  # the host's division of equation 2's n = 0 case (CONFIG mu / nu)
 
 N_ACTIONS = 8
 MAX_CELLS = 256

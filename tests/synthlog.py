@@ -1,6 +1,6 @@
-"""TEST DATA: small synthetic run logs written through the real writer (rig/log.py) and channel schemas.
+"""TEST DATA: small synthetic run logs written through the real writer (rig/log/writer.py) and channel schemas.
 
-Nothing here talks to a board. A plain tabular Q-learner in Python drives the real grid world (rig/world.py)
+Nothing here talks to a board. A plain tabular Q-learner in Python drives the real grid world (rig/world/grid.py)
 through the message sequence the runner writes (docs/log-format.md), so the viewer, the plots and the checks
 can be tested before (and independently of) the firmware and the emulator. The log says so itself: the
 firmware record's path is ``synthetic-test-data`` and the run record's port is ``synthetic://``.
@@ -13,14 +13,14 @@ import struct
 from pathlib import Path
 
 from rig import log as L
-from rig import messages as M
-from rig import protocol as P
-from rig.eeprom_layout import EEPROM_SIZE, Q_FRAC_BITS, SLOT_ADDRS, SLOT_HEADER_LEN
-from rig.judge import Judge, flag_names
-from rig.link import LinkCounters
-from rig.mcu import CLOCK_HZ, STEP_BUDGET_CYCLES
-from rig.scenario import parse_scenario
-from rig.world import Tally, reward_from_energy
+from rig.board import protocol as P
+from rig.board.eeprom_layout import EEPROM_SIZE, Q_FRAC_BITS, SLOT_ADDRS, SLOT_HEADER_LEN
+from rig.board.link import LinkCounters
+from rig.board.mcu import CLOCK_HZ, STEP_BUDGET_CYCLES
+from rig.judge.judge import Judge, flag_names
+from rig.log import channels as M
+from rig.world.grid import Tally, reward_from_energy
+from rig.world.scenario import parse_scenario
 
 SCENARIO_TEXT = """\
 # TEST DATA for tests/synthlog.py: a 5x5 world with one obstacle.

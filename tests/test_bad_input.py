@@ -24,9 +24,9 @@ import pytest
 
 from emulator import cli as emu_cli
 from rig import log as L
-from rig import messages as M
 from rig.cli import main as rig_main
-from rig.recover import recover
+from rig.log import channels as M
+from rig.log.recover import recover
 
 ROOT = Path(__file__).resolve().parents[1]
 IMAGE = ROOT / "firmware" / "robot.ihx"

@@ -12,11 +12,12 @@ from pathlib import Path
 
 import pytest
 
-from rig import bench_report as R
 from rig import log as L
-from rig import messages as M
+from rig.bench import figures as F
+from rig.bench import report as R
+from rig.bench.sweep import load_sweep
 from rig.cli import main
-from rig.sweep import load_sweep
+from rig.log import channels as M
 
 ROOT = Path(__file__).resolve().parents[1]
 IMAGE = ROOT / "firmware" / "robot.ihx"
@@ -162,7 +163,7 @@ def test_each_row_equals_rig_run_with_that_seed_and_variant(tmp_path):
            [(s["episode"], s["steps"], s["reward_sum"]) for s in logged]
     table = (tmp_path / "out" / "table1.md").read_text()
     assert "Improved / simplified (rig, steps)" in table and "## Variants against `base`" in table
-    for png in (R.FIG8, R.FIG47, R.ABLATION):
+    for png in (F.FIG8, F.FIG47, F.ABLATION):
         assert (tmp_path / "out" / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 

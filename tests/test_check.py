@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from rig import check as C
 from rig import log as L
-from rig import messages as M
 from rig.cli import main as rig_main
-from rig.judge import State
+from rig.judge import check as C
+from rig.judge.judge import State
+from rig.log import channels as M
 
 sys.path.insert(0, str(Path(__file__).parent))
 from synthlog import write_synthetic_log  # noqa: E402

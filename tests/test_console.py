@@ -16,9 +16,9 @@ from urllib.parse import quote
 import pytest
 import serial
 
-from rig import protocol as P
+from rig.board import protocol as P
+from rig.board.link import RobotLink
 from rig.cli import main as rig_main
-from rig.link import RobotLink
 
 ROOT = Path(__file__).resolve().parents[1]
 IMAGE = ROOT / "firmware" / "robot.ihx"

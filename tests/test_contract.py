@@ -6,9 +6,9 @@ from pathlib import Path
 import pytest
 
 import emulator.pins as pins
-import rig.eeprom_layout as ee
-import rig.mcu as mcu
-import rig.protocol as proto
+import rig.board.eeprom_layout as ee
+import rig.board.mcu as mcu
+import rig.board.protocol as proto
 
 ROOT = Path(__file__).resolve().parents[1]
 INCLUDE = ROOT / "firmware" / "include"
@@ -94,7 +94,7 @@ def test_half_step_sequence_in_pins_header():
 
 
 def test_board_figures_in_one_python_module():
-    """rig/mcu.py is the rig's one copy of the board's figures: the crystal and the UART rings from the
+    """rig/board/mcu.py is the rig's one copy of the board's figures: the crystal and the UART rings from the
     firmware's headers, the flash size from the emulator, the step budget from the paper's 3 ms."""
     from emulator import core
 
@@ -109,8 +109,8 @@ def test_board_figures_in_one_python_module():
 
 def test_shipped_scenarios_hold_steps_to_the_budget():
     """A scenario may set its own step limit; the shipped ones say `step_cycles_max: budget`, which is
-    rig/mcu.py's figure: the number is written there only."""
-    from rig.scenario import load_scenario
+    rig/board/mcu.py's figure: the number is written there only."""
+    from rig.world.scenario import load_scenario
 
     paths = sorted((ROOT / "scenarios").rglob("*.yaml"))
     assert len(paths) >= 9

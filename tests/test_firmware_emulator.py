@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import pytest
 
-import rig.protocol as P
-from rig import link as L
-from rig.mcu import STEP_BUDGET_CYCLES
-from rig.world import World
+import rig.board.protocol as P
+from rig.board import link as L
+from rig.board.mcu import STEP_BUDGET_CYCLES
+from rig.world.grid import World
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 IMAGE = ROOT / "firmware" / "robot.ihx"

@@ -18,8 +18,8 @@ from pathlib import Path
 import pytest
 import qref
 
-import rig.protocol as P
-from rig.world import World
+import rig.board.protocol as P
+from rig.world.grid import World
 
 ROOT = Path(__file__).resolve().parents[1]
 SOURCES = ["tests/host/harness.c"] + [f"firmware/src/{m}.c" for m in ("agent", "qlearn", "explore", "fixmath",
@@ -294,5 +294,5 @@ def test_stream_resynchronises_after_garbage(harness):
     finally:
         h.close()
     # garbage skipped; then SOF, LEN = 0x7E (too long, but itself a SOF) twice -> BAD_LEN twice, exactly as
-    # rig.protocol.FrameDecoder reports it, and the frame after them is still found
+    # rig.board.protocol.FrameDecoder reports it, and the frame after them is still found
     assert out == ["frame 1 3", f"error {P.NAK_BAD_LEN} 0 0", f"error {P.NAK_BAD_LEN} 0 0", "frame 1 3", "end"]

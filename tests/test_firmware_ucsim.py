@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-import rig.protocol as P
+import rig.board.protocol as P
 
 ROOT = Path(__file__).resolve().parents[1]
 IMAGE = ROOT / "firmware" / "robot.ihx"

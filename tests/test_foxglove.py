@@ -1,4 +1,4 @@
-"""Foxglove's well-known channels of a run log (rig/foxglove.py): every message decodes against the schema
+"""Foxglove's well-known channels of a run log (rig/log/foxglove_mirror.py): every message decodes against the schema
 stored in the log (the foxglove-sdk's FileDescriptorSet, decoded with google.protobuf, an independent
 protobuf implementation), and says what the qrobot.* message it came from says. The layout file opens them."""
 
@@ -14,9 +14,9 @@ import pytest
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from synthlog import write_synthetic_log
 
-from rig import foxglove as FX
 from rig import log as L
-from rig import messages as M
+from rig.log import channels as M
+from rig.log import foxglove_mirror as FX
 
 ROOT = Path(__file__).resolve().parents[1]
 LAYOUT = ROOT / "docs" / "foxglove-layout.json"

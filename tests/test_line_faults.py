@@ -17,8 +17,8 @@ import serial
 
 import emulator.urlhandler  # noqa: F401 - registers emu://
 from emulator.urlhandler.line_noise import Direction, LineNoise, NoiseSettings
-from rig import link as L
-from rig import protocol as P
+from rig.board import link as L
+from rig.board import protocol as P
 
 ROOT = Path(__file__).resolve().parents[1]
 IMAGE = ROOT / "firmware" / "robot.ihx"

@@ -16,9 +16,9 @@ from board_sdcc import SDCC, build, needs_sdcc
 
 import emulator.urlhandler  # noqa: F401  (registers emu://)
 from emulator.board import Board
-from rig import protocol as P
-from rig.capabilities import Ability
-from rig.link import LinkError, RobotLink
+from rig.board import protocol as P
+from rig.board.capabilities import Ability
+from rig.board.link import LinkError, RobotLink
 
 ROOT = Path(__file__).resolve().parents[1]
 FIRMWARE = ROOT / "firmware" / "robot.ihx"

@@ -1,4 +1,4 @@
-"""The rig's own MCAP writer (rig/mcap_writer.py) against independent readers: the mcap library's stream
+"""The rig's own MCAP writer (rig/log/mcap_writer.py) against independent readers: the mcap library's stream
 reader (every record, CRCs) and indexed reader (summary, chunk and message indexes), and @mcap/core in
 Node (tests/js/mcap_digest.mjs; skipped when node or its node_modules are missing: `npm ci --prefix
 tests/js`, done by .ci/run)."""
@@ -20,9 +20,9 @@ from mcap.records import Attachment, Chunk, DataEnd, Footer, Header, Message, Me
 from mcap.stream_reader import StreamReader
 from synthlog import write_synthetic_log
 
-from rig import foxglove as FX
 from rig import log as L
-from rig.mcap_writer import MAGIC, McapWriter
+from rig.log import foxglove_mirror as FX
+from rig.log.mcap_writer import MAGIC, McapWriter
 
 JS = Path(__file__).parent / "js"
 needs_mcap_core = pytest.mark.skipif(shutil.which("node") is None or not (JS / "node_modules" / "@mcap" / "core").is_dir(),

@@ -1,4 +1,4 @@
-"""PNG plots of run logs (rig/plots.py): the three panels, determinism, comparison, bad input. Synthetic test
+"""PNG plots of run logs (rig/view/plots.py): the three panels, determinism, comparison, bad input. Synthetic test
 logs (tests/synthlog.py)."""
 
 import sys
@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from rig import messages as M
-from rig import plots as PL
 from rig.cli import main as rig_main
-from rig.judge import Verdict
+from rig.judge.judge import Verdict
+from rig.log import channels as M
 from rig.log import read_log
+from rig.view import plots as PL
 
 sys.path.insert(0, str(Path(__file__).parent))
 from synthlog import write_synthetic_log  # noqa: E402
@@ -92,7 +92,7 @@ def test_rig_run_writes_a_png_next_to_each_log_and_a_comparison(tmp_path, monkey
     one PNG per log, one comparison PNG)."""
     from synthlog import SCENARIO_TEXT
 
-    import rig.run as R
+    import rig.run.runner as R
 
     def fake_run(sc, method, opts, reporter=None, ask=None):
         write_synthetic_log(opts.out, method=method, seed=7 if method == "improved" else 1)

@@ -15,9 +15,9 @@ from collections import Counter
 
 import pytest
 
-import rig.protocol as P
-from rig import link as L
-from rig.world import World
+import rig.board.protocol as P
+from rig.board import link as L
+from rig.world.grid import World
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[1]
 IMAGE = ROOT / "firmware" / "robot.ihx"

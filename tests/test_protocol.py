@@ -3,7 +3,7 @@
 from hypothesis import given
 from hypothesis import strategies as st
 
-import rig.protocol as p
+import rig.board.protocol as p
 
 
 def test_known_frame_bytes():

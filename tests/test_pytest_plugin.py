@@ -1,4 +1,4 @@
-"""The pytest plugin (rig/pytest_plugin.py, entry point pytest11 `rig`): in a directory of its own, a user's
+"""The pytest plugin (rig/pytest_plugin/hooks.py, entry point pytest11 `rig`): in a directory of its own, a user's
 scenario files become test items that pass exactly when `rig run` exits 0, a failure names the failed
 expectations (and with --rig-golden the first divergence), and the rig_run / rig_board fixtures work.
 
@@ -15,7 +15,7 @@ import pytest
 from numba import njit
 
 import emulator.urlhandler.protocol_emu  # noqa: F401 - imported before pytester snapshots sys.modules (see above)
-import rig.link  # noqa: F401
+import rig.board.link  # noqa: F401
 from emulator.uart import resample
 from rig.cli import main as rig_main
 
@@ -112,7 +112,7 @@ def test_a_malformed_scenario_is_a_collection_error_naming_file_and_line(pyteste
 def test_fixtures_rig_run_with_overrides_and_rig_board(pytester):
     d = _user_dir(pytester, good={})
     pytester.makepyfile(test_mine=f"""
-        from rig import protocol as P
+        from rig.board import protocol as P
 
         def test_run(rig_run):
             run = rig_run({str(d / "good.yaml")!r}, overrides={{"run.episodes": 2, "expect.converged_within": 1}})

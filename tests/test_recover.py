@@ -10,9 +10,9 @@ from mcap.exceptions import McapError
 from mcap.reader import make_reader
 
 from rig import log as L
-from rig import messages as M
 from rig.cli import main
-from rig.recover import RecoverError, recover
+from rig.log import channels as M
+from rig.log.recover import RecoverError, recover
 
 ROOT = Path(__file__).resolve().parents[1]
 GOLDEN = ROOT / "logs" / "golden" / "paper-8x8-empty.mcap"

@@ -7,10 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from rig import messages as M
-from rig import protocol as P
-from rig.cli import main
-from rig.eeprom_layout import (
+from rig.board import protocol as P
+from rig.board.eeprom_layout import (
     EEPROM_SIZE,
     MAGIC,
     SLOT_A_ADDR,
@@ -19,6 +17,8 @@ from rig.eeprom_layout import (
     SLOT_HEADER_LEN,
     STATS_ADDR,
 )
+from rig.cli import main
+from rig.log import channels as M
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO = """\
@@ -168,8 +168,8 @@ def test_board_that_does_not_speak_the_protocol(tmp_path, capsys):
 
 
 def test_a_subcommand_module_that_does_not_import_fails_loudly(monkeypatch):
-    """A broken rig.check must not turn `rig check` into "invalid choice": the import error surfaces."""
-    monkeypatch.setitem(sys.modules, "rig.check", None)  # importing it now raises ImportError
+    """A broken rig.cli.check must not turn `rig check` into "invalid choice": the import error surfaces."""
+    monkeypatch.setitem(sys.modules, "rig.cli.check", None)  # importing it now raises ImportError
     with pytest.raises(ImportError):
         main(["check", "x.mcap"])
 
@@ -217,7 +217,7 @@ class _Progress:
 
 
 def test_progress_bar_takes_the_steps_at_most_step_update_hz_times_a_second():
-    from rig import cli
+    from rig.cli import run as cli
     now = [100.0]
     progress = _Progress()
     rep = cli.RichReporter(progress, "run", clock=lambda: now[0])

@@ -15,9 +15,9 @@ from pathlib import Path
 import pytest
 
 from rig import log as L
-from rig import messages as M
+from rig.board.eeprom_layout import EEPROM_SIZE
 from rig.cli import main
-from rig.eeprom_layout import EEPROM_SIZE
+from rig.log import channels as M
 
 ROOT = Path(__file__).resolve().parents[1]
 IMAGE = ROOT / "firmware" / "robot.ihx"
@@ -230,10 +230,10 @@ def test_robot_reset_mid_run_is_resynchronised(tmp_path, monkeypatch, capsys):
     """A reset pulse (DTR) in the middle of an episode: the rig sees BOOT instead of an answer, resyncs
     (HELLO, CONFIG, LOAD, START), rolls its counts back to the robot's last statistics write, carries on, and
     fails the run's protocol expectation, naming the reset."""
-    import rig.run as R
+    import rig.run.runner as R
 
     ports = []
-    import rig.connection as conn
+    import rig.board.connection as conn
     real_open = conn.open_port
 
     def capture(url, baud):
@@ -250,7 +250,7 @@ def test_robot_reset_mid_run_is_resynchronised(tmp_path, monkeypatch, capsys):
                 ports[0].dtr = False  # ... and boots again (warm: RESET_PIN)
 
     monkeypatch.setattr(conn, "open_port", capture)
-    from rig.scenario import load_scenario
+    from rig.world.scenario import load_scenario
     sc = load_scenario(scenario(tmp_path, episodes=6))
     out = tmp_path / "reset.mcap"
     res = R.run_scenario(sc, "improved", R.RunOptions(out=out), PulseReset())

@@ -1,4 +1,4 @@
-"""Host side of the protocol (rig/link.py) against scripted answers: SEQ numbering, resends, stale
+"""Host side of the protocol (rig/board/link.py) against scripted answers: SEQ numbering, resends, stale
 answers, BOOT resync, timeouts, corrupt streams. The answers are hand-written bytes for each case, not a
 model of the firmware; the real firmware is exercised in tests/test_rig_e2e.py."""
 
@@ -6,8 +6,8 @@ import struct
 
 import pytest
 
-from rig import protocol as P
-from rig.link import (
+from rig.board import protocol as P
+from rig.board.link import (
     EE_ACCESS_MAX_LEN,
     MAX_ATTEMPTS,
     MAX_STREAM_ERRORS,
@@ -21,7 +21,7 @@ from rig.link import (
 
 
 class Clock:
-    """The board clock the link reads (rig/capabilities.py BoardClock): machine cycles."""
+    """The board clock the link reads (rig/board/capabilities.py BoardClock): machine cycles."""
     cycles = 0
     clock_hz = 11_059_200
 
@@ -234,7 +234,7 @@ def test_decoder_needed():
 
 
 def test_abilities_are_bound_from_the_protocols_the_driver_implements():
-    from rig.capabilities import Ability, bind
+    from rig.board.capabilities import Ability, bind
 
     clock_only = bind(ScriptedPort(lambda f: b""))  # its probe keeps time and nothing else
     assert clock_only.has(Ability.CLOCK) and not clock_only.has(Ability.MEMORY) and not clock_only.has(Ability.COILS)

@@ -1,4 +1,4 @@
-"""The run log (rig/log.py, docs/log-format.md): round trip, schemas, determinism, killed writers."""
+"""The run log (rig/log/writer.py, docs/log-format.md): round trip, schemas, determinism, killed writers."""
 
 import json
 import re
@@ -14,7 +14,7 @@ from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 from rig import log as L
-from rig import messages as M
+from rig.log import channels as M
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -79,10 +79,10 @@ def test_each_channel_definition_equals_its_schema(channel):
 
 
 def test_no_topic_is_spelled_outside_the_channel_registry():
-    """rig/messages.py is the one place a topic is written; everything else names its Channel."""
+    """rig/log/channels.py is the one place a topic is written; everything else names its Channel."""
     topics = [f'"{c.topic}"' for c in M.CHANNELS]
     spelled = [f"{p.relative_to(ROOT)}: {t}" for d in ("rig", "tests", "bench") for p in sorted((ROOT / d).rglob("*.py"))
-               if p.name != "messages.py" for t in topics if t in p.read_text()]
+               if p.relative_to(ROOT).as_posix() != "rig/log/channels.py" for t in topics if t in p.read_text()]
     assert not spelled, spelled
 
 
@@ -157,7 +157,9 @@ def test_batched_messages_give_the_bytes_of_messages_written_one_at_a_time(tmp_p
                     w.flush()
 
     write(tmp_path / "batched.mcap")
-    monkeypatch.setattr(L, "BATCH_MESSAGES", 1)
+    from rig.log import writer
+
+    monkeypatch.setattr(writer, "BATCH_MESSAGES", 1)
     write(tmp_path / "single.mcap")
     assert (tmp_path / "batched.mcap").read_bytes() == (tmp_path / "single.mcap").read_bytes()
     assert len(L.read_log(tmp_path / "batched.mcap").messages) == 700
@@ -175,7 +177,7 @@ def test_not_an_mcap_file(tmp_path):
 WRITER_SCRIPT = """
 import sys, time
 from rig import log as L
-from rig import messages as M
+from rig.log import channels as M
 w = L.LogWriter(sys.argv[1], chunk_size=4096)
 i = 0
 while True:
@@ -212,7 +214,7 @@ def test_every_channel_is_documented():
         assert re.search(rf"`{re.escape(topic)}`", doc), topic
         assert f"{name}.json" in doc, name
     for name in set(L.CHANNELS.values()):
-        assert json.loads((ROOT / "rig" / "schemas" / f"{name}.json").read_text()) == L.schema(name)
+        assert json.loads((ROOT / "rig" / "log" / "schemas" / f"{name}.json").read_text()) == L.schema(name)
 
 
 def test_timestamps_helpers():

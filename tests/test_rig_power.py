@@ -1,14 +1,14 @@
-"""The power interface (rig/power.py): RTS on the emulated board is a cold power cycle; the operator
+"""The power interface (rig/board/power.py): RTS on the emulated board is a cold power cycle; the operator
 implementation asks; bad choices and lines that cannot switch are one-line errors."""
 
 from pathlib import Path
 
 import pytest
 
-from rig import protocol as P
-from rig.capabilities import Ability
-from rig.link import RobotLink, emu_url, open_port
-from rig.power import LinePower, OperatorPower, PowerError, make_power
+from rig.board import protocol as P
+from rig.board.capabilities import Ability
+from rig.board.link import RobotLink, emu_url, open_port
+from rig.board.power import LinePower, OperatorPower, PowerError, make_power
 
 ROOT = Path(__file__).resolve().parents[1]
 IMAGE = ROOT / "firmware" / "robot.ihx"

@@ -5,9 +5,9 @@ from pathlib import Path
 
 import pytest
 
-from rig import protocol as P
-from rig.mcu import STEP_BUDGET_CYCLES
-from rig.scenario import ScenarioError, load_scenario, parse_scenario
+from rig.board import protocol as P
+from rig.board.mcu import STEP_BUDGET_CYCLES
+from rig.world.scenario import ScenarioError, load_scenario, parse_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -56,7 +56,7 @@ def err(text):
 
 
 def test_step_budget_word_is_the_firmware_budget():
-    """`step_cycles_max: budget` is rig/mcu.py's real-time budget; a number is taken as written."""
+    """`step_cycles_max: budget` is rig/board/mcu.py's real-time budget; a number is taken as written."""
     assert parse(GOOD.replace(f"step_cycles_max: {STEP_BUDGET_CYCLES}", "step_cycles_max: budget")
                  ).expect.step_cycles_max == STEP_BUDGET_CYCLES
     assert parse(GOOD.replace(f"step_cycles_max: {STEP_BUDGET_CYCLES}", "step_cycles_max: 2000")

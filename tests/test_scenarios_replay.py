@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 from known_failures import KNOWN_FAILING_EXPECTATIONS
 
-from rig.golden import shipped_scenarios
-from rig.scenario import load_scenario
+from rig.judge.golden import shipped_scenarios
+from rig.world.scenario import load_scenario
 
 ROOT = Path(__file__).resolve().parents[1]
 IMAGE = ROOT / "firmware" / "robot.ihx"
@@ -45,7 +45,7 @@ BROKEN_FIRMWARE = [
 @pytest.mark.slow
 @pytest.mark.parametrize("scenario", SCENARIOS, ids=[p.stem for p in SCENARIOS])
 def test_replay_matches_expectations_and_golden(scenario, rig_run):
-    """Through the pytest plugin's rig_run fixture (rig/pytest_plugin.py): what `pytest scenarios/
+    """Through the pytest plugin's rig_run fixture (rig/pytest_plugin/hooks.py): what `pytest scenarios/
     --rig-golden logs/golden` runs, with the known failures allowed."""
     problems = []
     judged: set[str] = set()

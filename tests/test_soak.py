@@ -10,10 +10,10 @@ import tracemalloc
 
 from mcap.reader import make_reader
 
-from rig import messages as M
-from rig.judge import MAX_LISTED_ERRORS, Judge
-from rig.mcap_writer import McapWriter
-from rig.scenario import ExpectSpec
+from rig.judge.judge import MAX_LISTED_ERRORS, Judge
+from rig.log import channels as M
+from rig.log.mcap_writer import McapWriter
+from rig.world.scenario import ExpectSpec
 
 CHANNELS = 16  # as many as a run log's JSON channels
 
@@ -148,8 +148,8 @@ def test_the_judge_counts_every_motor_fault_and_lists_the_first():
 def test_the_world_counts_wrap_as_the_robot_record_does():
     """The soak's 100,000 episodes pass 65,535: the statistics record's u16 episode count wraps (the
     firmware adds modulo the field's width), and the world's counts compared with it wrap the same way."""
-    from rig.judge import stats_mismatches
-    from rig.world import Tally
+    from rig.judge.judge import stats_mismatches
+    from rig.world.grid import Tally
 
     t = Tally()
     for _ in range(65_836):

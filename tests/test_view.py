@@ -10,9 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from rig import messages as M
-from rig import view as V
 from rig.cli import main as rig_main
+from rig.log import channels as M
+from rig.view import rerun_view as V
 
 sys.path.insert(0, str(Path(__file__).parent))
 from synthlog import write_synthetic_log  # noqa: E402

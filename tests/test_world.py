@@ -4,8 +4,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from rig import protocol as p
-from rig.world import (
+from rig.board import protocol as p
+from rig.world.grid import (
     BATTERY_RESERVE,
     MovingObstacle,
     Tally,

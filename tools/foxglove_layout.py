@@ -16,8 +16,8 @@ import foxglove.layouts as fl
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rig import foxglove as FX  # noqa: E402
-from rig import messages as M  # noqa: E402
+from rig.log import channels as M  # noqa: E402
+from rig.log import foxglove_mirror as FX  # noqa: E402
 
 OUT = ROOT / "docs" / "foxglove-layout.json"
 

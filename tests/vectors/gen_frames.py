@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Generate tests/vectors/frames.json from rig/protocol.py (the host side of docs/protocol.md).
+"""Generate tests/vectors/frames.json from rig/board/protocol.py (the host side of docs/protocol.md).
 
 Each vector: {"name", "bytes" (hex), "kind"}; kind "valid" adds type/seq/payload (what a receiver must
 deliver, and what a builder must produce byte for byte), "corrupt" adds "reason" (the NAK reason the
@@ -18,7 +18,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 sys.path.insert(0, str(ROOT))
 
-from rig import protocol as P  # noqa: E402
+from rig.board import protocol as P  # noqa: E402
 
 SEED = 20261213
 

@@ -1,0 +1,50 @@
+"""`rig`: the command line. One module per subcommand, each with ``register(subparsers)`` adding its
+subparser with ``set_defaults(func=...)``, where ``func(args) -> int`` is the exit code.
+
+Exit codes (rig/cli/exits.py): 0 every expectation held, 1 an expectation failed (named), 2 bad input (one
+line, no traceback). The library raises the rig's errors (rig/errors.py); this package alone turns them into
+messages and exit codes. A subcommand module that does not import is an error, never a missing command.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from emulator import one_blas_thread
+from rig.cli.exits import EXIT_BAD_INPUT, EXIT_INTERRUPTED
+from rig.cli.parser import Parser
+from rig.errors import RigError, UsageError
+from rig.world.scenario import ScenarioError
+
+# the subcommands' modules, in the order `rig --help` lists them
+SUBCOMMANDS = ("rig.cli.run", "rig.cli.eeprom", "rig.cli.view", "rig.cli.check", "rig.cli.golden", "rig.cli.plot",
+               "rig.cli.recover", "rig.cli.console", "rig.cli.bench")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = Parser(prog="rig", description="Hardware-in-the-loop rig for the Q-learning mini-robot")
+    sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
+    for mod in SUBCOMMANDS:  # all required: a module that fails to import must fail loudly, not vanish
+        importlib.import_module(mod).register(sub)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    one_blas_thread()   # before numpy is imported (emulator/__init__.py says why)
+    try:
+        args = build_parser().parse_args(argv)
+        return args.func(args)
+    except ScenarioError as e:
+        print(f"rig: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except UsageError as e:   # the subcommands' messages name the subcommand
+        print(e, file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except RigError as e:
+        print(f"rig: {e}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("rig: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED

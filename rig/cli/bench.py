@@ -1,0 +1,77 @@
+"""`rig bench SWEEP.yaml --out DIR`: a sweep's runs, Table 1 and figures (rig/bench/)."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+from rig.bench.engine import KEY_COLUMNS, RESULTS_CSV, BenchError, BenchOptions, TaskResult, run_sweep
+from rig.bench.sweep import RunKey, SweepError, load_sweep, parse_seeds
+from rig.cli.exits import EXIT_OK
+from rig.errors import UsageError
+
+
+def cmd_bench(args) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    if args.workers is not None and args.workers < 1:
+        raise UsageError("rig bench: --workers must be at least 1")
+    if sum(x is not None for x in (args.scheduler, args.port)) > 1:
+        raise UsageError("rig bench: give --scheduler or --port, not both")
+    if args.baud is not None and args.port is None:
+        raise UsageError("rig bench: --baud needs --port")
+    if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://", "inproc://")):
+        raise UsageError(f"rig bench: --scheduler {args.scheduler}: expected tcp://HOST:PORT")
+    try:
+        sweep = load_sweep(args.sweep)
+    except SweepError as e:
+        raise UsageError(str(e)) from None
+    if args.seeds is not None:
+        try:
+            sweep = dataclasses.replace(sweep, seeds=parse_seeds(args.seeds))
+        except ValueError as e:
+            raise UsageError(f"rig bench: --seeds {e}") from None
+    out = Path(args.out)
+    opts = BenchOptions(out, args.workers, args.scheduler, args.port, args.baud, args.resume, args.logs,
+                        report_only=args.report_only)
+    console = Console(stderr=True)
+    n_runs = len(sweep.jobs())
+    errors = 0
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
+                  TextColumn("errors {task.fields[errors]}"), TimeElapsedColumn(), console=console,
+                  disable=not console.is_terminal) as bar:
+        task = bar.add_task(f"{sweep.path.name}", total=None, errors=0)
+
+        def progress(res: TaskResult, i: int, total: int) -> None:
+            nonlocal errors
+            if res.row.get("error"):
+                errors += 1
+                console.print(f"[yellow]{RunKey(*(res.row[c] for c in KEY_COLUMNS)).stem()}: "
+                              f"{res.row['error']}[/yellow]")
+            bar.update(task, total=total, completed=i, errors=errors)
+
+        try:
+            summary = run_sweep(sweep, opts, progress)
+        except BenchError as e:
+            raise UsageError(f"rig bench: {e}") from None
+    print(f"{n_runs} runs ({summary['runs_this_call']} run now, {summary['errors']} with an error) "
+          f"in {summary['wall_s']:.1f} s wall; results: {out / RESULTS_CSV}, table: {out / 'table1.md'}")
+    return EXIT_OK
+
+
+def register(sub) -> None:
+    b = sub.add_parser("bench", help="run a sweep (scenarios x methods x variants x seeds): Table 1, figures")
+    b.add_argument("sweep", help="sweep YAML file")
+    b.add_argument("--out", required=True, help="directory for results.csv, summary.json, table1.md, PNGs")
+    b.add_argument("--seeds", help="run these seeds instead of the sweep's (FIRST..LAST or A,B,C)")
+    b.add_argument("--workers", type=int, help="local worker processes (default: the core count)")
+    b.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT: runs go to its workers")
+    b.add_argument("--port", help="a real board: the runs one after another on it")
+    b.add_argument("--baud", type=int, help="baud rate of --port (default: each scenario's)")
+    b.add_argument("--resume", action="store_true", help="keep the runs already in DIR/results.csv "
+                   "(rows with an error are run again)")
+    b.add_argument("--report-only", action="store_true", help="run nothing: write the report (summary.json, "
+                   "table1.md, PNGs) of what DIR/results.csv holds")
+    b.add_argument("--logs", action="store_true", help="keep every run's MCAP log in DIR/logs/")
+    b.set_defaults(func=cmd_bench)

@@ -1,0 +1,27 @@
+"""`rig record-golden [SCENARIO.yaml...]`: re-record golden logs on purpose (rig/judge/golden.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rig.cli.exits import EXIT_FAILED, EXIT_OK
+from rig.errors import RigError, UsageError
+from rig.judge.golden import record, shipped_scenarios
+
+
+def cmd_record_golden(args) -> int:
+    paths = [Path(p) for p in args.scenarios] or shipped_scenarios()
+    try:
+        results = [r for p in paths for r in record(p, force=args.force, accept_failing=args.accept_failing)]
+    except RigError as e:  # a scenario, an image or a board that cannot be used
+        raise UsageError(f"rig record-golden: {e}") from None
+    return EXIT_FAILED if any(r.status in ("refused", "failed") for r in results) else EXIT_OK
+
+
+def register(sub) -> None:
+    g = sub.add_parser("record-golden", help="re-record the golden logs (logs/golden/) of scenarios, on purpose")
+    g.add_argument("scenarios", nargs="*", metavar="SCENARIO.yaml", help="default: every scenarios/*.yaml")
+    g.add_argument("--force", action="store_true", help="replace a golden log that diverges from the new run")
+    g.add_argument("--accept-failing", action="store_true",
+                   help="record a run that fails its expectations (a snapshot of a known-failing state)")
+    g.set_defaults(func=cmd_record_golden)

@@ -1,0 +1,27 @@
+"""`rig recover LOG.partial [--out LOG.mcap]`: a complete log from a killed run's (rig/log/recover.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from rig.cli.exits import EXIT_OK
+from rig.errors import UsageError
+from rig.log.recover import RecoverError, recover
+
+
+def cmd_recover(args) -> int:
+    try:
+        r = recover(Path(args.partial), Path(args.out) if args.out else None)
+    except RecoverError as e:
+        raise UsageError(f"rig recover: {e}") from None
+    ending = "the source was complete" if r.complete else f"the source ends in an incomplete record ({r.stopped_at})"
+    print(f"{r.path}: {r.messages} messages, {r.attachments} attachments, {r.metadata} metadata records "
+          f"recovered; {ending}")
+    return EXIT_OK
+
+
+def register(sub) -> None:
+    p = sub.add_parser("recover", help="make a complete, indexed MCAP from a killed run's .partial log")
+    p.add_argument("partial", metavar="LOG.partial")
+    p.add_argument("--out", metavar="LOG.mcap", help="default: the name without .partial (never replaced)")
+    p.set_defaults(func=cmd_recover)

@@ -1,0 +1,151 @@
+"""The run log's format: its channels' schemas, the JSON of its messages, its fixed header strings and
+metadata names (docs/log-format.md). The writer (rig/log/writer.py) and the reader (rig/log/reader.py) share
+them.
+"""
+
+from __future__ import annotations
+
+import json
+from functools import cache
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import orjson
+
+from rig.errors import LogError
+from rig.log import channels as M
+
+__all__ = ["LogError"]  # the log's error, one kind of rig/errors.py (importable with the format)
+
+if TYPE_CHECKING:
+    import jsonschema
+
+LOG_FORMAT_VERSION = "1"
+PROFILE = "qrobot-rig"
+LIBRARY = f"qrobot-rig log format {LOG_FORMAT_VERSION}"
+SCHEMA_DIR = Path(__file__).parent / "schemas"
+MESSAGE_ENCODING = "json"
+SCHEMA_ENCODING = "jsonschema"
+# Chunks are closed at this size by the mcap writer, and also at episode ends once this much is pending
+# (flush_if_pending), so a killed run loses at most the episode in progress.
+CHUNK_SIZE = 256 * 1024
+EPISODE_FLUSH_BYTES = 64 * 1024
+# LogWriter.message queues the message; the queue is encoded and written every this many messages and at
+# every flush, flush_if_pending, metadata, attachment and close. Done in a row, between the emulator's runs,
+# the JSON encoding, the Foxglove mirror and the MCAP records cost about a third less CPU than one message at
+# a time (bench/rig_speed.py, "inside the log writer"); the bytes are the same.
+BATCH_MESSAGES = 512
+
+# topic -> schema file (rig/log/schemas/<name>.json), from rig/log/channels.py. The order fixes the channel ids.
+CHANNELS: dict[str, str] = {c.topic: c.schema for c in M.CHANNELS}
+
+# Log times are this fixed epoch plus the rig's clock (emulated time on the emulated board), so Foxglove shows
+# a date that means nothing but is not 1970, and the log stays bit-reproducible. Written in the `time`
+# metadata record; read_log subtracts it, so LogMessage.log_time is the rig's clock again.
+TIME_EPOCH_NS = 1_767_225_600 * 1_000_000_000  # 2026-01-01T00:00:00Z
+TIME_EPOCH_UTC = "2026-01-01T00:00:00Z"
+
+# foxglove.LogLevel
+LOG_DEBUG, LOG_INFO, LOG_WARNING, LOG_ERROR, LOG_FATAL = 1, 2, 3, 4, 5
+
+# Metadata record names
+META_SCENARIO = "scenario"
+META_FIRMWARE = "firmware"
+META_VERSIONS = "versions"
+META_RUN = "run"
+META_TIME = "time"
+ATTACHMENT_MEDIA_TYPE = "application/octet-stream"
+
+
+
+
+@cache
+def schema_text(name: str) -> str:
+    return (SCHEMA_DIR / f"{name}.json").read_text()
+
+
+@cache
+def schema(name: str) -> dict:
+    return json.loads(schema_text(name))
+
+
+@cache
+def _validator(name: str) -> jsonschema.protocols.Validator:
+    import jsonschema
+
+    s = schema(name)
+    cls = jsonschema.validators.validator_for(s)
+    cls.check_schema(s)
+    return cls(s)
+
+
+def validate_message(topic: str, data: Any) -> None:
+    """Raise LogError naming the topic and the first schema violation."""
+    if topic not in CHANNELS:
+        raise LogError(f"unknown log channel {topic}")
+    import jsonschema
+
+    err = jsonschema.exceptions.best_match(_validator(CHANNELS[topic]).iter_errors(data))
+    if err is not None:
+        where = "/".join(str(p) for p in err.absolute_path) or "(message)"
+        raise LogError(f"{topic}: {where}: {err.message}")
+
+
+# The log's JSON is the json module's with these options: the bytes of every message are defined by it.
+_ENCODE = json.JSONEncoder(sort_keys=True, separators=(",", ":"), allow_nan=False).encode  # built once
+# orjson writes the same bytes about 5x faster (sorted keys, no spaces, shortest round-trip floats) except
+# in five cases, each of which shows in its output, so encode_json falls back to the json module for them:
+# a non-ASCII character (orjson writes UTF-8, json a \u escape), DEL (json escapes it), a float under 1e-4
+# (json `1e-05`, orjson `0.00001` or `1e-5`: the output then holds `0.0000` or `e-`), NaN or infinity (json
+# raises, orjson writes null) and what it cannot encode at all (TypeError: an int past 64 bits, a non-str
+# key, ...). A string holding `e-`, `null` or `0.0000` only takes the slower path. tests/test_rig_log.py
+# checks encode_json against _ENCODE on generated data of every JSON type.
+_ORJSON_OPTIONS = orjson.OPT_SORT_KEYS | orjson.OPT_PASSTHROUGH_DATACLASS | orjson.OPT_PASSTHROUGH_DATETIME
+_DUMPS = orjson.dumps
+_DEL, _MINUS, _POINT = 0x7F, ord("-"), ord(".")
+
+
+def encode_json(data: Any) -> bytes:
+    """The message as the log stores it: ``json`` with sorted keys, no spaces, ASCII only, no NaN."""
+    try:
+        out = _DUMPS(data, option=_ORJSON_OPTIONS)
+    except TypeError:
+        return _ENCODE(data).encode()
+    # (a one-byte `in` is a memchr: only an output holding the '-' or the '.' of a small float is searched
+    # for `e-` or `0.0000`)
+    if (not out.isascii() or _DEL in out or out.find(b"null") >= 0 or (_MINUS in out and out.find(b"e-") >= 0)
+            or (_POINT in out and out.find(b"0.0000") >= 0)):
+        return _ENCODE(data).encode()
+    return out
+
+
+_LOADS = orjson.loads
+# 19 digits in a row: an integer orjson may read as a float (past 64 bits) is somewhere in the text (every
+# digit made a 0, then one find: a tenth of a regular expression's time)
+_DIGITS_AS_ZERO = bytes(0x30 if 0x30 <= b <= 0x39 else b for b in range(256))
+_LONG_DIGITS = b"0" * 19
+
+
+def decode_json(raw: bytes) -> Any:
+    """A message as read back: what ``json.loads`` gives. orjson parses the log's JSON to the same objects
+    about 4x faster (reading a run's 40,000 messages took 1.6 s of CPU, two thirds of it in json), except an
+    integer past 64 bits (orjson: a float; such a text, or any with 19 digits in a row, is read by json) and
+    what orjson refuses (NaN, infinities, a text not in UTF-8: json reads it, or raises its own error).
+    tests/test_rig_log.py checks it against json.loads on generated data of every JSON type."""
+    if raw.translate(_DIGITS_AS_ZERO).find(_LONG_DIGITS) < 0:
+        try:
+            return _LOADS(raw)
+        except orjson.JSONDecodeError:
+            pass
+    return json.loads(raw)
+
+
+def seconds_to_ns(t_s: float) -> int:
+    return round(t_s * 1e9)
+
+
+def log_record(t_ns: int, level: int, message: str, name: str = "rig", file: str = "", line: int = 0) -> dict:
+    """A foxglove.Log message body; its timestamp is the log time (TIME_EPOCH_NS + t_ns), as Foxglove shows."""
+    stamp = TIME_EPOCH_NS + t_ns
+    return {"timestamp": {"sec": stamp // 1_000_000_000, "nsec": stamp % 1_000_000_000}, "level": level,
+            "message": message, "name": name, "file": file, "line": line}

@@ -1,0 +1,203 @@
+"""PNG plots of run logs: the paper's figures 4 and 7 (reward per episode), 8 (steps per episode) and the
+greedy evaluation's path length against the shortest. The bytes depend only on the log: the Agg backend, a
+fixed size and DPI, matplotlib's bundled font and no Software/date metadata (``PNG_METADATA``)."""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from itertools import accumulate
+from pathlib import Path
+
+from rig import log as L
+from rig.errors import UsageError
+from rig.log import channels as M
+
+FIG_SIZE_IN = (8.0, 9.0)  # one log and a comparison alike
+DPI = 100
+PNG_METADATA = {"Software": None}  # no matplotlib version in the file: the same log gives the same bytes
+METHOD_COLORS = {"simplified": "tab:orange", "improved": "tab:blue"}
+DEFAULT_COLOR = "tab:gray"
+SMOOTH_EPISODES = 5  # the running mean drawn over the raw curves
+
+
+class PlotError(UsageError):
+    """A log that cannot be plotted (one line)."""
+
+
+@dataclass
+class Curves:
+    label: str
+    method: str
+    episodes: list[int]
+    rewards: list[int]
+    steps: list[int]
+    eval_episodes: list[int]
+    eval_lengths: list[int]
+    eval_reached: list[bool]
+    shortest: int | None
+    converged_episode: int | None
+    power_off_episodes: list[int]
+
+
+def png_path_for(mcap_path: str | os.PathLike) -> Path:
+    """Where the rig writes the PNG of a log: next to it, same stem."""
+    return Path(mcap_path).with_suffix(".png")
+
+
+class CurveCollector:
+    """The curves of one run from its messages (topic, t_ns, data), in the order they were logged: load_curves
+    feeds it a log, `rig run` the run's messages as the runner emits them (Reporter.channels), so a run's PNG
+    is drawn without reading its log back (the 10x10 run's log took 1.1-1.6 s of CPU to read). One derivation
+    for both, like the judge's."""
+
+    channels = frozenset({M.WORLD_MAP.topic, M.EPISODE_SUMMARY.topic, M.EVALUATION.topic, M.POWER.topic,
+                          M.RUN_SUMMARY.topic})   # what feed uses (the others it ignores)
+
+    def __init__(self) -> None:
+        self._map: dict | None = None
+        self._summaries: list[tuple[int, dict]] = []   # (log time, /episode/summary)
+        self._evals: list[dict] = []
+        self._power_offs: list[int] = []               # the log times of the power-offs
+        self._run: dict | None = None
+
+    def feed(self, topic: str, t_ns: int, data: dict) -> None:
+        if topic == M.EPISODE_SUMMARY.topic:
+            self._summaries.append((t_ns, data))
+        elif topic == M.EVALUATION.topic:
+            self._evals.append(data)
+        elif topic == M.POWER.topic:
+            if data["event"] == "off":
+                self._power_offs.append(t_ns)
+        elif topic == M.WORLD_MAP.topic:
+            if self._map is None:
+                self._map = data
+        elif topic == M.RUN_SUMMARY.topic:
+            self._run = data
+
+    def curves(self, where: str | os.PathLike, name: str, method: str) -> Curves:
+        """The curves of the run (`where`: the log, for PlotError); PlotError when it has no episode to plot."""
+        if self._map is None:
+            raise PlotError(f"{where}: no /world/map message (not a run log)")
+        if not self._summaries:
+            raise PlotError(f"{where}: no /episode/summary message: nothing to plot")
+        summaries, evals = [d for _, d in self._summaries], self._evals
+        converged = self._run["converged_episode"] if self._run is not None else next(
+            (e["after_episode"] for e in evals if e["converged"]), None)
+        # The episode at each power-off: the last episode summary logged before it.
+        power_offs = [max((d["episode"] for t, d in self._summaries if t <= off), default=0)
+                      for off in self._power_offs]
+        return Curves(label=f"{name} ({method or '?'})", method=method,
+                      episodes=[s["episode"] for s in summaries], rewards=[s["reward_sum"] for s in summaries],
+                      steps=[s["steps"] for s in summaries],
+                      eval_episodes=[e["after_episode"] for e in evals], eval_lengths=[e["path_length"] for e in evals],
+                      eval_reached=[e["reached_goal"] for e in evals], shortest=self._map["shortest_path_length"],
+                      converged_episode=converged, power_off_episodes=power_offs)
+
+
+def load_curves(mcap_path: str | os.PathLike) -> Curves:
+    """The curves of one log; PlotError when it is not a run log or has no episode to plot."""
+    try:
+        log = L.read_log(mcap_path)
+    except L.LogError as e:
+        raise PlotError(str(e)) from None
+    collector = CurveCollector()
+    for m in log.messages:
+        if m.topic in collector.channels:
+            collector.feed(m.topic, m.log_time, m.data)
+    scen = log.metadata.get(L.META_SCENARIO, {})
+    return collector.curves(mcap_path, scen.get("name", Path(mcap_path).stem), scen.get("method", ""))
+
+
+def _running_mean(values: list[int], n: int) -> list[float]:
+    sums = [0, *accumulate(values)]
+    return [(sums[i + 1] - sums[max(0, i + 1 - n)]) / min(i + 1, n) for i in range(len(values))]
+
+
+def _figure():
+    import matplotlib
+    matplotlib.use("Agg", force=True)
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=FIG_SIZE_IN, dpi=DPI, layout="constrained")
+    return fig, fig.subplots(3, 1, sharex=True)
+
+
+def _draw(axes, c: Curves, color: str, label_prefix: str = "", mark_events: bool = True) -> None:
+    ax_r, ax_s, ax_e = axes
+    for ax, values in ((ax_r, c.rewards), (ax_s, c.steps)):
+        ax.plot(c.episodes, values, color=color, alpha=0.35, linewidth=1)
+        ax.plot(c.episodes, _running_mean(values, SMOOTH_EPISODES), color=color, linewidth=2,
+                label=f"{label_prefix}mean of {SMOOTH_EPISODES}")
+    missed = [(e, n) for e, n, ok in zip(c.eval_episodes, c.eval_lengths, c.eval_reached, strict=True) if not ok]
+    ax_e.plot(c.eval_episodes, c.eval_lengths, color=color, linewidth=1.5, marker="o", markersize=4,
+              label=f"{label_prefix}greedy evaluation path")
+    if missed:
+        ax_e.plot([e for e, _ in missed], [n for _, n in missed], linestyle="none", marker="x", color="tab:red",
+                  markersize=7, label=f"{label_prefix}goal missed")
+    for ax in axes:
+        if c.converged_episode is not None:
+            ax.axvline(c.converged_episode, color=color, linestyle="--", linewidth=1)
+        if mark_events:
+            for e in c.power_off_episodes:
+                ax.axvline(e + 0.5, color="tab:purple", linestyle=":", linewidth=1)
+
+
+def _finish(fig, axes, title: str, shortest: int | None, png_path: str | os.PathLike, power_offs: bool) -> Path:
+    ax_r, ax_s, ax_e = axes
+    ax_r.set_title(title, fontsize=11)
+    ax_r.set_ylabel("reward sum per episode")
+    ax_s.set_ylabel("steps (actions) per episode")
+    ax_e.set_ylabel("evaluation path length (moves)")
+    ax_e.set_xlabel("learning episode")
+    if shortest is not None:
+        ax_e.axhline(shortest, color="tab:green", linewidth=2, alpha=0.6, label=f"shortest path ({shortest})")
+    notes = ["dashed: convergence"] + (["dotted: power cycle"] if power_offs else [])
+    ax_r.text(0.99, 0.03, ", ".join(notes), transform=ax_r.transAxes, ha="right", va="bottom", fontsize=8,
+              color="0.35")
+    for ax in axes:
+        ax.grid(True, alpha=0.3)
+        ax.legend(loc="upper right", fontsize=8)
+    out = Path(png_path)
+    tmp = out.with_name(out.name + ".partial")
+    fig.savefig(tmp, format="png", metadata=PNG_METADATA)
+    os.replace(tmp, out)
+    return out
+
+
+def plot_log(mcap_path: str | os.PathLike, png_path: str | os.PathLike) -> Path:
+    """Reward per episode, steps per episode and evaluation path length against the shortest for one log."""
+    return plot_curves(load_curves(mcap_path), png_path)
+
+
+def plot_curves(c: Curves, png_path: str | os.PathLike) -> Path:
+    """plot_log of the run these curves come from."""
+    fig, axes = _figure()
+    _draw(axes, c, METHOD_COLORS.get(c.method, DEFAULT_COLOR))
+    conv = f"converged after episode {c.converged_episode}" if c.converged_episode else "not converged"
+    return _finish(fig, axes, f"{c.label}: {len(c.episodes)} episodes, {conv}", c.shortest, png_path,
+                   bool(c.power_off_episodes))
+
+
+def plot_comparison(mcap_paths: list[str | os.PathLike], png_path: str | os.PathLike) -> Path:
+    """The logs of a comparison run (one per method) on one plot (the paper's figure 8 and table 1)."""
+    if not mcap_paths:
+        raise PlotError("plot_comparison: no logs given")
+    return plot_comparison_curves([load_curves(p) for p in mcap_paths], png_path)
+
+
+def plot_comparison_curves(curves: list[Curves], png_path: str | os.PathLike) -> Path:
+    """plot_comparison of the runs these curves come from."""
+    fig, axes = _figure()
+    for i, c in enumerate(curves):
+        color = METHOD_COLORS.get(c.method, f"C{i}")
+        _draw(axes, c, color, label_prefix=f"{c.method or c.label}: ", mark_events=False)
+    shortest = {c.shortest for c in curves}
+    conv = ", ".join(f"{c.method or c.label} "
+                     f"{'episode ' + str(c.converged_episode) if c.converged_episode else 'not converged'}"
+                     for c in curves)
+    name = curves[0].label.rsplit(" (", 1)[0]
+    return _finish(fig, axes, f"{name}: convergence {conv}", shortest.pop() if len(shortest) == 1 else None,
+                   png_path, False)
+
+
+# ---- CLI -------------------------------------------------------------------------------------------------
