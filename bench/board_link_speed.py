@@ -15,12 +15,11 @@ from pathlib import Path
 import serial
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
-
-from board_sdcc import build  # noqa: E402
+sys.path.insert(0, str(ROOT))
 
 import emulator.urlhandler  # noqa: E402,F401
 from emulator.board import Board  # noqa: E402
+from tests.support.board_sdcc import build  # noqa: E402
 
 PAGES = 64
 ECHO_BYTES = 20_000 - 20_000 % 32

@@ -11,7 +11,7 @@ steps per CPU second, and the run's own checks (statistics and policy preserved 
 progress line (steps, power cycles, RSS and its growth so far) comes every minute.
 
 What a run keeps on the Python heap (tracemalloc) grows only with the log's summary: one encoded ChunkIndex
-record (about 200 bytes) per chunk of about four episodes, ~50 bytes per episode (tests/test_soak.py bounds
+record (about 200 bytes) per chunk of about four episodes, ~50 bytes per episode (tests/rig/run/test_soak.py bounds
 it), and Foxglove's pose caches filling up in the first episodes (bounded by the grid's cells, headings and
 neighbours); the log writer's batch holds at most rig.log.BATCH_MESSAGES messages.
 """

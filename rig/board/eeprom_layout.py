@@ -1,6 +1,6 @@
 """EEPROM layout (docs/eeprom-layout.md is the contract): addresses and decoders used by the rig.
 
-The constants must agree with firmware/include/eeprom_layout.h; tests/test_contract.py checks them.
+The constants must agree with firmware/include/eeprom_layout.h; tests/firmware/test_contract.py checks them.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The AT89C52 board's fixed figures the rig relies on, written once (tests/test_contract.py compares them
+"""The AT89C52 board's fixed figures the rig relies on, written once (tests/firmware/test_contract.py compares them
 with firmware/include/ and the emulator)."""
 
 CLOCK_HZ = 11_059_200  # crystal (pins.h CLOCK_HZ): the UART baud divisors assume it

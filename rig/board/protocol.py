@@ -1,6 +1,6 @@
 """Host side of the host <-> robot serial protocol (docs/protocol.md is the contract).
 
-The constants here and in firmware/include/protocol.h must agree; tests/test_contract.py checks them.
+The constants here and in firmware/include/protocol.h must agree; tests/firmware/test_contract.py checks them.
 """
 
 from __future__ import annotations

@@ -3,7 +3,7 @@
 Every module that writes or reads a channel names it through this registry (the runner, the judge, the
 viewer, the plots, the tests' synthetic logs); no other module spells a topic. The order of ``CHANNELS``
 fixes the MCAP channel ids, so a new channel goes at the end (the ids of the old ones, and the bytes of
-old logs replayed anew, stay the same). tests/test_rig_log.py keeps each definition equal to its schema
+old logs replayed anew, stay the same). tests/rig/log/test_rig_log.py keeps each definition equal to its schema
 in rig/log/schemas/.
 """
 

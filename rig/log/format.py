@@ -98,7 +98,7 @@ _ENCODE = json.JSONEncoder(sort_keys=True, separators=(",", ":"), allow_nan=Fals
 # a non-ASCII character (orjson writes UTF-8, json a \u escape), DEL (json escapes it), a float under 1e-4
 # (json `1e-05`, orjson `0.00001` or `1e-5`: the output then holds `0.0000` or `e-`), NaN or infinity (json
 # raises, orjson writes null) and what it cannot encode at all (TypeError: an int past 64 bits, a non-str
-# key, ...). A string holding `e-`, `null` or `0.0000` only takes the slower path. tests/test_rig_log.py
+# key, ...). A string holding `e-`, `null` or `0.0000` only takes the slower path. tests/rig/log/test_rig_log.py
 # checks encode_json against _ENCODE on generated data of every JSON type.
 _ORJSON_OPTIONS = orjson.OPT_SORT_KEYS | orjson.OPT_PASSTHROUGH_DATACLASS | orjson.OPT_PASSTHROUGH_DATETIME
 _DUMPS = orjson.dumps
@@ -131,7 +131,7 @@ def decode_json(raw: bytes) -> Any:
     about 4x faster (reading a run's 40,000 messages took 1.6 s of CPU, two thirds of it in json), except an
     integer past 64 bits (orjson: a float; such a text, or any with 19 digits in a row, is read by json) and
     what orjson refuses (NaN, infinities, a text not in UTF-8: json reads it, or raises its own error).
-    tests/test_rig_log.py checks it against json.loads on generated data of every JSON type."""
+    tests/rig/log/test_rig_log.py checks it against json.loads on generated data of every JSON type."""
     if raw.translate(_DIGITS_AS_ZERO).find(_LONG_DIGITS) < 0:
         try:
             return _LOADS(raw)

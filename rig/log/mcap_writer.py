@@ -7,7 +7,7 @@ mcap release, which would silently change every log. This writer packs each Mess
 ``struct.pack`` into the open chunk and fixes the file layout here, so the log's bytes depend only on the
 messages and on zstd. It is checked against the mcap library's readers (the stream reader with CRCs, the
 indexed reader with the summary) and against @mcap/core's indexed reader in Node
-(tests/test_mcap_writer.py).
+(tests/rig/log/test_mcap_writer.py).
 
 Layout: magic, Header, the Schema and Channel records (outside any chunk: a truncated file still names its
 channels), then Chunks (zstd, records = Message records) each followed by one MessageIndex per channel
