@@ -42,6 +42,7 @@ WORD_ADDRESS_LOW = 2
 DATA = 3
 
 BYTE_LOG = 1024
+NACK_ALWAYS = -1              # nack_left: the fault never wears off
 EEPROM_DTYPE = np.dtype([
     ("port", np.int64), ("scl_bit", np.int64), ("sda_bit", np.int64), ("mask", np.int64),  # wiring
     ("seen", np.int64),                 # the port latch at the last call
@@ -62,6 +63,10 @@ EEPROM_DTYPE = np.dtype([
     # the board cycle at which each of the last BYTE_LOG bytes on the bus ended (its ACK clock), and how many
     # ended in all (the power-cut tests cut at every byte boundary: probe.i2c_byte_ends)
     ("byte_count", np.int64), ("byte_end", np.int64, (BYTE_LOG,)),
+    # injected fault (tests): the word address of a selection landing in [nack_start, nack_end) is not
+    # acknowledged, except the first nack_skip such selections; nack_left of them (NACK_ALWAYS: every one)
+    ("nack_start", np.int64), ("nack_end", np.int64), ("nack_skip", np.int64), ("nack_left", np.int64),
+    ("nacks_given", np.int64),
 ])
 
 
@@ -244,6 +249,14 @@ def _byte_received(e, mem, value, cycle):
         return True
     if e.receiving == WORD_ADDRESS_LOW:
         e.address_counter = ((e.address_high << 8) | value) & ADDRESS_MASK
+        if e.nack_left != 0 and e.nack_start <= e.address_counter < e.nack_end:
+            if e.nack_skip:
+                e.nack_skip -= 1
+            else:
+                if e.nack_left > 0:
+                    e.nack_left -= 1
+                e.nacks_given += 1
+                return False
         e.page_base = e.address_counter & ~PAGE_OFFSET_MASK
         e.first_offset = e.address_counter & PAGE_OFFSET_MASK
         _clear_page(e)
@@ -331,6 +344,24 @@ class Eeprom24C256(BoardDevice):
     @property
     def sda_line(self) -> int:
         return int(self.rec["sda_master"] & self.rec["sda_drive"])
+
+    # ----- fault injection (tests) -----
+    def refuse_addresses(self, start: int, end: int, after: int = 0, times: int | None = None) -> None:
+        """From now on the chip leaves the low word-address byte of a selection (a random read or a page
+        write) unacknowledged when the address lies in [start, end): the master sees a NACK, as from a chip
+        that failed or a bus upset at that moment. The first `after` such selections are still
+        acknowledged; then `times` of them are refused (None: all). `refuse_addresses(0, 0)` ends it."""
+        if not (0 <= start <= end <= EEPROM_SIZE) or after < 0 or (times is not None and times < 0):
+            raise ValueError(f"refuse_addresses({start}, {end}, after={after}, times={times}): "
+                             f"want 0 <= start <= end <= {EEPROM_SIZE}, after >= 0, times None or >= 0")
+        rec = self.rec
+        rec["nack_start"], rec["nack_end"], rec["nack_skip"] = start, end, after
+        rec["nack_left"] = NACK_ALWAYS if times is None else times
+
+    @property
+    def refusals(self) -> int:
+        """Selections refused by refuse_addresses() so far."""
+        return int(self.rec["nacks_given"])
 
     @property
     def pages_written(self) -> int:

@@ -113,6 +113,16 @@ class Probe:
     def cut_power_at(self, cycle: int) -> None:
         self._board.cut_power_at(cycle)
 
+    def eeprom_refuse(self, start: int, end: int, after: int = 0, times: int | None = None) -> None:
+        """Fault injection: the EEPROM leaves a selection of an address in [start, end) unacknowledged (a
+        NACK), except the first `after` of them, `times` of them (None: all, across power cycles);
+        (0, 0) ends it (Eeprom24C256.refuse_addresses)."""
+        self._board.eeprom.refuse_addresses(start, end, after, times)
+
+    def eeprom_refusals(self) -> int:
+        """Selections the EEPROM refused through eeprom_refuse() so far."""
+        return self._board.eeprom.refusals
+
     def record_i2c_bytes(self, on: bool = True) -> None:
         """Mark where i2c_byte_ends() starts: the bytes on the EEPROM's I2C bus from now on."""
         self._i2c_from = int(self._board.eeprom.rec["byte_count"]) if on else None
