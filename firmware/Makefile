@@ -11,15 +11,21 @@ RELS := $(addprefix $(BUILD)/,$(SRCS:.c=.rel))
 HEADERS := $(wildcard include/*.h)
 
 # Code: 8 KB on chip. Internal RAM: 256 bytes. External SRAM: 32 KB; the Q table sits at 0x0000
-# (absolute), the linker's XSEG from 0x1900 (after the 6400-byte policy image) and ends at 0x5FFF, below the page-aligned tables of explore.h (0x6000..0x7EFF) and the reset-cause mailbox (0x7FFF).
-CFLAGS := -mmcs51 --model-small --std-c11 -Iinclude --opt-code-size --fomit-frame-pointer
+# (absolute), the linker's XSEG from 0x1900 (after the 6400-byte policy image) and ends at 0x46FF, below
+# LOAD's staging buffer (policy.h LOAD_STAGING_ADDR, 0x4700..0x5FFF), the page-aligned tables of explore.h
+# (0x6000..0x7EFF) and the reset-cause mailbox (0x7FFF).
+CFLAGS := -mmcs51 --model-small --std-c11 -Iinclude --opt-code-size --fomit-frame-pointer --Werror
 XSEG_LOC := 0x1900
-XSEG_SIZE := 0x4700
+XSEG_SIZE := 0x2E00
 LDFLAGS := --code-size 8192 --iram-size 256 --xram-loc $(XSEG_LOC) --xram-size $(XSEG_SIZE)
 
-.PHONY: all release clean size check-sdcc
+.PHONY: all release clean size check-sdcc contract
 
-all: check-sdcc $(BUILD)/robot.ihx size
+all: check-sdcc contract $(BUILD)/robot.ihx size
+
+# the assembly's contract with SDCC (nooverlay, callee_saves and the registers saved): tools/asm_contract.py
+contract:
+	@$(PYTHON) tools/asm_contract.py .
 
 check-sdcc:
 	@command -v $(SDCC) >/dev/null 2>&1 || { \

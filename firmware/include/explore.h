@@ -48,6 +48,10 @@ extern IDATA uint16_t prng_state;
 
 void explore_init(void);                                 /* boot: 1/n table */
 void explore_config(const XDATA uint8_t *config);      /* the CONFIG payload: T, mu, mu / nu */
+#ifdef __SDCC
+/* SDCC saves the R registers it uses: explore_boltzmann's assembly calls it */
+#pragma callee_saves prng_next
+#endif
 uint16_t prng_next(void);                                /* 16-bit xorshift (7, 9, 8) */
 uint8_t explore_boltzmann(uint8_t cell, uint8_t allowed);  /* directed bonus for the improved method */
 void explore_note_tried(uint8_t cell, uint8_t action);

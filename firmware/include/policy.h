@@ -10,6 +10,8 @@
 #define POLICY_EEPROM_FAIL 1
 #define SLOT_COUNT 2
 #define GENERATION_FIRST 1
+/* XRAM 0x4700..0x5FFF: where LOAD reads a slot before it takes it (the linker's XSEG ends below, Makefile) */
+#define LOAD_STAGING_ADDR 0x4700
 
 extern IDATA uint8_t policy_slot;            /* result of the last SAVE / LOAD */
 extern IDATA uint16_t policy_generation;

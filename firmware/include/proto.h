@@ -21,6 +21,10 @@ extern uint8_t proto_error_reason;
 /* CRC-16/CCITT-FALSE with one running register: crc_acc = CRC16_INIT, then crc_feed() each byte. One
  * computation at a time (frames are parsed, built, and EEPROM records checked one after the other). */
 extern uint16_t crc_acc;
+#ifdef __SDCC
+/* its assembly touches only A, B, DPTR: callers keep their R registers */
+#pragma callee_saves crc_feed
+#endif
 void crc_feed(uint8_t byte);
 void crc_block(const XDATA uint8_t *p, uint16_t n);
 void proto_reset(void);

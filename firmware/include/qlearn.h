@@ -60,6 +60,10 @@ void qlearn_clear(void);
  * (Q3.12); the step's draws follow those */
 void qlearn_start(void);   /* from agent_config */
 void qlearn_config_potential(const XDATA uint8_t *config);  /* the CONFIG payload: grid, goal, shaping */
+#ifdef __SDCC
+/* its assembly saves R2..R7, the R registers it uses */
+#pragma callee_saves qlearn_argmax
+#endif
 uint8_t qlearn_argmax(uint8_t cell, uint8_t allowed);  /* greedy action; allowed != 0 */
 extern int16_t qlearn_best;                           /* its Q value */
 void qlearn_update(uint8_t cell, uint8_t action, int8_t reward, uint8_t next_cell, uint8_t terminal);

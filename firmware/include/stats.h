@@ -8,7 +8,9 @@
 
 extern XDATA uint8_t stats_record[EE_STATS_LEN];   /* the record, little-endian, CRC filled by stats_seal() */
 
-void stats_load(void);          /* boot: the EEPROM copy if its CRC is good, else zeros */
+/* boot: the EEPROM copy if its CRC is good, else zeros; when the read fails (no acknowledge) zeros too, but
+ * the copy is kept: stats_flush() reads it again first and writes nothing until that read succeeds */
+void stats_load(void);
 void stats_clear(void);
 void stats_seal(void);          /* recompute the CRC field */
 uint8_t stats_flush(void);      /* seal and write (unchanged pages are skipped): EE_OK / EE_FAIL */

@@ -21,12 +21,12 @@ uint8_t agent_configure(const XDATA uint8_t *payload)
 {
     uint8_t i, width = payload[CFG_OFF_WIDTH], height = payload[CFG_OFF_HEIGHT];
 
+    /* validate, then commit: a refused CONFIG leaves every table, parameter and the cell count as they were */
     if ((payload[CFG_OFF_FEATURES] & (uint8_t)~FEATURES_ALL) || width == 0 || width > MAX_GRID_SIDE || height == 0 ||
-        height > MAX_GRID_SIDE || (payload[CFG_OFF_TEMPERATURE] | payload[CFG_OFF_TEMPERATURE + 1]) == 0)
+        height > MAX_GRID_SIDE || (payload[CFG_OFF_TEMPERATURE] | payload[CFG_OFF_TEMPERATURE + 1]) == 0 ||
+        payload[CFG_OFF_GOAL] >= (uint16_t)width * height)
         return NAK_BAD_ARG;
     agent_cells = (uint16_t)width * height;
-    if (payload[CFG_OFF_GOAL] >= agent_cells)
-        return NAK_BAD_ARG;
 
     for (i = 0; i < CONFIG_LEN; i++)
         agent_config[i] = payload[i];

@@ -168,9 +168,11 @@ static uint8_t execute(void)
         result_len = HELLO_RESULT_LEN;
         return 0;
     case T_CONFIG:
+        if ((i = agent_configure(proto_rx_payload)) != 0)
+            return i; /* refused: nothing changed, the heading and the slot cache neither */
         motors_reset_heading();
         policy_forget();
-        return agent_configure(proto_rx_payload);
+        return 0;
     case T_START:
     case T_STOP:
         agent_set_mode(type == T_START ? MODE_LEARNING : MODE_BEHAVING);

@@ -9,8 +9,8 @@
 __sbit __at(P3_BIT_ADDRESS(PIN_I2C_SCL_BIT)) I2C_SCL;
 __sbit __at(P3_BIT_ADDRESS(PIN_I2C_SDA_BIT)) I2C_SDA;
 
-#define DEVICE_WRITE ((EE_I2C_ADDRESS << 1) | I2C_WRITE_BIT)
-#define DEVICE_READ ((EE_I2C_ADDRESS << 1) | I2C_READ_BIT)
+#define DEVICE_WRITE (uint8_t)((EE_I2C_ADDRESS << 1) | I2C_WRITE_BIT)
+#define DEVICE_READ (uint8_t)((EE_I2C_ADDRESS << 1) | I2C_READ_BIT)
 #define PAGE_OFFSET_MASK (EE_PAGE_SIZE - 1)
 
 static XDATA uint8_t page_copy[EE_PAGE_SIZE];
@@ -22,8 +22,9 @@ void i2c_release(void)
 }
 
 /* The bit-level I2C primitives in assembly (a third of the C size). SDA is sampled while SCL is high;
- * every SCL low phase spans at least two instructions (> 1.3 us). They use only A, B, C and DPTR: SDCC
- * assumes a naked function of the same module uses no R registers. */
+ * every SCL low phase spans at least two instructions (> 1.3 us). They use only A, B, C and DPTR, no R
+ * register: callee_saves, their callers keep their R registers across the calls. */
+#pragma callee_saves i2c_start,i2c_stop,i2c_write,i2c_read
 static void i2c_start(void) __naked
 {
     __asm

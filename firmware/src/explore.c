@@ -22,7 +22,7 @@ DATA uint16_t explore_clock;  /* direct-addressed: the step's assembly reads it 
 IDATA uint16_t prng_state;
 
 static DATA int16_t qplus[N_ACTIONS];   /* internal RAM: the step's assembly reaches it through @R0/@R1 */
-static DATA uint8_t weight[N_ACTIONS];
+static IDATA uint8_t weight[N_ACTIONS]; /* reached through @R0/@R1 only: idata leaves direct RAM to the nooverlay parameters */
 #ifdef __SDCC
 static DATA uint8_t count_row_low;       /* low byte of &n[cell][0] (fill_qplus) */
 static DATA uint16_t qplus_best;         /* max of qplus[] over the allowed actions (kept by fill_qplus) */
@@ -98,13 +98,14 @@ uint16_t prng_next(void)
 #ifdef __SDCC
 /* In assembly: it is most of the learning step's time, and SDCC's code for it took twice the 3 ms budget.
  * Same arithmetic as the C version below (which the host tests check against tests/qref.py); the emulator
- * tests compare whole learning runs with the reference. Saves every R register it uses: SDCC assumes a
- * naked function of its own module clobbers none. qplus[] and qplus_best hold Q+ in offset binary (the
+ * tests compare whole learning runs with the reference. Saves every R register it uses: callee_saves
+ * (below), explore_boltzmann's assembly keeps its state in R registers across the call. qplus[] and qplus_best hold Q+ in offset binary (the
  * sign bit flipped: Q+ + 32768 as u16), so the saturation is the carry and the maximum an unsigned
  * compare; explore_boltzmann only takes differences, which are the same. Registers: R7 allowed (rotated
  * right through C), R6 the low byte of &Q[cell][a] and of &last_tried[cell][a] (cell << 4 | 2a: both
  * tables are page-aligned), R4 and R5 their pages, R1:count_row_low &n[cell][a], R0 &qplus[a] (the loop
  * ends when it reaches qplus + 16), R3:R2 the value. */
+#pragma callee_saves fill_qplus
 static void fill_qplus(uint8_t cell, uint8_t allowed) __naked
 {
     (void)cell;
@@ -356,7 +357,11 @@ static void fill_qplus(uint8_t cell, uint8_t allowed)
 #ifdef __SDCC
 /* In assembly for the step budget, like fill_qplus (same arithmetic as the C version below).
  * R7 allowed, R6 rotating mask, R3:R2 best then the target, R5:R4 the weight sum then the running sum,
- * R1 the action. */
+ * R1 the action. It uses every R register and saves none (its callers, in other modules, save theirs:
+ * SDCC's default). It calls fill_qplus, prng_next and mul_u16_u16_hi, all callee_saves; nooverlay: SDCC
+ * cannot see those calls and would otherwise share this function's parameter with theirs. */
+#pragma save
+#pragma nooverlay
 uint8_t explore_boltzmann(uint8_t cell, uint8_t allowed) __naked
 {
     (void)cell;
@@ -417,16 +422,12 @@ uint8_t explore_boltzmann(uint8_t cell, uint8_t allowed) __naked
         mov  r6, a
         djnz r7, 00020$
 
-        push 0x04                ; target = hi16(sum * prng_next())
-        push 0x05
-        lcall _prng_next
-        pop  0x05
-        pop  0x04
+        lcall _prng_next         ; target = hi16(sum * prng_next()); keeps the R registers
         mov  _mul_u16_u16_hi_PARM_2, dpl
         mov  (_mul_u16_u16_hi_PARM_2 + 1), dph
         mov  dpl, r4
         mov  dph, r5
-        lcall _mul_u16_u16_hi    ; uses A, B, DPTR only
+        lcall _mul_u16_u16_hi    ; keeps the R registers
         mov  r3, dph             ; the first action whose cumulative weight exceeds the target:
         mov  r0, #_weight        ; target < w0 + .. + wa, i.e. target - w0 - .. - wa < 0
         mov  r1, #0
@@ -447,6 +448,7 @@ uint8_t explore_boltzmann(uint8_t cell, uint8_t allowed) __naked
         ret
     __endasm;
 }
+#pragma restore
 #else
 uint8_t explore_boltzmann(uint8_t cell, uint8_t allowed)
 {

@@ -3,8 +3,8 @@
 
 #ifdef __SDCC
 /* SDCC mcs51 calling convention (non-reentrant): first argument in DPL/DPH, the second in the function's
- * PARM_2 data location, the result in DPL/DPH. SDCC assumes a naked function of the same module uses no
- * R registers, so these use A, B, DPTR and save any R register they need. */
+ * PARM_2 data location, the result in DPL/DPH. Both are callee_saves (fixmath.h): they use A, B, DPTR and
+ * save any R register they need. */
 
 uint16_t mul_u16_u8_shr8(uint16_t x, uint8_t y) __naked
 {

@@ -46,25 +46,35 @@ static void arm_marker(void)
         reset_marker[i + MARKER_LEN] = ~(reset_marker[i] = marker_pattern[i]);
 }
 
-#if 0x10000UL - (MACHINE_CYCLES_PER_SECOND + TICKS_PER_SECOND / 2) / TICKS_PER_SECOND + TICK_ISR_RELOAD_LATENCY != \
+#if 0x10000UL - (MACHINE_CYCLES_PER_SECOND + TICKS_PER_SECOND / 2) / TICKS_PER_SECOND + TICK_STOPPED_CYCLES != \
     TICK_RELOAD_HIGH * 256UL + TICK_RELOAD_LOW
 #error "TICK_RELOAD_HIGH:LOW must equal TICK_RELOAD"
 #endif
 #ifdef __SDCC
-/* In assembly: it hits the learning step up to three times, and SDCC's version saved ACC, R0, R6, R7 and
- * PSW (45 cycles each time; this one takes 14). INC and MOV leave PSW's flags alone except the parity,
- * which the restored ACC restores. */
+/* In assembly: it hits the learning step up to three times (SDCC's version saved ACC, R0, R6, R7 and PSW:
+ * 45 cycles each time; this one takes 24). The reload is added, not written: timer 0 holds the cycles since
+ * its overflow (the interrupt's latency, longer when the serial interrupt ran first), and TL0:TH0 +=
+ * TICK_RELOAD with the timer stopped for exactly TICK_STOPPED_CYCLES puts the next overflow TICK_CYCLES
+ * after this one. PSW is saved for the ADD's flags; INC and MOV leave the rest alone. */
 void tick_isr(void) __interrupt(TF0_VECTOR) __naked
 {
     __asm
-        mov  _TL0, #TICK_RELOAD_LOW
-        mov  _TH0, #TICK_RELOAD_HIGH
         push acc
+        push psw
+        clr  _TR0                ; stopped from here ...
+        mov  a, _TL0             ; 1 cycle each up to the SETB: TICK_STOPPED_CYCLES
+        add  a, #TICK_RELOAD_LOW
+        mov  _TL0, a
+        mov  a, _TH0
+        addc a, #TICK_RELOAD_HIGH
+        mov  _TH0, a
+        setb _TR0                ; ... to here
         inc  _tick_ms            ; tick_ms++
         mov  a, _tick_ms
         jnz  00001$
         inc  (_tick_ms + 1)
     00001$:
+        pop  psw
         pop  acc
         reti
     __endasm;
@@ -72,8 +82,12 @@ void tick_isr(void) __interrupt(TF0_VECTOR) __naked
 #else
 void tick_isr(void) __interrupt(TF0_VECTOR)
 {
-    TL0 = (uint8_t)TICK_RELOAD;
-    TH0 = (uint8_t)(TICK_RELOAD >> 8);
+    uint16_t counted;
+    TR0 = 0;
+    counted = ((uint16_t)TH0 << 8 | TL0) + TICK_RELOAD; /* SDCC's code stands still longer than the assembly's */
+    TL0 = (uint8_t)counted;
+    TH0 = (uint8_t)(counted >> 8);
+    TR0 = 1;
     tick_ms++;
 }
 #endif
@@ -90,8 +104,8 @@ uint16_t tick_now(void)
 void tick_init(void)
 {
     TMOD = (TMOD & 0xF0) | TMOD_T0_MODE1;
-    TL0 = (uint8_t)TICK_RELOAD;
-    TH0 = (uint8_t)(TICK_RELOAD >> 8);
+    TL0 = (uint8_t)TICK_FIRST;
+    TH0 = (uint8_t)(TICK_FIRST >> 8);
     ET0 = 1;
     TR0 = 1;
 }

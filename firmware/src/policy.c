@@ -19,6 +19,12 @@ IDATA uint16_t policy_generation;
 static XDATA uint8_t header[EE_PAGE_SIZE];     /* a slot header, or the whole header page when saving */
 static IDATA uint8_t slots_known;              /* slot_gen reflects the EEPROM */
 static XDATA uint16_t slot_gen[SLOT_COUNT];    /* generation of each slot, 0 when it is not valid */
+/* LOAD reads a slot here and copies it into the policy image only once its CRC holds: a slot that fails,
+ * or an EEPROM that stops answering, leaves the live table as it was. Above the linker's XSEG (Makefile). */
+static XDATA AT(LOAD_STAGING_ADDR) uint8_t staging[POLICY_IMAGE_MAX];
+#if LOAD_STAGING_ADDR + POLICY_IMAGE_MAX > LAST_TRIED_ADDR
+#error "the LOAD staging buffer runs into the page-aligned tables of explore.h"
+#endif
 
 #define HEADER_U16(off) le16_get(header + (off))
 
@@ -33,9 +39,9 @@ static uint8_t newer(uint16_t a, uint16_t b)
     return a != b && (uint16_t)(a - b) < GENERATION_HALF_RANGE;
 }
 
-/* Read a slot's header and stream its data through the CRC; with store the data also lands in the policy
- * image (only when the slot's dimensions equal the CONFIG). Returns the slot's generation when it is
- * valid, 0 when it is not; check_failed is set when the EEPROM did not answer. */
+/* Read a slot's header and stream its data through the CRC; with store the data also lands in staging[]
+ * (only when the slot's dimensions equal the CONFIG). Returns the slot's generation when it is valid, 0 when
+ * it is not; check_failed is set when the EEPROM did not answer. */
 static IDATA uint8_t check_failed;
 
 static uint16_t check_slot(uint8_t slot, uint8_t store)
@@ -59,11 +65,20 @@ static uint16_t check_slot(uint8_t slot, uint8_t store)
     crc_acc = CRC16_INIT;
     crc_block(header, EE_SLOT_CRC_COVERED_HEADER);
     ee_read_flags = store ? (EE_READ_CRC | EE_READ_STORE) : EE_READ_CRC;
-    check_failed = ee_read(addr + EE_SLOT_HEADER_LEN, policy_image, HEADER_U16(SLOT_OFF_LENGTH));
+    check_failed = ee_read(addr + EE_SLOT_HEADER_LEN, staging, HEADER_U16(SLOT_OFF_LENGTH));
     ee_read_flags = EE_READ_STORE;
     if (check_failed || crc_acc != HEADER_U16(SLOT_OFF_CRC))
         return 0;
     return g;
+}
+
+/* the slot just checked is whole: it replaces the table (its length is in the header still in header[]); a
+ * leaf, so its locals stay in registers */
+static void take_staged(void)
+{
+    uint16_t i, n = header[SLOT_OFF_LENGTH] | (uint16_t)header[SLOT_OFF_LENGTH + 1] << 8;
+    for (i = 0; i != n; i++)
+        policy_image[i] = staging[i];
 }
 
 void policy_forget(void)
@@ -137,6 +152,7 @@ uint8_t policy_load(void)
         if (check_failed)
             return POLICY_EEPROM_FAIL;
         if (policy_generation) {
+            take_staged();
             explore_restamp();
             policy_slot = s;
             return POLICY_OK;

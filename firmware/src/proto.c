@@ -30,7 +30,7 @@ uint16_t crc_acc;
 #ifdef __SDCC
 /* crc_acc = (crc_acc << 4) ^ crc_nibble[(crc_acc >> 12) ^ nibble], high nibble of the byte first; in
  * assembly because SDCC's 16-bit shifts make the C version three times as large and slow. It touches only
- * A, B, DPTR and the stack: SDCC assumes a naked function in the same module uses no R registers. */
+ * A, B, DPTR and the stack: callee_saves (proto.h), its callers keep their R registers. */
 void crc_feed(uint8_t byte) __naked
 {
     (void)byte;

@@ -74,8 +74,8 @@ int16_t qlearn_best;
 
 /* argmax over the allowed actions (allowed != 0), lowest index on ties; its Q in qlearn_best */
 #ifdef __SDCC
-/* In assembly for the step budget (same choices as the C version). Saves the R registers it uses: SDCC
- * assumes a naked function of its own module (qlearn_update calls it) clobbers none. */
+/* In assembly for the step budget (same choices as the C version). Saves the R registers it uses: it is
+ * callee_saves (qlearn.h), and qlearn_update's assembly keeps its state in R registers across the call. */
 uint8_t qlearn_argmax(uint8_t cell, uint8_t allowed) __naked
 {
     (void)cell;
@@ -186,7 +186,12 @@ uint8_t qlearn_argmax(uint8_t cell, uint8_t allowed)
  * against tests/qref.py). add_sat is the signed overflow (OV) of the 16-bit sum, saturated toward the sign
  * of the addends; products with a Q0.8 factor are two MUL AB (floor(x * y / 256)). Registers: R7 cell,
  * R6 gamma then alpha, R1 action, R3:R2 target then |target - old| then the step, R5:R4 addend then old, F0
- * "target < old". Saves the R registers it uses. */
+ * "target < old". Saves the R registers it uses. It calls qlearn_argmax, which SDCC cannot see in the
+ * assembly: nooverlay keeps its parameters out of the overlay segment SDCC would otherwise share between
+ * it and qlearn_argmax (taking it for a function that calls none), so writing qlearn_argmax's parameter
+ * cannot overwrite one of these. */
+#pragma save
+#pragma nooverlay
 void qlearn_update(uint8_t cell, uint8_t action, int8_t reward, uint8_t next_cell, uint8_t terminal) __naked
 {
     (void)cell;
@@ -204,7 +209,7 @@ void qlearn_update(uint8_t cell, uint8_t action, int8_t reward, uint8_t next_cel
         push 0x06
         push 0x07
         mov  r7, dpl
-        mov  r1, _qlearn_update_PARM_2 ; action: the parameters share an overlay with those of qlearn_argmax
+        mov  r1, _qlearn_update_PARM_2 ; action
         mov  r6, _learn_gamma
         mov  r2, #0              ; target = R: +-Q_ONE or 0
         mov  r3, #0
@@ -430,6 +435,7 @@ void qlearn_update(uint8_t cell, uint8_t action, int8_t reward, uint8_t next_cel
         ret
     __endasm;
 }
+#pragma restore
 #else
 /* a + b with the result saturated to the i16 range */
 static int16_t add_sat(int16_t a, int16_t b)

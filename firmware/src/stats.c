@@ -7,6 +7,9 @@
 
 XDATA uint8_t stats_record[EE_STATS_LEN];
 static IDATA uint16_t episode_steps;
+/* stats_record is the EEPROM's copy, or zeros put there on purpose (an erased or corrupt copy, STATS_CLEAR):
+ * only then may a flush write it. 0 after a boot whose read failed: the copy is unknown, not erased. */
+static __bit record_known;
 
 static uint16_t crc_of_record(void)
 {
@@ -37,6 +40,7 @@ void stats_clear(void)
     for (i = 0; i < EE_STATS_LEN; i++)
         stats_record[i] = 0;
     episode_steps = 0;
+    record_known = 1;
     stats_seal();
 }
 
@@ -47,13 +51,23 @@ void stats_seal(void)
 
 void stats_load(void)
 {
-    episode_steps = 0;
-    if (ee_read(EE_STATS_ADDR, stats_record, EE_STATS_LEN) != EE_OK || crc_of_record() != get_u16(EE_STATS_CRC_OFF))
+    record_known = 1;
+    if (ee_read(EE_STATS_ADDR, stats_record, EE_STATS_LEN) != EE_OK) {
+        stats_clear(); /* counting starts from zeros ... */
+        record_known = 0; /* ... but a failed read is not an erased record: the EEPROM copy must survive */
+    } else if (crc_of_record() != get_u16(EE_STATS_CRC_OFF)) {
         stats_clear();
+    }
+    episode_steps = 0;
 }
 
 uint8_t stats_flush(void)
 {
+    /* the boot could not read the copy: read it again first; what was counted meanwhile gives way to it */
+    if (!record_known)
+        stats_load();
+    if (!record_known)
+        return EE_FAIL;
     stats_seal();
     return ee_write(EE_STATS_ADDR, stats_record, EE_STATS_LEN);
 }
