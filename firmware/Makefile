@@ -14,7 +14,10 @@ HEADERS := $(wildcard include/*.h)
 # (absolute), the linker's XSEG from 0x1900 (after the 6400-byte policy image) and ends at 0x46FF, below
 # LOAD's staging buffer (policy.h LOAD_STAGING_ADDR, 0x4700..0x5FFF), the page-aligned tables of explore.h
 # (0x6000..0x7EFF) and the reset-cause mailbox (0x7FFF).
-CFLAGS := -mmcs51 --model-small --std-c11 -Iinclude --opt-code-size --fomit-frame-pointer --Werror
+# zero warnings: --Werror (WERROR= builds a deliberately broken copy whose planted line leaves dead code,
+# tests/test_scenarios_replay.py)
+WERROR ?= --Werror
+CFLAGS := -mmcs51 --model-small --std-c11 -Iinclude --opt-code-size --fomit-frame-pointer $(WERROR)
 XSEG_LOC := 0x1900
 XSEG_SIZE := 0x2E00
 LDFLAGS := --code-size 8192 --iram-size 256 --xram-loc $(XSEG_LOC) --xram-size $(XSEG_SIZE)

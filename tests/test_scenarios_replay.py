@@ -78,7 +78,8 @@ def build_patched_firmware(tmp_path: Path, source: str, old: str, new: str) -> P
     text = src.read_text()
     assert text.count(old) == 1, f"{source}: the line to break is not there once; update BROKEN_FIRMWARE"
     src.write_text(text.replace(old, new))
-    p = subprocess.run(["make", "-C", str(fw), "BUILD=build", "build/robot.ihx"], capture_output=True, text=True,
+    # WERROR=: a planted line may leave dead code after it (SDCC warning 126), which --Werror refuses
+    p = subprocess.run(["make", "-C", str(fw), "BUILD=build", "WERROR=", "build/robot.ihx"], capture_output=True, text=True,
                        timeout=SDCC_BUILD_TIMEOUT_S)
     assert p.returncode == 0, p.stdout[-2000:] + p.stderr[-2000:]
     return fw / "build" / "robot.ihx"
