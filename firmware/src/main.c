@@ -52,10 +52,11 @@ static void arm_marker(void)
 #endif
 #ifdef __SDCC
 /* In assembly: it hits the learning step up to three times (SDCC's version saved ACC, R0, R6, R7 and PSW:
- * 45 cycles each time; this one takes 24). The reload is added, not written: timer 0 holds the cycles since
- * its overflow (the interrupt's latency, longer when the serial interrupt ran first), and TL0:TH0 +=
- * TICK_RELOAD with the timer stopped for exactly TICK_STOPPED_CYCLES puts the next overflow TICK_CYCLES
- * after this one. PSW is saved for the ADD's flags; INC and MOV leave the rest alone. */
+ * 45 cycles each time; this one takes 25 with its vector's LJMP, 14 when it wrote the reload). The reload
+ * is added, not written: timer 0 holds the cycles since its overflow (the interrupt's latency, longer when
+ * the serial interrupt ran first), and TL0:TH0 += TICK_RELOAD with the timer stopped for exactly
+ * TICK_STOPPED_CYCLES puts the next overflow TICK_CYCLES after this one. PSW is saved for the ADD's
+ * flags; INC and MOV leave the rest alone. */
 void tick_isr(void) __interrupt(TF0_VECTOR) __naked
 {
     __asm

@@ -112,7 +112,7 @@ def test_a_refused_config_keeps_table_size_layout_and_parameters(harness):
                               text=True).communicate("\n".join(lines) + "\n", timeout=60)
     got = out.splitlines()
     assert len(got) == len(expected)
-    for i, (line, g, e) in enumerate(zip(lines, got, expected)):
+    for i, (line, g, e) in enumerate(zip(lines, got, expected, strict=True)):
         assert g == e, f"answer {i} to {line[:40]!r}: {g[:120]!r}, expected {e[:120]!r}"
 
 
@@ -142,7 +142,7 @@ def test_a_refused_config_keeps_the_cells_and_the_heading_on_the_board():
         assert link.sensor(0, only(2), P.FLAG_EPISODE_START, ENERGY).action == 2   # east, heading east
         assert nak_reason(lambda: link.configure(config(8, 200))) == P.NAK_BAD_ARG
         for cell in (16, 40, 63):
-            assert nak_reason(lambda: link.sensor(cell, 0, 0, ENERGY)) == P.NAK_BAD_ARG, f"cell {cell}"
+            assert nak_reason(lambda c=cell: link.sensor(c, 0, 0, ENERGY)) == P.NAK_BAD_ARG, f"cell {cell}"
         assert nak_reason(lambda: link.q_read(16 * P.N_ACTIONS * 2, 16)) == P.NAK_BAD_ARG
         before = link.port.probe.motor_steps()
         assert link.sensor(1, only(4), 0, ENERGY).action == 4                      # south
