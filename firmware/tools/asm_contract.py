@@ -6,7 +6,7 @@ usage: asm_contract.py FIRMWARE_DIR     (reads FIRMWARE_DIR/src/*.c and FIRMWARE
 
 SDCC compiles a function whose body is `__asm ... __endasm` without reading the assembly, so it cannot know
 what the assembly calls or which registers it changes. What it assumes instead must be stated in the C:
-1. an assembly body that calls a function (lcall/acall _name) makes its function a caller SDCC takes for
+1. an assembly body that calls a function (lcall/acall _name, or ljmp/ajmp _name as a tail call) makes its function a caller SDCC takes for
    one that calls none, whose parameters it overlays with those of the functions that do call none (the
    callee's among them): a function with parameters and such a body needs `#pragma nooverlay`, between
    `#pragma save` before it and `#pragma restore` after it (so it applies to that function only);
@@ -29,7 +29,8 @@ from pathlib import Path
 
 PRAGMA_CALLEE_SAVES = re.compile(r"^\s*#\s*pragma\s+callee_saves\s+(.*?)\s*$")
 FUNCTION_HEAD = re.compile(r"^(?!\s)(?:static\s+)?[\w\s\*]*?\b(\w+)\s*\(([^)]*)\)\s*([^;{]*)$")
-CALL = re.compile(r"^\s*(?:[\w$]+:\s*)?[la]call\s+_(\w+)", re.I)
+# a call, or a jump to another function (a tail call: the callee returns to this function's caller)
+CALL = re.compile(r"^\s*(?:[\w$]+:\s*)?(?:[la]call|[la]jmp)\s+_(\w+)", re.I)
 # R register written by an instruction: the destination operand rN (mov, inc, dec, djnz, pop into arN is a
 # restore), the second operand of xch, or a direct write of bank 0 (0x00..0x07) or arN
 DEST = re.compile(r"^\s*(?:[\w$]+:\s*)?(mov|inc|dec|djnz|movc|movx|xrl|orl|anl|add|addc|subb)\s+(r[0-7]|ar[0-7]|0x0[0-7])\b",
