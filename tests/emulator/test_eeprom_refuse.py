@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-import rig.protocol as P
-from rig import link as L
+import rig.board.protocol as P
+from rig.board import link as L
 
 IMAGE = Path(__file__).resolve().parents[2] / "firmware" / "robot.ihx"
 ADDR = 0x1000

@@ -18,19 +18,16 @@ import re
 import shutil
 import struct
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+import rig.board.protocol as P
+from rig.board import link as L
+from rig.world.grid import World
+from tests.support import qref
+
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT / "tests"))
-
-import qref  # noqa: E402
-
-import rig.protocol as P  # noqa: E402
-from rig import link as L  # noqa: E402
-from rig.world import World  # noqa: E402
 
 IMAGE = ROOT / "firmware" / "robot.ihx"
 HOST_SOURCES = ["tests/host/harness.c"] + [f"firmware/src/{m}.c" for m in ("agent", "qlearn", "explore", "fixmath",
