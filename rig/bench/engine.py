@@ -215,7 +215,8 @@ def row_key(row: dict[str, Any]) -> tuple:
     return (row["scenario"], row["method"], row["variant"], row["firmware"], int(row["seed"]))
 
 
-def _cell(v: Any) -> str:
+def _csv_field(v: Any) -> str:
+    """A value as results.csv and episodes.csv write it."""
     if v is None:
         return ""
     if isinstance(v, bool):
@@ -246,7 +247,7 @@ def _write_csv_atomic(path: Path, columns: tuple[str, ...], rows: Iterable[dict[
         w = csv.writer(f, lineterminator="\n")
         w.writerow(columns)
         for r in rows:
-            w.writerow([_cell(r.get(c)) for c in columns])
+            w.writerow([_csv_field(r.get(c)) for c in columns])
     os.replace(tmp, path)
 
 
@@ -262,7 +263,7 @@ class _Appender:
             self.w.writerow(columns)
 
     def add(self, row: dict[str, Any]) -> None:
-        self.w.writerow([_cell(row.get(c)) for c in self.columns])
+        self.w.writerow([_csv_field(row.get(c)) for c in self.columns])
         self.f.flush()
 
     def close(self) -> None:

@@ -249,7 +249,8 @@ def _mci(d: dict[str, Any], digits: int = 0, unit: str = "") -> str:
     return text
 
 
-def _cell(summary: dict, s: str, m: str, v: str, f: str) -> dict | None:
+def _summary_cell(summary: dict, s: str, m: str, v: str, f: str) -> dict | None:
+    """The statistics of one cell of the sweep (scenario, method, variant, firmware), or None."""
     return next((c for c in summary["cells"] if (c["scenario"], c["method"], c["variant"], c["firmware"])
                  == (s, m, v, f)), None)
 
@@ -289,7 +290,7 @@ def table1_markdown(summary: dict) -> str:
                         f"{PAPER_TIME_S[(m, PAPER_EXAMPLE[s])]:.0f} s" if s in PAPER_EXAMPLE else "-" for s in sc) + " |")
                 row = []
                 for s in sc:
-                    c = _cell(summary, s, m, v, f)
+                    c = _summary_cell(summary, s, m, v, f)
                     row.append("-" if c is None else
                                f"{_mci(c['robot_time_s'], 0, ' s')}, {c['converged']}/{c['runs']} converged")
                 lines.append(f"| {m.capitalize()} (rig) | " + " | ".join(row) + " |")

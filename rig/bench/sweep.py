@@ -153,7 +153,7 @@ def parse_seeds(text: str) -> tuple[int, ...]:
             seeds = tuple(int(x) for x in text.split(","))
         except ValueError:
             raise ValueError(f"{text!r}: expected FIRST..LAST or A,B,C") from None
-    if len(set(seeds)) != len(seeds) or any(not 0 <= x <= P.SEED_MAX for x in seeds):
+    if len(set(seeds)) != len(seeds) or not all(map(P.seed_in_range, seeds)):
         raise ValueError(f"{text!r}: seeds must be distinct, in 0..{P.SEED_MAX}")
     return seeds
 
@@ -177,7 +177,7 @@ def _seeds(doc: _Doc, v: Any) -> tuple[int, ...]:
     else:
         raise doc.error("seeds", f"expected FIRST..LAST or a non-empty list of integers, got {v!r}")
     for s in seeds:
-        if not 0 <= s <= P.SEED_MAX:
+        if not P.seed_in_range(s):
             raise doc.error("seeds", f"seed {s} is outside 0..{P.SEED_MAX}")
     return tuple(seeds)
 

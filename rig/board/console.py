@@ -20,7 +20,6 @@ from rig.board.eeprom_layout import EEPROM_SIZE, Q_FRAC_BITS, Stats
 from rig.board.link import Hello, LinkError, NakError, RobotLink, RobotReset, open_port
 from rig.errors import UsageError
 
-DEFAULT_BAUD = 57600
 HEX_DUMP_WIDTH = 16
 RESET_CAUSE_NAMES = {P.RESET_POWER_ON: "POWER_ON", P.RESET_PIN: "RESET_PIN"}
 MODE_NAMES = {P.MODE_IDLE: "IDLE", P.MODE_LEARNING: "LEARNING", P.MODE_BEHAVING: "BEHAVING"}
@@ -203,7 +202,7 @@ def _through_boot(link: RobotLink, op: Callable[[], object]):
         return op()
 
 
-def probe(port: str, baud: int = DEFAULT_BAUD) -> tuple[Hello | None, str]:
+def probe(port: str, baud: int = P.DEFAULT_BAUD) -> tuple[Hello | None, str]:
     """(HELLO answer or None, what was seen) for one port, within RobotLink.hello's deadline
     (COMMAND_TIMEOUT_S: host seconds on a real port or pty, emulated on emu://)."""
     try:

@@ -257,7 +257,21 @@ class FixedFormat:
 
 Q0_8 = FixedFormat("Q0.8", 8, 0xFF)
 Q8_8 = FixedFormat("Q8.8", 8, 0xFFFF)
+# The line's baud rates: the firmware's timer-1 reload values (docs/protocol.md "Link"); the default is the
+# one a scenario gets without robot.baud, and the one of `rig send`, `rig ports`, `rig eeprom` and rig_board.
+SUPPORTED_BAUDS = (9600, 57600)
+DEFAULT_BAUD = 57600
 SEED_MAX = 0xFFFF  # CONFIG seed is a u16 (0 is replaced by 1 on the robot)
+
+
+def seed_in_range(seed: int) -> bool:
+    """A seed the robot can take (every check of a seed: CONFIG, `rig run --seed`, the runner, sweeps)."""
+    return 0 <= seed <= SEED_MAX
+
+
+def seed_problem(seed: int) -> str | None:
+    """Why a seed given to `rig run --seed` (or RunOptions.seed) cannot be used, or None."""
+    return None if seed_in_range(seed) else f"{seed} is outside 0..{SEED_MAX} (the robot's seed is 16 bits)"
 
 
 def q08(x: float) -> int:
@@ -295,7 +309,7 @@ class Config:
     q_range: float = 0.0  # half-width of the random Q start (FEATURE_RANDOM_Q)
 
     def encode(self) -> bytes:
-        if not 0 <= self.seed <= SEED_MAX:
+        if not seed_in_range(self.seed):
             raise ValueError(f"seed {self.seed} does not fit the robot's u16 (0..{SEED_MAX})")
         mu = q88(self.mu)
         return struct.pack(

@@ -6,7 +6,8 @@ or no answer (one line naming the port and the problem).
 
 from __future__ import annotations
 
-from rig.board.console import COMMANDS, DEFAULT_BAUD, ConsoleError, describe_hello, found_ports, probe, send
+from rig.board.console import COMMANDS, ConsoleError, describe_hello, found_ports, probe, send
+from rig.board.protocol import DEFAULT_BAUD
 from rig.cli.exits import EXIT_NAK, EXIT_OK
 from rig.errors import LinkError, UsageError
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from rig.board.console import DEFAULT_BAUD
+from rig.board.protocol import DEFAULT_BAUD
 from rig.cli.exits import EXIT_OK
 from rig.cli.parser import Parser
 from rig.errors import LinkError, UsageError

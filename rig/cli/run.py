@@ -33,13 +33,13 @@ def _probability(text: str) -> float:
 
 
 def _seed(text: str) -> int:
-    from rig.board.protocol import SEED_MAX
+    from rig.board.protocol import seed_problem
     try:
         v = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 0 <= v <= SEED_MAX:
-        raise argparse.ArgumentTypeError(f"{v} is outside 0..{SEED_MAX} (the robot's seed is 16 bits)")
+    if problem := seed_problem(v):
+        raise argparse.ArgumentTypeError(problem)
     return v
 
 
@@ -90,16 +90,6 @@ class RichReporter:
 
 def cmd_run(args) -> int:
     from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-    from rich.table import Table
-
-    from rig.run import RunOptions, run_scenario
-    from rig.run.runfiles import output_paths
-    from rig.view.rerun_view import (
-        mcap_to_rrd,  # imported already: build_parser registers every SUBCOMMANDS module
-    )
-
-    plots = importlib.import_module("rig.view.plots")
 
     sc = load_scenario(args.scenario)
     if args.baud is not None and args.port is None:
@@ -107,98 +97,135 @@ def cmd_run(args) -> int:
     out = Path(args.out) if args.out else DEFAULT_LOG_DIR / f"{sc.name}.mcap"
     if out.suffix != ".mcap":
         raise UsageError(f"rig run: --out {out}: the log must be a .mcap file")
-    methods = sc.learning.methods
-    comparison = len(methods) > 1
     console = Console(stderr=False)
-    results = []
-    curves = []   # the curve collector of each run
-    for method in methods:
-        opts = RunOptions(out=output_paths(out, method, comparison), port=args.port, baud=args.baud,
-                          seed=args.seed, power=args.power, logging=not args.no_log,
-                          eeprom=Path(args.eeprom) if args.eeprom else None,
-                          line_noise=args.line_noise, line_seed=args.line_seed)
-        label = f"{sc.name} [{method}]"
-        with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("steps {task.fields[steps]}"),
-                      TextColumn("reward {task.fields[reward]}"), TextColumn("battery {task.fields[battery]}"),
-                      TimeElapsedColumn(), console=console, transient=True,
-                      disable=not console.is_terminal) as progress:
-            reporter = RichReporter(progress, label, curves=plots.CurveCollector())
-            try:
-                res = run_scenario(sc, method, opts, reporter)
-            except RigError as e:  # an image, a place or a board that cannot be used
-                raise UsageError(f"rig run: {e}") from None
+    comparison = len(sc.learning.methods) > 1
+    results, curves = [], []   # each method's result and curve collector
+    for method in sc.learning.methods:
+        res, reporter = _run_method(args, sc, method, out, comparison, console)
         results.append(res)
         curves.append(reporter.curves)
-        if args.rrd and res.log_path is not None:
-            rrd = Path(args.rrd)
-            if comparison:
-                rrd = rrd.with_name(f"{rrd.stem}-{method}{rrd.suffix}")
-            mcap_to_rrd(res.log_path, rrd)
-            res.summary["rrd"] = str(rrd)
-        if res.log_path is not None:  # the PNG next to each log (rig/view/plots.py), from the run's messages
-            try:
-                res.summary["png"] = str(plots.plot_curves(reporter.curves.curves(res.log_path, sc.name, method),
-                                                           plots.png_path_for(res.log_path)))
-            except plots.PlotError as e:
-                console.print(f"[yellow]no plot: {e}[/yellow]")
+        _run_outputs(args, sc, res, reporter, comparison, console)
     if comparison and all(r.log_path is not None for r in results):
-        try:
-            comparison_png = plots.plot_comparison_curves(
-                [c.curves(r.log_path, sc.name, r.method) for c, r in zip(curves, results, strict=True)],
-                out.with_name(f"{out.stem}-comparison.png"))
-        except plots.PlotError as e:
-            console.print(f"[yellow]no comparison plot: {e}[/yellow]")
-        else:
-            for r in results:
-                r.summary["comparison_png"] = str(comparison_png)
-
+        _comparison_plot(sc, results, curves, out, console)
     for res in results:
-        s = res.summary
-        t = Table(title=f"{res.scenario} [{res.method}]: {'PASS' if res.ok else 'FAIL'}", show_header=False)
-        t.add_column("what")
-        t.add_column("value", overflow="fold")  # paths are shown whole, folded, never cut
-        if s:
-            t.add_row("episodes / learning steps", f"{s['episodes']} / {s['steps']}")
-            t.add_row("robot time", _fmt(s["robot_time_s"], " s"))
-            t.add_row("convergence", "not reached" if s["converged_episode"] is None else
-                      f"after episode {s['converged_episode']}, {s['converged_steps']} steps, "
-                      f"{_fmt(s['converged_time_s'], ' s')} robot time")
-            t.add_row("evaluation path / shortest", f"{_fmt(s['eval_path_length'])} / {_fmt(s['shortest_path_length'])}")
-            t.add_row("collisions (learning / last evaluation)",
-                      f"{s['learning_collisions']} / {_fmt(s['eval_collisions'])}")
-            t.add_row("power cycles", str(s["power_cycles"]))
-            t.add_row("max step_cycles", str(s["max_step_cycles"]))
-            k = s["link"]
-            t.add_row("link: retried commands / resends", f"{k['retried_commands']} / {k['resends']}"
-                      f" (lost {k['timeouts']}, damaged answers {k['corrupt_frames'] + k['truncated_frames']}, "
-                      f"damaged commands {k['line_naks']})")
-        for v in res.expectations:
-            t.add_row(VERDICT_MARKUP[v.state] + v.name, v.detail)
-        t.add_row("log", str(res.log_path) if res.log_path else "(logging off)")
-        if res.eeprom_path:
-            t.add_row("EEPROM file", str(res.eeprom_path))
-        for key, what in (("rrd", "rerun recording"), ("png", "plot"), ("comparison_png", "comparison plot")):
-            if key in s:
-                t.add_row(what, s[key])
-        console.print(t)
+        console.print(_result_table(res))
         if res.log_path:  # once more unwrapped, for scripts and narrow terminals
             console.print(f"log: {res.log_path}", soft_wrap=True, highlight=False)
     if comparison:
-        t = Table(title=f"{sc.name}: methods compared (the paper's Table 1)")
-        for col in ("method", "converged after episode", "steps to convergence", "robot time to convergence",
-                    "evaluation path / shortest"):
-            t.add_column(col)
-        for res in results:
-            s = res.summary
-            t.add_row(res.method, _fmt(s.get("converged_episode")), _fmt(s.get("converged_steps")),
-                      _fmt(s.get("converged_time_s"), " s"),
-                      f"{_fmt(s.get('eval_path_length'))} / {_fmt(s.get('shortest_path_length'))}")
-        console.print(t)
+        console.print(_comparison_table(sc, results))
     failed = [f"{r.method}: {n}" for r in results for n in r.failed]
     if failed:
         print(f"rig run: FAILED: {', '.join(failed)}", file=sys.stderr)
         return EXIT_FAILED
     return EXIT_OK
+
+
+def _run_method(args, sc, method: str, out: Path, comparison: bool, console):
+    """One method's run behind the progress bar: (its RunResult, the reporter that collected its curves)."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from rig.run import RunOptions, run_scenario
+    from rig.run.runfiles import output_paths
+
+    plots = importlib.import_module("rig.view.plots")
+    opts = RunOptions(out=output_paths(out, method, comparison), port=args.port, baud=args.baud,
+                      seed=args.seed, power=args.power, logging=not args.no_log,
+                      eeprom=Path(args.eeprom) if args.eeprom else None,
+                      line_noise=args.line_noise, line_seed=args.line_seed)
+    label = f"{sc.name} [{method}]"
+    with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("steps {task.fields[steps]}"),
+                  TextColumn("reward {task.fields[reward]}"), TextColumn("battery {task.fields[battery]}"),
+                  TimeElapsedColumn(), console=console, transient=True,
+                  disable=not console.is_terminal) as progress:
+        reporter = RichReporter(progress, label, curves=plots.CurveCollector())
+        try:
+            return run_scenario(sc, method, opts, reporter), reporter
+        except RigError as e:  # an image, a place or a board that cannot be used
+            raise UsageError(f"rig run: {e}") from None
+
+
+def _run_outputs(args, sc, res, reporter: RichReporter, comparison: bool, console) -> None:
+    """The rerun recording (--rrd) and the PNG next to the log, named in the run's summary."""
+    from rig.view.rerun_view import (
+        mcap_to_rrd,  # imported already: build_parser registers every SUBCOMMANDS module
+    )
+
+    plots = importlib.import_module("rig.view.plots")
+    if args.rrd and res.log_path is not None:
+        rrd = Path(args.rrd)
+        if comparison:
+            rrd = rrd.with_name(f"{rrd.stem}-{res.method}{rrd.suffix}")
+        mcap_to_rrd(res.log_path, rrd)
+        res.summary["rrd"] = str(rrd)
+    if res.log_path is not None:  # the PNG next to each log (rig/view/plots.py), from the run's messages
+        try:
+            res.summary["png"] = str(plots.plot_curves(reporter.curves.curves(res.log_path, sc.name, res.method),
+                                                       plots.png_path_for(res.log_path)))
+        except plots.PlotError as e:
+            console.print(f"[yellow]no plot: {e}[/yellow]")
+
+
+def _comparison_plot(sc, results: list, curves: list, out: Path, console) -> None:
+    plots = importlib.import_module("rig.view.plots")
+    try:
+        comparison_png = plots.plot_comparison_curves(
+            [c.curves(r.log_path, sc.name, r.method) for c, r in zip(curves, results, strict=True)],
+            out.with_name(f"{out.stem}-comparison.png"))
+    except plots.PlotError as e:
+        console.print(f"[yellow]no comparison plot: {e}[/yellow]")
+    else:
+        for r in results:
+            r.summary["comparison_png"] = str(comparison_png)
+
+
+def _result_table(res):
+    """One run: its summary, its expectations and its files."""
+    from rich.table import Table
+
+    s = res.summary
+    t = Table(title=f"{res.scenario} [{res.method}]: {'PASS' if res.ok else 'FAIL'}", show_header=False)
+    t.add_column("what")
+    t.add_column("value", overflow="fold")  # paths are shown whole, folded, never cut
+    if s:
+        t.add_row("episodes / learning steps", f"{s['episodes']} / {s['steps']}")
+        t.add_row("robot time", _fmt(s["robot_time_s"], " s"))
+        t.add_row("convergence", "not reached" if s["converged_episode"] is None else
+                  f"after episode {s['converged_episode']}, {s['converged_steps']} steps, "
+                  f"{_fmt(s['converged_time_s'], ' s')} robot time")
+        t.add_row("evaluation path / shortest", f"{_fmt(s['eval_path_length'])} / {_fmt(s['shortest_path_length'])}")
+        t.add_row("collisions (learning / last evaluation)",
+                  f"{s['learning_collisions']} / {_fmt(s['eval_collisions'])}")
+        t.add_row("power cycles", str(s["power_cycles"]))
+        t.add_row("max step_cycles", str(s["max_step_cycles"]))
+        k = s["link"]
+        t.add_row("link: retried commands / resends", f"{k['retried_commands']} / {k['resends']}"
+                  f" (lost {k['timeouts']}, damaged answers {k['corrupt_frames'] + k['truncated_frames']}, "
+                  f"damaged commands {k['line_naks']})")
+    for v in res.expectations:
+        t.add_row(VERDICT_MARKUP[v.state] + v.name, v.detail)
+    t.add_row("log", str(res.log_path) if res.log_path else "(logging off)")
+    if res.eeprom_path:
+        t.add_row("EEPROM file", str(res.eeprom_path))
+    for key, what in (("rrd", "rerun recording"), ("png", "plot"), ("comparison_png", "comparison plot")):
+        if key in s:
+            t.add_row(what, s[key])
+    return t
+
+
+def _comparison_table(sc, results: list):
+    """The methods side by side: the paper's Table 1."""
+    from rich.table import Table
+
+    t = Table(title=f"{sc.name}: methods compared (the paper's Table 1)")
+    for col in ("method", "converged after episode", "steps to convergence", "robot time to convergence",
+                "evaluation path / shortest"):
+        t.add_column(col)
+    for res in results:
+        s = res.summary
+        t.add_row(res.method, _fmt(s.get("converged_episode")), _fmt(s.get("converged_steps")),
+                  _fmt(s.get("converged_time_s"), " s"),
+                  f"{_fmt(s.get('eval_path_length'))} / {_fmt(s.get('shortest_path_length'))}")
+    return t
 
 
 def register(sub) -> None:

@@ -138,19 +138,20 @@ def rig_board(request) -> Iterator[Callable[..., Any]]:
     """Open a board: ``rig_board(image=None, *, eeprom=None, seed=0)`` -> RobotLink, BOOT already read. The
     emulated board runs ``image`` (default ``--rig-image``); with ``--rig-port`` it is the real board."""
     from rig.board.link import RobotLink, emu_url, open_port
+    from rig.board.protocol import DEFAULT_BAUD
     o = rig_options(request.config)
     links: list[RobotLink] = []
 
     def open_board(image: str | os.PathLike | None = None, *, eeprom: str | os.PathLike | None = None,
                    seed: int = 0) -> RobotLink:
         if o["port"]:
-            link = RobotLink(open_port(o["port"], o["baud"] or 57600))
+            link = RobotLink(open_port(o["port"], o["baud"] or DEFAULT_BAUD))
             links.append(link)
             return link
         image = image if image is not None else o["image"]
         if image is None:
             raise ValueError("rig_board: no firmware image (pass one, or --rig-image)")
-        link = RobotLink(open_port(emu_url(Path(image).resolve(), eeprom, seed), 57600))
+        link = RobotLink(open_port(emu_url(Path(image).resolve(), eeprom, seed), DEFAULT_BAUD))
         links.append(link)
         link.wait_boot()
         return link

@@ -135,7 +135,8 @@ def versions() -> dict[str, str]:
 
 
 def greedy(q: list[int]) -> list[int]:
-    return [max(range(P.N_ACTIONS), key=lambda a, c=c: (q[c * 8 + a], -a)) for c in range(len(q) // 8)]
+    return [max(range(P.N_ACTIONS), key=lambda a, c=c: (q[c * P.N_ACTIONS + a], -a))
+            for c in range(len(q) // P.N_ACTIONS)]
 
 
 def stats_dict(s: Stats) -> dict:
@@ -494,8 +495,8 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
     reused. A write error during the run ends it with RigInputError naming the file; the .partial then
     keeps every chunk completed before it."""
     fw = firmware_info(sc.robot.firmware)
-    if opts.seed is not None and not 0 <= opts.seed <= P.SEED_MAX:
-        raise RigInputError(f"--seed {opts.seed} is outside 0..{P.SEED_MAX} (the robot's seed is 16 bits)")
+    if opts.seed is not None and (problem := P.seed_problem(opts.seed)):
+        raise RigInputError(f"--seed {problem}")
     if opts.line_noise and opts.port is not None:
         raise RigInputError("--line-noise damages the emulated line; it cannot be used with --port")
     seed = opts.seed if opts.seed is not None else sc.learning.seed
@@ -514,12 +515,7 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
     else:
         url = port_desc = opts.port
     baud = opts.baud or sc.robot.baud
-    try:  # the log's header first: a disk that cannot take it fails before the board runs
-        log: L.LogWriter | L.NullLog = L.LogWriter(files.partial_log, validate=opts.validate_log) \
-            if opts.logging else L.NullLog()
-    except L.LogError as e:
-        files.abandon()
-        raise RigInputError(f"--out {opts.out}: {e}") from None
+    log = _open_log(files, opts)
     try:  # a board that cannot be opened leaves nothing behind
         board = Connection(url, baud, opts.power, ask)
     except (LinkError, PowerError) as e:
@@ -529,51 +525,80 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
     result: RunResult | None = None
     failure: str | None = None   # a write error: reported once the files are in order
     try:
-        link = board.link
-        if opts.logging:
-            link.on_tx = lambda t, b: log.message(M.SERIAL_TX.topic, t, {"hex": b.hex(), "length": len(b)})
-            link.on_rx = lambda t, b: log.message(M.SERIAL_RX.topic, t, {"hex": b.hex(), "length": len(b)})
-            link.on_retry = lambda t, d: log.message(M.LINK_HEALTH.topic, t, {"event": "retry", **d,
-                                                                               "line_faults": None})
-        log.metadata(L.META_SCENARIO, {"name": sc.name, "path": str(sc.path), "text": sc.text,
-                                       "sha256": sc.sha256, "method": method})
-        log.metadata(L.META_FIRMWARE, fw)
-        log.metadata(L.META_VERSIONS, versions())
-        log.metadata(L.META_RUN, {"board": board.caps.board, "port": port_desc, "baud": str(baud),
-                                  "power": opts.power, "seed": str(seed),
-                                  "clock_hz": str(board.clock_hz or sc.robot.clock_hz),
-                                  **({"line_noise": repr(opts.line_noise), "line_seed": str(opts.line_seed)}
-                                     if opts.line_noise else {})})
-        runner = Runner(sc, method, opts, board, log, rep)
-        try:
-            result = runner.run()
-        except RunAborted as e:
-            log.log(link.now_ns(), L.LOG_FATAL, f"run aborted: {e}")
-            result = RunResult(sc.name, method, False, [Verdict.of("run_completed", False, str(e))], {}, None, None)
-        except (LinkError, PowerError) as e:
-            log.log(link.now_ns(), L.LOG_FATAL, f"link failure: {e}")
-            raise RigInputError(f"{port_desc}: {e}") from None
-        except KeyboardInterrupt:
-            log.log(link.now_ns(), L.LOG_FATAL, "interrupted")
-            raise
+        _log_header(log, sc, method, opts, board, fw, port_desc, baud, seed)
+        result = _judged_run(Runner(sc, method, opts, board, log, rep), port_desc)
     except (L.LogError, OSError) as e:   # the log or the EEPROM file could not be written
         failure = (f"{e}" if isinstance(e, L.LogError) else
                    f"{getattr(e, 'filename', None) or 'a file'}: write failed: {e.strerror or e}") + "; the run stopped"
     finally:
-        not_saved = board.close()    # the emulated board saves its EEPROM file now
-        if not_saved and failure is None and files.keep_eeprom and files.eeprom is not None:
-            failure = f"{files.eeprom}: the EEPROM file was not saved: {not_saved}"
-        log.close()
-        write_error = getattr(log, "write_error", None)
-        if write_error:
-            result = None
-            failure = failure or f"{files.partial_log}: {write_error}; the run stopped"
-        passed = result is not None and result.ok
-        log_path, eeprom_path = files.finish(opts.logging, passed, keep_partial=bool(write_error))
-        if result is not None:
-            result.log_path, result.eeprom_path = log_path, eeprom_path
+        result, failure, log_path = _close_run(board, log, files, opts, result, failure)
     if failure is not None:
         kept = (f"; {log_path} keeps what was written (rig recover {log_path})"
                 if log_path is not None and log_path.suffix == PARTIAL_SUFFIX else "")
         raise RigInputError(failure + kept)
     return result
+
+
+def _open_log(files: RunFiles, opts: RunOptions) -> L.LogWriter | L.NullLog:
+    """The log, its header written: a disk that cannot take it fails before the board runs."""
+    try:
+        return L.LogWriter(files.partial_log, validate=opts.validate_log) if opts.logging else L.NullLog()
+    except L.LogError as e:
+        files.abandon()
+        raise RigInputError(f"--out {opts.out}: {e}") from None
+
+
+def _log_header(log, sc: Scenario, method: str, opts: RunOptions, board: Connection, fw: dict, port_desc: str,
+                baud: int, seed: int) -> None:
+    """The link's traffic to the log (with logging on), and the run's metadata records."""
+    link = board.link
+    if opts.logging:
+        link.on_tx = lambda t, b: log.message(M.SERIAL_TX.topic, t, {"hex": b.hex(), "length": len(b)})
+        link.on_rx = lambda t, b: log.message(M.SERIAL_RX.topic, t, {"hex": b.hex(), "length": len(b)})
+        link.on_retry = lambda t, d: log.message(M.LINK_HEALTH.topic, t, {"event": "retry", **d,
+                                                                           "line_faults": None})
+    log.metadata(L.META_SCENARIO, {"name": sc.name, "path": str(sc.path), "text": sc.text,
+                                   "sha256": sc.sha256, "method": method})
+    log.metadata(L.META_FIRMWARE, fw)
+    log.metadata(L.META_VERSIONS, versions())
+    log.metadata(L.META_RUN, {"board": board.caps.board, "port": port_desc, "baud": str(baud),
+                              "power": opts.power, "seed": str(seed),
+                              "clock_hz": str(board.clock_hz or sc.robot.clock_hz),
+                              **({"line_noise": repr(opts.line_noise), "line_seed": str(opts.line_seed)}
+                                 if opts.line_noise else {})})
+
+
+def _judged_run(runner: Runner, port_desc: str) -> RunResult:
+    """The runner's run; a run the robot aborted is a failed run, a link that failed is bad input."""
+    log, link = runner.log, runner.link
+    try:
+        return runner.run()
+    except RunAborted as e:
+        log.log(link.now_ns(), L.LOG_FATAL, f"run aborted: {e}")
+        return RunResult(runner.sc.name, runner.method, False, [Verdict.of("run_completed", False, str(e))], {},
+                         None, None)
+    except (LinkError, PowerError) as e:
+        log.log(link.now_ns(), L.LOG_FATAL, f"link failure: {e}")
+        raise RigInputError(f"{port_desc}: {e}") from None
+    except KeyboardInterrupt:
+        log.log(link.now_ns(), L.LOG_FATAL, "interrupted")
+        raise
+
+
+def _close_run(board: Connection, log, files: RunFiles, opts: RunOptions, result: RunResult | None,
+               failure: str | None) -> tuple[RunResult | None, str | None, Path | None]:
+    """Close the board (the emulated board saves its EEPROM file now) and the log, and put the files where
+    rig/run/runfiles.py says: (the result, or None after a write error; the failure; the log's path)."""
+    not_saved = board.close()
+    if not_saved and failure is None and files.keep_eeprom and files.eeprom is not None:
+        failure = f"{files.eeprom}: the EEPROM file was not saved: {not_saved}"
+    log.close()
+    write_error = getattr(log, "write_error", None)
+    if write_error:
+        result = None
+        failure = failure or f"{files.partial_log}: {write_error}; the run stopped"
+    passed = result is not None and result.ok
+    log_path, eeprom_path = files.finish(opts.logging, passed, keep_partial=bool(write_error))
+    if result is not None:
+        result.log_path, result.eeprom_path = log_path, eeprom_path
+    return result, failure, log_path

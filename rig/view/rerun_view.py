@@ -186,11 +186,61 @@ def _markdown_table(rows: list[tuple[str, ...]], head: tuple[str, ...]) -> str:
     return "\n".join(out)
 
 
+class _Recording:
+    """The recording being written: its stream, the timelines of the log's steps, and the rows per entity."""
+
+    def __init__(self, rec, tl: _Timelines):
+        self.rec, self.tl = rec, tl
+        self.rows: dict[str, int] = {}
+
+    def static(self, entity: str, *archetypes) -> None:
+        self.rec.log(entity, *archetypes, static=True)
+        self.rec.flush()  # one chunk per static log: the micro-batcher would group them by wall-clock timing
+        self.rows[entity] = self.rows.get(entity, 0) + 1
+
+    def columns(self, entity: str, index, cols, n: int) -> None:
+        if n == 0:
+            return
+        self.rec.send_columns(entity, indexes=index, columns=cols)
+        self.rows[entity] = self.rows.get(entity, 0) + n
+
+    def curve(self, entity: str, index, values) -> None:
+        import rerun as rr
+        self.columns(entity, index, rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)), len(values))
+
+
 def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> ConversionStats:
     """Convert one run log into a rerun recording (.rrd) with the default blueprint embedded.
     Raises ViewError (one line) for a file that is not a run log."""
     import rerun as rr
     mcap_path, rrd_path = os.fspath(mcap_path), os.fspath(rrd_path)
+    log, wmap = _run_log(mcap_path)
+    if not Path(rrd_path).parent.is_dir():
+        raise ViewError(f"{rrd_path}: the directory {Path(rrd_path).parent} does not exist")
+    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id_for(mcap_path), send_properties=False)
+    tmp = f"{rrd_path}.partial"
+    rec.save(tmp, default_blueprint=blueprint())
+    scenario = log.metadata.get(L.META_SCENARIO, {})
+    rec.send_recording_name(f"{scenario.get('name', Path(mcap_path).stem)} ({scenario.get('method', '?')})")
+    rec.flush()  # through the micro-batcher like a static log: its own chunk, before the bulk columns
+    out = _Recording(rec, _Timelines(log.topic(M.SENSORS.topic)))
+    _grid(out, wmap, scenario)
+    states = log.topic(M.WORLD_STATE.topic)
+    _steps(out, log, wmap, states)
+    _episodes(out, log)
+    _episode_paths(rec, out.tl, states, out.columns, wmap["width"])
+    _q_tables(out, log, wmap)
+    _evaluations(out, log, wmap["width"])
+    _text_logs(out, log)
+    _documents(out, log)
+    rec.flush()
+    rec.disconnect()
+    os.replace(tmp, rrd_path)
+    return ConversionStats(rrd_path, sorted(out.rows), out.rows, rec.get_recording_id() or "")
+
+
+def _run_log(mcap_path: str) -> tuple[L.LogData, dict]:
+    """The log and its world map; ViewError for a file that is not a run log."""
     try:
         log = L.read_log(mcap_path)
     except L.LogError as e:
@@ -198,36 +248,14 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
     maps = log.data(M.WORLD_MAP.topic)
     if not maps:
         raise ViewError(f"{mcap_path}: no /world/map message (not a run log, or cut before the run started)")
-    wmap = maps[0]
+    return log, maps[0]
+
+
+def _grid(out: _Recording, wmap: dict, scenario: dict) -> None:
+    """The grid, its cells, the curves' styles and the scenario text: static."""
+    import rerun as rr
+    static = out.static
     width, height = wmap["width"], wmap["height"]
-    if not Path(rrd_path).parent.is_dir():
-        raise ViewError(f"{rrd_path}: the directory {Path(rrd_path).parent} does not exist")
-    rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id_for(mcap_path), send_properties=False)
-    tmp = f"{rrd_path}.partial"
-    rec.save(tmp, default_blueprint=blueprint())
-    rows: dict[str, int] = {}
-
-    def static(entity: str, *archetypes) -> None:
-        rec.log(entity, *archetypes, static=True)
-        rec.flush()  # one chunk per static log: the micro-batcher would group them by wall-clock timing
-        rows[entity] = rows.get(entity, 0) + 1
-
-    def columns(entity: str, index, cols, n: int) -> None:
-        if n == 0:
-            return
-        rec.send_columns(entity, indexes=index, columns=cols)
-        rows[entity] = rows.get(entity, 0) + n
-
-    def curve(entity: str, index, values) -> None:
-        columns(entity, index, rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)), len(values))
-
-    scenario = log.metadata.get(L.META_SCENARIO, {})
-    rec.send_recording_name(f"{scenario.get('name', Path(mcap_path).stem)} ({scenario.get('method', '?')})")
-    rec.flush()  # through the micro-batcher like a static log: its own chunk, before the bulk columns
-    sensors = log.topic(M.SENSORS.topic)
-    tl = _Timelines(sensors)
-
-    # ---- the grid: static ----
     walls = [[(0, 0), (width, 0), (width, height), (0, height), (0, 0)]]
     grid = [[(c, 0), (c, height)] for c in range(1, width)] + [[(0, r), (width, r)] for r in range(1, height)]
     static("/world/grid/walls", rr.LineStrips2D(walls, colors=COLOR_WALL, radii=0.05, draw_order=DRAW_GRID))
@@ -255,8 +283,11 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
     if scenario.get("text"):
         static("/run/scenario", rr.TextDocument(f"```yaml\n{scenario['text']}\n```", media_type="text/markdown"))
 
-    # ---- per step: the robot, moving obstacles, energy, step cycles ----
-    states = log.topic(M.WORLD_STATE.topic)
+
+def _steps(out: _Recording, log: L.LogData, wmap: dict, states: list[L.LogMessage]) -> None:
+    """Per step: the robot, the moving obstacles, the energy and the step cycles."""
+    import rerun as rr
+    tl, columns = out.tl, out.columns
     if states:
         times = [m.log_time for m in states]
         steps = [tl.step_at(t) for t in times]
@@ -269,7 +300,8 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         heads = np.array([P.DIRECTIONS[m.data["heading"]][::-1] for m in states], dtype=np.float32) * ARROW_LENGTH
         columns("/world/robot/heading", tl.columns(times, steps, eps),
                 rr.Arrows2D.columns(origins=pos, vectors=heads), len(states))
-        curve("/curves/step/energy", tl.columns(times, steps, eps, STEP_AND_TIME), [m.data["energy"] for m in states])
+        out.curve("/curves/step/energy", tl.columns(times, steps, eps, STEP_AND_TIME),
+                  [m.data["energy"] for m in states])
         if wmap["moving"]:
             lengths = [len(m.data["moving_obstacles"]) for m in states]
             centres = [_xy(r, c) for m in states for r, c in m.data["moving_obstacles"]]
@@ -281,63 +313,82 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
     actions = log.topic(M.ACTION.topic)
     if actions:
         times = [m.log_time for m in actions]
-        curve("/curves/step/step_cycles", tl.columns(times, None, None, STEP_AND_TIME),
-              [m.data["step_cycles"] for m in actions])
+        out.curve("/curves/step/step_cycles", tl.columns(times, None, None, STEP_AND_TIME),
+                  [m.data["step_cycles"] for m in actions])
 
-    # ---- per episode: curves, the path, Q heat map and greedy policy ----
+
+def _episodes(out: _Recording, log: L.LogData) -> None:
+    """Per episode: the curves of the episode summaries."""
     summaries = log.topic(M.EPISODE_SUMMARY.topic)
     if summaries:
         times = [m.log_time for m in summaries]
         eps = [m.data["episode"] for m in summaries]
         for field, entity in (("reward_sum", "reward"), ("steps", "steps"), ("collisions", "collisions"),
                               ("battery_cycle", "battery_cycle")):
-            curve(f"/curves/episode/{entity}", tl.columns(times, None, eps, EPISODE_ONLY),
-                  [m.data[field] for m in summaries])
-    _episode_paths(rec, tl, states, columns, width)
-    qs = log.topic(M.Q_TABLE.topic)
-    if qs:
-        times = [m.log_time for m in qs]
-        eps = [m.data["episode"] for m in qs]
-        q = np.array([m.data["q"] for m in qs], dtype=np.float64).reshape(len(qs), height, width, P.N_ACTIONS) / Q_ONE
-        best = q.max(axis=3)
-        obstacles = {r * width + c for r, c in wmap["obstacles"]}
-        free = [c for c in range(width * height) if c not in obstacles]
-        lo, hi = float(best.min()), float(best.max())
-        heat = _viridis(best, lo, hi)
-        for r, c in wmap["obstacles"]:
-            heat[:, r, c] = COLOR_OBSTACLE[:3]
-        fmt = rr.components.ImageFormat(width=width, height=height, color_model="RGB", channel_datatype="U8")
-        static("/q/heatmap", rr.Image.from_fields(format=fmt, draw_order=DRAW_HEAT))
-        columns("/q/heatmap", tl.columns(times, None, eps),
-                rr.Image.columns(buffer=heat.reshape(len(qs), -1)), len(qs))
-        origins = np.array([_centre(c, width) for c in free], dtype=np.float32)
-        vec = np.array([[P.DIRECTIONS[m.data["greedy"][c]][::-1] for c in free] for m in qs],
-                       dtype=np.float32).reshape(-1, 2) * ARROW_LENGTH
-        columns("/q/policy", tl.columns(times, None, eps),
-                rr.Arrows2D.columns(origins=np.tile(origins, (len(qs), 1)), vectors=vec,
-                                    colors=np.tile(np.array(COLOR_POLICY, np.uint8), (len(qs) * len(free), 1)))
-                .partition([len(free)] * len(qs)), len(qs))
-        curve("/curves/episode/max_q", tl.columns(times, None, eps, EPISODE_ONLY), best.reshape(len(qs), -1).max(axis=1))
-        # the last table, static: the Q view shows it whatever the time cursor
-        static("/q/final/heatmap", rr.Image(heat[-1], color_model="RGB", draw_order=DRAW_HEAT))
-        static("/q/final/policy", rr.Arrows2D(origins=origins, vectors=vec[-len(free):] if free else np.zeros((0, 2)),
-                                              colors=COLOR_POLICY, draw_order=DRAW_ARROWS))
-        static("/q/range", rr.TextDocument(f"heat map: max Q over actions, {lo:.3f} (dark) .. {hi:.3f} (yellow)"))
+            out.curve(f"/curves/episode/{entity}", out.tl.columns(times, None, eps, EPISODE_ONLY),
+                      [m.data[field] for m in summaries])
 
+
+def _q_tables(out: _Recording, log: L.LogData, wmap: dict) -> None:
+    """Per episode: the Q heat map (max Q over actions) and the greedy policy; the last table static."""
+    import rerun as rr
+    qs = log.topic(M.Q_TABLE.topic)
+    if not qs:
+        return
+    tl, columns, static = out.tl, out.columns, out.static
+    width, height = wmap["width"], wmap["height"]
+    times = [m.log_time for m in qs]
+    eps = [m.data["episode"] for m in qs]
+    q = np.array([m.data["q"] for m in qs], dtype=np.float64).reshape(len(qs), height, width, P.N_ACTIONS) / Q_ONE
+    best = q.max(axis=3)
+    obstacles = {r * width + c for r, c in wmap["obstacles"]}
+    free = [c for c in range(width * height) if c not in obstacles]
+    lo, hi = float(best.min()), float(best.max())
+    heat = _viridis(best, lo, hi)
+    for r, c in wmap["obstacles"]:
+        heat[:, r, c] = COLOR_OBSTACLE[:3]
+    fmt = rr.components.ImageFormat(width=width, height=height, color_model="RGB", channel_datatype="U8")
+    static("/q/heatmap", rr.Image.from_fields(format=fmt, draw_order=DRAW_HEAT))
+    columns("/q/heatmap", tl.columns(times, None, eps),
+            rr.Image.columns(buffer=heat.reshape(len(qs), -1)), len(qs))
+    origins = np.array([_centre(c, width) for c in free], dtype=np.float32)
+    vec = np.array([[P.DIRECTIONS[m.data["greedy"][c]][::-1] for c in free] for m in qs],
+                   dtype=np.float32).reshape(-1, 2) * ARROW_LENGTH
+    columns("/q/policy", tl.columns(times, None, eps),
+            rr.Arrows2D.columns(origins=np.tile(origins, (len(qs), 1)), vectors=vec,
+                                colors=np.tile(np.array(COLOR_POLICY, np.uint8), (len(qs) * len(free), 1)))
+            .partition([len(free)] * len(qs)), len(qs))
+    out.curve("/curves/episode/max_q", tl.columns(times, None, eps, EPISODE_ONLY),
+              best.reshape(len(qs), -1).max(axis=1))
+    # the last table, static: the Q view shows it whatever the time cursor
+    static("/q/final/heatmap", rr.Image(heat[-1], color_model="RGB", draw_order=DRAW_HEAT))
+    static("/q/final/policy", rr.Arrows2D(origins=origins, vectors=vec[-len(free):] if free else np.zeros((0, 2)),
+                                          colors=COLOR_POLICY, draw_order=DRAW_ARROWS))
+    static("/q/range", rr.TextDocument(f"heat map: max Q over actions, {lo:.3f} (dark) .. {hi:.3f} (yellow)"))
+
+
+def _evaluations(out: _Recording, log: L.LogData, width: int) -> None:
+    """The greedy evaluations: their curves and paths."""
+    import rerun as rr
     evals = log.topic(M.EVALUATION.topic)
-    if evals:
-        times = [m.log_time for m in evals]
-        eps = [m.data["after_episode"] for m in evals]
-        for field, entity in (("path_length", "path_length"), ("shortest_path_length", "shortest"),
-                              ("collisions", "collisions")):
-            curve(f"/curves/evaluation/{entity}", tl.columns(times, None, eps, EPISODE_ONLY),
+    if not evals:
+        return
+    times = [m.log_time for m in evals]
+    eps = [m.data["after_episode"] for m in evals]
+    for field, entity in (("path_length", "path_length"), ("shortest_path_length", "shortest"),
+                          ("collisions", "collisions")):
+        out.curve(f"/curves/evaluation/{entity}", out.tl.columns(times, None, eps, EPISODE_ONLY),
                   [m.data[field] if m.data[field] is not None else np.nan for m in evals])
-        strips = [[_centre(c, width) for c in m.data["path"]] for m in evals]
-        columns("/world/path/evaluation", tl.columns(times, None, eps),
+    strips = [[_centre(c, width) for c in m.data["path"]] for m in evals]
+    out.columns("/world/path/evaluation", out.tl.columns(times, None, eps),
                 rr.LineStrips2D.columns(strips=strips, colors=np.tile(np.array(COLOR_EVAL, np.uint8), (len(evals), 1)),
                                         radii=np.full(len(evals), PATH_RADIUS * 1.5, np.float32)), len(evals))
 
-    # ---- text logs: the rig's messages, power events, serial traffic ----
+
+def _text_logs(out: _Recording, log: L.LogData) -> None:
+    """Text logs: the rig's messages, the power events, the serial traffic."""
+    import rerun as rr
+    columns, tl = out.columns, out.tl
     _text_log(rr, columns, tl, "/log/rig", [
         (m.log_time, LEVEL_NAMES.get(m.data["level"], "INFO"), m.data["message"]) for m in log.topic(M.RIG_LOG.topic)])
     _text_log(rr, columns, tl, "/log/power", [
@@ -346,7 +397,10 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
     for topic, entity in ((M.SERIAL_TX.topic, "/log/serial/tx"), (M.SERIAL_RX.topic, "/log/serial/rx")):
         _text_log(rr, columns, tl, entity, [(m.log_time, "TRACE", m.data["hex"]) for m in log.topic(topic)])
 
-    # ---- documents: EEPROM statistics, expectations, summary ----
+
+def _documents(out: _Recording, log: L.LogData) -> None:
+    """Documents: the EEPROM statistics at each check, the expectations and the run summary."""
+    import rerun as rr
     stats = log.topic(M.EEPROM_STATS.topic)
     if stats:
         docs = []
@@ -358,9 +412,9 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
             docs.append(f"### {d['when']} (battery cycle {d['battery_cycle']}): {verdict}\n\n{table}\n\n"
                         f"statistics record CRC {'ok' if d['robot'].get('crc_ok') else 'BAD'}")
         times = [m.log_time for m in stats]
-        columns(M.EEPROM_STATS.topic,  # the entity is named after its channel
-                tl.columns(times), rr.TextDocument.columns(
-            text=docs, media_type=["text/markdown"] * len(docs)), len(docs))
+        out.columns(M.EEPROM_STATS.topic,  # the entity is named after its channel
+                    out.tl.columns(times), rr.TextDocument.columns(
+                        text=docs, media_type=["text/markdown"] * len(docs)), len(docs))
     expectations = log.data(M.EXPECTATION.topic)
     summary = log.data(M.RUN_SUMMARY.topic)
     if expectations or summary:
@@ -373,12 +427,8 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
                 [(e["name"], "ok" if e["ok"] else "FAILED", e["detail"]) for e in expectations],
                 ("expectation", "result", "detail")))
         t_end = max(m.log_time for m in log.messages)
-        columns("/run/result", tl.columns([t_end]), rr.TextDocument.columns(
+        out.columns("/run/result", out.tl.columns([t_end]), rr.TextDocument.columns(
             text=["\n\n".join(parts)], media_type=["text/markdown"]), 1)
-    rec.flush()
-    rec.disconnect()
-    os.replace(tmp, rrd_path)
-    return ConversionStats(rrd_path, sorted(rows), rows, rec.get_recording_id() or "")
 
 
 def _episode_paths(rec, tl: _Timelines, states: list[L.LogMessage], columns, width: int) -> None:

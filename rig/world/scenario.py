@@ -21,7 +21,6 @@ from rig.board.mcu import CLOCK_HZ, STEP_BUDGET_CYCLES
 from rig.errors import UsageError
 from rig.world.grid import Cell, MovingObstacle, World, WorldError, parse_ascii_map
 
-SUPPORTED_BAUDS = (9600, 57600)  # the firmware's timer-1 reload values (docs/protocol.md "Link")
 DEFAULT_EVAL_STEP_FACTOR = 2  # an evaluation may take this many times the shortest path before it fails
 # A battery must at least carry the robot a few moves past its reserve (rig.world.grid.BATTERY_RESERVE).
 MIN_BATTERY_CAPACITY = 20
@@ -315,7 +314,8 @@ class _Section:
         return _Section(self.doc, self.raw(key, ... if required else None), self.sub(key), known, required)
 
 
-def _cell(doc: _Doc, v: Any, path: str, width: int, height: int) -> Cell:
+def _grid_cell(doc: _Doc, v: Any, path: str, width: int, height: int) -> Cell:
+    """A [row, col] of the scenario file as a cell of the grid (an error naming its place otherwise)."""
     if (not isinstance(v, list) or len(v) != 2 or any(isinstance(x, bool) or not isinstance(x, int) for x in v)):
         raise doc.error(path, f"expected [row, col], got {v!r}")
     r, c = v
@@ -364,15 +364,15 @@ def _world(doc: _Doc, s: _Section) -> WorldSpec:
         obs = s.raw("obstacles", [])
         if not isinstance(obs, list):
             raise doc.error(s.sub("obstacles"), "expected a list of [row, col]")
-        obstacles = [_cell(doc, o, f"{s.sub('obstacles')}[{i}]", width, height) for i, o in enumerate(obs)]
+        obstacles = [_grid_cell(doc, o, f"{s.sub('obstacles')}[{i}]", width, height) for i, o in enumerate(obs)]
     if s.has("start") or start is None:
         if start is not None:
             raise doc.error(s.sub("start"), "the map already has a start 'S'")
-        start = _cell(doc, s.raw("start"), s.sub("start"), width, height)
+        start = _grid_cell(doc, s.raw("start"), s.sub("start"), width, height)
     if s.has("goal") or goal is None:
         if goal is not None:
             raise doc.error(s.sub("goal"), "the map already has a goal 'G'")
-        goal = _cell(doc, s.raw("goal"), s.sub("goal"), width, height)
+        goal = _grid_cell(doc, s.raw("goal"), s.sub("goal"), width, height)
     for i, o in enumerate(obstacles):
         if o in (start, goal):
             raise doc.error(f"{s.sub('obstacles')}[{i}]" if s.has("obstacles") else s.sub("map"),
@@ -387,7 +387,7 @@ def _world(doc: _Doc, s: _Section) -> WorldSpec:
         cells = ms.raw("path")
         if not isinstance(cells, list) or not cells:
             raise doc.error(ms.sub("path"), "expected a non-empty list of [row, col]")
-        path = tuple(_cell(doc, c, f"{ms.sub('path')}[{j}]", width, height) for j, c in enumerate(cells))
+        path = tuple(_grid_cell(doc, c, f"{ms.sub('path')}[{j}]", width, height) for j, c in enumerate(cells))
         moving.append(MovingObstacle(path, ms.int("period_steps", 1, lo=1, hi=1000),
                                      ms.str("mode", "loop", choices=("loop", "bounce"))))
     spec = WorldSpec(width, height, start, goal, tuple(obstacles), tuple(moving))
@@ -537,9 +537,9 @@ def parse_scenario(text: str, filename: str = "<scenario>", base_dir: Path | Non
     clock = r.int("clock_hz", CLOCK_HZ, lo=1)
     if clock != CLOCK_HZ:
         raise doc.error(r.sub("clock_hz"), f"the firmware's baud divisors assume {CLOCK_HZ} Hz, got {clock}")
-    baud = r.int("baud", 57600)
-    if baud not in SUPPORTED_BAUDS:
-        raise doc.error(r.sub("baud"), f"{baud} is not a firmware baud rate ({', '.join(map(str, SUPPORTED_BAUDS))})")
+    baud = r.int("baud", P.DEFAULT_BAUD)
+    if baud not in P.SUPPORTED_BAUDS:
+        raise doc.error(r.sub("baud"), f"{baud} is not a firmware baud rate ({', '.join(map(str, P.SUPPORTED_BAUDS))})")
     eeprom = r.str("eeprom", "fresh")
     robot = RobotSpec((base / fw), clock, baud, eeprom if eeprom == "fresh" else str(base / eeprom))
     learning = _learning(doc, top.section("learning", LEARNING))
