@@ -7,6 +7,7 @@ from __future__ import annotations
 import io
 import json
 import os
+from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
@@ -14,6 +15,36 @@ from rig.log.format import MESSAGE_ENCODING, META_TIME, SCHEMA_ENCODING, LogErro
 
 if TYPE_CHECKING:
     from mcap.records import Schema
+
+
+class Records:
+    """The MCAP records of a file's bytes in order (chunks opened, CRCs checked), up to the first incomplete or
+    damaged record: the one read loop of the log's readers (read_log, rig recover). ``error`` is what
+    ended the readable part, None when the data ended where a record did."""
+
+    def __init__(self, raw: bytes):
+        self._raw = raw
+        self.error: Exception | None = None
+
+    @property
+    def stopped(self) -> str:
+        """What ended the readable part, one line ('' when nothing did)."""
+        e = self.error
+        return "" if e is None else f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
+
+    def __iter__(self) -> Iterator[Any]:
+        from mcap.stream_reader import StreamReader
+
+        records = StreamReader(io.BytesIO(self._raw), validate_crcs=True).records
+        while True:
+            try:
+                record = next(records)
+            except StopIteration:
+                return
+            except Exception as e:  # noqa: BLE001 - EOF, a chunk cut in half (zstd, struct, CRC): end of data
+                self.error = e
+                return
+            yield record
 
 
 @dataclass(frozen=True)
@@ -70,7 +101,6 @@ def read_log(path: str | os.PathLike, *, validate: bool = False) -> LogData:
     file) and the first violation raises LogError. A truncated file is read up to its last complete
     record; a file that is not an MCAP log at all raises LogError."""
     from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
 
     path = os.fspath(path)
     try:
@@ -85,19 +115,8 @@ def read_log(path: str | os.PathLike, *, validate: bool = False) -> LogData:
     if validate:
         import jsonschema
     seen_footer = False
-    reader = StreamReader(io.BytesIO(raw), validate_crcs=True)
-    records = reader.records
-    while True:
-        try:
-            record = next(records)
-        except StopIteration:
-            break
-        except Exception as e:  # noqa: BLE001 - EOF, a chunk cut in half (zstd, struct, CRC): end of data
-            if not out.library and not out.profile and not schemas:
-                raise LogError(f"{path}: not an MCAP log ({type(e).__name__}: {e})") from None
-            out.truncated = True
-            out.truncation = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
-            break
+    records = Records(raw)
+    for record in records:
         if isinstance(record, Header):
             out.profile, out.library = record.profile, record.library
         elif isinstance(record, Schema):
@@ -140,6 +159,11 @@ def read_log(path: str | os.PathLike, *, validate: bool = False) -> LogData:
                                                  bytes(record.data)))
         elif isinstance(record, Footer):
             seen_footer = True
+    if records.error is not None:
+        if not out.library and not out.profile and not schemas:
+            raise LogError(f"{path}: not an MCAP log ({type(records.error).__name__}: {records.error})")
+        out.truncated = True
+        out.truncation = records.stopped
     if not seen_footer and not out.truncated:
         out.truncated = True
         out.truncation = "no footer"

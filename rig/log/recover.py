@@ -1,12 +1,12 @@
-"""`rig recover LOG.partial [--out LOG.mcap]`: a complete, indexed MCAP from a log whose writer died
-(docs/log-format.md, "A killed run"). The file is read record by record with mcap's StreamReader up to the
-first incomplete or damaged record; everything before it goes through mcap's Writer, which adds the chunk
-indexes, the summary and the footer, as the mcap CLI's `recover` does.
+"""A complete, indexed MCAP from a log whose writer died (`rig recover`, docs/log-format.md, "A killed run").
+The file is read with the log reader's loop (rig/log/reader.py ``Records``) up to the first incomplete or
+damaged record; everything before it goes through the rig's own MCAP writer (rig/log/mcap_writer.py, the
+one every log of the rig is written with), which adds the chunk indexes, the summary and the footer, as the
+mcap CLI's `recover` does.
 """
 
 from __future__ import annotations
 
-import io
 import os
 from dataclasses import dataclass
 from itertools import chain, count
@@ -14,6 +14,7 @@ from pathlib import Path
 
 from rig import log as L
 from rig.errors import UsageError
+from rig.log.reader import Records
 from rig.run.places import PARTIAL_SUFFIX
 from rig.run.runfiles import first_free
 
@@ -48,23 +49,14 @@ def recover(partial: Path, out: Path | None = None) -> Recovered:
     out = out or default_output(partial)
     if out.exists():
         raise RecoverError(f"--out {out}: exists (recover never replaces a file)")
-    # mcap's reader and writer are imported here: every `rig` command imports this module (rig/cli/__init__.py)
+    # mcap's records and the writer are imported here: every `rig` command imports this module (rig/cli/)
     from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
-    from mcap.writer import CompressionType, Writer
 
-    records = StreamReader(io.BytesIO(raw), validate_crcs=True).records
     header: Header | None = None
     body: list = []
-    complete, stopped = False, ""
-    while True:
-        try:
-            record = next(records)
-        except StopIteration:
-            break
-        except Exception as e:  # noqa: BLE001 - EOF, half a chunk (zstd, struct, CRC): the end of the data
-            stopped = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
-            break
+    complete = False
+    records = Records(raw)
+    for record in records:
         if isinstance(record, Header):
             header = record
         elif isinstance(record, Footer):
@@ -72,37 +64,11 @@ def recover(partial: Path, out: Path | None = None) -> Recovered:
         elif isinstance(record, Schema | Channel | Message | Metadata | Attachment):
             body.append(record)
     if header is None:
-        raise RecoverError(f"{partial}: not an MCAP log (no header: {stopped or 'empty'})")
+        raise RecoverError(f"{partial}: not an MCAP log (no header: {records.stopped or 'empty'})")
     tmp = out.with_name(out.name + ".tmp")
     try:
-        n_msg = n_att = n_meta = 0
         with open(tmp, "xb") as f:
-            w = Writer(f, chunk_size=L.CHUNK_SIZE, compression=CompressionType.ZSTD)
-            w.start(profile=header.profile, library=header.library)
-            schema_ids: dict[int, int] = {}
-            channel_ids: dict[int, int] = {}
-            for r in body:
-                if isinstance(r, Schema):
-                    if r.id not in schema_ids:
-                        schema_ids[r.id] = w.register_schema(r.name, r.encoding, r.data)
-                elif isinstance(r, Channel):
-                    if r.id not in channel_ids:
-                        channel_ids[r.id] = w.register_channel(r.topic, r.message_encoding,
-                                                               schema_ids.get(r.schema_id, 0), dict(r.metadata))
-                elif isinstance(r, Message):
-                    if r.channel_id not in channel_ids:
-                        raise RecoverError(f"{partial}: message on unknown channel id {r.channel_id}")
-                    w.add_message(channel_ids[r.channel_id], log_time=r.log_time, data=r.data,
-                                  publish_time=r.publish_time, sequence=r.sequence)
-                    n_msg += 1
-                elif isinstance(r, Metadata):
-                    w.add_metadata(r.name, dict(r.metadata))
-                    n_meta += 1
-                elif isinstance(r, Attachment):
-                    w.add_attachment(create_time=r.create_time, log_time=r.log_time, name=r.name,
-                                     media_type=r.media_type, data=r.data)
-                    n_att += 1
-            w.finish()
+            counts = _write(f, header, body, partial)
         os.replace(tmp, out)
     except FileExistsError:
         raise RecoverError(f"--out {out}: {tmp} exists (another recovery running?)") from None
@@ -115,4 +81,37 @@ def recover(partial: Path, out: Path | None = None) -> Recovered:
     except RecoverError:
         tmp.unlink(missing_ok=True)
         raise
-    return Recovered(out, n_msg, n_att, n_meta, complete, stopped)
+    return Recovered(out, *counts, complete, records.stopped)
+
+
+def _write(f, header, body: list, partial: Path) -> tuple[int, int, int]:
+    """The records of ``body`` as a complete MCAP file: (messages, attachments, metadata records) written.
+    The schemas and channels go first (the writer registers them before any message), in their order."""
+    from mcap.records import Attachment, Channel, Message, Metadata, Schema
+
+    from rig.log.mcap_writer import McapWriter
+
+    w = McapWriter(f, profile=header.profile, library=header.library, chunk_size=L.CHUNK_SIZE)
+    schema_ids: dict[int, int] = {}
+    channel_ids: dict[int, int] = {}
+    for r in body:
+        if isinstance(r, Schema) and r.id not in schema_ids:
+            schema_ids[r.id] = w.add_schema(r.name, r.encoding, bytes(r.data))
+        elif isinstance(r, Channel) and r.id not in channel_ids:
+            channel_ids[r.id] = w.add_channel(r.topic, r.message_encoding, schema_ids.get(r.schema_id, 0),
+                                              dict(r.metadata))
+    n_msg = n_att = n_meta = 0
+    for r in body:
+        if isinstance(r, Message):
+            if r.channel_id not in channel_ids:
+                raise RecoverError(f"{partial}: message on unknown channel id {r.channel_id}")
+            w.add_message(channel_ids[r.channel_id], r.log_time, bytes(r.data), r.publish_time, r.sequence)
+            n_msg += 1
+        elif isinstance(r, Metadata):
+            w.add_metadata(r.name, dict(r.metadata))
+            n_meta += 1
+        elif isinstance(r, Attachment):
+            w.add_attachment(r.name, r.media_type, bytes(r.data), log_time=r.log_time, create_time=r.create_time)
+            n_att += 1
+    w.finish()
+    return n_msg, n_att, n_meta

@@ -53,6 +53,31 @@ def test_recovering_a_complete_log_loses_nothing(tmp_path):
     assert sorted(mcap_messages(r.path)) == sorted(mcap_messages(GOLDEN))
 
 
+
+def _records_before_the_first_chunk(path: Path) -> list:
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    out = []
+    with open(path, "rb") as f:
+        for record in StreamReader(f, emit_chunks=True).records:
+            if isinstance(record, Chunk):
+                return out
+            out.append(record)
+    return out
+
+
+def test_a_recovered_log_has_the_layout_of_every_rig_log(tmp_path):
+    """One MCAP writer for every log of the rig: a recovered log starts as the run's log did (the header, the
+    schemas and channels outside any chunk, the time metadata), and recovering it again changes no byte."""
+    partial = tmp_path / "run.mcap.partial"
+    partial.write_bytes(GOLDEN.read_bytes()[:len(GOLDEN.read_bytes()) // 2])
+    first = recover(partial).path
+    assert _records_before_the_first_chunk(first) == _records_before_the_first_chunk(GOLDEN)
+    again = recover(first, tmp_path / "again.mcap").path
+    assert again.read_bytes() == first.read_bytes()
+
+
 SMALL = f"""\
 name: partial-kept
 world:
