@@ -1,6 +1,6 @@
 """The Python side of a rig run against another revision's, in interleaved process pairs (the peer: REV).
 
-    .venv/bin/python bench/host_side_pairs.py REV [--pairs N] [SCENARIO]
+    .venv/bin/python bench/host_side_pairs.py REV [--pairs N] [--startup N] [SCENARIO]
 
 Both trees (REV exported with `git archive` to a temporary directory, and this working tree) run the same
 scenario in fresh processes, alternately: each process does a warm-up run, then one run with the log and one
@@ -8,7 +8,9 @@ without, and reports its CPU time, the part inside the compiled loop (Core.run) 
 around it. On a shared machine the CPU time of a whole run varies by tens of percent; the pairs, and the
 ratio Python / loop of each run (the loop's code is the same in both trees when core.py is), are what compare.
 Prints every run, then per tree the best and the median of the Python CPU seconds and of Python / loop, with
-and without logging, and the ratio of the medians (this tree / REV).
+and without logging, and the ratio of the medians (this tree / REV). With --startup N, also N interleaved
+pairs of `rig`'s start-up alone: a fresh process imports the CLI and builds its parser (every subcommand
+module), then opens the scenario's emulated board up to its first BOOT (as bench/rig_speed.py --startup).
 
 The emulator's ahead-of-time module is copied into the exported tree when its core sources are the same
 (else that tree compiles with numba on its warm-up run).
@@ -36,8 +38,11 @@ from pathlib import Path
 import rig
 assert Path(rig.__file__).resolve().is_relative_to(Path({root!r}).resolve()), rig.__file__
 from emulator.core import Core
-from rig.run.runner import RunOptions, run_scenario
-from rig.world.scenario import load_scenario
+from rig.run import RunOptions, run_scenario
+try:
+    from rig.world.scenario import load_scenario
+except ImportError:   # a tree from before rig/ was cut into packages (16b49b7 and older)
+    from rig.scenario import load_scenario
 inside = 0.0
 run = Core.run
 def timed_run(self, *args, **kwargs):
@@ -59,6 +64,31 @@ with tempfile.TemporaryDirectory() as d:
         cpu = time.process_time() - c
         figures += [cpu, inside]
 print(*figures)
+"""
+
+# One process: `rig`'s start-up; prints the wall seconds to the parser, to the first BOOT, and its CPU seconds.
+STARTUP_CODE = """
+import sys, time
+t0 = time.perf_counter()
+sys.path.insert(0, {root!r})
+from pathlib import Path
+import rig
+assert Path(rig.__file__).resolve().is_relative_to(Path({root!r}).resolve()), rig.__file__
+from rig import cli
+cli.build_parser()
+t_parser = time.perf_counter() - t0
+try:
+    from rig.board.connection import Connection
+    from rig.board.link import emu_url
+    from rig.world.scenario import load_scenario
+except ImportError:   # a tree from before rig/ was cut into packages (16b49b7 and older)
+    from rig.connection import Connection
+    from rig.link import emu_url
+    from rig.scenario import load_scenario
+sc = load_scenario(Path({root!r}) / {scenario!r})
+board = Connection(emu_url(sc.robot.firmware, None, sc.learning.seed), sc.robot.baud, "rts", None)
+assert board.first_boot() is not None
+print(t_parser, time.perf_counter() - t0, time.process_time())
 """
 
 
@@ -85,14 +115,45 @@ def one_process(root: Path, scenario: str) -> tuple[float, float, float, float]:
     return on, on_loop, off, off_loop
 
 
+def startup_process(root: Path, scenario: str) -> tuple[float, float, float]:
+    """(wall s to the parser, wall s to the first BOOT, CPU s) of one fresh process."""
+    out = subprocess.run([sys.executable, "-c", STARTUP_CODE.format(root=str(root), scenario=scenario)], cwd=root,
+                         capture_output=True, text=True, check=True).stdout.split()
+    parser, boot, cpu = map(float, out[-3:])
+    return parser, boot, cpu
+
+
+def startup_pairs(trees: dict[str, Path], scenario: str, pairs: int, rev: str) -> None:
+    figures: dict[str, list[tuple[float, float, float]]] = {name: [] for name in trees}
+    for i in range(pairs):
+        for name, root in trees.items():
+            parser, boot, cpu = startup_process(root, scenario)
+            figures[name].append((parser, boot, cpu))
+            print(f"start-up {i + 1} {name:>12}: parser {parser:.3f} s, first BOOT {boot:.3f} s wall, "
+                  f"{cpu:.3f} s CPU", flush=True)
+    print("start-up:")
+    medians = {}
+    for name in trees:
+        columns = list(zip(*figures[name], strict=True))
+        medians[name] = [statistics.median(c) for c in columns]
+        print(f"  {name:>12}: median parser {medians[name][0]:.3f} s, first BOOT {medians[name][1]:.3f} s wall, "
+              f"{medians[name][2]:.3f} s CPU; best first BOOT {min(columns[1]):.3f} s")
+    ratios = [t / r for t, r in zip(medians["this tree"], medians[rev], strict=True)]
+    print(f"  this tree / {rev} (medians): parser {ratios[0]:.3f}, first BOOT {ratios[1]:.3f}, CPU {ratios[2]:.3f}")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("rev", help="the revision to compare with (the peer), e.g. main")
     ap.add_argument("scenario", nargs="?", default=DEFAULT_SCENARIO, help="relative to each tree's root")
     ap.add_argument("--pairs", type=int, default=6)
+    ap.add_argument("--startup", type=int, default=0, metavar="N", help="also N start-up pairs (0: none)")
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as d:
         trees = {args.rev: export(args.rev, Path(d)), "this tree": ROOT}
+        if args.startup:
+            startup_process(trees[args.rev], args.scenario)   # REV's tree compiles or loads its code once first
+            startup_pairs(trees, args.scenario, args.startup, args.rev)
         python: dict[str, dict[bool, list[float]]] = {name: {True: [], False: []} for name in trees}
         ratio: dict[str, dict[bool, list[float]]] = {name: {True: [], False: []} for name in trees}
         for i in range(args.pairs):

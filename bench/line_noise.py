@@ -31,7 +31,7 @@ from rig.board import link as L  # noqa: E402
 from rig.board import protocol as P  # noqa: E402
 from rig.board.eeprom_layout import XRAM_Q_ADDR  # noqa: E402
 from rig.log import channels as M  # noqa: E402
-from rig.run.runner import RunOptions, run_scenario  # noqa: E402
+from rig.run import RunOptions, run_scenario  # noqa: E402
 from rig.world.grid import World  # noqa: E402
 from rig.world.scenario import load_scenario  # noqa: E402
 

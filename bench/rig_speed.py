@@ -35,7 +35,7 @@ from emulator.board import Board  # noqa: E402
 from emulator.core import Core  # noqa: E402
 from emulator.jit import AOT_ENV, compiled  # noqa: E402
 from rig import log as L  # noqa: E402
-from rig.run.runner import RunOptions, run_scenario  # noqa: E402
+from rig.run import RunOptions, run_scenario  # noqa: E402
 from rig.world.scenario import load_scenario  # noqa: E402
 
 DEFAULT_SCENARIO = ROOT / "scenarios" / "paper-10x10-four-obstacles.yaml"
@@ -56,8 +56,8 @@ board = Connection(emu_url(sc.robot.firmware, None, sc.learning.seed), sc.robot.
 assert board.first_boot() is not None
 print(time.perf_counter() - t0, time.process_time())
 """
-GROUPS = (("emulator", "/emulator/"), ("logging (rig/log/writer.py, mcap, json)", "/rig/log/writer.py"),
-          ("logging (rig/log/writer.py, mcap, json)", "/mcap/"), ("logging (rig/log/writer.py, mcap, json)", "/json/"),
+GROUPS = (("emulator", "/emulator/"), ("logging (rig/log/, mcap, json)", "/rig/log/"),
+          ("logging (rig/log/, mcap, json)", "/mcap/"), ("logging (rig/log/, mcap, json)", "/json/"),
           ("link (rig/board/link.py, rig/board/protocol.py, pyserial)", "/rig/board/link.py"),
           ("link (rig/board/link.py, rig/board/protocol.py, pyserial)", "/rig/board/protocol.py"),
           ("link (rig/board/link.py, rig/board/protocol.py, pyserial)", "/serial/"),
@@ -225,7 +225,7 @@ def main() -> int:
               f"at {instructions / cpu_loop / 1e6:.1f} M/s, {1e6 * cpu_loop / ticks:.2f} us CPU per robot millisecond "
               f"(compare bench/firmware_tick.py, bench/loop_rate.py)")
         cpu_logged, cpu_writer, messages = log_writer_cpu(sc, tmp)
-        print(f"  CPU time inside the log writer (rig/log/writer.py: JSON, MCAP, zstd, Foxglove mirror): {cpu_writer:.2f} s "
+        print(f"  CPU time inside the log writer (rig/log/: JSON, MCAP, zstd, Foxglove mirror): {cpu_writer:.2f} s "
               f"of {cpu_logged:.2f} s = {100 * cpu_writer / cpu_logged:.1f}% of a run with logging, "
               f"{messages} messages ({1e6 * cpu_writer / max(messages, 1):.1f} us each; from one run: steadier "
               f"than the difference of two)")
