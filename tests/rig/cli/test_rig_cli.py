@@ -142,6 +142,16 @@ def test_console_script_entry_point(tmp_path):
     assert r.returncode == 2 and "no such scenario file" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.parametrize("module", ["rig", "rig.cli"])
+def test_python_dash_m_is_the_rig_command_and_its_usage_errors_are_one_line(module, tmp_path):
+    """`python -m rig` and `python -m rig.cli` run the CLI as a script (__main__): a subcommand's bad input
+    is still one line and exit code 2 (one UsageError class, rig/errors.py, whichever module raised it)."""
+    missing = tmp_path / "missing.mcap"
+    r = subprocess.run([sys.executable, "-m", module, "check", str(missing)], capture_output=True, text=True,
+                       cwd=ROOT)
+    assert (r.returncode, r.stdout, r.stderr) == (2, "", f"rig check: {missing}: no such log\n")
+
+
 @pytest.mark.parametrize("argv", [["--help"], ["run", "--help"], ["eeprom", "show", "--help"]])
 def test_help(argv, capsys):
     with pytest.raises(SystemExit) as e:
