@@ -17,7 +17,6 @@ from rig.errors import PowerError
 DEFAULT_OFF_TIME_S = 0.2
 
 
-
 class Power(ABC):
     name = "power"
 

@@ -22,6 +22,7 @@ STEP_UPDATE_HZ = 20  # the progress bar's step fields, at most (rich redraws it 
 VERDICT_MARKUP = {State.HOLDS: "[green]ok[/green] ", State.FAILS: "[red]FAILED[/red] ",
                   State.NOT_OBSERVABLE: "[yellow]n/a[/yellow] "}
 
+
 def _probability(text: str) -> float:
     try:
         v = float(text)

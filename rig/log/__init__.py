@@ -7,6 +7,7 @@ is defined once in its module: format.py (schemas, JSON, header strings, metadat
 records), foxglove_mirror.py, recover.py.
 """
 
+from rig.errors import LogError
 from rig.log.format import (
     ATTACHMENT_MEDIA_TYPE,
     BATCH_MESSAGES,
@@ -31,7 +32,6 @@ from rig.log.format import (
     SCHEMA_ENCODING,
     TIME_EPOCH_NS,
     TIME_EPOCH_UTC,
-    LogError,
     decode_json,
     encode_json,
     log_record,

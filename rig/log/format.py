@@ -15,8 +15,6 @@ import orjson
 from rig.errors import LogError
 from rig.log import channels as M
 
-__all__ = ["LogError"]  # the log's error, one kind of rig/errors.py (importable with the format)
-
 if TYPE_CHECKING:
     import jsonschema
 
@@ -55,8 +53,6 @@ META_VERSIONS = "versions"
 META_RUN = "run"
 META_TIME = "time"
 ATTACHMENT_MEDIA_TYPE = "application/octet-stream"
-
-
 
 
 @cache

@@ -11,7 +11,8 @@ from collections.abc import Iterator
 from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any
 
-from rig.log.format import MESSAGE_ENCODING, META_TIME, SCHEMA_ENCODING, LogError, decode_json
+from rig.errors import LogError
+from rig.log.format import MESSAGE_ENCODING, META_TIME, SCHEMA_ENCODING, decode_json
 
 if TYPE_CHECKING:
     from mcap.records import Schema

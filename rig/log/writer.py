@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 
+from rig.errors import LogError
 from rig.log import channels as M
 from rig.log.format import (
     ATTACHMENT_MEDIA_TYPE,
@@ -25,7 +26,6 @@ from rig.log.format import (
     SCHEMA_ENCODING,
     TIME_EPOCH_NS,
     TIME_EPOCH_UTC,
-    LogError,
     encode_json,
     log_record,
     schema,

@@ -53,7 +53,6 @@ def test_recovering_a_complete_log_loses_nothing(tmp_path):
     assert sorted(mcap_messages(r.path)) == sorted(mcap_messages(GOLDEN))
 
 
-
 def _records_before_the_first_chunk(path: Path) -> list:
     from mcap.records import Chunk
     from mcap.stream_reader import StreamReader
