@@ -7,7 +7,7 @@ from pathlib import Path
 from rig.board.protocol import DEFAULT_BAUD
 from rig.cli.exits import EXIT_OK
 from rig.cli.parser import Parser
-from rig.errors import LinkError, UsageError
+from rig.errors import RigError, UsageError
 
 
 def cmd_eeprom(args) -> int:
@@ -22,7 +22,7 @@ def cmd_eeprom(args) -> int:
         else:
             n = E.upload(args.port, args.baud, Path(args.file))
             print(f"{args.file}: {n} bytes written and verified")
-    except (UsageError, LinkError) as e:
+    except RigError as e:  # a file, an image or a board that cannot be used
         raise UsageError(f"rig eeprom {args.action}: {e}") from None
     return EXIT_OK
 
