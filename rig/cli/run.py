@@ -89,24 +89,36 @@ class RichReporter:
 
 
 def cmd_run(args) -> int:
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-    from rich.table import Table
-
-    from rig.run import RunOptions, run_scenario
-    from rig.run.runfiles import output_paths
-    from rig.view.rerun_view import (
-        mcap_to_rrd,  # imported already: build_parser registers every SUBCOMMANDS module
-    )
-
-    plots = importlib.import_module("rig.view.plots")
-
     sc = load_scenario(args.scenario)
     if args.baud is not None and args.port is None:
         raise UsageError("rig run: --baud needs --port (the emulated board uses the scenario's baud)")
     out = Path(args.out) if args.out else DEFAULT_LOG_DIR / f"{sc.name}.mcap"
     if out.suffix != ".mcap":
         raise UsageError(f"rig run: --out {out}: the log must be a .mcap file")
+    live = ()
+    if args.live:
+        if args.no_log:
+            raise UsageError("rig run: --live streams the log's messages; it cannot be used with --no-log")
+        from rig.view.live import open_live
+        live = (open_live(args.live),)
+        print(f"live: {live[0].where}", flush=True)
+    try:
+        return _run_methods(args, sc, out, live)
+    finally:
+        for sink in live:
+            sink.close()
+
+
+def _run_methods(args, sc, out: Path, live: tuple) -> int:
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.table import Table
+
+    from rig.run import RunOptions, run_scenario
+    from rig.run.runfiles import output_paths
+    from rig.view.rerun_view import mcap_to_rrd
+
+    plots = importlib.import_module("rig.view.plots")
     methods = sc.learning.methods
     comparison = len(methods) > 1
     console = Console(stderr=False)
@@ -116,7 +128,7 @@ def cmd_run(args) -> int:
         opts = RunOptions(out=output_paths(out, method, comparison), port=args.port, baud=args.baud,
                           seed=args.seed, power=args.power, logging=not args.no_log,
                           eeprom=Path(args.eeprom) if args.eeprom else None,
-                          line_noise=args.line_noise, line_seed=args.line_seed)
+                          line_noise=args.line_noise, line_seed=args.line_seed, live=live)
         label = f"{sc.name} [{method}]"
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("steps {task.fields[steps]}"),
                       TextColumn("reward {task.fields[reward]}"), TextColumn("battery {task.fields[battery]}"),
@@ -220,4 +232,8 @@ def register(sub) -> None:
                    help="emulated board: damage this fraction of the line's bytes (bit flipped, lost or doubled, "
                         "both directions; docs/emulator.md)")
     r.add_argument("--line-seed", type=int, default=0, metavar="N", help="seed of --line-noise (default 0)")
+    r.add_argument("--live", metavar="TARGET",
+                   help="watch the run as it goes: rerun (spawn a viewer), rerun+http://HOST:PORT/proxy (a running "
+                        "one), foxglove[://HOST:PORT] (serve its channels over Foxglove's WebSocket protocol, "
+                        "default 127.0.0.1:8765); the log is the same as without")
     r.set_defaults(func=cmd_run)

@@ -56,6 +56,8 @@ class RunOptions:
     eeprom: Path | None = None  # override the scenario's EEPROM choice
     line_noise: float | None = None  # emulated board: fraction of the line's bytes damaged (docs/emulator.md)
     line_seed: int = 0
+    # live sinks (rig/view/live.py): each log call goes to the log unchanged, then to them; () = no tap, no cost
+    live: tuple = ()
 
 
 @dataclass
@@ -520,6 +522,9 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
     except L.LogError as e:
         files.abandon()
         raise RigInputError(f"--out {opts.out}: {e}") from None
+    if opts.live:
+        from rig.view.live import LiveTap
+        log = LiveTap(log, opts.live)
     try:  # a board that cannot be opened leaves nothing behind
         board = Connection(url, baud, opts.power, ask)
     except (LinkError, PowerError) as e:

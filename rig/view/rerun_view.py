@@ -186,6 +186,32 @@ def _markdown_table(rows: list[tuple[str, ...]], head: tuple[str, ...]) -> str:
     return "\n".join(out)
 
 
+def power_text(d: dict) -> str:
+    """A /power message as one line of the /log/power text log."""
+    return " ".join(f"{k}={v}" for k, v in sorted(d.items()) if v not in (None, ""))
+
+
+def eeprom_stats_document(d: dict) -> str:
+    """An /eeprom/stats message as markdown: the robot's counts against the world's."""
+    table = _markdown_table([(k, d["robot"].get(k), d["world"][k]) for k in d["world"]], ("count", "robot", "world"))
+    verdict = "match" if d["match"] else "MISMATCH: " + "; ".join(d["mismatches"])
+    return (f"### {d['when']} (battery cycle {d['battery_cycle']}): {verdict}\n\n{table}\n\n"
+            f"statistics record CRC {'ok' if d['robot'].get('crc_ok') else 'BAD'}")
+
+
+def run_result_document(summary: dict | None, expectations: list[dict]) -> str:
+    """The /run/result document: the run summary and the expectations as markdown tables."""
+    parts = []
+    if summary:
+        parts.append("### Run summary\n\n" + _markdown_table([(k, summary[k]) for k in sorted(summary)],
+                                                              ("field", "value")))
+    if expectations:
+        parts.append("### Expectations\n\n" + _markdown_table(
+            [(e["name"], "ok" if e["ok"] else "FAILED", e["detail"]) for e in expectations],
+            ("expectation", "result", "detail")))
+    return "\n\n".join(parts)
+
+
 def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> ConversionStats:
     """Convert one run log into a rerun recording (.rrd) with the default blueprint embedded.
     Raises ViewError (one line) for a file that is not a run log."""
@@ -228,30 +254,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
     tl = _Timelines(sensors)
 
     # ---- the grid: static ----
-    walls = [[(0, 0), (width, 0), (width, height), (0, height), (0, 0)]]
-    grid = [[(c, 0), (c, height)] for c in range(1, width)] + [[(0, r), (width, r)] for r in range(1, height)]
-    static("/world/grid/walls", rr.LineStrips2D(walls, colors=COLOR_WALL, radii=0.05, draw_order=DRAW_GRID))
-    if grid:
-        static("/world/grid/lines", rr.LineStrips2D(grid, colors=COLOR_GRID, radii=0.01, draw_order=DRAW_GRID))
-    if wmap["obstacles"]:
-        static("/world/grid/obstacles", rr.Boxes2D(centers=[_xy(r, c) for r, c in wmap["obstacles"]],
-                                                   half_sizes=[(0.5, 0.5)] * len(wmap["obstacles"]),
-                                                   colors=COLOR_OBSTACLE, draw_order=DRAW_OBSTACLE))
-    for name, color, label in (("start", COLOR_START, "S"), ("goal", COLOR_GOAL, "G")):
-        static(f"/world/grid/{name}", rr.Boxes2D(centers=[_xy(*wmap[name])], half_sizes=[(0.45, 0.45)],
-                                                 colors=color, labels=[label], draw_order=DRAW_OBSTACLE))
-    if wmap["shortest_path"]:
-        static("/world/shortest_path", rr.LineStrips2D([[_centre(c, width) for c in wmap["shortest_path"]]],
-                                                       colors=COLOR_SHORTEST, radii=0.15, draw_order=DRAW_PATH))
-    # filled cells: one pixel per cell (pixel (col, row) = the cell's square), under everything else
-    cells = np.tile(np.array(COLOR_FREE, np.uint8), (height, width, 1))
-    for r, c in wmap["obstacles"]:
-        cells[r, c] = COLOR_OBSTACLE[:3]
-    cells[wmap["start"][0], wmap["start"][1]] = COLOR_START[:3]
-    cells[wmap["goal"][0], wmap["goal"][1]] = COLOR_GOAL[:3]
-    static("/world/grid/cells", rr.Image(cells, color_model="RGB", draw_order=DRAW_CELLS))
-    for entity, color in CURVE_COLORS.items():
-        static(entity, rr.SeriesLines(colors=[color], names=[entity.rsplit("/", 1)[1].replace("_", " ")]))
+    log_static_world(static, wmap)
     if scenario.get("text"):
         static("/run/scenario", rr.TextDocument(f"```yaml\n{scenario['text']}\n```", media_type="text/markdown"))
 
@@ -341,7 +344,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
     _text_log(rr, columns, tl, "/log/rig", [
         (m.log_time, LEVEL_NAMES.get(m.data["level"], "INFO"), m.data["message"]) for m in log.topic(M.RIG_LOG.topic)])
     _text_log(rr, columns, tl, "/log/power", [
-        (m.log_time, "INFO", " ".join(f"{k}={v}" for k, v in sorted(m.data.items()) if v not in (None, "")))
+        (m.log_time, "INFO", power_text(m.data))
         for m in log.topic(M.POWER.topic)])
     for topic, entity in ((M.SERIAL_TX.topic, "/log/serial/tx"), (M.SERIAL_RX.topic, "/log/serial/rx")):
         _text_log(rr, columns, tl, entity, [(m.log_time, "TRACE", m.data["hex"]) for m in log.topic(topic)])
@@ -349,14 +352,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
     # ---- documents: EEPROM statistics, expectations, summary ----
     stats = log.topic(M.EEPROM_STATS.topic)
     if stats:
-        docs = []
-        for m in stats:
-            d = m.data
-            keys = [k for k in d["world"]]
-            table = _markdown_table([(k, d["robot"].get(k), d["world"][k]) for k in keys], ("count", "robot", "world"))
-            verdict = "match" if d["match"] else "MISMATCH: " + "; ".join(d["mismatches"])
-            docs.append(f"### {d['when']} (battery cycle {d['battery_cycle']}): {verdict}\n\n{table}\n\n"
-                        f"statistics record CRC {'ok' if d['robot'].get('crc_ok') else 'BAD'}")
+        docs = [eeprom_stats_document(m.data) for m in stats]
         times = [m.log_time for m in stats]
         columns(M.EEPROM_STATS.topic,  # the entity is named after its channel
                 tl.columns(times), rr.TextDocument.columns(
@@ -364,21 +360,46 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
     expectations = log.data(M.EXPECTATION.topic)
     summary = log.data(M.RUN_SUMMARY.topic)
     if expectations or summary:
-        parts = []
-        if summary:
-            s = summary[-1]
-            parts.append("### Run summary\n\n" + _markdown_table([(k, s[k]) for k in sorted(s)], ("field", "value")))
-        if expectations:
-            parts.append("### Expectations\n\n" + _markdown_table(
-                [(e["name"], "ok" if e["ok"] else "FAILED", e["detail"]) for e in expectations],
-                ("expectation", "result", "detail")))
         t_end = max(m.log_time for m in log.messages)
         columns("/run/result", tl.columns([t_end]), rr.TextDocument.columns(
-            text=["\n\n".join(parts)], media_type=["text/markdown"]), 1)
+            text=[run_result_document(summary[-1] if summary else None, expectations)], media_type=["text/markdown"]), 1)
     rec.flush()
     rec.disconnect()
     os.replace(tmp, rrd_path)
     return ConversionStats(rrd_path, sorted(rows), rows, rec.get_recording_id() or "")
+
+
+
+def log_static_world(static, wmap: dict) -> None:
+    """The static entities of a world map (walls, grid lines, obstacles, start, goal, shortest path, filled
+    cells) and the curves' series styles, through ``static(entity, *archetypes)``: `rig view`'s conversion
+    and the live view (rig/view/live.py) draw the same."""
+    import rerun as rr
+    width, height = wmap["width"], wmap["height"]
+    walls = [[(0, 0), (width, 0), (width, height), (0, height), (0, 0)]]
+    grid = [[(c, 0), (c, height)] for c in range(1, width)] + [[(0, r), (width, r)] for r in range(1, height)]
+    static("/world/grid/walls", rr.LineStrips2D(walls, colors=COLOR_WALL, radii=0.05, draw_order=DRAW_GRID))
+    if grid:
+        static("/world/grid/lines", rr.LineStrips2D(grid, colors=COLOR_GRID, radii=0.01, draw_order=DRAW_GRID))
+    if wmap["obstacles"]:
+        static("/world/grid/obstacles", rr.Boxes2D(centers=[_xy(r, c) for r, c in wmap["obstacles"]],
+                                                   half_sizes=[(0.5, 0.5)] * len(wmap["obstacles"]),
+                                                   colors=COLOR_OBSTACLE, draw_order=DRAW_OBSTACLE))
+    for name, color, label in (("start", COLOR_START, "S"), ("goal", COLOR_GOAL, "G")):
+        static(f"/world/grid/{name}", rr.Boxes2D(centers=[_xy(*wmap[name])], half_sizes=[(0.45, 0.45)],
+                                                 colors=color, labels=[label], draw_order=DRAW_OBSTACLE))
+    if wmap["shortest_path"]:
+        static("/world/shortest_path", rr.LineStrips2D([[_centre(c, width) for c in wmap["shortest_path"]]],
+                                                       colors=COLOR_SHORTEST, radii=0.15, draw_order=DRAW_PATH))
+    # filled cells: one pixel per cell (pixel (col, row) = the cell's square), under everything else
+    cells = np.tile(np.array(COLOR_FREE, np.uint8), (height, width, 1))
+    for r, c in wmap["obstacles"]:
+        cells[r, c] = COLOR_OBSTACLE[:3]
+    cells[wmap["start"][0], wmap["start"][1]] = COLOR_START[:3]
+    cells[wmap["goal"][0], wmap["goal"][1]] = COLOR_GOAL[:3]
+    static("/world/grid/cells", rr.Image(cells, color_model="RGB", draw_order=DRAW_CELLS))
+    for entity, color in CURVE_COLORS.items():
+        static(entity, rr.SeriesLines(colors=[color], names=[entity.rsplit("/", 1)[1].replace("_", " ")]))
 
 
 def _episode_paths(rec, tl: _Timelines, states: list[L.LogMessage], columns, width: int) -> None:
