@@ -99,7 +99,7 @@ def main() -> None:
         finally:
             fox.close()
             if server is not None:
-                server.send_signal(signal.SIGINT)
+                os.killpg(server.pid, signal.SIGTERM)   # the rerun wrapper and its server
                 server.wait(20)
     base_cpu, base_wall = best[modes[0][0]]
     print(f"{sc.name}, best of {a.repeat}; every log byte-identical to the plain run's")

@@ -20,7 +20,8 @@ from rig.world.scenario import ScenarioError
 
 # the subcommands' modules, in the order `rig --help` lists them
 SUBCOMMANDS = ("rig.cli.run", "rig.cli.eeprom", "rig.cli.view", "rig.cli.check", "rig.cli.golden", "rig.cli.plot",
-               "rig.cli.recover", "rig.cli.console", "rig.cli.bench")
+               "rig.cli.recover", "rig.cli.console", "rig.cli.bench",
+               "rig.cli.compare")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import json
 import os
+import signal
 import socket
 import struct
 import subprocess
@@ -154,11 +155,11 @@ def test_rerun_server_receives_what_rig_view_makes_of_the_log(tmp_path, plain_lo
         assert conv.rows_sent["/world/robot"] == len(read_log(res.log_path).topic(M.WORLD_STATE.topic))
         time.sleep(1.0)
     finally:
-        server.send_signal(2)   # SIGINT: the server finishes the file
+        os.killpg(server.pid, signal.SIGTERM)   # the wrapper and the server (it writes as it receives)
         try:
             server.wait(20)
         except subprocess.TimeoutExpired:
-            os.killpg(server.pid, 9)
+            os.killpg(server.pid, signal.SIGKILL)
             server.wait()
     assert saved.exists()
     expected = chunks(V.mcap_to_rrd(res.log_path, tmp_path / "view.rrd").rrd_path)
