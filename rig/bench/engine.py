@@ -191,6 +191,8 @@ def run_dask(tasks: list[Task], scheduler: str) -> Iterator[TaskResult]:
         client = Client(scheduler, timeout="10s")
     except (OSError, TimeoutError) as e:
         raise BenchError(f"--scheduler {scheduler}: cannot connect: {e}") from None
+    import sys
+    print(f"Dask dashboard: {client.dashboard_link}", file=sys.stderr, flush=True)  # where to watch the runs
     try:
         futures = {client.submit(run_task, t, key=f"rig-bench-{t.key.stem()}-{os.getpid()}", pure=False): t
                    for t in tasks}

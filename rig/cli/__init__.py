@@ -14,6 +14,7 @@ import sys
 
 from emulator import one_blas_thread
 from rig.cli.exits import EXIT_BAD_INPUT, EXIT_INTERRUPTED
+from rig.cli.output import pipe_safe_stdout
 from rig.cli.parser import Parser
 from rig.errors import RigError, UsageError
 from rig.world.scenario import ScenarioError
@@ -26,17 +27,27 @@ SUBCOMMANDS = ("rig.cli.run", "rig.cli.eeprom", "rig.cli.view", "rig.cli.check",
 
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog="rig", description="Hardware-in-the-loop rig for the Q-learning mini-robot")
+    p.add_argument("--version", action="version", version=f"rig {rig_version()}")
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
     for mod in SUBCOMMANDS:  # all required: a module that fails to import must fail loudly, not vanish
         importlib.import_module(mod).register(sub)
     return p
 
 
+def rig_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+    try:
+        return version("qrobot-rig")
+    except PackageNotFoundError:   # a checkout that is not installed
+        return "unknown (not installed)"
+
+
 def main(argv: list[str] | None = None) -> int:
     one_blas_thread()   # before numpy is imported (emulator/__init__.py says why)
     try:
-        args = build_parser().parse_args(argv)
-        return args.func(args)
+        with pipe_safe_stdout():   # `rig run S | head`: a closed pipe is not a failure
+            args = build_parser().parse_args(argv)
+            return args.func(args)
     except ScenarioError as e:
         print(f"rig: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT

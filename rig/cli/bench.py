@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
 from pathlib import Path
 
 from rig.bench.engine import KEY_COLUMNS, RESULTS_CSV, BenchError, BenchOptions, TaskResult, run_sweep
 from rig.bench.sweep import RunKey, SweepError, load_sweep, parse_seeds
 from rig.cli.exits import EXIT_OK
+from rig.cli.output import PlainProgress
 from rig.errors import UsageError
 
 
@@ -37,6 +39,10 @@ def cmd_bench(args) -> int:
                         report_only=args.report_only)
     console = Console(stderr=True)
     n_runs = len(sweep.jobs())
+    plain = None if sys.stdout.isatty() else PlainProgress(f"bench {sweep.path.name}")
+    if plain is not None:
+        plain.line = lambda: plain.phase   # a run's own episodes happen in the workers
+        plain.said(f"{n_runs} runs")
     errors = 0
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
                   TextColumn("errors {task.fields[errors]}"), TimeElapsedColumn(), console=console,
@@ -50,6 +56,9 @@ def cmd_bench(args) -> int:
                 console.print(f"[yellow]{RunKey(*(res.row[c] for c in KEY_COLUMNS)).stem()}: "
                               f"{res.row['error']}[/yellow]")
             bar.update(task, total=total, completed=i, errors=errors)
+            if plain is not None:
+                plain.phase = f"{i}/{total} runs done, {errors} with an error"
+                plain.tick()
 
         try:
             summary = run_sweep(sweep, opts, progress)

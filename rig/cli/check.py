@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from rig.cli.exits import EXIT_FAILED, EXIT_OK
+from rig.cli.output import check_json
 from rig.errors import UsageError
 from rig.judge.check import CheckError, check_log
 
@@ -12,7 +13,7 @@ def cmd_check(args) -> int:
         report = check_log(args.log, args.golden, args.scenario, validate=not args.no_validate)
     except CheckError as e:
         raise UsageError(f"rig check: {e}") from None
-    print("\n".join(report.lines()))
+    print(check_json(report) if args.json else "\n".join(report.lines()))
     return EXIT_OK if report.ok else EXIT_FAILED
 
 
@@ -23,4 +24,5 @@ def register(sub) -> None:
     c.add_argument("--scenario", help="judge with this scenario file's expectations instead of the logged one")
     c.add_argument("--no-validate", action="store_true",
                    help="skip checking every message against its schema (the slow part for long logs)")
+    c.add_argument("--json", action="store_true", help="print the report as one JSON document")
     c.set_defaults(func=cmd_check)

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from rig.cli.exits import EXIT_FAILED, EXIT_OK
+from rig.cli.output import PlainProgress, run_json
 from rig.errors import RigError, UsageError
 from rig.judge.judge import State
 from rig.world.scenario import load_scenario
@@ -55,8 +56,9 @@ class RichReporter:
     """Progress bar of `rig run`: episode, steps, reward, battery; with a curve collector (rig/view/plots.py), the
     curves of the plot too (the run's messages of its channels, as the runner emits them)."""
 
-    def __init__(self, progress, label: str, clock=time.monotonic, curves=None):
+    def __init__(self, progress, label: str, clock=time.monotonic, curves=None, plain=None):
         self.progress = progress
+        self.plain = plain   # rig/cli/output.py PlainProgress: lines instead of the bar (stdout not a terminal)
         self.label = label
         self.curves = curves
         self.channels = curves.channels if curves is not None else frozenset()
@@ -67,6 +69,9 @@ class RichReporter:
     def episode_started(self, episode: int, total: int) -> None:
         self.progress.update(self.task, total=total, completed=episode - 1,
                              description=f"{self.label} episode {episode}/{total}")
+        if self.plain is not None:
+            self.plain.episode, self.plain.total, self.plain.phase = episode, total, "learning"
+            self.plain.tick()
 
     def step(self, episode: int, steps: int, reward: int, energy: int, capacity: int) -> None:
         # The emulated robot makes thousands of steps a second and rich redraws the bar 10 times a second: an
@@ -76,16 +81,25 @@ class RichReporter:
         if now < self._next_step_update:
             return
         self._next_step_update = now + 1 / STEP_UPDATE_HZ
+        if self.plain is not None:
+            self.plain.tick()
         self.progress.update(self.task, steps=steps, reward=reward, battery=f"{100 * energy / capacity:.0f}%")
 
     def message(self, text: str) -> None:
         self.progress.console.print(f"[yellow]{text}[/yellow]")
 
     def episode_ended(self, summary: dict) -> None:  # the bar moves on at the next episode_started
-        pass
+        if self.plain is not None:
+            self.plain.steps += summary["steps"]
 
     def record(self, topic: str, t_ns: int, data: dict) -> None:
         self.curves.feed(topic, t_ns, data)
+        if self.plain is not None:
+            self.plain.robot_time_s = t_ns / 1e9
+
+    def phase(self, what: str) -> None:
+        if self.plain is not None:
+            self.plain.said(what)
 
 
 def cmd_run(args) -> int:
@@ -134,7 +148,8 @@ def _run_methods(args, sc, out: Path, live: tuple) -> int:
                       TextColumn("reward {task.fields[reward]}"), TextColumn("battery {task.fields[battery]}"),
                       TimeElapsedColumn(), console=console, transient=True,
                       disable=not console.is_terminal) as progress:
-            reporter = RichReporter(progress, label, curves=plots.CurveCollector())
+            plain = None if console.is_terminal else PlainProgress(label, sys.stderr if args.json else sys.stdout)
+            reporter = RichReporter(progress, label, curves=plots.CurveCollector(), plain=plain)
             try:
                 res = run_scenario(sc, method, opts, reporter)
             except RigError as e:  # an image, a place or a board that cannot be used
@@ -164,7 +179,9 @@ def _run_methods(args, sc, out: Path, live: tuple) -> int:
             for r in results:
                 r.summary["comparison_png"] = str(comparison_png)
 
-    for res in results:
+    if args.json:
+        print(run_json(sc.name, results), flush=True)
+    for res in results if not args.json else ():
         s = res.summary
         t = Table(title=f"{res.scenario} [{res.method}]: {'PASS' if res.ok else 'FAIL'}", show_header=False)
         t.add_column("what")
@@ -195,7 +212,7 @@ def _run_methods(args, sc, out: Path, live: tuple) -> int:
         console.print(t)
         if res.log_path:  # once more unwrapped, for scripts and narrow terminals
             console.print(f"log: {res.log_path}", soft_wrap=True, highlight=False)
-    if comparison:
+    if comparison and not args.json:
         t = Table(title=f"{sc.name}: methods compared (the paper's Table 1)")
         for col in ("method", "converged after episode", "steps to convergence", "robot time to convergence",
                     "evaluation path / shortest"):
@@ -232,6 +249,8 @@ def register(sub) -> None:
                    help="emulated board: damage this fraction of the line's bytes (bit flipped, lost or doubled, "
                         "both directions; docs/emulator.md)")
     r.add_argument("--line-seed", type=int, default=0, metavar="N", help="seed of --line-noise (default 0)")
+    r.add_argument("--json", action="store_true",
+                   help="print one JSON document (every run's summary, expectations and files) instead of the tables")
     r.add_argument("--live", metavar="TARGET",
                    help="watch the run as it goes: rerun (spawn a viewer), rerun+http://HOST:PORT/proxy (a running "
                         "one), foxglove[://HOST:PORT] (serve its channels over Foxglove's WebSocket protocol, "

@@ -39,6 +39,8 @@ from rig.run.runfiles import RunFiles
 from rig.world.grid import BATTERY_RESERVE, Tally, World, reward_from_energy
 from rig.world.scenario import Scenario
 
+READING_EEPROM = "reading back EEPROM"  # Reporter.phase: the EEPROM image (32 KB over the link on a real board)
+
 
 class RunAborted(Exception):
     """The robot misbehaved so that the run cannot go on (exit code 1)."""
@@ -104,6 +106,7 @@ class Reporter:
     def message(self, text: str) -> None: ...
     def episode_ended(self, summary: dict) -> None: ...  # the /episode/summary message (logged or not)
     def record(self, topic: str, t_ns: int, data: dict) -> None: ...  # a message of `channels`
+    def phase(self, what: str) -> None: ...  # a part of the run that may take long begins ("reading back EEPROM")
 
 
 def firmware_info(path: Path) -> dict[str, str]:
@@ -337,6 +340,7 @@ class Runner:
         self.saved_tally = copy.deepcopy(self.tally)
         self.power_event("save", reason, slot=save.slot, generation=save.generation)
         self.check_stats("power_off")
+        self.rep.phase(READING_EEPROM)
         self.attach(M.eeprom_power_off(self.power_cycles + 1), self.board.eeprom_image())
         self.power_event("off", reason)
         self.log.flush()
@@ -371,6 +375,7 @@ class Runner:
 
     # ---- the run ----
     def evaluate(self) -> Evaluation:
+        self.rep.phase("evaluation")
         t0 = self.link.now_s()
         self.link.stop()
         ended, moves, path, collisions, _ = self.drive(M.EVAL, self.sc.run.eval_step_limit)
@@ -450,6 +455,7 @@ class Runner:
         return self.finish()
 
     def finish(self) -> RunResult:
+        self.rep.phase("saving the policy and checking it")
         save = self.link.save()
         self.saved_tally = copy.deepcopy(self.tally)
         self.power_event("save", "end", slot=save.slot, generation=save.generation)
@@ -458,6 +464,7 @@ class Runner:
         # the slot just saved in the EEPROM image at the end.
         self.judge.final_policy(self.read_q(via_link=True),
                                 self.read_q(via_link=False) if self.caps.has(Ability.MEMORY) else None)
+        self.rep.phase(READING_EEPROM)
         self.attach(M.EEPROM_END, self.board.eeprom_image())
         expectations = self.judge.verdicts()
         f, last, conv = self.judge.facts, (self._recent[-1] if self._recent else None), self.converged
