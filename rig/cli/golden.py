@@ -6,13 +6,14 @@ from pathlib import Path
 
 from rig.cli.exits import EXIT_FAILED, EXIT_OK
 from rig.errors import RigError, UsageError
-from rig.judge.golden import record, shipped_scenarios
+from rig.judge.golden import GOLDEN_DIR, record, shipped_scenarios
 
 
 def cmd_record_golden(args) -> int:
     paths = [Path(p) for p in args.scenarios] or shipped_scenarios()
     try:
-        results = [r for p in paths for r in record(p, force=args.force, accept_failing=args.accept_failing)]
+        results = [r for p in paths for r in record(p, force=args.force, accept_failing=args.accept_failing,
+                                                       golden_dir=Path(args.golden_dir) if args.golden_dir else GOLDEN_DIR)]
     except RigError as e:  # a scenario, an image or a board that cannot be used
         raise UsageError(f"rig record-golden: {e}") from None
     return EXIT_FAILED if any(r.status in ("refused", "failed") for r in results) else EXIT_OK
@@ -24,4 +25,6 @@ def register(sub) -> None:
     g.add_argument("--force", action="store_true", help="replace a golden log that diverges from the new run")
     g.add_argument("--accept-failing", action="store_true",
                    help="record a run that fails its expectations (a snapshot of a known-failing state)")
+    g.add_argument("--golden-dir", metavar="DIR",
+                   help="where the golden logs are (default: the rig's own logs/golden/); your project's directory")
     g.set_defaults(func=cmd_record_golden)

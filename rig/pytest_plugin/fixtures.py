@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import sys
 from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
@@ -44,6 +45,25 @@ class RigRun:
         """`rig run` exits 0 (and, with a golden, `rig check --golden` agrees and finds no divergence)."""
         return not self.problems
 
+    def __repr__(self) -> str:  # a test's assertion message shows this, not every verdict and the whole summary
+        state = "ok" if self.ok else f"FAILED {', '.join(self.failed) or '; '.join(self.errors)[:120]}"
+        steps = f", {self.summary['steps']} steps" if self.summary.get("steps") is not None else ""
+        return f"<RigRun {self.scenario} [{self.method}]: {state}{steps}, log {self.log_path}>"
+
+    @property
+    def evaluation_path(self) -> list[tuple[int, int]] | None:
+        """The last greedy evaluation's path, (row, col) cells from the start (read from the log), or None."""
+        if self.log_path is None:
+            return None
+        from rig.log import channels as M
+        from rig.log import read_log
+        d = read_log(self.log_path)
+        evals, maps = d.data(M.EVALUATION.topic), d.data(M.WORLD_MAP.topic)
+        if not evals or not maps:
+            return None
+        width = maps[0]["width"]
+        return [divmod(cell, width) for cell in evals[-1]["path"]]
+
 
 def rig_options(config) -> dict[str, Any]:
     get = config.getoption
@@ -52,8 +72,10 @@ def rig_options(config) -> dict[str, Any]:
 
 
 def load_with_overrides(path: str | os.PathLike, image: str | os.PathLike | None = None,
-                        overrides: dict[str, Any] | None = None):
-    """The scenario of a file, with dotted-key overrides applied to its YAML and another firmware image."""
+                        overrides: dict[str, Any] | None = None, where: str | None = None):
+    """The scenario of a file, with dotted-key overrides applied to its YAML and another firmware image. An error
+    is placed where the user wrote the thing: in an overridden field at ``where`` (the rig_run call), in any
+    other at its line of the scenario file (not of the re-dumped text the overrides were applied to)."""
     from rig.world.scenario import ScenarioError, load_scenario, parse_scenario
     path = Path(path)
     if overrides:
@@ -67,7 +89,10 @@ def load_with_overrides(path: str | os.PathLike, image: str | os.PathLike | None
                 if not isinstance(node, dict):
                     raise ScenarioError(f"{path}:1: {dotted}: {key} is not a mapping")
             node[leaf] = value
-        sc = parse_scenario(yaml.safe_dump(doc, sort_keys=False), str(path), path.parent)
+        try:
+            sc = parse_scenario(yaml.safe_dump(doc, sort_keys=False), str(path), path.parent)
+        except ScenarioError as e:
+            raise _placed(e, path, overrides, where) from None
     else:
         sc = load_scenario(path)
     if image is not None:
@@ -75,10 +100,63 @@ def load_with_overrides(path: str | os.PathLike, image: str | os.PathLike | None
     return sc
 
 
+def _placed(e, path: Path, overrides: dict[str, Any], where: str | None):
+    """A ScenarioError of the re-dumped text (``FILE:LINE: FIELD: problem``) placed in the user's files."""
+    import re
+
+    import yaml
+
+    from rig.world.scenario import ScenarioError
+    m = re.match(r"^(.*?):(\d+): (\S+?): (.*)$", str(e))
+    if m is None:
+        return e
+    field, problem = m.group(3), m.group(4)
+    for key in overrides:
+        if field == key or field.startswith(key + ".") or field.startswith(key + "[") or key.startswith(field + "."):
+            return ScenarioError(f"{where or path}: overrides[{key!r}]: {field}: {problem}")
+    line = None
+    try:   # the field's line in the file as written
+        node = yaml.compose(path.read_text())
+        for part in re.findall(r"[^.\[\]]+", field):
+            if isinstance(node, yaml.MappingNode):
+                node = next(v for k, v in node.value if k.value == part)
+            elif isinstance(node, yaml.SequenceNode) and part.isdigit():
+                node = node.value[int(part)]
+            else:
+                break
+        line = node.start_mark.line + 1
+    except (StopIteration, IndexError, OSError, yaml.YAMLError, AttributeError):
+        pass
+    return ScenarioError(f"{path}:{line if line is not None else 1}: {field}: {problem}")
+
+
 def run_log_path(out_dir: str | os.PathLike, sc, method: str) -> Path:
     """Where a run of one method logs: named like `rig run`'s logs."""
     from rig.run.runfiles import output_paths
     return output_paths(Path(out_dir) / f"{sc.name}.mcap", method, len(sc.learning.methods) > 1)
+
+
+def record_golden_command(sc, golden_dir: str | os.PathLike) -> str:
+    """The command that records the golden log(s) of a scenario into golden_dir (quoted for a POSIX shell)."""
+    import shlex
+    return f"rig record-golden {shlex.quote(str(sc.path))} --golden-dir {shlex.quote(str(golden_dir))}"
+
+
+def _safe_name(test_id: str) -> str:
+    """A test id as a file name: path separators, '::' and brackets become '-' (one per run of them)."""
+    import re
+    return re.sub(r"[^A-Za-z0-9_.-]+", "-", test_id).strip("-.") or "test"
+
+
+def log_path_for_test(log_dir: str | os.PathLike, test_id: str, taken: set[Path]) -> Path:
+    """--rig-log-dir: a log named by its test id (a second run in one test gets -2, -3, ...)."""
+    base = Path(log_dir) / _safe_name(test_id)
+    path, n = base.with_name(base.name + ".mcap"), 1
+    while path in taken:
+        n += 1
+        path = base.with_name(f"{base.name}-{n}.mcap")
+    taken.add(path)
+    return path
 
 
 def run_one(sc, method: str, out: Path, *, port: str | None = None, baud: int | None = None,
@@ -97,7 +175,8 @@ def run_one(sc, method: str, out: Path, *, port: str | None = None, baud: int | 
     if golden_dir is not None and res.log_path is not None:
         run.golden = golden_path(sc.name, method, len(sc.learning.methods) > 1, Path(golden_dir))
         if not run.golden.exists():
-            run.errors.append(f"no golden log {run.golden}: record it with `rig record-golden`")
+            run.errors.append(f"no golden log {run.golden}: record it with "
+                              f"`{record_golden_command(sc, golden_dir)}`")
             return run
         run.report = report = check_log(res.log_path, golden=run.golden, validate=False)
         if report.truncated:
@@ -113,13 +192,18 @@ def run_one(sc, method: str, out: Path, *, port: str | None = None, baud: int | 
 @pytest.fixture
 def rig_run(request, tmp_path) -> Callable[..., RigRun]:
     """Run one method of a scenario file: ``rig_run(path, method=None, *, image=None, seed=None,
-    overrides=None, golden=None)``; golden is a directory of golden logs (default ``--rig-golden``)."""
+    overrides=None, golden=None)``; golden is a directory of golden logs (default ``--rig-golden``; False: no
+    golden for this call). With --rig-log-dir the log is named by the test's id."""
     o = rig_options(request.config)
+
+    taken: set[Path] = set()
 
     def run(scenario: str | os.PathLike, method: str | None = None, *, image: str | os.PathLike | None = None,
             seed: int | None = None, overrides: dict[str, Any] | None = None,
-            golden: str | os.PathLike | None = None) -> RigRun:
-        sc = load_with_overrides(scenario, image if image is not None else o["image"], overrides)
+            golden: str | os.PathLike | bool | None = None) -> RigRun:
+        caller = sys._getframe(1)
+        sc = load_with_overrides(scenario, image if image is not None else o["image"], overrides,
+                                 where=f"{caller.f_code.co_filename}:{caller.f_lineno}")
         methods = sc.learning.methods
         if method is None:
             if len(methods) != 1:
@@ -127,8 +211,15 @@ def rig_run(request, tmp_path) -> Callable[..., RigRun]:
             method = methods[0]
         elif method not in methods:
             raise ValueError(f"{scenario}: no method {method!r} (it runs {', '.join(methods)})")
-        return run_one(sc, method, run_log_path(o["log_dir"] or tmp_path, sc, method), port=o["port"], baud=o["baud"], seed=seed,
-                       golden_dir=golden if golden is not None else o["golden"])
+        out = (log_path_for_test(o["log_dir"], request.node.nodeid, taken) if o["log_dir"]
+               else run_log_path(tmp_path, sc, method))
+        if golden is True:
+            raise ValueError("rig_run: golden=True: name the directory of golden logs, or False for none")
+        golden_dir = None if golden is False else golden if golden is not None else o["golden"]
+        result = run_one(sc, method, out, port=o["port"], baud=o["baud"], seed=seed, golden_dir=golden_dir)
+        if result.log_path is not None:
+            request.node.user_properties.append(("rig_log", str(result.log_path)))
+        return result
 
     return run
 

@@ -9,7 +9,14 @@ from pathlib import Path
 
 import pytest
 
-from rig.pytest_plugin.fixtures import RigRun, load_with_overrides, rig_options, run_log_path, run_one
+from rig.pytest_plugin.fixtures import (
+    RigRun,
+    load_with_overrides,
+    log_path_for_test,
+    rig_options,
+    run_log_path,
+    run_one,
+)
 
 SCENARIO_KEYS = frozenset({"world", "robot", "learning"})
 MARKER = "rig_scenario"
@@ -61,6 +68,20 @@ class ScenarioFile(pytest.File):
             yield ScenarioItem.from_parent(self, name=method, scenario=sc, method=method)
 
 
+def junit_classname(nodeid: str) -> str:
+    """The JUnit classname of a scenario item: its file's path in dots without the .yaml/.yml suffix (pytest's
+    own keeps the suffix, so a CI report shows a class `yaml` in a package named after the file)."""
+    import re
+    return re.sub(r"\.ya?ml$", "", nodeid.split("::")[0]).replace("/", ".")
+
+
+def _junit_classname(item) -> None:
+    from _pytest.junitxml import xml_key  # what pytest's record_xml_attribute fixture uses
+    xml = item.config.stash.get(xml_key, None)
+    if xml is not None:
+        xml.node_reporter(item.nodeid).add_attribute("classname", junit_classname(item.nodeid))
+
+
 class ScenarioItem(pytest.Item):
     def __init__(self, *, scenario, method: str, **kw):
         super().__init__(**kw)
@@ -71,8 +92,12 @@ class ScenarioItem(pytest.Item):
 
     def runtest(self) -> None:
         o = rig_options(self.config)
-        out_dir = o["log_dir"] or self.config._tmp_path_factory.mktemp(f"rig-{self.scenario.name}-{self.method}")
-        out = run_log_path(out_dir, self.scenario, self.method)
+        if o["log_dir"]:   # named by the test id: two items of one scenario never share a file
+            out = log_path_for_test(o["log_dir"], self.nodeid, set())
+        else:
+            out = run_log_path(self.config._tmp_path_factory.mktemp(f"rig-{self.scenario.name}-{self.method}"),
+                               self.scenario, self.method)
+        _junit_classname(self)
         self.rig = run_one(self.scenario, self.method, out, port=o["port"], baud=o["baud"], golden_dir=o["golden"])
         self.user_properties.append(("rig_log", str(self.rig.log_path)))
         if not self.rig.ok:

@@ -99,7 +99,7 @@ def test_golden_option_names_the_first_divergence(pytester):
     result.stdout.fnmatch_lines(["*golden good.mcap: first divergence: *"])
     missing = pytester.runpytest("-p", "no:xdist", str(d), "--rig-golden", str(pytester.path / "none"))
     missing.assert_outcomes(failed=1)
-    missing.stdout.fnmatch_lines(["*no golden log*record it with `rig record-golden`*"])
+    missing.stdout.fnmatch_lines(["*no golden log*record it with `rig record-golden *good.yaml --golden-dir *none`*"])
 
 
 def test_a_malformed_scenario_is_a_collection_error_naming_file_and_line(pytester):
