@@ -1,7 +1,8 @@
 """`python -m emulator serve IMAGE.ihx --pty`: the emulated board behind a pseudo-terminal.
 
-The board runs paced to real time: each turn of the loop runs it up to the emulated cycle matching the
-wall-clock time elapsed since start (the CPU's idle stretches cost nothing; if the emulator falls behind it
+The board runs paced to real time (--speed 1, the default; --speed X: X emulated seconds per wall second;
+--speed max: flat out, one bounded slice per look at the pty): each turn of the loop runs it up to the
+emulated cycle matching the wall-clock time elapsed since start, times the speed (the CPU's idle stretches cost nothing; if the emulator falls behind it
 runs flat out to catch up, in bounded slices so that host bytes keep flowing). Bytes read from the pty
 master go to RXD paced at --baud; bytes the firmware sends on TXD are written to the master. Any serial tool
 opens the printed slave path like a real port (the pty's own baud setting is ignored: the line runs at
@@ -18,6 +19,7 @@ writes at once wait in the pty until the firmware has had WARM_UP_S to boot.
 from __future__ import annotations
 
 import errno
+import math
 import os
 import select
 import signal
@@ -43,6 +45,23 @@ def add_arguments(parser) -> None:
     parser.add_argument("--eeprom", default=None, help="24C256 backing file (missing = erased chip)")
     parser.add_argument("--seed", type=int, default=0, help="board seed (RAM contents at power-on)")
     parser.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="line baud rate (default %(default)s)")
+    parser.add_argument("--speed", type=speed, default=1.0, metavar="X|max",
+                        help="emulated seconds per wall second: 1 = real time (default), 2 = twice as fast, "
+                             "max = as fast as the host runs it")
+
+
+def speed(text: str) -> float:
+    """--speed: a positive number, or max (math.inf: no pacing)."""
+    import argparse
+    if text == "max":
+        return math.inf
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is neither a number nor max") from None
+    if not v > 0 or math.isinf(v):
+        raise argparse.ArgumentTypeError(f"{text}: the speed must be above 0 (or max)")
+    return v
 
 
 class _Stop(Exception):
@@ -87,7 +106,7 @@ def main(args) -> int:
         _wait_first_open(master)
         slave = os.open(slave_path, os.O_RDWR | os.O_NOCTTY)  # ours: later closes do not hang up the line
         board.set_reset(False)
-        _serve(board, master)
+        _serve(board, master, args.speed)
     except (KeyboardInterrupt, _Stop):
         pass
     except EmulatorError as exc:
@@ -111,8 +130,13 @@ def _wait_first_open(master: int) -> None:
         time.sleep(POLL_INTERVAL_S)
 
 
-def _serve(board: Board, master: int) -> None:
+def _serve(board: Board, master: int, speed: float = 1.0) -> None:
+    """Run the board paced to ``speed`` emulated seconds per wall second (math.inf: flat out, one slice per
+    look at the pty, the look not waiting)."""
     pending = bytearray()
+    flat_out = math.isinf(speed)
+    wait_s = 0.0 if flat_out else POLL_INTERVAL_S
+    # (--speed max with 0.5 ms slices instead was slower still: 36.5 s against 25.5 s for one moving-obstacle run)
     slice_cycles = board.seconds_to_cycles(MAX_SLICE_S)
     wall_start = time.monotonic()
     cycle_start = board.cycles
@@ -121,10 +145,11 @@ def _serve(board: Board, master: int) -> None:
     listen_from = cycle_start + board.seconds_to_cycles(WARM_UP_S)
     while True:
         if board.cycles < listen_from:
-            time.sleep(POLL_INTERVAL_S)
+            if not flat_out:
+                time.sleep(POLL_INTERVAL_S)
             readable = []
         else:
-            readable, _, _ = select.select([master], [], [], POLL_INTERVAL_S)
+            readable, _, _ = select.select([master], [], [], wait_s)
         if readable:
             try:
                 data = os.read(master, PTY_READ_SIZE)
@@ -136,8 +161,11 @@ def _serve(board: Board, master: int) -> None:
                 data = b""
             if data:
                 board.send(data)
-        target = cycle_start + board.seconds_to_cycles(time.monotonic() - wall_start)
-        board.advance_to(min(target, board.cycles + slice_cycles))
+        if flat_out:
+            board.advance_to(board.cycles + slice_cycles)
+        else:
+            target = cycle_start + board.seconds_to_cycles((time.monotonic() - wall_start) * speed)
+            board.advance_to(min(target, board.cycles + slice_cycles))
         pending += board.received()
         if pending:
             try:

@@ -1,0 +1,73 @@
+"""`python -m emulator serve IMAGE --pty --speed X|max` (emulator/serve.py): 1 (real time) stays the default, a
+bad speed is one line and exit 2, and at max a whole scenario runs over the pty in less host time than its
+serial bytes alone would take on a line paced to real time."""
+
+from __future__ import annotations
+
+import json
+import os
+import select
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from emulator import serve
+
+ROOT = Path(__file__).resolve().parents[2]
+IMAGE = ROOT / "firmware" / "robot.ihx"
+SCENARIO = ROOT / "scenarios" / "moving-obstacle.yaml"
+RIG = Path(sys.executable).with_name("rig")
+
+
+def test_speed_values():
+    import argparse
+    import math
+    assert serve.speed("max") == math.inf and serve.speed("2.5") == 2.5
+    for bad in ("0", "-1", "fast", "inf", "nan"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            serve.speed(bad)
+    p = argparse.ArgumentParser()
+    serve.add_arguments(p)
+    assert p.parse_args([str(IMAGE), "--pty"]).speed == 1.0   # real time unless told otherwise
+
+
+@pytest.mark.parametrize("bad", ["0", "fast"])
+def test_a_bad_speed_is_one_line_exit_2(bad):
+    r = subprocess.run([sys.executable, "-m", "emulator", "serve", str(IMAGE), "--pty", "--speed", bad],
+                       capture_output=True, text=True, cwd=ROOT, timeout=120)
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1 and "--speed" in r.stderr and "Traceback" not in r.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not IMAGE.exists(), reason="firmware/robot.ihx not built yet")
+def test_a_scenario_over_the_pty_at_max_speed(tmp_path):
+    from rig.log import channels as M
+    from rig.log import read_log
+    proc = subprocess.Popen([sys.executable, "-m", "emulator", "serve", str(IMAGE), "--pty", "--speed", "max"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=ROOT)
+    try:
+        ready, _, _ = select.select([proc.stdout], [], [], 240)
+        assert ready, "serve printed nothing"
+        pty = proc.stdout.readline().decode().strip()
+        r = subprocess.run([str(RIG), "run", str(SCENARIO), "--port", pty, "--out", str(tmp_path / "pty.mcap"),
+                            "--json"], capture_output=True, text=True, cwd=ROOT, timeout=600)
+        assert r.returncode == 0, r.stderr[-2000:]
+        doc = json.loads(r.stdout)
+        assert doc["ok"] and doc["runs"][0]["summary"]["steps"] > 0
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=30) == 0
+    finally:
+        if proc.poll() is None:
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait()
+    # At real time the line alone would take at least the time of the busier direction's bytes at the baud
+    # rate (10 bits a byte; full duplex); the host's clock saw the whole run in less: the board ran faster.
+    log = read_log(tmp_path / "pty.mcap")
+    baud = 57600  # the scenario's robot.baud, the server's default line rate
+    line_s = max(sum(m["length"] for m in log.data(t.topic)) for t in (M.SERIAL_TX, M.SERIAL_RX)) * 10 / baud
+    host_s = doc["runs"][0]["summary"]["robot_time_s"]   # on a board behind a port: the host's time
+    assert host_s < line_s, (host_s, line_s)
