@@ -28,7 +28,7 @@ from rig import log as L
 from rig.board import protocol as P
 from rig.board.capabilities import Ability
 from rig.board.connection import Connection, RigInputError
-from rig.board.eeprom_layout import Q_FRAC_BITS, Stats
+from rig.board.eeprom_layout import Q_FRAC_BITS, SLOT_ADDRS, SLOT_HEADER_LEN, Stats
 from rig.board.link import LinkError, RobotReset, emu_url
 from rig.board.mcu import CODE_SIZE
 from rig.board.power import PowerError
@@ -37,7 +37,7 @@ from rig.log import channels as M
 from rig.run.places import PARTIAL_SUFFIX, PlaceError
 from rig.run.runfiles import RunFiles
 from rig.world.grid import BATTERY_RESERVE, Tally, World, reward_from_energy
-from rig.world.scenario import Scenario
+from rig.world.scenario import START_ERASED, Scenario
 
 READING_EEPROM = "reading back EEPROM"  # Reporter.phase: the EEPROM image (32 KB over the link on a real board)
 
@@ -177,6 +177,7 @@ class Runner:
         self.converged: Evaluation | None = None
         self.learn_collisions = 0
         self._faults_seen = 0
+        self.erase_slots = False   # run_scenario: robot.start erased on an EEPROM that may hold a policy
 
     # ---- the message stream ----
     def t(self) -> int:
@@ -406,6 +407,8 @@ class Runner:
         boot = self.board.first_boot()
         cause = boot.payload[2] if boot and len(boot.payload) > 2 else None
         self.power_event("boot", "start", reset_cause=cause)
+        if self.erase_slots:
+            self.erase_policy_slots()
         load = self.handshake("start")
         self.link.stats_clear()  # the run's statistics start from zero, like the world's counts
         self.link.start()
@@ -415,6 +418,13 @@ class Runner:
                   + ("fresh policy" if load.slot == 0xFF else
                      f"policy loaded from slot {'AB'[load.slot]} generation {load.generation}")
                   + f", shortest path {self.shortest} moves")
+
+    def erase_policy_slots(self) -> None:
+        """robot.start: erased on a board whose EEPROM may hold an earlier run's policy (a served or real
+        board, a kept EEPROM file): both slot headers written erased (0xFF, as a blank chip), so LOAD finds none."""
+        for addr in SLOT_ADDRS:
+            self.link.ee_write(addr, b"\xff" * SLOT_HEADER_LEN)
+        self.info("policy slots A and B erased (robot.start: erased; `robot.start: keep` loads what the EEPROM holds)")
 
     def run(self) -> RunResult:
         rs = self.sc.run
@@ -557,6 +567,8 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
                                   **({"line_noise": repr(opts.line_noise), "line_seed": str(opts.line_seed)}
                                      if opts.line_noise else {})})
         runner = Runner(sc, method, opts, board, log, rep)
+        # a fresh emulated EEPROM is blank already: erasing it would only add traffic to the log
+        runner.erase_slots = sc.robot.start == START_ERASED and (opts.port is not None or files.keep_eeprom)
         try:
             result = runner.run()
         except RunAborted as e:

@@ -50,6 +50,9 @@ class RobotSpec:
     clock_hz: int
     baud: int
     eeprom: str  # "fresh" (an erased EEPROM file next to the log) or a file path to use and keep
+    # the board's policy slots when the run starts: START_ERASED (both slots erased before LOAD, wherever the
+    # EEPROM comes from: a served or real board, a kept file) or START_KEEP (LOAD takes what the EEPROM holds)
+    start: str = "erased"
 
 
 @dataclass(frozen=True)
@@ -329,7 +332,8 @@ def _cell(doc: _Doc, v: Any, path: str, width: int, height: int) -> Cell:
 TOP = ("name", "description", "world", "robot", "learning", "run", "expect")
 WORLD = ("size", "start", "goal", "obstacles", "map", "moving")
 MOVING = ("path", "period_steps", "mode")
-ROBOT = ("firmware", "clock_hz", "baud", "eeprom")
+ROBOT = ("firmware", "clock_hz", "baud", "eeprom", "start")
+START_ERASED, START_KEEP = "erased", "keep"  # robot.start
 LEARNING_PARAMS = ("alpha", "gamma", "temperature", "mu", "nu", "seed", "shaping", "directed", "mask", "q_start",
                    "q_range")
 LEARNING = ("method", "methods", *LEARNING_PARAMS, *P.METHOD_NAMES)
@@ -541,7 +545,8 @@ def parse_scenario(text: str, filename: str = "<scenario>", base_dir: Path | Non
     if baud not in SUPPORTED_BAUDS:
         raise doc.error(r.sub("baud"), f"{baud} is not a firmware baud rate ({', '.join(map(str, SUPPORTED_BAUDS))})")
     eeprom = r.str("eeprom", "fresh")
-    robot = RobotSpec((base / fw), clock, baud, eeprom if eeprom == "fresh" else str(base / eeprom))
+    robot = RobotSpec((base / fw), clock, baud, eeprom if eeprom == "fresh" else str(base / eeprom),
+                      r.str("start", START_ERASED, choices=(START_ERASED, START_KEEP)))
     learning = _learning(doc, top.section("learning", LEARNING))
     run = _run(doc, top.section("run", RUN), world)
     expect = _expect(doc, top.section("expect", EXPECT, required=False), run)
