@@ -22,6 +22,13 @@ from rig.log import foxglove_mirror as FX  # noqa: E402
 OUT = ROOT / "docs" / "foxglove-layout.json"
 
 
+def against_episode(topic: str, field: str, series: list, y_label: str) -> fl.PlotConfig:
+    """A plot whose x axis is the learning episode (the topic's own field), with both axes named."""
+    return fl.PlotConfig(paths=series, x_axis_val="custom", x_axis_path=fl.PlotXAxisPath(value=f"{topic}.{field}",
+                                                                                         enabled=True),
+                         x_axis_label="learning episode", y_axis_label=y_label)
+
+
 def layout() -> fl.Layout:
     world = fl.ThreeDeePanel(title="world", config=fl.ThreeDeeConfig(
         follow_tf=FX.FRAME_GRID,
@@ -33,17 +40,18 @@ def layout() -> fl.Layout:
             FX.Q_GRID: fl.BaseRendererGridTopicSettings(visible=True, color_mode="colormap", color_field="max_q",
                                                         color_map="turbo"),
         }))
-    per_episode = fl.PlotPanel(title="per learning episode", config=fl.PlotConfig(paths=[
+    # every plot against the learning episode (the paper's figures), not the log's time
+    per_episode = fl.PlotPanel(title="per learning episode", config=against_episode(M.EPISODE_SUMMARY.topic, "episode", [
         fl.PlotSeries(value=f"{M.EPISODE_SUMMARY.topic}.reward_sum", label="reward"),
         fl.PlotSeries(value=f"{M.EPISODE_SUMMARY.topic}.collisions", label="collisions"),
-    ]))
-    steps = fl.PlotPanel(title="steps per episode", config=fl.PlotConfig(paths=[
+    ], "reward, collisions"))
+    steps = fl.PlotPanel(title="steps per episode", config=against_episode(M.EPISODE_SUMMARY.topic, "episode", [
         fl.PlotSeries(value=f"{M.EPISODE_SUMMARY.topic}.steps", label="steps"),
-    ]))
-    evaluation = fl.PlotPanel(title="greedy evaluation", config=fl.PlotConfig(paths=[
+    ], "steps"))
+    evaluation = fl.PlotPanel(title="greedy evaluation", config=against_episode(M.EVALUATION.topic, "after_episode", [
         fl.PlotSeries(value=f"{M.EVALUATION.topic}.path_length", label="path length"),
         fl.PlotSeries(value=f"{M.EVALUATION.topic}.shortest_path_length", label="shortest"),
-    ]))
+    ], "moves"))
     events = fl.LogPanel(title="power events and verdicts", config=fl.LogConfig(topic_to_render=FX.EVENTS))
     rig_log = fl.LogPanel(title="rig log", config=fl.LogConfig(topic_to_render=M.RIG_LOG.topic))
     curves = fl.SplitContainer(direction="column", items=[

@@ -135,8 +135,10 @@ def _viridis(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return (rgba[..., :3] * 255).round().astype(np.uint8)
 
 
-def blueprint():
-    """The default layout (docs/viewing-and-checks.md, "How it is sent"); the episode is the active timeline."""
+def blueprint(tooltips: bool = True):
+    """The default layout (docs/viewing-and-checks.md, "How it is sent"); the episode is the active timeline.
+    ``tooltips=False``: no hover tooltips in the spatial views (the screenshot: the pointer of a headless
+    display rests over the world view and its tooltip would cover the grid)."""
     import rerun.blueprint as rrb
 
     def plot(name: str, *entities: str):
@@ -145,11 +147,11 @@ def blueprint():
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial2DView(origin="/", contents=["/world/**"], name="World"),
+                rrb.Spatial2DView(origin="/", contents=["/world/**"], name="World", tooltips=tooltips),
                 rrb.Tabs(
-                    rrb.Spatial2DView(origin="/", contents=["/q/final/**", "/world/grid/**"],
+                    rrb.Spatial2DView(origin="/", contents=["/q/final/**", "/world/grid/**"], tooltips=tooltips,
                                       name="Q values and policy (final table)"),
-                    rrb.Spatial2DView(origin="/", contents=["/q/heatmap", "/q/policy", "/world/grid/**"],
+                    rrb.Spatial2DView(origin="/", contents=["/q/heatmap", "/q/policy", "/world/grid/**"], tooltips=tooltips,
                                       name="Q values and policy (at the time cursor)"),
                 ),
                 row_shares=[3, 2],
@@ -212,7 +214,7 @@ def run_result_document(summary: dict | None, expectations: list[dict]) -> str:
     return "\n\n".join(parts)
 
 
-def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> ConversionStats:
+def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *, tooltips: bool = True) -> ConversionStats:
     """Convert one run log into a rerun recording (.rrd) with the default blueprint embedded.
     Raises ViewError (one line) for a file that is not a run log."""
     import rerun as rr
@@ -230,7 +232,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         raise ViewError(f"{rrd_path}: the directory {Path(rrd_path).parent} does not exist")
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id_for(mcap_path), send_properties=False)
     tmp = f"{rrd_path}.partial"
-    rec.save(tmp, default_blueprint=blueprint())
+    rec.save(tmp, default_blueprint=blueprint(tooltips))
     rows: dict[str, int] = {}
 
     def static(entity: str, *archetypes) -> None:
@@ -483,7 +485,7 @@ def screenshot(mcap_path: str | os.PathLike, png_path: str | os.PathLike,
         raise ViewError(f"{png}: the directory {png.parent} does not exist")
     with tempfile.TemporaryDirectory(prefix="rig-shot-") as d:
         rrd = Path(d) / (Path(mcap_path).stem + ".rrd")
-        mcap_to_rrd(mcap_path, rrd)
+        mcap_to_rrd(mcap_path, rrd, tooltips=False)   # no hover tooltip over the world in the picture
         tmp = Path(d) / "shot.png"
         w, h = size
         cmd = [rerun_executable(), "--screenshot-to", str(tmp), "--window-size", f"{w}x{h}", str(rrd)]

@@ -184,3 +184,11 @@ def test_layout_opens_the_world_the_curves_and_the_log():
         assert field in L.schema(L.CHANNELS[topic])["properties"], s
     logs = {p["config"].get("topicToRender") for p in panels if p["panelType"] == "Log"}
     assert logs == {M.RIG_LOG.topic, FX.EVENTS}
+    # every plot against the learning episode (the topic's own episode field), axes named
+    for p in (p for p in panels if p["panelType"] == "Plot"):
+        c = p["config"]
+        assert c["xAxisVal"] == "custom" and c["xAxisPath"]["enabled"] and c["xAxisLabel"] == "learning episode"
+        topic, field = c["xAxisPath"]["value"].rsplit(".", 1)
+        assert field in ("episode", "after_episode") and field in L.schema(L.CHANNELS[topic])["properties"]
+        assert {s["value"].rsplit(".", 1)[0] for s in c["paths"]} == {topic}   # a series on the x axis's topic
+        assert c["yAxisLabel"]

@@ -226,3 +226,35 @@ def test_a_viewer_that_hangs_ends_the_screenshot_with_one_error(converted, tmp_p
         V.screenshot(log, tmp_path / "shot.png")
     assert time.monotonic() - t0 < 30
     assert not (tmp_path / "shot.png").exists()
+
+
+def _spatial_views(node, out):
+    import rerun.blueprint as rrb
+    for c in getattr(node, "contents", None) or []:
+        _spatial_views(c, out)
+    if isinstance(node, rrb.Spatial2DView):
+        out.append(node)
+    return out
+
+
+def test_the_screenshot_recording_has_no_hover_tooltips_and_the_default_one_has(converted, tmp_path, monkeypatch):
+    """The pointer of a headless display rests over the world view: its tooltip would cover the grid."""
+    views = _spatial_views(V.blueprint(tooltips=False).root_container, [])
+    assert len(views) == 3 and all(str(v.tooltips) == "False" for v in views)
+    assert all(v.tooltips in (None, True) or str(v.tooltips) == "True"
+               for v in _spatial_views(V.blueprint().root_container, []))
+    seen = {}
+    real = V.mcap_to_rrd
+
+    def spy(mcap, rrd, **kw):
+        seen.update(kw)
+        return real(mcap, rrd, **kw)
+    fake = tmp_path / "rerun"
+    fake.write_text("#!/bin/sh\nexit 3\n")   # a viewer that makes no picture: only the recording matters here
+    fake.chmod(0o755)
+    monkeypatch.setattr(V, "mcap_to_rrd", spy)
+    monkeypatch.setattr(V, "rerun_executable", lambda: str(fake))
+    monkeypatch.setenv("DISPLAY", ":99")
+    with pytest.raises(V.ViewError):
+        V.screenshot(converted[0], tmp_path / "shot.png")
+    assert seen == {"tooltips": False}
