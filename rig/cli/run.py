@@ -98,8 +98,13 @@ class RichReporter:
             self.plain.robot_time_s = t_ns / 1e9
 
     def phase(self, what: str) -> None:
-        if self.plain is not None:
+        from rig.run.runner import READING_EEPROM  # imported already: the run is going
+        if self.plain is None:
+            return
+        if what == READING_EEPROM:   # long (32 KB over the link on a real board): said when it starts
             self.plain.said(what)
+        else:                        # shown by the next periodic line
+            self.plain.phase = what
 
 
 def cmd_run(args) -> int:
