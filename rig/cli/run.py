@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 
 from rig.cli.exits import EXIT_FAILED, EXIT_OK
+from rig.cli.output import PlainProgress, run_json
 from rig.errors import RigError, UsageError
 from rig.judge.judge import State
 from rig.world.scenario import load_scenario
@@ -56,8 +57,9 @@ class RichReporter:
     """Progress bar of `rig run`: episode, steps, reward, battery; with a curve collector (rig/view/plots.py), the
     curves of the plot too (the run's messages of its channels, as the runner emits them)."""
 
-    def __init__(self, progress, label: str, clock=time.monotonic, curves=None):
+    def __init__(self, progress, label: str, clock=time.monotonic, curves=None, plain=None):
         self.progress = progress
+        self.plain = plain   # rig/cli/output.py PlainProgress: lines instead of the bar (stdout not a terminal)
         self.label = label
         self.curves = curves
         self.channels = curves.channels if curves is not None else frozenset()
@@ -68,6 +70,9 @@ class RichReporter:
     def episode_started(self, episode: int, total: int) -> None:
         self.progress.update(self.task, total=total, completed=episode - 1,
                              description=f"{self.label} episode {episode}/{total}")
+        if self.plain is not None:
+            self.plain.episode, self.plain.total, self.plain.phase = episode, total, "learning"
+            self.plain.tick()
 
     def step(self, episode: int, steps: int, reward: int, energy: int, capacity: int) -> None:
         # The emulated robot makes thousands of steps a second and rich redraws the bar 10 times a second: an
@@ -77,43 +82,76 @@ class RichReporter:
         if now < self._next_step_update:
             return
         self._next_step_update = now + 1 / STEP_UPDATE_HZ
+        if self.plain is not None:
+            self.plain.tick()
         self.progress.update(self.task, steps=steps, reward=reward, battery=f"{100 * energy / capacity:.0f}%")
 
     def message(self, text: str) -> None:
         self.progress.console.print(f"[yellow]{text}[/yellow]")
 
     def episode_ended(self, summary: dict) -> None:  # the bar moves on at the next episode_started
-        pass
+        if self.plain is not None:
+            self.plain.steps += summary["steps"]
 
     def record(self, topic: str, t_ns: int, data: dict) -> None:
         self.curves.feed(topic, t_ns, data)
+        if self.plain is not None:
+            self.plain.robot_time_s = t_ns / 1e9
+
+    def phase(self, what: str) -> None:
+        from rig.run.runner import READING_EEPROM  # imported already: the run is going
+        if self.plain is None:
+            return
+        if what == READING_EEPROM:   # long (32 KB over the link on a real board): said when it starts
+            self.plain.said(what)
+        else:                        # shown by the next periodic line
+            self.plain.phase = what
 
 
 def cmd_run(args) -> int:
-    from rich.console import Console
-
     sc = load_scenario(args.scenario)
     if args.baud is not None and args.port is None:
         raise UsageError("rig run: --baud needs --port (the emulated board uses the scenario's baud)")
     out = Path(args.out) if args.out else DEFAULT_LOG_DIR / f"{sc.name}.mcap"
     if out.suffix != ".mcap":
         raise UsageError(f"rig run: --out {out}: the log must be a .mcap file")
+    live = ()
+    if args.live:
+        if args.no_log:
+            raise UsageError("rig run: --live streams the log's messages; it cannot be used with --no-log")
+        from rig.view.live import open_live
+        live = (open_live(args.live),)
+        print(f"live: {live[0].where}", flush=True)
+    try:
+        return _run_methods(args, sc, out, live)
+    finally:
+        for sink in live:
+            sink.close()
+
+
+def _run_methods(args, sc, out: Path, live: tuple) -> int:
+    """Each method's run, its files, then the tables (or the JSON document) and the exit code."""
+    from rich.console import Console
+
     console = Console(stderr=False)
     comparison = len(sc.learning.methods) > 1
     results, curves = [], []   # each method's result and curve collector
     for method in sc.learning.methods:
-        res, reporter = _run_method(args, sc, method, out, comparison, console)
+        res, reporter = _run_method(args, sc, method, out, comparison, console, live)
         results.append(res)
         curves.append(reporter.curves)
         _run_outputs(args, sc, res, reporter, comparison, console)
     if comparison and all(r.log_path is not None for r in results):
         _comparison_plot(sc, results, curves, out, console)
-    for res in results:
-        console.print(_result_table(res))
-        if res.log_path:  # once more unwrapped, for scripts and narrow terminals
-            console.print(f"log: {res.log_path}", soft_wrap=True, highlight=False)
-    if comparison:
-        console.print(_comparison_table(sc, results))
+    if args.json:
+        print(run_json(sc.name, results), flush=True)
+    else:
+        for res in results:
+            console.print(_result_table(res))
+            if res.log_path:  # once more unwrapped, for scripts and narrow terminals
+                console.print(f"log: {res.log_path}", soft_wrap=True, highlight=False)
+        if comparison:
+            console.print(_comparison_table(sc, results))
     failed = [f"{r.method}: {n}" for r in results for n in r.failed]
     if failed:
         print(f"rig run: FAILED: {', '.join(failed)}", file=sys.stderr)
@@ -121,8 +159,9 @@ def cmd_run(args) -> int:
     return EXIT_OK
 
 
-def _run_method(args, sc, method: str, out: Path, comparison: bool, console):
-    """One method's run behind the progress bar: (its RunResult, the reporter that collected its curves)."""
+def _run_method(args, sc, method: str, out: Path, comparison: bool, console, live: tuple):
+    """One method's run behind the progress bar (or plain progress lines when stdout is not a terminal):
+    (its RunResult, the reporter that collected its curves)."""
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
 
     from rig.run import RunOptions, run_scenario
@@ -132,13 +171,14 @@ def _run_method(args, sc, method: str, out: Path, comparison: bool, console):
     opts = RunOptions(out=output_paths(out, method, comparison), port=args.port, baud=args.baud,
                       seed=args.seed, power=args.power, logging=not args.no_log,
                       eeprom=Path(args.eeprom) if args.eeprom else None,
-                      line_noise=args.line_noise, line_seed=args.line_seed)
+                      line_noise=args.line_noise, line_seed=args.line_seed, live=live)
     label = f"{sc.name} [{method}]"
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("steps {task.fields[steps]}"),
                   TextColumn("reward {task.fields[reward]}"), TextColumn("battery {task.fields[battery]}"),
                   TimeElapsedColumn(), console=console, transient=True,
                   disable=not console.is_terminal) as progress:
-        reporter = RichReporter(progress, label, curves=plots.CurveCollector())
+        plain = None if console.is_terminal else PlainProgress(label, sys.stderr if args.json else sys.stdout)
+        reporter = RichReporter(progress, label, curves=plots.CurveCollector(), plain=plain)
         try:
             return run_scenario(sc, method, opts, reporter), reporter
         except RigError as e:  # an image, a place or a board that cannot be used
@@ -248,4 +288,10 @@ def register(sub) -> None:
                    help="emulated board: damage this fraction of the line's bytes (bit flipped, lost or doubled, "
                         "both directions; docs/emulator.md)")
     r.add_argument("--line-seed", type=int, default=0, metavar="N", help="seed of --line-noise (default 0)")
+    r.add_argument("--json", action="store_true",
+                   help="print one JSON document (every run's summary, expectations and files) instead of the tables")
+    r.add_argument("--live", metavar="TARGET",
+                   help="watch the run as it goes: rerun (spawn a viewer), rerun+http://HOST:PORT/proxy (a running "
+                        "one), foxglove[://HOST:PORT] (serve its channels over Foxglove's WebSocket protocol, "
+                        "default 127.0.0.1:8765); the log is the same as without")
     r.set_defaults(func=cmd_run)

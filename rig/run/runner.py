@@ -28,7 +28,7 @@ from rig import log as L
 from rig.board import protocol as P
 from rig.board.capabilities import Ability
 from rig.board.connection import Connection, RigInputError
-from rig.board.eeprom_layout import Q_FRAC_BITS, Stats
+from rig.board.eeprom_layout import Q_FRAC_BITS, SLOT_ADDRS, SLOT_HEADER_LEN, Stats
 from rig.board.link import LinkError, RobotReset, emu_url
 from rig.board.mcu import CODE_SIZE
 from rig.board.power import PowerError
@@ -37,7 +37,9 @@ from rig.log import channels as M
 from rig.run.places import PARTIAL_SUFFIX, PlaceError
 from rig.run.runfiles import RunFiles
 from rig.world.grid import BATTERY_RESERVE, Tally, World, reward_from_energy
-from rig.world.scenario import Scenario
+from rig.world.scenario import START_ERASED, Scenario
+
+READING_EEPROM = "reading back EEPROM"  # Reporter.phase: the EEPROM image (32 KB over the link on a real board)
 
 
 class RunAborted(Exception):
@@ -56,6 +58,8 @@ class RunOptions:
     eeprom: Path | None = None  # override the scenario's EEPROM choice
     line_noise: float | None = None  # emulated board: fraction of the line's bytes damaged (docs/emulator.md)
     line_seed: int = 0
+    # live sinks (rig/view/live.py): each log call goes to the log unchanged, then to them; () = no tap, no cost
+    live: tuple = ()
 
 
 @dataclass
@@ -102,6 +106,7 @@ class Reporter:
     def message(self, text: str) -> None: ...
     def episode_ended(self, summary: dict) -> None: ...  # the /episode/summary message (logged or not)
     def record(self, topic: str, t_ns: int, data: dict) -> None: ...  # a message of `channels`
+    def phase(self, what: str) -> None: ...  # a part of the run that may take long begins ("reading back EEPROM")
 
 
 def firmware_info(path: Path) -> dict[str, str]:
@@ -173,6 +178,7 @@ class Runner:
         self.converged: Evaluation | None = None
         self.learn_collisions = 0
         self._faults_seen = 0
+        self.erase_slots = False   # run_scenario: robot.start erased on an EEPROM that may hold a policy
 
     # ---- the message stream ----
     def t(self) -> int:
@@ -336,6 +342,7 @@ class Runner:
         self.saved_tally = copy.deepcopy(self.tally)
         self.power_event("save", reason, slot=save.slot, generation=save.generation)
         self.check_stats("power_off")
+        self.rep.phase(READING_EEPROM)
         self.attach(M.eeprom_power_off(self.power_cycles + 1), self.board.eeprom_image())
         self.power_event("off", reason)
         self.log.flush()
@@ -370,6 +377,7 @@ class Runner:
 
     # ---- the run ----
     def evaluate(self) -> Evaluation:
+        self.rep.phase("evaluation")
         t0 = self.link.now_s()
         self.link.stop()
         ended, moves, path, collisions, _ = self.drive(M.EVAL, self.sc.run.eval_step_limit)
@@ -400,6 +408,8 @@ class Runner:
         boot = self.board.first_boot()
         cause = boot.payload[2] if boot and len(boot.payload) > 2 else None
         self.power_event("boot", "start", reset_cause=cause)
+        if self.erase_slots:
+            self.erase_policy_slots()
         load = self.handshake("start")
         self.link.stats_clear()  # the run's statistics start from zero, like the world's counts
         self.link.start()
@@ -409,6 +419,13 @@ class Runner:
                   + ("fresh policy" if load.slot == 0xFF else
                      f"policy loaded from slot {'AB'[load.slot]} generation {load.generation}")
                   + f", shortest path {self.shortest} moves")
+
+    def erase_policy_slots(self) -> None:
+        """robot.start: erased on a board whose EEPROM may hold an earlier run's policy (a served or real
+        board, a kept EEPROM file): both slot headers written erased (0xFF, as a blank chip), so LOAD finds none."""
+        for addr in SLOT_ADDRS:
+            self.link.ee_write(addr, b"\xff" * SLOT_HEADER_LEN)
+        self.info("policy slots A and B erased (robot.start: erased; `robot.start: keep` loads what the EEPROM holds)")
 
     def run(self) -> RunResult:
         rs = self.sc.run
@@ -449,6 +466,7 @@ class Runner:
         return self.finish()
 
     def finish(self) -> RunResult:
+        self.rep.phase("saving the policy and checking it")
         save = self.link.save()
         self.saved_tally = copy.deepcopy(self.tally)
         self.power_event("save", "end", slot=save.slot, generation=save.generation)
@@ -457,6 +475,7 @@ class Runner:
         # the slot just saved in the EEPROM image at the end.
         self.judge.final_policy(self.read_q(via_link=True),
                                 self.read_q(via_link=False) if self.caps.has(Ability.MEMORY) else None)
+        self.rep.phase(READING_EEPROM)
         self.attach(M.EEPROM_END, self.board.eeprom_image())
         expectations = self.judge.verdicts()
         f, last, conv = self.judge.facts, (self._recent[-1] if self._recent else None), self.converged
@@ -516,6 +535,9 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
         url = port_desc = opts.port
     baud = opts.baud or sc.robot.baud
     log = _open_log(files, opts)
+    if opts.live:
+        from rig.view.live import LiveTap
+        log = LiveTap(log, opts.live)
     try:  # a board that cannot be opened leaves nothing behind
         board = Connection(url, baud, opts.power, ask)
     except (LinkError, PowerError) as e:
@@ -526,7 +548,10 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
     failure: str | None = None   # a write error: reported once the files are in order
     try:
         _log_header(log, sc, method, opts, board, fw, port_desc, baud, seed)
-        result = _judged_run(Runner(sc, method, opts, board, log, rep), port_desc)
+        runner = Runner(sc, method, opts, board, log, rep)
+        # a fresh emulated EEPROM is blank already: erasing it would only add traffic to the log
+        runner.erase_slots = sc.robot.start == START_ERASED and (opts.port is not None or files.keep_eeprom)
+        result = _judged_run(runner, port_desc)
     except (L.LogError, OSError) as e:   # the log or the EEPROM file could not be written
         failure = (f"{e}" if isinstance(e, L.LogError) else
                    f"{getattr(e, 'filename', None) or 'a file'}: write failed: {e.strerror or e}") + "; the run stopped"

@@ -135,8 +135,10 @@ def _viridis(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return (rgba[..., :3] * 255).round().astype(np.uint8)
 
 
-def blueprint():
-    """The default layout (docs/viewing-and-checks.md, "How it is sent"); the episode is the active timeline."""
+def blueprint(tooltips: bool = True):
+    """The default layout (docs/viewing-and-checks.md, "How it is sent"); the episode is the active timeline.
+    ``tooltips=False``: no hover tooltips in the spatial views (the screenshot: the pointer of a headless
+    display rests over the world view and its tooltip would cover the grid)."""
     import rerun.blueprint as rrb
 
     def plot(name: str, *entities: str):
@@ -145,11 +147,11 @@ def blueprint():
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial2DView(origin="/", contents=["/world/**"], name="World"),
+                rrb.Spatial2DView(origin="/", contents=["/world/**"], name="World", tooltips=tooltips),
                 rrb.Tabs(
-                    rrb.Spatial2DView(origin="/", contents=["/q/final/**", "/world/grid/**"],
+                    rrb.Spatial2DView(origin="/", contents=["/q/final/**", "/world/grid/**"], tooltips=tooltips,
                                       name="Q values and policy (final table)"),
-                    rrb.Spatial2DView(origin="/", contents=["/q/heatmap", "/q/policy", "/world/grid/**"],
+                    rrb.Spatial2DView(origin="/", contents=["/q/heatmap", "/q/policy", "/world/grid/**"], tooltips=tooltips,
                                       name="Q values and policy (at the time cursor)"),
                 ),
                 row_shares=[3, 2],
@@ -186,6 +188,32 @@ def _markdown_table(rows: list[tuple[str, ...]], head: tuple[str, ...]) -> str:
     return "\n".join(out)
 
 
+def power_text(d: dict) -> str:
+    """A /power message as one line of the /log/power text log."""
+    return " ".join(f"{k}={v}" for k, v in sorted(d.items()) if v not in (None, ""))
+
+
+def eeprom_stats_document(d: dict) -> str:
+    """An /eeprom/stats message as markdown: the robot's counts against the world's."""
+    table = _markdown_table([(k, d["robot"].get(k), d["world"][k]) for k in d["world"]], ("count", "robot", "world"))
+    verdict = "match" if d["match"] else "MISMATCH: " + "; ".join(d["mismatches"])
+    return (f"### {d['when']} (battery cycle {d['battery_cycle']}): {verdict}\n\n{table}\n\n"
+            f"statistics record CRC {'ok' if d['robot'].get('crc_ok') else 'BAD'}")
+
+
+def run_result_document(summary: dict | None, expectations: list[dict]) -> str:
+    """The /run/result document: the run summary and the expectations as markdown tables."""
+    parts = []
+    if summary:
+        parts.append("### Run summary\n\n" + _markdown_table([(k, summary[k]) for k in sorted(summary)],
+                                                              ("field", "value")))
+    if expectations:
+        parts.append("### Expectations\n\n" + _markdown_table(
+            [(e["name"], "ok" if e["ok"] else "FAILED", e["detail"]) for e in expectations],
+            ("expectation", "result", "detail")))
+    return "\n\n".join(parts)
+
+
 class _Recording:
     """The recording being written: its stream, the timelines of the log's steps, and the rows per entity."""
 
@@ -209,7 +237,7 @@ class _Recording:
         self.columns(entity, index, rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)), len(values))
 
 
-def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> ConversionStats:
+def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *, tooltips: bool = True) -> ConversionStats:
     """Convert one run log into a rerun recording (.rrd) with the default blueprint embedded.
     Raises ViewError (one line) for a file that is not a run log."""
     import rerun as rr
@@ -219,7 +247,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         raise ViewError(f"{rrd_path}: the directory {Path(rrd_path).parent} does not exist")
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id_for(mcap_path), send_properties=False)
     tmp = f"{rrd_path}.partial"
-    rec.save(tmp, default_blueprint=blueprint())
+    rec.save(tmp, default_blueprint=blueprint(tooltips))
     scenario = log.metadata.get(L.META_SCENARIO, {})
     rec.send_recording_name(f"{scenario.get('name', Path(mcap_path).stem)} ({scenario.get('method', '?')})")
     rec.flush()  # through the micro-batcher like a static log: its own chunk, before the bulk columns
@@ -255,31 +283,7 @@ def _grid(out: _Recording, wmap: dict, scenario: dict) -> None:
     """The grid, its cells, the curves' styles and the scenario text: static."""
     import rerun as rr
     static = out.static
-    width, height = wmap["width"], wmap["height"]
-    walls = [[(0, 0), (width, 0), (width, height), (0, height), (0, 0)]]
-    grid = [[(c, 0), (c, height)] for c in range(1, width)] + [[(0, r), (width, r)] for r in range(1, height)]
-    static("/world/grid/walls", rr.LineStrips2D(walls, colors=COLOR_WALL, radii=0.05, draw_order=DRAW_GRID))
-    if grid:
-        static("/world/grid/lines", rr.LineStrips2D(grid, colors=COLOR_GRID, radii=0.01, draw_order=DRAW_GRID))
-    if wmap["obstacles"]:
-        static("/world/grid/obstacles", rr.Boxes2D(centers=[_xy(r, c) for r, c in wmap["obstacles"]],
-                                                   half_sizes=[(0.5, 0.5)] * len(wmap["obstacles"]),
-                                                   colors=COLOR_OBSTACLE, draw_order=DRAW_OBSTACLE))
-    for name, color, label in (("start", COLOR_START, "S"), ("goal", COLOR_GOAL, "G")):
-        static(f"/world/grid/{name}", rr.Boxes2D(centers=[_xy(*wmap[name])], half_sizes=[(0.45, 0.45)],
-                                                 colors=color, labels=[label], draw_order=DRAW_OBSTACLE))
-    if wmap["shortest_path"]:
-        static("/world/shortest_path", rr.LineStrips2D([[_centre(c, width) for c in wmap["shortest_path"]]],
-                                                       colors=COLOR_SHORTEST, radii=0.15, draw_order=DRAW_PATH))
-    # filled cells: one pixel per cell (pixel (col, row) = the cell's square), under everything else
-    cells = np.tile(np.array(COLOR_FREE, np.uint8), (height, width, 1))
-    for r, c in wmap["obstacles"]:
-        cells[r, c] = COLOR_OBSTACLE[:3]
-    cells[wmap["start"][0], wmap["start"][1]] = COLOR_START[:3]
-    cells[wmap["goal"][0], wmap["goal"][1]] = COLOR_GOAL[:3]
-    static("/world/grid/cells", rr.Image(cells, color_model="RGB", draw_order=DRAW_CELLS))
-    for entity, color in CURVE_COLORS.items():
-        static(entity, rr.SeriesLines(colors=[color], names=[entity.rsplit("/", 1)[1].replace("_", " ")]))
+    log_static_world(static, wmap)
     if scenario.get("text"):
         static("/run/scenario", rr.TextDocument(f"```yaml\n{scenario['text']}\n```", media_type="text/markdown"))
 
@@ -392,7 +396,7 @@ def _text_logs(out: _Recording, log: L.LogData) -> None:
     _text_log(rr, columns, tl, "/log/rig", [
         (m.log_time, LEVEL_NAMES.get(m.data["level"], "INFO"), m.data["message"]) for m in log.topic(M.RIG_LOG.topic)])
     _text_log(rr, columns, tl, "/log/power", [
-        (m.log_time, "INFO", " ".join(f"{k}={v}" for k, v in sorted(m.data.items()) if v not in (None, "")))
+        (m.log_time, "INFO", power_text(m.data))
         for m in log.topic(M.POWER.topic)])
     for topic, entity in ((M.SERIAL_TX.topic, "/log/serial/tx"), (M.SERIAL_RX.topic, "/log/serial/rx")):
         _text_log(rr, columns, tl, entity, [(m.log_time, "TRACE", m.data["hex"]) for m in log.topic(topic)])
@@ -403,14 +407,7 @@ def _documents(out: _Recording, log: L.LogData) -> None:
     import rerun as rr
     stats = log.topic(M.EEPROM_STATS.topic)
     if stats:
-        docs = []
-        for m in stats:
-            d = m.data
-            keys = [k for k in d["world"]]
-            table = _markdown_table([(k, d["robot"].get(k), d["world"][k]) for k in keys], ("count", "robot", "world"))
-            verdict = "match" if d["match"] else "MISMATCH: " + "; ".join(d["mismatches"])
-            docs.append(f"### {d['when']} (battery cycle {d['battery_cycle']}): {verdict}\n\n{table}\n\n"
-                        f"statistics record CRC {'ok' if d['robot'].get('crc_ok') else 'BAD'}")
+        docs = [eeprom_stats_document(m.data) for m in stats]
         times = [m.log_time for m in stats]
         out.columns(M.EEPROM_STATS.topic,  # the entity is named after its channel
                     out.tl.columns(times), rr.TextDocument.columns(
@@ -418,17 +415,65 @@ def _documents(out: _Recording, log: L.LogData) -> None:
     expectations = log.data(M.EXPECTATION.topic)
     summary = log.data(M.RUN_SUMMARY.topic)
     if expectations or summary:
-        parts = []
-        if summary:
-            s = summary[-1]
-            parts.append("### Run summary\n\n" + _markdown_table([(k, s[k]) for k in sorted(s)], ("field", "value")))
-        if expectations:
-            parts.append("### Expectations\n\n" + _markdown_table(
-                [(e["name"], "ok" if e["ok"] else "FAILED", e["detail"]) for e in expectations],
-                ("expectation", "result", "detail")))
         t_end = max(m.log_time for m in log.messages)
         out.columns("/run/result", out.tl.columns([t_end]), rr.TextDocument.columns(
-            text=["\n\n".join(parts)], media_type=["text/markdown"]), 1)
+            text=[run_result_document(summary[-1] if summary else None, expectations)],
+            media_type=["text/markdown"]), 1)
+
+
+def _episode_paths(rec, tl: _Timelines, states: list[L.LogMessage], columns, width: int) -> None:
+    """The robot's path per learning episode (its cells from the world states), stamped at the episode's
+    last world state."""
+    import rerun as rr
+    groups: dict[int, list[L.LogMessage]] = {}
+    for m in states:
+        if m.data["phase"] == "learn":
+            groups.setdefault(m.data["episode"], []).append(m)
+    eps = sorted(groups)
+    paths = [[_centre(m.data["cell"], width) for m in groups[e]] for e in eps]
+    times = [groups[e][-1].log_time for e in eps]
+    columns("/world/path/learn", tl.columns(times, None, eps),
+            rr.LineStrips2D.columns(strips=paths, colors=np.tile(np.array(COLOR_LEARN, np.uint8), (len(paths), 1)),
+                                    radii=np.full(len(paths), PATH_RADIUS, np.float32)), len(paths))
+
+
+def _text_log(rr, columns, tl: _Timelines, entity: str, rows: list[tuple[int, str, str]]) -> None:
+    if not rows:
+        return
+    columns(entity, tl.columns([t for t, _, _ in rows]),
+            rr.TextLog.columns(text=[m for _, _, m in rows], level=[lv for _, lv, _ in rows]), len(rows))
+
+
+def log_static_world(static, wmap: dict) -> None:
+    """The static entities of a world map (walls, grid lines, obstacles, start, goal, shortest path, filled
+    cells) and the curves' series styles, through ``static(entity, *archetypes)``: `rig view`'s conversion
+    and the live view (rig/view/live.py) draw the same."""
+    import rerun as rr
+    width, height = wmap["width"], wmap["height"]
+    walls = [[(0, 0), (width, 0), (width, height), (0, height), (0, 0)]]
+    grid = [[(c, 0), (c, height)] for c in range(1, width)] + [[(0, r), (width, r)] for r in range(1, height)]
+    static("/world/grid/walls", rr.LineStrips2D(walls, colors=COLOR_WALL, radii=0.05, draw_order=DRAW_GRID))
+    if grid:
+        static("/world/grid/lines", rr.LineStrips2D(grid, colors=COLOR_GRID, radii=0.01, draw_order=DRAW_GRID))
+    if wmap["obstacles"]:
+        static("/world/grid/obstacles", rr.Boxes2D(centers=[_xy(r, c) for r, c in wmap["obstacles"]],
+                                                   half_sizes=[(0.5, 0.5)] * len(wmap["obstacles"]),
+                                                   colors=COLOR_OBSTACLE, draw_order=DRAW_OBSTACLE))
+    for name, color, label in (("start", COLOR_START, "S"), ("goal", COLOR_GOAL, "G")):
+        static(f"/world/grid/{name}", rr.Boxes2D(centers=[_xy(*wmap[name])], half_sizes=[(0.45, 0.45)],
+                                                 colors=color, labels=[label], draw_order=DRAW_OBSTACLE))
+    if wmap["shortest_path"]:
+        static("/world/shortest_path", rr.LineStrips2D([[_centre(c, width) for c in wmap["shortest_path"]]],
+                                                       colors=COLOR_SHORTEST, radii=0.15, draw_order=DRAW_PATH))
+    # filled cells: one pixel per cell (pixel (col, row) = the cell's square), under everything else
+    cells = np.tile(np.array(COLOR_FREE, np.uint8), (height, width, 1))
+    for r, c in wmap["obstacles"]:
+        cells[r, c] = COLOR_OBSTACLE[:3]
+    cells[wmap["start"][0], wmap["start"][1]] = COLOR_START[:3]
+    cells[wmap["goal"][0], wmap["goal"][1]] = COLOR_GOAL[:3]
+    static("/world/grid/cells", rr.Image(cells, color_model="RGB", draw_order=DRAW_CELLS))
+    for entity, color in CURVE_COLORS.items():
+        static(entity, rr.SeriesLines(colors=[color], names=[entity.rsplit("/", 1)[1].replace("_", " ")]))
 
 
 def _episode_paths(rec, tl: _Timelines, states: list[L.LogMessage], columns, width: int) -> None:
@@ -512,7 +557,7 @@ def screenshot(mcap_path: str | os.PathLike, png_path: str | os.PathLike,
         raise ViewError(f"{png}: the directory {png.parent} does not exist")
     with tempfile.TemporaryDirectory(prefix="rig-shot-") as d:
         rrd = Path(d) / (Path(mcap_path).stem + ".rrd")
-        mcap_to_rrd(mcap_path, rrd)
+        mcap_to_rrd(mcap_path, rrd, tooltips=False)   # no hover tooltip over the world in the picture
         tmp = Path(d) / "shot.png"
         w, h = size
         cmd = [rerun_executable(), "--screenshot-to", str(tmp), "--window-size", f"{w}x{h}", str(rrd)]
