@@ -83,27 +83,36 @@ def _state(core) -> dict:
     }
 
 
-def _execute(core, n: int) -> tuple[int, list[tuple[int, int]]]:
-    """Run exactly n instructions (or to an error / power-down). Returns (stop reason, tx bytes)."""
+RUN_SLICE = 1 << 20  # instructions per compiled call (~10 ms): Ctrl-C is seen between two of them
+
+
+def _execute(core, n: int, tx: list[tuple[int, int]]) -> int:
+    """Run exactly n instructions (or to an error / power-down), in slices so that Ctrl-C stops it (the
+    compiled loop never looks at signals). Returns the stop reason; the transmitted bytes go to tx."""
     from emulator.core import STOP_CYCLE, STOP_ERROR, STOP_LIMIT, STOP_POWERDOWN
 
     target = core.instructions + n
-    tx: list[tuple[int, int]] = []
     while True:
-        reason = core.run(target - core.instructions)
+        reason = core.run(min(target - core.instructions, RUN_SLICE))
         tx.extend(core.tx_pop())
+        if reason == STOP_LIMIT and core.instructions < target:
+            continue   # the end of a slice, not of the run
         # STOP_CYCLE without a cycle limit: idle with nothing that can wake it
         if reason in (STOP_LIMIT, STOP_ERROR, STOP_POWERDOWN, STOP_CYCLE) or core.instructions >= target:
-            return reason, tx
+            return reason
 
 
 def cmd_run(args) -> int:
     from emulator.core import STOP_CYCLE, STOP_ERROR, STOP_NAMES, STOP_POWERDOWN
 
     core = _load_core(args)
-    reason, tx = _execute(core, args.max_instructions)
+    tx: list[tuple[int, int]] = []
+    try:
+        reason = _execute(core, args.max_instructions, tx)
+    except KeyboardInterrupt:   # stopped by hand: the state so far is written all the same
+        reason = None
     state = _state(core)
-    state["stop"] = STOP_NAMES[reason]
+    state["stop"] = STOP_NAMES[reason] if reason is not None else "interrupted"
     state["tx"] = bytes(b for b, _ in tx).hex()
     if args.state_json:
         try:
@@ -115,6 +124,9 @@ def cmd_run(args) -> int:
     else:
         summary = {k: state[k] for k in ("pc", "instructions", "cycles", "stop", "max_sp")}
         print(json.dumps(summary))
+    if reason is None:
+        print(f"interrupted at PC={core.pc:#06x} after {core.instructions} instructions", file=sys.stderr)
+        return 130
     if reason == STOP_ERROR:
         raise CliError(f"undefined opcode 0xA5 at PC={core.error_pc:#06x} after {core.instructions} instructions")
     if reason == STOP_CYCLE:

@@ -23,6 +23,7 @@ from typing import Any
 
 from rig.bench.sweep import RunKey, Sweep
 from rig.errors import RigError, UsageError
+from rig.files.inputs import InputError, read_hex
 
 RESULT_COLUMNS = ("scenario", "method", "variant", "firmware", "seed", "converged", "episode", "learning_steps",
                   "robot_time_s", "collisions", "eval_path", "shortest", "max_step_cycles", "failed", "wall_s",
@@ -77,10 +78,10 @@ def make_tasks(sweep: Sweep, keep_logs: bool, port: str | None = None, baud: int
         sc = scenarios[job.scenario_path]
         fw_path = job.firmware_path or str(sc.robot.firmware)
         if fw_path not in images:
-            try:
-                images[fw_path] = Path(fw_path).read_bytes()
-            except OSError as e:
-                raise BenchError(f"{sc.path}: firmware {fw_path}: {e.strerror}") from None
+            try:  # read with its bound and checked record by record (rig/files/inputs.py)
+                images[fw_path] = read_hex(Path(fw_path))
+            except InputError as e:
+                raise BenchError(f"{sc.path}: firmware {e}") from None
         tkey = (job.scenario_path, job.key.method, job.key.variant)
         if tkey not in texts:
             texts[tkey] = derived_text(sc, job.key.method, job.overrides, FIRMWARE_FILE, job.episodes)
@@ -226,18 +227,19 @@ def _cell(v: Any) -> str:
 
 
 def read_results(path: Path) -> list[dict[str, str]]:
-    with open(path, newline="") as f:
-        reader = csv.DictReader(f)
-        if reader.fieldnames is None or tuple(reader.fieldnames) != RESULT_COLUMNS:
-            raise BenchError(f"{path}:1: not a results file of this rig (columns {reader.fieldnames})")
-        return list(reader)
+    """results.csv's rows, each checked (rig/bench/results.py: refused naming the line; a last row cut short
+    by a killed sweep is left out)."""
+    from rig.bench.results import read_results as checked
+
+    return checked(path).rows
 
 
 def read_episodes(path: Path) -> list[dict[str, str]]:
     if not path.exists():
         return []
-    with open(path, newline="") as f:
-        return list(csv.DictReader(f))
+    from rig.bench.results import read_episodes as checked
+
+    return checked(path).rows
 
 
 def _write_csv_atomic(path: Path, columns: tuple[str, ...], rows: Iterable[dict[str, Any]]) -> None:
@@ -258,12 +260,14 @@ class _Appender:
         self.f = open(path, "a", newline="")  # noqa: SIM115 - closed by close()
         self.w = csv.writer(self.f, lineterminator="\n")
         self.columns = columns
+        self.added = 0
         if new:
             self.w.writerow(columns)
 
     def add(self, row: dict[str, Any]) -> None:
         self.w.writerow([_cell(row.get(c)) for c in self.columns])
         self.f.flush()
+        self.added += 1
 
     def close(self) -> None:
         self.f.close()
@@ -293,10 +297,12 @@ def run_sweep(sweep: Sweep, opts: BenchOptions,
     tasks = make_tasks(sweep, opts.keep_logs, opts.port, opts.baud)
     wanted = {dataclasses.astuple(t.key) for t in tasks}  # row_key's tuples
     done: dict[tuple, dict[str, str]] = {}
+    created = not results_path.exists()
     if results_path.exists():
-        if not opts.resume and not opts.report_only:
+        kept = read_results(results_path)  # every row checked, before one is kept
+        if kept and not opts.resume and not opts.report_only:  # a header alone holds nothing to lose
             raise BenchError(f"{results_path} exists: --resume to continue it, or another --out")
-        for r in read_results(results_path):
+        for r in kept:
             k = row_key(r)
             if k not in wanted:
                 raise BenchError(f"{results_path}: holds a run this sweep does not make ({'/'.join(map(str, k))}): "
@@ -334,6 +340,13 @@ def run_sweep(sweep: Sweep, opts: BenchOptions,
                     (out / LOG_DIR / f"{stem}.eeprom.bin").write_bytes(res.eeprom)
             if progress is not None:
                 progress(res, i, len(todo))
+    except BaseException:
+        if created and results.added == 0:  # an engine that never started (a scheduler not reached): no trace
+            results.close()
+            episodes.close()
+            results_path.unlink(missing_ok=True)
+            episodes_path.unlink(missing_ok=True)
+        raise
     finally:
         results.close()
         episodes.close()

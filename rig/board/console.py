@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from rig.board import protocol as P
+from rig.board import settings
 from rig.board.eeprom_layout import EEPROM_SIZE, Q_FRAC_BITS, Stats
 from rig.board.link import Hello, LinkError, NakError, RobotLink, RobotReset, open_port
 from rig.errors import UsageError
@@ -148,14 +149,24 @@ def _config(link: RobotLink, args: list[str]) -> list[str]:
     method = values["method"]
     if method not in P.METHOD_NAMES:
         raise ConsoleError(f"CONFIG method {method!r}: one of {', '.join(P.METHOD_NAMES)}")
-    try:
-        cfg = P.Config(P.METHOD_NAMES[method], *(float(values[k]) for k in ("alpha", "gamma", "temperature", "mu",
-                                                                             "nu")),
-                       *(_int(values[k], f"CONFIG {k}", 0, 0xFFFF) for k in ("seed", "width", "height", "goal")),
-                       float(values["shaping"]))
-        payload = cfg.encode()
-    except (ValueError, struct.error) as e:
-        raise ConsoleError(f"CONFIG: {e}") from None
+    # each field checked as a scenario's learning: and world: fields are (rig/board/settings.py)
+    fixed = {}
+    for k, fmt, min_raw in (("alpha", P.Q0_8, 1), ("gamma", P.Q0_8, 0), ("temperature", P.Q8_8, 1),
+                            ("mu", P.Q8_8, 0), ("nu", P.Q0_8, 0),
+                            ("shaping", P.Q0_8, 1 if method == "improved" else 0)):
+        try:
+            fixed[k] = float(values[k])
+        except ValueError:
+            raise ConsoleError(f"CONFIG {k} {values[k]!r} is not a number") from None
+        problem = settings.fixed_problem(fixed[k], fmt, min_raw)
+        if problem:
+            raise ConsoleError(f"CONFIG {k}: {problem}")
+    seed = _int(values["seed"], "CONFIG seed", 0, P.SEED_MAX)
+    width = _int(values["width"], "CONFIG width", 1, P.MAX_GRID_SIDE)
+    height = _int(values["height"], "CONFIG height", 1, P.MAX_GRID_SIDE)
+    goal = _int(values["goal"], f"CONFIG goal (a cell of the {width}x{height} grid)", 0, width * height - 1)
+    payload = P.Config(P.METHOD_NAMES[method], fixed["alpha"], fixed["gamma"], fixed["temperature"], fixed["mu"],
+                       fixed["nu"], seed, width, height, goal, fixed["shaping"]).encode()
     link.command(P.T_CONFIG, payload)
     return ["ACK"]
 

@@ -27,6 +27,7 @@ from rig.board.eeprom_layout import (
 )
 from rig.board.link import BOOT_TIMEOUT_S, LinkError, RobotLink, open_port
 from rig.errors import UsageError
+from rig.files.inputs import InputError, read_eeprom_image
 
 ARROWS = ("↑", "↗", "→", "↘", "↓", "↙", "←", "↖")
 UNVISITED = "·"
@@ -38,15 +39,11 @@ class EepromCommandError(UsageError):
 
 
 def read_image(path: Path) -> bytes:
+    """The image, read with its bound (rig/files/inputs.py): exactly a 24C256's bytes."""
     try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise EepromCommandError(f"{path}: no such EEPROM image") from None
-    except OSError as e:
-        raise EepromCommandError(f"{path}: cannot read: {e.strerror}") from None
-    if len(data) != EEPROM_SIZE:
-        raise EepromCommandError(f"{path}: {len(data)} bytes, a 24C256 image has {EEPROM_SIZE}")
-    return data
+        return read_eeprom_image(path)
+    except InputError as e:
+        raise EepromCommandError(str(e)) from None
 
 
 def _connect(port: str, baud: int) -> RobotLink:

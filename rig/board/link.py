@@ -29,7 +29,8 @@ import serial
 from rig.board import protocol as P
 from rig.board.capabilities import Ability, bind
 from rig.board.mcu import CLOCKS_PER_MACHINE_CYCLE
-from rig.errors import LinkError
+from rig.board.settings import check_port
+from rig.errors import LinkError, UsageError
 
 # Seconds (emulated on the emulated board) to wait for an answer. A SENSOR ACK comes after the motors
 # finished the move (a half turn plus a diagonal is 89 half-steps of STEP_PERIOD_MS); SAVE/LOAD/STATS touch
@@ -148,6 +149,10 @@ def emu_url(image: str | Path, eeprom: str | Path | None, seed: int, line_noise:
 def open_port(url: str, baud: int) -> serial.SerialBase:
     """Open any board. DTR is de-asserted before opening (it drives RST: asserted = held in reset) and RTS
     asserted (on the rig's bench supply and the emulator: RTS = power)."""
+    try:  # the same checks as a scenario's robot: section (rig/board/settings.py)
+        check_port(url, baud)
+    except UsageError as e:
+        raise LinkError(f"cannot open {url}: {str(e).removeprefix(url + ': ')}") from None
     if url.startswith("emu://"):
         import emulator.urlhandler  # noqa: F401 - registers the emu:// scheme with pyserial
     try:
@@ -158,6 +163,11 @@ def open_port(url: str, baud: int) -> serial.SerialBase:
     except (serial.SerialException, OSError, ValueError) as e:
         raise LinkError(f"cannot open {url}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
     return port
+
+
+def reach_board(url: str, baud: int) -> None:
+    """The port opens (LinkError, one line, if not): checked once before many runs on it."""
+    open_port(url, baud).close()
 
 
 class LinkClock:

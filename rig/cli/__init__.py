@@ -2,7 +2,7 @@
 subparser with ``set_defaults(func=...)``, where ``func(args) -> int`` is the exit code.
 
 Exit codes (rig/cli/exits.py): 0 every expectation held, 1 an expectation failed (named), 2 bad input (one
-line, no traceback). The library raises the rig's errors (rig/errors.py); this package alone turns them into
+line, no traceback), 128 + the signal's number when stopped by SIGINT, SIGTERM or SIGHUP (rig/cli/signals.py). The library raises the rig's errors (rig/errors.py); this package alone turns them into
 messages and exit codes. A subcommand module that does not import is an error, never a missing command.
 """
 
@@ -13,7 +13,8 @@ import importlib
 import sys
 
 from emulator import one_blas_thread
-from rig.cli.exits import EXIT_BAD_INPUT, EXIT_INTERRUPTED
+from rig.cli import signals
+from rig.cli.exits import EXIT_BAD_INPUT
 from rig.cli.parser import Parser
 from rig.errors import RigError, UsageError
 from rig.world.scenario import ScenarioError
@@ -35,7 +36,8 @@ def main(argv: list[str] | None = None) -> int:
     one_blas_thread()   # before numpy is imported (emulator/__init__.py says why)
     try:
         args = build_parser().parse_args(argv)
-        return args.func(args)
+        with signals.interruptible():   # SIGTERM and SIGHUP as Ctrl-C (rig/cli/signals.py)
+            return args.func(args)
     except ScenarioError as e:
         print(f"rig: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -45,6 +47,6 @@ def main(argv: list[str] | None = None) -> int:
     except RigError as e:
         print(f"rig: {e}", file=sys.stderr)
         return EXIT_BAD_INPUT
-    except KeyboardInterrupt:
-        print("rig: interrupted", file=sys.stderr)
-        return EXIT_INTERRUPTED
+    except KeyboardInterrupt as e:
+        print(f"rig: interrupted ({signals.name(e)})", file=sys.stderr)
+        return signals.exit_code(e)

@@ -3,12 +3,18 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
 from pathlib import Path
 
 from rig.bench.engine import KEY_COLUMNS, RESULTS_CSV, BenchError, BenchOptions, TaskResult, run_sweep
+from rig.bench.places import check_bench_outputs
 from rig.bench.sweep import RunKey, SweepError, load_sweep, parse_seeds
-from rig.cli.exits import EXIT_OK
-from rig.errors import UsageError
+from rig.board.link import reach_board
+from rig.cli import flags
+from rig.cli.exits import EXIT_FAILED, EXIT_OK
+from rig.errors import LinkError, UsageError
+from rig.files.outputs import OutputError
+from rig.world.scenario import load_scenario
 
 
 def cmd_bench(args) -> int:
@@ -33,6 +39,15 @@ def cmd_bench(args) -> int:
         except ValueError as e:
             raise UsageError(f"rig bench: --seeds {e}") from None
     out = Path(args.out)
+    try:  # every file of the sweep's report, before the first run (rig/files/outputs.py)
+        check_bench_outputs(sweep, out, args.logs, args.report_only)
+    except OutputError as e:
+        raise UsageError(f"rig bench: {e}") from None
+    if args.port is not None:  # a board that cannot be reached fails here, not as one error row per run
+        try:
+            reach_board(args.port, args.baud or load_scenario(sweep.scenarios[0]).robot.baud)
+        except (LinkError, UsageError) as e:
+            raise UsageError(f"rig bench: --port {args.port}: {e}") from None
     opts = BenchOptions(out, args.workers, args.scheduler, args.port, args.baud, args.resume, args.logs,
                         report_only=args.report_only)
     console = Console(stderr=True)
@@ -57,6 +72,10 @@ def cmd_bench(args) -> int:
             raise UsageError(f"rig bench: {e}") from None
     print(f"{n_runs} runs ({summary['runs_this_call']} run now, {summary['errors']} with an error) "
           f"in {summary['wall_s']:.1f} s wall; results: {out / RESULTS_CSV}, table: {out / 'table1.md'}")
+    if summary["errors"]:  # runs that did not run (no board, a timeout, a crash): not a result to trust
+        print(f"rig bench: {summary['errors']} of {n_runs} runs ended with an error (their rows in "
+              f"{out / RESULTS_CSV} say why; --resume runs them again)", file=sys.stderr)
+        return EXIT_FAILED
     return EXIT_OK
 
 
@@ -68,7 +87,7 @@ def register(sub) -> None:
     b.add_argument("--workers", type=int, help="local worker processes (default: the core count)")
     b.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT: runs go to its workers")
     b.add_argument("--port", help="a real board: the runs one after another on it")
-    b.add_argument("--baud", type=int, help="baud rate of --port (default: each scenario's)")
+    b.add_argument("--baud", type=flags.baud, help="baud rate of --port (default: each scenario's)")
     b.add_argument("--resume", action="store_true", help="keep the runs already in DIR/results.csv "
                    "(rows with an error are run again)")
     b.add_argument("--report-only", action="store_true", help="run nothing: write the report (summary.json, "

@@ -2,12 +2,22 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from rig.cli.exits import EXIT_FAILED, EXIT_OK
 from rig.errors import UsageError
+from rig.files.inputs import InputError
+from rig.files.inputs import check_log as bounded_log
 from rig.judge.check import CheckError, check_log
 
 
 def cmd_check(args) -> int:
+    try:  # the logs read with their bound, before they are parsed (rig/files/inputs.py)
+        for path in (args.log, args.golden):
+            if path is not None:
+                bounded_log(Path(path))
+    except InputError as e:
+        raise UsageError(f"rig check: {e}") from None
     try:
         report = check_log(args.log, args.golden, args.scenario, validate=not args.no_validate)
     except CheckError as e:

@@ -7,6 +7,7 @@ or no answer (one line naming the port and the problem).
 from __future__ import annotations
 
 from rig.board.console import COMMANDS, DEFAULT_BAUD, ConsoleError, describe_hello, found_ports, probe, send
+from rig.cli import flags
 from rig.cli.exits import EXIT_NAK, EXIT_OK
 from rig.errors import LinkError, UsageError
 
@@ -49,10 +50,10 @@ def register(sub) -> None:
     s.add_argument("args", nargs="*", metavar="ARGS")
     s.add_argument("--port", help="serial device or pyserial URL (emu://...); default: the one port where a "
                                   "robot answers HELLO")
-    s.add_argument("--baud", type=int, default=DEFAULT_BAUD)
+    s.add_argument("--baud", type=flags.baud, default=DEFAULT_BAUD)
     s.set_defaults(func=cmd_send)
     p = sub.add_parser("ports", help="list serial ports (pyserial list_ports), each probed with HELLO")
     p.add_argument("--include", action="append", default=[], metavar="PORT",
                    help="also probe this device or URL (e.g. a pty of `python -m emulator serve`)")
-    p.add_argument("--baud", type=int, default=DEFAULT_BAUD)
+    p.add_argument("--baud", type=flags.baud, default=DEFAULT_BAUD)
     p.set_defaults(func=cmd_ports)

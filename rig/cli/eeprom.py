@@ -5,9 +5,12 @@ from __future__ import annotations
 from pathlib import Path
 
 from rig.board.console import DEFAULT_BAUD
+from rig.cli import flags
 from rig.cli.exits import EXIT_OK
 from rig.cli.parser import Parser
 from rig.errors import LinkError, UsageError
+from rig.files import outputs
+from rig.files.inputs import port_inputs
 
 
 def cmd_eeprom(args) -> int:
@@ -17,6 +20,9 @@ def cmd_eeprom(args) -> int:
         if args.action == "show":
             print(E.show(Path(args.file)))
         elif args.action == "download":
+            # before the board is read (rig/files/outputs.py): never over the board's own files, nor another kind
+            outputs.check([outputs.Output("download", Path(args.file), outputs.EEPROM)],
+                          port_inputs(args.port), args.force)
             n = E.download(args.port, args.baud, Path(args.file), force=args.force)
             print(f"{args.file}: {n} bytes downloaded")
         else:
@@ -35,7 +41,7 @@ def register(sub) -> None:
         a = esub.add_parser(name, help=helptext)
         a.add_argument("file")
         a.add_argument("--port", required=True, help="serial device or pyserial URL (emu://... works)")
-        a.add_argument("--baud", type=int, default=DEFAULT_BAUD)
+        a.add_argument("--baud", type=flags.baud, default=DEFAULT_BAUD)
         if name == "download":
             a.add_argument("--force", action="store_true", help="replace an existing file")
     a = esub.add_parser("show", help="decode an EEPROM image file")

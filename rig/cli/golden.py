@@ -6,11 +6,22 @@ from pathlib import Path
 
 from rig.cli.exits import EXIT_FAILED, EXIT_OK
 from rig.errors import RigError, UsageError
-from rig.judge.golden import record, shipped_scenarios
+from rig.files import outputs
+from rig.judge.golden import GOLDEN_DIR, golden_path, record, shipped_scenarios
+from rig.run.runfiles import run_inputs
+from rig.world.scenario import load_scenario
 
 
 def cmd_record_golden(args) -> int:
     paths = [Path(p) for p in args.scenarios] or shipped_scenarios()
+    try:  # every golden log to write, before the first run (rig/files/outputs.py)
+        for p in paths:
+            sc = load_scenario(p)
+            methods = sc.learning.methods
+            outputs.check([outputs.Output("the golden log", golden_path(sc.name, m, len(methods) > 1, GOLDEN_DIR),
+                                          outputs.LOG) for m in methods], run_inputs(sc), args.force)
+    except outputs.OutputError as e:
+        raise UsageError(f"rig record-golden: {e}") from None
     try:
         results = [r for p in paths for r in record(p, force=args.force, accept_failing=args.accept_failing)]
     except RigError as e:  # a scenario, an image or a board that cannot be used

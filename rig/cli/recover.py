@@ -6,12 +6,22 @@ from pathlib import Path
 
 from rig.cli.exits import EXIT_OK
 from rig.errors import UsageError
-from rig.log.recover import RecoverError, recover
+from rig.files import outputs
+from rig.files.inputs import InputError, check_log
+from rig.log.recover import RecoverError, default_output, recover
 
 
 def cmd_recover(args) -> int:
+    partial = Path(args.partial)
+    out = Path(args.out) if args.out else default_output(partial)
+    try:  # before the partial is read (rig/files/outputs.py): a new file, never the partial itself
+        check_log(partial, "the partial log")
+        outputs.check([outputs.Output("--out", out, outputs.LOG, replace=False)],
+                      [outputs.Input("the partial log", partial)], force_flag=None)
+    except (outputs.OutputError, InputError) as e:
+        raise UsageError(f"rig recover: {e}") from None
     try:
-        r = recover(Path(args.partial), Path(args.out) if args.out else None)
+        r = recover(partial, out)
     except RecoverError as e:
         raise UsageError(f"rig recover: {e}") from None
     ending = "the source was complete" if r.complete else f"the source ends in an incomplete record ({r.stopped_at})"

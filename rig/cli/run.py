@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+from rig.cli import flags
 from rig.cli.exits import EXIT_FAILED, EXIT_OK
 from rig.errors import RigError, UsageError
 from rig.judge.judge import State
@@ -29,17 +30,6 @@ def _probability(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
     if not 0.0 <= v < 1.0:   # also NaN
         raise argparse.ArgumentTypeError(f"{text} is not a fraction of bytes in [0, 1)")
-    return v
-
-
-def _seed(text: str) -> int:
-    from rig.board.protocol import SEED_MAX
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if not 0 <= v <= SEED_MAX:
-        raise argparse.ArgumentTypeError(f"{v} is outside 0..{SEED_MAX} (the robot's seed is 16 bits)")
     return v
 
 
@@ -93,8 +83,9 @@ def cmd_run(args) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
+    from rig.files.outputs import OutputError
     from rig.run import RunOptions, run_scenario
-    from rig.run.runfiles import output_paths
+    from rig.run.runfiles import check_run_outputs, output_paths
     from rig.view.rerun_view import (
         mcap_to_rrd,  # imported already: build_parser registers every SUBCOMMANDS module
     )
@@ -107,6 +98,11 @@ def cmd_run(args) -> int:
     out = Path(args.out) if args.out else DEFAULT_LOG_DIR / f"{sc.name}.mcap"
     if out.suffix != ".mcap":
         raise UsageError(f"rig run: --out {out}: the log must be a .mcap file")
+    try:  # every file the runs write, before the first run (rig/files/outputs.py)
+        check_run_outputs(sc, out, Path(args.rrd) if args.rrd else None, args.port,
+                          Path(args.eeprom) if args.eeprom else None, args.force)
+    except OutputError as e:
+        raise UsageError(f"rig run: {e}") from None
     methods = sc.learning.methods
     comparison = len(methods) > 1
     console = Console(stderr=False)
@@ -116,7 +112,7 @@ def cmd_run(args) -> int:
         opts = RunOptions(out=output_paths(out, method, comparison), port=args.port, baud=args.baud,
                           seed=args.seed, power=args.power, logging=not args.no_log,
                           eeprom=Path(args.eeprom) if args.eeprom else None,
-                          line_noise=args.line_noise, line_seed=args.line_seed)
+                          line_noise=args.line_noise, line_seed=args.line_seed, force=args.force)
         label = f"{sc.name} [{method}]"
         with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("steps {task.fields[steps]}"),
                       TextColumn("reward {task.fields[reward]}"), TextColumn("battery {task.fields[battery]}"),
@@ -209,12 +205,14 @@ def register(sub) -> None:
     r.add_argument("--out", help="log file (.mcap); default logs/<scenario-name>.mcap")
     r.add_argument("--rrd", help="also convert the log to a rerun recording")
     r.add_argument("--port", help="serial device or pyserial URL of a board (default: emulated in process)")
-    r.add_argument("--baud", type=int, help="baud rate of --port (default: the scenario's)")
-    r.add_argument("--seed", type=_seed, help="override the scenario's learning seed (and the emulator's), "
+    r.add_argument("--baud", type=flags.baud, help="baud rate of --port (default: the scenario's)")
+    r.add_argument("--seed", type=flags.seed, help="override the scenario's learning seed (and the emulator's), "
                    "0..65535 (the robot's seed is 16 bits)")
     r.add_argument("--power", choices=POWER_KINDS, default="rts",
                    help="how to power-cycle: rts = the RTS line (emulator, relay rig), operator = ask")
     r.add_argument("--eeprom", help="EEPROM backing file of the emulated board to use and keep")
+    r.add_argument("--force", action="store_true",
+                   help="replace a file of another kind at an output's place (never an input)")
     r.add_argument("--no-log", action="store_true", help="write no log (to measure what logging costs)")
     r.add_argument("--line-noise", type=_probability, metavar="RATE",
                    help="emulated board: damage this fraction of the line's bytes (bit flipped, lost or doubled, "

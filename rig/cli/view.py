@@ -3,12 +3,23 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from rig.cli.exits import EXIT_OK
 from rig.errors import UsageError
+from rig.files import outputs
+from rig.files.inputs import InputError, check_log
 from rig.view.rerun_view import ViewError, screenshot, view
 
 
 def cmd_view(args) -> int:
+    saved = [outputs.Output(option, Path(path), kind) for option, path, kind in
+             (("--save", args.save, outputs.RRD), ("--screenshot", args.screenshot, outputs.PNG)) if path]
+    try:  # before the log is read (rig/files/outputs.py): never over the log, never over another kind
+        check_log(Path(args.log))
+        outputs.check(saved, [outputs.Input("the log", Path(args.log))], args.force)
+    except (outputs.OutputError, InputError) as e:
+        raise UsageError(f"rig view: {e}") from None
     try:
         if args.screenshot:
             print(f"{screenshot(args.log, args.screenshot)}: screenshot of the viewer")
@@ -32,4 +43,5 @@ def register(sub) -> None:
     v.add_argument("--save", metavar="RUN.rrd", help="write the rerun recording there instead of opening a viewer")
     v.add_argument("--screenshot", metavar="OUT.png",
                    help="write a PNG of the viewer with the default layout instead (no screen needed: Xvfb)")
+    v.add_argument("--force", action="store_true", help="replace a file of another kind (never the log)")
     v.set_defaults(func=cmd_view)

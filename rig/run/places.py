@@ -1,28 +1,29 @@
 """Where a run writes: checked before the run starts, and never over another run's files.
 
 A run writes its log to ``<out>.partial`` (renamed at the end, rig/run/runner.py) and, on the emulated board, an
-EEPROM file. Everything that can be known before the robot is powered is checked here, so a run that cannot
-save its results fails in a second with one line instead of after an hour: ``--out`` is not a directory,
-its directory exists or can be made and takes a new file, the EEPROM file (``--eeprom`` or the scenario's)
-is a file the run may replace. The ``.partial`` of another run (killed, or still running) is never reused:
+EEPROM file. Everything that can be known before the robot is powered is checked, by the one rule of every
+command's outputs (rig/files/outputs.py), so a run that cannot save its results fails in a second with one
+line instead of after an hour: ``--out`` is not a directory, its directory exists or can be made and takes
+a new file, the EEPROM file (``--eeprom`` or the scenario's) is a file the run may replace, neither is one
+of the run's inputs nor the other, nor a file of another kind. The ``.partial`` of another run (killed, or still running) is never reused:
 a new run takes the next free name and says so.
 """
 
 from __future__ import annotations
 
 import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from rig.errors import UsageError
+from rig.files import outputs
+from rig.files.outputs import Output, OutputError
 
 PARTIAL_SUFFIX = ".partial"
 EEPROM_PARTIAL_SUFFIX = ".eeprom.partial"
 
 
-class PlaceError(UsageError):
-    """A place the run cannot write (one line naming it and why)."""
+# a place the run cannot write: the one rule's error (rig/files/outputs.py), under the name the run uses
+PlaceError = OutputError
 
 
 @dataclass(frozen=True)
@@ -36,43 +37,31 @@ def _why(e: OSError) -> str:
     return e.strerror or type(e).__name__
 
 
+def kept_eeprom(out: Path) -> Path:
+    """Where a fresh emulated EEPROM is kept after the run: next to the log (rig/run/runfiles.py)."""
+    return out.with_suffix(".eeprom.bin")
+
+
+def run_outputs(out: Path, emulated: bool, users_eeprom: Path | None, eeprom_option: str = "--eeprom") -> list[Output]:
+    """The files one run writes: its log, and on the emulated board its EEPROM file (the user's, used in
+    place, or a fresh one kept next to the log)."""
+    found = [Output("--out", out, outputs.LOG)]
+    if emulated and users_eeprom is not None:
+        found.append(Output(eeprom_option, users_eeprom, outputs.EEPROM, in_place=True))
+    elif emulated:
+        found.append(Output("the kept EEPROM file", kept_eeprom(out), outputs.EEPROM))
+    return found
+
+
 def check_out(out: Path) -> None:
-    """--out names a file we may create (its directory made if missing)."""
-    if out.is_dir():
-        raise PlaceError(f"--out {out}: is a directory (give the log file's name, e.g. {out / 'run.mcap'})")
-    try:
-        out.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as e:
-        raise PlaceError(f"--out {out}: cannot create the directory {out.parent}: {_why(e)}") from None
-    if not out.parent.is_dir():
-        raise PlaceError(f"--out {out}: {out.parent} is not a directory")
-    check_directory_writable(out.parent, f"--out {out}")
-
-
-def check_directory_writable(directory: Path, what: str) -> None:
-    """A file can be created (and replaced by rename) in directory: tried, not guessed from mode bits."""
-    try:
-        fd, probe = tempfile.mkstemp(prefix=".qrobot-write-check-", dir=directory)
-    except OSError as e:
-        raise PlaceError(f"{what}: cannot write in {directory}: {_why(e)}") from None
-    os.close(fd)
-    os.unlink(probe)
+    """--out names a log file we may create (its directory made if missing): the one rule of outputs."""
+    outputs.check([Output("--out", out, outputs.LOG)])
 
 
 def check_eeprom_file(path: Path, option: str = "--eeprom") -> None:
     """The EEPROM backing file the run keeps: a regular, writable file (or a new one) in a writable
     directory (the emulator saves it atomically: temp file + rename, at every power-off and at the end)."""
-    if path.is_dir():
-        raise PlaceError(f"{option} {path}: is a directory")
-    if path.exists():
-        if not path.is_file():
-            raise PlaceError(f"{option} {path}: not a regular file")
-        if not os.access(path, os.R_OK | os.W_OK):
-            raise PlaceError(f"{option} {path}: the file is read-only (the run writes the robot's EEPROM to it)")
-    parent = path.parent if str(path.parent) else Path(".")
-    if not parent.is_dir():
-        raise PlaceError(f"{option} {path}: the directory {parent} does not exist")
-    check_directory_writable(parent, f"{option} {path}")
+    outputs.check([Output(option, path, outputs.EEPROM, in_place=True)])
 
 
 def claim_partials(out: Path, create_log: bool = True) -> Partials:

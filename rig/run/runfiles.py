@@ -10,11 +10,12 @@ The places are checked and the partial names claimed by rig/run/places.py (anoth
 from __future__ import annotations
 
 import os
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from itertools import chain, count
 from pathlib import Path
 
+from rig.files import outputs
 from rig.run import places
 
 
@@ -32,6 +33,37 @@ def output_paths(out: Path, method: str, comparison: bool) -> Path:
     return out.with_name(f"{out.stem}-{method}{out.suffix}") if comparison else out
 
 
+def run_inputs(sc) -> list[outputs.Input]:
+    """The files a run of scenario sc reads (no output may be one of them: rig/files/outputs.py)."""
+    return [outputs.Input("the scenario", sc.path), outputs.Input("robot.firmware", sc.robot.firmware)]
+
+
+def check_run_outputs(sc, out: Path, rrd: Path | None, port: str | None, eeprom: Path | None,
+                      force: bool = False) -> None:
+    """Every file `rig run` writes, for every method of the scenario, checked at once before the first run
+    (rig/files/outputs.py): the logs, the EEPROM file, the rerun recordings, the PNGs and the comparison."""
+    from rig.view.plots import png_path_for
+
+    methods = sc.learning.methods
+    comparison = len(methods) > 1
+    emulated = port is None
+    users = eeprom if eeprom is not None else (Path(sc.robot.eeprom) if sc.robot.eeprom != "fresh" else None)
+    where = "--eeprom" if eeprom is not None else f"{sc.path}: robot.eeprom"
+    found: list[outputs.Output] = []
+    for method in methods:
+        log = output_paths(out, method, comparison)
+        for o in places.run_outputs(log, emulated, users, where):
+            if not (o.in_place and any(f.in_place and f.path == o.path for f in found)):  # the user's file: one, used in turn
+                found.append(o)
+        found.append(outputs.Output("the plot", png_path_for(log), outputs.PNG))
+        if rrd is not None:
+            found.append(outputs.Output("--rrd", rrd.with_name(f"{rrd.stem}-{method}{rrd.suffix}") if comparison
+                                        else rrd, outputs.RRD))
+    if comparison:
+        found.append(outputs.Output("the comparison plot", out.with_name(f"{out.stem}-comparison.png"), outputs.PNG))
+    outputs.check(found, run_inputs(sc), force)
+
+
 @dataclass
 class RunFiles:
     out: Path
@@ -42,13 +74,14 @@ class RunFiles:
 
     @classmethod
     def plan(cls, out: Path, emulated: bool, eeprom_override: Path | None, scenario_eeprom: str,
-             logging: bool = True, scenario_eeprom_where: str = "robot.eeprom") -> RunFiles:
-        """Check the places (PlaceError, one line) and claim this run's partial names."""
-        places.check_out(out)
+             logging: bool = True, scenario_eeprom_where: str = "robot.eeprom",
+             inputs: Sequence[outputs.Input] = (), force: bool = False) -> RunFiles:
+        """Check the places by the one rule of outputs (PlaceError, one line: never one of the run's
+        inputs, nor each other) and claim this run's partial names."""
         users = eeprom_override if eeprom_override is not None else (
             Path(scenario_eeprom) if scenario_eeprom != "fresh" else None)  # an EEPROM file kept in place
-        if emulated and users is not None:
-            places.check_eeprom_file(users, "--eeprom" if eeprom_override is not None else scenario_eeprom_where)
+        outputs.check(places.run_outputs(out, emulated, users, "--eeprom" if eeprom_override is not None
+                                         else scenario_eeprom_where), inputs, force)
         claimed = places.claim_partials(out, create_log=logging)
         if not emulated:
             return cls(out, None, True, claimed.log, claimed.displaced)
@@ -75,7 +108,7 @@ class RunFiles:
             return log, self.eeprom
         if not self.eeprom.exists():
             return log, None
-        target = (out if keep_partial else (log or out)).with_suffix(".eeprom.bin")
+        target = places.kept_eeprom(out if keep_partial else (log or out))
         if target.exists() and not passed:
             target = free_name(target)
         try:

@@ -32,10 +32,11 @@ from rig.board.eeprom_layout import Q_FRAC_BITS, Stats
 from rig.board.link import LinkError, RobotReset, emu_url
 from rig.board.mcu import CODE_SIZE
 from rig.board.power import PowerError
+from rig.files.inputs import InputError, read_hex
 from rig.judge.judge import RESYNC_SUFFIX, Judge, RunFacts, Verdict, flag_names, stats_mismatches
 from rig.log import channels as M
 from rig.run.places import PARTIAL_SUFFIX, PlaceError
-from rig.run.runfiles import RunFiles
+from rig.run.runfiles import RunFiles, run_inputs
 from rig.world.grid import BATTERY_RESERVE, Tally, World, reward_from_energy
 from rig.world.scenario import Scenario
 
@@ -56,6 +57,7 @@ class RunOptions:
     eeprom: Path | None = None  # override the scenario's EEPROM choice
     line_noise: float | None = None  # emulated board: fraction of the line's bytes damaged (docs/emulator.md)
     line_seed: int = 0
+    force: bool = False  # replace a file of another kind at an output's place (rig/files/outputs.py)
 
 
 @dataclass
@@ -105,15 +107,14 @@ class Reporter:
 
 
 def firmware_info(path: Path) -> dict[str, str]:
+    """The image's metadata for the log, from the file read with its bound and checked record by record
+    (rig/files/inputs.py: an empty image, one cut short or with a bad checksum is refused, naming the line)."""
     try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise RigInputError(f"{path}: firmware image not found") from None
-    except OSError as e:
-        raise RigInputError(f"{path}: cannot read the firmware image: {e.strerror}") from None
-    try:
+        raw = read_hex(path)
         ih = IntelHex(io.StringIO(raw.decode("ascii")))
-    except (IntelHexError, UnicodeDecodeError, ValueError) as e:
+    except InputError as e:
+        raise RigInputError(str(e).replace("no such firmware image", "firmware image not found")) from None
+    except (IntelHexError, ValueError) as e:
         raise RigInputError(f"{path}: not an Intel HEX image: {str(e).splitlines()[0] if str(e) else e}") from None
     if ih.maxaddr() is not None and ih.maxaddr() >= CODE_SIZE:
         raise RigInputError(f"{path}: code up to {ih.maxaddr():#06x} does not fit the {CODE_SIZE}-byte flash")
@@ -501,7 +502,7 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
     seed = opts.seed if opts.seed is not None else sc.learning.seed
     try:
         files = RunFiles.plan(opts.out, opts.port is None, opts.eeprom, sc.robot.eeprom, opts.logging,
-                              f"{sc.path}: robot.eeprom")
+                              f"{sc.path}: robot.eeprom", run_inputs(sc), opts.force)
     except PlaceError as e:
         raise RigInputError(str(e)) from None
     rep = reporter or Reporter()

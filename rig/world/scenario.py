@@ -18,10 +18,10 @@ import yaml
 
 from rig.board import protocol as P
 from rig.board.mcu import CLOCK_HZ, STEP_BUDGET_CYCLES
+from rig.board.settings import SUPPORTED_BAUDS, baud_problem, clock_problem, fixed_problem, grid_problem  # noqa: F401 - SUPPORTED_BAUDS re-exported
 from rig.errors import UsageError
 from rig.world.grid import Cell, MovingObstacle, World, WorldError, parse_ascii_map
 
-SUPPORTED_BAUDS = (9600, 57600)  # the firmware's timer-1 reload values (docs/protocol.md "Link")
 DEFAULT_EVAL_STEP_FACTOR = 2  # an evaluation may take this many times the shortest path before it fails
 # A battery must at least carry the robot a few moves past its reserve (rig.world.grid.BATTERY_RESERVE).
 MIN_BATTERY_CAPACITY = 20
@@ -281,20 +281,9 @@ class _Section:
         (after rounding to its nearest step), at least min_raw steps, and not vanish (a non-zero value
         that becomes 0 on the robot)."""
         v = self.num(key, default)
-        step = fmt.step
-        where = f"the robot's {fmt.name} (steps of {step:g})"
-        if v < 0 or v >= fmt.max_value + step / 2:
-            raise self.doc.error(self.sub(key), f"{v:g} is outside 0..{fmt.max_value:g}, the range of {where}")
-        raw = fmt.raw(min(v, fmt.max_value))
-        if v == 0 and min_raw:
-            raise self.doc.error(self.sub(key), f"0 is outside (0, {fmt.max_value:g}]: the smallest value of "
-                                                f"{where} it takes is {min_raw * step:g}")
-        if raw < min_raw:
-            raise self.doc.error(self.sub(key), f"{v:g} becomes {raw * step:g} in {where}: the smallest it "
-                                                f"takes is {min_raw * step:g}")
-        if raw == 0 and v != 0:
-            raise self.doc.error(self.sub(key), f"{v:g} becomes 0 in {where}: write 0 or at least "
-                                                f"{step:g}")
+        problem = fixed_problem(v, fmt, min_raw)  # the rule `rig send CONFIG` applies too (rig/board/settings.py)
+        if problem:
+            raise self.doc.error(self.sub(key), problem)
         return float(v)
 
     def bool(self, key: str, default: Any = ...) -> bool:
@@ -351,16 +340,16 @@ def _world(doc: _Doc, s: _Section) -> WorldSpec:
             width, height, start, goal, obstacles = parse_ascii_map(text)
         except WorldError as e:
             raise doc.error(s.sub("map"), str(e)) from None
-        if not (1 <= width <= P.MAX_GRID_SIDE and 1 <= height <= P.MAX_GRID_SIDE):
-            raise doc.error(s.sub("map"), f"grid {width}x{height} outside 1..{P.MAX_GRID_SIDE} per side")
+        if grid_problem(width, height):
+            raise doc.error(s.sub("map"), grid_problem(width, height))
     else:
         size = s.raw("size")
         if (not isinstance(size, list) or len(size) != 2
                 or any(isinstance(x, bool) or not isinstance(x, int) for x in size)):
             raise doc.error(s.sub("size"), f"expected [width, height], got {size!r}")
         width, height = size
-        if not (1 <= width <= P.MAX_GRID_SIDE and 1 <= height <= P.MAX_GRID_SIDE):
-            raise doc.error(s.sub("size"), f"grid {width}x{height} outside 1..{P.MAX_GRID_SIDE} per side")
+        if grid_problem(width, height):
+            raise doc.error(s.sub("size"), grid_problem(width, height))
         obs = s.raw("obstacles", [])
         if not isinstance(obs, list):
             raise doc.error(s.sub("obstacles"), "expected a list of [row, col]")
@@ -535,11 +524,11 @@ def parse_scenario(text: str, filename: str = "<scenario>", base_dir: Path | Non
     base = base_dir if base_dir is not None else Path(filename).parent
     fw = r.str("firmware")
     clock = r.int("clock_hz", CLOCK_HZ, lo=1)
-    if clock != CLOCK_HZ:
-        raise doc.error(r.sub("clock_hz"), f"the firmware's baud divisors assume {CLOCK_HZ} Hz, got {clock}")
+    if clock_problem(clock):  # the board's settings' rules (rig/board/settings.py), as a flag's or a URL's
+        raise doc.error(r.sub("clock_hz"), clock_problem(clock))
     baud = r.int("baud", 57600)
-    if baud not in SUPPORTED_BAUDS:
-        raise doc.error(r.sub("baud"), f"{baud} is not a firmware baud rate ({', '.join(map(str, SUPPORTED_BAUDS))})")
+    if baud_problem(baud):
+        raise doc.error(r.sub("baud"), baud_problem(baud))
     eeprom = r.str("eeprom", "fresh")
     robot = RobotSpec((base / fw), clock, baud, eeprom if eeprom == "fresh" else str(base / eeprom))
     learning = _learning(doc, top.section("learning", LEARNING))
@@ -550,13 +539,16 @@ def parse_scenario(text: str, filename: str = "<scenario>", base_dir: Path | Non
 
 
 def read_source(p: Path, what: str, error: type[Exception] = ScenarioError) -> str:
-    """The text of a scenario or sweep file, or `error` in the file:line form."""
+    """The text of a scenario or sweep file (read with its bound: rig/files/inputs.py), or `error` in the
+    file:line form."""
+    from rig.files.inputs import InputError, read_bounded
+
     try:
-        return p.read_text()
-    except FileNotFoundError:
-        raise error(f"{p}:1: (file): no such {what} file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise error(f"{p}:1: (file): cannot read: {getattr(e, 'strerror', None) or e}") from None
+        return read_bounded(p, f"{what} file", MAX_DOCUMENT_BYTES).decode()
+    except InputError as e:
+        raise error(f"{p}:1: (file): {e.problem}") from None
+    except UnicodeDecodeError as e:
+        raise error(f"{p}:1: (file): cannot read: {e}") from None
 
 
 def load_scenario(path: str | Path) -> Scenario:

@@ -227,7 +227,8 @@ def test_a_failing_or_timed_out_run_is_a_row_with_its_error(tmp_path):
     write(tmp_path, "hang.ihx", HANG_HEX)
     sweep = write(tmp_path, "sweep.yaml", f"scenarios: [tiny.yaml]\nmethods: [improved]\nseeds: [1]\n"
                   f"firmwares: {{main: {IMAGE}, hang: hang.ihx}}\ntimeout_s: 2\n")
-    assert main(["bench", str(sweep), "--out", str(tmp_path / "out"), "--workers", "2"]) == 0
+    # the rows and the report are written, and the sweep says it is not a clean one: exit 1 (issue 23)
+    assert main(["bench", str(sweep), "--out", str(tmp_path / "out"), "--workers", "2"]) == 1
     rows = {r["firmware"]: r for r in rows_of(tmp_path / "out" / "results.csv")}
     assert rows["main"]["error"] == "timed out after 2 s"
     assert rows["hang"]["error"].startswith("RigInputError: ") and "BOOT" in rows["hang"]["error"].upper()

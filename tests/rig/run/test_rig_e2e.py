@@ -137,11 +137,12 @@ def test_battery_cycles_keep_the_policy(tmp_path, capsys):
 
 def test_failed_expectation_exits_1_and_keeps_the_old_log(tmp_path, capsys):
     out = tmp_path / "keep.mcap"
-    out.write_bytes(b"an earlier log")
+    earlier = b"\x89MCAP0\r\nan earlier log"  # an MCAP log's start: the output rule lets a run replace only a log
+    out.write_bytes(earlier)
     sc = scenario(tmp_path, episodes=2, extra="  power_cycles_min: 5\n")
     code, text = run(["run", str(sc), "--out", str(out)], capsys)
     assert code == 1 and "power_cycles_min" in text, text
-    assert out.read_bytes() == b"an earlier log"
+    assert out.read_bytes() == earlier
     failed = tmp_path / "keep.failed.mcap"
     assert L.read_log(failed).data(M.RUN_SUMMARY.topic)[-1]["failed"] == ["power_cycles_min"]
 
