@@ -523,7 +523,7 @@ def parse_scenario(text: str, filename: str = "<scenario>", base_dir: Path | Non
     r = top.section("robot", ROBOT)
     base = base_dir if base_dir is not None else Path(filename).parent
     fw = r.str("firmware")
-    clock = r.int("clock_hz", CLOCK_HZ, lo=1)
+    clock = r.int("clock_hz", CLOCK_HZ)
     if clock_problem(clock):  # the board's settings' rules (rig/board/settings.py), as a flag's or a URL's
         raise doc.error(r.sub("clock_hz"), clock_problem(clock))
     baud = r.int("baud", 57600)
