@@ -26,8 +26,9 @@ def check_bench_outputs(sweep: Sweep, out: Path, keep_logs: bool, report_only: b
 
     found = [Output("--out", out, outputs.DIRECTORY)]
     if not report_only:
-        found += [Output("--out", out / RESULTS_CSV, outputs.RESULTS),
-                  Output("--out", out / EPISODES_CSV, outputs.TABLE)]
+        if not (out / RESULTS_CSV).is_file():  # an existing one is read and checked row by row, naming the line
+            found.append(Output("--out", out / RESULTS_CSV, outputs.RESULTS))   # (rig/bench/results.py)
+        found.append(Output("--out", out / EPISODES_CSV, outputs.TABLE))
     found += [Output("--out", out / name, outputs.TABLE) for name in REPORT_FILES]
     found += [Output("--out", out / name, outputs.PNG) for name in (FIG8, FIG47, ABLATION)]
     if keep_logs:

@@ -39,15 +39,15 @@ def cmd_bench(args) -> int:
         except ValueError as e:
             raise UsageError(f"rig bench: --seeds {e}") from None
     out = Path(args.out)
-    try:  # every file of the sweep's report, before the first run (rig/files/outputs.py)
-        check_bench_outputs(sweep, out, args.logs, args.report_only)
-    except OutputError as e:
-        raise UsageError(f"rig bench: {e}") from None
     if args.port is not None:  # a board that cannot be reached fails here, not as one error row per run
         try:
             reach_board(args.port, args.baud or load_scenario(sweep.scenarios[0]).robot.baud)
         except (LinkError, UsageError) as e:
             raise UsageError(f"rig bench: --port {args.port}: {e}") from None
+    try:  # every file of the sweep's report, before the first run (rig/files/outputs.py)
+        check_bench_outputs(sweep, out, args.logs, args.report_only)
+    except OutputError as e:
+        raise UsageError(f"rig bench: {e}") from None
     opts = BenchOptions(out, args.workers, args.scheduler, args.port, args.baud, args.resume, args.logs,
                         report_only=args.report_only)
     console = Console(stderr=True)
