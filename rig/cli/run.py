@@ -83,11 +83,12 @@ def cmd_run(args) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
     from rich.table import Table
 
-    from rig.files.outputs import OutputError
+    from rig.files.outputs import OutputError, write_failure
     from rig.run import RunOptions, run_scenario
     from rig.run.runfiles import check_run_outputs, output_paths
-    from rig.view.rerun_view import (
-        mcap_to_rrd,  # imported already: build_parser registers every SUBCOMMANDS module
+    from rig.view.rerun_view import (  # imported already: build_parser registers every SUBCOMMANDS module
+        ViewError,
+        mcap_to_rrd,
     )
 
     plots = importlib.import_module("rig.view.plots")
@@ -129,21 +130,25 @@ def cmd_run(args) -> int:
             rrd = Path(args.rrd)
             if comparison:
                 rrd = rrd.with_name(f"{rrd.stem}-{method}{rrd.suffix}")
-            mcap_to_rrd(res.log_path, rrd)
+            try:
+                mcap_to_rrd(res.log_path, rrd)
+            except (ViewError, OSError) as e:   # a disk that fills now: one line, the log is complete
+                raise UsageError(f"rig run: --rrd {rrd}: {write_failure(e)} (the log {res.log_path} is "
+                                 "complete)") from None
             res.summary["rrd"] = str(rrd)
         if res.log_path is not None:  # the PNG next to each log (rig/view/plots.py), from the run's messages
             try:
                 res.summary["png"] = str(plots.plot_curves(reporter.curves.curves(res.log_path, sc.name, method),
                                                            plots.png_path_for(res.log_path)))
-            except plots.PlotError as e:
-                console.print(f"[yellow]no plot: {e}[/yellow]")
+            except (plots.PlotError, OSError) as e:
+                console.print(f"[yellow]no plot: {write_failure(e)}[/yellow]")
     if comparison and all(r.log_path is not None for r in results):
         try:
             comparison_png = plots.plot_comparison_curves(
                 [c.curves(r.log_path, sc.name, r.method) for c, r in zip(curves, results, strict=True)],
                 out.with_name(f"{out.stem}-comparison.png"))
-        except plots.PlotError as e:
-            console.print(f"[yellow]no comparison plot: {e}[/yellow]")
+        except (plots.PlotError, OSError) as e:
+            console.print(f"[yellow]no comparison plot: {write_failure(e)}[/yellow]")
         else:
             for r in results:
                 r.summary["comparison_png"] = str(comparison_png)

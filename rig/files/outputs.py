@@ -251,3 +251,10 @@ def check(outputs: Sequence[Output], inputs: Sequence[Input] = (), force: bool =
             except OSError:
                 pass
         raise
+
+
+def write_failure(e: Exception) -> str:
+    """One line for a write that failed after the checks (a disk that filled): the file and the reason."""
+    if isinstance(e, OSError):
+        return f"{e.filename or 'a file'}: write failed: {_why(e)}"
+    return str(e)

@@ -170,3 +170,22 @@ def test_a_file_is_recognised_by_its_content(tmp_path, content, name, kind):
     p = tmp_path / name
     p.write_bytes(content)
     assert O.kind_of(p) == kind
+
+
+def test_a_disk_that_fills_at_the_plot_step_is_one_line_after_a_complete_log(place, capsys, monkeypatch):
+    """The PNG is written after the log: a write that fails there (ENOSPC) is said in one line, the log
+    stays complete and the run's verdict stands (no 50-line traceback)."""
+    import errno
+
+    from rig import log as L
+    from rig.view import plots
+
+    def full(_curves, png_path):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(png_path))
+
+    monkeypatch.setattr(plots, "plot_curves", full)
+    code = rig_main(["run", str(place / "s.yaml"), "--out", str(place / "r.mcap")])
+    out, err = capsys.readouterr()
+    assert code == 0 and "Traceback" not in out + err
+    assert f"no plot: {place / 'r.png'}: write failed: No space left on device" in " ".join(out.split())
+    assert not L.read_log(place / "r.mcap").truncated
