@@ -16,8 +16,8 @@ line naming the option, the path and why (OutputError, exit 2):
   rerun recording by its header, a PNG by its signature, results.csv by its header; an EEPROM image by its
   size or extension; anything else non-empty is "a file of another kind"), unless ``force``.
 
-An output that is also read (the emulated board's EEPROM file, used in place) is named with ``in_place``:
-it may be an input of itself, never another output. Missing directories are made only once every check
+An output that is also read (the emulated board's EEPROM file, used in place) is named with ``in_place``
+(and not among the inputs): it is still never another input nor another output, even with ``force``. Missing directories are made only once every check
 passed (and removed again if a later check fails), so a refused command leaves the file system as it was.
 """
 
@@ -157,7 +157,7 @@ def _refusal(o: Output, inputs: Sequence[Input], others: Sequence[Output], force
         return problem
     me = _identity(o.path)
     for i in inputs:
-        if _identity(i.path) == me and not o.in_place:
+        if _identity(i.path) == me:
             return f"is the same file as {i.option} {i.path} (a command never writes over what it reads)"
     for other in others:
         if other is not o and _identity(other.path) == me:

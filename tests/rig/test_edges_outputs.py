@@ -102,6 +102,8 @@ def refused(argv: list[str], capsys, d: Path) -> str:
     (["run", "{d}/s.yaml", "--out", "{d}/link-to-scenario.mcap"], "is the same file as the scenario"),
     (["run", "{d}/s.yaml", "--out", "{d}/r.mcap", "--rrd", "{d}/link-to-firmware.rrd"],
      "is the same file as robot.firmware"),
+    (["run", "{d}/s.yaml", "--out", "{d}/r.mcap", "--eeprom", "{d}/s.yaml", "--force"],
+     "rig run: --eeprom {d}/s.yaml: is the same file as the scenario"),
     (["plot", "{d}/run.mcap", "--out", "{d}/run.mcap"], "rig plot: --out {d}/run.mcap: is the same file as the log"),
     (["plot", "{d}/run.mcap", "{d}/other.mcap", "--out", "{d}/other.mcap"], "is the same file as the log"),
     (["recover", "{d}/run.mcap", "--out", "{d}/run.mcap"], "rig recover: --out {d}/run.mcap: is the same file"),
