@@ -172,3 +172,32 @@ def test_the_scenario_says_what_the_url_says(tmp_path, capsys):
 def test_a_log_within_its_bound_is_read(tmp_path, capsys):
     assert rig_main(["check", str(GOLDEN)]) in (0, 1)
     assert "not a regular file" not in capsys.readouterr().err
+
+
+def _can_mount() -> bool:
+    import subprocess
+
+    try:
+        return subprocess.run(["unshare", "-m", "true"], capture_output=True, timeout=20).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        return False
+
+
+@pytest.mark.skipif(not _can_mount(), reason="needs a mount namespace (unshare -m) for a read-only mount")
+def test_an_existing_eeprom_file_on_a_read_only_mount_is_refused(tmp_path):
+    """The issue's exact case: the file exists on a read-only mount (root's writes there fail with EROFS)."""
+    import subprocess
+    import sys
+
+    image = tmp_path / "up.bin"
+    image.write_bytes(b"\xff" * 32768)
+    mnt = tmp_path / "ro"
+    mnt.mkdir()
+    script = (f"mount -t tmpfs none {mnt} && head -c 32768 /dev/zero > {mnt}/ee.bin && mount -o remount,ro {mnt} "
+              f"&& exec {sys.executable} -m rig eeprom upload {image} --port "
+              f"'emu://?image={IMAGE}&eeprom={mnt}/ee.bin'")
+    proc = subprocess.run(["unshare", "-m", "sh", "-c", script], capture_output=True, text=True, timeout=300,
+                          cwd=ROOT)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().endswith(f"eeprom= {mnt}/ee.bin: the file is read-only"), proc.stderr
+    assert "verified" not in proc.stdout
