@@ -136,7 +136,8 @@ def _sensor(link: RobotLink, args: list[str]) -> list[str]:
     return [f"action {action}, mode {_name(MODE_NAMES, r.mode)}, reward {r.reward}, step_cycles {r.step_cycles}"]
 
 
-def _config(link: RobotLink, args: list[str]) -> list[str]:
+def config_payload(args: list[str]) -> bytes:
+    """CONFIG's payload from KEY=VALUE arguments, every field checked (before any port is opened)."""
     values: dict[str, str] = {}
     for a in args:
         key, sep, value = a.partition("=")
@@ -165,9 +166,12 @@ def _config(link: RobotLink, args: list[str]) -> list[str]:
     width = _int(values["width"], "CONFIG width", 1, P.MAX_GRID_SIDE)
     height = _int(values["height"], "CONFIG height", 1, P.MAX_GRID_SIDE)
     goal = _int(values["goal"], f"CONFIG goal (a cell of the {width}x{height} grid)", 0, width * height - 1)
-    payload = P.Config(P.METHOD_NAMES[method], fixed["alpha"], fixed["gamma"], fixed["temperature"], fixed["mu"],
-                       fixed["nu"], seed, width, height, goal, fixed["shaping"]).encode()
-    link.command(P.T_CONFIG, payload)
+    return P.Config(P.METHOD_NAMES[method], fixed["alpha"], fixed["gamma"], fixed["temperature"], fixed["mu"],
+                    fixed["nu"], seed, width, height, goal, fixed["shaping"]).encode()
+
+
+def _config(link: RobotLink, args: list[str]) -> list[str]:
+    link.command(P.T_CONFIG, config_payload(args))
     return ["ACK"]
 
 
@@ -235,11 +239,20 @@ def found_ports() -> list[tuple[str, str]]:
     return [(p.device, p.description or "") for p in sorted(list_ports.comports(), key=lambda p: p.device)]
 
 
+def check_arguments(cmd: Command, args: list[str]) -> None:
+    """The arguments a command can check without the board (CONFIG's fields, none for a plain command)."""
+    if cmd.type == P.T_CONFIG:
+        config_payload(args)
+    elif not cmd.usage:
+        _no_args(args, cmd.name)
+
+
 def send(port: str, baud: int, name: str, args: list[str]) -> tuple[bool, list[str]]:
     """Send one command; (whether the robot answered ACK, not NAK; lines to print)."""
     cmd = COMMANDS.get(name.upper())
     if cmd is None:
         raise ConsoleError(f"unknown command {name!r}; one of {', '.join(COMMANDS)}")
+    check_arguments(cmd, args)
     link = RobotLink(open_port(port, baud))
     try:
         try:

@@ -6,7 +6,16 @@ or no answer (one line naming the port and the problem).
 
 from __future__ import annotations
 
-from rig.board.console import COMMANDS, DEFAULT_BAUD, ConsoleError, describe_hello, found_ports, probe, send
+from rig.board.console import (
+    COMMANDS,
+    DEFAULT_BAUD,
+    ConsoleError,
+    check_arguments,
+    describe_hello,
+    found_ports,
+    probe,
+    send,
+)
 from rig.cli import flags
 from rig.cli.exits import EXIT_NAK, EXIT_OK
 from rig.errors import LinkError, UsageError
@@ -14,6 +23,8 @@ from rig.errors import LinkError, UsageError
 
 def cmd_send(args) -> int:
     try:
+        if args.command.upper() in COMMANDS:   # arguments checked before any port is probed or opened
+            check_arguments(COMMANDS[args.command.upper()], args.args)
         port = args.port
         if port is None:
             robots = [dev for dev, _ in found_ports() if probe(dev, args.baud)[0] is not None]

@@ -145,6 +145,9 @@ def test_an_emulated_eeprom_file_in_a_read_only_place_is_refused_up_front(tmp_pa
     (["send", "HELLO", "--baud", "300", "--port", f"emu://?image={IMAGE}"], "--baud: 300 is not a firmware baud rate"),
     (["send", "CONFIG", *CONFIG[:-2], "goal=300", "shaping=0.5", "--port", f"emu://?image={IMAGE}"],
      "CONFIG goal (a cell of the 8x8 grid) 300 out of range 0..63"),
+    (["send", "CONFIG", *CONFIG[:-2], "goal=300", "shaping=0.5"],   # no --port: refused before any port is probed
+     "rig send: CONFIG goal (a cell of the 8x8 grid) 300 out of range 0..63"),
+    (["send", "CONFIG", "goal=300"], "rig send: CONFIG needs every field as KEY=VALUE; missing method"),
     (["send", "CONFIG", "alpha=2", *CONFIG[:1], *CONFIG[2:], "--port", f"emu://?image={IMAGE}"],
      "CONFIG alpha: 2 is outside 0..0.996094, the range of the robot's Q0.8"),
     (["send", "CONFIG", *CONFIG[:1], "alpha=0.001", *CONFIG[2:], "--port", f"emu://?image={IMAGE}"],
