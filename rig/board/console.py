@@ -16,6 +16,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from rig.board import protocol as P
+from rig.board import settings
 from rig.board.eeprom_layout import EEPROM_SIZE, Q_FRAC_BITS, Stats
 from rig.board.link import Hello, LinkError, NakError, RobotLink, RobotReset, open_port
 from rig.errors import UsageError
@@ -134,7 +135,8 @@ def _sensor(link: RobotLink, args: list[str]) -> list[str]:
     return [f"action {action}, mode {_name(MODE_NAMES, r.mode)}, reward {r.reward}, step_cycles {r.step_cycles}"]
 
 
-def _config(link: RobotLink, args: list[str]) -> list[str]:
+def config_payload(args: list[str]) -> bytes:
+    """CONFIG's payload from KEY=VALUE arguments, every field checked (before any port is opened)."""
     values: dict[str, str] = {}
     for a in args:
         key, sep, value = a.partition("=")
@@ -147,15 +149,28 @@ def _config(link: RobotLink, args: list[str]) -> list[str]:
     method = values["method"]
     if method not in P.METHOD_NAMES:
         raise ConsoleError(f"CONFIG method {method!r}: one of {', '.join(P.METHOD_NAMES)}")
-    try:
-        cfg = P.Config(P.METHOD_NAMES[method], *(float(values[k]) for k in ("alpha", "gamma", "temperature", "mu",
-                                                                             "nu")),
-                       *(_int(values[k], f"CONFIG {k}", 0, 0xFFFF) for k in ("seed", "width", "height", "goal")),
-                       float(values["shaping"]))
-        payload = cfg.encode()
-    except (ValueError, struct.error) as e:
-        raise ConsoleError(f"CONFIG: {e}") from None
-    link.command(P.T_CONFIG, payload)
+    # each field checked as a scenario's learning: and world: fields are (rig/board/settings.py)
+    fixed = {}
+    for k, fmt, min_raw in (("alpha", P.Q0_8, 1), ("gamma", P.Q0_8, 0), ("temperature", P.Q8_8, 1),
+                            ("mu", P.Q8_8, 0), ("nu", P.Q0_8, 0),
+                            ("shaping", P.Q0_8, 1 if method == "improved" else 0)):
+        try:
+            fixed[k] = float(values[k])
+        except ValueError:
+            raise ConsoleError(f"CONFIG {k} {values[k]!r} is not a number") from None
+        problem = settings.fixed_problem(fixed[k], fmt, min_raw)
+        if problem:
+            raise ConsoleError(f"CONFIG {k}: {problem}")
+    seed = _int(values["seed"], "CONFIG seed", 0, P.SEED_MAX)
+    width = _int(values["width"], "CONFIG width", 1, P.MAX_GRID_SIDE)
+    height = _int(values["height"], "CONFIG height", 1, P.MAX_GRID_SIDE)
+    goal = _int(values["goal"], f"CONFIG goal (a cell of the {width}x{height} grid)", 0, width * height - 1)
+    return P.Config(P.METHOD_NAMES[method], fixed["alpha"], fixed["gamma"], fixed["temperature"], fixed["mu"],
+                    fixed["nu"], seed, width, height, goal, fixed["shaping"]).encode()
+
+
+def _config(link: RobotLink, args: list[str]) -> list[str]:
+    link.command(P.T_CONFIG, config_payload(args))
     return ["ACK"]
 
 
@@ -223,11 +238,20 @@ def found_ports() -> list[tuple[str, str]]:
     return [(p.device, p.description or "") for p in sorted(list_ports.comports(), key=lambda p: p.device)]
 
 
+def check_arguments(cmd: Command, args: list[str]) -> None:
+    """The arguments a command can check without the board (CONFIG's fields, none for a plain command)."""
+    if cmd.type == P.T_CONFIG:
+        config_payload(args)
+    elif not cmd.usage:
+        _no_args(args, cmd.name)
+
+
 def send(port: str, baud: int, name: str, args: list[str]) -> tuple[bool, list[str]]:
     """Send one command; (whether the robot answered ACK, not NAK; lines to print)."""
     cmd = COMMANDS.get(name.upper())
     if cmd is None:
         raise ConsoleError(f"unknown command {name!r}; one of {', '.join(COMMANDS)}")
+    check_arguments(cmd, args)
     link = RobotLink(open_port(port, baud))
     try:
         try:

@@ -12,6 +12,7 @@ import sys
 import time
 from pathlib import Path
 
+from rig.cli import flags
 from rig.cli.exits import EXIT_FAILED, EXIT_OK
 from rig.cli.output import PlainProgress, run_json
 from rig.errors import RigError, UsageError
@@ -31,17 +32,6 @@ def _probability(text: str) -> float:
         raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
     if not 0.0 <= v < 1.0:   # also NaN
         raise argparse.ArgumentTypeError(f"{text} is not a fraction of bytes in [0, 1)")
-    return v
-
-
-def _seed(text: str) -> int:
-    from rig.board.protocol import seed_problem
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if problem := seed_problem(v):
-        raise argparse.ArgumentTypeError(problem)
     return v
 
 
@@ -115,6 +105,13 @@ def cmd_run(args) -> int:
     out = Path(args.out) if args.out else DEFAULT_LOG_DIR / f"{sc.name}.mcap"
     if out.suffix != ".mcap":
         raise UsageError(f"rig run: --out {out}: the log must be a .mcap file")
+    from rig.files.outputs import OutputError
+    from rig.run.runfiles import check_run_outputs
+    try:  # every file the runs write, before the first run (rig/files/outputs.py)
+        check_run_outputs(sc, out, Path(args.rrd) if args.rrd else None, args.port,
+                          Path(args.eeprom) if args.eeprom else None, args.force)
+    except OutputError as e:
+        raise UsageError(f"rig run: {e}") from None
     live = ()
     if args.live:
         if args.no_log:
@@ -171,7 +168,8 @@ def _run_method(args, sc, method: str, out: Path, comparison: bool, console, liv
     opts = RunOptions(out=output_paths(out, method, comparison), port=args.port, baud=args.baud,
                       seed=args.seed, power=args.power, logging=not args.no_log,
                       eeprom=Path(args.eeprom) if args.eeprom else None,
-                      line_noise=args.line_noise, line_seed=args.line_seed, live=live)
+                      line_noise=args.line_noise, line_seed=args.line_seed, live=live,
+                      force=args.force)
     label = f"{sc.name} [{method}]"
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("steps {task.fields[steps]}"),
                   TextColumn("reward {task.fields[reward]}"), TextColumn("battery {task.fields[battery]}"),
@@ -187,8 +185,10 @@ def _run_method(args, sc, method: str, out: Path, comparison: bool, console, liv
 
 def _run_outputs(args, sc, res, reporter: RichReporter, comparison: bool, console) -> None:
     """The rerun recording (--rrd) and the PNG next to the log, named in the run's summary."""
-    from rig.view.rerun_view import (
-        mcap_to_rrd,  # imported already: build_parser registers every SUBCOMMANDS module
+    from rig.files.outputs import write_failure
+    from rig.view.rerun_view import (  # imported already: build_parser registers every SUBCOMMANDS module
+        ViewError,
+        mcap_to_rrd,
     )
 
     plots = importlib.import_module("rig.view.plots")
@@ -196,24 +196,30 @@ def _run_outputs(args, sc, res, reporter: RichReporter, comparison: bool, consol
         rrd = Path(args.rrd)
         if comparison:
             rrd = rrd.with_name(f"{rrd.stem}-{res.method}{rrd.suffix}")
-        mcap_to_rrd(res.log_path, rrd)
+        try:
+            mcap_to_rrd(res.log_path, rrd)
+        except (ViewError, OSError) as e:   # a disk that fills now: one line, the log is complete
+            raise UsageError(f"rig run: --rrd {rrd}: {write_failure(e)} (the log {res.log_path} is "
+                             "complete)") from None
         res.summary["rrd"] = str(rrd)
     if res.log_path is not None:  # the PNG next to each log (rig/view/plots.py), from the run's messages
         try:
             res.summary["png"] = str(plots.plot_curves(reporter.curves.curves(res.log_path, sc.name, res.method),
                                                        plots.png_path_for(res.log_path)))
-        except plots.PlotError as e:
-            console.print(f"[yellow]no plot: {e}[/yellow]")
+        except (plots.PlotError, OSError) as e:
+            console.print(f"[yellow]no plot: {write_failure(e)}[/yellow]")
 
 
 def _comparison_plot(sc, results: list, curves: list, out: Path, console) -> None:
+    from rig.files.outputs import write_failure
+
     plots = importlib.import_module("rig.view.plots")
     try:
         comparison_png = plots.plot_comparison_curves(
             [c.curves(r.log_path, sc.name, r.method) for c, r in zip(curves, results, strict=True)],
             out.with_name(f"{out.stem}-comparison.png"))
-    except plots.PlotError as e:
-        console.print(f"[yellow]no comparison plot: {e}[/yellow]")
+    except (plots.PlotError, OSError) as e:
+        console.print(f"[yellow]no comparison plot: {write_failure(e)}[/yellow]")
     else:
         for r in results:
             r.summary["comparison_png"] = str(comparison_png)
@@ -277,12 +283,14 @@ def register(sub) -> None:
     r.add_argument("--out", help="log file (.mcap); default logs/<scenario-name>.mcap")
     r.add_argument("--rrd", help="also convert the log to a rerun recording")
     r.add_argument("--port", help="serial device or pyserial URL of a board (default: emulated in process)")
-    r.add_argument("--baud", type=int, help="baud rate of --port (default: the scenario's)")
-    r.add_argument("--seed", type=_seed, help="override the scenario's learning seed (and the emulator's), "
+    r.add_argument("--baud", type=flags.baud, help="baud rate of --port (default: the scenario's)")
+    r.add_argument("--seed", type=flags.seed, help="override the scenario's learning seed (and the emulator's), "
                    "0..65535 (the robot's seed is 16 bits)")
     r.add_argument("--power", choices=POWER_KINDS, default="rts",
                    help="how to power-cycle: rts = the RTS line (emulator, relay rig), operator = ask")
     r.add_argument("--eeprom", help="EEPROM backing file of the emulated board to use and keep")
+    r.add_argument("--force", action="store_true",
+                   help="replace a file of another kind at an output's place (never an input)")
     r.add_argument("--no-log", action="store_true", help="write no log (to measure what logging costs)")
     r.add_argument("--line-noise", type=_probability, metavar="RATE",
                    help="emulated board: damage this fraction of the line's bytes (bit flipped, lost or doubled, "
