@@ -26,3 +26,7 @@ class PowerError(RigError):
 
 class LogError(RigError):
     """A log that cannot be written or read (the message names the file and the problem)."""
+
+
+class BenchError(UsageError):
+    """Bad input to `rig bench` (exit code 2), one line."""

@@ -21,23 +21,13 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from rig.bench.columns import EPISODE_COLUMNS, EPISODES_CSV, KEY_COLUMNS, RESULT_COLUMNS, RESULTS_CSV  # noqa: F401 - re-exported
 from rig.bench.sweep import RunKey, Sweep
-from rig.errors import RigError, UsageError
+from rig.errors import BenchError, RigError, UsageError  # noqa: F401 - BenchError re-exported
 from rig.files.inputs import InputError, read_hex
 
-RESULT_COLUMNS = ("scenario", "method", "variant", "firmware", "seed", "converged", "episode", "learning_steps",
-                  "robot_time_s", "collisions", "eval_path", "shortest", "max_step_cycles", "failed", "wall_s",
-                  "error")
-EPISODE_COLUMNS = ("scenario", "method", "variant", "firmware", "seed", "episode", "steps", "reward_sum",
-                   "t_end_s")
-KEY_COLUMNS = ("scenario", "method", "variant", "firmware", "seed")
-RESULTS_CSV, EPISODES_CSV = "results.csv", "episodes.csv"
 LOG_DIR = "logs"
 FIRMWARE_FILE = "firmware.ihx"  # the run's image, written into the worker's run directory
-
-
-class BenchError(UsageError):
-    """Bad input to `rig bench` (exit code 2), one line."""
 
 
 class RunTimedOut(RigError):

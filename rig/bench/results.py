@@ -18,8 +18,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
-from rig.bench.engine import EPISODE_COLUMNS, RESULT_COLUMNS, BenchError
+from rig.bench.columns import EPISODE_COLUMNS, RESULT_COLUMNS
 from rig.board.protocol import METHOD_NAMES, SEED_MAX
+from rig.errors import BenchError
 from rig.files.inputs import RESULTS_BOUND, InputError, read_bounded
 
 

@@ -79,7 +79,7 @@ def article(kind: str) -> str:
 
 
 def _results_header() -> bytes:
-    from rig.bench.engine import RESULT_COLUMNS  # bench's columns, written once there
+    from rig.bench.columns import RESULT_COLUMNS  # bench's columns, written once there
 
     return ",".join(RESULT_COLUMNS).encode()
 
