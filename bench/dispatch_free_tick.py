@@ -5,7 +5,7 @@ straight-line code, generated from the run loop's own handler bodies, against th
 
 A measurement for a design decision (issue 10: the rig's targets are out of reach of an interpreter), not
 a translator. It records the PCs of one 1 ms tick of firmware/robot.ihx (timer-0 ISR entry to the next,
-single-stepping the core of a board booted for 1 s), takes each instruction's handler body from emulator/core.py's
+single-stepping the core of a board booted for 1 s), takes each instruction's handler body from emulator/cpu.py's
 `_run` as text (the `h == H.<name>` cases), and emits them in trace order into one numba function with the
 opcode and operand bytes as constants, so LLVM folds the operand decoding and there is no dispatch. That
 function runs the same instruction semantics (the same inline helpers: _rd, _wr, _src, ...) but is not a
@@ -31,7 +31,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import emulator.core as C  # noqa: E402
+import emulator.cpu as C  # noqa: E402
 from emulator.board import Board  # noqa: E402
 from emulator.jit import compiled  # noqa: E402
 
@@ -41,7 +41,7 @@ FIRMWARE = ROOT / "firmware" / "robot.ihx"
 
 def handler_bodies() -> dict[str, str]:
     """Each handler's body in _run, by handler name, dedented (the `if/elif h == H.<name>:` cases)."""
-    src = (ROOT / "emulator" / "core.py").read_text().splitlines()
+    src = (ROOT / "emulator" / "cpu.py").read_text().splitlines()
     start = next(i for i, line in enumerate(src) if line.strip() == "if h < FREQUENT_HANDLERS:")
     end = next(i for i, line in enumerate(src) if line.startswith("        pc &= 0xFFFF"))
     bodies: dict[str, list[str]] = {}
@@ -122,7 +122,7 @@ def main() -> int:
         return s
 
     arrays = (core.code, core._decoded, core.iram.copy(), core.sfr.copy(), core.xram.copy(), core.port_pins,
-              core.state.copy())
+              core.st.array.copy())
     t0 = time.process_time()
     ticks(*arrays, 1)
     compile_s = time.process_time() - t0

@@ -3,9 +3,10 @@
 Builds tests/c_programs/workload.c with SDCC (sorting, CRC, 32-bit arithmetic, a timer interrupt every
 256 cycles, forever), runs N instructions in uCsim (`s51 -t C52`) and in `python -m emulator run` (both
 from zeroed RAM, the emulator with uCsim's interrupt timing so that both must end in the same state),
-and prints both rates, their ratio and the emulator's start-up time (compiled code warm). The emulator runs
-on its ahead-of-time module when it is fresh (`python -m emulator aot`, emulator/aot.py), and once more on
-numba (EMULATOR_AOT=0) for comparison.
+and prints both rates, their ratio and the emulator's start-up time (compiled code warm), for each engine
+(`--engine interp`, the compiled interpreter; `--engine native`, the image translated to C: emulator/native.py,
+its translation cached before the timed run). The emulator runs on its ahead-of-time module when it is fresh
+(`python -m emulator aot`, emulator/aot.py), and the interpreter once more on numba (EMULATOR_AOT=0).
 
     .venv/bin/python bench/emulator_speed.py [--instructions 100000000]
 """
@@ -59,9 +60,11 @@ def run_ucsim(hex_path: str, n: int) -> tuple[float, float, int, int, int]:
     return elapsed, cpu, pc, inst, clks // CLOCKS_PER_CYCLE
 
 
-def run_emulator(hex_path: str, n: int, state_json: str, aot: bool = True) -> tuple[float, float, dict]:
+def run_emulator(hex_path: str, n: int, state_json: str, aot: bool = True, engine: str = "interp"
+                 ) -> tuple[float, float, dict]:
     cmd = [sys.executable, "-m", "emulator", "run", hex_path, "--max-instructions", str(n),
-           "--state-json", state_json, "--clear-ram", "--irq-timing", "ucsim", "--xram-size", "0x10000"]
+           "--state-json", state_json, "--clear-ram", "--irq-timing", "ucsim", "--xram-size", "0x10000",
+           "--engine", engine]
     t, c = time.perf_counter(), child_cpu()
     subprocess.run(cmd, check=True, cwd=ROOT, env={**os.environ, AOT_ENV: "1" if aot else "0"})
     elapsed, cpu = time.perf_counter() - t, child_cpu() - c
@@ -78,27 +81,38 @@ def main() -> int:
         hex_path = build(tmp)
         state_json = os.path.join(tmp, "state.json")
         run_emulator(hex_path, 1, state_json, aot=False)                    # warm the numba cache
+        run_emulator(hex_path, 1, state_json, engine="native")             # translate and compile the image once
         startup, startup_cpu, _ = run_emulator(hex_path, 1, state_json)    # imports + compiled code + 1 instruction
+        native_startup, native_startup_cpu, _ = run_emulator(hex_path, 1, state_json, engine="native")
         jit_startup, jit_startup_cpu, _ = run_emulator(hex_path, 1, state_json, aot=False)
         u_time, u_cpu, u_pc, u_inst, u_cycles = run_ucsim(hex_path, n)
         # uCsim's `step n` runs a few more instructions than n (a step that takes an interrupt also runs
         # the handler's first instruction): run the emulator for exactly as many, then compare.
         emu_time, emu_cpu, state = run_emulator(hex_path, u_inst, state_json)
+        native_time, native_cpu, native_state = run_emulator(hex_path, u_inst, state_json, engine="native")
         jit_time, jit_cpu, jit_state = run_emulator(hex_path, u_inst, state_json, aot=False)
     load = os.getloadavg()[0]
     print(f"workload : {WORKLOAD.relative_to(ROOT)}, {u_inst:,} instructions, {u_cycles:,} machine cycles")
     print(f"uCsim    : {u_time:7.2f} s wall ({u_inst / u_time / 1e6:6.2f} M instr/s), "
           f"{u_cpu:7.2f} s CPU ({u_inst / u_cpu / 1e6:6.2f} M instr/s)")
-    print(f"emulator : {emu_time:7.2f} s wall ({u_inst / emu_time / 1e6:6.2f} M instr/s), "
+    print(f"interp   : {emu_time:7.2f} s wall ({u_inst / emu_time / 1e6:6.2f} M instr/s), "
           f"{emu_cpu:7.2f} s CPU ({u_inst / emu_cpu / 1e6:6.2f} M instr/s)   [whole process]")
     print(f"ratio    : {u_time / emu_time:.1f}x wall, {u_cpu / emu_cpu:.1f}x CPU")
-    print(f"start-up : {startup:.2f} s wall, {startup_cpu:.2f} s CPU "
-          "(python -m emulator run ... --max-instructions 1, compiled code warm)")
+    print(f"native   : {native_time:7.2f} s wall ({u_inst / native_time / 1e6:6.2f} M instr/s), "
+          f"{native_cpu:7.2f} s CPU ({u_inst / native_cpu / 1e6:6.2f} M instr/s)   [whole process]")
+    print(f"ratio    : {u_time / native_time:.1f}x wall, {u_cpu / native_cpu:.1f}x CPU "
+          f"(native {emu_cpu / native_cpu:.2f}x the interpreter's CPU)")
+    print(f"start-up : {startup:.2f} s wall, {startup_cpu:.2f} s CPU interp, {native_startup:.2f} s wall, "
+          f"{native_startup_cpu:.2f} s CPU native (python -m emulator run ... --max-instructions 1, "
+          "compiled code warm)")
     print(f"code     : {compiled.engine()}")
     print(f"on numba : {jit_time:7.2f} s wall, {jit_cpu:7.2f} s CPU whole process ({u_cpu / jit_cpu:.1f}x uCsim CPU), "
           f"start-up {jit_startup:.2f} s wall, {jit_startup_cpu:.2f} s CPU (EMULATOR_AOT=0, numba cache warm)")
-    same = all((s["pc"], s["instructions"], s["cycles"]) == (u_pc, u_inst, u_cycles) for s in (state, jit_state))
-    print(f"check    : final PC, instruction and cycle counts {'identical' if same else 'DIFFER'} "
+    same = all((s["pc"], s["instructions"], s["cycles"]) == (u_pc, u_inst, u_cycles)
+               for s in (state, native_state, jit_state))
+    same = same and all(native_state[k] == state[k] for k in ("iram", "sfr", "xram"))
+    print(f"check    : final PC, instruction and cycle counts (and both engines' RAM and SFRs) "
+          f"{'identical' if same else 'DIFFER'} "
           f"(uCsim PC {u_pc:#06x}, emulator PC {state['pc']:#06x})")
     print(f"load avg : {load:.2f} (other processes on the machine slow both wall-clock rates)")
     if not same:

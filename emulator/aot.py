@@ -81,7 +81,17 @@ def build(compiled_set: CompiledSet = compiled, exercise_entries=exercise) -> Pa
         raise AotBuildError(f"{target.parent}: cannot write the module ({exc.strerror or exc})") from exc
 
 
+# numba.pycc types its exports one after the other in one typing context, in the order of their names; the run
+# loop typed after the device entries fails (a literal type of one of its variables is kept from the ones
+# before). So the loop's module is named to come first (emulator/cpu.py < emulator/devices/...), checked here.
+FIRST_EXPORT = "emulator_cpu___run"
+
+
 def _compile(compiled_set: CompiledSet, entries, target: Path, CC) -> Path:
+    names = sorted(function.export_name for function in entries)
+    if compiled_set is compiled and names[0] != FIRST_EXPORT:
+        raise AotBuildError(f"numba.pycc would type {names[0]} before {FIRST_EXPORT}, which then fails to type: "
+                            f"keep the run loop's export name first (emulator/aot.py)")
     with tempfile.TemporaryDirectory(dir=target.parent, prefix=".building-") as tmp:
         cc = CC(compiled_set.aot_name())
         cc.output_dir = tmp

@@ -20,9 +20,10 @@ from emulator import hexfile
 from emulator.core import NO_LIMIT, STOP_DEVICE, STOP_ERROR, STOP_POWERDOWN, TX_QUEUE_SIZE
 from emulator.cpustate import CLOCKS_PER_MACHINE_CYCLE
 from emulator.devices.base import BoardDevice
-from emulator.devices.bus import Bus, bus_drive, bus_see_latches
+from emulator.devices.bus import bus_drive, bus_see_latches
 from emulator.devices.eeprom24c256 import Eeprom24C256
 from emulator.devices.stepper import StepFault, StepperDecoder
+from emulator.devices.wiring import new_bus
 from emulator.pins import CLOCK_HZ, LEFT_MOTOR_SHIFT, RIGHT_MOTOR_SHIFT, XRAM_SIZE
 from emulator.sfr import port_index
 from emulator.uart import BAUD_TOLERANCE, LOST, resample
@@ -95,7 +96,7 @@ class Board:
     loop_exits = LoopExits()   # core.run calls by every board of this process: how often the compiled loop was left
 
     def __init__(self, image, eeprom_path=None, xram_size: int = XRAM_SIZE, seed: int = 0,
-                 clock_hz: int = CLOCK_HZ, baudrate: int = DEFAULT_BAUD):
+                 clock_hz: int = CLOCK_HZ, baudrate: int = DEFAULT_BAUD, engine: str | None = None):
         if not isinstance(seed, int) or seed < 0:
             raise EmulatorError(f"board seed must be a non-negative integer, got {seed!r}")
         self.clock_hz = clock_hz
@@ -106,14 +107,14 @@ class Board:
         self.right = StepperDecoder("right", shift=RIGHT_MOTOR_SHIFT)
         # The board's devices (emulator/devices/base.py): pins, power and reset reach them from here only.
         self.devices: tuple[BoardDevice, ...] = (self.left, self.right, self.eeprom)
-        self.bus = Bus.of(self.devices)        # their compiled records, run inside the CPU's loop
+        self.bus = new_bus(self.devices)        # their compiled records, run inside the CPU's loop
         # the steppers' step and fault counts, columns of their records (rows in registration order: left,
         # right) read through memoryviews: the rig's coil probe reads them at every move
         steppers = self.bus.steppers
         assert steppers["shift"].tolist() == [LEFT_MOTOR_SHIFT, RIGHT_MOTOR_SHIFT]
         self._motor_steps = memoryview(steppers["steps"])
         self._motor_fault_counts = memoryview(steppers["n_faults"])
-        self.core = core_module.Core(code, xram_size=xram_size, clock_hz=clock_hz, bus=self.bus)
+        self.core = core_module.Core(code, xram_size=xram_size, clock_hz=clock_hz, bus=self.bus, engine=engine)
         self.power_cycles = 0
         self.state = POWERED_OFF
         self._base = 0          # board cycle at which core.cycles was 0 (valid while RUNNING)

@@ -45,11 +45,12 @@ XRAM_MAX = 0x10000   # MOVX addresses are 16 bits
 def _load_core(args):
     from emulator.core import Core, ImageTooLarge
     from emulator.hexfile import HexFileError, load_image
+    from emulator.native import NativeBuildError
 
     try:
         image = load_image(args.image)
-        core = Core(image, xram_size=args.xram_size, irq_timing=args.irq_timing)
-    except (HexFileError, ImageTooLarge) as exc:
+        core = Core(image, xram_size=args.xram_size, irq_timing=args.irq_timing, engine=args.engine)
+    except (HexFileError, ImageTooLarge, NativeBuildError) as exc:
         raise CliError(str(exc)) from None
     core.power_on(args.seed)
     if args.clear_ram:
@@ -68,6 +69,15 @@ def _add_machine_options(p: argparse.ArgumentParser) -> None:
                    help="external RAM size in bytes (default 0x8000)")
     p.add_argument("--irq-timing", choices=("datasheet", "ucsim"), default="datasheet",
                    help="interrupt latency and UART clock profile (default: datasheet)")
+    add_engine_option(p)
+
+
+def add_engine_option(p: argparse.ArgumentParser) -> None:
+    from emulator.native import ENGINE_ENV, ENGINES
+
+    p.add_argument("--engine", choices=ENGINES, default=None,
+                   help=f"interp: the compiled interpreter; native: the image translated to C (emulator/native.py). "
+                        f"Default: ${ENGINE_ENV}, else native when a C compiler is there")
 
 
 def _state(core) -> dict:
@@ -164,24 +174,39 @@ def cmd_trace(args) -> int:
 
 
 def cmd_aot(args) -> int:
-    """Build the ahead-of-time module of the emulator's entries (emulator/aot.py) unless it is fresh."""
+    """Build the ahead-of-time module of the emulator's entries (emulator/aot.py) unless it is fresh, and the
+    native engine's translation of the image (emulator/native.py) unless it is cached."""
     import time
 
-    from emulator.aot import AotBuildError, build
+    from emulator.aot import FIRMWARE_IMAGE, AotBuildError, build
     from emulator.jit import compiled
 
     path = compiled.aot_path()
     if path.is_file():
         print(f"fresh: {path}")
-        return 0
-    started = time.perf_counter()
-    try:
-        path = build()
-    except AotBuildError as exc:
-        raise CliError(str(exc)) from None
-    entries = sum(f.entry for f in compiled.functions)
-    print(f"built: {path} ({entries} entries, {path.stat().st_size // 1024} KB, "
-          f"{time.perf_counter() - started:.0f} s)")
+    else:
+        started = time.perf_counter()
+        try:
+            path = build()
+        except AotBuildError as exc:
+            raise CliError(str(exc)) from None
+        entries = sum(f.entry for f in compiled.functions)
+        print(f"built: {path} ({entries} entries, {path.stat().st_size // 1024} KB, "
+              f"{time.perf_counter() - started:.0f} s)")
+    image = args.image or (str(FIRMWARE_IMAGE) if FIRMWARE_IMAGE.is_file() else None)
+    if image is not None:
+        from emulator import native
+        from emulator.core import Core
+        from emulator.hexfile import HexFileError, load_image
+
+        try:
+            translated = Core(load_image(image), engine="native").native
+        except (HexFileError, native.NativeBuildError) as exc:
+            raise CliError(str(exc)) from None
+        if translated.built_s is None:
+            print(f"fresh: {translated.path} (native engine, {image})")
+        else:
+            print(f"built: {translated.path} (native engine, {image}, {translated.built_s:.1f} s)")
     return 0
 
 
@@ -205,6 +230,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_trace)
 
     p = sub.add_parser("aot", help="build the ahead-of-time module: start-up without numba (emulator/aot.py)")
+    p.add_argument("--image", default=None, help="also translate and compile this image for the native engine "
+                   "(default: firmware/robot.ihx when it exists)")
     p.set_defaults(func=cmd_aot)
 
     # listed for --help only: main() hands `serve` and its own options to emulator/serve.py

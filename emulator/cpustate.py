@@ -1,7 +1,9 @@
 """The CPU's scalar state as one numpy structured record (named fields that numba compiles to offsets).
 
 `new_state()` gives a one-element array; the compiled code takes `st = state[0]` (a record that writes
-through to the array) and the Python side reads the same fields through a `StateView` (`view.pc`).
+through to the array). Python code reaches the record one way, a `StateView`: the fields by name (`view.pc`),
+by FIELD_INDEX in `view.values` (a memoryview: plain ints, for the per-byte host-side work) and the array
+itself in `view.array` (what the compiled functions take).
 """
 
 from __future__ import annotations
@@ -70,23 +72,28 @@ def new_state() -> np.ndarray:
 
 
 class StateView:
-    """The record's fields by name for Python code (`view.cycles`), as ints: cheaper than a numpy record.
+    """The record for Python code: its fields by name (`view.cycles`), as ints: cheaper than a numpy record.
 
     One property per field (made below from FIELDS): the host side reads and writes a few fields per byte it
     hands the UART, so the lookup is a plain attribute, not a __getattr__ fallback and a dict."""
 
-    __slots__ = ("_values",)
+    __slots__ = ("array", "values")
 
-    def __init__(self, state: np.ndarray):
-        self._values = state.view(np.int64)
+    def __init__(self, state: np.ndarray | None = None):
+        self.array = new_state() if state is None else state
+        self.values = memoryview(self.array.view(np.int64)).cast("B").cast("q")
+
+    def clear(self) -> None:
+        """Every field 0."""
+        self.array[:] = 0
 
 
 def _field_property(index: int, doc: str) -> property:
     def get(view: StateView) -> int:
-        return int(view._values[index])
+        return view.values[index]
 
     def put(view: StateView, value: int) -> None:
-        view._values[index] = value
+        view.values[index] = value
 
     return property(get, put, doc=doc)
 

@@ -3,9 +3,9 @@ ahead-of-time compiled module that starts without numba.
 
 numba's cache (`cache=True`) checks only the source file of the function it loads (its modification time
 and size). But a compiled function carries the machine code of every function it calls and the value of
-every global it reads, whatever module they come from: the run loop in core.py holds the code of uart.py,
+every global it reads, whatever module they come from: the run loop in cpu.py holds the code of uart.py,
 timers.py, interrupts.py and the devices, and the constants of sfr.py, opcodes.py, cpustate.py, pins.py.
-An edit of uart.py alone would leave core._run's cached machine code as it was, and the next run would
+An edit of uart.py alone would leave cpu._run's cached machine code as it was, and the next run would
 execute the old UART. So every compiled function of the emulator is keyed by one hash over all the
 modules of COMPILED_MODULES (their text, not their time stamps): when the hash stamped in a numba cache
 directory differs, that directory's cache files (numba's `.nbi` index and `.nbc` data files) are removed
@@ -54,11 +54,12 @@ COMPILED_MODULES = (
     "interrupts.py",
     "timers.py",
     "uart.py",
-    "core.py",
+    "cpu.py",
     "devices/base.py",
     "devices/bus.py",
     "devices/eeprom24c256.py",
     "devices/stepper.py",
+    "devices/wiring.py",
 )
 # What the machine code also depends on: these packages' version files (numpy: the C API the module is
 # built against)
@@ -113,6 +114,18 @@ class CompiledFunction:
         return f"<compiled {self.__module__}.{self.__qualname__}>"
 
 
+class LazyIntrinsic:
+    """A numba intrinsic made only when numba is brought in (`CompiledSet.intrinsic`): `make()` imports numba
+    and returns it; `materialize()` puts it in place of this object in the package's modules."""
+
+    def __init__(self, owner: CompiledSet, make):
+        self.owner, self.make, self.__name__ = owner, make, make.__name__
+        self.made = None
+
+    def __call__(self, *args):
+        raise TypeError(f"{self.__name__} is a numba intrinsic: it is called from compiled code only")
+
+
 class CompiledSet:
     """The compiled functions of one package, cached under the hash of `modules` (relative to `root`);
     with `aot=True`, its entries may come from an ahead-of-time module built by emulator/aot.py."""
@@ -122,6 +135,7 @@ class CompiledSet:
         self.modules = tuple(modules)
         self.aot = aot
         self.functions: list[CompiledFunction] = []
+        self.intrinsics: list[LazyIntrinsic] = []
         self._key: str | None = None
         self._aot_key: str | None = None
         self._checked: set[str] = set()
@@ -166,6 +180,15 @@ class CompiledSet:
             return function.dispatcher_
         return function
 
+    def intrinsic(self, make) -> LazyIntrinsic:
+        """A numba intrinsic for the compiled functions: `make()` (which may import numba) returns it."""
+        lazy = LazyIntrinsic(self, make)
+        self.intrinsics.append(lazy)
+        if self.materialized:            # numba is in already: the module's global is the intrinsic
+            lazy.made = make()
+            return lazy.made
+        return lazy
+
     @property
     def materialized(self) -> bool:
         """True once numba has been brought in (dispatchers made, in place of the functions)."""
@@ -182,6 +205,8 @@ class CompiledSet:
         self._njit = njit
         for function in self.functions:
             self._make_dispatcher(function)
+        for lazy in self.intrinsics:
+            lazy.made = lazy.make()
         prefix = str(self.root) + os.sep
         for module in list(sys.modules.values()):
             path = getattr(module, "__file__", None)
@@ -191,6 +216,8 @@ class CompiledSet:
             for name, value in list(namespace.items()):
                 if isinstance(value, CompiledFunction) and value.owner is self:
                     namespace[name] = value.dispatcher_
+                elif isinstance(value, LazyIntrinsic) and value.owner is self:
+                    namespace[name] = value.made
 
     def _make_dispatcher(self, function: CompiledFunction) -> None:
         dispatcher = self._njit(cache=True, _nrt=False, inline=function.inline)(function.py_func)

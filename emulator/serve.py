@@ -26,7 +26,9 @@ import time
 import tty
 
 from emulator.board import DEFAULT_BAUD, Board, EmulatorError
+from emulator.cli import add_engine_option
 from emulator.devices.eeprom24c256 import EepromFileError
+from emulator.native import NativeBuildError
 
 EXIT_USAGE = 2
 POLL_INTERVAL_S = 0.001           # how often the loop looks at the pty and the clock
@@ -43,6 +45,7 @@ def add_arguments(parser) -> None:
     parser.add_argument("--eeprom", default=None, help="24C256 backing file (missing = erased chip)")
     parser.add_argument("--seed", type=int, default=0, help="board seed (RAM contents at power-on)")
     parser.add_argument("--baud", type=int, default=DEFAULT_BAUD, help="line baud rate (default %(default)s)")
+    add_engine_option(parser)
 
 
 class _Stop(Exception):
@@ -50,7 +53,7 @@ class _Stop(Exception):
 
 
 # Bad image (HexFileError and ImageTooLarge are ValueErrors), unreadable or wrong-size EEPROM file.
-LOAD_ERRORS = (OSError, ValueError, EmulatorError, EepromFileError)
+LOAD_ERRORS = (OSError, ValueError, EmulatorError, EepromFileError, NativeBuildError)
 
 
 def main(args) -> int:
@@ -61,12 +64,12 @@ def main(args) -> int:
         print(f"emulator serve: image {args.image}: no such file", file=sys.stderr)
         return EXIT_USAGE
     try:
-        board = Board(args.image, eeprom_path=args.eeprom, seed=args.seed, baudrate=args.baud)
+        board = Board(args.image, eeprom_path=args.eeprom, seed=args.seed, baudrate=args.baud, engine=args.engine)
         board.set_reset(True)         # held in reset from power-on until a client opens the pty
         # Warm up before any client can connect: loading the compiled executor takes wall time, which
         # would otherwise fall into the real-time pacing after the first open. A throw-away board (same
         # image, erased EEPROM, no file) pays it, so the served board's EEPROM and boot stay untouched.
-        Board(args.image, seed=args.seed, baudrate=args.baud).run_for(WARM_UP_S)
+        Board(args.image, seed=args.seed, baudrate=args.baud, engine=args.engine).run_for(WARM_UP_S)
     except LOAD_ERRORS as exc:
         print(f"emulator serve: {exc}", file=sys.stderr)
         return EXIT_USAGE

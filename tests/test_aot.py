@@ -74,7 +74,7 @@ def test_the_cli_says_the_module_is_fresh(aot_module):
     proc = subprocess.run([sys.executable, "-m", "emulator", "aot"], cwd=ROOT, capture_output=True, text=True,
                           timeout=600)
     assert proc.returncode == 0, proc.stderr
-    assert proc.stdout.strip() == f"fresh: {aot_module}"
+    assert proc.stdout.splitlines()[0] == f"fresh: {aot_module}"   # (then the native engine's translation)
 
 
 def test_no_c_compiler_is_one_line_and_exit_2(tmp_path):

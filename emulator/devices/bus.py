@@ -1,16 +1,16 @@
 """The board's devices as compiled records, run by the CPU's loop on every write of a watched port latch.
 
 Each device kind keeps its state in a numpy structured array (one record per instance) that the compiled
-code updates in place; the Python device objects are views on their row. A Core without a board has an
-empty bus. How to add a device: docs/emulator.md, "Board API".
+code updates in place; the Python device objects are views on their row. The kinds bring their arrays
+(`BoardDevice.records`): this module knows none of them; emulator/devices/wiring.py names the kinds the
+board carries and routes a latch write to their models. A Core without a board has an empty bus. How to
+add a device: docs/emulator.md, "Board API".
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from emulator.devices.eeprom24c256 import EEPROM_DTYPE, EEPROM_SIZE, ERASED_BYTE, eeprom_update
-from emulator.devices.stepper import STEPPER_DTYPE, stepper_update
 from emulator.jit import compiled
 from emulator.sfr import PORT_ADDRESSES
 
@@ -19,17 +19,22 @@ PORT_SHIFT = 4          # sfr[] index of port n's latch = n << PORT_SHIFT
 
 
 class Bus:
-    def __init__(self, steppers: int = 0, eeproms: int = 0):
-        self.steppers = np.zeros(steppers, dtype=STEPPER_DTYPE)
-        self.eeproms = np.zeros(eeproms, dtype=EEPROM_DTYPE)
-        self.eeprom_memory = np.full((eeproms, EEPROM_SIZE), ERASED_BYTE, dtype=np.uint8)
+    """The record arrays of every device kind in `kinds` (BoardDevice subclasses), as attributes named by
+    the kinds (`records`); `counts` says how many devices of each kind (by `kind`, none when left out)."""
+
+    def __init__(self, kinds, counts: dict[str, int] | None = None):
+        self.kinds = tuple(kinds)
+        counts = counts or {}
+        for kind in self.kinds:
+            for name, array in kind.records(counts.get(kind.kind, 0)).items():
+                setattr(self, name, array)
 
     @classmethod
-    def of(cls, devices) -> Bus:
-        """A bus holding these devices (each is moved onto its row, state kept)."""
-        kinds = [d.kind for d in devices]
-        bus = cls(steppers=kinds.count("steppers"), eeproms=kinds.count("eeproms"))
-        index = {"steppers": 0, "eeproms": 0}
+    def of(cls, kinds, devices) -> Bus:
+        """A bus of these kinds holding these devices (each is moved onto its row, state kept)."""
+        names = [d.kind for d in devices]
+        bus = cls(kinds, {kind.kind: names.count(kind.kind) for kind in kinds})
+        index = dict.fromkeys(names, 0)
         for device in devices:
             device.attach(bus, index[device.kind])
             index[device.kind] += 1
@@ -37,8 +42,8 @@ class Bus:
 
     def watch_masks(self) -> np.ndarray:
         masks = np.zeros(N_PORTS, dtype=np.uint8)
-        for records in (self.steppers, self.eeproms):
-            for rec in records:
+        for kind in self.kinds:
+            for rec in getattr(self, kind.kind):
                 masks[rec["port"]] |= rec["mask"]
         return masks
 
@@ -61,27 +66,3 @@ def bus_drive(pins, eeproms):
         e = eeproms[i]
         if not e.sda_drive:
             pins[e.port] &= ~(1 << e.sda_bit) & 0xFF
-
-
-@compiled
-def bus_pins(sfr, pins, steppers, eeproms, eeprom_memory, cycle):
-    """A watched latch bit was written at board cycle `cycle`: update the devices whose bits changed.
-    Returns True if a pin the devices drive changed level."""
-    for i in range(steppers.shape[0]):
-        m = steppers[i]
-        latch = np.int64(sfr[m.port << PORT_SHIFT])
-        if (latch ^ m.seen) & m.mask:
-            stepper_update(m, latch >> m.shift, cycle)
-        m.seen = latch
-    driven = False
-    for i in range(eeproms.shape[0]):
-        e = eeproms[i]
-        latch = np.int64(sfr[e.port << PORT_SHIFT])
-        if (latch ^ e.seen) & e.mask:
-            before = e.sda_drive
-            eeprom_update(e, eeprom_memory[i], latch >> e.scl_bit, latch >> e.sda_bit, cycle)
-            driven = driven or e.sda_drive != before
-        e.seen = latch
-    if driven:
-        bus_drive(pins, eeproms)
-    return driven

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from emulator.cpustate import CLOCKS_PER_MACHINE_CYCLE
-from emulator.devices.base import RELEASED, BoardDevice
+from emulator.devices.base import LATCH_RELEASED, BoardDevice
 from emulator.jit import compiled
 from emulator.pins import CLOCK_HZ, EEPROM_I2C_ADDRESS, I2C_SCL_BIT, I2C_SDA_BIT, PORT_I2C
 
@@ -296,14 +296,12 @@ class Eeprom24C256(BoardDevice):
 
     def __init__(self, path: str | os.PathLike | None = None, clock_hz: int = CLOCK_HZ,
                  device_address: int = EEPROM_I2C_ADDRESS):
-        from emulator.devices.bus import Bus
-
         self.path = Path(path) if path is not None else None
         self.device_address = device_address
         self.write_cycle = write_cycle_cycles(clock_hz)
         if self.path is not None and not self.path.parent.is_dir():
             raise EepromFileError(f"{self.path}: directory {self.path.parent} does not exist")
-        self.attach(Bus(eeproms=1), 0)
+        self.attach_alone()
         if self.path is not None and self.path.exists():
             data = self.path.read_bytes()
             if len(data) != EEPROM_SIZE:
@@ -314,6 +312,11 @@ class Eeprom24C256(BoardDevice):
         rec["port"], rec["scl_bit"], rec["sda_bit"], rec["mask"] = self.port, I2C_SCL_BIT, I2C_SDA_BIT, self.watch_mask
         rec["device_address"], rec["write_cycle"], rec["powered"] = device_address, self.write_cycle, 1
         eeprom_reset_bus(rec)
+
+    @classmethod
+    def records(cls, n: int) -> dict:
+        return {"eeproms": np.zeros(n, dtype=EEPROM_DTYPE),
+                "eeprom_memory": np.full((n, EEPROM_SIZE), ERASED_BYTE, dtype=np.uint8)}
 
     def attach(self, bus, index: int) -> None:
         old_mem = getattr(self, "_mem", None)
@@ -369,7 +372,7 @@ class Eeprom24C256(BoardDevice):
             eeprom_power_off(self.rec, self._mem, cycle)
             self.save()
 
-    def power_on(self, latch: int = RELEASED) -> None:
+    def power_on(self, latch: int = LATCH_RELEASED) -> None:
         eeprom_reset_bus(self.rec)
         self.rec["address_counter"] = 0
         self.rec["powered"] = 1

@@ -17,7 +17,7 @@ from emulator.devices.base import BoardDevice
 from emulator.jit import compiled
 from emulator.pins import HALF_STEP_SEQUENCE, PORT_MOTORS
 
-RELEASED = 0b0000
+COILS_RELEASED = 0b0000   # no coil driven: the motor holds no position
 COIL_MASK = 0b1111
 N_POSITIONS = len(HALF_STEP_SEQUENCE)
 FULL_STEP = 2  # positions; one position is a half-step
@@ -70,7 +70,7 @@ def stepper_update(m, pattern, cycle):
     if pattern == previous:
         return
     m.pattern = pattern
-    if pattern == RELEASED:
+    if pattern == COILS_RELEASED:
         m.position = UNKNOWN
         return
     position = POSITION_OF[pattern]
@@ -96,12 +96,14 @@ class StepperDecoder(BoardDevice):
     kind = "steppers"
 
     def __init__(self, name: str, shift: int = 0, port: int = PORT_MOTORS):
-        from emulator.devices.bus import Bus
-
         self.name, self.port, self.shift, self.watch_mask = name, port, shift, COIL_MASK << shift
         self._faults: list[StepFault] = []
-        self.attach(Bus(steppers=1), 0)
-        self.restart(RELEASED)
+        self.attach_alone()
+        self.restart(COILS_RELEASED)
+
+    @classmethod
+    def records(cls, n: int) -> dict:
+        return {"steppers": np.zeros(n, dtype=STEPPER_DTYPE)}
 
     def attach(self, bus, index: int) -> None:
         super().attach(bus, index)
@@ -147,7 +149,7 @@ class StepperDecoder(BoardDevice):
         self.rec["steps"] = 0
 
     def power_off(self, cycle: int) -> None:
-        self.restart(RELEASED)
+        self.restart(COILS_RELEASED)
 
     def reset(self, latch: int, cycle: int) -> None:
         self.restart(latch >> self.shift)

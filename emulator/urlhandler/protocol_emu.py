@@ -1,6 +1,6 @@
 """pyserial URL handler `emu://`: the emulated mini-robot board in this process, in virtual time.
 
-    emu://?image=firmware/robot.ihx&eeprom=PATH&seed=1&xram=32768&clock=11059200
+    emu://?image=firmware/robot.ihx&eeprom=PATH&seed=1&xram=32768&clock=11059200&engine=native
 
 The parameters, the timing of write/read/flush, DTR (reset), RTS (power), `link.probe` and the line faults
 (line_noise.py) are docs/emulator.md, "The link: `emu://` URL (pyserial)".
@@ -29,6 +29,7 @@ from emulator.board import (
     EmulatorError,
 )
 from emulator.devices.eeprom24c256 import BYTE_LOG, EepromFileError
+from emulator.native import ENGINES, NativeBuildError
 from emulator.pins import CLOCK_HZ, XRAM_SIZE
 from emulator.urlhandler import line_noise
 
@@ -36,7 +37,7 @@ SCHEME = "emu"
 # read() with timeout=None gives up after this much emulated time without the requested bytes.
 READ_WITHOUT_TIMEOUT_LIMIT_S = 60.0
 IRAM_SIZE = 256
-URL_PARAMETERS = ("image", "eeprom", "seed", "xram", "clock", *line_noise.PARAMETERS)
+URL_PARAMETERS = ("image", "eeprom", "seed", "xram", "clock", "engine", *line_noise.PARAMETERS)
 
 
 def _int_parameter(name: str, text: str) -> int:
@@ -52,7 +53,7 @@ def parse_url(url: str) -> dict:
         raise SerialException(f"not an emu:// URL: {url!r}")
     if parts.netloc or parts.path not in ("", "/"):
         raise SerialException(f"emu:// takes its settings as query parameters (emu://?image=...), got {url!r}")
-    options = {"image": None, "eeprom": None, "seed": 0, "xram": XRAM_SIZE, "clock": CLOCK_HZ}
+    options = {"image": None, "eeprom": None, "seed": 0, "xram": XRAM_SIZE, "clock": CLOCK_HZ, "engine": None}
     noise_values: dict[str, str] = {}
     for name, values in urllib.parse.parse_qs(parts.query, keep_blank_values=True, strict_parsing=False).items():
         if name not in URL_PARAMETERS:
@@ -61,6 +62,10 @@ def parse_url(url: str) -> dict:
         if name in line_noise.PARAMETERS:
             noise_values[name] = value
         elif name in ("image", "eeprom"):
+            options[name] = value
+        elif name == "engine":
+            if value not in ENGINES:
+                raise SerialException(f"emu:// parameter engine={value!r}: one of {', '.join(ENGINES)}")
             options[name] = value
         else:
             options[name] = _int_parameter(name, value)
@@ -180,8 +185,9 @@ class Serial(SerialBase):
         options = parse_url(self._port)
         try:
             self._board = Board(options["image"], eeprom_path=options["eeprom"], xram_size=options["xram"],
-                                seed=options["seed"], clock_hz=options["clock"], baudrate=self._baudrate)
-        except (OSError, ValueError, EmulatorError, EepromFileError) as exc:
+                                seed=options["seed"], clock_hz=options["clock"], baudrate=self._baudrate,
+                                engine=options["engine"])
+        except (OSError, ValueError, EmulatorError, EepromFileError, NativeBuildError) as exc:
             raise SerialException(f"emu://: {exc}") from None
         self.probe = Probe(self._board)
         if options["noise"].active:
