@@ -512,6 +512,7 @@ def _region_function(k: int, region: list[int], inside: set[int], handler_c: dic
         *body,
         "leave:",
         "    m->pc = pc; m->cycles = cycles; m->instr = instr;",
+        "    if (pc < IMAGE_SIZE && REGION_OF[pc] >= 0) return REGIONS[REGION_OF[pc]](m);   /* a tail call */",
         "    return LEAVE;",
         "stop:",
         "    m->pc = pc; m->cycles = cycles; m->instr = instr;",
@@ -574,10 +575,12 @@ def translate_image(code: np.ndarray, decoded: np.ndarray, image_size: int) -> t
         "                 int64_t *st; int64_t pc, cycles, instr, fast_until, max_instr; } machine;",
         *translator.tables.values(),
         *translator.functions.values(),
-        *functions,
+        f"#define IMAGE_SIZE {image_size}",
+        *[f"static int64_t region_{k}(machine *m);" for k in range(len(regions))],
         f"static int64_t (*const REGIONS[{max(len(regions), 1)}])(machine *) = {{"
         + ", ".join(f"region_{k}" for k in range(len(regions))) + ("" if regions else "0") + "};",
-        f"static const int16_t REGION_OF[{image_size}] = {{{', '.join(str(int(v)) for v in region_of)}}};",
+        f"static const int16_t REGION_OF[{max(image_size, 1)}] = {{{', '.join(str(int(v)) for v in region_of)}}};",
+        *functions,
         f"int64_t {RUNNER}(int64_t code_, int64_t iram_, int64_t sfr_, int64_t xram_, int64_t xram_len,",
         "                   int64_t pins_, int64_t st_) {",
         "    int64_t *st = (int64_t *)st_;",
@@ -618,7 +621,7 @@ def _compiler_identity(cc: str) -> bytes:
         return b""
 
 
-CFLAGS = ("-O2", "-shared", "-fPIC", "-w")
+CFLAGS = ("-O2", "-foptimize-sibling-calls", "-shared", "-fPIC", "-w")   # (sibling calls: a region leaves for the next by a jump, never a deeper stack)
 
 
 def cache_key(image: bytes, cc: str) -> str:

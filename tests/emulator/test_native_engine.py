@@ -295,14 +295,64 @@ GOLDEN = ROOT / "logs" / "golden"
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("engine", native.ENGINES)
-def test_a_golden_log_replays_byte_for_byte_on_each_engine(engine, rig_run, monkeypatch):
+def test_a_golden_log_replays_on_the_native_engine_to_the_interpreters_bytes(rig_run, monkeypatch):
+    """paper-8x8-empty: on each engine the replay agrees with its golden log (rig check finds no
+    divergence), and the two engines' logs are the same bytes."""
     from rig.golden import shipped_scenarios
     from rig.scenario import load_scenario
 
-    monkeypatch.setenv(native.ENGINE_ENV, engine)
     scenario = next(p for p in shipped_scenarios(ROOT / "scenarios") if p.stem == "paper-8x8-empty")
     method = load_scenario(scenario).learning.methods[0]
-    run = rig_run(scenario, method, golden=GOLDEN)
-    assert not run.errors, run.errors
-    assert run.log_path.read_bytes() == run.golden.read_bytes()
+    logs = {}
+    for engine in native.ENGINES:
+        monkeypatch.setenv(native.ENGINE_ENV, engine)
+        run = rig_run(scenario, method, golden=GOLDEN)
+        assert not run.errors, (engine, run.errors)
+        logs[engine] = run.log_path.read_bytes()
+    assert logs["native"] == logs["interp"]
+
+
+# ----- choosing the engine -----
+
+def _without_compiler(tmp_path: Path) -> dict:
+    import os
+    import sys
+
+    empty = tmp_path / "bin"
+    empty.mkdir()
+    env = {k: v for k, v in os.environ.items() if k not in ("CC", native.ENGINE_ENV)}
+    env["PATH"] = str(empty)
+    env[native.DIRECTORY_ENV] = str(tmp_path / "cache")
+    return env | {"PYTHON": sys.executable}
+
+
+def test_without_a_compiler_the_default_is_the_interpreter_with_one_line_saying_so(tmp_path):
+    env = _without_compiler(tmp_path)
+    code = "from emulator.core import Core\nfor _ in range(2): print(Core(bytes([0x80, 0xFE])).engine)"
+    proc = subprocess.run([env["PYTHON"], "-c", code], cwd=ROOT, capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.split() == ["interp", "interp"]
+    assert proc.stderr.strip() == ("emulator: no C compiler (cc or gcc) for the native engine: install gcc "
+                                   "(Debian: build-essential); running the interpreter")
+
+
+def test_the_native_engine_asked_for_without_a_compiler_is_one_line_and_exit_2(tmp_path):
+    env = _without_compiler(tmp_path)
+    image = tmp_path / "loop.ihx"
+    image.write_text(":0200000080FE80\n:00000001FF\n")      # SJMP $
+    proc = subprocess.run([env["PYTHON"], "-m", "emulator", "run", str(image), "--max-instructions", "10",
+                           "--engine", "native"], cwd=ROOT, capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == "error: no C compiler (cc or gcc) for the native engine: install gcc " \
+                                  "(Debian: build-essential)"
+
+
+def test_the_emu_url_takes_the_engine():
+    from emulator.urlhandler.protocol_emu import parse_url
+
+    assert parse_url("emu://?image=x.ihx&engine=native")["engine"] == "native"
+    assert parse_url("emu://?image=x.ihx")["engine"] is None
+    from serial.serialutil import SerialException
+
+    with pytest.raises(SerialException, match="engine='fast'"):
+        parse_url("emu://?image=x.ihx&engine=fast")
