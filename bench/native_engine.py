@@ -49,7 +49,8 @@ print(time.perf_counter() - t0, time.process_time())
 
 
 def translate_and_compile() -> tuple[float, float, dict]:
-    """(wall s, the compiler's CPU s, what translate_image says) for the shipped image into an empty cache."""
+    """(wall s, CPU s: this process's translation and the compiler's, what translate_image says) for the
+    shipped image into an empty cache."""
     image = load_image(str(FIRMWARE))
     with tempfile.TemporaryDirectory() as cache:
         os.environ[native.DIRECTORY_ENV] = cache
@@ -63,7 +64,8 @@ def translate_and_compile() -> tuple[float, float, dict]:
             del os.environ[native.DIRECTORY_ENV]
             native._LOADED.clear()
     _, info = native.translate_image(core.code, core._decoded, len(image))
-    return wall, (after.children_user + after.children_system) - (before.children_user + before.children_system), info
+    cpu = sum(after[:4]) - sum(before[:4])      # user + system, this process and the compiler
+    return wall, cpu, info
 
 
 def scenario_run(sc, engine: str, tmp: Path, tag: str) -> tuple[float, float, int, bool]:
@@ -111,10 +113,12 @@ def main() -> int:
     args = ap.parse_args()
     if native.compiler() is None:
         sys.exit("bench: no C compiler (cc or gcc): the native engine cannot be built")
-    wall, cc_cpu, info = translate_and_compile()
-    print(f"translate + compile {FIRMWARE.name}: {wall:.1f} s wall, {cc_cpu:.1f} s CPU in the compiler; "
+    wall, cpu, info = translate_and_compile()
+    target = TARGETS["compile_s"]
+    print(f"translate + compile {FIRMWARE.name}: {wall:.1f} s wall, {cpu:.1f} s CPU (translation and compiler); "
           f"{info['translated']} instructions translated, left to the interpreter: {info['left']} "
-          f"(target {TARGETS['compile_s']:.0f} s: {'met' if wall <= TARGETS['compile_s'] else 'MISSED'})")
+          f"(target {target:.0f} s: {'met' if wall <= target else 'MISSED'} on wall, "
+          f"{'met' if cpu <= target else 'MISSED'} on CPU; load average {os.getloadavg()[0]:.1f})")
     sc = load_scenario(args.scenario)
     with tempfile.TemporaryDirectory() as d:
         tmp = Path(d)

@@ -149,12 +149,13 @@ class CTranslator:
         self.functions: dict[str, str] = {}       # C definitions of the helpers, in dependency order
         self.returns_pair: dict[str, bool] = {}
         self._in_progress: set[str] = set()
+        self._table_names: dict[int, str] = {}
+        self._keep: list[np.ndarray] = []
 
     # --- names and constants
     def _global(self, name: str, namespace: dict):
         if name not in namespace:
-            builtins = namespace.get("__builtins__")
-            raise NotTranslatable(f"unknown name {name}" if builtins is None else f"name {name}")
+            raise NotTranslatable(f"name {name} (not a global of its module)")
         return namespace[name]
 
     def _constant(self, value, what: str) -> str:
@@ -165,13 +166,15 @@ class CTranslator:
         raise NotTranslatable(f"{what}: a {type(value).__name__}")
 
     def _table(self, name: str, array: np.ndarray) -> str:
-        cname = "T_" + name.replace(".", "_")
-        if cname not in self.tables:
-            ctype = {1: "uint8_t", 2: "uint16_t", 4: "int32_t", 8: "int64_t"}[array.dtype.itemsize]
-            if array.dtype.kind == "i" and array.dtype.itemsize < 8:
-                ctype = ctype.replace("uint", "int")
-            values = ", ".join(str(int(v)) for v in array)
-            self.tables[cname] = f"static const {ctype} {cname}[{array.size}] = {{{values}}};"
+        """A numpy constant array as a static C array (one per array object, named after the global)."""
+        if id(array) in self._table_names:
+            return self._table_names[id(array)]
+        cname = f"T{len(self._table_names)}_{name.replace('.', '_')}"
+        ctype = f"{'u' if array.dtype.kind in 'ub' else ''}int{8 * array.dtype.itemsize}_t"
+        values = ", ".join(str(int(v)) for v in array)
+        self.tables[cname] = f"static const {ctype} {cname}[{array.size}] = {{{values}}};"
+        self._table_names[id(array)] = cname
+        self._keep.append(array)       # (the id stays this array's while translating)
         return cname
 
     # --- expressions
@@ -621,7 +624,9 @@ def _compiler_identity(cc: str) -> bytes:
         return b""
 
 
-CFLAGS = ("-O2", "-foptimize-sibling-calls", "-shared", "-fPIC", "-w")   # (sibling calls: a region leaves for the next by a jump, never a deeper stack)
+# -O1: half the compile time of -O2 for the same speed of the translated code (bench/native_engine.py);
+# sibling calls: a region leaves for the next by a jump, never a deeper stack
+CFLAGS = ("-O1", "-foptimize-sibling-calls", "-shared", "-fPIC", "-w")
 
 
 def cache_key(image: bytes, cc: str) -> str:
