@@ -14,8 +14,9 @@ $(STAMP): pyproject.toml
 	@touch $(STAMP)
 
 # The emulator's ahead-of-time module (emulator/aot.py): built when missing or stale (its sources, numba or
-# numpy changed; a few minutes), else only said fresh. Without it (no C compiler) everything still runs, on
-# numba, with a start-up about 1.5 s longer.
+# numpy changed; a few minutes), else only said fresh; then the native engine's translation of
+# firmware/robot.ihx (emulator/native.py, about 8 s of CPU when missing). Without a C compiler everything still
+# runs, on numba and the interpreter, with a start-up about 1.5 s longer.
 aot: $(STAMP)
 	@$(BIN)/python -m emulator aot || echo "note: no ahead-of-time module; the emulator runs on numba"
 

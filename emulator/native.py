@@ -672,16 +672,20 @@ def load(code: np.ndarray, decoded: np.ndarray, image_size: int) -> NativeImage:
     if not path.is_file():
         t0 = time.perf_counter()
         source, _ = translate_image(code, decoded, image_size)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(dir=path.parent, prefix=".native-") as tmp:
-            c_file = Path(tmp) / "image.c"
-            c_file.write_text(source)
-            out = Path(tmp) / path.name
-            proc = subprocess.run([cc, *CFLAGS, "-o", str(out), str(c_file)], capture_output=True, text=True)
-            if proc.returncode != 0:
-                first = (proc.stderr.strip().splitlines() or ["(no message)"])[0]
-                raise NativeBuildError(f"{cc} could not compile the translated image: {first}")
-            os.replace(out, path)
+        try:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            with tempfile.TemporaryDirectory(dir=path.parent, prefix=".native-") as tmp:
+                c_file = Path(tmp) / "image.c"
+                c_file.write_text(source)
+                out = Path(tmp) / path.name
+                proc = subprocess.run([cc, *CFLAGS, "-o", str(out), str(c_file)], capture_output=True, text=True)
+                if proc.returncode != 0:
+                    first = (proc.stderr.strip().splitlines() or ["(no message)"])[0]
+                    raise NativeBuildError(f"{cc} could not compile the translated image: {first}")
+                os.replace(out, path)      # in one step: another process never loads a half-written file
+        except OSError as exc:
+            raise NativeBuildError(f"{path.parent}: cannot write the translated image "
+                                   f"({exc.strerror or exc})") from exc
         built = time.perf_counter() - t0
     else:
         with contextlib.suppress(OSError):
