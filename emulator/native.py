@@ -657,8 +657,9 @@ class NativeImage:
 _LOADED: dict[Path, NativeImage] = {}
 
 
-def load(code: np.ndarray, decoded: np.ndarray, image_size: int) -> NativeImage:
-    """The native runner of this image: from the cache, or translated, compiled and cached now."""
+def load(code: np.ndarray, decoded: np.ndarray, image_size: int, _retry: bool = False) -> NativeImage:
+    """The native runner of this image: from the cache, or translated, compiled and cached now (again if the
+    cached file went away before it loaded: another process pruned it)."""
     import time
 
     cc = compiler()
@@ -669,6 +670,8 @@ def load(code: np.ndarray, decoded: np.ndarray, image_size: int) -> NativeImage:
     if path in _LOADED:
         return _LOADED[path]
     built = None
+    if _retry:
+        path.unlink(missing_ok=True)
     if not path.is_file():
         t0 = time.perf_counter()
         source, _ = translate_image(code, decoded, image_size)
@@ -690,7 +693,12 @@ def load(code: np.ndarray, decoded: np.ndarray, image_size: int) -> NativeImage:
     else:
         with contextlib.suppress(OSError):
             os.utime(path)                 # recently used: kept by _prune
-    image_lib = NativeImage(path, built)
+    try:
+        image_lib = NativeImage(path, built)
+    except OSError:
+        if built is not None or _retry:
+            raise NativeBuildError(f"{path}: the compiled translation does not load") from None
+        return load(code, decoded, image_size, _retry=True)
     _LOADED[path] = image_lib
     if built is not None:
         _prune(path.parent)
