@@ -69,15 +69,9 @@ def _add_machine_options(p: argparse.ArgumentParser) -> None:
                    help="external RAM size in bytes (default 0x8000)")
     p.add_argument("--irq-timing", choices=("datasheet", "ucsim"), default="datasheet",
                    help="interrupt latency and UART clock profile (default: datasheet)")
+    from emulator.native import add_engine_option
+
     add_engine_option(p)
-
-
-def add_engine_option(p: argparse.ArgumentParser) -> None:
-    from emulator.native import ENGINE_ENV, ENGINES
-
-    p.add_argument("--engine", choices=ENGINES, default=None,
-                   help=f"interp: the compiled interpreter; native: the image translated to C (emulator/native.py). "
-                        f"Default: ${ENGINE_ENV}, else native when a C compiler is there")
 
 
 def _state(core) -> dict:

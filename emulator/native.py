@@ -712,6 +712,13 @@ def _prune(directory: Path) -> None:
         old.unlink(missing_ok=True)
 
 
+def add_engine_option(parser) -> None:
+    """The --engine option of the emulator's commands (run, trace, serve)."""
+    parser.add_argument("--engine", choices=ENGINES, default=None,
+                        help=f"interp: the compiled interpreter; native: the image translated to C "
+                             f"(emulator/native.py). Default: ${ENGINE_ENV}, else native where a C compiler is")
+
+
 def default_engine() -> str:
     """EMULATOR_ENGINE when set, else the fastest engine: native (emulator/core.py's choose_engine falls back
     to the interpreter, saying so, where it cannot be built)."""
