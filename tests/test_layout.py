@@ -121,7 +121,6 @@ def test_rig_has_no_import_cycle():
     assert cycles(import_graph(ROOT, "rig")) == []
 
 
-@pytest.mark.xfail(strict=True, reason="emulator split lands from branch native")
 def test_emulator_has_no_import_cycle():
     assert cycles(import_graph(ROOT, "emulator")) == []
 
