@@ -65,15 +65,13 @@ class TaskResult:
 
 
 def make_tasks(sweep: Sweep, keep_logs: bool, port: str | None = None, baud: int | None = None) -> list[Task]:
-    from rig.scenario import load_scenario
     from rig.sweep import derived_text
 
-    scenarios = {str(p): load_scenario(p) for p in sweep.scenarios}
     images: dict[str, bytes] = {}
     texts: dict[tuple, str] = {}
     out = []
     for job in sweep.jobs():
-        sc = scenarios[job.scenario_path]
+        sc = job.source
         fw_path = job.firmware_path or str(sc.robot.firmware)
         if fw_path not in images:
             try:

@@ -199,10 +199,8 @@ def report(sweep, rows: list[dict[str, str]], episodes: list[dict[str, str]], ou
         if path is not None:
             images[name] = hashlib.sha256(Path(path).read_bytes()).hexdigest()
         else:
-            from rig.scenario import load_scenario
-            for sp in sweep.scenarios:
-                fw = load_scenario(sp).robot.firmware
-                images[f"{name}:{sp.name}"] = hashlib.sha256(fw.read_bytes()).hexdigest()
+            for sc in sweep.loaded:
+                images[f"{name}:{sc.path.name}"] = hashlib.sha256(sc.robot.firmware.read_bytes()).hexdigest()
     summary = {
         "sweep": str(sweep.path), "sweep_sha256": hashlib.sha256(sweep.text.encode()).hexdigest(),
         "firmware_sha256": images,

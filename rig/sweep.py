@@ -28,7 +28,7 @@ from rig.scenario import (
 
 BASE_VARIANT = "base"  # the variant without overrides
 SCENARIO_FIRMWARE = "scenario"  # the firmware name of a sweep that names no images: each scenario's own
-TOP = ("scenarios", "methods", "variants", "seeds", "firmwares", "episodes", "timeout_s")
+TOP = ("scenarios", "mazes", "methods", "variants", "seeds", "firmwares", "episodes", "timeout_s")
 DEFAULT_TIMEOUT_S = 900.0  # wall seconds one run may take before it becomes an error row
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.+-]*$")  # names that are safe in file names and CSV cells
 _SEED_RANGE = re.compile(r"^\s*(\d+)\s*\.\.\s*(\d+)\s*$")
@@ -66,13 +66,14 @@ class Job:
     """One run, as plain data (sent to a pool process or a Dask worker, which rebuilds the scenario)."""
     key: RunKey
     scenario_path: str
+    source: Scenario  # the scenario as listed (a file's, or a generated maze's: rig/mazes.py)
     overrides: dict[str, Any]  # learning overrides of the variant for this method
     firmware_path: str | None  # None: the scenario's own image
     episodes: int | None  # the sweep's cap on learning episodes
     timeout_s: float
 
     def scenario(self) -> Scenario:
-        return derive_scenario(load_scenario(self.scenario_path), self.key.method, self.overrides,
+        return derive_scenario(self.source, self.key.method, self.overrides,
                                Path(self.firmware_path) if self.firmware_path else None, self.episodes)
 
 
@@ -82,6 +83,7 @@ class Sweep:
     text: str
     scenarios: tuple[Path, ...]
     scenario_names: tuple[str, ...]
+    loaded: tuple[Scenario, ...]  # the scenarios themselves, listed files first, then the generated mazes
     methods: tuple[str, ...]
     variants: tuple[Variant, ...]
     seeds: tuple[int, ...]
@@ -91,10 +93,10 @@ class Sweep:
 
     def jobs(self) -> list[Job]:
         """Every run, in the canonical order of results.csv."""
-        scenarios = zip(self.scenarios, self.scenario_names, strict=True)
-        return [Job(RunKey(sc_name, method, v.name, fw_name, seed), str(sc_path), v.for_method(method),
+        scenarios = zip(self.scenarios, self.scenario_names, self.loaded, strict=True)
+        return [Job(RunKey(sc_name, method, v.name, fw_name, seed), str(sc_path), sc, v.for_method(method),
                     str(fw_path) if fw_path else None, self.episodes, self.timeout_s)
-                for (sc_path, sc_name), method, v, (fw_name, fw_path), seed
+                for (sc_path, sc_name, sc), method, v, (fw_name, fw_path), seed
                 in product(scenarios, self.methods, self.variants, self.firmwares, self.seeds)]
 
 
@@ -219,8 +221,8 @@ def parse_sweep(text: str, filename: str = "<sweep>", base_dir: Path | None = No
     top = _Section(doc, doc.root, "", TOP)
     base = base_dir if base_dir is not None else Path(filename).parent
     # scenarios
-    scs = top.raw("scenarios")
-    if not isinstance(scs, list) or not scs:
+    scs = top.raw("scenarios", [] if top.has("mazes") else ...)
+    if not isinstance(scs, list) or not (scs or top.has("mazes")):
         raise doc.error("scenarios", "expected a non-empty list of scenario files (relative to the sweep file)")
     paths, names, loaded = [], [], []
     for i, p in enumerate(scs):
@@ -237,6 +239,14 @@ def parse_sweep(text: str, filename: str = "<sweep>", base_dir: Path | None = No
         paths.append(sp)
         names.append(sc.name)
         loaded.append(sc)
+    if top.has("mazes"):  # generated mazes (rig/mazes.py), after the files
+        from rig.mazes import SWEEP_FIELDS, sweep_scenarios
+        for sc in sweep_scenarios(top.section("mazes", SWEEP_FIELDS), base, filename):
+            if sc.name in names:
+                raise doc.error("mazes", f"a second scenario named {sc.name!r} (names label the results)")
+            paths.append(sc.path)
+            names.append(sc.name)
+            loaded.append(sc)
     # methods
     methods = method_list(doc, "methods", top.raw("methods"))
     variants = _variants(doc, top, methods)
@@ -275,7 +285,7 @@ def parse_sweep(text: str, filename: str = "<sweep>", base_dir: Path | None = No
                 except ScenarioError as e:
                     where = f"variants.{v.name}" if v.name != BASE_VARIANT or top.has("variants") else "methods"
                     raise doc.error(where, f"{sc.name} [{m}]: {_problem(e)}") from None
-    return Sweep(Path(filename), text, tuple(paths), tuple(names), methods, variants, seeds, tuple(firmwares),
+    return Sweep(Path(filename), text, tuple(paths), tuple(names), tuple(loaded), methods, variants, seeds, tuple(firmwares),
                  episodes, timeout)
 
 
