@@ -24,7 +24,7 @@ sys.path.insert(0, str(ROOT))
 
 import rig.protocol as P  # noqa: E402
 from rig import link as L  # noqa: E402
-from rig.scenario import STEP_CYCLES_BUDGET  # noqa: E402
+from rig.mcu import STEP_BUDGET_CYCLES as STEP_CYCLES_BUDGET  # noqa: E402
 from rig.world import World  # noqa: E402
 
 TARGET_CYCLES = 2650  # the worst step allowed on every grid up to 16x16 (issue: 0.25 % margin was too thin)

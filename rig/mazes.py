@@ -332,7 +332,7 @@ def sweep_scenarios(s, base: Path, sweep_file: str) -> list:
     if any(m.path for m in template.world.moving):
         raise doc.error(s.sub("template"), f"{tpath}: has moving obstacles (a generated maze replaces the world)")
     origin = f"{generator} mazes, seed {seed}, of {Path(sweep_file).name}"
-    firmware = str(template.robot.firmware)
+    firmware = os.path.relpath(template.robot.firmware, base)  # the template's image, relative to the sweep
     out = []
     for maze in generate(generator, count, seed, (sizes[0], sizes[1])):
         text = scenario_text(maze, template.text, firmware, origin)

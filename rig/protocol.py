@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 # Protocol 2: the 16-byte CONFIG with the feature switches; repeated commands answered from the last ACK.
 FIRMWARE_VERSION_MAJOR = 2  # HELLO and BOOT report it; the rig speaks this major version only
-FIRMWARE_VERSION_MINOR = 0
+FIRMWARE_VERSION_MINOR = 1  # 1: FEATURE_MANHATTAN
 
 SOF = 0x7E
 MAX_PAYLOAD = 51  # the largest answer: ACK of EE_READ/Q_READ = type + addr u16 + 48 data bytes
@@ -59,11 +59,14 @@ FEATURE_DIRECTED = 0x01  # equation 2: the directed exploration bonus in the Bol
 FEATURE_SHAPING = 0x02  # the sparse-reward shaping F = gamma Phi(s') - Phi(s)
 FEATURE_MASK = 0x04  # the sparse state matrix: blocked actions never chosen, skipped in the max
 FEATURE_RANDOM_Q = 0x08  # the Q table starts seeded random in [-q_range, q_range] (else zero)
-FEATURES_ALL = 0x0F
+FEATURE_MANHATTAN = 0x10  # the shaping potential's distance: Manhattan |dr| + |dc| (else Chebyshev)
+FEATURES_ALL = 0x1F
 # The two methods are presets of the switches: the simplified method is the improved one with all off.
 METHOD_SIMPLIFIED = 0x00
 METHOD_IMPROVED = FEATURE_DIRECTED | FEATURE_SHAPING | FEATURE_MASK
 METHOD_NAMES = {"simplified": METHOD_SIMPLIFIED, "improved": METHOD_IMPROVED}
+# learning.potential: the shaping potential's distance to the goal, and the feature bit that selects it
+POTENTIALS = {"chebyshev": 0, "manhattan": FEATURE_MANHATTAN}
 
 NAK_BAD_CRC = 1
 NAK_BAD_LEN = 2

@@ -69,6 +69,7 @@ class LearningSpec:
     mask: bool | None = None  # `mask: on|off`: the sparse state matrix (blocked actions)
     q_start: str = "zero"  # `q_start: zero|random`: the Q table's start
     q_range: float = 0.1  # `q_range`: half-width of the random start
+    potential: str = "chebyshev"  # `potential: chebyshev|manhattan`: the shaping potential's distance
 
     def features(self, method: str) -> int:
         """The CONFIG feature bits this method runs with: its preset, then the switches given."""
@@ -78,6 +79,8 @@ class LearningSpec:
                              (P.FEATURE_MASK, lw.mask)):
             if switch is not None:
                 bits = bits | flag if switch else bits & ~flag
+        if bits & P.FEATURE_SHAPING:  # the potential's bit only where there is a potential
+            bits |= P.POTENTIALS[lw.potential]
         return bits | (P.FEATURE_RANDOM_Q if lw.q_start == "random" else 0)
 
     def for_method(self, method: str) -> LearningSpec:
@@ -330,7 +333,7 @@ WORLD = ("size", "start", "goal", "obstacles", "map", "moving")
 MOVING = ("path", "period_steps", "mode")
 ROBOT = ("firmware", "clock_hz", "baud", "eeprom")
 LEARNING_PARAMS = ("alpha", "gamma", "temperature", "mu", "nu", "seed", "shaping", "directed", "mask", "q_start",
-                   "q_range")
+                   "q_range", "potential")
 LEARNING = ("method", "methods", *LEARNING_PARAMS, *P.METHOD_NAMES)
 RUN = ("episodes", "step_limit", "evaluate_every", "eval_step_limit", "stop_on_convergence", "converged_after",
        "battery")
@@ -449,6 +452,7 @@ def _learning_params(s: _Section, methods: tuple[str, ...], required: bool) -> d
         "mask": lambda: s.bool("mask"),
         "q_start": lambda: s.str("q_start", "zero", choices=("zero", "random")),
         "q_range": lambda: s.fixed("q_range", P.Q0_8, 0.1, min_raw=1),
+        "potential": lambda: s.str("potential", "chebyshev", choices=tuple(P.POTENTIALS)),
     }
     out = {}
     if s.raw("shaping", None) is False:  # `shaping: off`: the switch, and no scale needed

@@ -31,7 +31,8 @@ ENERGY_COLLISION_THRESHOLD = 3
 FLAG_BUMP, FLAG_AT_GOAL, FLAG_EPISODE_START, FLAG_EPISODE_END = 0x01, 0x02, 0x04, 0x08
 MODE_IDLE, MODE_LEARNING, MODE_BEHAVING = 0, 1, 2
 FEATURE_DIRECTED, FEATURE_SHAPING, FEATURE_MASK, FEATURE_RANDOM_Q = 0x01, 0x02, 0x04, 0x08
-FEATURES_ALL = 0x0F
+FEATURE_MANHATTAN = 0x10
+FEATURES_ALL = 0x1F
 METHOD_SIMPLIFIED, METHOD_IMPROVED = 0x00, 0x07
 
 _GEN = Path(__file__).resolve().parents[1] / "firmware" / "tools" / "gen_tables.py"
@@ -123,11 +124,13 @@ class Agent:
         # equation 2 for n = 0 with n replaced by nu: mu sqrt(m) / nu
         self.unvisited_bonus = [min(Q_MAX, c.mu_unvisited * r) for r in roots]
         gr, gc = divmod(c.goal, c.width)
-        dmax = max(c.width, c.height) - 1
+        manhattan = bool(c.features & FEATURE_MANHATTAN)  # the potential's distance (else Chebyshev)
+        dmax = c.width + c.height - 2 if manhattan else max(c.width, c.height) - 1
         self.potential = []
         for cell in range(cells):
             r, col = divmod(cell, c.width)
-            p = c.shaping * (dmax - max(abs(r - gr), abs(col - gc)))
+            dr, dc = abs(r - gr), abs(col - gc)
+            p = c.shaping * (dmax - (dr + dc if manhattan else max(dr, dc)))
             self.potential.append(Q_MAX if p > (Q_MAX >> 4) else p << 4)
         self.clock = 0
         self.fresh_start()

@@ -91,7 +91,7 @@ def test_exp_table_header_matches_generator():
 def random_config(rng: random.Random) -> qref.Config:
     w, h = rng.randint(1, 16), rng.randint(1, 16)
     return qref.Config(
-        features=rng.randrange(16), alpha=rng.randrange(256), gamma=rng.randrange(256),
+        features=rng.randrange(qref.FEATURES_ALL + 1), alpha=rng.randrange(256), gamma=rng.randrange(256),
         temperature=rng.choice((1, 2, 13, 77, 256, 4000, 65535, rng.randrange(1, 65536))),
         mu=rng.choice((0, 13, 256, 65535, rng.randrange(65536))), nu=rng.choice((0, 1, 128, 255, rng.randrange(256))),
         seed=rng.randrange(65536), width=w, height=h, goal=rng.randrange(w * h), shaping=rng.randrange(256),
@@ -106,7 +106,7 @@ def random_value(rng: random.Random) -> int:
 def test_config_refuses_unknown_feature_bits(harness):
     h = Harness(harness)
     try:
-        cfg = qref.Config(features=0x10 | qref.METHOD_IMPROVED, **{k: v for k, v in IMPROVED_DEFAULTS.items()
+        cfg = qref.Config(features=0x20 | qref.METHOD_IMPROVED, **{k: v for k, v in IMPROVED_DEFAULTS.items()
                                                                      if k != "features"},
                           seed=1, width=4, height=4, goal=15)
         assert h.ask(config_line(cfg)) == f"nak {P.NAK_BAD_ARG}"
@@ -230,7 +230,74 @@ def learn_on_empty_grid(h: Harness, params: dict, episodes: int, seed: int = 1, 
     return path, world
 
 
-@pytest.mark.parametrize("params", [IMPROVED_DEFAULTS, SIMPLIFIED_DEFAULTS], ids=["improved", "simplified"])
+# Phi(s) = shaping * (dmax - dist(s, goal)), F = gamma Phi(s') - Phi(s) (docs/firmware.md "Sparse reward"):
+# Chebyshev dist with dmax = max(w, h) - 1, or Manhattan with dmax = w + h - 2 (FEATURE_MANHATTAN).
+def documented_shaping(manhattan: bool, w: int, h: int, goal: tuple, s: tuple, s2: tuple, shaping: float,
+                       gamma: float) -> float:
+    def dist(a):
+        dr, dc = abs(a[0] - goal[0]), abs(a[1] - goal[1])
+        return dr + dc if manhattan else max(dr, dc)
+    dmax = w + h - 2 if manhattan else max(w, h) - 1
+    return gamma * shaping * (dmax - dist(s2)) - shaping * (dmax - dist(s))
+
+
+# 10x10, goal at (0, 7), the start (7, 0) on its diagonal: in the world's 8 moves only north-east is on a
+# shortest path; north and east leave the Chebyshev distance at 7 (a "sideways" move) but lower the
+# Manhattan one from 14 to 13.
+DIAGONAL_MOVES = {"north-east": (6, 1), "north": (6, 0), "east": (7, 1), "south": (8, 0)}
+
+
+@pytest.mark.parametrize("manhattan", [False, True], ids=["chebyshev", "manhattan"])
+def test_shaping_on_a_diagonal_goal_has_the_documented_sign_and_size(harness, manhattan):
+    """One learning move from the start to each neighbour, Q at zero, no base reward: the move's new
+    Q(s, a) = alpha * F (there is no future value yet), F the documented shaping term."""
+    w = h_ = 10
+    goal, start = (0, 7), (7, 0)
+    got = {}
+    for name, nxt in DIAGONAL_MOVES.items():
+        h = Harness(harness)
+        try:
+            features = qref.METHOD_IMPROVED | (qref.FEATURE_MANHATTAN if manhattan else 0)
+            cfg = qref.Config(**{**IMPROVED_DEFAULTS, "features": features}, seed=3, width=w, height=h_,
+                              goal=goal[0] * w + goal[1])
+            assert h.ask(config_line(cfg)) == "ok"
+            assert h.ask(f"M {qref.MODE_LEARNING}") == "ok"
+            a = int(h.ask(f"S {start[0] * w} 0 {qref.FLAG_EPISODE_START} 1000").split()[0])
+            assert h.ask(f"S {nxt[0] * w + nxt[1]} 0 0 999") .split()[1:] == ["0", "1"]  # R = 0, delivered
+            q = [int(v) for v in h.ask("D").split()[2:]][start[0] * w * 8 + a]
+        finally:
+            h.close()
+        f = documented_shaping(manhattan, w, h_, goal, start, nxt, IMPROVED_DEFAULTS["shaping"] / 256,
+                               IMPROVED_DEFAULTS["gamma"] / 256)
+        expected = IMPROVED_DEFAULTS["alpha"] / 256 * f * qref.Q_ONE
+        assert abs(q - expected) <= 4, (name, q, expected)  # fixed point: each product rounded toward zero
+        got[name] = q
+    assert got["north-east"] > 0 and got["south"] < 0
+    if manhattan:  # north and east count as progress, less than the diagonal
+        assert 0 < got["north"] == got["east"] < got["north-east"]
+    else:  # north and east are sideways: penalised, as every move off the shortest path
+        assert got["north"] == got["east"] < 0
+
+
+def test_manhattan_potential_changes_only_the_shaping(harness):
+    """The bit means nothing without FEATURE_SHAPING: the same steps and tables with and without it."""
+    dumps = []
+    for features in (qref.FEATURE_DIRECTED | qref.FEATURE_MASK,
+                     qref.FEATURE_DIRECTED | qref.FEATURE_MASK | qref.FEATURE_MANHATTAN):
+        h = Harness(harness)
+        try:
+            path, _ = learn_on_empty_grid(h, {**IMPROVED_DEFAULTS, "features": features}, episodes=20)
+            dumps.append((path, h.ask("D")))
+        finally:
+            h.close()
+    assert dumps[0] == dumps[1]
+
+
+MANHATTAN_DEFAULTS = {**IMPROVED_DEFAULTS, "features": qref.METHOD_IMPROVED | qref.FEATURE_MANHATTAN}
+
+
+@pytest.mark.parametrize("params", [IMPROVED_DEFAULTS, SIMPLIFIED_DEFAULTS, MANHATTAN_DEFAULTS],
+                         ids=["improved", "simplified", "improved-manhattan"])
 def test_learning_finds_a_shortest_path_on_an_empty_grid(harness, params):
     h = Harness(harness)
     try:

@@ -160,6 +160,19 @@ def write(tmp: Path, name: str, text: str) -> Path:
     return p
 
 
+def test_a_relative_template_names_its_own_firmware(tmp_path, monkeypatch):
+    (tmp_path / "sc").mkdir()
+    write(tmp_path / "sc", "t.yaml", TEMPLATE.read_text().replace("../firmware/robot.ihx", "img/robot.ihx"))
+    (tmp_path / "sc" / "img").mkdir()
+    (tmp_path / "sc" / "img" / "robot.ihx").write_bytes((ROOT / "firmware" / "robot.ihx").read_bytes())
+    (tmp_path / "b").mkdir()
+    write(tmp_path / "b", "gen.yaml", "mazes: {generator: room, count: 1, seed: 1, template: ../sc/t.yaml}\n"
+          "methods: [improved]\nseeds: [1]\n")
+    monkeypatch.chdir(tmp_path)
+    (sc,) = load_sweep("b/gen.yaml").loaded
+    assert sc.robot.firmware.resolve() == (tmp_path / "sc" / "img" / "robot.ihx").resolve()
+
+
 def test_the_sweep_key_gives_the_template_with_each_maze_as_its_world(tmp_path):
     sweep = load_sweep(write(tmp_path, "gen.yaml", f"""\
 mazes: {{generator: mixed, count: 9, seed: 4, sizes: [6, 10], template: {TEMPLATE}}}

@@ -85,6 +85,12 @@ def test_good_scenario():
     ("  q_start: random\n", "improved", P.METHOD_IMPROVED | P.FEATURE_RANDOM_Q),
     ("  directed: on\n  q_start: random\n", "simplified", P.FEATURE_DIRECTED | P.FEATURE_RANDOM_Q),
     ("  improved: {shaping: off, mask: off}\n", "improved", P.FEATURE_DIRECTED),
+    # the potential's distance (docs/protocol.md: bit 4, FEATURE_MANHATTAN), sent only with a potential
+    ("  potential: manhattan\n", "improved", P.METHOD_IMPROVED | P.FEATURE_MANHATTAN),
+    ("  potential: chebyshev\n", "improved", P.METHOD_IMPROVED),
+    ("  potential: manhattan\n", "simplified", 0),
+    ("  potential: manhattan\n  shaping: off\n", "improved", P.FEATURE_DIRECTED | P.FEATURE_MASK),
+    ("  simplified: {potential: manhattan}\n", "improved", P.METHOD_IMPROVED),
 ])
 def test_feature_switches_reach_the_config(extra, method, features):
     """learning.method is a preset of the CONFIG feature switches; each switch given overrides it."""
@@ -104,6 +110,8 @@ def test_feature_switches_reach_the_config(extra, method, features):
     ("  shaping: 0.25", "  shaping: 0.25\n  mask: maybe", r"s\.yaml:18: learning\.mask: expected true or false"),
     ("  shaping: 0.25", "  shaping: 0.25\n  q_start: ones", r"s\.yaml:18: learning\.q_start: 'ones' is not one of zero, random"),
     ("  shaping: 0.25", "  shaping: 0.25\n  q_range: 0", r"s\.yaml:18: learning\.q_range: 0 is outside"),
+    ("  shaping: 0.25", "  shaping: 0.25\n  potential: euclid",
+     r"s\.yaml:18: learning\.potential: 'euclid' is not one of chebyshev, manhattan"),
     ("  size: [4, 3]", "  size: [4, x]", r"s\.yaml:3: world\.size: expected \[width, height\]"),
     ("  start: [2, 0]", "  start: [5, 0]", r"s\.yaml:4: world\.start: \[5, 0\] is outside the 4x3 grid"),
     ("  obstacles: [[1, 1]]", "  obstacles: [[1, 1], [0, 3]]", r"s\.yaml:6: world\.obstacles\[1\]: obstacle \[0, 3\] is on the goal"),

@@ -4,7 +4,7 @@
 #define PROTOCOL_H
 
 #define FIRMWARE_VERSION_MAJOR 2   /* 2: CONFIG of 16 bytes with the feature switches; replies to repeats */
-#define FIRMWARE_VERSION_MINOR 0
+#define FIRMWARE_VERSION_MINOR 1   /* 1: FEATURE_MANHATTAN */
 
 /* Framing */
 #define PROTO_SOF 0x7E
@@ -46,7 +46,8 @@
 #define FEATURE_SHAPING 0x02     /* the sparse-reward shaping F = gamma Phi(s') - Phi(s) */
 #define FEATURE_MASK 0x04        /* the sparse state matrix: blocked actions never chosen, skipped in the max */
 #define FEATURE_RANDOM_Q 0x08    /* Q table starts seeded random in [-q_range, q_range] (else zero) */
-#define FEATURES_ALL 0x0F
+#define FEATURE_MANHATTAN 0x10   /* the shaping potential's distance: Manhattan |dr| + |dc| (else Chebyshev) */
+#define FEATURES_ALL 0x1F
 /* the two methods are presets of the switches: the simplified method is the improved one with all off */
 #define METHOD_SIMPLIFIED 0x00
 #define METHOD_IMPROVED 0x07

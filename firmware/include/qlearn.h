@@ -11,7 +11,8 @@
  *         Q(s,a) += alpha * (target - Q(s,a))          (= (1 - alpha) Q + alpha target, equation 1)
  * R = +1, -1 or 0 (Q_ONE units); F = gamma Phi(s') - Phi(s) is the potential-based sparse reward of the
  * improved method (FEATURE_SHAPING; 0 without it) with Phi(s) = shaping * (dmax - Chebyshev distance(s, goal)),
- * dmax = max(width, height) - 1, and Phi(terminal) = 0: a move toward the goal earns a bonus in (0, 1), a
+ * dmax = max(width, height) - 1 (with FEATURE_MANHATTAN: the Manhattan distance, dmax = width + height - 2),
+ * and Phi(terminal) = 0: a move toward the goal earns a bonus in (0, 1), a
  * sideways or backward move a penalty, and the optimal policy is unchanged (Ng et al. 1999). Each
  * addition to target saturates to the i16 range.
  * The maximum over s' skips the blocked actions (FEATURE_MASK); none allowed gives 0. F is added only with

@@ -37,29 +37,40 @@ void qlearn_start(void)
             *q++ = mul_s16_u8_shr8((int16_t)prng_next() >> 3, agent_config[CFG_OFF_Q_RANGE]);
 }
 
-/* potential[s] = Phi(s) = shaping * (dmax - chebyshev(s, goal)) in Q3.12, dmax = max(width, height) - 1,
- * saturated at Q_MAX so that F = gamma * potential[s'] - potential[s] always fits an i16 */
+/* potential[s] = Phi(s) = shaping * (dmax - dist(s, goal)) in Q3.12, saturated at Q_MAX so that
+ * F = gamma * potential[s'] - potential[s] always fits an i16. dist is the Chebyshev distance (the moves of an
+ * empty grid of 8 moves), dmax = max(width, height) - 1; with FEATURE_MANHATTAN the Manhattan distance
+ * |dr| + |dc|, dmax = width + height - 2. Built once at CONFIG, after agent_configure has set learn_features
+ * (read here rather than config's copy: a pointer kept across the loop would overflow the overlay segment);
+ * the step only reads the table. */
 void qlearn_config_potential(const XDATA uint8_t *config)
 {
     uint8_t width = config[CFG_OFF_WIDTH];
     IDATA uint8_t shaping = config[CFG_OFF_SHAPING];
     uint8_t goal_row = 0, goal_col = config[CFG_OFF_GOAL], row = 0, col = 0, d, dc;
-    uint8_t dmax = (width > config[CFG_OFF_HEIGHT] ? width : config[CFG_OFF_HEIGHT]) - 1;
+    uint8_t dmax = config[CFG_OFF_HEIGHT];
     uint16_t p;
     XDATA uint16_t *pot = potential;
+    if (learn_features & FEATURE_MANHATTAN) /* dmax = width + height - 2 */
+        dmax += width - 1;
+    else if (width > dmax) /* dmax = max(width, height) - 1 */
+        dmax = width;
+    dmax--;
     while (goal_col >= width) {
         goal_col -= width;
         goal_row++;
     }
     while (pot != potential + MAX_CELLS) {
-        /* Chebyshev distance; coordinates are below 16, so a negative difference shows as bit 7 */
+        /* coordinates are below 16, so a negative difference shows as bit 7 */
         d = row - goal_row;
         if (d & 0x80)
             d = -d;
         dc = col - goal_col;
         if (dc & 0x80)
             dc = -dc;
-        if (dc > d)
+        if (learn_features & FEATURE_MANHATTAN)
+            d += dc;
+        else if (dc > d)
             d = dc;
         p = mul_u16_u8_shr8((uint16_t)shaping << 8, dmax - d); /* shaping * (dmax - d) by MUL AB */
         *pot++ = p > (Q_MAX >> Q08_TO_Q312_SHIFT) ? Q_MAX : p << Q08_TO_Q312_SHIFT;
