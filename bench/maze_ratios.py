@@ -1,0 +1,145 @@
+"""Per maze, improved / simplified median learning steps to convergence with its 95 % bootstrap interval
+(rig/bench_report.py's ratio_ci: both groups resampled independently), for one or more improved cells
+against one simplified cell; over the mazes, the median ratio and how many mazes have an interval entirely
+below 1 (and entirely above 1). Prints a markdown table; with --figure, a PNG of every maze's ratio and
+interval per improved cell (log scale).
+
+    .venv/bin/python bench/maze_ratios.py SWEEP.yaml SIMPLIFIED_CELL IMPROVED_CELL [IMPROVED_CELL ...]
+                                          [--figure OUT.png]
+
+A cell is DIR:METHOD:VARIANT (DIR holds a `rig bench` results.csv). SWEEP.yaml names the mazes (any sweep
+whose scenarios are those of the cells, e.g. bench/generated-heldout.yaml): their order, size and shortest
+path. Used for issue 24's generated family (docs/paper-reproduction.md "Generated mazes").
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import math
+import sys
+from collections import defaultdict
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+from rig.bench_report import _values, median_ci, ratio_ci  # noqa: E402
+from rig.sweep import load_sweep  # noqa: E402
+
+METRIC = "learning_steps"
+
+
+def load(spec: str) -> tuple[str, dict[str, list[dict[str, str]]]]:
+    d, method, variant = spec.rsplit(":", 2)
+    rows: dict[str, list[dict[str, str]]] = defaultdict(list)
+    with open(Path(d) / "results.csv", newline="") as f:
+        for r in csv.DictReader(f):
+            if r["method"] == method and r["variant"] == variant:
+                rows[r["scenario"]].append(r)
+    if not rows:
+        raise SystemExit(f"maze_ratios: {spec}: no runs of method {method!r}, variant {variant!r} in {d}")
+    return f"{method}:{variant}", rows
+
+
+def _num(x: float | None) -> str:
+    return "nr" if x is None or not math.isfinite(x) else f"{x:.2f}"
+
+
+def fmt_ratio(r: dict) -> str:
+    if r["ratio"] is None:
+        return "not reached"
+    lo, hi = r["ci"] or (None, None)
+    return f"{r['ratio']:.2f} [{_num(lo)}-{_num(hi)}]"
+
+
+def below(r: dict) -> bool:
+    return r["ci"] is not None and r["ci"][1] is not None and r["ci"][1] < 1
+
+
+def above(r: dict) -> bool:
+    return r["ci"] is not None and r["ci"][0] is not None and r["ci"][0] > 1
+
+
+def main(argv: list[str]) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("sweep")
+    ap.add_argument("simplified")
+    ap.add_argument("improved", nargs="+")
+    ap.add_argument("--figure")
+    a = ap.parse_args(argv)
+    sweep = load_sweep(a.sweep)
+    _, sim = load(a.simplified)
+    imps = [load(s) for s in a.improved]
+    mazes = [sc for sc in sweep.loaded if sc.name in sim and all(sc.name in rows for _, rows in imps)]
+    ratios: dict[str, list[dict]] = {name: [] for name, _ in imps}
+    print(f"simplified: {a.simplified}; improved: {', '.join(a.improved)}; metric: median {METRIC} to convergence")
+    print()
+    print("| maze | size | shortest | simplified: converged, median steps | "
+          + " | ".join(f"{name}: converged, ratio [95 %]" for name, _ in imps) + " |")
+    print("|---|---|---|---|" + "---|" * len(imps))
+    for sc in mazes:
+        s = sim[sc.name]
+        conv_s = sum(r["converged"] == "true" for r in s)
+        med_s = median_ci(_values(s, METRIC), f"maze/{sc.name}/simplified")["median"]
+        cells = []
+        for name, rows in imps:
+            r = ratio_ci(_values(rows[sc.name], METRIC), _values(s, METRIC), f"maze/{sc.name}/{name}")
+            ratios[name].append(r)
+            conv = sum(x["converged"] == "true" for x in rows[sc.name])
+            cells.append(f"{conv}/{len(rows[sc.name])}, {fmt_ratio(r)}")
+        w = sc.world
+        print(f"| {sc.name} | {w.width}x{w.height} | {w.make().shortest_path_length()} | {conv_s}/{len(s)}, "
+              f"{'not reached' if med_s is None or not math.isfinite(med_s) else f'{med_s:.0f}'} | "
+              + " | ".join(cells) + " |")
+    print()
+    print("| over the mazes | " + " | ".join(name for name, _ in imps) + " |")
+    print("|---|" + "---|" * len(imps))
+    n = len(mazes)
+    # a maze without a ratio (a median not reached) counts against the improved method: +inf
+    meds = {name: float(np.median([r["ratio"] if r["ratio"] is not None else math.inf for r in ratios[name]]))
+            for name, _ in imps}
+    print("| median ratio | " + " | ".join(_num(meds[name]) for name, _ in imps) + " |")
+    print("| mazes with the interval below 1 | "
+          + " | ".join(f"{sum(below(r) for r in ratios[name])}/{n}" for name, _ in imps) + " |")
+    print("| mazes with the interval above 1 | "
+          + " | ".join(f"{sum(above(r) for r in ratios[name])}/{n}" for name, _ in imps) + " |")
+    print("| mazes with a ratio not reached | "
+          + " | ".join(f"{sum(r['ratio'] is None for r in ratios[name])}/{n}" for name, _ in imps) + " |")
+    if a.figure:
+        draw(a.figure, [sc.name for sc in mazes], ratios)
+    return 0
+
+
+def draw(path: str, names: list[str], ratios: dict[str, list[dict]]) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(11, 0.32 * len(names) + 1.8))
+    k = len(ratios)
+    for j, (name, rs) in enumerate(ratios.items()):
+        y = np.arange(len(names)) + (j - (k - 1) / 2) * 0.8 / k
+        for yi, r in zip(y, rs, strict=True):
+            if r["ratio"] is None:
+                continue
+            lo, hi = r["ci"] or (r["ratio"], r["ratio"])
+            lo = r["ratio"] if lo is None or not math.isfinite(lo) else lo
+            hi = 100.0 if hi is None or not math.isfinite(hi) else hi
+            ax.plot([max(lo, 1e-3), hi], [yi, yi], color=f"C{j}", lw=1.5)
+        ax.plot([r["ratio"] for r in rs if r["ratio"] is not None],
+                [yi for yi, r in zip(y, rs, strict=True) if r["ratio"] is not None], "o", color=f"C{j}", label=name)
+    ax.axvline(1.0, color="k", lw=0.8)
+    ax.set_xscale("log")
+    ax.set_yticks(range(len(names)), [n.split("-", 3)[-1] for n in names], fontsize=8)
+    ax.invert_yaxis()
+    ax.set_xlabel("improved / simplified, median learning steps to convergence (95 % bootstrap interval)")
+    ax.legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv[1:]))
