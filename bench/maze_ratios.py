@@ -26,7 +26,7 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from rig.bench_report import _values, median_ci, ratio_ci  # noqa: E402
+from rig.bench_report import _interval, _medians, _rng, _values, median_ci, ratio_ci  # noqa: E402
 from rig.sweep import load_sweep  # noqa: E402
 
 METRIC = "learning_steps"
@@ -42,6 +42,20 @@ def load(spec: str) -> tuple[str, dict[str, list[dict[str, str]]]]:
     if not rows:
         raise SystemExit(f"maze_ratios: {spec}: no runs of method {method!r}, variant {variant!r} in {d}")
     return f"{method}:{variant}", rows
+
+
+def maze_ratio(num: list[float], den: list[float], label: str) -> dict:
+    """ratio_ci, and where the simplified method's median is not reached but the improved one's is, the
+    ratio 0 with the same resamples' interval (a resample's finite / inf is 0): the improved method is then
+    faster by more than any finite factor, which ratio_ci leaves undefined."""
+    r = ratio_ci(num, den, label)
+    a, b = np.asarray(num, dtype=float), np.asarray(den, dtype=float)
+    if r["ratio"] is None and len(a) and len(b) and math.isfinite(np.median(a)) and not math.isfinite(np.median(b)):
+        rng = _rng(label)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            samples = _medians(a, rng) / _medians(b, rng)
+        return {"ratio": 0.0, "ci": _interval(samples)}
+    return r
 
 
 def _num(x: float | None) -> str:
@@ -86,7 +100,7 @@ def main(argv: list[str]) -> int:
         med_s = median_ci(_values(s, METRIC), f"maze/{sc.name}/simplified")["median"]
         cells = []
         for name, rows in imps:
-            r = ratio_ci(_values(rows[sc.name], METRIC), _values(s, METRIC), f"maze/{sc.name}/{name}")
+            r = maze_ratio(_values(rows[sc.name], METRIC), _values(s, METRIC), f"maze/{sc.name}/{name}")
             ratios[name].append(r)
             conv = sum(x["converged"] == "true" for x in rows[sc.name])
             cells.append(f"{conv}/{len(rows[sc.name])}, {fmt_ratio(r)}")
@@ -98,7 +112,7 @@ def main(argv: list[str]) -> int:
     print("| over the mazes | " + " | ".join(name for name, _ in imps) + " |")
     print("|---|" + "---|" * len(imps))
     n = len(mazes)
-    # a maze without a ratio (a median not reached) counts against the improved method: +inf
+    # a maze without a ratio (the improved method's median not reached) counts against it: +inf
     meds = {name: float(np.median([r["ratio"] if r["ratio"] is not None else math.inf for r in ratios[name]]))
             for name, _ in imps}
     print("| median ratio | " + " | ".join(_num(meds[name]) for name, _ in imps) + " |")
