@@ -132,6 +132,7 @@ def draw(path: str, names: list[str], ratios: dict[str, list[dict]]) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    lo_edge, hi_edge = 0.05, 20.0  # ratios beyond are drawn at the edge (0: the simplified median not reached)
     fig, ax = plt.subplots(figsize=(11, 0.32 * len(names) + 1.8))
     k = len(ratios)
     for j, (name, rs) in enumerate(ratios.items()):
@@ -141,12 +142,14 @@ def draw(path: str, names: list[str], ratios: dict[str, list[dict]]) -> None:
                 continue
             lo, hi = r["ci"] or (r["ratio"], r["ratio"])
             lo = r["ratio"] if lo is None or not math.isfinite(lo) else lo
-            hi = 100.0 if hi is None or not math.isfinite(hi) else hi
-            ax.plot([max(lo, 1e-3), hi], [yi, yi], color=f"C{j}", lw=1.5)
-        ax.plot([r["ratio"] for r in rs if r["ratio"] is not None],
-                [yi for yi, r in zip(y, rs, strict=True) if r["ratio"] is not None], "o", color=f"C{j}", label=name)
+            hi = hi_edge if hi is None or not math.isfinite(hi) else hi
+            ax.plot([min(max(lo, lo_edge), hi_edge), min(max(hi, lo_edge), hi_edge)], [yi, yi], color=f"C{j}", lw=1.5)
+            x = min(max(r["ratio"], lo_edge), hi_edge)
+            ax.plot([x], [yi], "<" if r["ratio"] < lo_edge else "o", color=f"C{j}",
+                    label=name if yi == y[0] else None)
     ax.axvline(1.0, color="k", lw=0.8)
     ax.set_xscale("log")
+    ax.set_xlim(lo_edge * 0.9, hi_edge * 1.1)
     ax.set_yticks(range(len(names)), [n.split("-", 3)[-1] for n in names], fontsize=8)
     ax.invert_yaxis()
     ax.set_xlabel("improved / simplified, median learning steps to convergence (95 % bootstrap interval)")

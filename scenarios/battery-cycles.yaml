@@ -3,7 +3,7 @@
 # and continues. At each power cycle the policy read back after LOAD must equal the one read before SAVE,
 # and the robot's EEPROM statistics must equal the world's counts.
 name: battery-cycles
-description: 8x8 with two obstacles, an 800-unit battery (learning takes about 5000 moves), at least three battery cycles
+description: 8x8 with two obstacles, a 150-unit battery (learning takes about 700 moves at shaping 0.1), at least three battery cycles
 world:
   map: |
     .......G
@@ -25,14 +25,14 @@ learning:
   mu: 0.05
   nu: 0.5
   seed: 3
-  shaping: 0.3
+  shaping: 0.1
 run:
   episodes: 200
   step_limit: 200
   evaluate_every: 5
   converged_after: 1
   battery:
-    capacity: 800
+    capacity: 150
     cycle_at_episodes: [3]
 expect:
   converged_within: 200

@@ -26,7 +26,7 @@ learning:
   mu: 0.05
   nu: 0.5
   seed: 1
-  shaping: 0.3
+  shaping: 0.1
 run:
   episodes: 300
   step_limit: 200

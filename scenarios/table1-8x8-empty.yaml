@@ -23,7 +23,7 @@ learning:
   mu: 0.05
   nu: 0.5
   seed: 1
-  shaping: 0.3
+  shaping: 0.1
   simplified:        # the simplified method needs a warmer T (docs/firmware.md "Defaults")
     temperature: 0.3
 run:

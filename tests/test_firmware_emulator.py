@@ -24,7 +24,7 @@ MIN_STACK_HEADROOM = 16
 STEP_LIMIT = 200
 ENERGY_FULL = 30000
 DEFAULTS = P.Config(P.METHOD_IMPROVED, alpha=0.5, gamma=0.9, temperature=0.05, mu=0.05, nu=0.5, seed=7,
-                    width=SIDE, height=SIDE, goal=SIDE * SIDE - 1, shaping=0.3)
+                    width=SIDE, height=SIDE, goal=SIDE * SIDE - 1, shaping=0.1)
 
 
 def open_board(tmp_path, name="ee.bin"):
@@ -168,6 +168,7 @@ SWITCHES = {
     "improved-random-q": (P.METHOD_IMPROVED | P.FEATURE_RANDOM_Q, 3),
     "directed-only": (P.FEATURE_DIRECTED, 2),
     "shaping-mask": (P.FEATURE_SHAPING | P.FEATURE_MASK | P.FEATURE_RANDOM_Q, 2),
+    "improved-manhattan": (P.METHOD_IMPROVED | P.FEATURE_MANHATTAN, 3),
 }
 
 
@@ -185,8 +186,8 @@ def test_image_matches_the_reference_step_by_step(tmp_path, name):
     try:
         link.configure(config)
         link.start()
-        cfg = qref.Config(features, 128, 230, 13, 13, 128, DEFAULTS.seed, SIDE, SIDE, SIDE * SIDE - 1, 77,
-                          q_range=26)
+        cfg = qref.Config(features, 128, 230, 13, 13, 128, DEFAULTS.seed, SIDE, SIDE, SIDE * SIDE - 1,
+                          P.q08(DEFAULTS.shaping), q_range=26)
         assert cfg.payload() == config.encode()
         ref = qref.Agent(cfg)
         ref.set_mode(qref.MODE_LEARNING)
