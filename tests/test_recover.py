@@ -15,7 +15,9 @@ from rig.cli import main
 from rig.recover import RecoverError, recover
 
 ROOT = Path(__file__).resolve().parents[1]
-GOLDEN = ROOT / "logs" / "golden" / "paper-8x8-empty.mcap"
+# a log of the simplified method: its size does not follow the improved method's defaults (0.1 of it must reach
+# past the first chunk)
+GOLDEN = ROOT / "logs" / "golden" / "table1-8x8-empty-simplified.mcap"
 IMAGE = ROOT / "firmware" / "robot.ihx"
 
 
