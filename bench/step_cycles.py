@@ -24,8 +24,8 @@ sys.path.insert(0, str(ROOT))
 
 import rig.board.protocol as P  # noqa: E402
 from rig.board import link as L  # noqa: E402
+from rig.board.mcu import STEP_BUDGET_CYCLES as STEP_CYCLES_BUDGET  # noqa: E402
 from rig.world.grid import World  # noqa: E402
-from rig.world.scenario import STEP_CYCLES_BUDGET  # noqa: E402
 
 TARGET_CYCLES = 2650  # the worst step allowed on every grid up to 16x16 (issue: 0.25 % margin was too thin)
 ENERGY_FULL = 30000

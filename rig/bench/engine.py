@@ -58,14 +58,12 @@ class TaskResult:
 
 def make_tasks(sweep: Sweep, keep_logs: bool, port: str | None = None, baud: int | None = None) -> list[Task]:
     from rig.bench.sweep import derived_text
-    from rig.world.scenario import load_scenario
 
-    scenarios = {str(p): load_scenario(p) for p in sweep.scenarios}
     images: dict[str, bytes] = {}
     texts: dict[tuple, str] = {}
     out = []
     for job in sweep.jobs():
-        sc = scenarios[job.scenario_path]
+        sc = job.source
         fw_path = job.firmware_path or str(sc.robot.firmware)
         if fw_path not in images:
             try:  # read with its bound and checked record by record (rig/files/inputs.py)

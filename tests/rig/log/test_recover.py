@@ -15,7 +15,9 @@ from rig.log import channels as M
 from rig.log.recover import RecoverError, recover
 
 ROOT = Path(__file__).resolve().parents[3]
-GOLDEN = ROOT / "logs" / "golden" / "paper-8x8-empty.mcap"
+# a log of the simplified method: its size does not follow the improved method's defaults (0.1 of it must reach
+# past the first chunk)
+GOLDEN = ROOT / "logs" / "golden" / "table1-8x8-empty-simplified.mcap"
 IMAGE = ROOT / "firmware" / "robot.ihx"
 
 
