@@ -14,17 +14,18 @@ from rig.world.scenario import load_scenario
 
 def cmd_record_golden(args) -> int:
     paths = [Path(p) for p in args.scenarios] or shipped_scenarios()
+    golden_dir = Path(args.golden_dir) if args.golden_dir else GOLDEN_DIR
     try:  # every golden log to write, before the first run (rig/files/outputs.py)
         for p in paths:
             sc = load_scenario(p)
             methods = sc.learning.methods
-            outputs.check([outputs.Output("the golden log", golden_path(sc.name, m, len(methods) > 1, GOLDEN_DIR),
+            outputs.check([outputs.Output("the golden log", golden_path(sc.name, m, len(methods) > 1, golden_dir),
                                           outputs.LOG) for m in methods], run_inputs(sc), args.force)
     except outputs.OutputError as e:
         raise UsageError(f"rig record-golden: {e}") from None
     try:
         results = [r for p in paths for r in record(p, force=args.force, accept_failing=args.accept_failing,
-                                                       golden_dir=Path(args.golden_dir) if args.golden_dir else GOLDEN_DIR)]
+                                                       golden_dir=golden_dir)]
     except RigError as e:  # a scenario, an image or a board that cannot be used
         raise UsageError(f"rig record-golden: {e}") from None
     return EXIT_FAILED if any(r.status in ("refused", "failed") for r in results) else EXIT_OK

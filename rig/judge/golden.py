@@ -14,7 +14,7 @@ from rig.judge.check import compare_with_golden
 from rig.run.runfiles import output_paths
 from rig.world.scenario import load_scenario
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]  # rig/judge/golden.py: the repository
 GOLDEN_DIR = ROOT / "logs" / "golden"
 SCENARIO_DIR = ROOT / "scenarios"
 GOLDEN_SIZE_WARN_BYTES = 2 * 1024 * 1024
