@@ -7,9 +7,9 @@ fails the check. Exit codes: 0 ok, 1 a failed expectation, a disagreement or a d
 from __future__ import annotations
 
 import os
-from bisect import bisect_right
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, field
-from itertools import accumulate
 from pathlib import Path
 from typing import Any
 
@@ -52,10 +52,14 @@ def scenario_of(log: L.LogData) -> Scenario:
         raise CheckError(f"{log.path}: the scenario in its metadata does not parse: {e}") from None
 
 
+def _judge(metadata: dict[str, dict[str, str]], sc: Scenario) -> Judge:
+    coils = metadata.get(L.META_RUN, {}).get("board", "emulated") == "emulated"
+    return Judge(sc.expect, sc.run.converged_after, coils_observed=coils)
+
+
 def judge_log(log: L.LogData, sc: Scenario) -> Judge:
     """The run's judge fed the recorded stream, as the runner fed it live."""
-    coils = log.metadata.get(L.META_RUN, {}).get("board", "emulated") == "emulated"
-    judge = Judge(sc.expect, sc.run.converged_after, coils_observed=coils)
+    judge = _judge(log.metadata, sc)
     for m in log.messages:
         judge.feed(m.topic, m.log_time, m.data)
     for a in log.attachments:
@@ -132,54 +136,27 @@ def _first_difference(golden: Any, actual: Any, path: str, tolerant: bool) -> tu
     return None
 
 
-def compare_with_golden(log: L.LogData, golden: L.LogData) -> Divergence | None:
-    """The earliest (in the log's time) divergence of log from golden, or None."""
-    real = "real" in (log.metadata.get(L.META_RUN, {}).get("board"), golden.metadata.get(L.META_RUN, {}).get("board"))
-    for name in sorted(set(log.metadata) | set(golden.metadata)):
+def _real(metadata: dict[str, dict[str, str]]) -> bool:
+    return metadata.get(L.META_RUN, {}).get("board") == "real"
+
+
+def metadata_divergence(log: dict[str, dict[str, str]], golden: dict[str, dict[str, str]],
+                        real: bool) -> Divergence | None:
+    for name in sorted(set(log) | set(golden)):
         ignored = IGNORED_METADATA.get(name, set())
         if ignored is None:
             continue
         ignored = ignored | ({"board"} if real and name == L.META_RUN else set())
-        g = {k: v for k, v in golden.metadata.get(name, {}).items() if k not in ignored}
-        a = {k: v for k, v in log.metadata.get(name, {}).items() if k not in ignored}
+        g = {k: v for k, v in golden.get(name, {}).items() if k not in ignored}
+        a = {k: v for k, v in log.get(name, {}).items() if k not in ignored}
         d = _first_difference(g, a, "", False)
         if d:
             return Divergence(f"metadata {name}", 1, None, "", *d)
-    found: list[Divergence] = []
-    for topic in L.CHANNELS:
-        gm, am = golden.topic(topic), log.topic(topic)
-        if real and topic in SERIAL_TOPICS:
-            gs, as_ = "".join(m.data["hex"] for m in gm), "".join(m.data["hex"] for m in am)
-            if gs != as_:
-                i = next((k for k, (x, y) in enumerate(zip(gs, as_, strict=False)) if x != y), min(len(gs), len(as_)))
-                i -= i % 2
-                # the message of this log that holds the byte (or its last one): its number and time
-                n = min(bisect_right(list(accumulate(len(m.data["hex"]) for m in am)), i) + 1, len(am))
-                t = am[n - 1].log_time if am else None
-                found.append(Divergence(topic, n, t, "", f"byte {i // 2} of the stream",
-                                        gs[i:i + 2] or "<end>", as_[i:i + 2] or "<end>"))
-            continue
-        skip = REAL_IGNORED_FIELDS.get(topic, set()) if real else set()
-        for i, (g, a) in enumerate(zip(gm, am, strict=False)):
-            gd, ad = g.data, a.data
-            if skip:
-                gd = {k: v for k, v in gd.items() if k not in skip}
-                ad = {k: v for k, v in ad.items() if k not in skip}
-            d = _first_difference(gd, ad, "", real)
-            if d is None and g.log_time != a.log_time and not (real and _within("log_time", g.log_time, a.log_time)):
-                d = ("log_time", g.log_time, a.log_time)
-            if d:
-                found.append(Divergence(topic, i + 1, a.log_time, _where(a.data), *d))
-                break
-        else:
-            if len(gm) != len(am):
-                n = min(len(gm), len(am))
-                extra = (am if len(am) > n else gm)[n]
-                found.append(Divergence(topic, n + 1, extra.log_time, _where(extra.data), "(message count)",
-                                        len(gm), len(am)))
-    if found:
-        return min(found, key=lambda d: (d.log_time if d.log_time is not None else -1, list(L.CHANNELS).index(d.channel)))
-    ga, la = ({a.name: a for a in x.attachments} for x in (golden, log))
+    return None
+
+
+def attachment_divergence(log: list[L.LogAttachment], golden: list[L.LogAttachment]) -> Divergence | None:
+    ga, la = ({a.name: a for a in x} for x in (golden, log))
     for name in sorted(set(ga) | set(la)):
         if name not in ga or name not in la:
             return Divergence(f"attachment {name}", 0, None, "", "(presence)", name in ga, name in la)
@@ -189,6 +166,188 @@ def compare_with_golden(log: L.LogData, golden: L.LogData) -> Divergence | None:
             return Divergence(f"attachment {name}", off, la[name].log_time, "", f"byte 0x{off:04x}",
                               x[off] if off < len(x) else "<end>", y[off] if off < len(y) else "<end>")
     return None
+
+
+def _decoded(m: L.LogMessage) -> Any:
+    return m.data if m.data is not None else L.decode_json(m.raw)
+
+
+class _SerialStreams:
+    """A real board's serial channel compared as one byte stream per log (the frames may be cut apart
+    differently): the hex text of each side, kept only from the first byte not yet compared."""
+
+    def __init__(self, topic: str):
+        self.topic = topic
+        self.text = {True: "", False: ""}  # golden?, actual
+        self.base = 0  # the stream offset (hex digits) of text[...][0]
+        self.ends: deque[tuple[int, int]] = deque()  # this log's messages not yet passed: (end offset, log time)
+        self.passed = 0  # this log's messages wholly before `base`
+        self.total = 0  # this log's messages
+        self.last_time: int | None = None
+        self.found: Divergence | None = None
+
+    def add(self, golden: bool, m: L.LogMessage) -> None:
+        if self.found is not None:
+            return
+        hex_ = _decoded(m)["hex"]
+        self.text[golden] += hex_
+        if not golden:
+            self.total += 1
+            self.last_time = m.log_time
+            self.ends.append((self.base + len(self.text[False]), m.log_time))
+        self._compare(end=False)
+
+    def _compare(self, end: bool) -> None:
+        gs, as_ = self.text[True], self.text[False]
+        n = min(len(gs), len(as_))
+        if gs[:n] != as_[:n]:
+            i = next(k for k in range(n) if gs[k] != as_[k])
+        elif end and len(gs) != len(as_):
+            i = n
+        else:  # what both have is equal: forget it
+            self.text = {True: gs[n:], False: as_[n:]}
+            self.base += n
+            while self.ends and self.ends[0][0] <= self.base:
+                self.ends.popleft()
+                self.passed += 1
+            return
+        i -= i % 2
+        at = self.base + i
+        # the message of this log that holds the byte (or its last one): its number and time
+        before = self.passed + sum(1 for e, _ in self.ends if e <= at)
+        k = min(before + 1, self.total)
+        held = [t for e, t in self.ends if e > at]
+        t = held[0] if held and k == before + 1 else self.last_time
+        self.found = Divergence(self.topic, k, t, "", f"byte {at // 2} of the stream",
+                                gs[i:i + 2] or "<end>", as_[i:i + 2] or "<end>")
+
+    def finish(self) -> Divergence | None:
+        if self.found is None:
+            self._compare(end=True)
+        return self.found
+
+
+class GoldenComparison:
+    """The first divergence of a log from its golden, fed both logs' messages as they are read (each log in
+    its own time order; rig check reads the two in lockstep, so what waits here for its counterpart stays
+    small). The n-th message of a channel is compared with the golden's n-th: data (dotted path of the
+    first differing field, sorted keys) then log time, within the timing tolerances when either log is a
+    real board's. Messages that carry their raw JSON (LogMessage.raw) are compared by it first: equal bytes
+    are equal data; only differing ones are decoded."""
+
+    def __init__(self, real: bool):
+        self.real = real
+        self.order = {t: i for i, t in enumerate(L.CHANNELS)}
+        # topic -> (the golden's waiting messages, this log's waiting messages, compared so far)
+        self.waiting: dict[str, tuple[deque, deque, list[int]]] = {t: (deque(), deque(), [0]) for t in L.CHANNELS}
+        self.serial = {t: _SerialStreams(t) for t in SERIAL_TOPICS} if real else {}
+        self.diverged: dict[str, Divergence] = {}
+
+    def golden(self, m: L.LogMessage) -> None:
+        self._add(True, m)
+
+    def actual(self, m: L.LogMessage) -> None:
+        self._add(False, m)
+
+    def _add(self, golden: bool, m: L.LogMessage) -> None:
+        topic = m.topic
+        if topic in self.serial:
+            self.serial[topic].add(golden, m)
+            return
+        w = self.waiting.get(topic)
+        if w is None or topic in self.diverged:
+            return
+        gq, aq, count = w
+        other = aq if golden else gq
+        if not other:
+            (gq if golden else aq).append(m)
+            return
+        g, a = (m, other.popleft()) if golden else (other.popleft(), m)
+        count[0] += 1
+        if g.raw and g.raw == a.raw and g.log_time == a.log_time:
+            return
+        gd, ad = _decoded(g), _decoded(a)
+        skip = REAL_IGNORED_FIELDS.get(topic, set()) if self.real else set()
+        if skip:
+            gd = {k: v for k, v in gd.items() if k not in skip}
+            ad = {k: v for k, v in ad.items() if k not in skip}
+        d = _first_difference(gd, ad, "", self.real)
+        if d is None and g.log_time != a.log_time and not (self.real and _within("log_time", g.log_time, a.log_time)):
+            d = ("log_time", g.log_time, a.log_time)
+        if d:
+            self.diverged[topic] = Divergence(topic, count[0], a.log_time, _where(_decoded(a)), *d)
+            gq.clear()
+            aq.clear()
+
+    def first(self) -> Divergence | None:
+        """Once both logs are wholly fed: the earliest divergence (in the log's time) on any channel."""
+        found = list(self.diverged.values())
+        for topic, (gq, aq, count) in self.waiting.items():
+            if topic not in self.diverged and (gq or aq):
+                extra = (aq or gq)[0]
+                n = count[0]
+                found.append(Divergence(topic, n + 1, extra.log_time, _where(_decoded(extra)), "(message count)",
+                                        n + len(gq), n + len(aq)))
+        found += [d for d in (s.finish() for s in self.serial.values()) if d is not None]
+        if not found:
+            return None
+        return min(found, key=lambda d: (d.log_time if d.log_time is not None else -1, self.order[d.channel]))
+
+
+def compare_with_golden(log: L.LogData, golden: L.LogData) -> Divergence | None:
+    """The earliest (in the log's time) divergence of log from golden, or None."""
+    real = _real(log.metadata) or _real(golden.metadata)
+    d = metadata_divergence(log.metadata, golden.metadata, real)
+    if d is not None:
+        return d
+    cmp = GoldenComparison(real)
+    lockstep(log.messages, golden.messages, cmp.actual, cmp.golden)
+    return cmp.first() or attachment_divergence(log.attachments, golden.attachments)
+
+
+def lockstep(log: Iterable[L.LogMessage], golden: Iterable[L.LogMessage], on_log: Callable[[L.LogMessage], None],
+             on_golden: Callable[[L.LogMessage], None]) -> None:
+    """Two logs' messages (each in time order) merged by log time, the golden's first at equal times."""
+    more = iter(golden)
+    g = next(more, None)
+    for m in log:
+        t = m.log_time
+        while g is not None and g.log_time <= t:
+            on_golden(g)
+            g = next(more, None)
+        on_log(m)
+    while g is not None:
+        on_golden(g)
+        g = next(more, None)
+
+
+def _open(path: str | os.PathLike, what: str, **kw) -> L.LogStream:
+    p = Path(path)
+    if not p.exists():
+        raise CheckError(f"{p}: no such {what}")
+    try:
+        return L.LogStream(p, **kw).head()
+    except L.LogError as e:
+        raise CheckError(f"{what} {e}") from None
+
+
+def _messages(stream: L.LogStream, what: str) -> Iterator[L.LogMessage]:
+    try:
+        yield from stream
+    except L.LogError as e:
+        raise CheckError(f"{what} {e}") from None
+
+
+def compare_logs(path: str | os.PathLike, golden: str | os.PathLike) -> Divergence | None:
+    """compare_with_golden of two log files, read as streams in lockstep (memory that does not grow with
+    the logs); raises CheckError for a file that cannot be read."""
+    log = _open(path, "log", keep_raw=True, decode=False)
+    glog = _open(golden, "golden log", keep_raw=True, decode=False)
+    real = _real(log.metadata) or _real(glog.metadata)
+    cmp = GoldenComparison(real)
+    lockstep(_messages(log, "log"), _messages(glog, "golden log"), cmp.actual, cmp.golden)
+    return (metadata_divergence(log.metadata, glog.metadata, real) or cmp.first()
+            or attachment_divergence(log.attachments, glog.attachments))
 
 
 # ---- the check -------------------------------------------------------------------------------------------
@@ -232,34 +391,72 @@ class CheckReport:
         return out
 
 
-def _read(path: str | os.PathLike, what: str, validate: bool) -> L.LogData:
-    p = Path(path)
-    if not p.exists():
-        raise CheckError(f"{p}: no such {what}")
-    try:
-        log = L.read_log(p, validate=validate)
-    except L.LogError as e:
-        raise CheckError(f"{what} {e}") from None
-    if not log.data(M.WORLD_MAP.topic):
-        raise CheckError(f"{p}: no /world/map message (not a rig run log)")
-    return log
-
-
 def check_log(path: str | os.PathLike, golden: str | os.PathLike | None = None,
               scenario: str | os.PathLike | None = None, validate: bool = True) -> CheckReport:
     """Evaluate a log's expectations (with another scenario file's expectations when given) and compare it
     with a golden log; raises CheckError on bad input. With validate, every message of the log (not of the
-    golden, validated when it was recorded) is checked against its schema."""
-    log = _read(path, "log", validate)
+    golden, validated when it was recorded) is checked against its schema. The log (and the golden) are
+    read once, as streams: the judge and the comparison are fed message by message."""
+    log = _open(path, "log", validate=validate, keep_raw=golden is not None)
+    sc: Scenario | None = None
     if scenario is not None:
         try:
             sc = load_scenario(scenario)
         except ScenarioError as e:
             raise CheckError(str(e)) from None
+    glog = cmp = None
+    if golden is not None:
+        glog = _open(golden, "golden log", keep_raw=True, decode=False)
+        cmp = GoldenComparison(_real(log.metadata) or _real(glog.metadata))
+    judge: Judge | None = None
+    early: list[L.LogMessage] = []  # messages before the scenario's metadata (a rig run log has none)
+    logged: dict[str, bool] = {}
+    maps = 0
+    map_topic, expectation_topic = M.WORLD_MAP.topic, M.EXPECTATION.topic
+    golden_maps = [0]
+
+    def on_golden(m: L.LogMessage) -> None:
+        if m.topic == map_topic:
+            golden_maps[0] += 1
+        cmp.golden(m)
+
+    def on_log(m: L.LogMessage) -> None:
+        nonlocal judge, early, maps
+        if cmp is not None:
+            cmp.actual(m)
+        topic = m.topic
+        if topic == map_topic:
+            maps += 1
+        elif topic == expectation_topic:
+            logged[m.data["name"]] = m.data["ok"]
+        if judge is None:
+            if sc is None and L.META_SCENARIO not in log.metadata:
+                early.append(m)
+                return
+            judge = _judge(log.metadata, sc or scenario_of(log))
+            for e in early:
+                judge.feed(e.topic, e.log_time, e.data)
+            early = []
+        judge.feed(topic, m.log_time, m.data)
+
+    if glog is None:
+        for m in _messages(log, "log"):
+            on_log(m)
     else:
+        lockstep(_messages(log, "log"), _messages(glog, "golden log"), on_log, on_golden)
+    if not maps:
+        raise CheckError(f"{Path(path)}: no /world/map message (not a rig run log)")
+    if glog is not None and not golden_maps[0]:
+        raise CheckError(f"{Path(golden)}: no /world/map message (not a rig run log)")
+    if sc is None:
         sc = scenario_of(log)
-    expectations = judge_log(log, sc).verdicts()
-    logged = {d["name"]: d["ok"] for d in log.data(M.EXPECTATION.topic)}
+    if judge is None:
+        judge = _judge(log.metadata, sc)
+        for e in early:
+            judge.feed(e.topic, e.log_time, e.data)
+    for a in log.attachments:
+        judge.attachment(a.name, a.data)
+    expectations = judge.verdicts()
     disagreements = []
     if scenario is None:  # the rig judged the same expectations: it must have come to the same verdicts
         mine = {v.name: v.ok for v in expectations}
@@ -272,11 +469,11 @@ def check_log(path: str | os.PathLike, golden: str | os.PathLike | None = None,
     report = CheckReport(str(path), sc.name, log.metadata.get(L.META_SCENARIO, {}).get("method", "?"),
                          log.metadata.get(L.META_RUN, {}).get("board", "?"), log.truncated, expectations, logged,
                          disagreements)
-    if golden is not None:
+    if glog is not None:
         report.golden_path = str(golden)
-        glog = _read(golden, "golden log", False)
         report.golden_tolerant = "real" in (report.board, glog.metadata.get(L.META_RUN, {}).get("board"))
-        report.divergence = compare_with_golden(log, glog)
+        report.divergence = (metadata_divergence(log.metadata, glog.metadata, cmp.real) or cmp.first()
+                             or attachment_divergence(log.attachments, glog.attachments))
         mine, theirs = (x.metadata.get(L.META_FIRMWARE, {}).get("sha256") for x in (log, glog))
         if mine != theirs:
             report.notes.append(f"the firmware image differs from the golden log's (sha256 {str(mine)[:12]} "

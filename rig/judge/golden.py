@@ -9,8 +9,7 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from rig import log as L
-from rig.judge.check import compare_with_golden
+from rig.judge.check import CheckError, compare_logs
 from rig.run.runfiles import output_paths
 from rig.world.scenario import load_scenario
 
@@ -58,8 +57,8 @@ def record(scenario_path: str | os.PathLike, *, force: bool = False, accept_fail
                 status, detail = "new", "recorded" + failing
             else:
                 try:
-                    div = compare_with_golden(L.read_log(new), L.read_log(target))
-                except L.LogError as e:  # an unreadable golden is replaced only on purpose too
+                    div = compare_logs(new, target)
+                except CheckError as e:  # an unreadable golden is replaced only on purpose too
                     div = f"the old golden is unreadable ({e})"
                 if div is None:
                     status, detail = "unchanged", "no divergence" + failing

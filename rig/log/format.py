@@ -69,26 +69,68 @@ def schema(name: str) -> dict:
     return json.loads(schema_text(name))
 
 
-@cache
-def _validator(name: str) -> jsonschema.protocols.Validator:
+def _first_error(validator: jsonschema.protocols.Validator, data: Any) -> str | None:
+    """jsonschema's most relevant error (best_match) as "field: message", or None."""
     import jsonschema
 
-    s = schema(name)
-    cls = jsonschema.validators.validator_for(s)
-    cls.check_schema(s)
-    return cls(s)
+    err = jsonschema.exceptions.best_match(validator.iter_errors(data))
+    if err is None:
+        return None
+    where = "/".join(str(p) for p in err.absolute_path) or "(message)"
+    return f"{where}: {err.message}"
+
+
+class SchemaChecker:
+    """One channel schema's check, built once: the compiled expression (rig/log/schema_check.py) answers for
+    the valid messages, jsonschema's validator (built once too) names the first error of the others."""
+
+    def __init__(self, s: dict):
+        import jsonschema
+
+        from rig.log.schema_check import compile_schema
+
+        cls = jsonschema.validators.validator_for(s)
+        cls.check_schema(s)
+        self._validator = cls(s)
+        self._fast = compile_schema(s)
+
+    def error(self, data: Any) -> str | None:
+        """None for a valid message, else "field: what is wrong" (jsonschema's words)."""
+        fast = self._fast
+        if fast is not None:
+            try:
+                if fast(data):
+                    return None
+            except Exception:  # noqa: BLE001, S110 - an instance the expression did not expect: jsonschema judges it
+                pass
+        return _first_error(self._validator, data)
+
+
+@cache
+def _checker(name: str) -> SchemaChecker:
+    return SchemaChecker(schema(name))
 
 
 def validate_message(topic: str, data: Any) -> None:
     """Raise LogError naming the topic and the first schema violation."""
     if topic not in CHANNELS:
         raise LogError(f"unknown log channel {topic}")
-    import jsonschema
-
-    err = jsonschema.exceptions.best_match(_validator(CHANNELS[topic]).iter_errors(data))
+    err = _checker(CHANNELS[topic]).error(data)
     if err is not None:
-        where = "/".join(str(p) for p in err.absolute_path) or "(message)"
-        raise LogError(f"{topic}: {where}: {err.message}")
+        raise LogError(f"{topic}: {err}")
+
+
+def message_checker(topic: str, s: dict):
+    """The reader's check of one channel's messages against the schema stored in the log: a callable
+    (data, sequence, path) raising LogError "path: topic message N: field: what is wrong"."""
+    error = SchemaChecker(s).error
+
+    def check(data: Any, sequence: int, path: str) -> None:
+        err = error(data)
+        if err is not None:
+            raise LogError(f"{path}: {topic} message {sequence}: {err}")
+
+    return check
 
 
 # The log's JSON is the json module's with these options: the bytes of every message are defined by it.

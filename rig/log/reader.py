@@ -1,5 +1,14 @@
-"""Reading a run log back (docs/log-format.md): record by record, so a log whose writer was killed still
-yields everything up to the last complete chunk (``LogData.truncated`` says so).
+"""Reading a run log back (docs/log-format.md), as a stream: ``LogStream`` goes through the file once,
+record by record, and yields its messages one at a time, so what a reader holds does not grow with the log
+(one chunk, 256 KB decompressed, at a time). A log whose writer was killed still yields everything up to the
+last complete chunk (``truncated`` says so). ``read_log`` is the same loop keeping everything, for the
+callers that want a whole (small) log in memory.
+
+Why not mcap's own StreamReader: it makes a record object per message and reads the file whole or through a
+Python buffer, about 10 us a message, twice what everything else of ``rig check`` costs; this loop parses
+only the records the rig's logs hold (the MCAP specification's layout, rig/log/mcap_writer.py), with the same
+checks (magic, record lengths, chunk and attachment CRCs). tests/rig/log/test_rig_log.py reads the same files
+with both and compares.
 """
 
 from __future__ import annotations
@@ -7,21 +16,31 @@ from __future__ import annotations
 import io
 import json
 import os
+import struct
+import zlib
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
-from rig.log.format import MESSAGE_ENCODING, META_TIME, SCHEMA_ENCODING, LogError, decode_json
+from rig.log.format import (
+    MESSAGE_ENCODING,
+    META_TIME,
+    SCHEMA_ENCODING,
+    LogError,
+    decode_json,
+    message_checker,
+)
 
 if TYPE_CHECKING:
     from mcap.records import Schema
 
 
-@dataclass(frozen=True)
-class LogMessage:
+class LogMessage(NamedTuple):
     topic: str
     log_time: int  # ns
     sequence: int
-    data: Any
+    data: Any  # None when the stream was told not to decode (decode=False): then raw holds the JSON
+    raw: bytes = b""  # the message's JSON as stored (with keep_raw or decode=False)
 
     @property
     def t_s(self) -> float:
@@ -65,83 +84,333 @@ class LogData:
         return None
 
 
-def read_log(path: str | os.PathLike, *, validate: bool = False) -> LogData:
-    """Read a whole log. With validate, every message is checked against its channel schema (stored in the
-    file) and the first violation raises LogError. A truncated file is read up to its last complete
-    record; a file that is not an MCAP log at all raises LogError."""
-    from mcap.records import Attachment, Channel, Footer, Header, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
+# ---- the MCAP records (https://mcap.dev/spec) -------------------------------------------------------------
+MAGIC = b"\x89MCAP0\r\n"
+_OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 0x01, 0x02, 0x03, 0x04, 0x05, 0x06
+_OP_ATTACHMENT, _OP_METADATA = 0x09, 0x0C
+_RECORD_HEAD = struct.Struct("<BQ")
+_MESSAGE_FIXED = struct.Struct("<HIQQ")  # channel id, sequence, log time, publish time
+_CHUNK_FIXED = struct.Struct("<QQQI")  # start, end, uncompressed size, uncompressed CRC
+_U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
+_unpack_head = _RECORD_HEAD.unpack_from
+_unpack_message = _MESSAGE_FIXED.unpack_from
+# (a chunk's records are walked with these two: opcode + length, then the Message's fixed fields)
+_MESSAGE_RECORD = struct.Struct("<BQHIQQ").unpack_from
+_HEAD_SIZE, _MESSAGE_HEAD_SIZE = _RECORD_HEAD.size, _RECORD_HEAD.size + _MESSAGE_FIXED.size
+# 19 digits in a row: an integer orjson may read as a float (rig/log/format.py decode_json); searched once
+# per chunk (every digit made a 0), so a chunk without one decodes each message with orjson directly
+_DIGITS_AS_ZERO = bytes(0x30 if 0x30 <= b <= 0x39 else b for b in range(256))
+_LONG_DIGITS = b"0" * 19
 
-    path = os.fspath(path)
-    try:
-        with open(path, "rb") as f:
-            raw = f.read()
-    except OSError as e:
-        raise LogError(f"{path}: cannot read log: {e.strerror}") from None
-    out = LogData(path)
-    schemas: dict[int, Schema] = {}
-    channels: dict[int, Channel] = {}
-    validators: dict[int, Any] = {}
-    if validate:
-        import jsonschema
-    seen_footer = False
-    reader = StreamReader(io.BytesIO(raw), validate_crcs=True)
-    records = reader.records
-    while True:
+
+class _Cut(Exception):
+    """The file ends (or is damaged) inside a record: the end of the data of a truncated log."""
+
+
+def _string(buf, at: int) -> tuple[str, int]:
+    (n,) = _U32.unpack_from(buf, at)
+    end = at + 4 + n
+    if end > len(buf):
+        raise _Cut("string past the end of its record")
+    return bytes(buf[at + 4:end]).decode(), end
+
+
+def _string_map(buf, at: int) -> tuple[dict[str, str], int]:
+    (n,) = _U32.unpack_from(buf, at)
+    end, at, out = at + 4 + n, at + 4, {}
+    while at < end:
+        k, at = _string(buf, at)
+        v, at = _string(buf, at)
+        out[k] = v
+    return out, end
+
+
+def _decompressor(compression: str) -> Callable[[bytes, int], bytes]:
+    if compression == "":
+        return lambda data, size: data
+    if compression == "zstd":
+        import zstandard
+        d = zstandard.ZstdDecompressor()
+        return lambda data, size: d.decompress(data, max_output_size=size)
+    if compression == "lz4":
         try:
-            record = next(records)
-        except StopIteration:
-            break
-        except Exception as e:  # noqa: BLE001 - EOF, a chunk cut in half (zstd, struct, CRC): end of data
-            if not out.library and not out.profile and not schemas:
-                raise LogError(f"{path}: not an MCAP log ({type(e).__name__}: {e})") from None
-            out.truncated = True
-            out.truncation = f"{type(e).__name__}: {e}" if str(e) else type(e).__name__
-            break
-        if isinstance(record, Header):
-            out.profile, out.library = record.profile, record.library
-        elif isinstance(record, Schema):
-            schemas[record.id] = record
-        elif isinstance(record, Channel):
-            channels[record.id] = record
-            sch = schemas.get(record.schema_id)
-            if sch is not None and sch.encoding == SCHEMA_ENCODING:
-                s = json.loads(sch.data)
-                out.schemas[record.topic] = s
-                if validate:
-                    validators[record.id] = jsonschema.validators.validator_for(s)(s)
-            elif record.message_encoding != MESSAGE_ENCODING:
-                out.derived.setdefault(record.topic, [])  # the summary repeats the channel
-                if sch is not None:
-                    out.derived_schemas[record.topic] = sch
-        elif isinstance(record, Message):
-            ch = channels.get(record.channel_id)
-            if ch is None:
-                raise LogError(f"{path}: message on unknown channel id {record.channel_id}")
-            if ch.message_encoding != MESSAGE_ENCODING:
-                out.derived[ch.topic].append((record.log_time - out.epoch_ns, record.data))
-                continue
-            try:
-                data = decode_json(record.data)
-            except ValueError as e:
-                raise LogError(f"{path}: {ch.topic} message {record.sequence}: not JSON: {e}") from None
-            if validate and record.channel_id in validators:
-                err = jsonschema.exceptions.best_match(validators[record.channel_id].iter_errors(data))
-                if err is not None:
-                    where = "/".join(str(p) for p in err.absolute_path) or "(message)"
-                    raise LogError(f"{path}: {ch.topic} message {record.sequence}: {where}: {err.message}")
-            out.messages.append(LogMessage(ch.topic, record.log_time - out.epoch_ns, record.sequence, data))
-        elif isinstance(record, Metadata):
-            out.metadata[record.name] = dict(record.metadata)
-            if record.name == META_TIME:  # written before any message
-                out.epoch_ns = int(record.metadata.get("epoch_ns", "0"))
-        elif isinstance(record, Attachment):
-            out.attachments.append(LogAttachment(record.name, record.log_time - out.epoch_ns, record.media_type,
-                                                 bytes(record.data)))
-        elif isinstance(record, Footer):
-            seen_footer = True
-    if not seen_footer and not out.truncated:
-        out.truncated = True
-        out.truncation = "no footer"
+            import lz4.frame
+        except ImportError:
+            raise LogError("a chunk is lz4-compressed and the lz4 package is not installed") from None
+        return lambda data, size: lz4.frame.decompress(data)
+    raise LogError(f"unknown chunk compression {compression!r}")
+
+
+class LogStream:
+    """One pass over a log: iterate it for its JSON messages (LogMessage, in file order, which the writer
+    makes the order of the rig's clock); the header, metadata, schemas and attachments are filled in as
+    they are read (a rig run log writes its metadata before any message: ``head()`` reads up to the first
+    message). With validate every message is checked against its channel's schema (stored in the file) by a
+    checker compiled once per channel, and the first violation raises LogError naming the channel, the
+    message and the field. ``topics``: decode only these (the others are skipped unread, unless validated).
+    ``on_derived(topic, log_time, data)`` receives the messages of the other encodings (Foxglove's).
+    ``keep_raw``: each message carries its stored JSON too (``raw``); ``decode=False``: only that."""
+
+    def __init__(self, path: str | os.PathLike, *, validate: bool = False, topics: frozenset[str] | None = None,
+                 on_derived: Callable[[str, int, bytes], None] | None = None, keep_raw: bool = False,
+                 decode: bool = True):
+        self.path = os.fspath(path)
+        self.validate = validate
+        self.keep_raw = keep_raw or not decode
+        self.decode = decode or validate
+        self.topics = topics
+        self.on_derived = on_derived
+        self.profile = self.library = ""
+        self.metadata: dict[str, dict[str, str]] = {}
+        self.attachments: list[LogAttachment] = []
+        self.schemas: dict[str, dict] = {}
+        self.derived_schemas: dict[str, Schema] = {}
+        self.derived_topics: list[str] = []
+        self.truncated = False
+        self.truncation = ""
+        self.epoch_ns = 0
+        self.messages_read = 0  # JSON messages
+        self.finished = False  # the whole file has been read
+        self._schema_records: dict[int, tuple[str, str, bytes]] = {}  # id -> (name, encoding, data)
+        # channel id -> (topic, checker or None, decode?) for JSON channels; (topic, None, None) for the others
+        self._channels: dict[int, tuple[str, Any, bool | None]] = {}
+        self._seen_footer = False
+        self._pending: list[LogMessage] = []  # messages read by head() and not yet yielded
+        try:
+            self._file = open(self.path, "rb")  # noqa: SIM115 - closed when the stream ends (or by close())
+        except OSError as e:
+            raise LogError(f"{self.path}: cannot read log: {e.strerror}") from None
+        self._records = self._read()
+
+    # ---- the public side ----
+    def head(self) -> LogStream:
+        """Read the records before the first message (header, schemas, channels, metadata)."""
+        if not self._pending and not self.finished:
+            for m in self._records:
+                self._pending.append(m)
+                break
+        return self
+
+    def __iter__(self) -> Iterator[LogMessage]:
+        if self._pending:
+            yield from self._pending
+            self._pending = []
+        yield from self._records
+
+    def close(self) -> None:
+        self._records.close()
+        self._file.close()
+
+    def __enter__(self) -> LogStream:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def skip_rest(self) -> None:
+        """Read the rest of the file without decoding its messages (its metadata and attachments still
+        land), e.g. once a comparison has its answer."""
+        self.topics, self.validate, self.on_derived = frozenset(), False, None
+        self._skip_messages = True
+        for _ in self:
+            pass
+
+    # ---- the loop ----
+    _skip_messages = False
+
+    def _read(self) -> Iterator[LogMessage]:
+        f = self._file
+        try:
+            if f.read(len(MAGIC)) != MAGIC:
+                raise LogError(f"{self.path}: not an MCAP log (no MCAP magic at its start)")
+            while True:
+                head = f.read(_HEAD_SIZE)
+                if len(head) < _HEAD_SIZE:
+                    raise _Cut("end of file" if not head else "a record cut in its header")
+                op, length = _unpack_head(head)
+                if op == _OP_CHUNK and self._skip_messages:
+                    f.seek(length, io.SEEK_CUR)
+                    if f.tell() > os.fstat(f.fileno()).st_size:
+                        raise _Cut("a chunk cut short")
+                    continue
+                body = f.read(length)
+                if len(body) < length:
+                    raise _Cut(f"a record (opcode 0x{op:02x}) cut short: {len(body)} of {length} bytes")
+                if op == _OP_CHUNK:
+                    yield from self._chunk(body)
+                elif op == _OP_MESSAGE:
+                    m = self._message(body, 0, length)
+                    if m is not None:
+                        yield m
+                elif op == _OP_FOOTER:
+                    self._seen_footer = True
+                    break
+                else:
+                    self._record(op, body)
+        except _Cut as e:
+            self._cut(str(e))
+        except (struct.error, UnicodeDecodeError, ValueError) as e:
+            self._cut(f"{type(e).__name__}: {e}")
+        finally:
+            self._file.close()
+        if not self._seen_footer and not self.truncated:
+            self.truncated, self.truncation = True, "no footer"
+        self.finished = True
+
+    def _cut(self, why: str) -> None:
+        if not self.library and not self.profile and not self._schema_records:
+            raise LogError(f"{self.path}: not an MCAP log ({why})")
+        self.truncated, self.truncation = True, why
+
+    def _record(self, op: int, body: bytes) -> None:
+        if op == _OP_HEADER:
+            self.profile, at = _string(body, 0)
+            self.library, _ = _string(body, at)
+        elif op == _OP_SCHEMA:
+            (sid,) = _U16.unpack_from(body, 0)
+            name, at = _string(body, 2)
+            encoding, at = _string(body, at)
+            (n,) = _U32.unpack_from(body, at)
+            self._schema_records[sid] = (name, encoding, bytes(body[at + 4:at + 4 + n]))
+        elif op == _OP_CHANNEL:
+            cid, sid = struct.unpack_from("<HH", body, 0)
+            topic, at = _string(body, 4)
+            encoding, at = _string(body, at)
+            sch = self._schema_records.get(sid)
+            if sch is not None and sch[1] == SCHEMA_ENCODING:
+                s = json.loads(sch[2])
+                self.schemas[topic] = s
+                self._channels[cid] = (topic, message_checker(topic, s) if self.validate else None, True)
+            elif encoding != MESSAGE_ENCODING:
+                if topic not in self.derived_topics:  # the summary repeats the channel
+                    self.derived_topics.append(topic)
+                if sch is not None and topic not in self.derived_schemas:
+                    from mcap.records import Schema
+                    self.derived_schemas[topic] = Schema(id=sid, name=sch[0], encoding=sch[1], data=sch[2])
+                self._channels[cid] = (topic, None, None)
+            else:
+                self._channels[cid] = (topic, None, True)
+        elif op == _OP_METADATA:
+            name, at = _string(body, 0)
+            self.metadata[name], _ = _string_map(body, at)
+            if name == META_TIME:  # written before any message
+                self.epoch_ns = int(self.metadata[name].get("epoch_ns", "0"))
+        elif op == _OP_ATTACHMENT:
+            log_time, _create = struct.unpack_from("<QQ", body, 0)
+            name, at = _string(body, 16)
+            media_type, at = _string(body, at)
+            (n,) = _U64.unpack_from(body, at)
+            end = at + 8 + n
+            (crc,) = _U32.unpack_from(body, end)
+            if crc and zlib.crc32(memoryview(body)[:end]) != crc:
+                raise _Cut(f"attachment {name}: CRC mismatch")
+            self.attachments.append(LogAttachment(name, log_time - self.epoch_ns, media_type, bytes(body[at + 8:end])))
+        # the rest (MessageIndex, DataEnd, the summary's indexes and statistics) says nothing new
+
+    def _chunk(self, body: bytes) -> Iterator[LogMessage]:
+        _start, _end, size, crc = _CHUNK_FIXED.unpack_from(body, 0)
+        compression, at = _string(body, _CHUNK_FIXED.size)
+        (n,) = _U64.unpack_from(body, at)
+        try:
+            records = _decompressor(compression)(body[at + 8:at + 8 + n], size)
+        except LogError:
+            raise
+        except Exception as e:  # noqa: BLE001 - zstd's own errors: a damaged chunk ends the data
+            raise _Cut(f"a chunk does not decompress ({type(e).__name__}: {e})") from None
+        if len(records) != size or (crc and zlib.crc32(records) != crc):
+            raise _Cut("a chunk's CRC or size does not match its records")
+        self._plain = records.translate(_DIGITS_AS_ZERO).find(_LONG_DIGITS) < 0
+        # the Message records inline (the common case), the others through _record
+        end, at = len(records), 0
+        channels, epoch, wanted, skip = self._channels, self.epoch_ns, self.topics, self._skip_messages
+        on_derived, keep_raw, decode_all = self.on_derived, self.keep_raw, self.decode
+        from orjson import JSONDecodeError
+        from orjson import loads as fast_loads
+        plain = self._plain
+        while at < end:
+            if end - at < _HEAD_SIZE:
+                raise _Cut("a chunk's last record is cut")
+            op = records[at]
+            if op == _OP_MESSAGE:
+                _op, length, cid, seq, log_time, _pub = _MESSAGE_RECORD(records, at)
+                start, at = at + _MESSAGE_HEAD_SIZE, at + _HEAD_SIZE + length
+                if skip:
+                    continue
+                ch = channels.get(cid)
+                if ch is None:
+                    raise LogError(f"{self.path}: message on unknown channel id {cid}")
+                topic, checker, decode = ch
+                if decode is None:
+                    if on_derived is not None:
+                        on_derived(topic, log_time - epoch, records[start:at])
+                    continue
+                if checker is None and wanted is not None and topic not in wanted:
+                    continue
+                raw = records[start:at]
+                if decode_all:
+                    try:
+                        data = fast_loads(raw) if plain else decode_json(raw)
+                    except JSONDecodeError:
+                        data = self._decode(topic, seq, raw)
+                    if checker is not None:
+                        checker(data, seq, self.path)
+                else:
+                    data = None
+                self.messages_read += 1
+                yield LogMessage(topic, log_time - epoch, seq, data, raw if keep_raw else b"")
+            else:
+                _op, length = _unpack_head(records, at)
+                body_start, at = at + _HEAD_SIZE, at + _HEAD_SIZE + length
+                if at > end:
+                    raise _Cut("a chunk's last record is cut")
+                self._record(op, records[body_start:at])
+
+    def _decode(self, topic: str, seq: int, raw: bytes) -> Any:
+        try:
+            return decode_json(raw)
+        except ValueError as e:
+            raise LogError(f"{self.path}: {topic} message {seq}: not JSON: {e}") from None
+
+    def _message(self, body: bytes, at: int, length: int) -> LogMessage | None:
+        """A Message record outside any chunk (the rig's writer always chunks; others may not)."""
+        cid, seq, log_time, _pub = _unpack_message(body, at)
+        ch = self._channels.get(cid)
+        if ch is None:
+            raise LogError(f"{self.path}: message on unknown channel id {cid}")
+        topic, checker, decode = ch
+        raw = body[at + _MESSAGE_FIXED.size:at + length]
+        if decode is None:
+            if self.on_derived is not None:
+                self.on_derived(topic, log_time - self.epoch_ns, raw)
+            return None
+        if self._skip_messages or (checker is None and self.topics is not None and topic not in self.topics):
+            return None
+        data = self._decode(topic, seq, raw) if self.decode else None
+        if checker is not None:
+            checker(data, seq, self.path)
+        self.messages_read += 1
+        return LogMessage(topic, log_time - self.epoch_ns, seq, data, raw if self.keep_raw else b"")
+
+
+def read_log(path: str | os.PathLike, *, validate: bool = False) -> LogData:
+    """Read a whole log into memory (LogStream's loop, keeping everything). With validate, every message is
+    checked against its channel schema (stored in the file) and the first violation raises LogError. A
+    truncated file is read up to its last complete record; a file that is not an MCAP log at all raises
+    LogError."""
+    out = LogData(os.fspath(path))
+
+    def derived(topic: str, t: int, data: bytes) -> None:
+        out.derived.setdefault(topic, []).append((t, data))
+
+    stream = LogStream(path, validate=validate, on_derived=derived)
+    out.messages = list(stream)
+    out.profile, out.library, out.metadata, out.attachments = (stream.profile, stream.library, stream.metadata,
+                                                               stream.attachments)
+    out.schemas, out.truncated, out.truncation, out.epoch_ns = (stream.schemas, stream.truncated,
+                                                                stream.truncation, stream.epoch_ns)
+    for topic in stream.derived_topics:
+        out.derived.setdefault(topic, [])
+    out.derived = {t: out.derived[t] for t in stream.derived_topics}
+    out.derived_schemas = stream.derived_schemas
     out.messages.sort(key=lambda m: m.log_time)  # stable: equal times keep file order
     return out

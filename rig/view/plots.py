@@ -5,6 +5,7 @@ fixed size and DPI, matplotlib's bundled font and no Software/date metadata (``P
 from __future__ import annotations
 
 import os
+from bisect import bisect_right
 from dataclasses import dataclass
 from itertools import accumulate
 from pathlib import Path
@@ -56,16 +57,23 @@ class CurveCollector:
 
     def __init__(self) -> None:
         self._map: dict | None = None
-        self._summaries: list[tuple[int, dict]] = []   # (log time, /episode/summary)
-        self._evals: list[dict] = []
+        # per /episode/summary only what the curves draw (a soak's 10^5 summaries as dicts were ~80 MB)
+        self._times: list[int] = []                    # its log time
+        self._episodes: list[int] = []
+        self._rewards: list[int] = []
+        self._steps: list[int] = []
+        self._evals: list[tuple[int, int, bool, bool]] = []   # (after_episode, path_length, reached_goal, converged)
         self._power_offs: list[int] = []               # the log times of the power-offs
         self._run: dict | None = None
 
     def feed(self, topic: str, t_ns: int, data: dict) -> None:
         if topic == M.EPISODE_SUMMARY.topic:
-            self._summaries.append((t_ns, data))
+            self._times.append(t_ns)
+            self._episodes.append(data["episode"])
+            self._rewards.append(data["reward_sum"])
+            self._steps.append(data["steps"])
         elif topic == M.EVALUATION.topic:
-            self._evals.append(data)
+            self._evals.append((data["after_episode"], data["path_length"], data["reached_goal"], data["converged"]))
         elif topic == M.POWER.topic:
             if data["event"] == "off":
                 self._power_offs.append(t_ns)
@@ -79,32 +87,32 @@ class CurveCollector:
         """The curves of the run (`where`: the log, for PlotError); PlotError when it has no episode to plot."""
         if self._map is None:
             raise PlotError(f"{where}: no /world/map message (not a run log)")
-        if not self._summaries:
+        if not self._episodes:
             raise PlotError(f"{where}: no /episode/summary message: nothing to plot")
-        summaries, evals = [d for _, d in self._summaries], self._evals
+        evals = self._evals
         converged = self._run["converged_episode"] if self._run is not None else next(
-            (e["after_episode"] for e in evals if e["converged"]), None)
-        # The episode at each power-off: the last episode summary logged before it.
-        power_offs = [max((d["episode"] for t, d in self._summaries if t <= off), default=0)
-                      for off in self._power_offs]
+            (e[0] for e in evals if e[3]), None)
+        # The episode at each power-off: the last episode summary logged before it (the largest episode
+        # among the summaries logged at or before it; their times only grow)
+        highest = list(accumulate(self._episodes, max))
+        power_offs = [highest[i - 1] if (i := bisect_right(self._times, off)) else 0 for off in self._power_offs]
         return Curves(label=f"{name} ({method or '?'})", method=method,
-                      episodes=[s["episode"] for s in summaries], rewards=[s["reward_sum"] for s in summaries],
-                      steps=[s["steps"] for s in summaries],
-                      eval_episodes=[e["after_episode"] for e in evals], eval_lengths=[e["path_length"] for e in evals],
-                      eval_reached=[e["reached_goal"] for e in evals], shortest=self._map["shortest_path_length"],
+                      episodes=list(self._episodes), rewards=list(self._rewards), steps=list(self._steps),
+                      eval_episodes=[e[0] for e in evals], eval_lengths=[e[1] for e in evals],
+                      eval_reached=[e[2] for e in evals], shortest=self._map["shortest_path_length"],
                       converged_episode=converged, power_off_episodes=power_offs)
 
 
 def load_curves(mcap_path: str | os.PathLike) -> Curves:
     """The curves of one log; PlotError when it is not a run log or has no episode to plot."""
-    try:
-        log = L.read_log(mcap_path)
+    collector = CurveCollector()
+    try:  # a stream decoding only the channels the curves use: the memory of one chunk, whatever the log
+        with L.LogStream(mcap_path, topics=collector.channels) as log:
+            feed = collector.feed
+            for m in log:
+                feed(m.topic, m.log_time, m.data)
     except L.LogError as e:
         raise PlotError(str(e)) from None
-    collector = CurveCollector()
-    for m in log.messages:
-        if m.topic in collector.channels:
-            collector.feed(m.topic, m.log_time, m.data)
     scen = log.metadata.get(L.META_SCENARIO, {})
     return collector.curves(mcap_path, scen.get("name", Path(mcap_path).stem), scen.get("method", ""))
 

@@ -6,8 +6,8 @@ archetypes; docs/viewing-and-checks.md ("rerun") has the timelines, the entities
 
 from __future__ import annotations
 
-import bisect
 import hashlib
+import itertools
 import os
 import shutil
 import signal
@@ -15,6 +15,7 @@ import subprocess
 import sys
 import tempfile
 import uuid
+from array import array
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -83,35 +84,41 @@ class ConversionStats:
 
 
 def recording_id_for(mcap_path: str | os.PathLike) -> str:
-    digest = hashlib.sha256(Path(mcap_path).read_bytes()).hexdigest()
+    with open(mcap_path, "rb") as f:  # hashed a block at a time: a 377 MB log is not held in memory
+        digest = hashlib.file_digest(f, "sha256").hexdigest()
     return str(uuid.uuid5(RECORDING_ID_NAMESPACE, digest))
 
 
 class _Timelines:
     """Maps a log time to the step and episode timelines: a message belongs to the last SENSOR frame sent at
-    or before it (step -1 = before the first frame) and to that frame's episode."""
+    or before it (step -1 = before the first frame) and to that frame's episode. Fed the SENSOR frames as
+    the log is read (8 + 8 bytes each); a row's step is looked up once every frame up to its time is in."""
 
-    def __init__(self, sensors: list[L.LogMessage]):
-        self.times = [m.log_time for m in sensors]
-        self.episodes = [m.data["episode"] for m in sensors]
+    def __init__(self) -> None:
+        self._times = array("q")
+        self._episodes = array("q")
 
-    def step_at(self, t_ns: int) -> int:
-        return bisect.bisect_right(self.times, t_ns) - 1
+    def sensor(self, t_ns: int, episode: int) -> None:
+        self._times.append(t_ns)
+        self._episodes.append(episode)
 
-    def episode_at(self, t_ns: int) -> int:
-        i = self.step_at(t_ns)
-        return self.episodes[i] if i >= 0 else 0
+    def steps_at(self, times) -> np.ndarray:
+        return np.searchsorted(np.frombuffer(self._times, np.int64), np.asarray(times, np.int64), side="right") - 1
 
-    def columns(self, times: list[int], steps: list[int] | None = None, episodes: list[int] | None = None,
-                timelines: tuple[str, ...] = ALL_TIMELINES):
+    def episodes_at(self, times) -> np.ndarray:
+        i = self.steps_at(times)
+        eps = np.frombuffer(self._episodes, np.int64)
+        return np.where(i >= 0, eps[np.maximum(i, 0)] if len(eps) else 0, 0)
+
+    def columns(self, times, steps=None, episodes=None, timelines: tuple[str, ...] = ALL_TIMELINES):
         """Time columns of these rows on the given timelines (a curve is on the one it is a function of)."""
         import rerun as rr
         out = []
         if TIMELINE_STEP in timelines:
-            steps = [self.step_at(t) for t in times] if steps is None else steps
+            steps = self.steps_at(times) if steps is None else steps
             out.append(rr.TimeColumn(TIMELINE_STEP, sequence=np.asarray(steps, dtype=np.int64)))
         if TIMELINE_EPISODE in timelines:
-            episodes = [self.episode_at(t) for t in times] if episodes is None else episodes
+            episodes = self.episodes_at(times) if episodes is None else episodes
             out.append(rr.TimeColumn(TIMELINE_EPISODE, sequence=np.asarray(episodes, dtype=np.int64)))
         if TIMELINE_TIME in timelines:
             out.append(rr.TimeColumn(TIMELINE_TIME, duration=np.asarray(times, dtype="timedelta64[ns]")))
@@ -186,19 +193,65 @@ def _markdown_table(rows: list[tuple[str, ...]], head: tuple[str, ...]) -> str:
     return "\n".join(out)
 
 
+# Rows of a per-step or text entity are sent in batches of this many (one send_columns each), so a long log's
+# conversion holds one batch per entity, not the whole log; a log with fewer rows sends each entity once.
+BATCH_ROWS = 1 << 17
+
+
+class _Batch:
+    """The rows of one group of entities not yet sent: columns of plain values (array module or lists),
+    sent when BATCH_ROWS are in. The rows at the batch's last log time wait for the next batch: a SENSOR
+    frame logged after them at the same time still counts for their step."""
+
+    def __init__(self, send, *fields: str):
+        self.send = send  # send(columns: dict field -> list of values) for rows in log-time order
+        self.fields = fields
+        self.cols: dict[str, list] = {f: [] for f in fields}
+        self.times = self.cols["t"]
+
+    def add(self, *values) -> None:
+        for f, v in zip(self.fields, values, strict=True):
+            self.cols[f].append(v)
+        if len(self.times) >= BATCH_ROWS:
+            self.flush(final=False)
+
+    def flush(self, final: bool = True) -> None:
+        n = len(self.times)
+        if not final:
+            last = self.times[-1]
+            while n and self.times[n - 1] == last:
+                n -= 1
+            if n == 0:
+                return
+        if n == 0:
+            return
+        part = {f: c[:n] for f, c in self.cols.items()}
+        for c in self.cols.values():
+            del c[:n]
+        self.send(part)
+
+
 def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> ConversionStats:
-    """Convert one run log into a rerun recording (.rrd) with the default blueprint embedded.
-    Raises ViewError (one line) for a file that is not a run log."""
+    """Convert one run log into a rerun recording (.rrd) with the default blueprint embedded, reading the
+    log once as a stream (memory: a batch of rows per entity, BATCH_ROWS, and a few bytes per step for the
+    timelines and the learning paths). Raises ViewError (one line) for a file that is not a run log."""
     import rerun as rr
     mcap_path, rrd_path = os.fspath(mcap_path), os.fspath(rrd_path)
     try:
-        log = L.read_log(mcap_path)
+        log = L.LogStream(mcap_path).head()
+        messages = iter(log)
+        wmap = None
+        early: list[L.LogMessage] = []  # messages before the map (a rig run log has none)
+        for m in messages:
+            if m.topic == M.WORLD_MAP.topic:
+                wmap = m.data
+            early.append(m)
+            if wmap is not None:
+                break
     except L.LogError as e:
         raise ViewError(str(e)) from None
-    maps = log.data(M.WORLD_MAP.topic)
-    if not maps:
+    if wmap is None:
         raise ViewError(f"{mcap_path}: no /world/map message (not a run log, or cut before the run started)")
-    wmap = maps[0]
     width, height = wmap["width"], wmap["height"]
     if not Path(rrd_path).parent.is_dir():
         raise ViewError(f"{rrd_path}: the directory {Path(rrd_path).parent} does not exist")
@@ -224,8 +277,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
     scenario = log.metadata.get(L.META_SCENARIO, {})
     rec.send_recording_name(f"{scenario.get('name', Path(mcap_path).stem)} ({scenario.get('method', '?')})")
     rec.flush()  # through the micro-batcher like a static log: its own chunk, before the bulk columns
-    sensors = log.topic(M.SENSORS.topic)
-    tl = _Timelines(sensors)
+    tl = _Timelines()
 
     # ---- the grid: static ----
     walls = [[(0, 0), (width, 0), (width, height), (0, height), (0, 0)]]
@@ -255,51 +307,115 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
     if scenario.get("text"):
         static("/run/scenario", rr.TextDocument(f"```yaml\n{scenario['text']}\n```", media_type="text/markdown"))
 
-    # ---- per step: the robot, moving obstacles, energy, step cycles ----
-    states = log.topic(M.WORLD_STATE.topic)
-    if states:
-        times = [m.log_time for m in states]
-        steps = [tl.step_at(t) for t in times]
-        eps = [m.data["episode"] for m in states]
-        pos = np.array([_xy(m.data["row"], m.data["col"]) for m in states], dtype=np.float32)
-        colors = np.array([COLOR_LEARN if m.data["phase"] == "learn" else COLOR_EVAL for m in states], dtype=np.uint8)
+    # ---- per step: the robot, moving obstacles, energy, step cycles (sent a batch at a time) ----
+    def send_states(c: dict[str, list]) -> None:
+        times, n = c["t"], len(c["t"])
+        steps, eps = tl.steps_at(times), c["episode"]
+        pos = np.column_stack([np.asarray(c["col"], np.float32) + 0.5, np.asarray(c["row"], np.float32) + 0.5])
+        colors = np.where(np.asarray(c["learn"], bool)[:, None], np.array(COLOR_LEARN, np.uint8),
+                          np.array(COLOR_EVAL, np.uint8)).astype(np.uint8)
         columns("/world/robot", tl.columns(times, steps, eps),
-                rr.Points2D.columns(positions=pos, colors=colors, radii=np.full(len(states), ROBOT_RADIUS, np.float32),
-                                    draw_order=np.full(len(states), DRAW_ROBOT, np.float32)), len(states))
-        heads = np.array([P.DIRECTIONS[m.data["heading"]][::-1] for m in states], dtype=np.float32) * ARROW_LENGTH
+                rr.Points2D.columns(positions=pos, colors=colors, radii=np.full(n, ROBOT_RADIUS, np.float32),
+                                    draw_order=np.full(n, DRAW_ROBOT, np.float32)), n)
+        heads = _HEADINGS[np.asarray(c["heading"], np.intp)] * np.float32(ARROW_LENGTH)
         columns("/world/robot/heading", tl.columns(times, steps, eps),
-                rr.Arrows2D.columns(origins=pos, vectors=heads), len(states))
-        curve("/curves/step/energy", tl.columns(times, steps, eps, STEP_AND_TIME), [m.data["energy"] for m in states])
+                rr.Arrows2D.columns(origins=pos, vectors=heads), n)
+        curve("/curves/step/energy", tl.columns(times, steps, eps, STEP_AND_TIME), c["energy"])
         if wmap["moving"]:
-            lengths = [len(m.data["moving_obstacles"]) for m in states]
-            centres = [_xy(r, c) for m in states for r, c in m.data["moving_obstacles"]]
+            lengths = [len(o) for o in c["moving"]]
+            centres = [_xy(r, c_) for o in c["moving"] for r, c_ in o]
             columns("/world/moving_obstacles", tl.columns(times, steps, eps),
                     rr.Boxes2D.columns(centers=np.array(centres, dtype=np.float32).reshape(-1, 2),
                                        half_sizes=np.full((len(centres), 2), 0.45, np.float32),
                                        colors=np.tile(np.array(COLOR_MOVING, np.uint8), (len(centres), 1)))
-                    .partition(lengths), len(states))
-    actions = log.topic(M.ACTION.topic)
-    if actions:
-        times = [m.log_time for m in actions]
-        curve("/curves/step/step_cycles", tl.columns(times, None, None, STEP_AND_TIME),
-              [m.data["step_cycles"] for m in actions])
+                    .partition(lengths), n)
+
+    def send_actions(c: dict[str, list]) -> None:
+        curve("/curves/step/step_cycles", tl.columns(c["t"], None, None, STEP_AND_TIME), c["step_cycles"])
+
+    def text_log(entity: str):
+        def send(c: dict[str, list]) -> None:
+            columns(entity, tl.columns(c["t"]), rr.TextLog.columns(text=c["text"], level=c["level"]), len(c["t"]))
+        return _Batch(send, "t", "text", "level")
+
+    moving = bool(wmap["moving"])
+    states = _Batch(send_states, "t", "episode", "row", "col", "learn", "heading", "energy", "moving")
+    actions = _Batch(send_actions, "t", "step_cycles")
+    texts = {M.RIG_LOG.topic: text_log("/log/rig"), M.POWER.topic: text_log("/log/power"),
+             M.SERIAL_TX.topic: text_log("/log/serial/tx"), M.SERIAL_RX.topic: text_log("/log/serial/rx")}
+    # per episode: kept to the end (a few numbers an episode; the learning path a cell per step)
+    summaries: dict[str, list] = {"t": [], "episode": [], "reward_sum": [], "steps": [], "collisions": [],
+                                  "battery_cycle": []}
+    paths: dict[int, array] = {}  # learning episode -> its cells
+    path_times: dict[int, int] = {}  # learning episode -> the time of its last world state
+    qs: list[tuple[int, int, np.ndarray, list[int]]] = []  # (time, episode, max Q per cell, greedy action per cell)
+    evals: list[L.LogMessage] = []
+    stats: list[L.LogMessage] = []
+    expectations: list[dict] = []
+    summary: list[dict] = []
+    t_end: int | None = None
+    learn = M.LEARN
+
+    try:
+        for m in itertools.chain(early, messages):
+            topic, t, d = m.topic, m.log_time, m.data
+            if t_end is None or t > t_end:
+                t_end = t
+            if topic == M.SENSORS.topic:
+                tl.sensor(t, d["episode"])
+            elif topic == M.WORLD_STATE.topic:
+                phase = d["phase"]
+                states.add(t, d["episode"], d["row"], d["col"], phase == learn, d["heading"], d["energy"],
+                           d["moving_obstacles"] if moving else None)
+                if phase == learn:
+                    ep = d["episode"]
+                    cells_ = paths.get(ep)
+                    if cells_ is None:
+                        cells_ = paths[ep] = array("H")
+                    cells_.append(d["cell"])
+                    path_times[ep] = t
+            elif topic == M.ACTION.topic:
+                actions.add(t, d["step_cycles"])
+            elif topic in texts:
+                if topic == M.RIG_LOG.topic:
+                    texts[topic].add(t, d["message"], LEVEL_NAMES.get(d["level"], "INFO"))
+                elif topic == M.POWER.topic:
+                    texts[topic].add(t, " ".join(f"{k}={v}" for k, v in sorted(d.items()) if v not in (None, "")),
+                                     "INFO")
+                else:
+                    texts[topic].add(t, d["hex"], "TRACE")
+            elif topic == M.EPISODE_SUMMARY.topic:
+                for k, col in summaries.items():
+                    col.append(t if k == "t" else d[k])
+            elif topic == M.Q_TABLE.topic:
+                q = np.asarray(d["q"], dtype=np.float64).reshape(height, width, P.N_ACTIONS) / Q_ONE
+                qs.append((t, d["episode"], q.max(axis=2), d["greedy"]))
+            elif topic == M.EVALUATION.topic:
+                evals.append(m)
+            elif topic == M.EEPROM_STATS.topic:
+                stats.append(m)
+            elif topic == M.EXPECTATION.topic:
+                expectations.append(d)
+            elif topic == M.RUN_SUMMARY.topic:
+                summary.append(d)
+    except L.LogError as e:
+        rec.disconnect()
+        Path(tmp).unlink(missing_ok=True)
+        raise ViewError(str(e)) from None
+    states.flush()
+    actions.flush()
 
     # ---- per episode: curves, the path, Q heat map and greedy policy ----
-    summaries = log.topic(M.EPISODE_SUMMARY.topic)
-    if summaries:
-        times = [m.log_time for m in summaries]
-        eps = [m.data["episode"] for m in summaries]
+    if summaries["t"]:
+        times, eps = summaries["t"], summaries["episode"]
         for field, entity in (("reward_sum", "reward"), ("steps", "steps"), ("collisions", "collisions"),
                               ("battery_cycle", "battery_cycle")):
-            curve(f"/curves/episode/{entity}", tl.columns(times, None, eps, EPISODE_ONLY),
-                  [m.data[field] for m in summaries])
-    _episode_paths(rec, tl, states, columns, width)
-    qs = log.topic(M.Q_TABLE.topic)
+            curve(f"/curves/episode/{entity}", tl.columns(times, None, eps, EPISODE_ONLY), summaries[field])
+    _episode_paths(tl, paths, path_times, columns, width)
     if qs:
-        times = [m.log_time for m in qs]
-        eps = [m.data["episode"] for m in qs]
-        q = np.array([m.data["q"] for m in qs], dtype=np.float64).reshape(len(qs), height, width, P.N_ACTIONS) / Q_ONE
-        best = q.max(axis=3)
+        times = [x[0] for x in qs]
+        eps = [x[1] for x in qs]
+        best = np.stack([x[2] for x in qs])
         obstacles = {r * width + c for r, c in wmap["obstacles"]}
         free = [c for c in range(width * height) if c not in obstacles]
         lo, hi = float(best.min()), float(best.max())
@@ -311,7 +427,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         columns("/q/heatmap", tl.columns(times, None, eps),
                 rr.Image.columns(buffer=heat.reshape(len(qs), -1)), len(qs))
         origins = np.array([_centre(c, width) for c in free], dtype=np.float32)
-        vec = np.array([[P.DIRECTIONS[m.data["greedy"][c]][::-1] for c in free] for m in qs],
+        vec = np.array([[P.DIRECTIONS[x[3][c]][::-1] for c in free] for x in qs],
                        dtype=np.float32).reshape(-1, 2) * ARROW_LENGTH
         columns("/q/policy", tl.columns(times, None, eps),
                 rr.Arrows2D.columns(origins=np.tile(origins, (len(qs), 1)), vectors=vec,
@@ -324,7 +440,6 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
                                               colors=COLOR_POLICY, draw_order=DRAW_ARROWS))
         static("/q/range", rr.TextDocument(f"heat map: max Q over actions, {lo:.3f} (dark) .. {hi:.3f} (yellow)"))
 
-    evals = log.topic(M.EVALUATION.topic)
     if evals:
         times = [m.log_time for m in evals]
         eps = [m.data["after_episode"] for m in evals]
@@ -338,16 +453,10 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
                                         radii=np.full(len(evals), PATH_RADIUS * 1.5, np.float32)), len(evals))
 
     # ---- text logs: the rig's messages, power events, serial traffic ----
-    _text_log(rr, columns, tl, "/log/rig", [
-        (m.log_time, LEVEL_NAMES.get(m.data["level"], "INFO"), m.data["message"]) for m in log.topic(M.RIG_LOG.topic)])
-    _text_log(rr, columns, tl, "/log/power", [
-        (m.log_time, "INFO", " ".join(f"{k}={v}" for k, v in sorted(m.data.items()) if v not in (None, "")))
-        for m in log.topic(M.POWER.topic)])
-    for topic, entity in ((M.SERIAL_TX.topic, "/log/serial/tx"), (M.SERIAL_RX.topic, "/log/serial/rx")):
-        _text_log(rr, columns, tl, entity, [(m.log_time, "TRACE", m.data["hex"]) for m in log.topic(topic)])
+    for batch in texts.values():
+        batch.flush()
 
     # ---- documents: EEPROM statistics, expectations, summary ----
-    stats = log.topic(M.EEPROM_STATS.topic)
     if stats:
         docs = []
         for m in stats:
@@ -361,8 +470,6 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
         columns(M.EEPROM_STATS.topic,  # the entity is named after its channel
                 tl.columns(times), rr.TextDocument.columns(
             text=docs, media_type=["text/markdown"] * len(docs)), len(docs))
-    expectations = log.data(M.EXPECTATION.topic)
-    summary = log.data(M.RUN_SUMMARY.topic)
     if expectations or summary:
         parts = []
         if summary:
@@ -372,7 +479,6 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
             parts.append("### Expectations\n\n" + _markdown_table(
                 [(e["name"], "ok" if e["ok"] else "FAILED", e["detail"]) for e in expectations],
                 ("expectation", "result", "detail")))
-        t_end = max(m.log_time for m in log.messages)
         columns("/run/result", tl.columns([t_end]), rr.TextDocument.columns(
             text=["\n\n".join(parts)], media_type=["text/markdown"]), 1)
     rec.flush()
@@ -381,27 +487,28 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
     return ConversionStats(rrd_path, sorted(rows), rows, rec.get_recording_id() or "")
 
 
-def _episode_paths(rec, tl: _Timelines, states: list[L.LogMessage], columns, width: int) -> None:
+# heading -> the arrow's (x, y) per unit length (P.DIRECTIONS is (row, col))
+_HEADINGS = np.array([d[::-1] for d in P.DIRECTIONS], dtype=np.float32)
+
+
+def _episode_paths(tl: _Timelines, paths: dict[int, array], path_times: dict[int, int], columns,
+                   width: int) -> None:
     """The robot's path per learning episode (its cells from the world states), stamped at the episode's
-    last world state."""
+    last world state; sent BATCH_ROWS cells at a time."""
     import rerun as rr
-    groups: dict[int, list[L.LogMessage]] = {}
-    for m in states:
-        if m.data["phase"] == "learn":
-            groups.setdefault(m.data["episode"], []).append(m)
-    eps = sorted(groups)
-    paths = [[_centre(m.data["cell"], width) for m in groups[e]] for e in eps]
-    times = [groups[e][-1].log_time for e in eps]
-    columns("/world/path/learn", tl.columns(times, None, eps),
-            rr.LineStrips2D.columns(strips=paths, colors=np.tile(np.array(COLOR_LEARN, np.uint8), (len(paths), 1)),
-                                    radii=np.full(len(paths), PATH_RADIUS, np.float32)), len(paths))
-
-
-def _text_log(rr, columns, tl: _Timelines, entity: str, rows: list[tuple[int, str, str]]) -> None:
-    if not rows:
-        return
-    columns(entity, tl.columns([t for t, _, _ in rows]),
-            rr.TextLog.columns(text=[m for _, _, m in rows], level=[lv for _, lv, _ in rows]), len(rows))
+    eps = sorted(paths)
+    i = 0
+    while i < len(eps):
+        j, cells = i, 0
+        while j < len(eps) and (j == i or cells + len(paths[eps[j]]) <= BATCH_ROWS):
+            cells += len(paths[eps[j]])
+            j += 1
+        part = eps[i:j]
+        strips = [[_centre(c, width) for c in paths[e]] for e in part]
+        columns("/world/path/learn", tl.columns([path_times[e] for e in part], None, part),
+                rr.LineStrips2D.columns(strips=strips, colors=np.tile(np.array(COLOR_LEARN, np.uint8), (len(part), 1)),
+                                        radii=np.full(len(part), PATH_RADIUS, np.float32)), len(part))
+        i = j
 
 
 def rerun_executable() -> str:

@@ -1,0 +1,156 @@
+"""A channel's JSON schema compiled into one Python expression, built once per schema: the reader's
+``--validate`` at a few microseconds a message instead of jsonschema's ~100 (its generic validator walks
+the schema for every message).
+
+The compiled check answers "valid" only when jsonschema would: it knows the keywords the rig's schemas use
+(``type``, ``properties``, ``required``, ``additionalProperties``, ``items``, ``minItems``, ``maxItems``,
+``minimum``, ``maximum``, ``enum``, ``const``, ``oneOf``, ``pattern``, and the annotations), each with
+jsonschema's meaning (draft 2020-12: an ``integer`` may be a float with no fraction, ``true`` is not ``1``,
+a keyword of one type ignores instances of another). A schema with any other keyword is not compiled (None:
+the caller uses jsonschema). A message the check refuses goes to jsonschema, whose first error (best_match)
+names the field, so the wording of an error is jsonschema's as before. tests/rig/log/test_rig_log.py checks
+the two agree on generated messages of every channel.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections.abc import Callable
+from typing import Any
+
+ANNOTATIONS = frozenset({"$schema", "$id", "$comment", "title", "description", "default", "examples"})
+KNOWN = ANNOTATIONS | {"type", "properties", "required", "additionalProperties", "items", "minItems", "maxItems",
+                       "minimum", "maximum", "enum", "const", "oneOf", "pattern"}
+# JSON type -> the expression that holds for an instance `x` of it (jsonschema's draft 2020-12 type checker)
+_TYPES = {
+    "object": "type({x}) is dict",
+    "array": "type({x}) is list",
+    "string": "type({x}) is str",
+    "boolean": "type({x}) is bool",
+    "null": "{x} is None",
+    "integer": "(type({x}) is int or (type({x}) is float and {x}.is_integer()))",
+    "number": "(type({x}) is int or type({x}) is float)",
+}
+_NUMBER = "(type({x}) is int or type({x}) is float)"
+
+
+class Unsupported(Exception):
+    """The schema uses something the compiler does not know: jsonschema checks that channel."""
+
+
+def _same(a: Any, b: Any) -> bool:
+    """jsonschema's equality of two JSON scalars (``enum``, ``const``): booleans are not numbers."""
+    if isinstance(a, bool) or isinstance(b, bool):
+        return type(a) is type(b) and a == b
+    if isinstance(a, int | float) and isinstance(b, int | float):
+        return a == b
+    return type(a) is type(b) and a == b
+
+
+class _Compiler:
+    def __init__(self) -> None:
+        self.constants: dict[str, Any] = {"_same": _same, "math": math}
+        self._n = 0
+
+    def name(self, value: Any, prefix: str = "c") -> str:
+        self._n += 1
+        n = f"_{prefix}{self._n}"
+        self.constants[n] = value
+        return n
+
+    def var(self) -> str:
+        self._n += 1
+        return f"v{self._n}"
+
+    def expr(self, s: Any, x: str) -> str:
+        """An expression true when the instance named `x` is valid against schema `s`."""
+        if s is True or s == {}:
+            return "True"
+        if s is False:
+            return "False"
+        if not isinstance(s, dict):
+            raise Unsupported(f"schema {s!r}")
+        unknown = set(s) - KNOWN
+        if unknown:
+            raise Unsupported(f"keywords {sorted(unknown)}")
+        parts: list[str] = []
+        if "type" in s:
+            types = s["type"] if isinstance(s["type"], list) else [s["type"]]
+            if any(t not in _TYPES for t in types):
+                raise Unsupported(f"type {s['type']!r}")
+            parts.append("(" + " or ".join(_TYPES[t].format(x=x) for t in types) + ")")
+        obj: list[str] = []
+        if "required" in s:
+            obj.append(f"{self.name(frozenset(s['required']))}.issubset({x})")
+        props = s.get("properties", {})
+        for k, sub in props.items():
+            e = self.expr(sub, f"{x}[{k!r}]")
+            if e != "True":
+                obj.append(f"({k!r} not in {x} or {e})")
+        if "additionalProperties" in s:
+            extra = s["additionalProperties"]
+            known = self.name(frozenset(props))
+            if extra is False:
+                obj.append(f"{known}.issuperset({x})")
+            else:
+                v = self.var()
+                e = self.expr(extra, f"{x}[{v}]")
+                if e != "True":
+                    obj.append(f"all({e} for {v} in {x} if {v} not in {known})")
+        if obj:
+            parts.append(f"(type({x}) is not dict or ({' and '.join(obj)}))")
+        arr: list[str] = []
+        if "minItems" in s:
+            arr.append(f"len({x}) >= {int(s['minItems'])}")
+        if "maxItems" in s:
+            arr.append(f"len({x}) <= {int(s['maxItems'])}")
+        if "items" in s:
+            if not isinstance(s["items"], dict | bool):
+                raise Unsupported("items as an array")
+            v = self.var()
+            e = self.expr(s["items"], v)
+            if e != "True":
+                arr.append(f"all({e} for {v} in {x})")
+        if arr:
+            parts.append(f"(type({x}) is not list or ({' and '.join(arr)}))")
+        num: list[str] = []
+        for key, op in (("minimum", ">="), ("maximum", "<=")):
+            if key in s:
+                bound = s[key]
+                if isinstance(bound, bool) or not isinstance(bound, int | float) or not math.isfinite(bound):
+                    raise Unsupported(f"{key} {bound!r}")
+                num.append(f"{x} {op} {bound!r}")
+        if num:
+            parts.append(f"(not {_NUMBER.format(x=x)} or ({' and '.join(num)}))")
+        if "pattern" in s:
+            search = self.name(re.compile(s["pattern"]).search)
+            parts.append(f"(type({x}) is not str or {search}({x}) is not None)")
+        for key in ("enum", "const"):
+            if key in s:
+                values = s[key] if key == "enum" else [s[key]]
+                if not isinstance(values, list) or any(isinstance(v, dict | list) for v in values):
+                    raise Unsupported(f"{key} of objects or arrays")
+                if all(type(v) is str for v in values):
+                    parts.append(f"({x} in {self.name(frozenset(values))} and type({x}) is str)")
+                else:
+                    parts.append(f"any(_same({x}, _v) for _v in {self.name(tuple(values))})")
+        if "oneOf" in s:
+            subs = [self.expr(sub, x) for sub in s["oneOf"]]
+            parts.append("(" + " + ".join(f"bool({e})" for e in subs) + " == 1)")
+        return " and ".join(parts) if parts else "True"
+
+
+def compile_schema(schema: dict) -> Callable[[Any], bool] | None:
+    """A function telling whether an instance is valid against `schema`, or None when the schema uses a
+    keyword the compiler does not know. The function may raise on instances of unexpected shapes (treat that
+    as "not known valid")."""
+    c = _Compiler()
+    try:
+        body = c.expr(schema, "x")
+    except (Unsupported, re.error):
+        return None
+    code = f"def check(x):\n    return bool({body})\n"
+    namespace = dict(c.constants)
+    exec(compile(code, "<compiled JSON schema>", "exec"), namespace)  # noqa: S102 - code built above from the schema
+    return namespace["check"]
