@@ -92,11 +92,11 @@ class SchemaChecker:
         cls = jsonschema.validators.validator_for(s)
         cls.check_schema(s)
         self._validator = cls(s)
-        self._fast = compile_schema(s)
+        self.fast = compile_schema(s)  # None: a schema the compiler does not know (jsonschema alone)
 
     def error(self, data: Any) -> str | None:
         """None for a valid message, else "field: what is wrong" (jsonschema's words)."""
-        fast = self._fast
+        fast = self.fast
         if fast is not None:
             try:
                 if fast(data):
@@ -118,19 +118,6 @@ def validate_message(topic: str, data: Any) -> None:
     err = _checker(CHANNELS[topic]).error(data)
     if err is not None:
         raise LogError(f"{topic}: {err}")
-
-
-def message_checker(topic: str, s: dict):
-    """The reader's check of one channel's messages against the schema stored in the log: a callable
-    (data, sequence, path) raising LogError "path: topic message N: field: what is wrong"."""
-    error = SchemaChecker(s).error
-
-    def check(data: Any, sequence: int, path: str) -> None:
-        err = error(data)
-        if err is not None:
-            raise LogError(f"{path}: {topic} message {sequence}: {err}")
-
-    return check
 
 
 # The log's JSON is the json module's with these options: the bytes of every message are defined by it.

@@ -16,6 +16,7 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
 import struct
 import zlib
 from collections.abc import Callable, Iterator
@@ -27,8 +28,8 @@ from rig.log.format import (
     META_TIME,
     SCHEMA_ENCODING,
     LogError,
+    SchemaChecker,
     decode_json,
-    message_checker,
 )
 
 if TYPE_CHECKING:
@@ -101,6 +102,12 @@ _HEAD_SIZE, _MESSAGE_HEAD_SIZE = _RECORD_HEAD.size, _RECORD_HEAD.size + _MESSAGE
 # per chunk (every digit made a 0), so a chunk without one decodes each message with orjson directly
 _DIGITS_AS_ZERO = bytes(0x30 if 0x30 <= b <= 0x39 else b for b in range(256))
 _LONG_DIGITS = b"0" * 19
+_NOT_DIGIT = re.compile(b"[^0]")
+
+
+def _never(data: Any) -> bool:
+    """The compiled check of a schema the compiler does not know: every message goes to jsonschema."""
+    return False
 
 
 class _Cut(Exception):
@@ -169,7 +176,6 @@ class LogStream:
         self.truncated = False
         self.truncation = ""
         self.epoch_ns = 0
-        self.messages_read = 0  # JSON messages
         self.finished = False  # the whole file has been read
         self._schema_records: dict[int, tuple[str, str, bytes]] = {}  # id -> (name, encoding, data)
         # channel id -> (topic, checker or None, decode?) for JSON channels; (topic, None, None) for the others
@@ -280,16 +286,17 @@ class LogStream:
             if sch is not None and sch[1] == SCHEMA_ENCODING:
                 s = json.loads(sch[2])
                 self.schemas[topic] = s
-                self._channels[cid] = (topic, message_checker(topic, s) if self.validate else None, True)
+                checker = SchemaChecker(s) if self.validate else None
+                self._channels[cid] = (topic, checker and (checker.fast or _never), checker, True)
             elif encoding != MESSAGE_ENCODING:
                 if topic not in self.derived_topics:  # the summary repeats the channel
                     self.derived_topics.append(topic)
                 if sch is not None and topic not in self.derived_schemas:
                     from mcap.records import Schema
                     self.derived_schemas[topic] = Schema(id=sid, name=sch[0], encoding=sch[1], data=sch[2])
-                self._channels[cid] = (topic, None, None)
+                self._channels[cid] = (topic, None, None, None)
             else:
-                self._channels[cid] = (topic, None, True)
+                self._channels[cid] = (topic, None, None, True)
         elif op == _OP_METADATA:
             name, at = _string(body, 0)
             self.metadata[name], _ = _string_map(body, at)
@@ -319,14 +326,26 @@ class LogStream:
             raise _Cut(f"a chunk does not decompress ({type(e).__name__}: {e})") from None
         if len(records) != size or (crc and zlib.crc32(records) != crc):
             raise _Cut("a chunk's CRC or size does not match its records")
-        self._plain = records.translate(_DIGITS_AS_ZERO).find(_LONG_DIGITS) < 0
+        # the stretches of 19 or more digits in a row (a serial frame's hex often has some): a message that
+        # touches one is decoded by decode_json, the others by orjson directly
+        digits = records.translate(_DIGITS_AS_ZERO)
+        runs = []
+        run = digits.find(_LONG_DIGITS)
+        while run >= 0:  # (find is a fast substring search; the end of the run, a short regex scan)
+            other = _NOT_DIGIT.search(digits, run + len(_LONG_DIGITS))
+            run_end = other.start() if other is not None else len(digits)
+            runs.append((run, run_end))
+            run = digits.find(_LONG_DIGITS, run_end)
+        runs.append((1 << 62, 1 << 62))
+        run_start, run_end = runs[0]
+        next_run = 1
         # the Message records inline (the common case), the others through _record
         end, at = len(records), 0
         channels, epoch, wanted, skip = self._channels, self.epoch_ns, self.topics, self._skip_messages
         on_derived, keep_raw, decode_all = self.on_derived, self.keep_raw, self.decode
+        new_message = tuple.__new__  # LogMessage's fields as a tuple, without NamedTuple's Python __new__
         from orjson import JSONDecodeError
         from orjson import loads as fast_loads
-        plain = self._plain
         while at < end:
             if end - at < _HEAD_SIZE:
                 raise _Cut("a chunk's last record is cut")
@@ -339,31 +358,44 @@ class LogStream:
                 ch = channels.get(cid)
                 if ch is None:
                     raise LogError(f"{self.path}: message on unknown channel id {cid}")
-                topic, checker, decode = ch
+                topic, valid, checker, decode = ch
                 if decode is None:
                     if on_derived is not None:
                         on_derived(topic, log_time - epoch, records[start:at])
                     continue
-                if checker is None and wanted is not None and topic not in wanted:
+                if valid is None and wanted is not None and topic not in wanted:
                     continue
                 raw = records[start:at]
                 if decode_all:
+                    while run_end <= start:
+                        run_start, run_end = runs[next_run]
+                        next_run += 1
                     try:
-                        data = fast_loads(raw) if plain else decode_json(raw)
+                        data = fast_loads(raw) if run_start >= at else decode_json(raw)
                     except JSONDecodeError:
                         data = self._decode(topic, seq, raw)
-                    if checker is not None:
-                        checker(data, seq, self.path)
+                    if valid is not None:
+                        try:
+                            ok = valid(data)
+                        except Exception:  # noqa: BLE001 - a shape the compiled check did not expect
+                            ok = False
+                        if not ok:
+                            self._invalid(checker, topic, seq, data)
                 else:
                     data = None
-                self.messages_read += 1
-                yield LogMessage(topic, log_time - epoch, seq, data, raw if keep_raw else b"")
+                yield new_message(LogMessage, (topic, log_time - epoch, seq, data, raw if keep_raw else b""))
             else:
                 _op, length = _unpack_head(records, at)
                 body_start, at = at + _HEAD_SIZE, at + _HEAD_SIZE + length
                 if at > end:
                     raise _Cut("a chunk's last record is cut")
                 self._record(op, records[body_start:at])
+
+    def _invalid(self, checker: SchemaChecker, topic: str, seq: int, data: Any) -> None:
+        """A message the compiled check did not pass: jsonschema's first error, if any, raises LogError."""
+        err = checker.error(data)
+        if err is not None:
+            raise LogError(f"{self.path}: {topic} message {seq}: {err}")
 
     def _decode(self, topic: str, seq: int, raw: bytes) -> Any:
         try:
@@ -377,7 +409,7 @@ class LogStream:
         ch = self._channels.get(cid)
         if ch is None:
             raise LogError(f"{self.path}: message on unknown channel id {cid}")
-        topic, checker, decode = ch
+        topic, valid, checker, decode = ch
         raw = body[at + _MESSAGE_FIXED.size:at + length]
         if decode is None:
             if self.on_derived is not None:
@@ -387,8 +419,7 @@ class LogStream:
             return None
         data = self._decode(topic, seq, raw) if self.decode else None
         if checker is not None:
-            checker(data, seq, self.path)
-        self.messages_read += 1
+            self._invalid(checker, topic, seq, data)
         return LogMessage(topic, log_time - self.epoch_ns, seq, data, raw if self.keep_raw else b"")
 
 

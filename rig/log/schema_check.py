@@ -63,8 +63,11 @@ class _Compiler:
         self._n += 1
         return f"v{self._n}"
 
-    def expr(self, s: Any, x: str) -> str:
-        """An expression true when the instance named `x` is valid against schema `s`."""
+    def expr(self, s: Any, x: str, exact: bool = False) -> str:
+        """An expression true when the instance named `x` is valid against schema `s`. Not exact: it may
+        also refuse some valid instances (an integral float where an integer is due, 1.0 for a const 1),
+        which jsonschema then judges; exact (inside oneOf, where a refused branch would change the count):
+        jsonschema's answer itself."""
         if s is True or s == {}:
             return "True"
         if s is False:
@@ -74,6 +77,10 @@ class _Compiler:
         unknown = set(s) - KNOWN
         if unknown:
             raise Unsupported(f"keywords {sorted(unknown)}")
+        if not exact:
+            strict = self.strict_scalar(s, x)
+            if strict is not None:
+                return strict
         parts: list[str] = []
         if "type" in s:
             types = s["type"] if isinstance(s["type"], list) else [s["type"]]
@@ -81,25 +88,31 @@ class _Compiler:
                 raise Unsupported(f"type {s['type']!r}")
             parts.append("(" + " or ".join(_TYPES[t].format(x=x) for t in types) + ")")
         obj: list[str] = []
-        if "required" in s:
-            obj.append(f"{self.name(frozenset(s['required']))}.issubset({x})")
         props = s.get("properties", {})
+        required = frozenset(s.get("required", ()))
+        closed = s.get("additionalProperties") is False
+        if closed and required == frozenset(props):  # exactly these keys (one comparison of the key view)
+            obj.append(f"{x}.keys() == {self.name(required)}")
+        elif required:
+            obj.append(f"{x}.keys() >= {self.name(required)}")
         for k, sub in props.items():
             e = self.expr(sub, f"{x}[{k!r}]")
             if e != "True":
-                obj.append(f"({k!r} not in {x} or {e})")
+                obj.append(e if k in required else f"({k!r} not in {x} or {e})")
         if "additionalProperties" in s:
             extra = s["additionalProperties"]
             known = self.name(frozenset(props))
             if extra is False:
-                obj.append(f"{known}.issuperset({x})")
+                if required != frozenset(props):
+                    obj.append(f"{x}.keys() <= {known}")
             else:
                 v = self.var()
                 e = self.expr(extra, f"{x}[{v}]")
                 if e != "True":
                     obj.append(f"all({e} for {v} in {x} if {v} not in {known})")
         if obj:
-            parts.append(f"(type({x}) is not dict or ({' and '.join(obj)}))")
+            parts.append(f"({' and '.join(obj)})" if s.get("type") == "object" else
+                         f"(type({x}) is not dict or ({' and '.join(obj)}))")
         arr: list[str] = []
         if "minItems" in s:
             arr.append(f"len({x}) >= {int(s['minItems'])}")
@@ -108,12 +121,12 @@ class _Compiler:
         if "items" in s:
             if not isinstance(s["items"], dict | bool):
                 raise Unsupported("items as an array")
-            v = self.var()
-            e = self.expr(s["items"], v)
+            e = self.items(s["items"], x)
             if e != "True":
-                arr.append(f"all({e} for {v} in {x})")
+                arr.append(e)
         if arr:
-            parts.append(f"(type({x}) is not list or ({' and '.join(arr)}))")
+            parts.append(f"({' and '.join(arr)})" if s.get("type") == "array" else
+                         f"(type({x}) is not list or ({' and '.join(arr)}))")
         num: list[str] = []
         for key, op in (("minimum", ">="), ("maximum", "<=")):
             if key in s:
@@ -136,9 +149,62 @@ class _Compiler:
                 else:
                     parts.append(f"any(_same({x}, _v) for _v in {self.name(tuple(values))})")
         if "oneOf" in s:
-            subs = [self.expr(sub, x) for sub in s["oneOf"]]
+            subs = [self.expr(sub, x, exact=True) for sub in s["oneOf"]]
             parts.append("(" + " + ".join(f"bool({e})" for e in subs) + " == 1)")
         return " and ".join(parts) if parts else "True"
+
+
+    def strict_scalar(self, s: dict, x: str) -> str | None:
+        """The short form of a scalar's schema (a type with bounds, or an enum or const of scalars) that
+        accepts only the exact Python types: valid instances of it are valid (not every valid one passes)."""
+        keys = set(s) - ANNOTATIONS
+        if keys <= {"type", "minimum", "maximum"} and s.get("type") in ("integer", "number"):
+            bounds = [s[k] for k in ("minimum", "maximum") if k in s]
+            if any(isinstance(b, bool) or not isinstance(b, int | float) or not math.isfinite(b) for b in bounds):
+                return None
+            test = f"type({x}) is int" if s["type"] == "integer" else f"type({x}) in {self.name(frozenset({int, float}))}"
+            lo, hi = s.get("minimum"), s.get("maximum")
+            rng = (f"{lo!r} <= {x} <= {hi!r}" if lo is not None and hi is not None else
+                   f"{x} >= {lo!r}" if lo is not None else f"{x} <= {hi!r}" if hi is not None else "")
+            return f"({test} and {rng})" if rng else f"({test})"
+        if keys <= {"enum", "const"} and len(keys) == 1:
+            values = s["enum"] if "enum" in s else [s["const"]]
+            if not isinstance(values, list) or not values or any(isinstance(v, dict | list) for v in values):
+                return None
+            types = frozenset(type(v) for v in values)
+            return f"(type({x}) in {self.name(types)} and {x} in {self.name(frozenset(values))})"
+        return None
+
+    def items(self, sub: Any, x: str) -> str:
+        """Every item of the list `x` valid against `sub`: the scalar cases in C (the set of the items' types,
+        min and max), the rest item by item."""
+        if isinstance(sub, dict) and set(sub) <= ANNOTATIONS | {"type", "minimum", "maximum", "enum"} \
+                and isinstance(sub.get("type"), str) and sub["type"] in _ITEM_TYPES:
+            types, parts = self.name(_ITEM_TYPES[sub["type"]]), []
+            parts.append(f"set(map(type, {x})) <= {types}")
+            bounds = [(k, sub[k]) for k in ("minimum", "maximum") if k in sub]
+            if bounds and sub["type"] not in ("integer", "number"):
+                bounds = None
+            if "enum" in sub:
+                values = sub["enum"]
+                if sub["type"] != "string" or not isinstance(values, list) or not all(type(v) is str for v in values):
+                    bounds = None
+                else:
+                    parts.append(f"{self.name(frozenset(values))}.issuperset({x})")
+            if bounds is not None and all(isinstance(b, int | float) and not isinstance(b, bool)
+                                          and math.isfinite(b) for _, b in bounds):
+                parts += [f"{'min' if k == 'minimum' else 'max'}({x}) {'>=' if k == 'minimum' else '<='} {b!r}"
+                          for k, b in bounds]
+                return f"(not {x} or ({' and '.join(parts)}))"
+        v = self.var()
+        e = self.expr(sub, v)
+        return "True" if e == "True" else f"all({e} for {v} in {x})"
+
+
+# The types an item may have, for the checks of a whole list at once: only the exact Python types
+# (an integral float, valid as a JSON `integer`, goes to the slow path, which accepts it)
+_ITEM_TYPES = {"integer": frozenset({int}), "number": frozenset({int, float}), "string": frozenset({str}),
+               "boolean": frozenset({bool}), "null": frozenset({type(None)})}
 
 
 def compile_schema(schema: dict) -> Callable[[Any], bool] | None:
