@@ -109,6 +109,8 @@ def cmd_run(args) -> int:
         raise UsageError(f"rig run: --out {out}: the log must be a .mcap file")
     methods = sc.learning.methods
     comparison = len(methods) > 1
+    # the PNGs are drawn by a child started now: matplotlib's import and first figure overlap the run
+    plotter = plots.BackgroundPlotter() if not args.no_log else None
     console = Console(stderr=False)
     results = []
     curves = []   # the curve collector of each run
@@ -137,13 +139,13 @@ def cmd_run(args) -> int:
             res.summary["rrd"] = str(rrd)
         if res.log_path is not None:  # the PNG next to each log (rig/view/plots.py), from the run's messages
             try:
-                res.summary["png"] = str(plots.plot_curves(reporter.curves.curves(res.log_path, sc.name, method),
-                                                           plots.png_path_for(res.log_path)))
+                res.summary["png"] = str(plotter.plot_curves(reporter.curves.curves(res.log_path, sc.name, method),
+                                                             plots.png_path_for(res.log_path)))
             except plots.PlotError as e:
                 console.print(f"[yellow]no plot: {e}[/yellow]")
     if comparison and all(r.log_path is not None for r in results):
         try:
-            comparison_png = plots.plot_comparison_curves(
+            comparison_png = plotter.plot_comparison_curves(
                 [c.curves(r.log_path, sc.name, r.method) for c, r in zip(curves, results, strict=True)],
                 out.with_name(f"{out.stem}-comparison.png"))
         except plots.PlotError as e:
@@ -151,6 +153,8 @@ def cmd_run(args) -> int:
         else:
             for r in results:
                 r.summary["comparison_png"] = str(comparison_png)
+    if plotter is not None:
+        plotter.close()
 
     for res in results:
         s = res.summary

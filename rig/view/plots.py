@@ -209,3 +209,110 @@ def plot_comparison_curves(curves: list[Curves], png_path: str | os.PathLike) ->
 
 
 # ---- CLI -------------------------------------------------------------------------------------------------
+
+
+class BackgroundPlotter:
+    """Draws the PNGs in a forked child process. Started before a run, the child imports matplotlib and
+    draws a warm-up figure in memory (about 1.5 s of CPU: the import, the font, the Agg renderer's first
+    figure) on the other core while the run goes on; when the run ends the curves are sent to it and the
+    command waits for the PNG, which is then drawn by the code plot_curves runs in process, so its bytes are
+    the same. Without fork (or when the child is gone) the PNG is drawn in process."""
+
+    def __init__(self) -> None:
+        self._pid = 0
+        self._send = self._receive = None
+        if not hasattr(os, "fork"):
+            return
+        jobs_r, jobs_w = os.pipe()
+        results_r, results_w = os.pipe()
+        pid = os.fork()
+        if pid == 0:  # the child: warm up, then one job at a time until the pipe closes
+            os.close(jobs_w)
+            os.close(results_r)
+            _plotter_child(jobs_r, results_w)
+        os.close(jobs_r)
+        os.close(results_w)
+        self._pid = pid
+        self._send, self._receive = os.fdopen(jobs_w, "wb"), os.fdopen(results_r, "rb")
+
+    def _job(self, kind: str, curves, png_path: str | os.PathLike) -> Path:
+        import pickle
+        if self._send is not None:
+            try:
+                pickle.dump((kind, curves, os.fspath(png_path)), self._send)
+                self._send.flush()
+                ok, value = pickle.load(self._receive)
+            except (OSError, EOFError, pickle.PickleError):
+                self.close()   # the child is gone: draw here
+            else:
+                if not ok:
+                    raise PlotError(value)
+                return Path(value)
+        return plot_curves(curves, png_path) if kind == "one" else plot_comparison_curves(curves, png_path)
+
+    def plot_curves(self, c: Curves, png_path: str | os.PathLike) -> Path:
+        return self._job("one", c, png_path)
+
+    def plot_comparison_curves(self, curves: list[Curves], png_path: str | os.PathLike) -> Path:
+        return self._job("comparison", curves, png_path)
+
+    def close(self) -> None:
+        for f in (self._send, self._receive):
+            if f is not None:
+                try:
+                    f.close()
+                except OSError:
+                    pass
+        self._send = self._receive = None
+        if self._pid:  # every PNG asked for is written (each job waits for its reply): the child is not needed
+            import signal
+            try:
+                os.kill(self._pid, signal.SIGKILL)
+                os.waitpid(self._pid, 0)
+            except (ProcessLookupError, ChildProcessError):
+                pass
+            self._pid = 0
+
+    def __del__(self) -> None:  # a command that raised: the child is ended and reaped
+        self.close()
+
+    def __enter__(self) -> BackgroundPlotter:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+def _plotter_child(jobs_fd: int, results_fd: int) -> None:
+    """BackgroundPlotter's child: never returns (os._exit), whatever happens."""
+    import io
+    import pickle
+    import signal
+    code = 0
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C: the parent draws no PNG anyway
+        os.nice(5)  # the run (the user's wait) first
+        fig, axes = _figure()  # the warm-up: the same figure as plot_curves', drawn to memory
+        _draw(axes, Curves("warm-up", "", [1, 2], [0, 1], [1, 2], [2], [3], [True], 3, None, []), DEFAULT_COLOR)
+        for ax in axes:
+            ax.legend(loc="upper right", fontsize=8)
+        fig.savefig(io.BytesIO(), format="png", metadata=PNG_METADATA)
+        with os.fdopen(jobs_fd, "rb") as jobs, os.fdopen(results_fd, "wb") as results:
+            while True:
+                try:
+                    kind, curves, png = pickle.load(jobs)
+                except EOFError:
+                    break
+                try:
+                    out = (plot_curves(curves, png) if kind == "one" else plot_comparison_curves(curves, png))
+                    reply = (True, str(out))
+                except PlotError as e:
+                    reply = (False, str(e))
+                except Exception as e:  # noqa: BLE001 - reported as a plot that could not be made
+                    reply = (False, f"{png}: cannot draw the plot ({type(e).__name__}: {e})")
+                pickle.dump(reply, results)
+                results.flush()
+    except BaseException:  # noqa: BLE001 - the parent then draws in process
+        code = 1
+    finally:
+        os._exit(code)

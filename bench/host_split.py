@@ -1,0 +1,132 @@
+"""Where the CPU of a learning step goes, with logging on: the rig's own Python (link, frame coding, world,
+judge, messages, MCAP, progress) against the emulator's share (the compiled loop and the emulated board's
+Python host side), per learning step.
+
+    nice .venv/bin/python bench/host_split.py [SCENARIO] [--repeat N]
+
+One warm-up run, then --repeat timed runs with logging (the best counts): the CPU of the whole run and the
+CPU inside the compiled loop (Core.run, timed around each call). The same run under cProfile then splits the
+rest by module (each function's own time, tottime); the profile's shares are scaled to the timed run's
+CPU outside the loop (cProfile slows the Python it measures, not the loop). Target (issue 22): the rig's
+side at most 40 us of CPU per learning step.
+"""
+
+from __future__ import annotations
+
+import argparse
+import cProfile
+import pstats
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from emulator.core import Core  # noqa: E402
+from rig.run.runner import RunOptions, run_scenario  # noqa: E402
+from rig.world.scenario import load_scenario  # noqa: E402
+
+DEFAULT_SCENARIO = ROOT / "scenarios" / "paper-10x10-four-obstacles.yaml"
+TARGET_US = 40.0
+# (group, path fragment): the first that matches a function's file names its group
+GROUPS = (
+    ("emulator: host side (emulator/*.py, the emu:// port)", "/emulator/"),
+    ("link (rig/board/link.py, connection.py, pyserial)", "/rig/board/link.py"),
+    ("link (rig/board/link.py, connection.py, pyserial)", "/rig/board/connection.py"),
+    ("link (rig/board/link.py, connection.py, pyserial)", "/serial/"),
+    ("frame coding (rig/board/protocol.py)", "/rig/board/protocol.py"),
+    ("world (rig/world/)", "/rig/world/"),
+    ("judge (rig/judge/)", "/rig/judge/"),
+    ("messages (rig/run/runner.py)", "/rig/run/"),
+    ("MCAP log (rig/log/: JSON, records, zstd, Foxglove mirror)", "/rig/log/"),
+    ("MCAP log (rig/log/: JSON, records, zstd, Foxglove mirror)", "/foxglove/"),
+    ("MCAP log (rig/log/: JSON, records, zstd, Foxglove mirror)", "/zstandard/"),
+    ("progress (rig run's reporter: the bar's fields, the PNG's curves)", "/rig/cli/"),
+    ("progress (rig run's reporter: the bar's fields, the PNG's curves)", "/rig/view/"),
+    ("progress (rig run's reporter: the bar's fields, the PNG's curves)", "/rich/"),
+)
+OTHER = "other (builtins called from these, numba dispatch, ...)"
+
+
+def timed_run(sc, tmp: Path, tag: str, reporter) -> tuple[float, float, int]:
+    """(CPU s of the run, CPU s inside Core.run, learning steps)."""
+    inside = 0.0
+    run = Core.run
+
+    def timed(self, *args, **kwargs):
+        nonlocal inside
+        c = time.process_time()
+        try:
+            return run(self, *args, **kwargs)
+        finally:
+            inside += time.process_time() - c
+
+    Core.run = timed
+    try:
+        c0 = time.process_time()
+        res = run_scenario(sc, sc.learning.methods[-1], RunOptions(out=tmp / f"{tag}.mcap"), reporter)
+        cpu = time.process_time() - c0
+    finally:
+        Core.run = run
+    return cpu, inside, res.summary["steps"]
+
+
+def groups(prof: cProfile.Profile) -> dict[str, float]:
+    totals: dict[str, float] = {}
+    for (filename, _line, fn), (_cc, _nc, tt, _ct, _callers) in pstats.Stats(prof).stats.items():
+        if fn == "run" and filename.endswith("/emulator/core.py"):
+            continue  # the compiled loop, timed on its own
+        group = OTHER
+        for name, needle in GROUPS:
+            if needle in filename:
+                group = name
+                break
+        totals[group] = totals.get(group, 0.0) + tt
+    return totals
+
+
+def cli_reporter():
+    """`rig run`'s reporter (progress bar and PNG curves), its bar disabled as without a terminal."""
+    from rich.progress import Progress
+
+    from rig.cli.run import RichReporter
+    from rig.view.plots import CurveCollector
+    return RichReporter(Progress(disable=True), "split", curves=CurveCollector())
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenario", nargs="?", default=str(DEFAULT_SCENARIO))
+    ap.add_argument("--repeat", type=int, default=2)
+    a = ap.parse_args()
+    sc = load_scenario(a.scenario)
+    with tempfile.TemporaryDirectory(prefix="rig-split-") as d:
+        tmp = Path(d)
+        timed_run(sc, tmp, "warm", cli_reporter())
+        cpu, inside, steps = min(timed_run(sc, tmp, f"t{i}", cli_reporter()) for i in range(a.repeat))
+        prof = cProfile.Profile()
+        prof.enable()
+        _, prof_inside, _ = timed_run(sc, tmp, "prof", cli_reporter())
+        prof.disable()
+    shares = groups(prof)
+    python = cpu - inside
+    total_profiled = sum(shares.values())
+    per = {g: 1e6 * python * v / total_profiled / steps for g, v in shares.items()}
+    emu_host = per.pop(GROUPS[0][0], 0.0)
+    print(f"{sc.name}: {steps} learning steps, logging on; CPU {cpu:.2f} s (best of {a.repeat}), "
+          f"of which the compiled loop {inside:.2f} s")
+    print(f"  emulator: compiled loop              {1e6 * inside / steps:7.1f} us per learning step")
+    print(f"  emulator: {GROUPS[0][0][10:]:28s} {emu_host:7.1f} us")
+    rig = 0.0
+    for g, us in sorted(per.items(), key=lambda kv: -kv[1]):
+        print(f"  rig: {g:56s} {us:7.1f} us")
+        rig += us
+    print(f"the rig's own Python: {rig:.1f} us per learning step (target {TARGET_US:.0f}): "
+          f"{'PASS' if rig <= TARGET_US else 'FAIL'}; the emulator's share {1e6 * inside / steps + emu_host:.1f} us")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
