@@ -73,17 +73,35 @@ def timed_run(sc, tmp: Path, tag: str, reporter) -> tuple[float, float, int]:
     return cpu, inside, res.summary["steps"]
 
 
+def _group(filename: str) -> str:
+    for name, needle in GROUPS:
+        if needle in filename:
+            return name
+    return OTHER
+
+
+def _is_loop(func: tuple[str, int, str]) -> bool:
+    """Core.run (the compiled loop) or timed_run's timer around it (cProfile charges the loop's time to the
+    next builtin call there, the clock's)."""
+    return ((func[2] == "run" and func[0].endswith("/emulator/core.py"))
+            or (func[2] == "timed" and func[0] == __file__))
+
+
 def groups(prof: cProfile.Profile) -> dict[str, float]:
+    """Own time (tottime) per group; a builtin's (a C function: orjson, zstd, struct, a numba dispatch) goes
+    to the group of the Python function that called it, and what Core.run calls (the compiled loop) to none."""
     totals: dict[str, float] = {}
-    for (filename, _line, fn), (_cc, _nc, tt, _ct, _callers) in pstats.Stats(prof).stats.items():
-        if fn == "run" and filename.endswith("/emulator/core.py"):
-            continue  # the compiled loop, timed on its own
-        group = OTHER
-        for name, needle in GROUPS:
-            if needle in filename:
-                group = name
-                break
-        totals[group] = totals.get(group, 0.0) + tt
+    for func, (_cc, _nc, tt, _ct, callers) in pstats.Stats(prof).stats.items():
+        if _is_loop(func):
+            continue
+        if func[0] == "~" and callers:  # a builtin: split by caller
+            for caller, (_n, _c, ctt, _cct) in callers.items():
+                if not _is_loop(caller):
+                    g = _group(caller[0])
+                    totals[g] = totals.get(g, 0.0) + ctt
+            continue
+        g = _group(func[0])
+        totals[g] = totals.get(g, 0.0) + tt
     return totals
 
 

@@ -193,9 +193,12 @@ def _markdown_table(rows: list[tuple[str, ...]], head: tuple[str, ...]) -> str:
     return "\n".join(out)
 
 
-# Rows of a per-step or text entity are sent in batches of this many (one send_columns each), so a long log's
-# conversion holds one batch per entity, not the whole log; a log with fewer rows sends each entity once.
-BATCH_ROWS = 1 << 17
+# Rows of a per-step or text entity are sent in batches of this many (one send_columns each, then a flush to
+# the file), so a long log's conversion holds one batch per entity, not the whole log: with rerun, numpy and
+# matplotlib loaded (~110 MB), the 16x16 log of bench/log_read_speed.py peaked at 354 MB with 2^17 rows a
+# batch, 206 MB with 2^14, 195 MB with 2^12 (and its Q tables spilled to a file). A log with fewer rows sends
+# each entity once.
+BATCH_ROWS = 1 << 12
 
 
 class _Batch:
@@ -203,8 +206,9 @@ class _Batch:
     sent when BATCH_ROWS are in. The rows at the batch's last log time wait for the next batch: a SENSOR
     frame logged after them at the same time still counts for their step."""
 
-    def __init__(self, send, *fields: str):
+    def __init__(self, send, flushed, *fields: str):
         self.send = send  # send(columns: dict field -> list of values) for rows in log-time order
+        self.flushed = flushed  # after a batch sent before the end: the recording's flush
         self.fields = fields
         self.cols: dict[str, list] = {f: [] for f in fields}
         self.times = self.cols["t"]
@@ -229,6 +233,8 @@ class _Batch:
         for c in self.cols.values():
             del c[:n]
         self.send(part)
+        if not final:
+            self.flushed()
 
 
 def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> ConversionStats:
@@ -336,11 +342,11 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
     def text_log(entity: str):
         def send(c: dict[str, list]) -> None:
             columns(entity, tl.columns(c["t"]), rr.TextLog.columns(text=c["text"], level=c["level"]), len(c["t"]))
-        return _Batch(send, "t", "text", "level")
+        return _Batch(send, rec.flush, "t", "text", "level")
 
     moving = bool(wmap["moving"])
-    states = _Batch(send_states, "t", "episode", "row", "col", "learn", "heading", "energy", "moving")
-    actions = _Batch(send_actions, "t", "step_cycles")
+    states = _Batch(send_states, rec.flush, "t", "episode", "row", "col", "learn", "heading", "energy", "moving")
+    actions = _Batch(send_actions, rec.flush, "t", "step_cycles")
     texts = {M.RIG_LOG.topic: text_log("/log/rig"), M.POWER.topic: text_log("/log/power"),
              M.SERIAL_TX.topic: text_log("/log/serial/tx"), M.SERIAL_RX.topic: text_log("/log/serial/rx")}
     # per episode: kept to the end (a few numbers an episode; the learning path a cell per step)
@@ -348,7 +354,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
                                   "battery_cycle": []}
     paths: dict[int, array] = {}  # learning episode -> its cells
     path_times: dict[int, int] = {}  # learning episode -> the time of its last world state
-    qs: list[tuple[int, int, np.ndarray, list[int]]] = []  # (time, episode, max Q per cell, greedy action per cell)
+    qs = _QTables(width * height)
     evals: list[L.LogMessage] = []
     stats: list[L.LogMessage] = []
     expectations: list[dict] = []
@@ -388,8 +394,7 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
                 for k, col in summaries.items():
                     col.append(t if k == "t" else d[k])
             elif topic == M.Q_TABLE.topic:
-                q = np.asarray(d["q"], dtype=np.float64).reshape(height, width, P.N_ACTIONS) / Q_ONE
-                qs.append((t, d["episode"], q.max(axis=2), d["greedy"]))
+                qs.add(t, d["episode"], d["q"], d["greedy"])
             elif topic == M.EVALUATION.topic:
                 evals.append(m)
             elif topic == M.EEPROM_STATS.topic:
@@ -412,33 +417,34 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
                               ("battery_cycle", "battery_cycle")):
             curve(f"/curves/episode/{entity}", tl.columns(times, None, eps, EPISODE_ONLY), summaries[field])
     _episode_paths(tl, paths, path_times, columns, width)
-    if qs:
-        times = [x[0] for x in qs]
-        eps = [x[1] for x in qs]
-        best = np.stack([x[2] for x in qs])
+    if qs.count:
         obstacles = {r * width + c for r, c in wmap["obstacles"]}
         free = [c for c in range(width * height) if c not in obstacles]
-        lo, hi = float(best.min()), float(best.max())
-        heat = _viridis(best, lo, hi)
-        for r, c in wmap["obstacles"]:
-            heat[:, r, c] = COLOR_OBSTACLE[:3]
+        lo, hi = qs.lo / Q_ONE, qs.hi / Q_ONE
         fmt = rr.components.ImageFormat(width=width, height=height, color_model="RGB", channel_datatype="U8")
         static("/q/heatmap", rr.Image.from_fields(format=fmt, draw_order=DRAW_HEAT))
-        columns("/q/heatmap", tl.columns(times, None, eps),
-                rr.Image.columns(buffer=heat.reshape(len(qs), -1)), len(qs))
         origins = np.array([_centre(c, width) for c in free], dtype=np.float32)
-        vec = np.array([[P.DIRECTIONS[x[3][c]][::-1] for c in free] for x in qs],
-                       dtype=np.float32).reshape(-1, 2) * ARROW_LENGTH
-        columns("/q/policy", tl.columns(times, None, eps),
-                rr.Arrows2D.columns(origins=np.tile(origins, (len(qs), 1)), vectors=vec,
-                                    colors=np.tile(np.array(COLOR_POLICY, np.uint8), (len(qs) * len(free), 1)))
-                .partition([len(free)] * len(qs)), len(qs))
-        curve("/curves/episode/max_q", tl.columns(times, None, eps, EPISODE_ONLY), best.reshape(len(qs), -1).max(axis=1))
+        directions = np.array([d[::-1] for d in P.DIRECTIONS], dtype=np.float32)
+        for times, eps, best_raw, greedy in qs.batches():
+            n = len(times)
+            best = (best_raw.astype(np.float64) / Q_ONE).reshape(n, height, width)
+            heat = _viridis(best, lo, hi)
+            for r, c in wmap["obstacles"]:
+                heat[:, r, c] = COLOR_OBSTACLE[:3]
+            columns("/q/heatmap", tl.columns(times, None, eps), rr.Image.columns(buffer=heat.reshape(n, -1)), n)
+            vec = directions[greedy[:, free].astype(np.intp)].reshape(-1, 2) * ARROW_LENGTH
+            columns("/q/policy", tl.columns(times, None, eps),
+                    rr.Arrows2D.columns(origins=np.tile(origins, (n, 1)), vectors=vec,
+                                        colors=np.tile(np.array(COLOR_POLICY, np.uint8), (n * len(free), 1)))
+                    .partition([len(free)] * n), n)
+            curve("/curves/episode/max_q", tl.columns(times, None, eps, EPISODE_ONLY), best.reshape(n, -1).max(axis=1))
+            rec.flush()
         # the last table, static: the Q view shows it whatever the time cursor
         static("/q/final/heatmap", rr.Image(heat[-1], color_model="RGB", draw_order=DRAW_HEAT))
         static("/q/final/policy", rr.Arrows2D(origins=origins, vectors=vec[-len(free):] if free else np.zeros((0, 2)),
                                               colors=COLOR_POLICY, draw_order=DRAW_ARROWS))
         static("/q/range", rr.TextDocument(f"heat map: max Q over actions, {lo:.3f} (dark) .. {hi:.3f} (yellow)"))
+    qs.close()
 
     if evals:
         times = [m.log_time for m in evals]
@@ -485,6 +491,45 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike) -> Co
     rec.disconnect()
     os.replace(tmp, rrd_path)
     return ConversionStats(rrd_path, sorted(rows), rows, rec.get_recording_id() or "")
+
+
+Q_BATCH_TABLES = 1024  # Q tables colored and sent at a time (a 16x16 table: 768 bytes of image, 256 arrows)
+
+
+class _QTables:
+    """The Q tables of a log, a few bytes a cell each (the largest raw Q of the cell, int16, and its greedy
+    action, int8) in a temporary file: their colour scale (the smallest and the largest Q of them all) is known
+    only at the end, and a soak's 10^5 tables would not fit the conversion's memory."""
+
+    def __init__(self, cells: int):
+        self.cells = cells
+        self.count = 0
+        self.lo = self.hi = 0
+        self.times, self.episodes = array("q"), array("q")
+        self._file = tempfile.TemporaryFile(prefix="rig-view-q-")
+
+    def add(self, t: int, episode: int, q: list[int], greedy: list[int]) -> None:
+        best = np.asarray(q, dtype=np.int16).reshape(self.cells, P.N_ACTIONS).max(axis=1)
+        lo, hi = int(best.min()), int(best.max())
+        self.lo, self.hi = (lo, hi) if not self.count else (min(self.lo, lo), max(self.hi, hi))
+        self._file.write(best.tobytes() + np.asarray(greedy, dtype=np.int8).tobytes())
+        self.times.append(t)
+        self.episodes.append(episode)
+        self.count += 1
+
+    def batches(self):
+        """(times, episodes, best raw Q (n, cells), greedy (n, cells)) Q_BATCH_TABLES tables at a time."""
+        self._file.seek(0)
+        row = self.cells * 3
+        for i in range(0, self.count, Q_BATCH_TABLES):
+            n = min(Q_BATCH_TABLES, self.count - i)
+            raw = np.frombuffer(self._file.read(n * row), dtype=np.uint8).reshape(n, row)
+            best = raw[:, :self.cells * 2].copy().view(np.int16)
+            greedy = raw[:, self.cells * 2:].copy().view(np.int8)
+            yield list(self.times[i:i + n]), list(self.episodes[i:i + n]), best, greedy
+
+    def close(self) -> None:
+        self._file.close()
 
 
 # heading -> the arrow's (x, y) per unit length (P.DIRECTIONS is (row, col))
