@@ -213,8 +213,8 @@ def plot_comparison_curves(curves: list[Curves], png_path: str | os.PathLike) ->
 
 class BackgroundPlotter:
     """Draws the PNGs in a forked child process. Started before a run, the child imports matplotlib and
-    draws a warm-up figure in memory (about 1.5 s of CPU: the import, the font, the Agg renderer's first
-    figure) on the other core while the run goes on; when the run ends the curves are sent to it and the
+    makes a figure (0.74 s of the 1.27 s a PNG of the 10x10 run took in process) on the other core while the
+    run goes on; when the run ends the curves are sent to it and the
     command waits for the PNG, which is then drawn by the code plot_curves runs in process, so its bytes are
     the same. Without fork (or when the child is gone) the PNG is drawn in process."""
 
@@ -285,18 +285,14 @@ class BackgroundPlotter:
 
 def _plotter_child(jobs_fd: int, results_fd: int) -> None:
     """BackgroundPlotter's child: never returns (os._exit), whatever happens."""
-    import io
     import pickle
     import signal
     code = 0
     try:
         signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C: the parent draws no PNG anyway
         os.nice(5)  # the run (the user's wait) first
-        fig, axes = _figure()  # the warm-up: the same figure as plot_curves', drawn to memory
-        _draw(axes, Curves("warm-up", "", [1, 2], [0, 1], [1, 2], [2], [3], [True], 3, None, []), DEFAULT_COLOR)
-        for ax in axes:
-            ax.legend(loc="upper right", fontsize=8)
-        fig.savefig(io.BytesIO(), format="png", metadata=PNG_METADATA)
+        _figure()  # the warm-up: matplotlib imported, a figure made (0.74 s of the 1.27 s a PNG took in
+        # process; drawing a figure first as well did not make the next one faster: 0.53 s against 0.51)
         with os.fdopen(jobs_fd, "rb") as jobs, os.fdopen(results_fd, "wb") as results:
             while True:
                 try:
