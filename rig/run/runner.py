@@ -238,7 +238,8 @@ class Runner:
 
     # ---- one episode or evaluation ----
     def drive(self, phase: str, step_limit: int) -> tuple[str, int, list[int], int, int]:
-        """Drive the robot from the start until the goal, the step limit or a spent battery.
+        """Drive the robot from the start until the goal, the step limit or a spent battery (or, learning, a
+        reset of the robot: resynchronised, ended_by "reset", the counts of the moves made before it).
         Returns (ended_by, moves, path cells, collisions, reward sum)."""
         w = self.world
         w.begin_episode()
@@ -269,7 +270,15 @@ class Runner:
                 log(sensors_topic, t_send, body)
             judge_sensors(body)
             before_steps = coils.motor_steps() if coils is not None else None
-            action, mode, reward, step_cycles = sensor(cell, prox, flags, energy)
+            try:
+                action, mode, reward, step_cycles = sensor(cell, prox, flags, energy)
+            except RobotReset as e:
+                if not learning:
+                    raise
+                # the moves, bumps and rewards before the reset happened: the episode's summary counts them,
+                # as the run's collision count does
+                self.resync(e)
+                return "reset", moves, path, collisions, reward_sum
             t_ack = now_ns()
             body = {"episode": episode, "step": moves, "phase": phase, "action": action,
                     "action_name": direction_names[action] if action < P.N_ACTIONS else "none", "mode": mode,
@@ -416,11 +425,7 @@ class Runner:
             self.episode += 1
             self.rep.episode_started(self.episode, rs.episodes)
             t0 = self.link.now_s()
-            try:
-                ended, moves, _path, collisions, reward_sum = self.drive(M.LEARN, rs.step_limit)
-            except RobotReset as e:
-                self.resync(e)
-                ended, moves, collisions, reward_sum = "reset", 0, 0, 0
+            ended, moves, _path, collisions, reward_sum = self.drive(M.LEARN, rs.step_limit)
             if ended in ("goal", "step_limit"):
                 self.tally.episode_end(moves, ended == "goal")
                 self.saved_tally = copy.deepcopy(self.tally)  # the robot writes its statistics now
