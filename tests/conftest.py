@@ -4,12 +4,27 @@ repository root on sys.path and no test inserts a path itself."""
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
 
+from tests.support.ci import TOOLS, ci_failure
 from tests.support.synthlog import write_synthetic_log
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    """CI=true: a test marked sdcc or ucsim that skipped (a skipif marker, or pytest.skip inside it) while its
+    tool is missing is a failure, with a message naming the tool (tests/support/ci.py)."""
+    outcome = yield
+    report = outcome.get_result()
+    if report.skipped:
+        message = ci_failure((m for m in TOOLS if item.get_closest_marker(m)), os.environ)
+        if message:
+            report.outcome = "failed"
+            report.longrepr = message
 
 
 @pytest.fixture

@@ -466,15 +466,22 @@ def test_idle_fast_forward_matches_stepping_idle_cycles():
     assert fast.instructions < 100_003 // 250 * 6   # asleep between ticks: few instructions ran
 
 
-def test_idle_fast_forward_is_cheap():
-    import time
-
+def test_idle_fast_forward_sleeps_between_ticks_for_long_emulated_spans():
+    """54 s of emulated time, 200 000 ticks: the CPU wakes once per tick and runs exactly the tick's
+    instructions (no instruction executes while idle), and the span ends at the cycle asked for. What the
+    fast-forward saves in host time is measured by bench/idle_fast_forward.py, not asserted here."""
     core = make(IDLE_PROGRAM)
-    core.run(100)
-    t = time.perf_counter()
-    core.run(NO_LIMIT, until_cycle=50_000_000)      # 54 s of emulated time, 200 000 ticks
-    assert time.perf_counter() - t < 1.0
-    assert core.iram[7] == ((50_000_000 - 20) // 250) & 0xFF
+    assert core.run(NO_LIMIT, until_cycle=1_000) == STOP_CYCLE   # set up, asleep between two ticks
+    start_cycles, start_instructions, ticks_before = core.cycles, core.instructions, int(core.iram[6])
+    assert core.idle
+    until = 50_000_000
+    assert core.run(NO_LIMIT, until_cycle=until) == STOP_CYCLE
+    ticks = (until - 20) // 250 - (start_cycles - 20) // 250   # timer 0 overflows every 250 cycles
+    assert core.iram[7] == ((until - 20) // 250) & 0xFF
+    assert core.iram[6] == (ticks_before + ticks) & 0xFF       # one wake-up (INC R6) per tick
+    # per tick: INC R7, RETI (the handler), INC R6, SJMP, ORL PCON (back to sleep)
+    assert core.instructions - start_instructions == 5 * ticks
+    assert until <= core.cycles < until + 4 and core.idle
 
 
 def test_power_down_stops_until_reset():

@@ -1,7 +1,16 @@
 """Stepper coil decoding: half steps both ways, full steps, release, illegal patterns and transitions."""
 
+from emulator import pins
 from emulator.devices.stepper import StepperDecoder
-from emulator.pins import HALF_STEP_SEQUENCE as SEQ
+
+# The half-step table of a unipolar stepper, written from docs/pin-map.md (coils A B C D on bits 0..3 of the
+# motor's nibble): one coil, then it and the next, then the next alone, ... (A, AB, B, BC, C, CD, D, DA).
+A, B, C, D = 0b0001, 0b0010, 0b0100, 0b1000
+SEQ = (A, A | B, B, B | C, C, C | D, D, D | A)
+
+
+def test_the_emulators_table_is_the_pin_maps():
+    assert pins.HALF_STEP_SEQUENCE == SEQ == (0b0001, 0b0011, 0b0010, 0b0110, 0b0100, 0b1100, 0b1000, 0b1001)
 
 
 def drive(decoder: StepperDecoder, patterns, start_cycle=100):

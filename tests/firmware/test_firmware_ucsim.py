@@ -4,8 +4,8 @@ sends its BOOT frame (cold start: reset cause POWER_ON), answers the host, and i
 uCsim's serial input (`-S in=FILE`) delivers the bytes of a file far apart in simulated time (it does not
 check the input at every cycle), so the gaps inside a frame exceed the 20 ms inter-byte timeout and the
 firmware answers the HELLO with NAK TRUNCATED (docs/protocol.md: such a frame is never acted on). The test
-accepts that or the ACK (a uCsim that delivers bytes promptly) but insists on exactly one well-formed answer
-for the frame sent.
+expects exactly that answer, every byte of it, from uCsim 0.6.4, and the ACK from a version listed as
+delivering promptly (PROMPT_DELIVERY).
 """
 
 from __future__ import annotations
@@ -27,6 +27,14 @@ IRAM_TOP = 0xFF
 MIN_STACK_HEADROOM = 16
 
 pytestmark = [pytest.mark.ucsim, pytest.mark.skipif(S51 is None, reason="uCsim (s51) not installed")]
+# uCsim versions whose `-S in=FILE` delivers a frame's bytes within the inter-byte timeout (none known yet)
+PROMPT_DELIVERY: frozenset[str] = frozenset()
+
+
+def ucsim_version() -> str:
+    out = subprocess.run([S51, "-version"], capture_output=True, text=True, timeout=30)
+    m = re.search(r"(\d+\.\d+\.\d+)", out.stdout + out.stderr)
+    return m.group(1) if m else "unknown"
 
 
 def run_ucsim(tmp_path: Path, host_bytes: bytes) -> tuple[list[P.Frame], str]:
@@ -47,13 +55,16 @@ def test_boots_and_answers_hello(tmp_path):
     assert (boot.type, boot.seq) == (P.T_BOOT, 0)
     assert boot.payload == bytes([P.FIRMWARE_VERSION_MAJOR, P.FIRMWARE_VERSION_MINOR, P.RESET_POWER_ON]), boot
     answers = frames[1:]
-    assert len(answers) == 1, f"expected one answer to the HELLO, got {answers}"
-    a = answers[0]
-    if a.type == P.T_ACK:
-        assert a.seq == 1 and a.payload == bytes([P.T_HELLO, 1, 0, P.RESET_POWER_ON, P.MODE_IDLE, 0]), a
+    version = ucsim_version()
+    if version in PROMPT_DELIVERY:
+        want = P.Frame(P.T_ACK, 1, bytes([P.T_HELLO, P.FIRMWARE_VERSION_MAJOR, P.FIRMWARE_VERSION_MINOR,
+                                          P.RESET_POWER_ON, P.MODE_IDLE, 0]))
     else:
-        # the bytes arrived with gaps above the inter-byte timeout: dropped, answered, never acted on
-        assert a.type == P.T_NAK and a.payload[1] == P.NAK_TRUNCATED, a
+        # uCsim 0.6.4 (and any version not known to deliver promptly): the byte after the SOF came later than
+        # the inter-byte timeout, so the frame was dropped after its SOF and answered NAK TRUNCATED with the
+        # type and SEQ it never received (0, 0); the rest of its bytes are then skipped (no SOF among them)
+        want = P.Frame(P.T_NAK, 0, bytes([0, P.NAK_TRUNCATED]))
+    assert answers == [want], f"uCsim {version}: the answer to the HELLO"
     m = re.search(r"Max value of stack pointer= 0x([0-9a-f]+)", log)
     assert m, "uCsim did not report the stack pointer"
     assert IRAM_TOP - int(m.group(1), 16) >= MIN_STACK_HEADROOM, f"stack reached 0x{m.group(1)}"

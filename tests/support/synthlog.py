@@ -17,7 +17,7 @@ from rig.board import protocol as P
 from rig.board.eeprom_layout import EEPROM_SIZE, Q_FRAC_BITS, SLOT_ADDRS, SLOT_HEADER_LEN
 from rig.board.link import LinkCounters
 from rig.board.mcu import CLOCK_HZ, STEP_BUDGET_CYCLES
-from rig.judge.judge import Judge, flag_names
+from rig.judge.judge import NOT_OBSERVABLE, flag_names
 from rig.log import channels as M
 from rig.world.grid import Tally, reward_from_energy
 from rig.world.scenario import parse_scenario
@@ -78,7 +78,11 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
     """Write a synthetic run log; returns its path. The faults make the matching expectation fail:
     stats_fault_at_episode makes the robot's EEPROM statistics miss one episode from then on,
     motor_fault_at_episode makes one move of that episode drive a wrong half-step count; lie_about names
-    expectations whose logged verdict is inverted (a rig that judged wrongly)."""
+    expectations whose logged verdict is inverted (a rig that judged wrongly).
+
+    The verdicts it logs are what this synthetic run knows of itself (the faults it injected, its own
+    evaluations, counts and cycles), written here without the rig's judge, so `rig check` re-judging the log
+    is compared with an independent record."""
     path = Path(path)
     sc = parse_scenario(scenario_text, "scenarios/synthetic-5x5.yaml")
     world = sc.world.make()
@@ -102,11 +106,11 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
     def qraw() -> list[int]:
         return [max(-32768, min(32767, round(v * Q_ONE))) for v in qf]
 
-    judge = Judge(sc.expect, rs.converged_after, coils_observed=board == "emulated")
+    truth = {"motion_faults": 0, "stats_mismatches": 0, "streak": 0, "streak_start": None, "converged": None,
+             "last_eval": None}  # what this run did, for the verdicts it logs
     with L.LogWriter(path, validate=validate) as w:
-        def emit(channel: M.Channel, t_ns: int, data: dict) -> None:  # logged and judged, like the runner
+        def emit(channel: M.Channel, t_ns: int, data: dict) -> None:
             w.message(channel.topic, t_ns, data)
-            judge.feed(channel.topic, t_ns, data)
 
         w.metadata(L.META_SCENARIO, {"name": sc.name, "path": str(sc.path), "text": sc.text, "sha256": sc.sha256,
                                      "method": method})
@@ -202,6 +206,7 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
                 motors[0] += delta[0]
                 motors[1] += delta[1]
                 ok = delta == exp
+                truth["motion_faults"] += not ok
                 emit(M.MOTORS, now(), {
                     "episode": episode, "step": moves + 1, "phase": phase, "left": motors[0], "right": motors[1],
                     "delta_left": delta[0], "delta_right": delta[1], "expected_left": exp[0],
@@ -223,6 +228,7 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
             robot["episodes"] -= stats_offset
             mism = [f"{k}: robot {robot[k]} != world {world_counts[k]}" for k in world_counts
                     if robot[k] != world_counts[k]]
+            truth["stats_mismatches"] += bool(mism)
             emit(M.EEPROM_STATS, now(), {"when": when, "battery_cycle": battery_cycle, "robot": robot,
                                                "world": world_counts, "match": not mism, "mismatches": mism})
 
@@ -256,9 +262,18 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
             if episode % rs.evaluate_every == 0:
                 t_ev = now()
                 ended, moves, eval_path, collisions, _ = drive("eval", rs.eval_step_limit)
-                passed = ended == "goal" and moves <= shortest
+                passed = ended == "goal" and moves <= shortest + (sc.expect.eval_path_within or 0)
                 converged = converged or passed
                 evaluations.append(passed)
+                # convergence: the first of converged_after passing evaluations in a row (docs/scenarios.md)
+                if passed:
+                    truth["streak_start"] = episode if truth["streak"] == 0 else truth["streak_start"]
+                    truth["streak"] += 1
+                else:
+                    truth["streak"], truth["streak_start"] = 0, None
+                if truth["converged"] is None and truth["streak"] >= rs.converged_after:
+                    truth["converged"] = truth["streak_start"]
+                truth["last_eval"] = (moves, passed, collisions)
                 emit(M.EVALUATION, now(), {
                     "index": len(evaluations), "after_episode": episode, "path": eval_path, "path_length": moves,
                     "shortest_path_length": shortest, "reached_goal": ended == "goal", "collisions": collisions,
@@ -292,18 +307,55 @@ def write_synthetic_log(path: str | Path, *, scenario_text: str = SCENARIO_TEXT,
         stats("end")
         end_image = image(end_slot, power_cycles + 1)
         w.attachment(M.EEPROM_END, now(), end_image)
-        judge.attachment(M.EEPROM_END, end_image)
-        expectations = judge.verdicts()
-        facts = judge.facts
-        for v in expectations:
-            emit(M.EXPECTATION, now(), {"name": v.name, "ok": v.ok != (v.name in lie_about), "detail": v.detail})
+        expectations = _verdicts(sc, board, truth, max_cycles, power_cycles, episode)
+        for name, ok, detail in expectations:
+            emit(M.EXPECTATION, now(), {"name": name, "ok": ok != (name in lie_about), "detail": detail})
+        last = truth["last_eval"]
         emit(M.RUN_SUMMARY, now(), {
             "scenario": sc.name, "method": method, "episodes": episode, "steps": tally.steps,
-            "robot_time_s": now() / 1e9, "converged_episode": facts.converged_episode, "converged_steps": None,
-            "converged_time_s": None, "eval_path_length": facts.last_eval[0] if facts.last_eval else None,
-            "shortest_path_length": shortest, "eval_collisions": facts.last_eval[2] if facts.last_eval else None,
+            "robot_time_s": now() / 1e9, "converged_episode": truth["converged"], "converged_steps": None,
+            "converged_time_s": None, "eval_path_length": last[0] if last else None,
+            "shortest_path_length": shortest, "eval_collisions": last[2] if last else None,
             "learning_collisions": tally.collisions, "power_cycles": power_cycles, "max_step_cycles": max_cycles,
-            "motor_faults": len(facts.motion_errors), "ok": all(v.ok for v in expectations),
-            "failed": [v.name for v in expectations if not v.ok], "link": LinkCounters().as_dict(), "line_faults": None})
+            "motor_faults": truth["motion_faults"], "ok": all(ok for _, ok, _ in expectations),
+            "failed": [name for name, ok, _ in expectations if not ok], "link": LinkCounters().as_dict(),
+            "line_faults": None})
         w.log(now(), L.LOG_INFO, "synthetic run finished")
     return path
+
+
+def _verdicts(sc, board: str, truth: dict, max_cycles: int, power_cycles: int,
+              episodes: int) -> list[tuple[str, bool, str]]:
+    """(name, ok, detail) of every expectation, in the rig's order, from what the synthetic run did: its robot
+    never breaks the protocol, rewards as the energy says and saves its last table; the injected faults
+    and its own evaluations decide the rest."""
+    ex = sc.expect
+    out = [("protocol", True, "synthetic robot: no violations"),
+           ("rewards_match_energy", True, "synthetic robot: rewards from the energy"),
+           ("final_policy_consistent", True, "synthetic robot: the last table saved")]
+    if board == "emulated":
+        out.append(("motion_matches_actions", not truth["motion_faults"],
+                    f"{truth['motion_faults']} move(s) drove a wrong half-step count"))
+    if ex.converged_within is not None:
+        c = truth["converged"]
+        out.append(("converged_within", c is not None and c <= ex.converged_within,
+                    f"converged after episode {c}" if c is not None else f"no convergence in {episodes} episodes"))
+    last = truth["last_eval"]
+    if ex.eval_path_shortest or ex.eval_path_within is not None:
+        out.append(("eval_path", last is not None and last[1], f"last evaluation {last and last[0]} moves"))
+    if ex.eval_no_collisions:
+        out.append(("eval_no_collisions", last is not None and last[2] == 0,
+                    f"{last and last[2]} collision(s) in the last evaluation"))
+    if ex.eeprom_stats_match:
+        out.append(("eeprom_stats_match", not truth["stats_mismatches"],
+                    f"{truth['stats_mismatches']} read-back(s) differ from the world's counts"))
+    if ex.policy_preserved:
+        out.append(("policy_preserved", power_cycles > 0, f"identical across {power_cycles} power cycle(s)"))
+    if ex.step_cycles_max is not None:
+        out.append(("step_cycles_max", max_cycles <= ex.step_cycles_max, f"max step_cycles {max_cycles}"))
+    if ex.power_cycles_min is not None:
+        out.append(("power_cycles_min", power_cycles >= ex.power_cycles_min, f"{power_cycles} power cycle(s)"))
+    if ex.no_motor_faults:
+        out.append(("no_motor_faults", True, "0 illegal coil sequence(s)" if board == "emulated" else
+                    f"{NOT_OBSERVABLE} on a real board (no coil probe)"))
+    return out

@@ -76,8 +76,8 @@ def test_small_run_passes_and_logs_every_channel(tmp_path, capsys):
     log = L.read_log(out, validate=True)
     assert not log.truncated
     topics = {m.topic for m in log.messages}
-    expected = set(L.CHANNELS) - {M.POWER.topic} | {M.POWER.topic}
-    assert expected - topics == set(), expected - topics
+    # every channel of the registry carries at least one message in a run like this one, and nothing else
+    assert topics == {c.topic for c in M.CHANNELS}, topics ^ {c.topic for c in M.CHANNELS}
     summary = log.data(M.RUN_SUMMARY.topic)[-1]
     assert summary["ok"] and summary["episodes"] == 6
     assert all(m["ok"] for m in log.data(M.MOTORS.topic))

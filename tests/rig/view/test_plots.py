@@ -63,12 +63,44 @@ def test_png_path_is_next_to_the_log():
     assert PL.png_path_for("logs/paper-8x8-empty.mcap") == Path("logs/paper-8x8-empty.png")
 
 
+def panels_with_colour(path: Path, colour: str) -> list[bool]:
+    """For each of the three panels (top to bottom thirds of the image): whether a pixel of that colour is
+    drawn in it (the 2-pixel running mean's core pixels are the line's colour exactly)."""
+    import numpy as np
+    from matplotlib.colors import to_rgb
+    from matplotlib.image import imread
+    img = imread(path)[:, :, :3]
+    hit = np.all(np.abs(img - np.array(to_rgb(colour))) < 0.02, axis=2)
+    return _thirds(hit)
+
+
+def panels_with_green(path: Path) -> list[bool]:
+    """The same for clearly green pixels (the shortest-path line is drawn half transparent)."""
+    from matplotlib.image import imread
+    img = imread(path)[:, :, :3]
+    r, g, b = img[:, :, 0], img[:, :, 1], img[:, :, 2]
+    return _thirds((g - r > 0.15) & (g - b > 0.15))
+
+
+def _thirds(hit) -> list[bool]:
+    third = hit.shape[0] // 3
+    return [bool(hit[i * third:(i + 1) * third].any()) for i in range(3)]
+
+
 def test_cli_plot(logs, tmp_path, capsys):
     out = tmp_path / "x.png"
     assert rig_main(["plot", str(logs[0]), "--out", str(out)]) == 0
-    assert png_size(out)
+    assert out.read_bytes() == PL.plot_log(logs[0], tmp_path / "direct.png").read_bytes()
+    assert png_size(out) == (PL.FIG_SIZE_IN[0] * PL.DPI, PL.FIG_SIZE_IN[1] * PL.DPI)
+    # the method's curves are drawn in all three panels, the shortest path in the evaluation panel only
+    assert panels_with_colour(out, PL.METHOD_COLORS["improved"]) == [True, True, True]
+    assert panels_with_green(out) == [False, False, True]
     assert rig_main(["plot", str(logs[0]), str(logs[1])]) == 2  # a comparison needs --out
-    assert rig_main(["plot", str(logs[0]), str(logs[1]), "--out", str(tmp_path / "c.png")]) == 0
+    cmp = tmp_path / "c.png"
+    assert rig_main(["plot", str(logs[0]), str(logs[1]), "--out", str(cmp)]) == 0
+    assert cmp.read_bytes() == PL.plot_comparison(list(logs), tmp_path / "c2.png").read_bytes()
+    for method in ("improved", "simplified"):
+        assert panels_with_colour(cmp, PL.METHOD_COLORS[method]) == [True, True, True], method
 
 
 def test_bad_input(tmp_path, capsys):

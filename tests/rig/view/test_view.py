@@ -127,10 +127,19 @@ def test_default_blueprint_is_embedded(converted):
 
 
 def test_stats_tool_reads_the_recording(converted):
-    _, path, _ = converted
+    """rerun's stats agree with its chunk listing: every chunk and row the recording holds is read back."""
+    log, path, _ = converted
     p = rrd("stats", str(path))
     assert p.returncode == 0, p.stderr
-    assert "num_rows" in p.stdout
+    overview = dict(re.findall(r"^(num_chunks|num_rows|num_entity_paths) = (.+)$", p.stdout, re.M))
+    figures = {k: int(re.sub(r"\D", "", v)) for k, v in overview.items()}  # "2 278": digits in groups
+    found = chunks(path)
+    assert figures == {"num_chunks": sum(c["chunks"] for c in found.values()),
+                       "num_rows": sum(c["rows"] for c in found.values()), "num_entity_paths": len(found)}
+    per_entity = dict(re.findall(r"^(/\S+): (\d+)$", p.stdout.split("Num chunks per entity", 1)[1], re.M))
+    assert {e: int(n) for e, n in per_entity.items() if e in found} == {e: c["chunks"] for e, c in found.items()}
+    from rig.log import read_log
+    assert found["/log/serial/tx"]["rows"] == len(read_log(log).topic(M.SERIAL_TX.topic))
 
 
 def test_same_log_gives_the_same_recording(converted, tmp_path):
