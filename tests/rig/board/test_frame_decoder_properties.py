@@ -16,6 +16,8 @@ sent can come out, and the tests then require that frame to be on the line with 
 
 from __future__ import annotations
 
+import os
+
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -110,7 +112,9 @@ def is_subsequence(small: list, big: list) -> bool:
     return all(any(x == y for y in it) for x in small)
 
 
-SETTINGS = settings(max_examples=300, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# fewer examples under mutation testing (bench/mutation_score.py sets it: hundreds of mutants run these)
+EXAMPLES = int(os.environ.get("QROBOT_PROPERTY_EXAMPLES", "300"))
+SETTINGS = settings(max_examples=EXAMPLES, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
 @SETTINGS
