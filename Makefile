@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: demo test lint bench firmware clean-venv aot
+.PHONY: demo test lint bench firmware clean-venv aot mutation
 
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -33,6 +33,10 @@ bench: aot
 	$(BIN)/python bench/emulator_speed.py
 	$(BIN)/python bench/rig_speed.py
 	$(BIN)/python bench/log_writer_speed.py
+
+# Mutation score per module (bench/mutation_score.py, mutmut; docs/testing.md); not part of `make test`.
+mutation: $(STAMP)
+	$(BIN)/python bench/mutation_score.py --survivors
 
 firmware:
 	$(MAKE) -C firmware

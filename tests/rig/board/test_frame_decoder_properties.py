@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import os
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -238,3 +239,73 @@ def test_needed_before_the_length_byte_and_after_a_bad_one():
     assert dec.needed() == OVERHEAD - 1
     dec.feed(bytes((3,)))
     assert dec.needed() == OVERHEAD + 3 - 2
+
+
+# ---- the decoder's edges, one by one ------------------------------------------------------------------
+
+def test_a_whole_frame_with_a_bad_crc_in_one_chunk_is_an_error_not_a_frame():
+    raw = bytearray(frame_bytes(0x81, 4, b"\x10\x20"))
+    raw[-1] ^= 0x01
+    assert FrameDecoder().feed(bytes(raw)) == ([], ["CRC mismatch in frame type 0x81 seq 4"])
+
+
+def test_a_frame_without_its_sof_is_skipped_even_as_one_whole_chunk():
+    raw = frame_bytes(0x81, 4, b"\x10\x20")
+    for first in (0x00, 0x7F, 0xFE):
+        dec = FrameDecoder()
+        assert dec.feed(bytes((first,)) + raw[1:]) == ([], [])
+        assert dec.skipped == len(raw) and dec.pending == 0
+
+
+def test_a_length_over_the_maximum_is_reported_as_soon_as_the_length_byte_is_in():
+    dec = FrameDecoder()
+    assert dec.feed(bytes((SOF, MAX_PAYLOAD + 1))) == ([], [f"frame length {MAX_PAYLOAD + 1} exceeds {MAX_PAYLOAD}"])
+    assert dec.pending == 0
+
+
+def test_a_valid_frame_inside_the_span_of_an_earlier_start_waits_for_that_start_to_be_resolved():
+    good = frame_bytes(0x81, 7, b"\x01")  # 7 bytes
+    dec = FrameDecoder()
+    assert dec.feed(bytes((SOF, 5))) == ([], [])  # a start whose frame would be 11 bytes
+    assert dec.feed(good) == ([], [])              # its span is not complete yet: nothing decided
+    assert dec.pending == 2 + len(good)
+    frames, errors = dec.feed(b"\x00\x00")         # complete: bad CRC, then the frame inside it
+    assert [as_tuple(f) for f in frames] == [(0x81, 7, b"\x01")]
+    assert errors == ["CRC mismatch in frame type 0x7E seq 1"]  # its TYPE, SEQ: the inner SOF and LEN
+    assert dec.pending == 0
+
+
+def test_needed_with_the_largest_length():
+    dec = FrameDecoder()
+    dec.feed(bytes((SOF, MAX_PAYLOAD, 0x81)))
+    assert dec.needed() == OVERHEAD + MAX_PAYLOAD - 3
+
+
+def test_frame_encode_is_the_frame_on_the_line():
+    from rig.board.protocol import Frame, decode_frame, encode_frame
+    assert Frame(0x81, 3, b"\x01\x02").encode() == frame_bytes(0x81, 3, b"\x01\x02")
+    assert encode_frame(0x10, 255, bytes(5)) == frame_bytes(0x10, 255, bytes(5))
+    assert as_tuple(decode_frame(frame_bytes(0x82, 9, b"\x05\x03"))) == (0x82, 9, b"\x05\x03")
+
+
+def test_encode_refuses_a_payload_over_the_maximum():
+    from rig.board.protocol import ProtocolError, encode_frame
+    with pytest.raises(ProtocolError, match=f"^payload of {MAX_PAYLOAD + 1} bytes exceeds the maximum of {MAX_PAYLOAD}$"):
+        encode_frame(0x81, 1, bytes(MAX_PAYLOAD + 1))
+
+
+@pytest.mark.parametrize("data, message", [
+    (b"\x00" + frame_bytes(0x81, 1, b""), "not exactly one complete frame"),      # a byte before it
+    (frame_bytes(0x81, 1, b"") + bytes((SOF,)), "not exactly one complete frame"),  # a byte after it
+    (frame_bytes(0x81, 1, b"") * 2, "not exactly one complete frame"),
+    (frame_bytes(0x81, 1, b"")[:-1], "not exactly one complete frame"),
+    (frame_bytes(0x81, 1, b"")[:-1] + b"\x00", None),                              # a bad CRC: its own message
+])
+def test_decode_frame_wants_exactly_one_frame_and_names_the_problem(data, message):
+    from rig.board.protocol import ProtocolError, decode_frame
+    with pytest.raises(ProtocolError) as e:
+        decode_frame(data)
+    if message is None:
+        assert str(e.value).startswith("CRC mismatch in frame type 0x81 seq 1")
+    else:
+        assert str(e.value) == message

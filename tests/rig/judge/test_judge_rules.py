@@ -605,3 +605,112 @@ def test_power_cycles_min_counts_the_power_ons():
     assert s.verdicts()["power_cycles_min"] == Verdict("power_cycles_min", State.FAILS, "2 power cycle(s) (>= 3)")
     s.power("on")
     assert state(s, "power_cycles_min") is State.HOLDS
+
+
+# ---- the details and the helpers (what the runner and `rig check` print) -------------------------------
+
+@pytest.mark.parametrize("flags, names", [
+    (0, []), (BUMP, ["BUMP"]), (AT_GOAL, ["AT_GOAL"]), (EPISODE_START, ["EPISODE_START"]),
+    (EPISODE_END, ["EPISODE_END"]), (BUMP | EPISODE_END, ["BUMP", "EPISODE_END"]),
+    (0x0F, ["BUMP", "AT_GOAL", "EPISODE_START", "EPISODE_END"]),
+    (0x10, []), (0x13, ["BUMP", "AT_GOAL"]), (0xF8, ["EPISODE_END"]),  # undefined bits are not named
+])
+def test_flag_names_name_the_set_bits(flags, names):
+    from rig.judge.judge import flag_names
+    assert flag_names(flags) == names
+    assert flag_names(flags) is not flag_names(flags)  # a fresh list each time: the caller may keep it
+
+
+def test_handler_does_what_feed_does_and_unknown_topics_are_ignored():
+    s = clean()
+    found = s.judge.handler(M.ACTION.topic)({"episode": 1, "step": 0, "phase": "learn", "action": 2,
+                                            "mode": BEHAVING, "reward": 0, "step_cycles": 10})
+    assert found == ["robot reports mode 2 during learn (expected 1)"]
+    assert s.judge.handler("/not/a/channel")({"x": 1}) is None
+    assert s.judge.feed("/not/a/channel", 0, {"x": 1}) == []
+    assert state(s, "protocol") is State.FAILS
+
+
+def test_no_streak_before_any_evaluation():
+    assert Stream().judge.streak_start is None
+
+
+@pytest.mark.parametrize("action", range(8))
+def test_every_direction_is_a_move(action):
+    s = clean()
+    s.sensor(0, EPISODE_START, 100)
+    assert s.action(0, action) == []
+
+
+def test_motors_before_any_action_or_after_an_invalid_one_are_judged_on_the_rigs_expectation():
+    s = clean()
+    s.motors(0, 0, 0, exp=(0, 0))  # no action yet
+    s.action(0, 8)                 # not a move
+    s.motors(2, 0, 0, exp=(0, 0))
+    assert state(s, "motion_matches_actions") is State.HOLDS
+    s.motors(2, 5, 0, exp=(0, 0))
+    v = s.verdicts()["motion_matches_actions"]
+    assert v.detail == "episode 1 learn step 1: action ? from heading E drove (5, 0), expected (0, 0)"
+
+
+def test_a_motion_error_names_the_action_and_the_heading():
+    s = clean()
+    s.action(0, 2)
+    s.motors(6, 0, 0)
+    assert s.verdicts()["motion_matches_actions"].detail == (
+        "episode 1 learn step 1: action E from heading W drove (0, 0), expected (72, 8)")
+
+
+def test_coil_faults_are_counted_over_every_message():
+    s = clean(no_motor_faults=True)
+    for _ in range(3):
+        s.action(0, 0)
+        s.motors(0, 40, 40, faults=("left: coils 0b0101 after 0b0001",))
+    assert s.verdicts()["no_motor_faults"].detail == "3 illegal coil sequence(s)"
+
+
+def test_details_list_the_first_errors_separated_by_semicolons():
+    s = clean()
+    s.action(0, 2, mode=BEHAVING)
+    s.action(1, 2, mode=BEHAVING)
+    assert s.verdicts()["protocol"].detail == ("robot reports mode 2 during learn (expected 1); "
+                                               "robot reports mode 2 during learn (expected 1)")
+    s = clean()
+    for step in range(1, 6):  # five wrong rewards: the detail shows the first three
+        s.sensor(step - 1, 0, 100)
+        s.sensor(step, 0, 100)
+        s.action(step, 2, reward=1)
+    assert s.verdicts()["rewards_match_energy"].detail == "; ".join(
+        f"episode 1 learn step {k}: robot reward 1, energy 100->100 gives 0" for k in (1, 2, 3))
+    s = clean()
+    for step in range(5):
+        s.action(step, 0)
+        s.motors(0, 0, 0, step=step + 1)
+    assert s.verdicts()["motion_matches_actions"].detail == "; ".join(
+        f"episode 1 learn step {k}: action N from heading N drove (0, 0), expected (40, 40)" for k in (1, 2, 3))
+
+
+def test_the_final_policy_detail_lists_every_problem():
+    s = Stream()
+    s.final_save(image=b"\xff" * CHIP)
+    s.judge.final_policy(struct.pack("<8h", *Q), struct.pack("<8h", *Q[:-1], 1))
+    assert s.verdicts()["final_policy_consistent"].detail == (
+        "Q_READ differs from the Q table in XRAM; EEPROM slot A just saved is not valid (empty)")
+
+
+def test_the_statistics_detail_lists_every_mismatch_of_every_read_back():
+    s = clean(eeprom_stats_match=True)
+    stats(s, "power_off", {**COUNTS, "goals": 1, "steps": 89})
+    stats(s, "end", {**COUNTS, "episodes": 3})
+    assert s.verdicts()["eeprom_stats_match"].detail == (
+        "power_off (battery cycle 1): steps: robot 89 != world 90; goals: robot 1 != world 2; "
+        "end (battery cycle 1): episodes: robot 3 != world 4")
+
+
+def test_the_policy_detail_lists_every_failing_cycle_and_keeps_the_runners_problems():
+    s = clean(policy_preserved=True)
+    problem = "LOAD took slot 1 generation 1, SAVE wrote slot 0 generation 1"
+    power_cycle(s, (0, 1), (1, 1), identical=False, detail=f"n differs; {problem}")
+    power_cycle(s, (1, 2), (1, 2), identical=False)
+    assert s.verdicts()["policy_preserved"].detail == (
+        f"cycle 1: n differs; {problem}; cycle 2: policy after LOAD differs from the one before SAVE")
