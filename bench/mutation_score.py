@@ -7,7 +7,7 @@ for it) and prints, per module, the mutants killed, survived and without tests, 
     make mutation
 
 --report prints the figures of the last run without running anything (mutmut keeps its results in
-build/mutants/); --retest-survivors re-tests only the last run's survivors (after tests were added). Not part of `make test`: the judge alone takes about 8 minutes on 2 shared cores. The
+build/mutants/). Not part of `make test`: the judge alone takes about 8 minutes on 2 shared cores. The
 survivors, and why each is equivalent or accepted, are listed in docs/testing.md. Exit code 1 when a module
 measured is under the target (90 % killed).
 """
@@ -57,6 +57,7 @@ def figures(module: str) -> dict:
     unchecked = sum(s in ("not checked", "skipped") for s in mine.values())
     measured = len(mine) - unchecked
     return {"module": module, "source": source, "mutants": len(mine), "killed": killed,
+            "timeouts": sorted(n for n, s in mine.items() if s == "timeout"),
             "survived": sorted(n for n, s in mine.items() if s == "survived"),
             "no_tests": sorted(n for n, s in mine.items() if s == "no tests"),
             "other": sorted(f"{n} ({s})" for n, s in mine.items() if s not in KILLED | {"survived", "no tests",
@@ -64,12 +65,13 @@ def figures(module: str) -> dict:
             "unchecked": unchecked, "score": 100.0 * killed / measured if measured else None}
 
 
-def run(module: str, children: int, names: list[str] | None = None) -> int:
-    """mutmut on the module's mutants (or only those named): mutmut re-tests every mutant it is given."""
+def run(module: str, children: int) -> int:
+    """mutmut on every mutant of the module (mutmut re-tests every mutant it is given by name: a run on a
+    subset would leave the others of the file without a result)."""
     env = {**os.environ, "EMULATOR_AOT": os.environ.get("EMULATOR_AOT", "0"),
            "QROBOT_PROPERTY_EXAMPLES": os.environ.get("QROBOT_PROPERTY_EXAMPLES", "40")}
     cmd = [str(Path(sys.executable).with_name("mutmut")), "run", "--max-children", str(children),
-           *(names if names is not None else MODULES[module][1])]
+           *MODULES[module][1]]
     return subprocess.run(["nice", "-n", "10", *cmd], cwd=ROOT, env=env, stdout=subprocess.DEVNULL).returncode
 
 
@@ -78,38 +80,33 @@ def main() -> int:
     ap.add_argument("--module", action="append", choices=list(MODULES), help="default: all, in this order")
     ap.add_argument("--report", action="store_true", help="print the last run's figures, run nothing")
     ap.add_argument("--survivors", action="store_true", help="list the surviving mutants")
-    ap.add_argument("--retest-survivors", action="store_true",
-                    help="re-test only the last run's survivors and mutants without tests (after adding tests)")
     ap.add_argument("--children", type=int, default=2, help="mutants tested in parallel (default 2)")
     a = ap.parse_args()
     modules = a.module or list(MODULES)
     rows = []
     for module in modules:
         if not a.report:
-            names = None
-            if a.retest_survivors:
-                last = figures(module)
-                names = last["survived"] + last["no_tests"]
-                if not names:
-                    rows.append(last)
-                    continue
-            code = run(module, a.children, names)
+            code = run(module, a.children)
             if code:
                 print(f"{module}: mutmut exited with {code}", file=sys.stderr)
         rows.append(figures(module))
-    print(f"{'module':<14} {'source':<28} {'mutants':>7} {'killed':>6} {'survived':>8} {'no tests':>8} "
-          f"{'score':>7}")
+    print(f"{'module':<14} {'source':<28} {'mutants':>7} {'killed':>6} {'(timeout)':>9} {'survived':>8} "
+          f"{'no tests':>8} {'score':>7}")
     below = []
     for r in rows:
         score = "-" if r["score"] is None else f"{r['score']:.1f} %"
-        print(f"{r['module']:<14} {r['source']:<28} {r['mutants']:>7} {r['killed']:>6} {len(r['survived']):>8} "
-              f"{len(r['no_tests']):>8} {score:>7}" + (f"  ({r['unchecked']} not checked)" if r["unchecked"] else ""))
+        print(f"{r['module']:<14} {r['source']:<28} {r['mutants']:>7} {r['killed']:>6} {len(r['timeouts']):>9} "
+              f"{len(r['survived']):>8} {len(r['no_tests']):>8} {score:>7}" + (f"  ({r['unchecked']} not checked)" if r["unchecked"] else ""))
         if r["score"] is not None and r["score"] < TARGET:
             below.append(r["module"])
     if a.survivors:
         for r in rows:
-            for name in r["survived"] + r["no_tests"] + r["other"]:
-                print(f"  {r['module']}: {name}")
+            for name in r["survived"]:
+                print(f"  {r['module']}: survived {name}")
+            for name in r["no_tests"]:
+                print(f"  {r['module']}: no tests {name}")
+            for name in r["timeouts"] + r["other"]:
+                print(f"  {r['module']}: timeout {name}" if name in r["timeouts"] else f"  {r['module']}: {name}")
     print(f"target {TARGET:.0f} % killed: " + (f"missed by {', '.join(below)}" if below else "met by every module measured"))
     return 1 if below else 0
 

@@ -153,3 +153,39 @@ def test_a_crc_mismatch_is_invalid():
 ])
 def test_newer_generation_wraps_at_16_bits(a, b, newer):
     assert newer_generation(a, b) is newer
+
+
+def test_a_record_whose_crc_has_its_top_bit_set_is_good():
+    records = [stats_record(episodes=e) for e in range(16)]
+    assert any(r[47] & 0x80 for r in records)  # CRC >= 0x8000 among them (an unsigned u16 field)
+    assert all(Stats.decode(r).crc_ok for r in records)
+
+
+@pytest.mark.parametrize("raw, reason", [
+    (slot(generation=0), "empty"),
+    (slot(length=49), "bad length 49 for 2x1"),
+    (slot(crc_delta=0x8000), "CRC mismatch"),
+])
+def test_an_invalid_slot_still_reports_its_header(raw, reason):
+    s = PolicySlot.decode(1, raw)
+    assert (s.index, s.width, s.height, s.method, s.reason) == (1, 2, 1, 7, reason)
+    assert s.generation == struct.unpack_from("<H", raw)[0]
+    assert s.valid is False and s.q == [] and s.n == [] and s.blocked == []
+
+
+def test_a_length_that_matches_its_cells_but_not_the_slot_is_invalid():
+    # 41 x 8 = 328 cells: 8200 bytes, more than the 8176 a slot holds after its header
+    raw = struct.pack("<HHBBBB", 1, 8200, 41, 8, 7, 0) + bytes(8)
+    s = PolicySlot.decode(0, raw + bytes(8300))
+    assert not s.valid and s.reason == "bad length 8200 for 41x8"
+
+
+def test_every_cell_has_eight_values_and_one_mask():
+    cells = 3
+    q = tuple(range(-12, 12))
+    n = tuple(range(100, 124))
+    s = PolicySlot.decode(0, slot(width=3, height=1, q=q, n=n, blocked=(1, 2, 4)))
+    assert s.valid
+    assert s.q == [list(q[0:8]), list(q[8:16]), list(q[16:24])]
+    assert s.n == [list(n[0:8]), list(n[8:16]), list(n[16:24])]
+    assert s.blocked == [1, 2, 4] and len(s.q) == len(s.n) == cells

@@ -309,3 +309,13 @@ def test_decode_frame_wants_exactly_one_frame_and_names_the_problem(data, messag
         assert str(e.value).startswith("CRC mismatch in frame type 0x81 seq 1")
     else:
         assert str(e.value) == message
+
+
+def test_a_stray_sof_right_before_a_frame_does_not_take_the_frames_own_sof_with_it():
+    """SOF SOF LEN ...: the first start's length byte is the frame's SOF (0x7E > 51): that error drops only
+    the stray byte, and the frame decodes."""
+    good = frame_bytes(0x81, 2, b"\x33")
+    dec = FrameDecoder()
+    frames, errors = dec.feed(bytes((SOF,)) + good)
+    assert [as_tuple(f) for f in frames] == [(0x81, 2, b"\x33")]
+    assert errors == [f"frame length {SOF} exceeds {MAX_PAYLOAD}"]
