@@ -25,6 +25,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
+
 from rig.bench.report import _interval, _medians, _rng, _values, median_ci, ratio_ci  # noqa: E402
 from rig.bench.sweep import load_sweep  # noqa: E402
 

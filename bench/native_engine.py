@@ -24,12 +24,11 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from rig.world.scenario import load_scenario  # noqa: E402
-
 from emulator import native  # noqa: E402
 from emulator.core import Core  # noqa: E402
 from emulator.hexfile import load_image  # noqa: E402
 from rig.run import RunOptions, run_scenario  # noqa: E402
+from rig.world.scenario import load_scenario  # noqa: E402
 
 FIRMWARE = ROOT / "firmware" / "robot.ihx"
 DEFAULT_SCENARIO = ROOT / "scenarios" / "paper-10x10-four-obstacles.yaml"
@@ -39,7 +38,7 @@ import time
 t0 = time.perf_counter()
 from rig import cli
 cli.build_parser()
-from rig.connection import Connection
+from rig.board.connection import Connection
 from rig.board.link import emu_url
 from rig.world.scenario import load_scenario
 sc = load_scenario({scenario!r})

@@ -179,7 +179,7 @@ def compare(old: Path, new: Path, scenarios: list[Path], seeds: tuple[int, ...],
         problems.append(f"{new}: does not fit the {CODE_SIZE}-byte flash (code up to {facts_new.top:#06x})")
     else:
         sweep = Sweep(path=Path("<rig compare>"), text="", scenarios=tuple(sc.path for sc in loaded),
-                      scenario_names=tuple(names), methods=(method,),
+                      scenario_names=tuple(names), loaded=tuple(loaded), methods=(method,),
                       variants=(Variant(BASE_VARIANT, {}, {}),), seeds=tuple(seeds),
                       firmwares=((OLD, old), (NEW, new)), episodes=None, timeout_s=RUN_TIMEOUT_S)
         tasks = make_tasks(sweep, keep_logs=False)

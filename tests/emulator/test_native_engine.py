@@ -298,8 +298,8 @@ GOLDEN = ROOT / "logs" / "golden"
 def test_a_golden_log_replays_on_the_native_engine_to_the_interpreters_bytes(rig_run, monkeypatch):
     """paper-8x8-empty: on each engine the replay agrees with its golden log (rig check finds no
     divergence), and the two engines' logs are the same bytes."""
-    from rig.golden import shipped_scenarios
-    from rig.scenario import load_scenario
+    from rig.judge.golden import shipped_scenarios
+    from rig.world.scenario import load_scenario
 
     scenario = next(p for p in shipped_scenarios(ROOT / "scenarios") if p.stem == "paper-8x8-empty")
     method = load_scenario(scenario).learning.methods[0]
