@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import io
 import os
 
 import intelhex
@@ -9,6 +10,11 @@ import intelhex
 from emulator.core import CODE_SIZE
 
 ERASED_FLASH = 0xFF   # value of code bytes the image does not define
+# The longest HEX text an image of the 64 KB code space can take (16 data bytes a record: 44 characters and a
+# CR LF), with room for extended-address records and comments: a file past it is refused before it is parsed
+# (`/dev/zero` or a log given as the image would otherwise be read without end).
+HEX_TEXT_BOUND = 4 * 1024 * 1024
+END_OF_FILE_RECORD = 1
 
 
 class HexFileError(ValueError):
@@ -22,17 +28,34 @@ def load_image(path: str | os.PathLike, max_size: int = CODE_SIZE) -> bytes:
     unknown type, ...) or an image that does not fit `max_size` bytes of code memory.
     """
     path = os.fspath(path)
-    ih = intelhex.IntelHex()
     try:
-        ih.loadhex(path)
+        with open(path, "rb") as f:
+            raw = f.read(HEX_TEXT_BOUND + 1)
     except FileNotFoundError:
         raise HexFileError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise HexFileError(f"{path}: is a directory, not an Intel HEX file") from None
     except OSError as exc:
         raise HexFileError(f"{path}: cannot read: {exc.strerror or exc}") from None
-    except intelhex.IntelHexError as exc:
-        raise HexFileError(f"{path}: malformed Intel HEX: {exc}") from None
+    if len(raw) > HEX_TEXT_BOUND:
+        raise HexFileError(f"{path}: larger than {HEX_TEXT_BOUND} bytes, the bound of an Intel HEX image of "
+                           "the 64 KB code space")
+    try:
+        text = raw.decode("ascii")
     except UnicodeDecodeError:
         raise HexFileError(f"{path}: malformed Intel HEX: not a text file") from None
+    records = [line.strip() for line in text.splitlines() if line.strip()]
+    if not records:
+        raise HexFileError(f"{path}: empty file: no Intel HEX record")
+    ih = intelhex.IntelHex()
+    try:
+        ih.loadhex(io.StringIO(text))
+    except intelhex.IntelHexError as exc:
+        raise HexFileError(f"{path}: malformed Intel HEX: {exc}") from None
+    # intelhex stops at the end-of-file record and accepts a file without one: a file cut short would load
+    # as a shorter image (and the board would then fail in a way that names the link, not the file)
+    if not any(r.startswith(":") and len(r) >= 11 and r[7:9] == f"{END_OF_FILE_RECORD:02X}" for r in records):
+        raise HexFileError(f"{path}: malformed Intel HEX: no end-of-file record (the file is cut short)")
     if len(ih) == 0:
         return b""
     top = ih.maxaddr()

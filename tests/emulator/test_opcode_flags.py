@@ -78,7 +78,10 @@ def run_vectors(vectors: list[bytes], stored: int) -> np.ndarray:
     for start in range(0, len(vectors), fit):
         chunk = vectors[start:start + fit]
         code = bytes((MOV_DPTR, 0, 0)) + b"".join(chunk) + bytes((SJMP, 0xFE))
-        core = Core(code)
+        # The interpreter: these straight-line programs each run once, so translating every one to native code
+        # would cost seconds of C compiling per program for nothing; the native engine executes the same
+        # handler bodies and is held to the interpreter by tests/emulator/test_native_engine.py.
+        core = Core(code, engine="interp")
         core.clear_ram()
         # every vector runs at most one instruction per 2 bytes of it, the rest of the budget spins on SJMP $
         assert core.run(1 + sum(len(v) for v in chunk)) == STOP_LIMIT
