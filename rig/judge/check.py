@@ -457,28 +457,38 @@ def check_log(path: str | os.PathLike, golden: str | os.PathLike | None = None,
     for a in log.attachments:
         judge.attachment(a.name, a.data)
     expectations = judge.verdicts()
-    disagreements = []
-    if scenario is None:  # the rig judged the same expectations: it must have come to the same verdicts
-        mine = {v.name: v.ok for v in expectations}
-        for name, ok in logged.items():
-            if name in mine and mine[name] != ok:
-                disagreements.append(f"{name}: the rig logged {'ok' if ok else 'failed'}, the log's data say "
-                                     f"{'ok' if mine[name] else 'failed'}")
-            elif name not in mine and not ok:
-                disagreements.append(f"{name}: the rig logged failed")  # e.g. run_completed after an abort
+    disagreements = _disagreements(expectations, logged) if scenario is None else []
     report = CheckReport(str(path), sc.name, log.metadata.get(L.META_SCENARIO, {}).get("method", "?"),
                          log.metadata.get(L.META_RUN, {}).get("board", "?"), log.truncated, expectations, logged,
                          disagreements)
     if glog is not None:
-        report.golden_path = str(golden)
-        report.golden_tolerant = "real" in (report.board, glog.metadata.get(L.META_RUN, {}).get("board"))
-        report.divergence = (metadata_divergence(log.metadata, glog.metadata, cmp.real) or cmp.first()
-                             or attachment_divergence(log.attachments, glog.attachments))
-        mine, theirs = (x.metadata.get(L.META_FIRMWARE, {}).get("sha256") for x in (log, glog))
-        if mine != theirs:
-            report.notes.append(f"the firmware image differs from the golden log's (sha256 {str(mine)[:12]} "
-                                f"against {str(theirs)[:12]})")
+        _golden_report(report, log, glog, cmp, golden)
     return report
+
+
+def _disagreements(expectations: list, logged: dict[str, bool]) -> list[str]:
+    """The rig judged the same expectations when it ran: where its logged verdicts and the log's data differ."""
+    mine = {v.name: v.ok for v in expectations}
+    out = []
+    for name, ok in logged.items():
+        if name in mine and mine[name] != ok:
+            out.append(f"{name}: the rig logged {'ok' if ok else 'failed'}, the log's data say "
+                       f"{'ok' if mine[name] else 'failed'}")
+        elif name not in mine and not ok:
+            out.append(f"{name}: the rig logged failed")  # e.g. run_completed after an abort
+    return out
+
+
+def _golden_report(report: CheckReport, log, glog, cmp, golden) -> None:
+    """The comparison with the golden log: its first divergence and what differs in the firmware."""
+    report.golden_path = str(golden)
+    report.golden_tolerant = "real" in (report.board, glog.metadata.get(L.META_RUN, {}).get("board"))
+    report.divergence = (metadata_divergence(log.metadata, glog.metadata, cmp.real) or cmp.first()
+                         or attachment_divergence(log.attachments, glog.attachments))
+    mine, theirs = (x.metadata.get(L.META_FIRMWARE, {}).get("sha256") for x in (log, glog))
+    if mine != theirs:
+        report.notes.append(f"the firmware image differs from the golden log's (sha256 {str(mine)[:12]} "
+                            f"against {str(theirs)[:12]})")
 
 
 # ---- CLI -------------------------------------------------------------------------------------------------

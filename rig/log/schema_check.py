@@ -87,46 +87,9 @@ class _Compiler:
             if any(t not in _TYPES for t in types):
                 raise Unsupported(f"type {s['type']!r}")
             parts.append("(" + " or ".join(_TYPES[t].format(x=x) for t in types) + ")")
-        obj: list[str] = []
-        props = s.get("properties", {})
-        required = frozenset(s.get("required", ()))
-        closed = s.get("additionalProperties") is False
-        if closed and required == frozenset(props):  # exactly these keys (one comparison of the key view)
-            obj.append(f"{x}.keys() == {self.name(required)}")
-        elif required:
-            obj.append(f"{x}.keys() >= {self.name(required)}")
-        for k, sub in props.items():
-            e = self.expr(sub, f"{x}[{k!r}]")
-            if e != "True":
-                obj.append(e if k in required else f"({k!r} not in {x} or {e})")
-        if "additionalProperties" in s:
-            extra = s["additionalProperties"]
-            known = self.name(frozenset(props))
-            if extra is False:
-                if required != frozenset(props):
-                    obj.append(f"{x}.keys() <= {known}")
-            else:
-                v = self.var()
-                e = self.expr(extra, f"{x}[{v}]")
-                if e != "True":
-                    obj.append(f"all({e} for {v} in {x} if {v} not in {known})")
-        if obj:
-            parts.append(f"({' and '.join(obj)})" if s.get("type") == "object" else
-                         f"(type({x}) is not dict or ({' and '.join(obj)}))")
-        arr: list[str] = []
-        if "minItems" in s:
-            arr.append(f"len({x}) >= {int(s['minItems'])}")
-        if "maxItems" in s:
-            arr.append(f"len({x}) <= {int(s['maxItems'])}")
-        if "items" in s:
-            if not isinstance(s["items"], dict | bool):
-                raise Unsupported("items as an array")
-            e = self.items(s["items"], x)
-            if e != "True":
-                arr.append(e)
-        if arr:
-            parts.append(f"({' and '.join(arr)})" if s.get("type") == "array" else
-                         f"(type({x}) is not list or ({' and '.join(arr)}))")
+        for part in (self._object_part(s, x), self._array_part(s, x)):
+            if part is not None:
+                parts.append(part)
         num: list[str] = []
         for key, op in (("minimum", ">="), ("maximum", "<=")):
             if key in s:
@@ -153,6 +116,54 @@ class _Compiler:
             parts.append("(" + " + ".join(f"bool({e})" for e in subs) + " == 1)")
         return " and ".join(parts) if parts else "True"
 
+
+    def _object_part(self, s: dict, x: str) -> str | None:
+        """The object keywords (properties, required, additionalProperties) of `s` on `x`, or None."""
+        obj: list[str] = []
+        props = s.get("properties", {})
+        required = frozenset(s.get("required", ()))
+        closed = s.get("additionalProperties") is False
+        if closed and required == frozenset(props):  # exactly these keys (one comparison of the key view)
+            obj.append(f"{x}.keys() == {self.name(required)}")
+        elif required:
+            obj.append(f"{x}.keys() >= {self.name(required)}")
+        for k, sub in props.items():
+            e = self.expr(sub, f"{x}[{k!r}]")
+            if e != "True":
+                obj.append(e if k in required else f"({k!r} not in {x} or {e})")
+        if "additionalProperties" in s:
+            extra = s["additionalProperties"]
+            known = self.name(frozenset(props))
+            if extra is False:
+                if required != frozenset(props):
+                    obj.append(f"{x}.keys() <= {known}")
+            else:
+                v = self.var()
+                e = self.expr(extra, f"{x}[{v}]")
+                if e != "True":
+                    obj.append(f"all({e} for {v} in {x} if {v} not in {known})")
+        if not obj:
+            return None
+        return (f"({' and '.join(obj)})" if s.get("type") == "object" else
+                f"(type({x}) is not dict or ({' and '.join(obj)}))")
+
+    def _array_part(self, s: dict, x: str) -> str | None:
+        """The array keywords (minItems, maxItems, items) of `s` on `x`, or None."""
+        arr: list[str] = []
+        if "minItems" in s:
+            arr.append(f"len({x}) >= {int(s['minItems'])}")
+        if "maxItems" in s:
+            arr.append(f"len({x}) <= {int(s['maxItems'])}")
+        if "items" in s:
+            if not isinstance(s["items"], dict | bool):
+                raise Unsupported("items as an array")
+            e = self.items(s["items"], x)
+            if e != "True":
+                arr.append(e)
+        if not arr:
+            return None
+        return (f"({' and '.join(arr)})" if s.get("type") == "array" else
+                f"(type({x}) is not list or ({' and '.join(arr)}))")
 
     def strict_scalar(self, s: dict, x: str) -> str | None:
         """The short form of a scalar's schema (a type with bounds, or an enum or const of scalars) that
