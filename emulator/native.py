@@ -707,8 +707,16 @@ def load(code: np.ndarray, decoded: np.ndarray, image_size: int, _retry: bool = 
 
 def _prune(directory: Path) -> None:
     """Keep the CACHE_FILES most recently used translations of the directory (every test image has one)."""
-    files = sorted(directory.glob(NATIVE_PREFIX + "*.so"), key=lambda f: f.stat().st_mtime, reverse=True)
-    for old in files[CACHE_FILES:]:
+    # Other processes (pytest's workers, a sweep's) build and prune the same directory at the same time: a
+    # file listed here may be gone when it is looked at; it is then simply not counted.
+    used: list[tuple[float, Path]] = []
+    for f in directory.glob(NATIVE_PREFIX + "*.so"):
+        try:
+            used.append((f.stat().st_mtime, f))
+        except FileNotFoundError:
+            continue
+    used.sort(reverse=True)
+    for _, old in used[CACHE_FILES:]:
         old.unlink(missing_ok=True)
 
 
