@@ -37,6 +37,7 @@ bench: aot
 
 # Mutation score per module (bench/mutation_score.py, mutmut; docs/testing.md); not part of `make test`.
 mutation: $(STAMP)
+	$(BIN)/python -m pip install --quiet -e '.[dev,mutation]'
 	$(BIN)/python bench/mutation_score.py --survivors
 
 firmware:
