@@ -135,6 +135,19 @@ def _viridis(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
     return (rgba[..., :3] * 255).round().astype(np.uint8)
 
 
+def spatial_tooltips_supported() -> bool:
+    """Whether this rerun-sdk's Spatial2DView takes ``tooltips`` (newer releases do; the floor release, 0.41,
+    does not, and there the screenshot keeps rerun's hover tooltip)."""
+    import inspect
+
+    import rerun.blueprint as rrb
+    return "tooltips" in inspect.signature(rrb.Spatial2DView.__init__).parameters
+
+
+def _spatial_options(tooltips: bool) -> dict:
+    return {"tooltips": tooltips} if spatial_tooltips_supported() else {}
+
+
 def blueprint(tooltips: bool = True):
     """The default layout (docs/viewing-and-checks.md, "How it is sent"); the episode is the active timeline.
     ``tooltips=False``: no hover tooltips in the spatial views (the screenshot: the pointer of a headless
@@ -147,11 +160,11 @@ def blueprint(tooltips: bool = True):
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial2DView(origin="/", contents=["/world/**"], name="World", tooltips=tooltips),
+                rrb.Spatial2DView(origin="/", contents=["/world/**"], name="World", **_spatial_options(tooltips)),
                 rrb.Tabs(
-                    rrb.Spatial2DView(origin="/", contents=["/q/final/**", "/world/grid/**"], tooltips=tooltips,
+                    rrb.Spatial2DView(origin="/", contents=["/q/final/**", "/world/grid/**"], **_spatial_options(tooltips),
                                       name="Q values and policy (final table)"),
-                    rrb.Spatial2DView(origin="/", contents=["/q/heatmap", "/q/policy", "/world/grid/**"], tooltips=tooltips,
+                    rrb.Spatial2DView(origin="/", contents=["/q/heatmap", "/q/policy", "/world/grid/**"], **_spatial_options(tooltips),
                                       name="Q values and policy (at the time cursor)"),
                 ),
                 row_shares=[3, 2],

@@ -246,6 +246,7 @@ def _spatial_views(node, out):
     return out
 
 
+@pytest.mark.skipif(not V.spatial_tooltips_supported(), reason="this rerun-sdk's Spatial2DView has no tooltips option")
 def test_the_screenshot_recording_has_no_hover_tooltips_and_the_default_one_has(converted, tmp_path, monkeypatch):
     """The pointer of a headless display rests over the world view: its tooltip would cover the grid."""
     views = _spatial_views(V.blueprint(tooltips=False).root_container, [])
