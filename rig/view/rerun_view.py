@@ -489,29 +489,6 @@ def log_static_world(static, wmap: dict) -> None:
         static(entity, rr.SeriesLines(colors=[color], names=[entity.rsplit("/", 1)[1].replace("_", " ")]))
 
 
-def _episode_paths(rec, tl: _Timelines, states: list[L.LogMessage], columns, width: int) -> None:
-    """The robot's path per learning episode (its cells from the world states), stamped at the episode's
-    last world state."""
-    import rerun as rr
-    groups: dict[int, list[L.LogMessage]] = {}
-    for m in states:
-        if m.data["phase"] == "learn":
-            groups.setdefault(m.data["episode"], []).append(m)
-    eps = sorted(groups)
-    paths = [[_centre(m.data["cell"], width) for m in groups[e]] for e in eps]
-    times = [groups[e][-1].log_time for e in eps]
-    columns("/world/path/learn", tl.columns(times, None, eps),
-            rr.LineStrips2D.columns(strips=paths, colors=np.tile(np.array(COLOR_LEARN, np.uint8), (len(paths), 1)),
-                                    radii=np.full(len(paths), PATH_RADIUS, np.float32)), len(paths))
-
-
-def _text_log(rr, columns, tl: _Timelines, entity: str, rows: list[tuple[int, str, str]]) -> None:
-    if not rows:
-        return
-    columns(entity, tl.columns([t for t, _, _ in rows]),
-            rr.TextLog.columns(text=[m for _, _, m in rows], level=[lv for _, lv, _ in rows]), len(rows))
-
-
 def rerun_executable() -> str:
     """The rerun viewer that comes with rerun-sdk (next to this Python), else the one on PATH."""
     local = Path(sys.executable).with_name("rerun")
