@@ -111,7 +111,17 @@ def test_a_module_from_other_sources_or_unloadable_is_never_used(tmp_path):
     """))
     callee = pkg / "callee.py"
     callee.write_text("from pkg.keyed import compiled\n\n@compiled(inline='always')\ndef answer(x):\n    return x * 10\n")
-    env = {"PYTHONPATH": f"{tmp_path}:{ROOT}", "PATH": os.environ["PATH"], "HOME": str(tmp_path)}
+    # No .pyc: an edit of the same size within one second would otherwise reuse the stale bytecode.
+    env = {"PYTHONPATH": f"{tmp_path}:{ROOT}", "PATH": os.environ["PATH"], "HOME": str(tmp_path),
+           "PYTHONDONTWRITEBYTECODE": "1"}
+    stamp = [callee.stat().st_mtime]
+
+    def edit(old: str, new: str) -> None:
+        """Rewrite the callee and move its mtime on, so no cache keyed on (mtime, size) can miss the edit."""
+        callee.write_text(callee.read_text().replace(old, new))
+        stamp[0] += 10
+        os.utime(callee, (stamp[0], stamp[0]))
+
     probe = "import sys; from pkg.caller import ask; print(ask(4), 'numba' in sys.modules)"
 
     def run(code: str = probe) -> str:
@@ -125,9 +135,9 @@ def test_a_module_from_other_sources_or_unloadable_is_never_used(tmp_path):
                 "print(build(compiled, lambda: ask(4)))")
     assert Path(built).is_file() and Path(built).parent == pkg / "__pycache__"
     assert run() == "41 False"                      # the module, without numba
-    callee.write_text(callee.read_text().replace("x * 10", "x * 20"))
+    edit("x * 10", "x * 20")
     assert run() == "81 True"                       # edited sources: another key, the old module is not it
-    callee.write_text(callee.read_text().replace("x * 20", "x * 10"))
+    edit("x * 20", "x * 10")
     assert run() == "41 False"                      # back to the sources it was built from
     Path(built).write_bytes(b"not an extension module")
     assert run() == "41 True"                       # cannot load: numba
