@@ -14,38 +14,16 @@ import pytest
 
 from rig.bench.sweep import load_sweep
 from rig.cli import main as rig_main
+from tests.support.scenarios import write_scenario
 
-ROOT = Path(__file__).resolve().parents[2]
-IMAGE = ROOT / "firmware" / "robot.ihx"
 HEADER = ("scenario,method,variant,firmware,seed,converged,episode,learning_steps,robot_time_s,collisions,"
           "eval_path,shortest,max_step_cycles,failed,wall_s,error")
-TINY = f"""\
-name: tiny
-world:
-  map: |
-    ..G
-    S..
-robot:
-  firmware: {IMAGE}
-learning:
-  method: improved
-  alpha: 0.5
-  gamma: 0.9
-  temperature: 0.05
-  mu: 0.05
-  nu: 0.5
-  seed: 5
-  shaping: 0.3
-run:
-  episodes: 3
-  step_limit: 40
-  evaluate_every: 1
-"""
 
 
 @pytest.fixture
 def sweep(tmp_path) -> Path:
-    (tmp_path / "tiny.yaml").write_text(TINY)
+    write_scenario(tmp_path, "tiny.yaml", "tiny", rows=("..G", "S.."),
+                   run={"episodes": 3, "step_limit": 40, "evaluate_every": 1})
     p = tmp_path / "sweep.yaml"
     p.write_text("scenarios: [tiny.yaml]\nmethods: [improved]\nseeds: [1, 2, 3]\n")
     return p

@@ -11,34 +11,11 @@ import pytest
 
 from rig.cli import main as rig_main
 from rig.files import inputs as I
+from tests.support.scenarios import IMAGE, ROOT, scenario_yaml
 
-ROOT = Path(__file__).resolve().parents[2]
-IMAGE = ROOT / "firmware" / "robot.ihx"
 GOLDEN = ROOT / "logs" / "golden" / "paper-8x8-empty.mcap"
 END = ":00000001FF"  # Intel HEX: the end-of-file record (type 01, no data, checksum 0xFF)
 
-SCENARIO = """\
-name: edges-in
-world:
-  map: |
-    ...G
-    S...
-robot:
-  firmware: FIRMWARE
-learning:
-  method: improved
-  alpha: 0.5
-  gamma: 0.9
-  temperature: 0.05
-  mu: 0.05
-  nu: 0.5
-  seed: 5
-  shaping: 0.3
-run:
-  episodes: 2
-  step_limit: 40
-  evaluate_every: 2
-"""
 CONFIG = ["method=improved", "alpha=0.5", "gamma=0.9", "temperature=1", "mu=1", "nu=0.5", "seed=1", "width=8",
           "height=8", "goal=63", "shaping=0.5"]
 
@@ -60,7 +37,8 @@ def one_line(capsys, argv: list[str]) -> str:
 
 def scenario_with(tmp: Path, firmware: str | Path) -> Path:
     p = tmp / "s.yaml"
-    p.write_text(SCENARIO.replace("FIRMWARE", str(firmware)))
+    p.write_text(scenario_yaml("edges-in", rows=("...G", "S..."), firmware=firmware,
+                               run={"episodes": 2, "step_limit": 40, "evaluate_every": 2}))
     return p
 
 

@@ -13,41 +13,17 @@ import pytest
 
 from rig.cli import main as rig_main
 from rig.files import outputs as O
+from tests.support.scenarios import IMAGE, ROOT, write_scenario
 
-ROOT = Path(__file__).resolve().parents[2]
-IMAGE = ROOT / "firmware" / "robot.ihx"
 GOLDEN = ROOT / "logs" / "golden" / "paper-8x8-empty.mcap"
 
 # the signatures from their specifications (not from the module under test)
 MCAP_START = b"\x89MCAP0\r\n"                  # MCAP spec: magic
 PNG_START = b"\x89PNG\r\n\x1a\n"               # PNG spec 5.2: signature
 RRD_START = b"RRF2\x00\x00\x00\x01"             # rerun's file header, format version 2
+TWO_EPISODES = {"episodes": 2, "step_limit": 40, "evaluate_every": 2, "stop_on_convergence": False}
 EEPROM_BYTES = 32 * 1024                       # 24C256: 256 kbit
 
-SCENARIO = f"""\
-name: edges
-world:
-  map: |
-    ...G
-    .#..
-    S...
-robot:
-  firmware: {IMAGE}
-learning:
-  method: improved
-  alpha: 0.5
-  gamma: 0.9
-  temperature: 0.05
-  mu: 0.05
-  nu: 0.5
-  seed: 5
-  shaping: 0.3
-run:
-  episodes: 2
-  step_limit: 40
-  evaluate_every: 2
-  stop_on_convergence: false
-"""
 
 
 def snapshot(d: Path) -> dict[str, str]:
@@ -73,7 +49,7 @@ def place(tmp_path) -> Path:
     (tmp_path / "ee.bin").write_bytes(b"\xff" * EEPROM_BYTES)
     (tmp_path / "ee.mcap").write_bytes(b"\xff" * EEPROM_BYTES)   # an EEPROM image under a log's name
     (tmp_path / "notes.txt").write_text("my notes\n")
-    (tmp_path / "s.yaml").write_text(SCENARIO)
+    write_scenario(tmp_path, "s.yaml", "edges", run=TWO_EPISODES)
     (tmp_path / "a-directory.rrd").mkdir()
     return tmp_path
 

@@ -17,35 +17,10 @@ import pytest
 from rig import log as L
 from rig.cli import signals
 from rig.log import channels as M
+from tests.support.scenarios import IMAGE, ROOT, scenario_yaml
 
-ROOT = Path(__file__).resolve().parents[2]
-IMAGE = ROOT / "firmware" / "robot.ihx"
 EEPROM_BYTES = 32 * 1024
 
-LONG = f"""\
-name: long
-world:
-  map: |
-    ...G
-    .#..
-    S...
-robot:
-  firmware: {IMAGE}
-learning:
-  method: improved
-  alpha: 0.5
-  gamma: 0.9
-  temperature: 0.05
-  mu: 0.05
-  nu: 0.5
-  seed: 5
-  shaping: 0.3
-run:
-  episodes: 50000
-  step_limit: 40
-  evaluate_every: 2
-  stop_on_convergence: false
-"""
 
 
 def _wait_for(path: Path, size: int, proc: subprocess.Popen, timeout_s: float = 240) -> None:
@@ -63,7 +38,8 @@ def _wait_for(path: Path, size: int, proc: subprocess.Popen, timeout_s: float = 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP, signal.SIGINT])
 def test_a_signal_ends_a_run_with_its_log_readable_and_its_eeprom_kept(tmp_path, sig):
     s = tmp_path / "long.yaml"
-    s.write_text(LONG)
+    s.write_text(scenario_yaml("long", run={"episodes": 50000, "step_limit": 40, "evaluate_every": 2,
+                                            "stop_on_convergence": False}))
     out = tmp_path / "r.mcap"
     proc = subprocess.Popen([sys.executable, "-m", "rig", "run", str(s), "--out", str(out)], cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)

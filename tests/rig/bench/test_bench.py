@@ -18,38 +18,10 @@ from rig.bench import report as R
 from rig.bench.sweep import load_sweep
 from rig.cli import main
 from rig.log import channels as M
+from tests.support.scenarios import IMAGE, write_scenario
 
-ROOT = Path(__file__).resolve().parents[3]
-IMAGE = ROOT / "firmware" / "robot.ihx"
 pytestmark = pytest.mark.skipif(not IMAGE.exists(), reason="firmware/robot.ihx not built yet")
 
-TINY = f"""\
-name: tiny
-world:
-  map: |
-    ...G
-    .#..
-    S...
-robot:
-  firmware: {IMAGE}
-learning:
-  methods: [simplified, improved]
-  alpha: 0.5
-  gamma: 0.9
-  temperature: 0.05
-  mu: 0.05
-  nu: 0.5
-  seed: 5
-  shaping: 0.3
-  simplified: {{temperature: 0.3}}
-run:
-  episodes: EPISODES
-  step_limit: 40
-  evaluate_every: 2
-  stop_on_convergence: STOP
-expect:
-  eval_path: shortest
-"""
 
 
 def write(tmp: Path, name: str, text: str) -> Path:
@@ -59,7 +31,11 @@ def write(tmp: Path, name: str, text: str) -> Path:
 
 
 def tiny(tmp: Path, episodes: int = 40, stop: bool = True, name: str = "tiny.yaml") -> Path:
-    return write(tmp, name, TINY.replace("EPISODES", str(episodes)).replace("STOP", str(stop).lower()))
+    return write_scenario(tmp, name, "tiny",
+                          learning={"method": None, "methods": ["simplified", "improved"],
+                                    "simplified": {"temperature": 0.3}},
+                          run={"episodes": episodes, "step_limit": 40, "evaluate_every": 2, "stop_on_convergence": stop},
+                          expect={"eval_path": "shortest"})
 
 
 def rows_of(path: Path, drop=("wall_s",)) -> list[dict[str, str]]:

@@ -27,43 +27,20 @@ from rig import log as L
 from rig.cli import main as rig_main
 from rig.log import channels as M
 from rig.log.recover import recover
+from tests.support.scenarios import IMAGE, ROOT, scenario_yaml
 
-ROOT = Path(__file__).resolve().parents[3]
-IMAGE = ROOT / "firmware" / "robot.ihx"
 PR_CAPBSET_DROP, CAP_DAC_OVERRIDE, CAP_DAC_READ_SEARCH = 24, 1, 2   # linux/prctl.h, linux/capability.h
 
-SCENARIO = f"""\
-name: bad-input
-world:
-  map: |
-    ...G
-    .#..
-    S...
-robot:
-  firmware: {IMAGE}
-learning:
-  method: improved
-  alpha: ALPHA
-  gamma: 0.9
-  temperature: TEMPERATURE
-  mu: MU
-  nu: 0.5
-  seed: 5
-  shaping: SHAPING
-run:
-  episodes: EPISODES
-  step_limit: 40
-  evaluate_every: 2
-  stop_on_convergence: false
-"""
 
 BOMB = "name: bomb\na: &a [" + ",".join(['"lol"'] * 9) + "]\n" + "".join(
     f"{c}: &{c} [" + ",".join([f"*{p}"] * 9) + "]\n" for p, c in zip("abcdefgh", "bcdefghi", strict=True))
 
 
 def scenario_text(alpha="0.5", temperature="0.05", mu="0.05", shaping="0.3", episodes=4) -> str:
-    return (SCENARIO.replace("ALPHA", alpha).replace("TEMPERATURE", temperature).replace("MU", mu)
-            .replace("SHAPING", shaping).replace("EPISODES", str(episodes)))
+    """The small scenario with these learning values written as given (learning.alpha on line 11, temperature
+    on 13, mu on 14, shaping on 17: the expected messages name those lines)."""
+    return scenario_yaml("bad-input", learning={"alpha": alpha, "temperature": temperature, "mu": mu, "shaping": shaping},
+                         run={"episodes": episodes, "step_limit": 40, "evaluate_every": 2, "stop_on_convergence": False})
 
 
 @dataclass

@@ -13,12 +13,11 @@ from rig import log as L
 from rig.cli import main
 from rig.log import channels as M
 from rig.log.recover import RecoverError, recover
+from tests.support.scenarios import ROOT, scenario_yaml
 
-ROOT = Path(__file__).resolve().parents[3]
 # a log of the simplified method: its size does not follow the improved method's defaults (0.1 of it must reach
 # past the first chunk)
 GOLDEN = ROOT / "logs" / "golden" / "table1-8x8-empty-simplified.mcap"
-IMAGE = ROOT / "firmware" / "robot.ihx"
 
 
 def mcap_messages(path: Path) -> list[tuple[str, int, int, bytes]]:
@@ -79,34 +78,12 @@ def test_a_recovered_log_has_the_layout_of_every_rig_log(tmp_path):
     assert again.read_bytes() == first.read_bytes()
 
 
-SMALL = f"""\
-name: partial-kept
-world:
-  map: |
-    ..G
-    S..
-robot:
-  firmware: {IMAGE}
-learning:
-  method: improved
-  alpha: 0.5
-  gamma: 0.9
-  temperature: 0.05
-  mu: 0.05
-  nu: 0.5
-  seed: 5
-  shaping: 0.3
-run:
-  episodes: 2
-  step_limit: 20
-  evaluate_every: 2
-  stop_on_convergence: false
-"""
 
 
 def test_a_new_run_never_clobbers_another_runs_partial(tmp_path, capsys):
     sc = tmp_path / "s.yaml"
-    sc.write_text(SMALL)
+    sc.write_text(scenario_yaml("partial-kept", rows=("..G", "S.."),
+                                run={"episodes": 2, "step_limit": 20, "evaluate_every": 2, "stop_on_convergence": False}))
     out = tmp_path / "r.mcap"
     other = tmp_path / "r.mcap.partial"
     other.write_bytes(b"another run's log, still being written")

@@ -18,6 +18,7 @@ import emulator.urlhandler.protocol_emu  # noqa: F401 - imported before pytester
 import rig.board.link  # noqa: F401
 from emulator.uart import resample
 from rig.cli import main as rig_main
+from tests.support.scenarios import IMAGE, scenario_yaml
 
 # numba imports some of its own modules on the first load of a compiled function (its target's registries):
 # done here, before a pytester snapshot, or an inner session drops them and the next load registers twice
@@ -28,47 +29,22 @@ njit(lambda x: x + 1)(1)
 
 pytest_plugins = ["pytester"]
 
-ROOT = Path(__file__).resolve().parents[3]
-IMAGE = ROOT / "firmware" / "robot.ihx"
 pytestmark = pytest.mark.skipif(not IMAGE.exists(), reason="firmware/robot.ihx not built yet")
 
 # A user's own small scenario (the shipped ones take longer): 4x4, converges in a few episodes.
-TINY = """\
-name: {name}
-world:
-  map: |
-    ...G
-    .#..
-    ....
-    S...
-robot:
-  firmware: ../robot.ihx  # relative to the scenario file
-learning:
-  method: improved
-  alpha: 0.5
-  gamma: 0.9
-  temperature: 0.05
-  mu: 0.05
-  nu: 0.5
-  seed: {seed}
-  shaping: 0.3
-run:
-  episodes: 60
-  step_limit: 60
-  evaluate_every: 2
-expect:
-  converged_within: 60
-  eval_path: shortest
-  step_cycles_max: {budget}
-  no_motor_faults: true
-"""
+def tiny(name: str, seed: int = 1, budget: int = 2764) -> str:
+    """The scenario's text; its firmware path is relative to the scenario file, as a user's would be."""
+    return scenario_yaml(name, ("...G", ".#..", "....", "S..."), firmware="../robot.ihx", learning={"seed": seed},
+                         run={"episodes": 60, "step_limit": 60, "evaluate_every": 2},
+                         expect={"converged_within": 60, "eval_path": "shortest", "step_cycles_max": budget,
+                                 "no_motor_faults": True})
 
 
 def _user_dir(pytester, **scenarios: dict) -> Path:
     shutil.copyfile(IMAGE, pytester.path / "robot.ihx")
     d = pytester.mkdir("my_scenarios")
     for file, fields in scenarios.items():
-        (d / f"{file}.yaml").write_text(TINY.format(**{"name": file, "seed": 1, "budget": 2764, **fields}))
+        (d / f"{file}.yaml").write_text(tiny(file, **fields))
     (d / "not-a-scenario.yaml").write_text("jobs: {build: {runs-on: x}}\n")  # other YAML is left alone
     return d
 
@@ -93,7 +69,7 @@ def test_golden_option_names_the_first_divergence(pytester):
     # record the golden with the plugin's own run, then change the learning seed: same name, other log
     assert rig_main(["run", str(d / "good.yaml"), "--out", str(golden / "good.mcap")]) == 0
     pytester.runpytest("-p", "no:xdist", str(d), "--rig-golden", str(golden)).assert_outcomes(passed=1)
-    (d / "good.yaml").write_text(TINY.format(name="good", seed=2, budget=2764))
+    (d / "good.yaml").write_text(tiny("good", seed=2))
     result = pytester.runpytest("-p", "no:xdist", str(d), "--rig-golden", str(golden))
     result.assert_outcomes(failed=1)
     result.stdout.fnmatch_lines(["*golden good.mcap: first divergence: *"])

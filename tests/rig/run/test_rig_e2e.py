@@ -18,49 +18,18 @@ from rig import log as L
 from rig.board.eeprom_layout import EEPROM_SIZE
 from rig.cli import main
 from rig.log import channels as M
+from tests.support.scenarios import IMAGE, ROOT, write_scenario
 
-ROOT = Path(__file__).resolve().parents[3]
-IMAGE = ROOT / "firmware" / "robot.ihx"
 pytestmark = pytest.mark.skipif(not IMAGE.exists(), reason="firmware/robot.ihx not built yet")
 
-SMALL = f"""\
-name: e2e-small
-world:
-  map: |
-    ...G
-    .#..
-    S...
-robot:
-  firmware: {IMAGE}
-learning:
-  method: improved
-  alpha: 0.5
-  gamma: 0.9
-  temperature: 0.05
-  mu: 0.05
-  nu: 0.5
-  seed: 5
-  shaping: 0.3
-run:
-  episodes: EPISODES
-  step_limit: 40
-  evaluate_every: 2
-  stop_on_convergence: STOP
-  battery:
-    capacity: CAPACITY
-    cycle_at_episodes: CYCLES
-expect:
-  eeprom_stats_match: true
-  no_motor_faults: true
-EXTRA
-"""
 
 
-def scenario(tmp_path: Path, episodes=6, capacity=5000, cycles="[]", stop="false", extra="", name="s.yaml"):
-    p = tmp_path / name
-    p.write_text(SMALL.replace("EPISODES", str(episodes)).replace("CAPACITY", str(capacity))
-                 .replace("CYCLES", cycles).replace("STOP", stop).replace("EXTRA", extra))
-    return p
+def scenario(tmp_path: Path, episodes=6, capacity=5000, cycles="[]", stop="false", expect=None, name="s.yaml"):
+    """The e2e scenario: the small world, a battery, the EEPROM statistics and the motors checked."""
+    return write_scenario(tmp_path, name, "e2e-small",
+                          run={"episodes": episodes, "step_limit": 40, "evaluate_every": 2, "stop_on_convergence": stop,
+                               "battery": {"capacity": capacity, "cycle_at_episodes": cycles}},
+                          expect={"eeprom_stats_match": True, "no_motor_faults": True, **(expect or {})})
 
 
 def run(argv, capsys):
@@ -114,7 +83,7 @@ def test_battery_cycles_keep_the_policy(tmp_path, capsys):
     # the smallest battery, and a seed whose early episodes run it down before the robot learns the way to
     # the charging goal (a robot that learns fast never runs out on this small map)
     sc = scenario(tmp_path, episodes=12, capacity=20, cycles="[3, 6, 9]",
-                  extra="  policy_preserved: true\n  power_cycles_min: 3\n")
+                  expect={"policy_preserved": True, "power_cycles_min": 3})
     out = tmp_path / "bat.mcap"
     code, text = run(["run", str(sc), "--out", str(out), "--seed", "8"], capsys)
     assert code == 0, text
@@ -139,7 +108,7 @@ def test_failed_expectation_exits_1_and_keeps_the_old_log(tmp_path, capsys):
     out = tmp_path / "keep.mcap"
     earlier = b"\x89MCAP0\r\nan earlier log"  # an MCAP log's start: the output rule lets a run replace only a log
     out.write_bytes(earlier)
-    sc = scenario(tmp_path, episodes=2, extra="  power_cycles_min: 5\n")
+    sc = scenario(tmp_path, episodes=2, expect={"power_cycles_min": 5})
     code, text = run(["run", str(sc), "--out", str(out)], capsys)
     assert code == 1 and "power_cycles_min" in text, text
     assert out.read_bytes() == earlier
