@@ -26,12 +26,12 @@ import rig.board.protocol as P
 from rig.board import link as L
 from rig.world.grid import World
 from tests.support import qref
+from tests.support.episodes import learning_episodes
+from tests.support.firmware_host import build_harness
 
 ROOT = Path(__file__).resolve().parents[2]
 
 IMAGE = ROOT / "firmware" / "robot.ihx"
-HOST_SOURCES = ["tests/host/harness.c"] + [f"firmware/src/{m}.c" for m in ("agent", "qlearn", "explore", "fixmath",
-                                                                            "proto")]
 # docs/eeprom-layout.md
 STATS_ADDR, STATS_LEN, ST_OFF_EPISODES = 0x0040, 48, 0
 SLOT_A_ADDR, SLOT_B_ADDR, SLOT_HEADER_LEN, SLOT_BYTES_PER_CELL = 0x0100, 0x2100, 16, 25
@@ -49,15 +49,7 @@ def config(side: int, goal: int, features: int = P.METHOD_IMPROVED, seed: int = 
 
 @pytest.fixture(scope="module")
 def harness(tmp_path_factory):
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        pytest.skip("gcc not installed")
-    exe = tmp_path_factory.mktemp("host") / "harness"
-    cmd = [gcc, "-std=c11", "-O1", "-Wall", "-Wextra", "-Werror", "-I", str(ROOT / "firmware" / "include"),
-           "-o", str(exe)] + [str(ROOT / s) for s in HOST_SOURCES]
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    assert r.returncode == 0, f"host build failed:\n{r.stderr}"
-    return exe
+    return build_harness(tmp_path_factory.mktemp("host"))
 
 
 def dump_of(agent: qref.Agent) -> str:
@@ -151,22 +143,6 @@ def test_a_refused_config_keeps_the_cells_and_the_heading_on_the_board():
 
 # ----- the boot's statistics read fails: the EEPROM copy is kept -----
 
-def learning_episodes(link: L.RobotLink, world: World, n: int, limit: int = 25) -> None:
-    for _ in range(n):
-        world.begin_episode()
-        flags, steps = P.FLAG_EPISODE_START, 0
-        while True:
-            if world.at_goal:
-                flags |= P.FLAG_AT_GOAL
-            elif steps >= limit:
-                flags |= P.FLAG_EPISODE_END
-            reply = link.sensor(world.index(world.pos), world.proximity(), flags, world.energy)
-            if reply.action == P.ACTION_NONE:
-                break
-            flags = P.FLAG_BUMP if world.step(reply.action).bump else 0
-            steps += 1
-            if world.energy < ENERGY // 2:
-                world.energy = ENERGY
 
 
 def test_a_failed_statistics_read_at_boot_keeps_the_eeprom_copy(tmp_path):
@@ -179,7 +155,7 @@ def test_a_failed_statistics_read_at_boot_keeps_the_eeprom_copy(tmp_path):
         link.configure(config(4, 15))
         link.start()
         world = World(4, 4, (0, 0), (3, 3), energy=ENERGY)
-        learning_episodes(link, world, 3)
+        learning_episodes(link, world, 3, 25, ENERGY)
         saved = probe.eeprom_image()[STATS_ADDR:STATS_ADDR + STATS_LEN]
         assert struct.unpack_from("<H", saved, ST_OFF_EPISODES)[0] == 3
         probe.eeprom_refuse(STATS_ADDR, STATS_ADDR + STATS_LEN)
@@ -190,10 +166,10 @@ def test_a_failed_statistics_read_at_boot_keeps_the_eeprom_copy(tmp_path):
         probe.eeprom_refuse(0, 0)            # the EEPROM answers again
         link.configure(config(4, 15))
         link.start()
-        learning_episodes(link, world, 1)    # its end flushes the statistics
+        learning_episodes(link, world, 1, 25, ENERGY)    # its end flushes the statistics
         assert probe.eeprom_image()[STATS_ADDR:STATS_ADDR + STATS_LEN] == saved
         assert link.stats() == saved
-        learning_episodes(link, world, 1)    # from now on the episodes count on top of the kept record
+        learning_episodes(link, world, 1, 25, ENERGY)    # from now on the episodes count on top of the kept record
         assert struct.unpack_from("<H", link.stats(), ST_OFF_EPISODES)[0] == 4
         assert probe.eeprom_image()[STATS_ADDR:STATS_ADDR + STATS_LEN] == link.stats()
     finally:
@@ -215,14 +191,14 @@ def test_a_failed_load_leaves_the_table_as_it_was():
         link.configure(config(side, side * side - 1))
         link.start()
         world = World(side, side, (0, 0), (side - 1, side - 1), energy=ENERGY)
-        learning_episodes(link, world, 2)
+        learning_episodes(link, world, 2, 25, ENERGY)
         assert link.save() == L.SlotReply(0, 1)
         table_a = probe.read_xram(0, image_len)
         link.start()
-        learning_episodes(link, world, 2)
+        learning_episodes(link, world, 2, 25, ENERGY)
         assert link.save() == L.SlotReply(1, 2)
         link.start()
-        learning_episodes(link, world, 2)
+        learning_episodes(link, world, 2, 25, ENERGY)
         link.stop()
         live = probe.read_xram(0, image_len)
         assert live != table_a

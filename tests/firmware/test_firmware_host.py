@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import random
-import shutil
 import subprocess
 from pathlib import Path
 
@@ -20,10 +19,9 @@ import pytest
 import rig.board.protocol as P
 from rig.world.grid import World
 from tests.support import qref
+from tests.support.firmware_host import build_harness
 
 ROOT = Path(__file__).resolve().parents[2]
-SOURCES = ["tests/host/harness.c"] + [f"firmware/src/{m}.c" for m in ("agent", "qlearn", "explore", "fixmath",
-                                                                       "proto")]
 VECTORS = ROOT / "tests" / "vectors" / "frames.json"
 
 # Defaults documented in docs/firmware.md (raw fixed-point values).
@@ -35,15 +33,7 @@ SIMPLIFIED_DEFAULTS = dict(features=qref.METHOD_SIMPLIFIED, alpha=128, gamma=230
 
 @pytest.fixture(scope="module")
 def harness(tmp_path_factory):
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        pytest.skip("gcc not installed")
-    exe = tmp_path_factory.mktemp("host") / "harness"
-    cmd = [gcc, "-std=c11", "-O1", "-Wall", "-Wextra", "-Werror", "-I", str(ROOT / "firmware" / "include"),
-           "-o", str(exe)] + [str(ROOT / s) for s in SOURCES]
-    r = subprocess.run(cmd, capture_output=True, text=True)
-    assert r.returncode == 0, f"host build failed:\n{r.stderr}"
-    return exe
+    return build_harness(tmp_path_factory.mktemp("host"))
 
 
 class Harness:

@@ -18,6 +18,7 @@ import pytest
 import rig.board.protocol as P
 from rig.board import link as L
 from rig.world.grid import World
+from tests.support.episodes import learning_episodes
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parents[2]
 IMAGE = ROOT / "firmware" / "robot.ihx"
@@ -32,22 +33,6 @@ SAMPLES_PER_WRITE_CYCLE = 8
 SAVE_TIMEOUT_S = 0.5     # the SAVE under test is cut: do not wait long for its answer
 
 
-def episodes(link: L.RobotLink, world: World, n: int) -> None:
-    for _ in range(n):
-        world.begin_episode()
-        flags, steps = P.FLAG_EPISODE_START, 0
-        while True:
-            if world.at_goal:
-                flags |= P.FLAG_AT_GOAL
-            elif steps >= STEP_LIMIT:
-                flags |= P.FLAG_EPISODE_END
-            reply = link.sensor(world.index(world.pos), world.proximity(), flags, world.energy)
-            if reply.action == P.ACTION_NONE:
-                break
-            flags = P.FLAG_BUMP if world.step(reply.action).bump else 0
-            steps += 1
-            if world.energy < ENERGY // 2:
-                world.energy = ENERGY   # a fresh battery; the rewards come from the energy's changes
 
 
 def q_table(link: L.RobotLink) -> bytes:
@@ -62,11 +47,11 @@ def up_to_the_save(cut_offset: int | None = None):
     link.configure(CONFIG)
     link.start()
     world = World(SIDE, SIDE, (0, 0), (SIDE - 1, SIDE - 1), energy=ENERGY)
-    episodes(link, world, 2)
+    learning_episodes(link, world, 2, STEP_LIMIT, ENERGY)
     previous = link.save()
     q_previous = q_table(link)
     link.start()
-    episodes(link, world, 2)
+    learning_episodes(link, world, 2, STEP_LIMIT, ENERGY)
     link.stop()
     q_new = q_table(link)
     start = link.port.probe.cycles
