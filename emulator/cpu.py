@@ -105,6 +105,11 @@ def direct_read(ins) -> tuple[int, bool] | None:
 _READS = [direct_read(ins) if ins is not None else None for ins in TABLE]
 READ_OFFSET = np.array([r[0] if r else 0 for r in _READS], dtype=np.int64)
 READ_BIT = np.array([bool(r and r[1]) for r in _READS])
+# The two-cycle instructions that read their direct operand in their second cycle, after the first has
+# passed (uCsim's bodies call tick(1) before the read: s51.src/jmp.cc JB, JNB, CJNE A,dir and DJNZ dir). Every
+# other read, JBC's and ORL/ANL C,bit's included (they read before the tick), is done in the first cycle.
+SECOND_CYCLE_READS = ("JB", "JNB", "CJNE", "DJNZ")
+READ_LATE = np.array([r is not None and ins.mnemonic in SECOND_CYCLE_READS for r, ins in zip(_READS, TABLE, strict=True)])
 
 # A read of a timer SFR or of SCON has a side effect (the lazy timers brought up to date, a TI due by the
 # end of the instruction raised: _read_side_effects). Which instruction words read one is known from the
@@ -112,20 +117,21 @@ READ_BIT = np.array([bool(r and r[1]) for r in _READS])
 # before the instruction, on the PC and counters in the state record: the handlers' SFR reads then call
 # nothing, and no value of the loop is kept across a call inside an instruction.
 DECODED_READ_SHIFT = 48
-READ_SYNC, READ_SCON = 1, 2
+READ_SYNC, READ_SCON, READ_SCON_LATE = 1, 2, 4   # READ_SCON_LATE: SCON read in the second cycle (READ_LATE)
 
 
 def predecode(code: np.ndarray) -> np.ndarray:
     """The run loop's word for each address of the 64 KB code space: DISPATCH[opcode] | opcode << 24 |
     first operand byte << 32 | second << 40 (the bytes that follow, wrapping at 0xFFFF as the PC does) |
-    READ_SYNC / READ_SCON << 48 when the instruction reads a timer SFR / SCON."""
+    READ_SYNC / READ_SCON (READ_SCON_LATE) << 48 when the instruction reads a timer SFR / SCON."""
     c = code.astype(np.int64)
     b1, b2 = np.roll(c, -1), np.roll(c, -2)
     offset = READ_OFFSET[code]
     byte = np.where(offset == 1, b1, b2)
     address = np.where(READ_BIT[code], BIT_BYTE[byte], byte)
     kind = np.where((offset > 0) & (address >= 0x80), SFR_KIND[address & 0x7F], K_PLAIN)
-    reads = np.where(kind == K_TIMER, READ_SYNC, 0) | np.where(kind == K_SCON, READ_SCON, 0)
+    scon = np.where(READ_LATE[code], READ_SCON_LATE, READ_SCON)
+    reads = np.where(kind == K_TIMER, READ_SYNC, 0) | np.where(kind == K_SCON, scon, 0)
     return (DISPATCH[code] | (c << DECODED_OPCODE_SHIFT) | (b1 << DECODED_B1_SHIFT) | (b2 << DECODED_B2_SHIFT)
             | (reads.astype(np.int64) << DECODED_READ_SHIFT))
 
@@ -268,15 +274,17 @@ def _sfr_write(sfr, a, v):
 
 @compiled
 def _read_side_effects(sfr, st, reads):
-    """Before an instruction that reads a timer SFR or SCON (READ_SYNC, READ_SCON in `reads`) at cycle
-    t = st.cycles + 1: the timers brought up to t; a TI that comes by the end of the reading (two-cycle
-    bit-test) instruction is seen (uCsim's JNB TI loops exit one turn earlier than a read at cycle t would:
-    tests/test_cpu_ucsim.py)."""
+    """Before an instruction that reads a timer SFR or SCON (READ_SYNC, READ_SCON, READ_SCON_LATE in
+    `reads`) at cycle t = st.cycles + 1: the timers brought up to t; a TI that comes by t is seen, or by t + 1
+    when the read is in the instruction's second cycle (uCsim's JNB TI loops exit one turn earlier than a
+    read at cycle t would, its JBC TI loops do not: tests/emulator/test_cpu_ucsim.py)."""
     t = st.cycles + 1
     if reads & READ_SYNC:
         sync(sfr, st, t)
-    if reads & READ_SCON and st.tx_busy and not st.line_busy and st.tx_done <= t + 1:
-        tx_finish(sfr, st, t + 1)
+    if reads & (READ_SCON | READ_SCON_LATE) and st.tx_busy and not st.line_busy:
+        seen_by = t + 1 if reads & READ_SCON_LATE else t
+        if st.tx_done <= seen_by:
+            tx_finish(sfr, st, seen_by)
 
 
 @compiled(inline="always")

@@ -45,6 +45,8 @@ FIELDS = (
     ("entry_cycles", "machine cycles of the interrupt vectoring (2 datasheet, 1 uCsim)"),
     ("flag_lag", "cycles from a flag being raised to the poll that can see it (2 datasheet, 1 uCsim)"),
     ("ie_write_blocks", "1: a write to IE/IP delays interrupts by one instruction (datasheet)"),
+    ("irq_in_order", "1: the first pending source in vector order above the level in service is taken, whatever"
+                     " its priority (uCsim's do_interrupt); 0: a high-priority source first (datasheet)"),
     ("until", "run(): cycle limit"),
     ("max_instr", "run(): instruction limit (the instruction count at which it stops)"),
     ("irq_check", "1: the interrupt system must be polled before the next instruction"),

@@ -55,12 +55,12 @@ def pick_interrupt(sfr, st):
     active = st.irq_active
     if active & 2:
         return -1
-    ip = sfr[SFR.I_IP]
-    high = pending & ip
-    if high:
+    high = pending & sfr[SFR.I_IP]
+    # in service at low priority: only a high-priority source; none in service: a high-priority source
+    # first (datasheet), or the first pending one in vector order (uCsim, st.irq_in_order), which a
+    # high-priority source then interrupts before the low one's first instruction
+    if active & 1 or (high and not st.irq_in_order):
         sel = high
-    elif active & 1:
-        return -1
     else:
         sel = pending
     for k in range(6):

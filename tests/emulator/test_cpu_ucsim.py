@@ -338,6 +338,31 @@ def test_uart_9600_with_timer_interrupts_matches_ucsim(compiled_uart_9600):
     assert len(set(log[:, 1].tolist())) > 10 and log[-1, 3] > 20, "the interrupts did not run around the bytes"
 
 
+# Where each variant departed from uCsim before its case was modelled (instructions from reset): the first
+# TI that came in a JBC's second cycle (the JBC found it one turn early), and the cycle in which timer 0 and
+# timer 2 overflowed together (the core took timer 2 first); then points to the end of the bytes and after.
+UART_9600_VARIANTS = {"uart_9600_jbc": (2_076, 2_080, 15_000, 39_500), "uart_9600_scon": (31_165, 31_170, 39_500)}
+
+
+@needs_ucsim
+@needs_sdcc
+@pytest.mark.ucsim
+@pytest.mark.sdcc
+@pytest.mark.parametrize("name", sorted(UART_9600_VARIANTS))
+def test_uart_9600_polled_by_jbc_or_a_scon_read_matches_ucsim(name, tmp_path):
+    """TI polled by JBC (read in its first cycle) and by MOV A,SCON (a one-cycle read) around the timer 0
+    and timer 2 interrupts; the MOV A,SCON program's timers overflow in one cycle once the bytes are sent."""
+    hex_path = ucsim.compile_c(str(C_PROGRAMS / f"{name}.c"), str(tmp_path))
+    image = load_image(hex_path)
+    for steps in UART_9600_VARIANTS[name]:
+        u = ucsim.run(hex_path, steps, xram_dump=0x100)
+        core = run_core(image, u.instructions, xram_size=0x100)
+        assert_same(u, core, 0x100, f"{name} after {steps} instructions")
+    log = core.xram[1:1 + 4 * 48].reshape(48, 4)
+    assert np.all(log[:, 0] >= 50), "a byte completed before its frame"   # 480 cycles a frame, 7-9 a turn
+    assert len(set(log[:, 1].tolist())) > 10, "the timer 0 interrupts did not run around the bytes"
+
+
 @pytest.fixture(scope="module")
 def compiled_uart_9600(tmp_path_factory):
     return ucsim.compile_c(str(C_PROGRAMS / "uart_9600.c"), str(tmp_path_factory.mktemp("uart_9600")))
