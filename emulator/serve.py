@@ -27,7 +27,7 @@ import sys
 import time
 import tty
 
-from emulator.board import DEFAULT_BAUD, Board, EmulatorError
+from emulator.board import BITS_PER_FRAME, DEFAULT_BAUD, Board, EmulatorError
 from emulator.devices.eeprom24c256 import EepromFileError
 from emulator.native import NativeBuildError, add_engine_option
 
@@ -36,6 +36,12 @@ POLL_INTERVAL_S = 0.001           # how often the loop looks at the pty and the 
 WARM_UP_S = 0.050                 # emulated time a throw-away board runs before the pty path is printed
 MAX_SLICE_S = 0.010               # most emulated time run between two looks at the pty
 PTY_READ_SIZE = 4096
+# --speed max: an answer is complete once the board's TXD stayed idle this many byte times after its last byte
+# (a frame's bytes follow each other without a gap); a board that sends nothing for MAX_SILENCE_S emulated
+# seconds after the host's bytes waits for the host again (above the firmware's slowest command: SAVE, two
+# 8 KB policy slots in 5 ms EEPROM pages, about 1.1 s).
+QUIET_FRAMES = 2
+MAX_SILENCE_S = 10.0
 MAX_PENDING_OUTPUT = 1 << 16      # TXD bytes nobody reads beyond this are lost, like on a real line
 
 
@@ -133,41 +139,41 @@ def _wait_first_open(master: int) -> None:
 
 
 def _serve(board: Board, master: int, speed: float = 1.0) -> None:
-    """Run the board paced to ``speed`` emulated seconds per wall second (math.inf: flat out, one slice per
-    look at the pty, the look not waiting)."""
+    """Run the board paced to ``speed`` emulated seconds per wall second, or (math.inf, --speed max) only
+    while the host waits for it: flat out from the host's bytes until the board's answer has gone out."""
     pending = bytearray()
     flat_out = math.isinf(speed)
-    wait_s = 0.0 if flat_out else POLL_INTERVAL_S
-    # (--speed max with 0.5 ms slices instead was slower still: 36.5 s against 25.5 s for one moving-obstacle run)
     slice_cycles = board.seconds_to_cycles(MAX_SLICE_S)
+    quiet_cycles = board.seconds_to_cycles(QUIET_FRAMES * BITS_PER_FRAME / board.baudrate)
+    silence_cycles = board.seconds_to_cycles(MAX_SILENCE_S)
     wall_start = time.monotonic()
     cycle_start = board.cycles
     # A client that writes as soon as it opened the pty would talk to a CPU still booting: its bytes wait
     # in the pty until the board has run WARM_UP_S since the reset was released (the BOOT frame flows).
     listen_from = cycle_start + board.seconds_to_cycles(WARM_UP_S)
+    answered = False      # max: the board's output went quiet (or it stayed silent) since the host last wrote
+    running_since = cycle_start
     while True:
-        if board.cycles < listen_from:
+        listening = board.cycles >= listen_from
+        if not listening:
             if not flat_out:
                 time.sleep(POLL_INTERVAL_S)
             readable = []
         else:
+            # max, answered: the board's time stands still until the host writes (no timeout: SIGTERM and
+            # Ctrl-C interrupt the wait; output the pty did not take yet is offered again every poll)
+            wait_s = POLL_INTERVAL_S if not flat_out or (answered and pending) else None if answered else 0.0
             readable, _, _ = select.select([master], [], [], wait_s)
-        if readable:
-            try:
-                data = os.read(master, PTY_READ_SIZE)
-            except BlockingIOError:
-                data = b""
-            except OSError as exc:       # EIO: no slave side open (we keep one, so only transiently)
-                if exc.errno != errno.EIO:
-                    raise
-                data = b""
-            if data:
-                board.send(data)
-        if flat_out:
-            board.advance_to(board.cycles + slice_cycles)
-        else:
+        if readable and _read_host(board, master):
+            answered, running_since = False, board.cycles
+        if not flat_out:
             target = cycle_start + board.seconds_to_cycles((time.monotonic() - wall_start) * speed)
             board.advance_to(min(target, board.cycles + slice_cycles))
+        elif not answered:
+            answered = (_run_until_quiet(board, slice_cycles, quiet_cycles)
+                        or board.cycles - running_since >= silence_cycles)
+        elif not listening:
+            board.advance_to(listen_from)    # the rest of the warm-up (the board answered before its end)
         pending += board.received()
         if pending:
             try:
@@ -177,3 +183,32 @@ def _serve(board: Board, master: int, speed: float = 1.0) -> None:
             del pending[:written]
             if len(pending) > MAX_PENDING_OUTPUT:
                 del pending[:len(pending) - MAX_PENDING_OUTPUT]
+
+
+def _read_host(board: Board, master: int) -> bool:
+    """Bytes the host wrote to the pty go to RXD; whether there were any."""
+    try:
+        data = os.read(master, PTY_READ_SIZE)
+    except BlockingIOError:
+        return False
+    except OSError as exc:       # EIO: no slave side open (we keep one, so only transiently)
+        if exc.errno != errno.EIO:
+            raise
+        return False
+    if data:
+        board.send(data)
+    return bool(data)
+
+
+def _run_until_quiet(board: Board, slice_cycles: int, quiet_cycles: int) -> bool:
+    """Run one slice flat out, stopping at the board's first output byte; once it sends, run on until its
+    output has gone quiet (no byte for quiet_cycles): the whole answer then goes to the pty in one write as
+    soon as it is complete, not at the end of a slice. Returns whether an output burst ended."""
+    board.advance_to(board.cycles + slice_cycles, until_received=1)
+    if not board.in_waiting:
+        return False
+    while True:
+        last_byte_at = board.peek_received()[-1][1]
+        if board.cycles - last_byte_at >= quiet_cycles:
+            return True
+        board.advance_to(max(board.cycles, last_byte_at) + slice_cycles)
