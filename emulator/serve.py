@@ -1,12 +1,19 @@
 """`python -m emulator serve IMAGE.ihx --pty`: the emulated board behind a pseudo-terminal.
 
-The board runs paced to real time (--speed 1, the default; --speed X: X emulated seconds per wall second;
---speed max: flat out, one bounded slice per look at the pty): each turn of the loop runs it up to the
-emulated cycle matching the wall-clock time elapsed since start, times the speed (the CPU's idle stretches cost nothing; if the emulator falls behind it
-runs flat out to catch up, in bounded slices so that host bytes keep flowing). Bytes read from the pty
-master go to RXD paced at --baud; bytes the firmware sends on TXD are written to the master. Any serial tool
-opens the printed slave path like a real port (the pty's own baud setting is ignored: the line runs at
---baud). Ctrl-C or SIGTERM: a running EEPROM write cycle completes, the EEPROM file is saved, exit 0.
+The board runs paced to real time (--speed 1, the default; --speed X: X emulated seconds per wall second):
+each turn of the loop runs it up to the emulated cycle matching the wall-clock time elapsed since start,
+times the speed (the CPU's idle stretches cost nothing; if the emulator falls behind it runs flat out to catch
+up, in bounded slices so that host bytes keep flowing). --speed max runs the board only while the host waits
+for it, as the in-process emu:// board does: flat out from the host's bytes until the board's answer has
+gone out (its TXD idle QUIET_FRAMES byte times after a burst; MAX_SILENCE_S without a byte), the answer
+written at once; then its time stands still, the server asleep in select, until the host writes again.
+The host's think time thus costs neither emulated time nor CPU, and the board sends the same bytes run
+after run, whatever the host's timing (a board left running flat out against the host's think time spent a
+core on idle ticks, and its step-cycle counts varied with where the host's bytes fell in its 1 ms tick).
+Bytes read from the pty master go to RXD paced at --baud; bytes the firmware sends on TXD are written to the
+master. Any serial tool opens the printed slave path like a real port (the pty's own baud setting is
+ignored: the line runs at --baud). Ctrl-C or SIGTERM: a running EEPROM write cycle completes, the EEPROM
+file is saved, exit 0.
 
 The board is held in reset (RST high, as a DTR-driven reset line would) until a client first opens the
 pty: a board that booted before anyone listened would send its BOOT frame into the void, and a client

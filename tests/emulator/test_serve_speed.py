@@ -1,6 +1,7 @@
 """`python -m emulator serve IMAGE --pty --speed X|max` (emulator/serve.py): 1 (real time) stays the default, a
-bad speed is one line and exit 2, and at max a whole scenario runs over the pty in less host time than its
-serial bytes alone would take on a line paced to real time."""
+bad speed is one line and exit 2, at max a whole scenario runs over the pty in less host time than its
+serial bytes alone would take on a line paced to real time, and the board says the same bytes run after run
+(its time stands still while the host thinks)."""
 
 from __future__ import annotations
 
@@ -71,3 +72,41 @@ def test_a_scenario_over_the_pty_at_max_speed(tmp_path):
     line_s = max(sum(m["length"] for m in log.data(t.topic)) for t in (M.SERIAL_TX, M.SERIAL_RX)) * 10 / baud
     host_s = doc["runs"][0]["summary"]["robot_time_s"]   # on a board behind a port: the host's time
     assert host_s < line_s, (host_s, line_s)
+
+
+def serve_max_run(tmp_path: Path, name: str) -> Path:
+    """One run of SCENARIO on a fresh board served at --speed max; the run's log."""
+    proc = subprocess.Popen([sys.executable, "-m", "emulator", "serve", str(IMAGE), "--pty", "--speed", "max"],
+                            stdout=subprocess.PIPE, cwd=ROOT)
+    try:
+        ready, _, _ = select.select([proc.stdout], [], [], 240)
+        assert ready, "serve printed nothing"
+        pty = proc.stdout.readline().decode().strip()
+        out = tmp_path / f"{name}.mcap"
+        r = subprocess.run([str(RIG), "run", str(SCENARIO), "--port", pty, "--out", str(out)],
+                           capture_output=True, text=True, cwd=ROOT, timeout=600)
+        assert r.returncode == 0, r.stderr[-2000:]
+        return out
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(30)
+        except subprocess.TimeoutExpired:
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not IMAGE.exists(), reason="firmware/robot.ihx not built yet")
+def test_at_max_speed_the_board_says_the_same_bytes_run_after_run(tmp_path):
+    """The host's think time differs from run to run; at max the board's time stands still from its answer
+    to the host's next bytes, so every byte it sends, its own count of each step's machine cycles among them
+    (SENSOR's ACK), is the same in two runs (before, the cycle counts differed with the host's timing)."""
+    from rig.log import channels as M
+    from rig.log import read_log
+    logs = [read_log(serve_max_run(tmp_path, name)) for name in ("first", "second")]
+    said = [[m["hex"] for m in log.data(M.SERIAL_RX.topic)] for log in logs]
+    asked = [[m["hex"] for m in log.data(M.SERIAL_TX.topic)] for log in logs]
+    cycles = [[m["step_cycles"] for m in log.data(M.ACTION.topic)] for log in logs]
+    assert said[0] and said[0] == said[1] and asked[0] == asked[1]
+    assert len(set(cycles[0])) > 1 and cycles[0] == cycles[1]   # counts that vary from step to step, alike
