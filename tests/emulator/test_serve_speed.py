@@ -110,3 +110,33 @@ def test_at_max_speed_the_board_says_the_same_bytes_run_after_run(tmp_path):
     cycles = [[m["step_cycles"] for m in log.data(M.ACTION.topic)] for log in logs]
     assert said[0] and said[0] == said[1] and asked[0] == asked[1]
     assert len(set(cycles[0])) > 1 and cycles[0] == cycles[1]   # counts that vary from step to step, alike
+
+
+@pytest.mark.skipif(not IMAGE.exists(), reason="firmware/robot.ihx not built yet")
+def test_at_max_speed_bytes_the_board_does_not_answer_do_not_stall_it(tmp_path):
+    """A stray byte outside any frame gets no answer; the served board still answers the next command (it
+    waits for the host again after MAX_SILENCE_S of emulated silence, and wakes for the host's bytes)."""
+    import serial
+
+    from rig.board import protocol as P
+    from rig.board.link import RobotLink
+    proc = subprocess.Popen([sys.executable, "-m", "emulator", "serve", str(IMAGE), "--pty", "--speed", "max"],
+                            stdout=subprocess.PIPE, cwd=ROOT)
+    try:
+        ready, _, _ = select.select([proc.stdout], [], [], 240)
+        assert ready, "serve printed nothing"
+        port = serial.Serial(proc.stdout.readline().decode().strip(), 57600, timeout=5)
+        link = RobotLink(port)
+        assert link.wait_boot(5.0).type == P.T_BOOT
+        port.write(b"\x00")                 # not a start byte: the firmware skips it, silently
+        port.timeout = 0.5
+        assert port.read(1) == b""
+        assert link.hello().version_major == P.FIRMWARE_VERSION_MAJOR
+        port.close()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            proc.wait(30)
+        except subprocess.TimeoutExpired:
+            os.kill(proc.pid, signal.SIGKILL)
+            proc.wait()
