@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import io
 import os
 
@@ -40,27 +41,37 @@ def load_image(path: str | os.PathLike, max_size: int = CODE_SIZE) -> bytes:
     if len(raw) > HEX_TEXT_BOUND:
         raise HexFileError(f"{path}: larger than {HEX_TEXT_BOUND} bytes, the bound of an Intel HEX image of "
                            "the 64 KB code space")
+    image = _decode(raw, max_size)
+    if isinstance(image, str):
+        raise HexFileError(f"{path}: {image}")
+    return image
+
+
+@functools.lru_cache(maxsize=8)
+def _decode(raw: bytes, max_size: int) -> bytes | str:
+    """The code bytes of a HEX text, or why it cannot be used (without the file's name). Cached by content:
+    a sweep's runs load the same image into a fresh board each, and parsing it costs ~15 ms a time."""
     try:
         text = raw.decode("ascii")
     except UnicodeDecodeError:
-        raise HexFileError(f"{path}: malformed Intel HEX: not a text file") from None
+        return "malformed Intel HEX: not a text file"
     records = [line.strip() for line in text.splitlines() if line.strip()]
     if not records:
-        raise HexFileError(f"{path}: empty file: no Intel HEX record")
+        return "empty file: no Intel HEX record"
     ih = intelhex.IntelHex()
     try:
         ih.loadhex(io.StringIO(text))
     except intelhex.IntelHexError as exc:
-        raise HexFileError(f"{path}: malformed Intel HEX: {exc}") from None
+        return f"malformed Intel HEX: {exc}"
     # intelhex stops at the end-of-file record and accepts a file without one: a file cut short would load
     # as a shorter image (and the board would then fail in a way that names the link, not the file)
     if not any(r.startswith(":") and len(r) >= 11 and r[7:9] == f"{END_OF_FILE_RECORD:02X}" for r in records):
-        raise HexFileError(f"{path}: malformed Intel HEX: no end-of-file record (the file is cut short)")
+        return "malformed Intel HEX: no end-of-file record (the file is cut short)"
     if len(ih) == 0:
         return b""
     top = ih.maxaddr()
     if top >= max_size:
-        raise HexFileError(f"{path}: image reaches address {top:#06x}; the AT89C52 has only "
-                           f"{max_size} bytes ({max_size // 1024} KB) of code memory")
+        return (f"image reaches address {top:#06x}; the AT89C52 has only "
+                f"{max_size} bytes ({max_size // 1024} KB) of code memory")
     ih.padding = ERASED_FLASH
     return bytes(ih.tobinarray(start=0, end=top))

@@ -13,6 +13,7 @@ describes the loop; the protocol is docs/protocol.md.
 from __future__ import annotations
 
 import copy
+import functools
 import hashlib
 import io
 import platform
@@ -116,14 +117,26 @@ def firmware_info(path: Path) -> dict[str, str]:
     (rig/files/inputs.py: an empty image, one cut short or with a bad checksum is refused, naming the line)."""
     try:
         raw = read_hex(path)
-        ih = IntelHex(io.StringIO(raw.decode("ascii")))
     except InputError as e:
         raise RigInputError(str(e).replace("no such firmware image", "firmware image not found")) from None
+    extent = _hex_extent(raw)
+    if isinstance(extent, str):
+        raise RigInputError(f"{path}: not an Intel HEX image: {extent}")
+    size, top = extent
+    if top is not None and top >= CODE_SIZE:
+        raise RigInputError(f"{path}: code up to {top:#06x} does not fit the {CODE_SIZE}-byte flash")
+    return {"path": str(path), "sha256": hashlib.sha256(raw).hexdigest(), "size": str(size)}
+
+
+@functools.lru_cache(maxsize=8)
+def _hex_extent(raw: bytes) -> tuple[int, int | None] | str:
+    """(bytes defined, highest address) of a HEX text, or why intelhex refuses it; cached by content, as the
+    runs of a sweep read the same image."""
+    try:
+        ih = IntelHex(io.StringIO(raw.decode("ascii")))
     except (IntelHexError, ValueError) as e:
-        raise RigInputError(f"{path}: not an Intel HEX image: {str(e).splitlines()[0] if str(e) else e}") from None
-    if ih.maxaddr() is not None and ih.maxaddr() >= CODE_SIZE:
-        raise RigInputError(f"{path}: code up to {ih.maxaddr():#06x} does not fit the {CODE_SIZE}-byte flash")
-    return {"path": str(path), "sha256": hashlib.sha256(raw).hexdigest(), "size": str(len(ih))}
+        return str(e).splitlines()[0] if str(e) else type(e).__name__
+    return len(ih), ih.maxaddr()
 
 
 def versions() -> dict[str, str]:
