@@ -1,7 +1,8 @@
 """Per maze, improved / simplified median learning steps to convergence with its 95 % bootstrap interval
 (rig/bench_report.py's ratio_ci: both groups resampled independently), for one or more improved cells
 against one simplified cell; over the mazes, the median ratio and how many mazes have an interval entirely
-below 1 (and entirely above 1). Prints a markdown table; with --figure, a PNG of every maze's ratio and
+below 1 (and entirely above 1), and a 95 % interval of that median ratio (family_median_ci: the mazes
+resampled, and each drawn maze's seeds with them). Prints a markdown table; with --figure, a PNG of every maze's ratio and
 interval per improved cell (log scale).
 
     .venv/bin/python bench/maze_ratios.py SWEEP.yaml SIMPLIFIED_CELL IMPROVED_CELL [IMPROVED_CELL ...]
@@ -26,7 +27,16 @@ sys.path.insert(0, str(ROOT))
 
 import numpy as np  # noqa: E402
 
-from rig.bench.report import _interval, _medians, _rng, _values, median_ci, ratio_ci  # noqa: E402
+from rig.bench.report import (  # noqa: E402
+    BOOTSTRAP_RESAMPLES,
+    CONFIDENCE,
+    _interval,
+    _medians,
+    _rng,
+    _values,
+    median_ci,
+    ratio_ci,
+)
 from rig.bench.sweep import load_sweep  # noqa: E402
 
 METRIC = "learning_steps"
@@ -56,6 +66,28 @@ def maze_ratio(num: list[float], den: list[float], label: str) -> dict:
             samples = _medians(a, rng) / _medians(b, rng)
         return {"ratio": 0.0, "ci": _interval(samples)}
     return r
+
+
+def ratio_samples(num: list[float], den: list[float], label: str) -> np.ndarray:
+    """The bootstrap resamples of one maze's ratio of medians, as maze_ratio draws them (the same generator per
+    label); a resample whose two medians are not reached (inf / inf) counts as inf: against the improved method."""
+    rng = _rng(label)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        s = _medians(np.asarray(num, dtype=float), rng) / _medians(np.asarray(den, dtype=float), rng)
+    return np.where(np.isnan(s), math.inf, s)
+
+
+def family_median_ci(per_maze: list[np.ndarray], label: str) -> tuple[float, float]:
+    """95 % interval of the median ratio over a family of mazes, by a two-level bootstrap: each resample draws
+    as many mazes as there are, with replacement, and for each drawn maze one of its own resampled ratios (its
+    seeds resampled, both groups), and takes the median over the drawn mazes. The mazes are a sample of the
+    generator's, so the interval says how far the median generated maze's ratio is pinned down by 20 of them."""
+    s = np.stack(per_maze)                               # mazes x resamples
+    n = s.shape[0]
+    draw = _rng(label).integers(0, n, size=(BOOTSTRAP_RESAMPLES, n))
+    meds = np.median(s[draw, np.arange(BOOTSTRAP_RESAMPLES)[:, None]], axis=1)
+    lo, hi = np.quantile(meds, [(1 - CONFIDENCE) / 2, (1 + CONFIDENCE) / 2], method="inverted_cdf")
+    return float(lo), float(hi)
 
 
 def _num(x: float | None) -> str:
@@ -89,6 +121,7 @@ def main(argv: list[str]) -> int:
     imps = [load(s) for s in a.improved]
     mazes = [sc for sc in sweep.loaded if sc.name in sim and all(sc.name in rows for _, rows in imps)]
     ratios: dict[str, list[dict]] = {name: [] for name, _ in imps}
+    samples: dict[str, list[np.ndarray]] = {name: [] for name, _ in imps}
     print(f"simplified: {a.simplified}; improved: {', '.join(a.improved)}; metric: median {METRIC} to convergence")
     print()
     print("| maze | size | shortest | simplified: converged, median steps | "
@@ -102,6 +135,8 @@ def main(argv: list[str]) -> int:
         for name, rows in imps:
             r = maze_ratio(_values(rows[sc.name], METRIC), _values(s, METRIC), f"maze/{sc.name}/{name}")
             ratios[name].append(r)
+            samples[name].append(ratio_samples(_values(rows[sc.name], METRIC), _values(s, METRIC),
+                                               f"maze/{sc.name}/{name}"))
             conv = sum(x["converged"] == "true" for x in rows[sc.name])
             cells.append(f"{conv}/{len(rows[sc.name])}, {fmt_ratio(r)}")
         w = sc.world
@@ -116,6 +151,9 @@ def main(argv: list[str]) -> int:
     meds = {name: float(np.median([r["ratio"] if r["ratio"] is not None else math.inf for r in ratios[name]]))
             for name, _ in imps}
     print("| median ratio | " + " | ".join(_num(meds[name]) for name, _ in imps) + " |")
+    cis = {name: family_median_ci(samples[name], f"family/{name}") for name, _ in imps}
+    print("| its 95 % interval (mazes and seeds resampled) | "
+          + " | ".join(f"[{_num(cis[name][0])}-{_num(cis[name][1])}]" for name, _ in imps) + " |")
     print("| mazes with the interval below 1 | "
           + " | ".join(f"{sum(below(r) for r in ratios[name])}/{n}" for name, _ in imps) + " |")
     print("| mazes with the interval above 1 | "
