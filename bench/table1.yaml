@@ -3,7 +3,7 @@
 # c2, bench/improve-simplified.yaml), improved T 0.05, mu 0.05, shaping 0.1, Chebyshev potential
 # (bench/improve.yaml, bench/generated-tune.yaml; shaping 0.3 before issue 24: bench/results/table1 holds that
 # run, variant `tuned`).
-#   nice -n 10 rig bench bench/table1.yaml --out bench/results/table1-shipped --workers 2
+#   rig bench bench/table1.yaml --out bench/results/table1-shipped --workers 1
 scenarios: [../scenarios/table1-8x8-empty.yaml, ../scenarios/table1-10x10-four-obstacles.yaml]
 methods: [simplified, improved]
 variants:
