@@ -6,7 +6,8 @@ them.
 from __future__ import annotations
 
 import json
-from functools import cache
+from collections.abc import Sequence
+from functools import cache, partial
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -130,18 +131,46 @@ _DUMPS = orjson.dumps
 _DEL, _MINUS, _POINT = 0x7F, ord("-"), ord(".")
 
 
+def _needs_json_module(out: bytes) -> bool:
+    """Whether orjson's output shows one of the five cases above (then the json module encodes it)."""
+    # (a one-byte `in` is a memchr: only an output holding the '-' or the '.' of a small float is searched
+    # for `e-` or `0.0000`)
+    return (not out.isascii() or _DEL in out or out.find(b"null") >= 0 or (_MINUS in out and out.find(b"e-") >= 0)
+            or (_POINT in out and out.find(b"0.0000") >= 0))
+
+
 def encode_json(data: Any) -> bytes:
     """The message as the log stores it: ``json`` with sorted keys, no spaces, ASCII only, no NaN."""
     try:
         out = _DUMPS(data, option=_ORJSON_OPTIONS)
     except TypeError:
         return _ENCODE(data).encode()
-    # (a one-byte `in` is a memchr: only an output holding the '-' or the '.' of a small float is searched
-    # for `e-` or `0.0000`)
-    if (not out.isascii() or _DEL in out or out.find(b"null") >= 0 or (_MINUS in out and out.find(b"e-") >= 0)
-            or (_POINT in out and out.find(b"0.0000") >= 0)):
-        return _ENCODE(data).encode()
-    return out
+    return _ENCODE(data).encode() if _needs_json_module(out) else out
+
+
+_DUMPS_SORTED = partial(_DUMPS, option=_ORJSON_OPTIONS)
+
+
+def encode_json_batch(messages: Sequence[Any]) -> tuple[list[bytes], Exception | None]:
+    """encode_json of each message, and the error of the first that cannot be encoded (the list then holds
+    the messages before it; None: all encoded). The five cases' marks are looked for once in the batch's
+    joined output, not message by message: a mark in a message is one in the joined bytes, so a batch without
+    any is exactly orjson's output; in one with a mark (perhaps made by two messages side by side) each
+    message is checked on its own and only those that show one are encoded again."""
+    try:
+        out = list(map(_DUMPS_SORTED, messages))
+    except TypeError:
+        out = None
+    else:
+        if not _needs_json_module(b"".join(out)):
+            return out, None
+    payloads: list[bytes] = []
+    for i, data in enumerate(messages):
+        try:
+            payloads.append(encode_json(data) if out is None or _needs_json_module(out[i]) else out[i])
+        except Exception as e:  # noqa: BLE001 - the caller writes the messages before it, then raises it
+            return payloads, e
+    return payloads, None
 
 
 _LOADS = orjson.loads

@@ -108,9 +108,9 @@ class FoxgloveMirror:
         self._learn_path: list[int] = []
         self._learn_episode = 0
         self._visits: list[int] = []
-        # (row, col, heading) -> the robot's pose in the grid frame (position, rotation, Pose): built once per
-        # place and heading, not for each of the thousands of world states that repeat it
-        self._robot_poses: dict[tuple[int, int, int], tuple[fm.Vector3, fm.Quaternion, fm.Pose]] = {}
+        # (row, col, heading) -> the encoded fields after the timestamp of its PoseInFrame and FrameTransform:
+        # built once per place and heading, not for each of the thousands of world states that repeat it
+        self._robot_poses: dict[tuple[int, int, int], tuple[bytes, bytes]] = {}
         # (cell, next cell or None) -> the Pose of a path point: the learning paths repeat them thousands of times
         self._path_poses: dict[tuple[int, int | None], fm.Pose] = {}
         # the moving obstacles' places -> their cubes (the obstacles' paths repeat)
@@ -171,13 +171,12 @@ class FoxgloveMirror:
         key = (d["row"], d["col"], d["heading"])
         robot = self._robot_poses.get(key)
         if robot is None:
-            position = _vec(world.center(key[0], key[1], 0.1))
-            rotation = yaw_quaternion(heading_yaw(key[2]))
-            robot = self._robot_poses[key] = (position, rotation, fm.Pose(position=position, orientation=rotation))
-        position, rotation, pose = robot
-        out = [(ROBOT_POSE, fm.PoseInFrame(timestamp=ts, frame_id=FRAME_GRID, pose=pose).encode()),
-               (TF, fm.FrameTransform(timestamp=ts, parent_frame_id=FRAME_GRID, child_frame_id=FRAME_ROBOT,
-                                      translation=position, rotation=rotation).encode())]
+            robot = self._robot_poses[key] = self._robot_fields(*key)
+        # A protobuf message's encoding is its fields' encodings end to end, here in field-number order (the
+        # SDK's encoder; tests/rig/log/test_foxglove.py checks it), and both messages have the timestamp as
+        # field 1: the timestamp's encoding (a PoseInFrame of it alone) then the place's fields.
+        stamp = fm.PoseInFrame(timestamp=ts).encode()
+        out = [(ROBOT_POSE, stamp + robot[0]), (TF, stamp + robot[1])]
         if d["phase"] == M.LEARN:
             if d["episode"] != self._learn_episode:
                 self._learn_episode, self._learn_path = d["episode"], []
@@ -194,6 +193,14 @@ class FoxgloveMirror:
             out.append((WORLD, fm.SceneUpdate(entities=[fm.SceneEntity(
                 timestamp=ts, frame_id=FRAME_GRID, id="moving_obstacles", cubes=cubes)]).encode()))
         return out
+
+    def _robot_fields(self, row: int, col: int, heading: int) -> tuple[bytes, bytes]:
+        """The robot's PoseInFrame and FrameTransform at a place and heading, encoded without a timestamp."""
+        position = _vec(self.world.center(row, col, 0.1))
+        rotation = yaw_quaternion(heading_yaw(heading))
+        return (fm.PoseInFrame(frame_id=FRAME_GRID, pose=fm.Pose(position=position, orientation=rotation)).encode(),
+                fm.FrameTransform(parent_frame_id=FRAME_GRID, child_frame_id=FRAME_ROBOT, translation=position,
+                                  rotation=rotation).encode())
 
     # ---- paths ----
     def _poses(self, t: int, cells: list[int]) -> bytes:

@@ -21,9 +21,12 @@ from __future__ import annotations
 
 import struct
 import zlib
-from collections.abc import Iterable
+from bisect import bisect_right
+from collections.abc import Sequence
+from itertools import accumulate, chain, repeat
 from typing import BinaryIO
 
+import numpy as np
 import zstandard
 from mcap.opcode import Opcode
 
@@ -33,6 +36,7 @@ _U16, _U32, _U64 = struct.Struct("<H"), struct.Struct("<I"), struct.Struct("<Q")
 _RECORD_HEAD = struct.Struct("<BQ")
 # opcode, record length, channel id, sequence, log_time, publish_time: the fixed part of a Message record
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")
+_MESSAGE_HEAD_SIZE = _MESSAGE_HEAD.size
 _MESSAGE_FIXED = _MESSAGE_HEAD.size - _RECORD_HEAD.size
 _OP_MESSAGE = int(Opcode.MESSAGE)
 _pack_message_head = _MESSAGE_HEAD.pack
@@ -83,15 +87,17 @@ class McapWriter:
         self._crc = 0  # CRC-32 of the data section so far
         self._schemas: list[bytes] = []
         self._channels: list[bytes] = []
-        # The open chunk: its records, and per channel [log_time, offset, log_time, offset, ...] (the
-        # MessageIndex); its time range and message count are taken from these when it closes, not kept per
-        # message.
+        # The open chunk: its records, and each record's channel id, log time and offset in it (the
+        # MessageIndex records, the time range and the message counts are made from these when it closes).
         self._buf = bytearray()
-        self._index: dict[int, list[int]] = {}
+        self._chunk_channels: list[int] = []
+        self._chunk_times: list[int] = []
+        self._chunk_offsets: list[int] = []
         self._chunk_indexes = _IndexRecords()
         self._attachment_indexes = _IndexRecords()
         self._metadata_indexes = _IndexRecords()
         self._message_counts: dict[int, int] = {}
+        self._registered: set[int] = set()
         self._message_count = 0
         self._start = 0
         self._end = 0
@@ -114,74 +120,99 @@ class McapWriter:
 
     def add_channel(self, topic: str, message_encoding: str, schema_id: int,
                     metadata: dict[str, str] | None = None) -> int:
-        if self._message_count or self._index:
+        if self._message_count or self._chunk_channels:
             raise ValueError("channels are registered before the first message")
         cid = len(self._channels) + 1
         rec = _record(Opcode.CHANNEL, _U16.pack(cid) + _U16.pack(schema_id) + _string(topic)
                       + _string(message_encoding) + _string_map(metadata or {}))
         self._channels.append(rec)
         self._message_counts[cid] = 0
+        self._registered.add(cid)
         self._emit(rec)
         return cid
 
     # ---- messages (the hot path) ----
     def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int) -> None:
-        self.add_messages(((channel_id, sequence, log_time, publish_time, data),))
+        self.add_messages((channel_id,), (sequence,), (log_time,), (publish_time,), (data,))
 
-    def add_messages(self, messages: Iterable[tuple[int, int, int, int, bytes]]) -> None:
-        """add_message of each (channel id, sequence, log time, publish time, data) (the Message record's
-        fields in its order), in one call: the rig's log writer adds a batch of messages at a time."""
-        buf, chunk_index, chunk_size = self._buf, self._index, self._chunk_size
-        for channel_id, sequence, log_time, publish_time, data in messages:
-            index = chunk_index.get(channel_id)
-            if index is None:  # the channel's first message in this chunk
-                if channel_id not in self._message_counts:
-                    raise ValueError(f"message on unregistered channel id {channel_id}")
-                index = chunk_index[channel_id] = []
-            index += (log_time, len(buf))
-            buf += _pack_message_head(_OP_MESSAGE, _MESSAGE_FIXED + len(data), channel_id, sequence, log_time,
-                                      publish_time)
-            buf += data
-            if len(buf) > chunk_size:
+    def add_messages(self, channel_ids: Sequence[int], sequences: Sequence[int], log_times: Sequence[int],
+                     publish_times: Sequence[int], payloads: Sequence[bytes]) -> None:
+        """add_message of each message, given as columns of the Message record's fields (the rig's log writer
+        adds a batch of messages at a time). The records are packed with map() and joined in one go, and the
+        chunk is cut where the per-message path cut it: right after the record that takes it past
+        chunk_size (the offsets' running sum and a bisection find that record), so the bytes are the same."""
+        if not self._registered.issuperset(channel_ids):
+            bad = next(c for c in channel_ids if c not in self._registered)
+            raise ValueError(f"message on unregistered channel id {bad}")
+        n = len(payloads)
+        sizes = list(map(len, payloads))
+        heads = list(map(_pack_message_head, repeat(_OP_MESSAGE, n), map(_MESSAGE_FIXED.__add__, sizes),
+                         channel_ids, sequences, log_times, publish_times))
+        first = 0
+        while first < n:
+            buf = self._buf
+            # offsets[k]: where record first+k starts in the chunk; offsets[k + 1]: where it ends
+            offsets = list(accumulate(map(_MESSAGE_HEAD_SIZE.__add__, sizes[first:]), initial=len(buf)))
+            past = bisect_right(offsets, self._chunk_size, 1)  # the first end past chunk_size (len: none)
+            count = min(past, n - first)
+            last = first + count
+            self._chunk_channels += channel_ids[first:last]
+            self._chunk_times += log_times[first:last]
+            self._chunk_offsets += offsets[:count]
+            buf += b"".join(chain.from_iterable(zip(heads[first:last], payloads[first:last])))
+            if past < len(offsets):
                 self._close_chunk()
-                buf, chunk_index = self._buf, self._index
+            first = last
+
+    def _message_indexes(self, index_start: int) -> tuple[bytes, bytes]:
+        """The open chunk's MessageIndex records (channel id order, each channel's messages in their order;
+        the first at index_start in the file) and the ChunkIndex's map of their offsets (channel id u16,
+        offset u64 each). Counts the chunk's messages per channel."""
+        # the records' (log_time, offset) pairs grouped by channel (a stable sort keeps each channel's order),
+        # then cut per channel: numpy's argsort and bincount (np.unique's first call costs ~8 ms of imports)
+        channels = np.array(self._chunk_channels, dtype=np.uint16)
+        order = np.argsort(channels, kind="stable")
+        counts = np.bincount(channels).tolist()
+        pairs = np.empty((len(order), 2), dtype="<u8")
+        pairs[:, 0] = np.array(self._chunk_times, dtype=np.uint64)[order]
+        pairs[:, 1] = np.array(self._chunk_offsets, dtype=np.uint64)[order]
+        grouped = pairs.tobytes()
+        index_offsets = bytearray()
+        indexes = bytearray()
+        first = 0
+        for cid, n in enumerate(counts):
+            if not n:
+                continue
+            entries = grouped[first:first + 16 * n]
+            first += len(entries)
+            self._message_counts[cid] += n
+            index_offsets += _U16.pack(cid) + _U64.pack(index_start + len(indexes))
+            indexes += _record(Opcode.MESSAGE_INDEX, _U16.pack(cid) + _U32.pack(len(entries)) + entries)
+        return bytes(indexes), bytes(index_offsets)
 
     def _close_chunk(self) -> None:
-        chunk_index = self._index
-        if not chunk_index:
+        if not self._chunk_channels:
             return
         records = bytes(self._buf)
-        start = min(min(entries[0::2]) for entries in chunk_index.values())
-        end = max(max(entries[0::2]) for entries in chunk_index.values())
         compressed = self._compressor.compress(records)
+        chunk_offset = self._out.tell()
+        start, end = min(self._chunk_times), max(self._chunk_times)
         body = (_U64.pack(start) + _U64.pack(end) + _U64.pack(len(records))
                 + _U32.pack(zlib.crc32(records)) + _string("zstd") + _U64.pack(len(compressed)) + compressed)
-        chunk_offset = self._out.tell()
         chunk_record = _record(Opcode.CHUNK, body)
-        index_offsets = bytearray()  # (channel id u16, offset u64) per MessageIndex: the ChunkIndex's map
-        indexes = bytearray()
-        index_start = chunk_offset + len(chunk_record)
-        messages = 0
-        for cid in sorted(chunk_index):
-            entries = chunk_index[cid]
-            count = len(entries) // 2
-            messages += count
-            self._message_counts[cid] += count
-            index_offsets += _U16.pack(cid) + _U64.pack(index_start + len(indexes))
-            pairs = struct.pack(f"<{len(entries)}Q", *entries)
-            indexes += _record(Opcode.MESSAGE_INDEX, _U16.pack(cid) + _U32.pack(len(pairs)) + pairs)
+        indexes, index_offsets = self._message_indexes(chunk_offset + len(chunk_record))
         self._emit(chunk_record + indexes)  # one write: the chunk and its indexes land together
         if self._message_count == 0:
             self._start, self._end = start, end
         else:
             self._start, self._end = min(self._start, start), max(self._end, end)
-        self._message_count += messages
+        self._message_count += len(self._chunk_channels)
         self._chunk_indexes.add(_record(Opcode.CHUNK_INDEX, _U64.pack(start) + _U64.pack(end)
                                         + _U64.pack(chunk_offset) + _U64.pack(len(chunk_record))
                                         + _U32.pack(len(index_offsets)) + index_offsets + _U64.pack(len(indexes))
                                         + _string("zstd") + _U64.pack(len(compressed)) + _U64.pack(len(records))))
         self._buf = bytearray()
-        self._index = {}
+        self._chunk_channels, self._chunk_times, self._chunk_offsets = [], [], []
 
     def flush(self) -> None:
         """Close the open chunk (it is then in the stream)."""

@@ -101,17 +101,31 @@ def _write(f, header, body: list, partial: Path) -> tuple[int, int, int]:
             channel_ids[r.id] = w.add_channel(r.topic, r.message_encoding, schema_ids.get(r.schema_id, 0),
                                               dict(r.metadata))
     n_msg = n_att = n_meta = 0
+    columns: tuple[list, list, list, list, list] = ([], [], [], [], [])  # the messages since the last other record
+
+    def add_messages() -> None:
+        w.add_messages(*columns)
+        for column in columns:
+            column.clear()
+
     for r in body:
         if isinstance(r, Message):
             if r.channel_id not in channel_ids:
                 raise RecoverError(f"{partial}: message on unknown channel id {r.channel_id}")
-            w.add_message(channel_ids[r.channel_id], r.log_time, bytes(r.data), r.publish_time, r.sequence)
+            for column, value in zip(columns, (channel_ids[r.channel_id], r.sequence, r.log_time, r.publish_time,
+                                               bytes(r.data)), strict=True):
+                column.append(value)
             n_msg += 1
-        elif isinstance(r, Metadata):
+            if len(columns[0]) >= L.BATCH_MESSAGES:
+                add_messages()
+            continue
+        add_messages()
+        if isinstance(r, Metadata):
             w.add_metadata(r.name, dict(r.metadata))
             n_meta += 1
         elif isinstance(r, Attachment):
             w.add_attachment(r.name, r.media_type, bytes(r.data), log_time=r.log_time, create_time=r.create_time)
             n_att += 1
+    add_messages()
     w.finish()
     return n_msg, n_att, n_meta

@@ -10,6 +10,7 @@ reads them back (rig/log/reader.py).
 from __future__ import annotations
 
 import os
+from itertools import count
 
 from rig.errors import LogError
 from rig.log import channels as M
@@ -26,7 +27,7 @@ from rig.log.format import (
     SCHEMA_ENCODING,
     TIME_EPOCH_NS,
     TIME_EPOCH_UTC,
-    encode_json,
+    encode_json_batch,
     log_record,
     schema,
     schema_text,
@@ -103,55 +104,90 @@ class LogWriter:
             if fx.name not in fx_schema_ids:
                 fx_schema_ids[fx.name] = self._writer.add_schema(fx.name, fx.encoding, bytes(fx.data))
             self._fx_ids[topic] = self._writer.add_channel(topic, FX.MESSAGE_ENCODING, fx_schema_ids[fx.name])
-        # channel id -> the sequence number of its last message (ids run 1..n: index 0 unused)
-        self._sequence = [0] * (len(self._channel_ids) + len(self._fx_ids) + 1)
+        # channel id -> the sequence numbers of its messages from 1 (ids run 1..n: index 0 unused)
+        self._sequences = [count(1) for _ in range(len(self._channel_ids) + len(self._fx_ids) + 1)]
+        self._topics = {cid: topic for topic, cid in self._channel_ids.items()}
         self._writer.add_metadata(META_TIME, {"epoch_ns": str(TIME_EPOCH_NS), "epoch_utc": TIME_EPOCH_UTC,
                                               "clock": "log_time = epoch_ns + the rig's clock (emulated time on "
                                                        "the emulated board, host time since the link opened on a "
                                                        "real one)"})
-        self._mirrored = self._mirror.topics  # the qrobot topics that have Foxglove messages
+        # the qrobot channels that have Foxglove messages
+        self._mirrored_ids = frozenset(self._channel_ids[t] for t in self._mirror.topics)
         self._add_messages = self._writer.add_messages
         self._pending = 0
-        self._batch: list[tuple[str, int, dict]] = []
-        self.message_count = 0
+        self._batch: list[tuple[int, int, dict]] = []   # (channel id, t_ns, message)
+        self._given = 0   # messages given to ``message`` before the batch
         self.closed = False
 
     def message(self, topic: str, t_ns: int, data: dict) -> None:
         if self.validate:
             validate_message(topic, data)
-        if topic not in self._channel_ids:
+        channel_id = self._channel_ids.get(topic)
+        if channel_id is None:
             raise LogError(f"unknown log channel {topic}")
         batch = self._batch
-        batch.append((topic, t_ns, data))
-        self.message_count += 1
+        batch.append((channel_id, t_ns, data))
         if len(batch) >= BATCH_MESSAGES:
             self._write_batch()
 
+    @property
+    def message_count(self) -> int:
+        """The rig's messages given to ``message`` so far (the Foxglove mirror's not counted)."""
+        return self._given + len(self._batch)
+
     def _write_batch(self) -> None:
-        """Encode the queued messages, derive their Foxglove messages and add them all to the MCAP file."""
+        """Encode the queued messages, derive their Foxglove messages and add them all to the MCAP file, as
+        columns (McapWriter.add_messages). A message that cannot be encoded raises here, after the messages
+        before it are written (as when each message was added at once)."""
         batch, self._batch = self._batch, []
-        channel_ids, sequence, mirrored, fx_ids = self._channel_ids, self._sequence, self._mirrored, self._fx_ids
-        derive = self._mirror.derive
-        records = []   # the MCAP Message records' fields (McapWriter.add_messages)
-        add = records.append
-        pending = 0
+        if not batch:
+            return
+        self._given += len(batch)
+        channel_ids, t_ns, data = zip(*batch)
+        payloads, error = encode_json_batch(data)
+        n = len(payloads)
+        channel_ids, t_ns = channel_ids[:n], t_ns[:n]
+        times = list(map(TIME_EPOCH_NS.__add__, t_ns))
+        columns: tuple[list, list, list] = ([], [], [])  # channel ids, log times, payloads
         try:
-            for topic, t_ns, data in batch:
-                cid = channel_ids[topic]
-                payload = encode_json(data)
-                sequence[cid] = seq = sequence[cid] + 1
-                t = TIME_EPOCH_NS + t_ns
-                add((cid, seq, t, t, payload))
-                pending += len(payload)
-                if topic in mirrored:
-                    for fx_topic, fx_payload in derive(topic, t_ns, data):
-                        fx_cid = fx_ids[fx_topic]
-                        sequence[fx_cid] = seq = sequence[fx_cid] + 1
-                        add((fx_cid, seq, t, t, fx_payload))
-                        pending += len(fx_payload)
-        finally:   # what was encoded before an error is written (as when each message was added at once)
-            self._add_messages(records)
-            self._pending += pending
+            self._mirror_batch(columns, channel_ids, t_ns, data, times, payloads)
+        finally:
+            ids, times, payloads = columns
+            sequences = list(map(next, map(self._sequences.__getitem__, ids)))
+            self._add_messages(ids, sequences, times, times, payloads)
+            self._pending += sum(map(len, payloads))
+        if error is not None:
+            raise error
+
+    def _mirror_batch(self, columns: tuple[list, list, list], channel_ids, t_ns, data, times, payloads) -> None:
+        """Fill the columns with the batch's messages, each mirrored one followed by its Foxglove messages.
+        If deriving one fails, the columns end with that message (as when each was added at once)."""
+        out_ids, out_times, out_payloads = columns
+        done = 0  # the batch's messages copied to the columns so far
+        derive, topics, fx_ids, mirrored = self._mirror.derive, self._topics, self._fx_ids, self._mirrored_ids
+        try:
+            for i in [i for i, cid in enumerate(channel_ids) if cid in mirrored]:
+                derived = derive(topics[channel_ids[i]], t_ns[i], data[i])
+                if not derived:
+                    continue
+                out_ids += channel_ids[done:i + 1]
+                out_times += times[done:i + 1]
+                out_payloads += payloads[done:i + 1]
+                done = i + 1
+                t = times[i]
+                for fx_topic, fx_payload in derived:
+                    out_ids.append(fx_ids[fx_topic])
+                    out_times.append(t)
+                    out_payloads.append(fx_payload)
+        except Exception:
+            end = i + 1
+            raise
+        else:
+            end = len(payloads)
+        finally:
+            out_ids += channel_ids[done:end]
+            out_times += times[done:end]
+            out_payloads += payloads[done:end]
 
     def log(self, t_ns: int, level: int, message: str) -> None:
         self.message(M.RIG_LOG.topic, t_ns, log_record(t_ns, level, message))

@@ -90,6 +90,22 @@ def test_robot_pose_and_transform_follow_the_world_state(log):
         assert (tf.translation.x, tf.translation.y) == (pose.pose.position.x, pose.pose.position.y)
 
 
+def test_robot_pose_bytes_are_the_sdks_encoding_of_the_whole_message(log):
+    """The mirror joins a cached encoding of the place to the timestamp's: the bytes must be those of the
+    SDK encoding each message whole (as the logs were written before; a difference would change them)."""
+    states = log.topic(M.WORLD_STATE.topic)
+    h = log.data(M.WORLD_MAP.topic)[0]["height"]
+    for m, (_, pose), (_, tf) in zip(states, log.derived[FX.ROBOT_POSE], log.derived[FX.TF], strict=True):
+        d = m.data
+        ts = FX.timestamp(m.log_time + L.TIME_EPOCH_NS)
+        position = fm.Vector3(x=d["col"] + 0.5, y=h - d["row"] - 0.5, z=0.1)
+        rotation = FX.yaw_quaternion(FX.heading_yaw(d["heading"]))
+        assert pose == fm.PoseInFrame(timestamp=ts, frame_id=FX.FRAME_GRID,
+                                      pose=fm.Pose(position=position, orientation=rotation)).encode()
+        assert tf == fm.FrameTransform(timestamp=ts, parent_frame_id=FX.FRAME_GRID, child_frame_id=FX.FRAME_ROBOT,
+                                       translation=position, rotation=rotation).encode()
+
+
 def test_paths(log):
     wm = log.data(M.WORLD_MAP.topic)[0]
     evals = log.data(M.EVALUATION.topic)
