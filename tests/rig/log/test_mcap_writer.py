@@ -15,6 +15,7 @@ import zlib
 from pathlib import Path
 
 import pytest
+import zstandard
 from mcap.reader import make_reader
 from mcap.records import Attachment, Chunk, DataEnd, Footer, Header, Message, MessageIndex, Metadata
 from mcap.stream_reader import StreamReader
@@ -123,6 +124,59 @@ def test_indexed_reader_uses_summary_and_indexes():
     assert len(window) == sum(1 for m in msgs if lo <= m[2] < hi)
     assert [a.name for a in reader.iter_attachments()] == ["blob.bin"]
     assert {m.name: m.metadata for m in reader.iter_metadata()}["meta-450"] == {"k": "450", "ü": "value"}
+
+
+def _write_batches(stream, items, chunk_size=2048, seed=0):
+    """_write's records, the messages added as columns in batches of random sizes (McapWriter.add_messages)."""
+    rng = random.Random(seed)
+    w = McapWriter(stream, profile="test-profile", library="test-library", chunk_size=chunk_size)
+    s1 = w.add_schema("a.Schema", "jsonschema", b'{"type": "object"}')
+    s2 = w.add_schema("b.Schema", "jsonschema", b"{}")
+    ids = [w.add_channel("/a", "json", s1), w.add_channel("/b", "json", s2), w.add_channel("/c", "json", s1)]
+    seq = [0, 0, 0]
+    batch: list[tuple] = []
+
+    def add() -> None:
+        if batch:
+            w.add_messages(*(list(column) for column in zip(*batch, strict=True)))
+            batch.clear()
+
+    for item in items:
+        if item[0] == "msg":
+            _, ch, t, data = item
+            seq[ch] += 1
+            batch.append((ids[ch], seq[ch], t, t + 1, data))
+            if rng.random() < 0.05:
+                add()
+            continue
+        add()
+        if item[0] == "meta":
+            w.add_metadata(item[1], item[2])
+        else:
+            w.add_attachment(item[1], "application/octet-stream", item[2], log_time=item[3], create_time=item[3] - 1)
+    add()
+    w.finish()
+    return stream.getvalue()
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_batches_make_the_file_of_one_message_at_a_time(seed):
+    """A chunk closes right after the record that takes it past chunk_size, wherever batches begin and end:
+    adding messages in batches gives the bytes of adding them one by one."""
+    items = _content(seed + 10)
+    raw = _write_batches(io.BytesIO(), items, seed=seed)
+    assert raw == _write(io.BytesIO(), items)
+    chunks = [r for r in StreamReader(io.BytesIO(raw), emit_chunks=True).records if isinstance(r, Chunk)]
+    assert len(chunks) > 5
+    for c in chunks:
+        records = zstandard.ZstdDecompressor().decompress(c.data, max_output_size=c.uncompressed_size)
+        at, last = 0, 0
+        while at < len(records):  # records: opcode u8, length u64, body (mcap spec); all Message records
+            opcode, length = struct.unpack_from("<BQ", records, at)
+            assert opcode == 0x05
+            last, at = 9 + length, at + 9 + length
+        # closed by the record that took it past chunk_size (or by a metadata, an attachment, the end)
+        assert len(records) - last <= 2048
 
 
 def test_channels_are_fixed_before_the_first_message():
