@@ -24,14 +24,11 @@ import numpy as np
 
 from rig.bench import report as R
 from rig.bench.engine import RESULT_COLUMNS, BenchError, _write_csv_atomic, make_tasks, run_local
+from rig.bench.compare_defaults import DEFAULT_MAX_SLOWDOWN, DEFAULT_METHOD, DEFAULT_SCENARIO, DEFAULT_SEEDS  # noqa: F401
 from rig.bench.sweep import BASE_VARIANT, Sweep, Variant
 from rig.board.mcu import CODE_SIZE, STEP_BUDGET_CYCLES
 
 OLD, NEW = "old", "new"   # the two images' names in results.csv's firmware column
-DEFAULT_SEEDS = tuple(range(1, 31))
-DEFAULT_MAX_SLOWDOWN = 1.05
-DEFAULT_METHOD = "improved"
-DEFAULT_SCENARIO = Path(__file__).with_name("scenarios") / "compare-8x8.yaml"  # 60 runs well under 2 min on 2 cores
 RUN_TIMEOUT_S = 600.0
 COMPARE_MD, COMPARE_JUNIT, RESULTS_CSV = "compare.md", "compare.junit.xml", "results.csv"
 GITHUB_STEP_SUMMARY = "GITHUB_STEP_SUMMARY"

@@ -28,11 +28,23 @@ SUBCOMMANDS = ("rig.cli.run", "rig.cli.eeprom", "rig.cli.view", "rig.cli.check",
 
 def build_parser() -> argparse.ArgumentParser:
     p = Parser(prog="rig", description="Hardware-in-the-loop rig for the Q-learning mini-robot")
-    p.add_argument("--version", action="version", version=f"rig {rig_version()}")
+    p.add_argument("--version", action=_Version, help="show the rig's version and exit")
     sub = p.add_subparsers(dest="command", required=True, parser_class=Parser)
     for mod in SUBCOMMANDS:  # all required: a module that fails to import must fail loudly, not vanish
         importlib.import_module(mod).register(sub)
     return p
+
+
+class _Version(argparse.Action):
+    """argparse's version action with the version looked up when asked for (importlib.metadata costs every
+    other command ~50 ms of start-up)."""
+
+    def __init__(self, option_strings, dest=argparse.SUPPRESS, **kwargs):
+        super().__init__(option_strings, dest, nargs=0, default=argparse.SUPPRESS, **kwargs)
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"rig {rig_version()}")   # to stdout, as argparse's own version action
+        parser.exit()
 
 
 def rig_version() -> str:

@@ -6,10 +6,6 @@ import dataclasses
 import sys
 from pathlib import Path
 
-from rig.bench.engine import KEY_COLUMNS, RESULTS_CSV, BenchError, BenchOptions, TaskResult, run_sweep
-from rig.bench.places import check_bench_outputs
-from rig.bench.sweep import RunKey, SweepError, load_sweep, parse_seeds
-from rig.board.link import reach_board
 from rig.cli import flags
 from rig.cli.exits import EXIT_FAILED, EXIT_OK
 from rig.cli.output import PlainProgress
@@ -19,6 +15,11 @@ from rig.world.scenario import load_scenario
 
 
 def cmd_bench(args) -> int:
+    # (imported here: every `rig` command builds the parser that registers this one)
+    from rig.bench.engine import KEY_COLUMNS, RESULTS_CSV, BenchError, BenchOptions, TaskResult, run_sweep
+    from rig.bench.places import check_bench_outputs
+    from rig.bench.sweep import RunKey, SweepError, load_sweep, parse_seeds
+    from rig.board.link import reach_board
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 

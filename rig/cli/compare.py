@@ -60,7 +60,7 @@ def _ratio(text: str) -> float:
 
 
 def register(sub) -> None:
-    from rig.bench import compare as C
+    from rig.bench import compare_defaults as C
     from rig.board import protocol as P
 
     c = sub.add_parser("compare", help="firmware A/B gate: the same scenarios and seeds on two images, one verdict")

@@ -7,12 +7,14 @@ from pathlib import Path
 from rig.cli.exits import EXIT_FAILED, EXIT_OK
 from rig.errors import RigError, UsageError
 from rig.files import outputs
-from rig.judge.golden import GOLDEN_DIR, golden_path, record, shipped_scenarios
-from rig.run.runfiles import run_inputs
 from rig.world.scenario import load_scenario
 
 
 def cmd_record_golden(args) -> int:
+    # (imported here: every `rig` command builds the parser that registers this one)
+    from rig.judge.golden import GOLDEN_DIR, golden_path, record, shipped_scenarios
+    from rig.run.runfiles import run_inputs
+
     paths = [Path(p) for p in args.scenarios] or shipped_scenarios()
     golden_dir = Path(args.golden_dir) if args.golden_dir else GOLDEN_DIR
     try:  # every golden log to write, before the first run (rig/files/outputs.py)

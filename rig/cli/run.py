@@ -186,7 +186,7 @@ def _run_method(args, sc, method: str, out: Path, comparison: bool, console, liv
 def _run_outputs(args, sc, res, reporter: RichReporter, comparison: bool, console) -> None:
     """The rerun recording (--rrd) and the PNG next to the log, named in the run's summary."""
     from rig.files.outputs import write_failure
-    from rig.view.rerun_view import (  # imported already: build_parser registers every SUBCOMMANDS module
+    from rig.view.rerun_view import (  # (its numpy is loaded already: the emulator's)
         ViewError,
         mcap_to_rrd,
     )

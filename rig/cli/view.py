@@ -9,10 +9,12 @@ from rig.cli.exits import EXIT_OK
 from rig.errors import UsageError
 from rig.files import outputs
 from rig.files.inputs import InputError, check_log
-from rig.view.rerun_view import ViewError, screenshot, view
 
 
 def cmd_view(args) -> int:
+    # (imported here, with rerun and numpy: every `rig` command builds the parser that registers this one)
+    from rig.view.rerun_view import ViewError, screenshot, view
+
     saved = [outputs.Output(option, Path(path), kind) for option, path, kind in
              (("--save", args.save, outputs.RRD), ("--screenshot", args.screenshot, outputs.PNG)) if path]
     try:  # before the log is read (rig/files/outputs.py): never over the log, never over another kind

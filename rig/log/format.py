@@ -79,17 +79,28 @@ def _first_error(validator: jsonschema.protocols.Validator, data: Any) -> str | 
 
 class SchemaChecker:
     """One channel schema's check, built once: the compiled expression (rig/log/schema_check.py) answers for
-    the valid messages, jsonschema's validator (built once too) names the first error of the others."""
+    the valid messages, jsonschema's validator names the first error of the others. The validator (and
+    jsonschema's import, a sixth of `rig check`'s start-up) waits for the first message the expression does
+    not pass, or is built at once for a schema the compiler does not know."""
 
     def __init__(self, s: dict):
-        import jsonschema
-
         from rig.log.schema_check import compile_schema
 
-        cls = jsonschema.validators.validator_for(s)
-        cls.check_schema(s)
-        self._validator = cls(s)
+        self._schema = s
+        self._validator: jsonschema.protocols.Validator | None = None
         self.fast = compile_schema(s)  # None: a schema the compiler does not know (jsonschema alone)
+        if self.fast is None:
+            self.validator()
+
+    def validator(self) -> jsonschema.protocols.Validator:
+        """jsonschema's validator of the schema (the schema itself checked against its metaschema first)."""
+        if self._validator is None:
+            import jsonschema
+
+            cls = jsonschema.validators.validator_for(self._schema)
+            cls.check_schema(self._schema)
+            self._validator = cls(self._schema)
+        return self._validator
 
     def error(self, data: Any) -> str | None:
         """None for a valid message, else "field: what is wrong" (jsonschema's words)."""
@@ -100,7 +111,7 @@ class SchemaChecker:
                     return None
             except Exception:  # noqa: BLE001, S110 - an instance the expression did not expect: jsonschema judges it
                 pass
-        return _first_error(self._validator, data)
+        return _first_error(self.validator(), data)
 
 
 @cache

@@ -6,8 +6,9 @@ archetypes; docs/viewing-and-checks.md ("rerun") has the timelines, the entities
 
 from __future__ import annotations
 
-import bisect
+import functools
 import hashlib
+import itertools
 import os
 import shutil
 import signal
@@ -15,6 +16,8 @@ import subprocess
 import sys
 import tempfile
 import uuid
+from array import array
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -83,35 +86,41 @@ class ConversionStats:
 
 
 def recording_id_for(mcap_path: str | os.PathLike) -> str:
-    digest = hashlib.sha256(Path(mcap_path).read_bytes()).hexdigest()
+    with open(mcap_path, "rb") as f:  # hashed a block at a time: a 377 MB log is not held in memory
+        digest = hashlib.file_digest(f, "sha256").hexdigest()
     return str(uuid.uuid5(RECORDING_ID_NAMESPACE, digest))
 
 
 class _Timelines:
     """Maps a log time to the step and episode timelines: a message belongs to the last SENSOR frame sent at
-    or before it (step -1 = before the first frame) and to that frame's episode."""
+    or before it (step -1 = before the first frame) and to that frame's episode. Fed the SENSOR frames as
+    the log is read (8 + 8 bytes each); a row's step is looked up once every frame up to its time is in."""
 
-    def __init__(self, sensors: list[L.LogMessage]):
-        self.times = [m.log_time for m in sensors]
-        self.episodes = [m.data["episode"] for m in sensors]
+    def __init__(self) -> None:
+        self._times = array("q")
+        self._episodes = array("q")
 
-    def step_at(self, t_ns: int) -> int:
-        return bisect.bisect_right(self.times, t_ns) - 1
+    def sensor(self, t_ns: int, episode: int) -> None:
+        self._times.append(t_ns)
+        self._episodes.append(episode)
 
-    def episode_at(self, t_ns: int) -> int:
-        i = self.step_at(t_ns)
-        return self.episodes[i] if i >= 0 else 0
+    def steps_at(self, times) -> np.ndarray:
+        return np.searchsorted(np.frombuffer(self._times, np.int64), np.asarray(times, np.int64), side="right") - 1
 
-    def columns(self, times: list[int], steps: list[int] | None = None, episodes: list[int] | None = None,
-                timelines: tuple[str, ...] = ALL_TIMELINES):
+    def episodes_at(self, times) -> np.ndarray:
+        i = self.steps_at(times)
+        eps = np.frombuffer(self._episodes, np.int64)
+        return np.where(i >= 0, eps[np.maximum(i, 0)] if len(eps) else 0, 0)
+
+    def columns(self, times, steps=None, episodes=None, timelines: tuple[str, ...] = ALL_TIMELINES):
         """Time columns of these rows on the given timelines (a curve is on the one it is a function of)."""
         import rerun as rr
         out = []
         if TIMELINE_STEP in timelines:
-            steps = [self.step_at(t) for t in times] if steps is None else steps
+            steps = self.steps_at(times) if steps is None else steps
             out.append(rr.TimeColumn(TIMELINE_STEP, sequence=np.asarray(steps, dtype=np.int64)))
         if TIMELINE_EPISODE in timelines:
-            episodes = [self.episode_at(t) for t in times] if episodes is None else episodes
+            episodes = self.episodes_at(times) if episodes is None else episodes
             out.append(rr.TimeColumn(TIMELINE_EPISODE, sequence=np.asarray(episodes, dtype=np.int64)))
         if TIMELINE_TIME in timelines:
             out.append(rr.TimeColumn(TIMELINE_TIME, duration=np.asarray(times, dtype="timedelta64[ns]")))
@@ -227,11 +236,60 @@ def run_result_document(summary: dict | None, expectations: list[dict]) -> str:
     return "\n\n".join(parts)
 
 
-class _Recording:
-    """The recording being written: its stream, the timelines of the log's steps, and the rows per entity."""
+# Rows of a per-step or text entity are sent in batches of this many (one send_columns each, then a flush to
+# the file), so a long log's conversion holds one batch per entity, not the whole log: with rerun, numpy and
+# matplotlib loaded (~110 MB), the 16x16 log of bench/log_read_speed.py peaked at 354 MB with 2^17 rows a
+# batch, 206 MB with 2^14, 195 MB with 2^12 (and its Q tables spilled to a file). A log with fewer rows sends
+# each entity once.
+BATCH_ROWS = 1 << 12
+Q_BATCH_TABLES = 1024  # Q tables coloured and sent at a time (a 16x16 table: 768 bytes of image, 256 arrows)
+# the text logs: channel -> entity (in this order: the rig's messages, the power events, the serial traffic)
+TEXT_LOGS = {M.RIG_LOG.topic: "/log/rig", M.POWER.topic: "/log/power", M.SERIAL_TX.topic: "/log/serial/tx",
+             M.SERIAL_RX.topic: "/log/serial/rx"}
+# heading -> the arrow's (x, y) per unit length (P.DIRECTIONS is (row, col))
+_HEADINGS = np.array([d[::-1] for d in P.DIRECTIONS], dtype=np.float32)
 
-    def __init__(self, rec, tl: _Timelines):
-        self.rec, self.tl = rec, tl
+
+class _Batch:
+    """The rows of one group of entities not yet sent: columns of plain values, sent when BATCH_ROWS are
+    in. The rows at the batch's last log time wait for the next batch: a SENSOR frame logged after them at
+    the same time still counts for their step."""
+
+    def __init__(self, send, flushed, *fields: str):
+        self.send = send  # send(columns: dict field -> list of values) for rows in log-time order
+        self.flushed = flushed  # after a batch sent before the end: the recording's flush
+        self.fields = fields
+        self.cols: dict[str, list] = {f: [] for f in fields}
+        self.times = self.cols["t"]
+
+    def add(self, *values) -> None:
+        for f, v in zip(self.fields, values, strict=True):
+            self.cols[f].append(v)
+        if len(self.times) >= BATCH_ROWS:
+            self.flush(final=False)
+
+    def flush(self, final: bool = True) -> None:
+        n = len(self.times)
+        if not final:
+            last = self.times[-1]
+            while n and self.times[n - 1] == last:
+                n -= 1
+        if n == 0:
+            return
+        part = {f: c[:n] for f, c in self.cols.items()}
+        for c in self.cols.values():
+            del c[:n]
+        self.send(part)
+        if not final:
+            self.flushed()
+
+
+class _Recording:
+    """The recording being written: its stream, the timelines of the log's steps (fed as the log is read),
+    and the rows sent per entity."""
+
+    def __init__(self, rec):
+        self.rec, self.tl = rec, _Timelines()
         self.rows: dict[str, int] = {}
 
     def static(self, entity: str, *archetypes) -> None:
@@ -249,14 +307,19 @@ class _Recording:
         import rerun as rr
         self.columns(entity, index, rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)), len(values))
 
+    def batch(self, send, *fields: str) -> _Batch:
+        return _Batch(send, self.rec.flush, *fields)
+
 
 def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *, tooltips: bool = True) -> ConversionStats:
-    """Convert one run log into a rerun recording (.rrd) with the default blueprint embedded.
-    Raises ViewError (one line) for a file that is not a run log."""
+    """Convert one run log into a rerun recording (.rrd) with the default blueprint embedded, reading the
+    log once as a stream (memory: a batch of rows per entity, BATCH_ROWS, and a few bytes per step for the
+    timelines and the learning paths). Raises ViewError (one line) for a file that is not a run log."""
     import rerun as rr
     mcap_path, rrd_path = os.fspath(mcap_path), os.fspath(rrd_path)
-    log, wmap = _run_log(mcap_path)
+    log, messages, wmap = _run_log(mcap_path)
     if not Path(rrd_path).parent.is_dir():
+        log.close()
         raise ViewError(f"{rrd_path}: the directory {Path(rrd_path).parent} does not exist")
     rec = rr.RecordingStream(APPLICATION_ID, recording_id=recording_id_for(mcap_path), send_properties=False)
     tmp = f"{rrd_path}.partial"
@@ -264,32 +327,38 @@ def mcap_to_rrd(mcap_path: str | os.PathLike, rrd_path: str | os.PathLike, *, to
     scenario = log.metadata.get(L.META_SCENARIO, {})
     rec.send_recording_name(f"{scenario.get('name', Path(mcap_path).stem)} ({scenario.get('method', '?')})")
     rec.flush()  # through the micro-batcher like a static log: its own chunk, before the bulk columns
-    out = _Recording(rec, _Timelines(log.topic(M.SENSORS.topic)))
+    out = _Recording(rec)
     _grid(out, wmap, scenario)
-    states = log.topic(M.WORLD_STATE.topic)
-    _steps(out, log, wmap, states)
-    _episodes(out, log)
-    _episode_paths(rec, out.tl, states, out.columns, wmap["width"])
-    _q_tables(out, log, wmap)
-    _evaluations(out, log, wmap["width"])
-    _text_logs(out, log)
-    _documents(out, log)
+    collected = _Collected(out, wmap)
+    try:
+        for m in messages:
+            collected.add(m)
+    except L.LogError as e:
+        collected.qs.close()
+        rec.disconnect()
+        Path(tmp).unlink(missing_ok=True)
+        raise ViewError(str(e)) from None
+    collected.finish()
     rec.flush()
     rec.disconnect()
     os.replace(tmp, rrd_path)
     return ConversionStats(rrd_path, sorted(out.rows), out.rows, rec.get_recording_id() or "")
 
 
-def _run_log(mcap_path: str) -> tuple[L.LogData, dict]:
-    """The log and its world map; ViewError for a file that is not a run log."""
+def _run_log(mcap_path: str) -> tuple[L.LogStream, Iterator[L.LogMessage], dict]:
+    """The log as a stream, its messages from the first (those up to the world map read already: a rig run
+    log has none before it) and the world map; ViewError for a file that is not a run log."""
     try:
-        log = L.read_log(mcap_path)
+        log = L.LogStream(mcap_path).head()
+        messages = iter(log)
+        early: list[L.LogMessage] = []
+        for m in messages:
+            early.append(m)
+            if m.topic == M.WORLD_MAP.topic:
+                return log, itertools.chain(early, messages), m.data
     except L.LogError as e:
         raise ViewError(str(e)) from None
-    maps = log.data(M.WORLD_MAP.topic)
-    if not maps:
-        raise ViewError(f"{mcap_path}: no /world/map message (not a run log, or cut before the run started)")
-    return log, maps[0]
+    raise ViewError(f"{mcap_path}: no /world/map message (not a run log, or cut before the run started)")
 
 
 def _grid(out: _Recording, wmap: dict, scenario: dict) -> None:
@@ -301,160 +370,258 @@ def _grid(out: _Recording, wmap: dict, scenario: dict) -> None:
         static("/run/scenario", rr.TextDocument(f"```yaml\n{scenario['text']}\n```", media_type="text/markdown"))
 
 
-def _steps(out: _Recording, log: L.LogData, wmap: dict, states: list[L.LogMessage]) -> None:
-    """Per step: the robot, the moving obstacles, the energy and the step cycles."""
-    import rerun as rr
-    tl, columns = out.tl, out.columns
-    if states:
-        times = [m.log_time for m in states]
-        steps = [tl.step_at(t) for t in times]
-        eps = [m.data["episode"] for m in states]
-        pos = np.array([_xy(m.data["row"], m.data["col"]) for m in states], dtype=np.float32)
-        colors = np.array([COLOR_LEARN if m.data["phase"] == "learn" else COLOR_EVAL for m in states], dtype=np.uint8)
-        columns("/world/robot", tl.columns(times, steps, eps),
-                rr.Points2D.columns(positions=pos, colors=colors, radii=np.full(len(states), ROBOT_RADIUS, np.float32),
-                                    draw_order=np.full(len(states), DRAW_ROBOT, np.float32)), len(states))
-        heads = np.array([P.DIRECTIONS[m.data["heading"]][::-1] for m in states], dtype=np.float32) * ARROW_LENGTH
-        columns("/world/robot/heading", tl.columns(times, steps, eps),
-                rr.Arrows2D.columns(origins=pos, vectors=heads), len(states))
-        out.curve("/curves/step/energy", tl.columns(times, steps, eps, STEP_AND_TIME),
-                  [m.data["energy"] for m in states])
-        if wmap["moving"]:
-            lengths = [len(m.data["moving_obstacles"]) for m in states]
-            centres = [_xy(r, c) for m in states for r, c in m.data["moving_obstacles"]]
-            columns("/world/moving_obstacles", tl.columns(times, steps, eps),
-                    rr.Boxes2D.columns(centers=np.array(centres, dtype=np.float32).reshape(-1, 2),
-                                       half_sizes=np.full((len(centres), 2), 0.45, np.float32),
-                                       colors=np.tile(np.array(COLOR_MOVING, np.uint8), (len(centres), 1)))
-                    .partition(lengths), len(states))
-    actions = log.topic(M.ACTION.topic)
-    if actions:
-        times = [m.log_time for m in actions]
-        out.curve("/curves/step/step_cycles", tl.columns(times, None, None, STEP_AND_TIME),
-                  [m.data["step_cycles"] for m in actions])
+class _Collected:
+    """What the conversion gathers as it reads the log: the rows of every step in batches, sent as they fill
+    (the robot, the moving obstacles, the energy, the step cycles, the text logs); to the end, what is a few
+    numbers an episode (the summaries, the learning paths, the Q tables in a file) or rare (the evaluations,
+    the EEPROM statistics, the expectations, the run summary)."""
+
+    def __init__(self, out: _Recording, wmap: dict):
+        self.out, self.wmap = out, wmap
+        self.states = out.batch(self._send_states, "t", "episode", "row", "col", "learn", "heading", "energy",
+                                "moving")
+        self.actions = out.batch(self._send_actions, "t", "step_cycles")
+        self.texts = {topic: out.batch(functools.partial(self._send_text, entity), "t", "text", "level")
+                      for topic, entity in TEXT_LOGS.items()}
+        self.summaries: dict[str, list] = {k: [] for k in ("t", "episode", "reward_sum", "steps", "collisions",
+                                                           "battery_cycle")}
+        self.paths: dict[int, array] = {}  # learning episode -> its cells
+        self.path_times: dict[int, int] = {}  # learning episode -> the time of its last world state
+        self.qs = _QTables(wmap["width"] * wmap["height"])
+        self.evaluations: list[tuple[int, dict]] = []
+        self.stats: list[tuple[int, dict]] = []
+        self.expectations: list[dict] = []
+        self.summary: list[dict] = []
+        self.t_end = 0
+        rig, power, tx, rx = (self.texts[t] for t in TEXT_LOGS)
+        self._on = {M.SENSORS.topic: self._sensor, M.WORLD_STATE.topic: self._state, M.ACTION.topic: self._action,
+                    M.RIG_LOG.topic: lambda t, d: rig.add(t, d["message"], LEVEL_NAMES.get(d["level"], "INFO")),
+                    M.POWER.topic: lambda t, d: power.add(t, power_text(d), "INFO"),
+                    M.SERIAL_TX.topic: lambda t, d: tx.add(t, d["hex"], "TRACE"),
+                    M.SERIAL_RX.topic: lambda t, d: rx.add(t, d["hex"], "TRACE"),
+                    M.EPISODE_SUMMARY.topic: self._summary, M.Q_TABLE.topic: self._q,
+                    M.EVALUATION.topic: lambda t, d: self.evaluations.append((t, d)),
+                    M.EEPROM_STATS.topic: lambda t, d: self.stats.append((t, d)),
+                    M.EXPECTATION.topic: lambda t, d: self.expectations.append(d),
+                    M.RUN_SUMMARY.topic: lambda t, d: self.summary.append(d)}
+
+    def add(self, m: L.LogMessage) -> None:
+        t = m.log_time
+        if t > self.t_end:
+            self.t_end = t
+        handler = self._on.get(m.topic)
+        if handler is not None:
+            handler(t, m.data)
+
+    # ---- the messages ----
+    def _sensor(self, t: int, d: dict) -> None:
+        self.out.tl.sensor(t, d["episode"])
+
+    def _state(self, t: int, d: dict) -> None:
+        learning = d["phase"] == M.LEARN
+        self.states.add(t, d["episode"], d["row"], d["col"], learning, d["heading"], d["energy"],
+                        d["moving_obstacles"] if self.wmap["moving"] else None)
+        if learning:
+            ep = d["episode"]
+            cells = self.paths.get(ep)
+            if cells is None:
+                cells = self.paths[ep] = array("H")
+            cells.append(d["cell"])
+            self.path_times[ep] = t
+
+    def _action(self, t: int, d: dict) -> None:
+        self.actions.add(t, d["step_cycles"])
+
+    def _summary(self, t: int, d: dict) -> None:
+        for k, column in self.summaries.items():
+            column.append(t if k == "t" else d[k])
+
+    def _q(self, t: int, d: dict) -> None:
+        self.qs.add(t, d["episode"], d["q"], d["greedy"])
+
+    # ---- the batches' sends ----
+    def _send_states(self, c: dict[str, list]) -> None:
+        import rerun as rr
+        out, tl = self.out, self.out.tl
+        times, n = c["t"], len(c["t"])
+        steps, eps = tl.steps_at(times), c["episode"]
+        pos = np.column_stack([np.asarray(c["col"], np.float32) + 0.5, np.asarray(c["row"], np.float32) + 0.5])
+        colors = np.where(np.asarray(c["learn"], bool)[:, None], np.array(COLOR_LEARN, np.uint8),
+                          np.array(COLOR_EVAL, np.uint8)).astype(np.uint8)
+        out.columns("/world/robot", tl.columns(times, steps, eps),
+                    rr.Points2D.columns(positions=pos, colors=colors, radii=np.full(n, ROBOT_RADIUS, np.float32),
+                                        draw_order=np.full(n, DRAW_ROBOT, np.float32)), n)
+        heads = _HEADINGS[np.asarray(c["heading"], np.intp)] * np.float32(ARROW_LENGTH)
+        out.columns("/world/robot/heading", tl.columns(times, steps, eps),
+                    rr.Arrows2D.columns(origins=pos, vectors=heads), n)
+        out.curve("/curves/step/energy", tl.columns(times, steps, eps, STEP_AND_TIME), c["energy"])
+        if self.wmap["moving"]:
+            lengths = [len(o) for o in c["moving"]]
+            centres = [_xy(r, col) for o in c["moving"] for r, col in o]
+            out.columns("/world/moving_obstacles", tl.columns(times, steps, eps),
+                        rr.Boxes2D.columns(centers=np.array(centres, dtype=np.float32).reshape(-1, 2),
+                                           half_sizes=np.full((len(centres), 2), 0.45, np.float32),
+                                           colors=np.tile(np.array(COLOR_MOVING, np.uint8), (len(centres), 1)))
+                        .partition(lengths), n)
+
+    def _send_actions(self, c: dict[str, list]) -> None:
+        self.out.curve("/curves/step/step_cycles", self.out.tl.columns(c["t"], None, None, STEP_AND_TIME),
+                       c["step_cycles"])
+
+    def _send_text(self, entity: str, c: dict[str, list]) -> None:
+        import rerun as rr
+        self.out.columns(entity, self.out.tl.columns(c["t"]), rr.TextLog.columns(text=c["text"], level=c["level"]),
+                         len(c["t"]))
+
+    # ---- the end ----
+    def finish(self) -> None:
+        """The rest of the rows, once the whole log is read (every step's timeline known)."""
+        out, width = self.out, self.wmap["width"]
+        self.states.flush()
+        self.actions.flush()
+        _episodes(out, self.summaries)
+        _episode_paths(out, self.paths, self.path_times, width)
+        _q_tables(out, self.qs, self.wmap)
+        _evaluations(out, self.evaluations, width)
+        for batch in self.texts.values():
+            batch.flush()
+        _documents(out, self.stats, self.expectations, self.summary, self.t_end)
 
 
-def _episodes(out: _Recording, log: L.LogData) -> None:
+class _QTables:
+    """The Q tables of a log, a few bytes a cell each (the largest raw Q of the cell, int32, and its greedy
+    action, int8) in a temporary file: their colour scale (the smallest and the largest Q of them all) is known
+    only at the end, and a soak's 10^5 tables would not fit the conversion's memory."""
+
+    def __init__(self, cells: int):
+        self.cells = cells
+        self.count = 0
+        self.lo = self.hi = 0
+        self.times, self.episodes = array("q"), array("q")
+        self._file = tempfile.TemporaryFile(prefix="rig-view-q-")
+
+    def add(self, t: int, episode: int, q: list[int], greedy: list[int]) -> None:
+        best = np.asarray(q, dtype=np.int64).reshape(self.cells, P.N_ACTIONS).max(axis=1).astype(np.int32)
+        lo, hi = int(best.min()), int(best.max())
+        self.lo, self.hi = (lo, hi) if not self.count else (min(self.lo, lo), max(self.hi, hi))
+        self._file.write(best.tobytes() + np.asarray(greedy, dtype=np.int8).reshape(self.cells).tobytes())
+        self.times.append(t)
+        self.episodes.append(episode)
+        self.count += 1
+
+    def batches(self):
+        """(times, episodes, best raw Q (n, cells), greedy (n, cells)) Q_BATCH_TABLES tables at a time."""
+        self._file.seek(0)
+        row = self.cells * 5
+        for i in range(0, self.count, Q_BATCH_TABLES):
+            n = min(Q_BATCH_TABLES, self.count - i)
+            raw = np.frombuffer(self._file.read(n * row), dtype=np.uint8).reshape(n, row)
+            best = raw[:, :self.cells * 4].copy().view(np.int32)
+            greedy = raw[:, self.cells * 4:].copy().view(np.int8)
+            yield list(self.times[i:i + n]), list(self.episodes[i:i + n]), best, greedy
+
+    def close(self) -> None:
+        self._file.close()
+
+
+def _episodes(out: _Recording, summaries: dict[str, list]) -> None:
     """Per episode: the curves of the episode summaries."""
-    summaries = log.topic(M.EPISODE_SUMMARY.topic)
-    if summaries:
-        times = [m.log_time for m in summaries]
-        eps = [m.data["episode"] for m in summaries]
+    if summaries["t"]:
+        times, eps = summaries["t"], summaries["episode"]
         for field, entity in (("reward_sum", "reward"), ("steps", "steps"), ("collisions", "collisions"),
                               ("battery_cycle", "battery_cycle")):
-            out.curve(f"/curves/episode/{entity}", out.tl.columns(times, None, eps, EPISODE_ONLY),
-                      [m.data[field] for m in summaries])
+            out.curve(f"/curves/episode/{entity}", out.tl.columns(times, None, eps, EPISODE_ONLY), summaries[field])
 
 
-def _q_tables(out: _Recording, log: L.LogData, wmap: dict) -> None:
-    """Per episode: the Q heat map (max Q over actions) and the greedy policy; the last table static."""
+def _q_tables(out: _Recording, qs: _QTables, wmap: dict) -> None:
+    """Per episode: the Q heat map (max Q over actions) and the greedy policy, Q_BATCH_TABLES tables at a
+    time; the last table static. Closes qs."""
     import rerun as rr
-    qs = log.topic(M.Q_TABLE.topic)
-    if not qs:
-        return
-    tl, columns, static = out.tl, out.columns, out.static
-    width, height = wmap["width"], wmap["height"]
-    times = [m.log_time for m in qs]
-    eps = [m.data["episode"] for m in qs]
-    q = np.array([m.data["q"] for m in qs], dtype=np.float64).reshape(len(qs), height, width, P.N_ACTIONS) / Q_ONE
-    best = q.max(axis=3)
-    obstacles = {r * width + c for r, c in wmap["obstacles"]}
-    free = [c for c in range(width * height) if c not in obstacles]
-    lo, hi = float(best.min()), float(best.max())
-    heat = _viridis(best, lo, hi)
-    for r, c in wmap["obstacles"]:
-        heat[:, r, c] = COLOR_OBSTACLE[:3]
-    fmt = rr.components.ImageFormat(width=width, height=height, color_model="RGB", channel_datatype="U8")
-    static("/q/heatmap", rr.Image.from_fields(format=fmt, draw_order=DRAW_HEAT))
-    columns("/q/heatmap", tl.columns(times, None, eps),
-            rr.Image.columns(buffer=heat.reshape(len(qs), -1)), len(qs))
-    origins = np.array([_centre(c, width) for c in free], dtype=np.float32)
-    vec = np.array([[P.DIRECTIONS[m.data["greedy"][c]][::-1] for c in free] for m in qs],
-                   dtype=np.float32).reshape(-1, 2) * ARROW_LENGTH
-    columns("/q/policy", tl.columns(times, None, eps),
-            rr.Arrows2D.columns(origins=np.tile(origins, (len(qs), 1)), vectors=vec,
-                                colors=np.tile(np.array(COLOR_POLICY, np.uint8), (len(qs) * len(free), 1)))
-            .partition([len(free)] * len(qs)), len(qs))
-    out.curve("/curves/episode/max_q", tl.columns(times, None, eps, EPISODE_ONLY),
-              best.reshape(len(qs), -1).max(axis=1))
-    # the last table, static: the Q view shows it whatever the time cursor
-    static("/q/final/heatmap", rr.Image(heat[-1], color_model="RGB", draw_order=DRAW_HEAT))
-    static("/q/final/policy", rr.Arrows2D(origins=origins, vectors=vec[-len(free):] if free else np.zeros((0, 2)),
-                                          colors=COLOR_POLICY, draw_order=DRAW_ARROWS))
-    static("/q/range", rr.TextDocument(f"heat map: max Q over actions, {lo:.3f} (dark) .. {hi:.3f} (yellow)"))
+    try:
+        if not qs.count:
+            return
+        width, height = wmap["width"], wmap["height"]
+        obstacles = {r * width + c for r, c in wmap["obstacles"]}
+        free = [c for c in range(width * height) if c not in obstacles]
+        lo, hi = qs.lo / Q_ONE, qs.hi / Q_ONE
+        fmt = rr.components.ImageFormat(width=width, height=height, color_model="RGB", channel_datatype="U8")
+        out.static("/q/heatmap", rr.Image.from_fields(format=fmt, draw_order=DRAW_HEAT))
+        origins = np.array([_centre(c, width) for c in free], dtype=np.float32).reshape(-1, 2)
+        for times, eps, best_raw, greedy in qs.batches():
+            n = len(times)
+            best = (best_raw.astype(np.float64) / Q_ONE).reshape(n, height, width)
+            heat = _viridis(best, lo, hi)
+            for r, c in wmap["obstacles"]:
+                heat[:, r, c] = COLOR_OBSTACLE[:3]
+            out.columns("/q/heatmap", out.tl.columns(times, None, eps), rr.Image.columns(buffer=heat.reshape(n, -1)), n)
+            vec = _HEADINGS[greedy[:, free].astype(np.intp)].reshape(-1, 2) * ARROW_LENGTH
+            out.columns("/q/policy", out.tl.columns(times, None, eps),
+                        rr.Arrows2D.columns(origins=np.tile(origins, (n, 1)), vectors=vec,
+                                            colors=np.tile(np.array(COLOR_POLICY, np.uint8), (n * len(free), 1)))
+                        .partition([len(free)] * n), n)
+            out.curve("/curves/episode/max_q", out.tl.columns(times, None, eps, EPISODE_ONLY),
+                      best.reshape(n, -1).max(axis=1))
+            out.rec.flush()
+        # the last table, static: the Q view shows it whatever the time cursor
+        out.static("/q/final/heatmap", rr.Image(heat[-1], color_model="RGB", draw_order=DRAW_HEAT))
+        out.static("/q/final/policy", rr.Arrows2D(origins=origins, vectors=vec[-len(free):] if free else np.zeros((0, 2)),
+                                                  colors=COLOR_POLICY, draw_order=DRAW_ARROWS))
+        out.static("/q/range", rr.TextDocument(f"heat map: max Q over actions, {lo:.3f} (dark) .. {hi:.3f} (yellow)"))
+    finally:
+        qs.close()
 
 
-def _evaluations(out: _Recording, log: L.LogData, width: int) -> None:
+def _evaluations(out: _Recording, evals: list[tuple[int, dict]], width: int) -> None:
     """The greedy evaluations: their curves and paths."""
     import rerun as rr
-    evals = log.topic(M.EVALUATION.topic)
     if not evals:
         return
-    times = [m.log_time for m in evals]
-    eps = [m.data["after_episode"] for m in evals]
+    times = [t for t, _ in evals]
+    eps = [d["after_episode"] for _, d in evals]
     for field, entity in (("path_length", "path_length"), ("shortest_path_length", "shortest"),
                           ("collisions", "collisions")):
         out.curve(f"/curves/evaluation/{entity}", out.tl.columns(times, None, eps, EPISODE_ONLY),
-                  [m.data[field] if m.data[field] is not None else np.nan for m in evals])
-    strips = [[_centre(c, width) for c in m.data["path"]] for m in evals]
+                  [d[field] if d[field] is not None else np.nan for _, d in evals])
+    strips = [[_centre(c, width) for c in d["path"]] for _, d in evals]
     out.columns("/world/path/evaluation", out.tl.columns(times, None, eps),
                 rr.LineStrips2D.columns(strips=strips, colors=np.tile(np.array(COLOR_EVAL, np.uint8), (len(evals), 1)),
                                         radii=np.full(len(evals), PATH_RADIUS * 1.5, np.float32)), len(evals))
 
 
-def _text_logs(out: _Recording, log: L.LogData) -> None:
-    """Text logs: the rig's messages, the power events, the serial traffic."""
+def _documents(out: _Recording, stats: list[tuple[int, dict]], expectations: list[dict], summary: list[dict],
+               t_end: int) -> None:
+    """Documents: the EEPROM statistics at each check, the expectations and the run summary (at the log's
+    last time)."""
     import rerun as rr
-    columns, tl = out.columns, out.tl
-    _text_log(rr, columns, tl, "/log/rig", [
-        (m.log_time, LEVEL_NAMES.get(m.data["level"], "INFO"), m.data["message"]) for m in log.topic(M.RIG_LOG.topic)])
-    _text_log(rr, columns, tl, "/log/power", [
-        (m.log_time, "INFO", power_text(m.data))
-        for m in log.topic(M.POWER.topic)])
-    for topic, entity in ((M.SERIAL_TX.topic, "/log/serial/tx"), (M.SERIAL_RX.topic, "/log/serial/rx")):
-        _text_log(rr, columns, tl, entity, [(m.log_time, "TRACE", m.data["hex"]) for m in log.topic(topic)])
-
-
-def _documents(out: _Recording, log: L.LogData) -> None:
-    """Documents: the EEPROM statistics at each check, the expectations and the run summary."""
-    import rerun as rr
-    stats = log.topic(M.EEPROM_STATS.topic)
     if stats:
-        docs = [eeprom_stats_document(m.data) for m in stats]
-        times = [m.log_time for m in stats]
+        docs = [eeprom_stats_document(d) for _, d in stats]
         out.columns(M.EEPROM_STATS.topic,  # the entity is named after its channel
-                    out.tl.columns(times), rr.TextDocument.columns(
+                    out.tl.columns([t for t, _ in stats]), rr.TextDocument.columns(
                         text=docs, media_type=["text/markdown"] * len(docs)), len(docs))
-    expectations = log.data(M.EXPECTATION.topic)
-    summary = log.data(M.RUN_SUMMARY.topic)
     if expectations or summary:
-        t_end = max(m.log_time for m in log.messages)
         out.columns("/run/result", out.tl.columns([t_end]), rr.TextDocument.columns(
             text=[run_result_document(summary[-1] if summary else None, expectations)],
             media_type=["text/markdown"]), 1)
 
 
-def _episode_paths(rec, tl: _Timelines, states: list[L.LogMessage], columns, width: int) -> None:
+def _episode_paths(out: _Recording, paths: dict[int, array], path_times: dict[int, int], width: int) -> None:
     """The robot's path per learning episode (its cells from the world states), stamped at the episode's
-    last world state."""
+    last world state; sent BATCH_ROWS cells at a time."""
     import rerun as rr
-    groups: dict[int, list[L.LogMessage]] = {}
-    for m in states:
-        if m.data["phase"] == "learn":
-            groups.setdefault(m.data["episode"], []).append(m)
-    eps = sorted(groups)
-    paths = [[_centre(m.data["cell"], width) for m in groups[e]] for e in eps]
-    times = [groups[e][-1].log_time for e in eps]
-    columns("/world/path/learn", tl.columns(times, None, eps),
-            rr.LineStrips2D.columns(strips=paths, colors=np.tile(np.array(COLOR_LEARN, np.uint8), (len(paths), 1)),
-                                    radii=np.full(len(paths), PATH_RADIUS, np.float32)), len(paths))
-
-
-def _text_log(rr, columns, tl: _Timelines, entity: str, rows: list[tuple[int, str, str]]) -> None:
-    if not rows:
-        return
-    columns(entity, tl.columns([t for t, _, _ in rows]),
-            rr.TextLog.columns(text=[m for _, _, m in rows], level=[lv for _, lv, _ in rows]), len(rows))
+    eps = sorted(paths)
+    i = 0
+    while i < len(eps):
+        j, cells = i, 0
+        while j < len(eps) and (j == i or cells + len(paths[eps[j]]) <= BATCH_ROWS):
+            cells += len(paths[eps[j]])
+            j += 1
+        part = eps[i:j]
+        strips = [[_centre(c, width) for c in paths[e]] for e in part]
+        out.columns("/world/path/learn", out.tl.columns([path_times[e] for e in part], None, part),
+                    rr.LineStrips2D.columns(strips=strips,
+                                            colors=np.tile(np.array(COLOR_LEARN, np.uint8), (len(part), 1)),
+                                            radii=np.full(len(part), PATH_RADIUS, np.float32)), len(part))
+        i = j
 
 
 def log_static_world(static, wmap: dict) -> None:
