@@ -23,8 +23,8 @@ from xml.etree import ElementTree as ET
 import numpy as np
 
 from rig.bench import report as R
-from rig.bench.engine import RESULT_COLUMNS, BenchError, _write_csv_atomic, make_tasks, run_local
 from rig.bench.compare_defaults import DEFAULT_MAX_SLOWDOWN, DEFAULT_METHOD, DEFAULT_SCENARIO, DEFAULT_SEEDS  # noqa: F401
+from rig.bench.engine import RESULT_COLUMNS, BenchError, _write_csv_atomic, make_tasks, run_local
 from rig.bench.sweep import BASE_VARIANT, Sweep, Variant
 from rig.board.mcu import CODE_SIZE, STEP_BUDGET_CYCLES
 

@@ -16,12 +16,13 @@ from rig.world.scenario import load_scenario
 
 def cmd_bench(args) -> int:
     # (imported here: every `rig` command builds the parser that registers this one)
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
     from rig.bench.engine import KEY_COLUMNS, RESULTS_CSV, BenchError, BenchOptions, TaskResult, run_sweep
     from rig.bench.places import check_bench_outputs
     from rig.bench.sweep import RunKey, SweepError, load_sweep, parse_seeds
     from rig.board.link import reach_board
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     if args.workers is not None and args.workers < 1:
         raise UsageError("rig bench: --workers must be at least 1")

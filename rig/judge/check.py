@@ -246,6 +246,13 @@ class GoldenComparison:
     def golden(self, m: L.LogMessage) -> None:
         self._add(True, m)
 
+    def same(self, m: L.LogMessage) -> None:
+        """A message of this log known to equal the golden's counterpart (identical_chunks): counted only
+        (the golden's is not read)."""
+        w = self.waiting.get(m.topic)
+        if w is not None:
+            w[2][0] += 1
+
     def actual(self, m: L.LogMessage) -> None:
         self._add(False, m)
 
@@ -331,6 +338,19 @@ def _open(path: str | os.PathLike, what: str, **kw) -> L.LogStream:
         raise CheckError(f"{what} {e}") from None
 
 
+def _open_golden(golden: str | os.PathLike, log: L.LogStream) -> tuple[L.LogStream, int]:
+    """The golden log as a stream that passes over the leading chunks it has byte for byte the same as the
+    log (their messages are the log's: only counted, never decoded or compared), and how many those are.
+    None are passed over when either log is a real board's (its serial traffic is compared as a byte
+    stream) or the two have different time epochs (equal bytes, different log times)."""
+    same = L.identical_chunks(log.path, golden)
+    glog = _open(golden, "golden log", keep_raw=True, decode=False, skip_chunks=same)
+    if same and (_real(log.metadata) or _real(glog.metadata) or glog.epoch_ns != log.epoch_ns):
+        glog.close()
+        same, glog = 0, _open(golden, "golden log", keep_raw=True, decode=False)
+    return glog, same
+
+
 def _messages(stream: L.LogStream, what: str) -> Iterator[L.LogMessage]:
     try:
         yield from stream
@@ -342,10 +362,14 @@ def compare_logs(path: str | os.PathLike, golden: str | os.PathLike) -> Divergen
     """compare_with_golden of two log files, read as streams in lockstep (memory that does not grow with
     the logs); raises CheckError for a file that cannot be read."""
     log = _open(path, "log", keep_raw=True, decode=False)
-    glog = _open(golden, "golden log", keep_raw=True, decode=False)
+    glog, same = _open_golden(golden, log)
     real = _real(log.metadata) or _real(glog.metadata)
     cmp = GoldenComparison(real)
-    lockstep(_messages(log, "log"), _messages(glog, "golden log"), cmp.actual, cmp.golden)
+
+    def on_log(m: L.LogMessage) -> None:
+        (cmp.same if log.chunks <= same else cmp.actual)(m)
+
+    lockstep(_messages(log, "log"), _messages(glog, "golden log"), on_log, cmp.golden)
     return (metadata_divergence(log.metadata, glog.metadata, real) or cmp.first()
             or attachment_divergence(log.attachments, glog.attachments))
 
@@ -405,8 +429,9 @@ def check_log(path: str | os.PathLike, golden: str | os.PathLike | None = None,
         except ScenarioError as e:
             raise CheckError(str(e)) from None
     glog = cmp = None
+    same = 0  # the leading chunks the golden has the same (_open_golden)
     if golden is not None:
-        glog = _open(golden, "golden log", keep_raw=True, decode=False)
+        glog, same = _open_golden(golden, log)
         cmp = GoldenComparison(_real(log.metadata) or _real(glog.metadata))
     judge: Judge | None = None
     early: list[L.LogMessage] = []  # messages before the scenario's metadata (a rig run log has none)
@@ -422,9 +447,13 @@ def check_log(path: str | os.PathLike, golden: str | os.PathLike | None = None,
 
     def on_log(m: L.LogMessage) -> None:
         nonlocal judge, early, maps
-        if cmp is not None:
-            cmp.actual(m)
         topic = m.topic
+        if cmp is not None:
+            if log.chunks <= same:  # the golden's counterpart is this very message
+                cmp.same(m)
+                golden_maps[0] += topic == map_topic
+            else:
+                cmp.actual(m)
         if topic == map_topic:
             maps += 1
         elif topic == expectation_topic:

@@ -40,7 +40,7 @@ from rig.log.format import (
     seconds_to_ns,
     validate_message,
 )
-from rig.log.reader import LogAttachment, LogData, LogMessage, LogStream, read_log
+from rig.log.reader import LogAttachment, LogData, LogMessage, LogStream, identical_chunks, read_log
 from rig.log.writer import LogWriter, NullLog
 
 __all__ = [
@@ -48,6 +48,7 @@ __all__ = [
     "LOG_DEBUG", "LOG_ERROR", "LOG_FATAL", "LOG_FORMAT_VERSION", "LOG_INFO", "LOG_WARNING", "MESSAGE_ENCODING",
     "META_FIRMWARE", "META_RUN", "META_SCENARIO", "META_TIME", "META_VERSIONS", "PROFILE", "SCHEMA_DIR",
     "SCHEMA_ENCODING", "TIME_EPOCH_NS", "TIME_EPOCH_UTC", "LogAttachment", "LogData", "LogError", "LogMessage",
-    "LogStream", "LogWriter", "NullLog", "decode_json", "encode_json", "log_record", "read_log", "schema", "schema_text",
+    "LogStream", "LogWriter", "NullLog", "decode_json", "encode_json", "identical_chunks", "log_record", "read_log",
+    "schema", "schema_text",
     "seconds_to_ns", "validate_message",
 ]

@@ -159,7 +159,7 @@ class McapWriter:
             self._chunk_channels += channel_ids[first:last]
             self._chunk_times += log_times[first:last]
             self._chunk_offsets += offsets[:count]
-            buf += b"".join(chain.from_iterable(zip(heads[first:last], payloads[first:last])))
+            buf += b"".join(chain.from_iterable(zip(heads[first:last], payloads[first:last], strict=True)))
             if past < len(offsets):
                 self._close_chunk()
             first = last

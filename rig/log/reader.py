@@ -156,11 +156,13 @@ class LogStream:
     checker compiled once per channel, and the first violation raises LogError naming the channel, the
     message and the field. ``topics``: decode only these (the others are skipped unread, unless validated).
     ``on_derived(topic, log_time, data)`` receives the messages of the other encodings (Foxglove's).
-    ``keep_raw``: each message carries its stored JSON too (``raw``); ``decode=False``: only that."""
+    ``keep_raw``: each message carries its stored JSON too (``raw``); ``decode=False``: only that.
+    ``skip_chunks``: pass over the first chunks unread (identical_chunks says which a comparison needs not
+    read)."""
 
     def __init__(self, path: str | os.PathLike, *, validate: bool = False, topics: frozenset[str] | None = None,
                  on_derived: Callable[[str, int, bytes], None] | None = None, keep_raw: bool = False,
-                 decode: bool = True):
+                 decode: bool = True, skip_chunks: int = 0):
         self.path = os.fspath(path)
         self.validate = validate
         self.keep_raw = keep_raw or not decode
@@ -177,6 +179,8 @@ class LogStream:
         self.truncation = ""
         self.epoch_ns = 0
         self.finished = False  # the whole file has been read
+        self.skip_chunks = skip_chunks  # the first chunks are passed over unread (their messages not yielded)
+        self.chunks = 0  # Chunk records met so far: a message yielded comes from chunk number `chunks`
         self._schema_records: dict[int, tuple[str, str, bytes]] = {}  # id -> (name, encoding, data)
         # channel id -> (topic, checker or None, decode?) for JSON channels; (topic, None, None) for the others
         self._channels: dict[int, tuple[str, Any, bool | None]] = {}
@@ -234,7 +238,9 @@ class LogStream:
                 if len(head) < _HEAD_SIZE:
                     raise _Cut("end of file" if not head else "a record cut in its header")
                 op, length = _unpack_head(head)
-                if op == _OP_CHUNK and self._skip_messages:
+                if op == _OP_CHUNK:
+                    self.chunks += 1
+                if op == _OP_CHUNK and (self._skip_messages or self.chunks <= self.skip_chunks):
                     f.seek(length, io.SEEK_CUR)
                     if f.tell() > os.fstat(f.fileno()).st_size:
                         raise _Cut("a chunk cut short")
@@ -421,6 +427,44 @@ class LogStream:
         if checker is not None:
             self._invalid(checker, topic, seq, data)
         return LogMessage(topic, log_time - self.epoch_ns, seq, data, raw if self.keep_raw else b"")
+
+
+def _chunk_bodies(f) -> Iterator[bytes]:
+    """The bodies of a file's Chunk records in order (the other records passed over), to its footer or to
+    the first record cut short."""
+    if f.read(len(MAGIC)) != MAGIC:
+        return
+    while True:
+        head = f.read(_HEAD_SIZE)
+        if len(head) < _HEAD_SIZE:
+            return
+        op, length = _unpack_head(head)
+        if op == _OP_FOOTER:
+            return
+        if op != _OP_CHUNK:
+            f.seek(length, io.SEEK_CUR)
+            continue
+        body = f.read(length)
+        if len(body) < length:
+            return
+        yield body
+
+
+def identical_chunks(path: str | os.PathLike, other: str | os.PathLike) -> int:
+    """How many leading Chunk records two log files have byte for byte the same (compressed, so not
+    decompressed): the messages in them are the same messages, with the same times and sequence numbers
+    (rig/log/mcap_writer.py makes a chunk's bytes from its messages alone). A file that cannot be opened
+    has none."""
+    try:
+        with open(path, "rb") as a, open(other, "rb") as b:
+            n = 0
+            for x, y in zip(_chunk_bodies(a), _chunk_bodies(b), strict=False):
+                if x != y:
+                    break
+                n += 1
+            return n
+    except OSError:
+        return 0
 
 
 def read_log(path: str | os.PathLike, *, validate: bool = False) -> LogData:

@@ -143,7 +143,7 @@ class LogWriter:
         if not batch:
             return
         self._given += len(batch)
-        channel_ids, t_ns, data = zip(*batch)
+        channel_ids, t_ns, data = zip(*batch, strict=True)
         payloads, error = encode_json_batch(data)
         n = len(payloads)
         channel_ids, t_ns = channel_ids[:n], t_ns[:n]
