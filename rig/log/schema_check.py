@@ -19,6 +19,8 @@ import re
 from collections.abc import Callable
 from typing import Any
 
+import orjson
+
 ANNOTATIONS = frozenset({"$schema", "$id", "$comment", "title", "description", "default", "examples"})
 KNOWN = ANNOTATIONS | {"type", "properties", "required", "additionalProperties", "items", "minItems", "maxItems",
                        "minimum", "maximum", "enum", "const", "oneOf", "pattern"}
@@ -48,9 +50,28 @@ def _same(a: Any, b: Any) -> bool:
     return type(a) is type(b) and a == b
 
 
+# A list of integers longer than this is checked by _integers (a Q table's 2048), a shorter one item by item
+LONG_LIST = 32
+_INTEGER_TEXT = b"0123456789-,"
+
+
+def _integers(items: list, lo: float | None, hi: float | None) -> bool:
+    """Every item an integer (not a bool) within [lo, hi] (None: unbounded), at C speed: orjson writes an
+    int (to 64 bits) with digits and '-' alone, and a bool, float, None, string, list or object with some
+    other character; the bounds are those of the distinct values (a set: no order comparisons per item)."""
+    try:
+        text = orjson.dumps(items)
+    except TypeError:  # an int past 64 bits, or a value orjson does not write: not known valid
+        return False
+    if text[1:-1].translate(None, _INTEGER_TEXT):
+        return False
+    values = set(items)
+    return not values or ((lo is None or min(values) >= lo) and (hi is None or max(values) <= hi))
+
+
 class _Compiler:
     def __init__(self) -> None:
-        self.constants: dict[str, Any] = {"_same": _same, "math": math}
+        self.constants: dict[str, Any] = {"_same": _same, "math": math, _integers.__name__: _integers}
         self._n = 0
 
     def name(self, value: Any, prefix: str = "c") -> str:
@@ -206,7 +227,12 @@ class _Compiler:
                                           and math.isfinite(b) for _, b in bounds):
                 parts += [f"{'min' if k == 'minimum' else 'max'}({x}) {'>=' if k == 'minimum' else '<='} {b!r}"
                           for k, b in bounds]
-                return f"(not {x} or ({' and '.join(parts)}))"
+                short = f"(not {x} or ({' and '.join(parts)}))"
+                if sub["type"] == "integer" and "enum" not in sub:
+                    lo, hi = sub.get("minimum"), sub.get("maximum")
+                    return (f"({_integers.__name__}({x}, {lo!r}, {hi!r}) if len({x}) > {LONG_LIST} "
+                            f"else {short})")
+                return short
         v = self.var()
         e = self.expr(sub, v)
         return "True" if e == "True" else f"all({e} for {v} in {x})"

@@ -9,6 +9,7 @@ import pytest
 
 from rig import log as L
 from rig.judge import check as C
+from rig.log import channels as M
 
 ROOT = Path(__file__).resolve().parents[3]
 GOLDEN = ROOT / "logs" / "golden"
@@ -50,7 +51,7 @@ def test_chunks_the_logs_share_are_passed_over_and_the_divergence_is_the_same(tm
     """compare_logs reads neither log's leading chunks that are byte for byte the same in both
     (identical_chunks): what it finds after them is what the whole comparison finds, message number included."""
     src = GOLDEN / "battery-cycles.mcap"
-    states = [i for i, m in enumerate(L.read_log(src).messages) if m.topic == "/world/state"]
+    states = [i for i, m in enumerate(L.read_log(src).messages) if m.topic == M.WORLD_STATE.topic]
     a, b = tmp_path / "a.mcap", tmp_path / "b.mcap"
     _rewrite(src, a)
     _rewrite(src, b, change_at=states[-20])
@@ -59,5 +60,5 @@ def test_chunks_the_logs_share_are_passed_over_and_the_divergence_is_the_same(tm
     streamed = C.compare_logs(b, a)
     whole = C.compare_with_golden(L.read_log(b), L.read_log(a))
     assert streamed is not None and str(streamed) == str(whole)
-    assert (streamed.channel, streamed.index, streamed.field) == ("/world/state", len(states) - 19, "step")
+    assert (streamed.channel, streamed.index, streamed.field) == (M.WORLD_STATE.topic, len(states) - 19, "step")
     assert C.compare_logs(a, a) is None

@@ -17,7 +17,7 @@ from mcap.stream_reader import StreamReader
 from rig import log as L
 from rig.log import channels as M
 from rig.log.format import SchemaChecker, schema
-from rig.log.schema_check import compile_schema
+from rig.log.schema_check import LONG_LIST, compile_schema
 from tests.rig.log.test_rig_log import SAMPLES
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -181,3 +181,29 @@ def test_every_message_of_a_run_passes_the_compiled_check():
     fast = {t: compile_schema(s) for t, s in stream.schemas.items()}
     refused = [(m.topic, m.sequence) for m in stream if not fast[m.topic](m.data)]
     assert refused == []
+
+
+def test_long_integer_lists_pass_only_what_jsonschema_passes():
+    """A Q table of a 16x16 grid (2048 values, 256 greedy actions) takes the long-list check
+    (schema_check._integers): each wrong value at its start, middle or end is refused as jsonschema refuses it."""
+    s = schema(L.CHANNELS[M.Q_TABLE.topic])
+    fast = compile_schema(s)
+    validator = jsonschema.validators.validator_for(s)(s)
+    q = [(i * 37) % 65536 - 32768 for i in range(2048)]
+    data = {"episode": 3, "phase": "learn", "source": "xram", "width": 16, "height": 16, "frac_bits": 12,
+            "q": q, "greedy": [i % 8 for i in range(256)]}
+    assert len(q) > LONG_LIST and validator.is_valid(data) and fast(data)
+    checked = 0
+    for field in ("q", "greedy"):
+        for at in (0, len(data[field]) // 2, len(data[field]) - 1):
+            for w in [*WRONG, 2 ** 63, -2 ** 63 - 1, 32768, -32768, 8]:
+                items = list(data[field])
+                items[at] = w
+                bad = {**data, field: items}
+                try:
+                    ok = fast(bad)
+                except Exception:  # noqa: BLE001 - the reader treats it as not known valid
+                    ok = False
+                assert not (ok and not validator.is_valid(bad)), f"{field}[{at}] = {w!r} passed"
+                checked += 1
+    assert checked > 200
