@@ -205,6 +205,13 @@ class LinkClock:
             return round(ticks * CLOCKS_PER_MACHINE_CYCLE / self._clock_hz * 1e9)
         return ticks
 
+    def now_ns(self) -> int:
+        """ns(now()) in one call (a message's time stamp: several every step)."""
+        ticks = self.now()
+        if self._clock_hz is not None:
+            return round(ticks * CLOCKS_PER_MACHINE_CYCLE / self._clock_hz * 1e9)
+        return ticks
+
 
 class RobotLink:
     """Protocol client over an open port. ``on_tx``/``on_rx`` get (t_ns, bytes) for the serial log."""
@@ -215,6 +222,7 @@ class RobotLink:
         self.caps = bind(port)
         self.clock = LinkClock(self.caps.get(Ability.CLOCK) if self.caps.has(Ability.CLOCK) else None)
         self._gap_ticks = self.clock.ticks(REPLY_GAP_S)
+        self.now_ns = self.clock.now_ns   # the method below without its frame (the runner stamps every message)
         # the emulated board on a clean line reads a frame's first bytes and its rest in one go (_poll), with
         # its limits in board cycles: the clock's ticks (a board with the one has the other)
         self._read_frame = (self.caps.get(Ability.FRAMES).read_frame
@@ -235,7 +243,7 @@ class RobotLink:
         return self.clock.seconds(self.clock.now())
 
     def now_ns(self) -> int:
-        return self.clock.ns(self.clock.now())
+        return self.clock.now_ns()
 
     # ---- bytes ----
     def _write(self, data: bytes) -> None:

@@ -179,6 +179,7 @@ class Runner:
         self.converged: Evaluation | None = None
         self.learn_collisions = 0
         self._faults_seen = 0
+        self._judge_motors = self.judge.handler(M.MOTORS.topic)
         self.erase_slots = False   # run_scenario: robot.start erased on an EEPROM that may hold a policy
 
     # ---- the message stream ----
@@ -340,10 +341,15 @@ class Runner:
             self._faults_seen = 0
         new_faults = faults[self._faults_seen:]
         self._faults_seen = len(faults)
-        self.emit(M.MOTORS, t_ack, {
-            "episode": self.episode, "step": moves + 1, "phase": phase, "left": after[0], "right": after[1],
-            "delta_left": delta[0], "delta_right": delta[1], "expected_left": exp[0], "expected_right": exp[1],
-            "heading_before": heading, "ok": delta == exp and not new_faults, "faults": new_faults})
+        body = {"episode": self.episode, "step": moves + 1, "phase": phase, "left": after[0], "right": after[1],
+                "delta_left": delta[0], "delta_right": delta[1], "expected_left": exp[0], "expected_right": exp[1],
+                "heading_before": heading, "ok": delta == exp and not new_faults, "faults": new_faults}
+        # emit, inlined (a message every step): the judge's motor check finds no protocol violation
+        if self.logging:
+            self.log.message(M.MOTORS.topic, t_ack, body)
+        if M.MOTORS.topic in self._reported:
+            self.rep.record(M.MOTORS.topic, t_ack, body)
+        self._judge_motors(body)
 
     # ---- battery cycle ----
     def power_cycle(self, reason: str) -> None:
