@@ -466,13 +466,13 @@ def check_log(path: str | os.PathLike, golden: str | os.PathLike | None = None,
             for e in early:
                 judge.feed(e.topic, e.log_time, e.data)
             early = []
-        judge.feed(topic, m.log_time, m.data)
+        handler = handlers.get(topic)  # judge.feed without its frame: the judge's handler of each topic
+        if handler is None:
+            handler = handlers[topic] = judge.handler(topic)
+        handler(m.data)
 
-    if glog is None:
-        for m in _messages(log, "log"):
-            on_log(m)
-    else:
-        lockstep(_messages(log, "log"), _messages(glog, "golden log"), on_log, on_golden)
+    handlers: dict[str, Callable[[Any], Any]] = {}
+    _read_logs(log, glog, on_log, on_golden)
     if not maps:
         raise CheckError(f"{Path(path)}: no /world/map message (not a rig run log)")
     if glog is not None and not golden_maps[0]:
@@ -493,6 +493,20 @@ def check_log(path: str | os.PathLike, golden: str | os.PathLike | None = None,
     if glog is not None:
         _golden_report(report, log, glog, cmp, golden)
     return report
+
+
+def _read_logs(log: L.LogStream, glog: L.LogStream | None, on_log: Callable[[L.LogMessage], None],
+               on_golden: Callable[[L.LogMessage], None]) -> None:
+    """The log's messages to on_log, and with a golden log the two in lockstep; CheckError for a file that
+    cannot be read."""
+    if glog is not None:
+        lockstep(_messages(log, "log"), _messages(glog, "golden log"), on_log, on_golden)
+        return
+    try:  # (_messages' conversion of the error, without its generator between the stream and on_log)
+        for m in log:
+            on_log(m)
+    except L.LogError as e:
+        raise CheckError(f"log {e}") from None
 
 
 def _disagreements(expectations: list, logged: dict[str, bool]) -> list[str]:

@@ -14,9 +14,9 @@ with both and compares.
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import os
-import re
 import struct
 import zlib
 from collections.abc import Callable, Iterator
@@ -99,10 +99,11 @@ _unpack_message = _MESSAGE_FIXED.unpack_from
 _MESSAGE_RECORD = struct.Struct("<BQHIQQ").unpack_from
 _HEAD_SIZE, _MESSAGE_HEAD_SIZE = _RECORD_HEAD.size, _RECORD_HEAD.size + _MESSAGE_FIXED.size
 # 19 digits in a row: an integer orjson may read as a float (rig/log/format.py decode_json); searched once
-# per chunk (every digit made a 0), so a chunk without one decodes each message with orjson directly
-_DIGITS_AS_ZERO = bytes(0x30 if 0x30 <= b <= 0x39 else b for b in range(256))
+# per chunk (every digit made a 0, every other byte 0x01: the run's end is the next 0x01), so a chunk
+# without one decodes each message with orjson directly
+_DIGIT_OR_OTHER = bytes(0x30 if 0x30 <= b <= 0x39 else 0x01 for b in range(256))  # digit -> '0', else 0x01
 _LONG_DIGITS = b"0" * 19
-_NOT_DIGIT = re.compile(b"[^0]")
+_OTHER = b"\x01"
 
 
 def _never(data: Any) -> bool:
@@ -202,10 +203,9 @@ class LogStream:
         return self
 
     def __iter__(self) -> Iterator[LogMessage]:
-        if self._pending:
-            yield from self._pending
-            self._pending = []
-        yield from self._records
+        # (a chain, not a generator: no Python frame between the records' loop and the caller per message)
+        pending, self._pending = self._pending, []
+        return itertools.chain(pending, self._records)
 
     def close(self) -> None:
         self._records.close()
@@ -334,12 +334,13 @@ class LogStream:
             raise _Cut("a chunk's CRC or size does not match its records")
         # the stretches of 19 or more digits in a row (a serial frame's hex often has some): a message that
         # touches one is decoded by decode_json, the others by orjson directly
-        digits = records.translate(_DIGITS_AS_ZERO)
+        digits = records.translate(_DIGIT_OR_OTHER)
         runs = []
         run = digits.find(_LONG_DIGITS)
-        while run >= 0:  # (find is a fast substring search; the end of the run, a short regex scan)
-            other = _NOT_DIGIT.search(digits, run + len(_LONG_DIGITS))
-            run_end = other.start() if other is not None else len(digits)
+        while run >= 0:  # (two fast substring searches: the run's start, then its end, the next non-digit)
+            run_end = digits.find(_OTHER, run + len(_LONG_DIGITS))
+            if run_end < 0:
+                run_end = len(digits)
             runs.append((run, run_end))
             run = digits.find(_LONG_DIGITS, run_end)
         runs.append((1 << 62, 1 << 62))
