@@ -6,7 +6,8 @@ Python host side), per learning step.
 
 One warm-up run, then --repeat timed runs with logging (the best counts): the CPU of the whole run and the
 CPU inside the compiled loop (Core.run, timed around each call). The same run under cProfile then splits the
-rest by module (each function's own time, tottime); the profile's shares are scaled to the timed run's
+rest by module (each function's own time, tottime; a builtin's or a third-party function's goes to
+the groups of its callers); the profile's shares are scaled to the timed run's
 CPU outside the loop (cProfile slows the Python it measures, not the loop). Target (issue 22): the rig's
 side at most 40 us of CPU per learning step.
 """
@@ -47,7 +48,7 @@ GROUPS = (
     ("progress (rig run's reporter: the bar's fields, the PNG's curves)", "/rig/view/"),
     ("progress (rig run's reporter: the bar's fields, the PNG's curves)", "/rich/"),
 )
-OTHER = "other (builtins called from these, numba dispatch, ...)"
+OTHER = "other (what no group's code called: the process around the run)"
 
 
 def timed_run(sc, tmp: Path, tag: str, reporter) -> tuple[float, float, int]:
@@ -88,20 +89,41 @@ def _is_loop(func: tuple[str, int, str]) -> bool:
 
 
 def groups(prof: cProfile.Profile) -> dict[str, float]:
-    """Own time (tottime) per group; a builtin's (a C function: orjson, zstd, struct, a numba dispatch) goes
-    to the group of the Python function that called it, and what Core.run calls (the compiled loop) to none."""
+    """Own time (tottime) per group. A function of no group (a builtin: orjson, zstd, struct, a numba
+    dispatch; or third-party or standard-library Python: intelhex parsing the image, copy, dataclasses) goes
+    to the groups of the functions that called it, in proportion to the time spent in it from each (up the
+    call graph to a function of a group): intelhex loading the emulator's image is the emulator's, the rig's
+    own parse of it the rig's. What Core.run calls (the compiled loop) goes to none."""
+    stats = pstats.Stats(prof).stats
+    memo: dict[tuple, dict[str, float]] = {}
+
+    def shares(func: tuple) -> dict[str, float]:
+        if func in memo:
+            return memo[func]
+        g = None if func[0] == "~" else _group(func[0])
+        if g is not None and g != OTHER:
+            memo[func] = {g: 1.0}
+            return memo[func]
+        memo[func] = {OTHER: 1.0}  # (a recursive call of itself: its own group, for the cycle)
+        callers = stats[func][4] if func in stats else {}
+        total = sum(cct for (_n, _c, _ctt, cct) in callers.values())
+        if total <= 0:
+            return memo[func]
+        out: dict[str, float] = {}
+        for caller, (_n, _c, _ctt, cct) in callers.items():
+            if _is_loop(caller):
+                continue  # the compiled loop's share: to no group
+            for g2, f in shares(caller).items():
+                out[g2] = out.get(g2, 0.0) + f * cct / total
+        memo[func] = out
+        return out
+
     totals: dict[str, float] = {}
-    for func, (_cc, _nc, tt, _ct, callers) in pstats.Stats(prof).stats.items():
+    for func, (_cc, _nc, tt, _ct, _callers) in stats.items():
         if _is_loop(func):
             continue
-        if func[0] == "~" and callers:  # a builtin: split by caller
-            for caller, (_n, _c, ctt, _cct) in callers.items():
-                if not _is_loop(caller):
-                    g = _group(caller[0])
-                    totals[g] = totals.get(g, 0.0) + ctt
-            continue
-        g = _group(func[0])
-        totals[g] = totals.get(g, 0.0) + tt
+        for g, f in shares(func).items():
+            totals[g] = totals.get(g, 0.0) + tt * f
     return totals
 
 
