@@ -13,6 +13,7 @@ describes the loop; the protocol is docs/protocol.md.
 from __future__ import annotations
 
 import copy
+import functools
 import hashlib
 import io
 import platform
@@ -116,17 +117,31 @@ def firmware_info(path: Path) -> dict[str, str]:
     (rig/files/inputs.py: an empty image, one cut short or with a bad checksum is refused, naming the line)."""
     try:
         raw = read_hex(path)
-        ih = IntelHex(io.StringIO(raw.decode("ascii")))
     except InputError as e:
         raise RigInputError(str(e).replace("no such firmware image", "firmware image not found")) from None
+    digest = hashlib.sha256(raw).hexdigest()
+    return {"path": str(path), "sha256": digest, "size": _image_size(str(path), digest, raw)}
+
+
+@functools.lru_cache(maxsize=8)
+def _image_size(path: str, digest: str, raw: bytes) -> str:
+    """The data bytes of an image (intelhex's parse, once per content: a sweep's runs share their image)."""
+    try:
+        ih = IntelHex(io.StringIO(raw.decode("ascii")))
     except (IntelHexError, ValueError) as e:
         raise RigInputError(f"{path}: not an Intel HEX image: {str(e).splitlines()[0] if str(e) else e}") from None
     if ih.maxaddr() is not None and ih.maxaddr() >= CODE_SIZE:
         raise RigInputError(f"{path}: code up to {ih.maxaddr():#06x} does not fit the {CODE_SIZE}-byte flash")
-    return {"path": str(path), "sha256": hashlib.sha256(raw).hexdigest(), "size": str(len(ih))}
+    return str(len(ih))
 
 
 def versions() -> dict[str, str]:
+    """The host software of the run (the log's `versions` metadata)."""
+    return dict(_versions())
+
+
+@functools.cache
+def _versions() -> dict[str, str]:   # (once a process: importlib.metadata reads the installed packages' files)
     import mcap
     import numpy
     out = {"log_format": L.LOG_FORMAT_VERSION, "python": platform.python_version(),
