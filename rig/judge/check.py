@@ -499,7 +499,7 @@ def _read_logs(log: L.LogStream, glog: L.LogStream | None, on_log: Callable[[L.L
                on_golden: Callable[[L.LogMessage], None]) -> None:
     """The log's messages to on_log, and with a golden log the two in lockstep; CheckError for a file that
     cannot be read."""
-    if glog is not None:
+    if glog is not None and not glog.done:  # (a golden passed over whole, identical_chunks: the log alone)
         lockstep(_messages(log, "log"), _messages(glog, "golden log"), on_log, on_golden)
         return
     try:  # (_messages' conversion of the error, without its generator between the stream and on_log)

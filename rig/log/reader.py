@@ -202,6 +202,11 @@ class LogStream:
                 break
         return self
 
+    @property
+    def done(self) -> bool:
+        """No message is left to yield (the whole file is read: e.g. head() passed over every chunk)."""
+        return self.finished and not self._pending
+
     def __iter__(self) -> Iterator[LogMessage]:
         # (a chain, not a generator: no Python frame between the records' loop and the caller per message)
         pending, self._pending = self._pending, []
