@@ -61,8 +61,9 @@ def main() -> int:
                 w = McapWriter(f, profile=L.PROFILE, library=L.LIBRARY, chunk_size=L.CHUNK_SIZE)
                 for t in L.CHANNELS:
                     w.add_channel(t, "json", 0)
-                for cid, t, p in encoded:
-                    w.add_message(cid, t, p, t, 1)
+                for i in range(0, len(encoded), L.BATCH_MESSAGES):  # in batches, as the LogWriter adds them
+                    cids, times, payloads = zip(*encoded[i:i + L.BATCH_MESSAGES], strict=True)
+                    w.add_messages(cids, [1] * len(cids), times, times, payloads)
                 w.finish()
 
         def peer():
