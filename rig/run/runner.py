@@ -119,20 +119,24 @@ def firmware_info(path: Path) -> dict[str, str]:
         raw = read_hex(path)
     except InputError as e:
         raise RigInputError(str(e).replace("no such firmware image", "firmware image not found")) from None
-    digest = hashlib.sha256(raw).hexdigest()
-    return {"path": str(path), "sha256": digest, "size": _image_size(str(path), digest, raw)}
+    extent = _hex_extent(raw)
+    if isinstance(extent, str):
+        raise RigInputError(f"{path}: not an Intel HEX image: {extent}")
+    size, top = extent
+    if top is not None and top >= CODE_SIZE:
+        raise RigInputError(f"{path}: code up to {top:#06x} does not fit the {CODE_SIZE}-byte flash")
+    return {"path": str(path), "sha256": hashlib.sha256(raw).hexdigest(), "size": str(size)}
 
 
 @functools.lru_cache(maxsize=8)
-def _image_size(path: str, digest: str, raw: bytes) -> str:
-    """The data bytes of an image (intelhex's parse, once per content: a sweep's runs share their image)."""
+def _hex_extent(raw: bytes) -> tuple[int, int | None] | str:
+    """(bytes defined, highest address) of a HEX text, or why intelhex refuses it; cached by content, as the
+    runs of a sweep read the same image."""
     try:
         ih = IntelHex(io.StringIO(raw.decode("ascii")))
     except (IntelHexError, ValueError) as e:
-        raise RigInputError(f"{path}: not an Intel HEX image: {str(e).splitlines()[0] if str(e) else e}") from None
-    if ih.maxaddr() is not None and ih.maxaddr() >= CODE_SIZE:
-        raise RigInputError(f"{path}: code up to {ih.maxaddr():#06x} does not fit the {CODE_SIZE}-byte flash")
-    return str(len(ih))
+        return str(e).splitlines()[0] if str(e) else type(e).__name__
+    return len(ih), ih.maxaddr()
 
 
 def versions() -> dict[str, str]:
