@@ -14,9 +14,9 @@ with both and compares.
 from __future__ import annotations
 
 import io
+import itertools
 import json
 import os
-import re
 import struct
 import zlib
 from collections.abc import Callable, Iterator
@@ -99,10 +99,11 @@ _unpack_message = _MESSAGE_FIXED.unpack_from
 _MESSAGE_RECORD = struct.Struct("<BQHIQQ").unpack_from
 _HEAD_SIZE, _MESSAGE_HEAD_SIZE = _RECORD_HEAD.size, _RECORD_HEAD.size + _MESSAGE_FIXED.size
 # 19 digits in a row: an integer orjson may read as a float (rig/log/format.py decode_json); searched once
-# per chunk (every digit made a 0), so a chunk without one decodes each message with orjson directly
-_DIGITS_AS_ZERO = bytes(0x30 if 0x30 <= b <= 0x39 else b for b in range(256))
+# per chunk (every digit made a 0, every other byte 0x01: the run's end is the next 0x01), so a chunk
+# without one decodes each message with orjson directly
+_DIGIT_OR_OTHER = bytes(0x30 if 0x30 <= b <= 0x39 else 0x01 for b in range(256))  # digit -> '0', else 0x01
 _LONG_DIGITS = b"0" * 19
-_NOT_DIGIT = re.compile(b"[^0]")
+_OTHER = b"\x01"
 
 
 def _never(data: Any) -> bool:
@@ -156,11 +157,13 @@ class LogStream:
     checker compiled once per channel, and the first violation raises LogError naming the channel, the
     message and the field. ``topics``: decode only these (the others are skipped unread, unless validated).
     ``on_derived(topic, log_time, data)`` receives the messages of the other encodings (Foxglove's).
-    ``keep_raw``: each message carries its stored JSON too (``raw``); ``decode=False``: only that."""
+    ``keep_raw``: each message carries its stored JSON too (``raw``); ``decode=False``: only that.
+    ``skip_chunks``: pass over the first chunks unread (identical_chunks says which a comparison needs not
+    read)."""
 
     def __init__(self, path: str | os.PathLike, *, validate: bool = False, topics: frozenset[str] | None = None,
                  on_derived: Callable[[str, int, bytes], None] | None = None, keep_raw: bool = False,
-                 decode: bool = True):
+                 decode: bool = True, skip_chunks: int = 0):
         self.path = os.fspath(path)
         self.validate = validate
         self.keep_raw = keep_raw or not decode
@@ -177,6 +180,8 @@ class LogStream:
         self.truncation = ""
         self.epoch_ns = 0
         self.finished = False  # the whole file has been read
+        self.skip_chunks = skip_chunks  # the first chunks are passed over unread (their messages not yielded)
+        self.chunks = 0  # Chunk records met so far: a message yielded comes from chunk number `chunks`
         self._schema_records: dict[int, tuple[str, str, bytes]] = {}  # id -> (name, encoding, data)
         # channel id -> (topic, checker or None, decode?) for JSON channels; (topic, None, None) for the others
         self._channels: dict[int, tuple[str, Any, bool | None]] = {}
@@ -197,11 +202,15 @@ class LogStream:
                 break
         return self
 
+    @property
+    def done(self) -> bool:
+        """No message is left to yield (the whole file is read: e.g. head() passed over every chunk)."""
+        return self.finished and not self._pending
+
     def __iter__(self) -> Iterator[LogMessage]:
-        if self._pending:
-            yield from self._pending
-            self._pending = []
-        yield from self._records
+        # (a chain, not a generator: no Python frame between the records' loop and the caller per message)
+        pending, self._pending = self._pending, []
+        return itertools.chain(pending, self._records)
 
     def close(self) -> None:
         self._records.close()
@@ -234,7 +243,9 @@ class LogStream:
                 if len(head) < _HEAD_SIZE:
                     raise _Cut("end of file" if not head else "a record cut in its header")
                 op, length = _unpack_head(head)
-                if op == _OP_CHUNK and self._skip_messages:
+                if op == _OP_CHUNK:
+                    self.chunks += 1
+                if op == _OP_CHUNK and (self._skip_messages or self.chunks <= self.skip_chunks):
                     f.seek(length, io.SEEK_CUR)
                     if f.tell() > os.fstat(f.fileno()).st_size:
                         raise _Cut("a chunk cut short")
@@ -328,12 +339,13 @@ class LogStream:
             raise _Cut("a chunk's CRC or size does not match its records")
         # the stretches of 19 or more digits in a row (a serial frame's hex often has some): a message that
         # touches one is decoded by decode_json, the others by orjson directly
-        digits = records.translate(_DIGITS_AS_ZERO)
+        digits = records.translate(_DIGIT_OR_OTHER)
         runs = []
         run = digits.find(_LONG_DIGITS)
-        while run >= 0:  # (find is a fast substring search; the end of the run, a short regex scan)
-            other = _NOT_DIGIT.search(digits, run + len(_LONG_DIGITS))
-            run_end = other.start() if other is not None else len(digits)
+        while run >= 0:  # (two fast substring searches: the run's start, then its end, the next non-digit)
+            run_end = digits.find(_OTHER, run + len(_LONG_DIGITS))
+            if run_end < 0:
+                run_end = len(digits)
             runs.append((run, run_end))
             run = digits.find(_LONG_DIGITS, run_end)
         runs.append((1 << 62, 1 << 62))
@@ -421,6 +433,44 @@ class LogStream:
         if checker is not None:
             self._invalid(checker, topic, seq, data)
         return LogMessage(topic, log_time - self.epoch_ns, seq, data, raw if self.keep_raw else b"")
+
+
+def _chunk_bodies(f) -> Iterator[bytes]:
+    """The bodies of a file's Chunk records in order (the other records passed over), to its footer or to
+    the first record cut short."""
+    if f.read(len(MAGIC)) != MAGIC:
+        return
+    while True:
+        head = f.read(_HEAD_SIZE)
+        if len(head) < _HEAD_SIZE:
+            return
+        op, length = _unpack_head(head)
+        if op == _OP_FOOTER:
+            return
+        if op != _OP_CHUNK:
+            f.seek(length, io.SEEK_CUR)
+            continue
+        body = f.read(length)
+        if len(body) < length:
+            return
+        yield body
+
+
+def identical_chunks(path: str | os.PathLike, other: str | os.PathLike) -> int:
+    """How many leading Chunk records two log files have byte for byte the same (compressed, so not
+    decompressed): the messages in them are the same messages, with the same times and sequence numbers
+    (rig/log/mcap_writer.py makes a chunk's bytes from its messages alone). A file that cannot be opened
+    has none."""
+    try:
+        with open(path, "rb") as a, open(other, "rb") as b:
+            n = 0
+            for x, y in zip(_chunk_bodies(a), _chunk_bodies(b), strict=False):
+                if x != y:
+                    break
+                n += 1
+            return n
+    except OSError:
+        return 0
 
 
 def read_log(path: str | os.PathLike, *, validate: bool = False) -> LogData:
