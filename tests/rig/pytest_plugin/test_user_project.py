@@ -10,7 +10,7 @@ import xml.etree.ElementTree as ET
 
 from rig.cli import main as rig_main
 from rig.pytest_plugin.hooks import junit_classname
-from tests.rig.pytest_plugin.test_pytest_plugin import IMAGE, TINY, _user_dir, pytestmark  # noqa: F401
+from tests.rig.pytest_plugin.test_pytest_plugin import IMAGE, _user_dir, pytestmark  # noqa: F401
 
 pytest_plugins = ["pytester"]
 
@@ -42,7 +42,7 @@ def test_log_dir_names_logs_by_test_id_junit_classname_and_rig_log(pytester):
             assert run.ok
             assert repr(run).startswith("<RigRun good [improved]: ok, ") and len(repr(run)) < 200
             path = run.evaluation_path
-            assert path[0] == (3, 0) and path[-1] == (0, 3)   # TINY's S (row 3, col 0) to G (row 0, col 3)
+            assert path[0] == (3, 0) and path[-1] == (0, 3)   # the tiny scenario's S (row 3, col 0) to G (row 0, col 3)
 
         def test_twice(rig_run):
             a, b = rig_run({str(d / "good.yaml")!r}), rig_run({str(d / "good.yaml")!r})
