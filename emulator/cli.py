@@ -69,7 +69,7 @@ def _add_machine_options(p: argparse.ArgumentParser) -> None:
                    help="external RAM size in bytes (default 0x8000)")
     p.add_argument("--irq-timing", choices=("datasheet", "ucsim"), default="datasheet",
                    help="interrupt latency and UART clock profile (default: datasheet)")
-    from emulator.native import add_engine_option
+    from emulator.engines import add_engine_option
 
     add_engine_option(p)
 

@@ -10,7 +10,7 @@ import sys
 
 import numpy as np
 
-from emulator import native
+from emulator import engines, native
 from emulator import sfr as SFR
 from emulator.cpu import (  # noqa: F401  (the run loop's STOP_* reasons: the core's API)
     PARITY,
@@ -50,10 +50,11 @@ def choose_engine(engine: str | None, code: np.ndarray, decoded: np.ndarray, ima
     """(engine name, the loaded native image or None). `engine` None: EMULATOR_ENGINE, else the fastest this
     machine has; a default that cannot be native says so in one line and runs the interpreter, a native engine
     asked for by name that cannot be built is an error (NativeBuildError)."""
-    asked = engine is not None or bool(os.environ.get(native.ENGINE_ENV))
-    engine = engine if engine is not None else native.default_engine()
-    if engine not in native.ENGINES:
-        raise ValueError(f"engine must be one of {', '.join(native.ENGINES)}, got {engine!r}")
+    asked = engine is not None or bool(os.environ.get(engines.ENGINE_ENV))
+    engine = engine if engine is not None else engines.default_engine()
+    problem = engines.engine_problem(engine)
+    if problem:
+        raise ValueError(f"engine {engine!r}: {problem}")
     if engine == "interp":
         return engine, None
     try:

@@ -280,17 +280,25 @@ def _read_side_effects(sfr, st, reads):
 
 
 @compiled(inline="always")
+def _watched_changes(watch, port, changed):
+    """W_PORT_STOP, W_DEVICE for the latch bits `changed` of a port: those that stop run(), those a board
+    device watches."""
+    r = 0
+    if changed & watch[WATCH_STOP, port]:
+        r = W_PORT_STOP
+    if changed & watch[WATCH_DEVICES, port]:
+        r |= W_DEVICE
+    return r
+
+
+@compiled(inline="always")
 def _port_latch_write(sfr, st, pins, watch, a, v, t):
     """A port latch write (K_PORT) at cycle t: W_PORT_STOP, W_DEVICE for watched bits that changed."""
     i = a - 0x80
     port = i >> 4
     old = sfr[i]
     sfr[i] = v
-    r = 0
-    if (old ^ v) & watch[WATCH_STOP, port]:
-        r = W_PORT_STOP
-    if (old ^ v) & watch[WATCH_DEVICES, port]:
-        r |= W_DEVICE
+    r = _watched_changes(watch, port, old ^ v)
     if port == 1 or port == 3:
         pins_changed(sfr, st, pins, t)
         r |= W_RELOAD
@@ -591,6 +599,23 @@ def _before_instruction(iram, sfr, st):
             return EVENTS_DUE
 
 
+@compiled
+def _checks(iram, sfr, st, rxq, rxq_bit, txq, tx_stop):
+    """The run loop's checks when st.fast_until (or the instruction limit) says they are due, on st.pc,
+    st.cycles, st.instr: the events due at the horizon, then power-down, an interrupt to take, idle, the
+    instruction limit (_before_instruction), again while an interrupt entry or idle reaches the horizon.
+    Returns a STOP_* reason, or -1: execute the instruction at st.pc now (st.fast_until set for the ones
+    after it). Both engines run these same checks (the native engine their translation)."""
+    r = _due_events(sfr, st, rxq, rxq_bit, txq, tx_stop) if st.cycles >= st.horizon else -1
+    if r < 0:
+        r = _before_instruction(iram, sfr, st)
+        while r == EVENTS_DUE:
+            r = _due_events(sfr, st, rxq, rxq_bit, txq, tx_stop)
+            if r < 0:
+                r = _before_instruction(iram, sfr, st)
+    return r
+
+
 @compiled(inline="always")
 def _after_special_write(w, st):
     """After a special write that returned w != 0: it may have changed the horizon or the interrupt state,
@@ -609,6 +634,23 @@ def _sfr_write_due(w, t, sfr, st, rxq):
     t, after the instruction (st.cycles, st.instr: after it). Few arguments: the call is short, and the
     timer and interrupt-enable writes it does come several times every firmware tick."""
     _after_special_write(_sfr_write_special(sfr, st, rxq, (w >> W_ADDRESS_SHIFT) & 0xFF, w >> W_VALUE_SHIFT, t), st)
+
+
+@compiled
+def _write_due_inside(w, t, sfr, st, pins, watch, rxq):
+    """The special SFR write w (W_DUE) at cycle t, as _write_due does it, when it changes no latch bit that
+    stops run() or that a board device watches: done, True. A write that does is not done here: False
+    (_write_due then does it, and the devices see it). The native engine does these writes itself."""
+    if w & W_DUE_PORT:
+        a = (w >> W_ADDRESS_SHIFT) & 0xFF
+        v = w >> W_VALUE_SHIFT
+        i = a - 0x80
+        if _watched_changes(watch, i >> 4, sfr[i] ^ v):
+            return False
+        _after_special_write(_port_latch_write(sfr, st, pins, watch, a, v, t), st)
+        return True
+    _sfr_write_due(w, t, sfr, st, rxq)
+    return True
 
 
 @compiled
@@ -640,22 +682,26 @@ def _after_port_write(w, sfr, st, pins, rxq, steppers, eeproms, eeprom_memory, c
     return -1
 
 
+NATIVE_ARGUMENTS = 14   # the native runner's: the arrays' addresses (and sizes) and tx_stop, 64-bit integers each
+
+
 def _make_call_native():
     """The numba intrinsic that calls the native engine's runner (emulator/native.py) at the address `fn`
-    with seven 64-bit integers (the state arrays' addresses, xram's size) and returns its int64 result."""
+    with NATIVE_ARGUMENTS 64-bit integers (the arrays' addresses and sizes, tx_stop) and returns its int64
+    result."""
     from llvmlite import ir
     from numba import types
     from numba.extending import intrinsic
 
     @intrinsic
-    def call_native(typingctx, fn, a0, a1, a2, a3, a4, a5, a6):
-        args = (fn, a0, a1, a2, a3, a4, a5, a6)
+    def call_native(typingctx, fn, a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13):
+        args = (fn, a0, a1, a2, a3, a4, a5, a6, a7, a8, a9, a10, a11, a12, a13)
         if not all(isinstance(a, types.Integer) and a.bitwidth == 64 for a in args):
             return None
 
         def codegen(context, builder, signature, values):
             i64 = ir.IntType(64)
-            runner = builder.inttoptr(values[0], ir.FunctionType(i64, [i64] * 7).as_pointer())
+            runner = builder.inttoptr(values[0], ir.FunctionType(i64, [i64] * NATIVE_ARGUMENTS).as_pointer())
             return builder.call(runner, values[1:])
 
         return types.int64(*args), codegen
@@ -664,7 +710,11 @@ def _make_call_native():
 
 
 _call_native = compiled.intrinsic(_make_call_native)
-NATIVE_CYCLES_SHIFT = 48   # the native runner's result: the due write below this bit, the cycles of its instruction above
+# The native runner's result: what it returns for (bits from NATIVE_KIND_SHIFT) and its detail
+NATIVE_EXECUTE = 0   # the instruction at st.pc is not translated: the interpreter executes it now (checks done)
+NATIVE_WRITE = 1     # a watched port write is due (below NATIVE_CYCLES_SHIFT; its instruction's cycles above)
+NATIVE_STOP = 2      # the run ends: the STOP_* reason in the low byte
+NATIVE_CYCLES_SHIFT, NATIVE_KIND_SHIFT = 48, 56
 NATIVE_W_MASK = (1 << NATIVE_CYCLES_SHIFT) - 1
 assert W_VALUE_SHIFT + 8 <= NATIVE_CYCLES_SHIFT
 
@@ -699,51 +749,48 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
     st.fast_until = 0          # the checks first
     reason = STOP_LIMIT
     while True:
-        # One test per instruction on the fast path (cycles below st.fast_until: the horizon while the CPU
-        # is awake and no interrupt poll is due; the instruction limit). The checks run out of line, on the
-        # PC and counters in the state record, so that no call in the loop needs them kept across it.
-        if cycles >= st.fast_until or instr >= st.max_instr:
-            st.pc = pc
-            st.cycles = cycles
-            st.instr = instr
-            r = _due_events(sfr, st, rxq, rxq_bit, txq, tx_stop) if cycles >= st.horizon else -1
-            if r < 0:
-                r = _before_instruction(iram, sfr, st)
-                while r == EVENTS_DUE:
-                    r = _due_events(sfr, st, rxq, rxq_bit, txq, tx_stop)
-                    if r < 0:
-                        r = _before_instruction(iram, sfr, st)
-            pc = st.pc
-            cycles = st.cycles
-            if r >= 0:
-                reason = r
-                break
-
-        if native != 0 and cycles < st.fast_until:
-            # the native engine runs the translated instructions from here while this loop would have run
-            # them without its checks, and returns before any other (emulator/native.py)
+        if native != 0:
+            # the native engine runs from here, the checks included, and returns only for a watched port
+            # write (the devices see it here), an instruction it does not translate, or the end of the run
+            # (emulator/native.py)
             st.pc = pc
             st.cycles = cycles
             st.instr = instr
             r = _call_native(native, code.ctypes.data, iram.ctypes.data, sfr.ctypes.data, xram.ctypes.data,
-                             np.int64(xram.shape[0]), pins.ctypes.data, state.ctypes.data)
+                             np.int64(xram.shape[0]), pins.ctypes.data, state.ctypes.data, watch.ctypes.data,
+                             rxq.ctypes.data, np.int64(rxq.shape[0]), rxq_bit.ctypes.data, txq.ctypes.data,
+                             np.int64(txq.shape[0]), np.int64(tx_stop))
             pc = st.pc
             cycles = st.cycles
-            done = st.instr - instr
             instr = st.instr
-            w = r & NATIVE_W_MASK
-            if w != 0:
-                # its last instruction left a special SFR write: done here as at the bottom below
-                r = _write_due(w, cycles - (r >> NATIVE_CYCLES_SHIFT) + 1, sfr, st, pins, watch, rxq, steppers, eeproms,
-                               eeprom_memory, cycle_base, device_until)
+            kind = r >> NATIVE_KIND_SHIFT
+            if kind == NATIVE_STOP:
+                reason = r & 0xFF
+                break
+            if kind == NATIVE_WRITE:
+                # done here as at the bottom below, at its instruction's cycle
+                r = _write_due(r & NATIVE_W_MASK, cycles - ((r >> NATIVE_CYCLES_SHIFT) & 0xFF) + 1, sfr, st, pins,
+                               watch, rxq, steppers, eeproms, eeprom_memory, cycle_base, device_until)
                 pc = st.pc
                 cycles = st.cycles
                 if r >= 0:
                     reason = r
                     break
                 continue
-            if done != 0:
-                continue      # the checks (or the native engine again) before the next instruction
+            # NATIVE_EXECUTE: the instruction at pc runs here, now
+        elif cycles >= st.fast_until or instr >= st.max_instr:
+            # One test per instruction on the fast path (cycles below st.fast_until: the horizon while the CPU
+            # is awake and no interrupt poll is due; the instruction limit). The checks run out of line, on
+            # the PC and counters in the state record, so that no call in the loop needs them kept across it.
+            st.pc = pc
+            st.cycles = cycles
+            st.instr = instr
+            r = _checks(iram, sfr, st, rxq, rxq_bit, txq, tx_stop)
+            pc = st.pc
+            cycles = st.cycles
+            if r >= 0:
+                reason = r
+                break
 
         entry = decoded[np.uint16(pc)]   # predecode(): an unsigned index, no negative-index wrap-around code
         if entry >> DECODED_READ_SHIFT:

@@ -46,24 +46,54 @@ import numpy as np
 
 from emulator import cpu
 from emulator.cpustate import FIELD_INDEX
+from emulator.engines import DEFAULT_ENGINE, ENGINE_ENV, ENGINES, add_engine_option, default_engine  # noqa: F401 (the names' home is emulator/engines.py)
 from emulator.jit import compiled
 from emulator.opcodes import TABLE, H, operand_offsets
 
-ENGINES = ("interp", "native")
-DEFAULT_ENGINE = "native"          # the fastest, where a C compiler is
-ENGINE_ENV = "EMULATOR_ENGINE"     # interp | native: the engine when the caller names none
 DIRECTORY_ENV = "EMULATOR_NATIVE_DIR"   # where the translated images are cached (default: beside numba's cache)
 NATIVE_PREFIX = "native_"          # the shared objects' names: NATIVE_PREFIX + key's first 16 hex digits
 CACHE_FILES = 48                   # translations kept per cache directory (the least recently used go first)
 RUNNER = "native_run"              # the C entry point
-# (restrict: the arrays never overlap, so the C compiler keeps ACC, PSW and the like in registers across the
-# stores to the others)
-ARRAY_PARAMETERS = {"code": "const uint8_t *restrict ", "iram": "uint8_t *restrict ", "sfr": "uint8_t *restrict ",
-                    "xram": "uint8_t *restrict ", "pins": "const uint8_t *restrict ", "st": "int64_t *restrict "}
-LOOP_LOCALS = ("pc", "w", "op", "b1", "b2")    # _run's variables the handler bodies use (set per instruction)
+# The arrays the translated code takes, by the names the compiled functions give them: (C element type, columns
+# of a two-dimensional array or 0, written). An array whose size the code reads (`x.shape[0]`: xram, the queues)
+# comes with its row count `<name>_len`. (restrict: the arrays never overlap, so the C compiler keeps ACC, PSW and
+# the like in registers across the stores to the others.)
+ARRAYS = {"code": ("uint8_t", 0, False), "iram": ("uint8_t", 0, True), "sfr": ("uint8_t", 0, True),
+          "xram": ("uint8_t", 0, True), "pins": ("uint8_t", 0, False), "st": ("int64_t", 0, True),
+          "watch": ("uint8_t", 4, False), "rxq": ("int64_t", 2, False), "rxq_bit": ("double", 0, False),
+          "txq": ("int64_t", 3, True)}
+SIZED_ARRAYS = ("xram", "rxq", "txq")
+ARRAY_PARAMETERS = {name: f"{'' if written else 'const '}{ctype} *restrict " for name, (ctype, _, written) in ARRAYS.items()}
+LOOP_LOCALS = ("pc", "w", "op", "b1", "b2", "instr")   # _run's variables the handler bodies use (set per instruction)
 C_KEYWORDS = {"auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum",
               "extern", "float", "for", "goto", "if", "int", "long", "register", "return", "short", "signed",
               "sizeof", "static", "struct", "switch", "typedef", "union", "unsigned", "void", "volatile", "while"}
+TUPLE_SIZE = 4           # the largest tuple a compiled function returns
+INT, FLOAT = "i", "f"    # the two kinds of scalar: int64 (every integer, as numba widens them) and float64
+
+# Python's semantics where C's differ, for the operations the compiled code uses (numba implements Python's):
+# floor division and modulo of integers, float floor division (CPython's float_floor_div, as numba's
+# real_divmod), min.
+PRELUDE = r"""
+/* (operands that fit 32 bits unsigned, as the timers' counts do, divide in 32 bits: several times faster) */
+static inline int64_t py_idiv(int64_t a, int64_t b) {
+    if (((uint64_t)a | (uint64_t)b) < (UINT64_C(1) << 32)) return (int64_t)((uint32_t)a / (uint32_t)b);
+    int64_t q = a / b; return (a % b != 0 && ((a < 0) != (b < 0))) ? q - 1 : q;
+}
+static inline int64_t py_imod(int64_t a, int64_t b) {
+    if (((uint64_t)a | (uint64_t)b) < (UINT64_C(1) << 32)) return (int64_t)((uint32_t)a % (uint32_t)b);
+    int64_t r = a % b; return (r != 0 && ((r < 0) != (b < 0))) ? r + b : r;
+}
+static inline int64_t py_imin(int64_t a, int64_t b) { return b < a ? b : a; }
+static inline double py_fmin(double a, double b) { return b < a ? b : a; }
+static inline double py_fdiv_floor(double vx, double wx) {
+    double mod = fmod(vx, wx), div = (vx - mod) / wx, floordiv;
+    if (mod != 0.0 && ((wx < 0) != (mod < 0))) div -= 1.0;
+    if (div != 0.0) { floordiv = floor(div); if (div - floordiv > 0.5) floordiv += 1.0; }
+    else floordiv = copysign(0.0, vx / wx);
+    return floordiv;
+}
+"""
 
 
 class NotTranslatable(Exception):
@@ -98,7 +128,7 @@ def _assigned_names(body: list[ast.stmt]) -> set[str]:
         targets = []
         if isinstance(node, ast.Assign):
             targets = node.targets
-        elif isinstance(node, ast.AugAssign):
+        elif isinstance(node, (ast.AugAssign, ast.For)):
             targets = [node.target]
         for t in targets:
             for n in ast.walk(t):
@@ -117,13 +147,16 @@ def _writes_attribute(body: list[ast.stmt], owner: str, names: tuple[str, ...]) 
 
 
 def stays_interpreted(body: list[ast.stmt]) -> str | None:
-    """Why a handler is left to the interpreter whatever its operands, or None: it leaves the loop (break),
-    or it changes the loop's own checks (st.fast_until / st.irq_check: the budget the runner was given)."""
+    """Why a handler is left to the interpreter whatever its operands, or None: it leaves the loop (break)."""
     if any(isinstance(n, ast.Break) for n in ast.walk(ast.Module(body=body, type_ignores=[]))):
         return "it stops the run loop"
-    if _writes_attribute(body, "st", ("fast_until", "irq_check", "irq_skip", "max_instr")):
-        return "it changes the run loop's checks"
     return None
+
+
+def changes_checks(body: list[ast.stmt]) -> bool:
+    """Whether a handler changes the run loop's own checks (st.fast_until, st.irq_check: RETI): the runner's
+    checks come right after it."""
+    return _writes_attribute(body, "st", ("fast_until", "irq_check", "irq_skip", "max_instr"))
 
 
 # ----- Python subset to C -----
@@ -135,19 +168,39 @@ def _c_name(name: str) -> str:
 def _literal(value) -> str:
     if isinstance(value, (bool, np.bool_)):
         return "1" if value else "0"
+    if isinstance(value, (float, np.floating)):
+        text = repr(float(value))
+        if not np.isfinite(value):
+            raise NotTranslatable(f"constant {text}")
+        return text if any(c in text for c in ".en") else text + ".0"
     v = int(value)
     return f"INT64_C({v})" if not -(1 << 31) <= v < 1 << 31 else str(v)
 
 
+class Scope:
+    """What a body's names are: the module's globals, the locals (and which of them are floats)."""
+
+    def __init__(self, namespace: dict, local: set[str], floats: set[str] = frozenset()):
+        self.ns, self.local, self.floats = namespace, local, set(floats)
+
+
+def _boolean(node: ast.expr) -> bool:
+    """Whether an expression's value is a truth value (0 / 1) whatever its operands."""
+    return (isinstance(node, (ast.Compare, ast.BoolOp)) or (isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.Not))
+            or (isinstance(node, ast.Constant) and isinstance(node.value, bool)))
+
+
 class CTranslator:
-    """Python (the handlers' subset: int arithmetic on int64 and uint8 arrays, if/else, calls of inline
-    helpers, tuple results) to C. Every scalar is an int64_t; array elements are read as int64 and stored
-    truncated to the array's type, as numba's code does."""
+    """Python (the compiled code's subset: int arithmetic on int64 and uint8 arrays, float64 where the UART's
+    baud check needs it, if/else, while and for-range loops, calls of compiled functions, tuple results) to
+    C. Every integer is an int64_t, every float a double; array elements are read widened and stored truncated
+    to the array's type, as numba's code does."""
 
     def __init__(self):
         self.tables: dict[str, str] = {}          # C declarations of the numpy constant arrays used
         self.functions: dict[str, str] = {}       # C definitions of the helpers, in dependency order
-        self.returns_pair: dict[str, bool] = {}
+        self.returns_tuple: dict[str, int] = {}   # the helpers that return a tuple: its size
+        self.returns: dict[str, str] = {}         # each helper's result kind (INT, FLOAT)
         self._in_progress: set[str] = set()
         self._table_names: dict[int, str] = {}
         self._keep: list[np.ndarray] = []
@@ -159,7 +212,7 @@ class CTranslator:
         return namespace[name]
 
     def _constant(self, value, what: str) -> str:
-        if isinstance(value, (bool, int, np.integer, np.bool_)):
+        if isinstance(value, (bool, int, float, np.integer, np.floating, np.bool_)):
             return _literal(value)
         if isinstance(value, np.ndarray) and value.ndim == 1 and value.dtype.kind in "iub":
             return self._table(what, value)
@@ -177,43 +230,79 @@ class CTranslator:
         self._keep.append(array)       # (the id stays this array's while translating)
         return cname
 
-    # --- expressions
-    def expr(self, node: ast.expr, scope) -> str:
-        ns, local = scope
+    # --- kinds
+    def kind(self, node: ast.expr, scope: Scope) -> str:
+        """INT or FLOAT: the kind of an expression's value (numba's typing of it, for this subset)."""
         if isinstance(node, ast.Constant):
-            if isinstance(node.value, (bool, int)):
+            return FLOAT if isinstance(node.value, float) else INT
+        if isinstance(node, ast.Name):
+            if node.id in scope.local:
+                return FLOAT if node.id in scope.floats else INT
+            value = scope.ns.get(node.id)
+            return FLOAT if isinstance(value, (float, np.floating)) else INT
+        if isinstance(node, ast.Attribute):
+            if isinstance(node.value, ast.Name) and node.value.id not in scope.local:
+                owner = scope.ns.get(node.value.id)
+                if isinstance(getattr(owner, node.attr, None), (float, np.floating)):
+                    return FLOAT
+            return INT
+        if isinstance(node, ast.Subscript):
+            if isinstance(node.value, ast.Name) and node.value.id in ARRAYS:
+                return FLOAT if ARRAYS[node.value.id][0] == "double" else INT
+            return INT
+        if isinstance(node, ast.BinOp):
+            if isinstance(node.op, ast.Div):
+                return FLOAT
+            return FLOAT if FLOAT in (self.kind(node.left, scope), self.kind(node.right, scope)) else INT
+        if isinstance(node, ast.UnaryOp):
+            return INT if isinstance(node.op, (ast.Not, ast.Invert)) else self.kind(node.operand, scope)
+        if isinstance(node, ast.IfExp):
+            return FLOAT if FLOAT in (self.kind(node.body, scope), self.kind(node.orelse, scope)) else INT
+        if isinstance(node, ast.Call):
+            f = node.func
+            if isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and f.value.id == "np":
+                return FLOAT if f.attr == "float64" else INT
+            if isinstance(f, ast.Name) and f.id in ("abs", "min") and f.id not in scope.ns:
+                return FLOAT if FLOAT in (self.kind(a, scope) for a in node.args) else INT
+            if isinstance(f, ast.Name) and f.id in ("int", "round", "bool"):
+                return INT
+            cname = self.call(node, scope).split("(", 1)[0]
+            return self.returns.get(cname, INT)
+        return INT
+
+    # --- expressions
+    def expr(self, node: ast.expr, scope: Scope) -> str:
+        if isinstance(node, ast.Constant):
+            if isinstance(node.value, (bool, int, float)):
                 return _literal(node.value)
             raise NotTranslatable(f"constant {node.value!r}")
         if isinstance(node, ast.Name):
-            if node.id in local:
+            if node.id in scope.local:
                 return _c_name(node.id)
-            return self._constant(self._global(node.id, ns), node.id)
+            return self._constant(self._global(node.id, scope.ns), node.id)
         if isinstance(node, ast.Attribute):
-            if isinstance(node.value, ast.Name) and node.value.id == "st" and "st" in local:
+            if isinstance(node.value, ast.Name) and node.value.id == "st" and "st" in scope.local:
                 if node.attr not in FIELD_INDEX:
                     raise NotTranslatable(f"state field {node.attr}")
                 return f"st[{FIELD_INDEX[node.attr]}]"
-            if isinstance(node.value, ast.Name) and node.value.id not in local:
-                owner = self._global(node.value.id, ns)
+            if isinstance(node.value, ast.Name) and node.value.id not in scope.local:
+                owner = self._global(node.value.id, scope.ns)
                 if isinstance(owner, (types.ModuleType, types.SimpleNamespace)):
                     return self._constant(getattr(owner, node.attr), f"{node.value.id}.{node.attr}")
             raise NotTranslatable(f"attribute {ast.unparse(node)}")
         if isinstance(node, ast.Subscript):
             if (isinstance(node.value, ast.Attribute) and node.value.attr == "shape"
-                    and isinstance(node.value.value, ast.Name) and node.value.value.id == "xram"
+                    and isinstance(node.value.value, ast.Name) and node.value.value.id in SIZED_ARRAYS
+                    and node.value.value.id in scope.local
                     and isinstance(node.slice, ast.Constant) and node.slice.value == 0):
-                return "xram_len"
-            return f"((int64_t){self.expr(node.value, scope)}[{self.index(node.slice, scope)}])"
+                return f"{node.value.value.id}_len"
+            ctype = "double" if self.kind(node, scope) == FLOAT else "int64_t"
+            return f"(({ctype}){self.element(node, scope)})"
         if isinstance(node, ast.BinOp):
-            ops = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.FloorDiv: "/", ast.Mod: "%", ast.BitAnd: "&",
-                   ast.BitOr: "|", ast.BitXor: "^", ast.LShift: "<<", ast.RShift: ">>"}
-            if type(node.op) not in ops:
-                raise NotTranslatable(f"operator {ast.unparse(node)}")
-            # // and % of the handlers take non-negative operands only (DIV AB), where C's agree with Python's
-            return f"({self.expr(node.left, scope)} {ops[type(node.op)]} {self.expr(node.right, scope)})"
+            return self.binop(node, scope)
         if isinstance(node, ast.UnaryOp):
             ops = {ast.Not: "!", ast.Invert: "~", ast.USub: "-"}
-            if type(node.op) not in ops:
+            if type(node.op) not in ops or (self.kind(node.operand, scope) == FLOAT and not isinstance(node.op, ast.USub)):
                 raise NotTranslatable(f"operator {ast.unparse(node)}")
             return f"({ops[type(node.op)]}{self.expr(node.operand, scope)})"
         if isinstance(node, ast.Compare):
@@ -223,52 +312,121 @@ class CTranslator:
             return f"((int64_t)({self.expr(node.left, scope)} {ops[type(node.ops[0])]} " \
                    f"{self.expr(node.comparators[0], scope)}))"
         if isinstance(node, ast.BoolOp):
-            # only as a truth value in the handlers' code (C's && and || give 0 / 1)
-            op = " && " if isinstance(node.op, ast.And) else " || "
-            return "((int64_t)(" + op.join(self.expr(v, scope) for v in node.values) + "))"
+            # Python's `and`/`or` give an operand, C's 0 / 1: the same only where every operand is a truth value
+            if not all(_boolean(v) for v in node.values):
+                raise NotTranslatable(f"{ast.unparse(node)} as a value")
+            return self.test(node, scope)
         if isinstance(node, ast.IfExp):
-            return f"({self.expr(node.test, scope)} ? {self.expr(node.body, scope)} : {self.expr(node.orelse, scope)})"
+            return f"({self.test(node.test, scope)} ? {self.expr(node.body, scope)} : {self.expr(node.orelse, scope)})"
         if isinstance(node, ast.Call):
             return self.call(node, scope)
         raise NotTranslatable(f"expression {ast.unparse(node)}")
 
-    def index(self, node: ast.expr, scope) -> str:
-        if isinstance(node, ast.Tuple):
-            raise NotTranslatable(f"index {ast.unparse(node)}")
+    def test(self, node: ast.expr, scope: Scope) -> str:
+        """An expression as a truth value (an if's, a while's test)."""
+        if isinstance(node, ast.BoolOp):
+            op = " && " if isinstance(node.op, ast.And) else " || "
+            return "((int64_t)(" + op.join(self.test(v, scope) for v in node.values) + "))"
+        if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.Not):
+            return f"(!{self.test(node.operand, scope)})"
         return self.expr(node, scope)
 
-    def call(self, node: ast.Call, scope) -> str:
-        ns, local = scope
+    def binop(self, node: ast.BinOp, scope: Scope) -> str:
+        left, right = self.expr(node.left, scope), self.expr(node.right, scope)
+        floats = FLOAT in (self.kind(node.left, scope), self.kind(node.right, scope))
+        if isinstance(node.op, ast.Div):
+            return f"((double)({left}) / (double)({right}))"
+        if floats:
+            if isinstance(node.op, ast.FloorDiv):
+                return f"py_fdiv_floor({left}, {right})"
+            ops = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*"}
+            if type(node.op) not in ops:
+                raise NotTranslatable(f"float operator {ast.unparse(node)}")
+            return f"({left} {ops[type(node.op)]} {right})"
+        if isinstance(node.op, ast.FloorDiv):
+            return f"py_idiv({left}, {right})"
+        if isinstance(node.op, ast.Mod):
+            return f"py_imod({left}, {right})"
+        ops = {ast.Add: "+", ast.Sub: "-", ast.Mult: "*", ast.BitAnd: "&", ast.BitOr: "|", ast.BitXor: "^",
+               ast.LShift: "<<", ast.RShift: ">>"}
+        if type(node.op) not in ops:
+            raise NotTranslatable(f"operator {ast.unparse(node)}")
+        return f"({left} {ops[type(node.op)]} {right})"
+
+    def element(self, node: ast.Subscript, scope: Scope) -> str:
+        """An array element as a C lvalue: `a[i]`, or `a[i * columns + j]` for a two-dimensional one."""
+        array = node.value
+        if isinstance(array, ast.Name) and array.id in ARRAYS and array.id in scope.local:
+            columns = ARRAYS[array.id][1]
+            if isinstance(node.slice, ast.Tuple):
+                if columns == 0 or len(node.slice.elts) != 2:
+                    raise NotTranslatable(f"index {ast.unparse(node)}")
+                i, j = (self.expr(e, scope) for e in node.slice.elts)
+                return f"{array.id}[({i}) * {columns} + ({j})]"
+            if columns:
+                raise NotTranslatable(f"row {ast.unparse(node)}")
+            return f"{array.id}[{self.expr(node.slice, scope)}]"
+        if isinstance(node.slice, ast.Tuple):
+            raise NotTranslatable(f"index {ast.unparse(node)}")
+        return f"{self.expr(array, scope)}[{self.expr(node.slice, scope)}]"
+
+    def call(self, node: ast.Call, scope: Scope) -> str:
         f = node.func
         if node.keywords:
             raise NotTranslatable(f"keyword arguments in {ast.unparse(node)}")
         if isinstance(f, ast.Attribute) and isinstance(f.value, ast.Name) and f.value.id == "np":
             (arg,) = node.args
-            casts = {"int64": "(int64_t)", "uint16": "(int64_t)(uint16_t)", "uint8": "(int64_t)(uint8_t)"}
+            casts = {"int64": "(int64_t)", "uint16": "(int64_t)(uint16_t)", "uint8": "(int64_t)(uint8_t)",
+                     "float64": "(double)"}
             if f.attr not in casts:
                 raise NotTranslatable(f"np.{f.attr}")
+            if f.attr != "float64" and f.attr != "int64" and self.kind(arg, scope) == FLOAT:
+                raise NotTranslatable(f"np.{f.attr} of a float")
             return f"({casts[f.attr]}{self.expr(arg, scope)})"
-        if not isinstance(f, ast.Name) or f.id in local:
+        if not isinstance(f, ast.Name) or f.id in scope.local:
             raise NotTranslatable(f"call {ast.unparse(node)}")
-        target = self._global(f.id, ns)
+        if f.id not in scope.ns:
+            return self.builtin(f.id, node.args, scope)
+        target = self._global(f.id, scope.ns)
         py_func = getattr(target, "py_func", None)
         if py_func is None:
             raise NotTranslatable(f"call of {f.id}")
-        cname = self.function(py_func)
+        kinds = tuple(INT if isinstance(a, ast.Name) and a.id in ARRAYS else self.kind(a, scope) for a in node.args)
+        cname = self.function(py_func, kinds, _inline(target))
         args = []
         for a in node.args:
-            if isinstance(a, ast.Name) and a.id in ARRAY_PARAMETERS:
-                if a.id not in local:
+            if isinstance(a, ast.Name) and a.id in ARRAYS:
+                if a.id not in scope.local:
                     raise NotTranslatable(f"array {a.id}")
-                args.append("xram, xram_len" if a.id == "xram" else a.id)
+                args.append(f"{a.id}, {a.id}_len" if a.id in SIZED_ARRAYS else a.id)
             else:
                 args.append(self.expr(a, scope))
         return f"{cname}({', '.join(args)})"
 
+    def builtin(self, name: str, args: list[ast.expr], scope: Scope) -> str:
+        kinds = [self.kind(a, scope) for a in args]
+        values = [self.expr(a, scope) for a in args]
+        if name == "abs" and len(args) == 1:
+            return f"fabs({values[0]})" if kinds[0] == FLOAT else f"llabs({values[0]})"
+        if name == "min" and len(args) == 2:
+            if FLOAT in kinds:
+                return f"py_fmin((double)({values[0]}), (double)({values[1]}))"
+            return f"py_imin({values[0]}, {values[1]})"
+        if name == "round" and len(args) == 1:
+            # Python's round of a float: to the nearest, ties to even (numba: llvm.rint), an integer
+            return f"((int64_t)rint({values[0]}))" if kinds[0] == FLOAT else values[0]
+        if name == "int" and len(args) == 1:
+            return f"((int64_t)({values[0]}))"      # toward zero, as Python's int() of a float
+        if name == "bool" and len(args) == 1:
+            return f"((int64_t)(({values[0]}) != 0))"
+        raise NotTranslatable(f"call of {name}")
+
     # --- functions
-    def function(self, py_func) -> str:
-        """The C name of a helper, translating it (and what it calls) on first use."""
-        cname = f"f_{py_func.__module__.replace('.', '_')}_{py_func.__name__}"
+    def function(self, py_func, kinds: tuple[str, ...] = (), inline: bool = True) -> str:
+        """The C name of a helper for arguments of these kinds, translating it (and what it calls) on first
+        use. Inline helpers (numba's inline="always") stay inline; the others are functions of their own."""
+        suffix = "" if FLOAT not in kinds else "_" + "".join(kinds)
+        cname = f"f_{py_func.__module__.replace('.', '_')}_{py_func.__name__}{suffix}"
         if cname in self.functions or cname in self._in_progress:
             if cname in self._in_progress:
                 raise NotTranslatable(f"recursion through {py_func.__name__}")
@@ -280,33 +438,68 @@ class CTranslator:
             if not isinstance(fdef, ast.FunctionDef):
                 raise NotTranslatable(f"{py_func.__name__} is not a def")
             params = [a.arg for a in fdef.args.args]
+            if len(kinds) != len(params):
+                raise NotTranslatable(f"{py_func.__name__} called with {len(kinds)} arguments")
             local = set(params) | _assigned_names(fdef.body)
-            scope = (py_func.__globals__, local)
-            pair = any(isinstance(n, ast.Return) and isinstance(n.value, ast.Tuple) for n in ast.walk(fdef))
-            value = any(isinstance(n, ast.Return) and n.value is not None for n in ast.walk(fdef))
+            scope = Scope(py_func.__globals__, local, {p for p, k in zip(params, kinds, strict=True) if k == FLOAT})
+            self._float_locals(fdef.body, scope)
+            returns = [n for n in ast.walk(fdef) if isinstance(n, ast.Return) and n.value is not None]
+            sizes = {len(n.value.elts) for n in returns if isinstance(n.value, ast.Tuple)}
+            pair = bool(sizes)
+            value = bool(returns)
+            result = FLOAT if any(not isinstance(n.value, ast.Tuple) and self.kind(n.value, scope) == FLOAT
+                                  for n in returns) else INT
+            self.returns[cname] = result
             lines = self.block(fdef.body, scope, 1)
             decls = sorted(local - set(params))
-            ret = "pair" if pair else "int64_t" if value else "void"
-            sig = ", ".join(("uint8_t *restrict xram, int64_t xram_len" if p == "xram" else f"{ARRAY_PARAMETERS[p]}{p}")
-                            if p in ARRAY_PARAMETERS else f"int64_t {_c_name(p)}" for p in params)
-            body = ([f"    int64_t {', '.join(_c_name(d) for d in decls)};"] if decls else []) + lines
+            ret = "tuple_t" if pair else ("double" if result == FLOAT else "int64_t") if value else "void"
+            sig = ", ".join(self._parameter(p, p in scope.floats) for p in params)
+            body = []
+            for ctype, names in (("int64_t", [d for d in decls if d not in scope.floats]),
+                                 ("double", [d for d in decls if d in scope.floats])):
+                if names:
+                    body.append(f"    {ctype} {', '.join(_c_name(d) for d in names)};")
+            body += lines
             if value and not pair:
                 body.append("    return 0;")
-            self.functions[cname] = (f"static inline __attribute__((always_inline)) {ret} {cname}({sig}) {{\n"
-                                     + "\n".join(body) + "\n}")
-            self.returns_pair[cname] = pair
+            attribute = "static inline __attribute__((always_inline))" if inline else "static"
+            self.functions[cname] = f"{attribute} {ret} {cname}({sig}) {{\n" + "\n".join(body) + "\n}"
+            if pair:
+                if len(sizes) != 1:
+                    raise NotTranslatable(f"{py_func.__name__} returns tuples of sizes {sorted(sizes)}")
+                self.returns_tuple[cname] = sizes.pop()
         finally:
             self._in_progress.discard(cname)
         return cname
 
+    @staticmethod
+    def _parameter(p: str, is_float: bool) -> str:
+        if p in ARRAYS:
+            return f"{ARRAY_PARAMETERS[p]}{p}" + (f", int64_t {p}_len" if p in SIZED_ARRAYS else "")
+        return f"{'double' if is_float else 'int64_t'} {_c_name(p)}"
+
+    def _float_locals(self, body: list[ast.stmt], scope: Scope) -> None:
+        """The locals numba types as float64: any assigned a float (until nothing changes)."""
+        while True:
+            before = len(scope.floats)
+            for node in ast.walk(ast.Module(body=body, type_ignores=[])):
+                if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
+                    if self.kind(node.value, scope) == FLOAT:
+                        scope.floats.add(node.targets[0].id)
+                elif isinstance(node, ast.AugAssign) and isinstance(node.target, ast.Name):
+                    if self.kind(node.value, scope) == FLOAT:
+                        scope.floats.add(node.target.id)
+            if len(scope.floats) == before:
+                return
+
     # --- statements
-    def block(self, body: list[ast.stmt], scope, depth: int) -> list[str]:
+    def block(self, body: list[ast.stmt], scope: Scope, depth: int) -> list[str]:
         out = []
         for stmt in body:
             out += self.statement(stmt, scope, depth)
         return out
 
-    def statement(self, node: ast.stmt, scope, depth: int) -> list[str]:
+    def statement(self, node: ast.stmt, scope: Scope, depth: int) -> list[str]:
         pad = "    " * depth
         if isinstance(node, ast.Expr):
             if isinstance(node.value, ast.Constant) and isinstance(node.value.value, str):
@@ -314,18 +507,31 @@ class CTranslator:
             return [f"{pad}{self.expr(node.value, scope)};"]
         if isinstance(node, ast.Pass):
             return [f"{pad};"]
+        if isinstance(node, ast.Break):
+            return [f"{pad}break;"]
+        if isinstance(node, ast.Continue):
+            return [f"{pad}continue;"]
         if isinstance(node, ast.Return):
             if node.value is None:
                 return [f"{pad}return;"]
             if isinstance(node.value, ast.Tuple):
-                a, b = (self.expr(v, scope) for v in node.value.elts)
-                return [f"{pad}return (pair){{{a}, {b}}};"]
+                if len(node.value.elts) > TUPLE_SIZE or any(self.kind(v, scope) == FLOAT for v in node.value.elts):
+                    raise NotTranslatable(f"result {ast.unparse(node.value)}")
+                values = ", ".join(self.expr(v, scope) for v in node.value.elts)
+                return [f"{pad}return (tuple_t){{{{{values}}}}};"]
             return [f"{pad}return {self.expr(node.value, scope)};"]
         if isinstance(node, ast.If):
-            out = [f"{pad}if ({self.expr(node.test, scope)}) {{"] + self.block(node.body, scope, depth + 1)
+            out = [f"{pad}if ({self.test(node.test, scope)}) {{"] + self.block(node.body, scope, depth + 1)
             if node.orelse:
                 out += [f"{pad}}} else {{"] + self.block(node.orelse, scope, depth + 1)
             return out + [f"{pad}}}"]
+        if isinstance(node, ast.While):
+            if node.orelse:
+                raise NotTranslatable("while ... else")
+            return ([f"{pad}while ({self.test(node.test, scope)}) {{"] + self.block(node.body, scope, depth + 1)
+                    + [f"{pad}}}"])
+        if isinstance(node, ast.For):
+            return self.for_range(node, scope, depth)
         if isinstance(node, ast.AugAssign):
             binop = ast.BinOp(left=_load(node.target), op=node.op, right=node.value)
             return self.store(node.target, self.expr(binop, scope), scope, pad)
@@ -338,43 +544,66 @@ class CTranslator:
             return self.store(target, self.expr(node.value, scope), scope, pad)
         raise NotTranslatable(f"statement {ast.unparse(node).splitlines()[0]}")
 
-    def store(self, target: ast.expr, value: str, scope, pad: str) -> list[str]:
-        ns, local = scope
+    def for_range(self, node: ast.For, scope: Scope, depth: int) -> list[str]:
+        """`for i in range(stop)` / `range(start, stop)`: the bounds evaluated once, as Python does, and the
+        loop variable keeping its last value after the loop."""
+        pad = "    " * depth
+        it = node.iter
+        if (node.orelse or not isinstance(node.target, ast.Name) or not isinstance(it, ast.Call)
+                or not isinstance(it.func, ast.Name) or it.func.id != "range" or it.func.id in scope.ns
+                or not 1 <= len(it.args) <= 2 or it.keywords):
+            raise NotTranslatable(f"loop {ast.unparse(node).splitlines()[0]}")
+        start, stop = ("0", self.expr(it.args[0], scope)) if len(it.args) == 1 else \
+            (self.expr(it.args[0], scope), self.expr(it.args[1], scope))
+        var = _c_name(node.target.id)
+        k = f"k{depth}_"
+        return ([f"{pad}for (int64_t {k} = {start}, e{depth}_ = {stop}; {k} < e{depth}_; {k}++) {{",
+                 f"{pad}    {var} = {k};"] + self.block(node.body, scope, depth + 1) + [f"{pad}}}"])
+
+    def store(self, target: ast.expr, value: str, scope: Scope, pad: str) -> list[str]:
         if isinstance(target, ast.Name):
-            if target.id not in local:
+            if target.id not in scope.local:
                 raise NotTranslatable(f"assignment to global {target.id}")
             return [f"{pad}{_c_name(target.id)} = {value};"]
         if isinstance(target, ast.Subscript):
             array = target.value
-            if not (isinstance(array, ast.Name) and array.id in ARRAY_PARAMETERS and array.id in local):
+            if not (isinstance(array, ast.Name) and array.id in ARRAYS and array.id in scope.local):
                 raise NotTranslatable(f"store to {ast.unparse(target)}")
-            if array.id in ("code", "pins"):
+            ctype, _, written = ARRAYS[array.id]
+            if not written:
                 raise NotTranslatable(f"store to read-only {array.id}")
-            ctype = "int64_t" if array.id == "st" else "uint8_t"
-            return [f"{pad}{array.id}[{self.index(target.slice, scope)}] = ({ctype})({value});"]
+            return [f"{pad}{self.element(target, scope)} = ({ctype})({value});"]
         if isinstance(target, ast.Attribute) and isinstance(target.value, ast.Name) and target.value.id == "st":
             return [f"{pad}{self.expr(_load(target), scope)} = {value};"]
         raise NotTranslatable(f"store to {ast.unparse(target)}")
 
-    def tuple_assign(self, target: ast.Tuple, value: ast.expr, scope, pad: str) -> list[str]:
-        if len(target.elts) != 2:
-            raise NotTranslatable(f"assignment {ast.unparse(target)}")
-        if isinstance(value, ast.Tuple):
-            a, b = (self.expr(v, scope) for v in value.elts)
-        elif isinstance(value, ast.Call):
-            call = self.expr(value, scope)
-            if not self.returns_pair.get(call.split("(", 1)[0]):
-                raise NotTranslatable(f"{ast.unparse(value)} gives no pair")
-            out = [f"{pad}{{", f"{pad}    pair t_ = {call};"]
-            out += self.store(target.elts[0], "t_.a", scope, pad + "    ")
-            out += self.store(target.elts[1], "t_.b", scope, pad + "    ")
+    def tuple_assign(self, target: ast.Tuple, value: ast.expr, scope: Scope, pad: str) -> list[str]:
+        n = len(target.elts)
+        if isinstance(value, ast.Tuple) and len(value.elts) == n:
+            values = [self.expr(v, scope) for v in value.elts]
+            ctypes_ = ["double" if self.kind(v, scope) == FLOAT else "int64_t" for v in value.elts]
+            out = [f"{pad}{{"] + [f"{pad}    {c} t{i}_ = {v};" for i, (c, v) in enumerate(zip(ctypes_, values, strict=True))]
+            for i, t in enumerate(target.elts):
+                out += self.store(t, f"t{i}_", scope, pad + "    ")
             return out + [f"{pad}}}"]
-        else:
-            raise NotTranslatable(f"assignment {ast.unparse(target)} = {ast.unparse(value)}")
-        out = [f"{pad}{{", f"{pad}    int64_t t0_ = {a}, t1_ = {b};"]
-        out += self.store(target.elts[0], "t0_", scope, pad + "    ")
-        out += self.store(target.elts[1], "t1_", scope, pad + "    ")
-        return out + [f"{pad}}}"]
+        if isinstance(value, ast.Call):
+            call = self.expr(value, scope)
+            if self.returns_tuple.get(call.split("(", 1)[0]) != n:
+                raise NotTranslatable(f"{ast.unparse(value)} gives no {n} values")
+            out = [f"{pad}{{", f"{pad}    tuple_t t_ = {call};"]
+            for i, t in enumerate(target.elts):
+                out += self.store(t, f"t_.v[{i}]", scope, pad + "    ")
+            return out + [f"{pad}}}"]
+        raise NotTranslatable(f"assignment {ast.unparse(target)} = {ast.unparse(value)}")
+
+
+def _inline(compiled_function) -> bool:
+    """Whether a compiled function is inline (numba's inline="always"): before numba is in, the project's
+    CompiledFunction; after, numba's dispatcher."""
+    inline = getattr(compiled_function, "inline", None)
+    if inline is None:
+        inline = getattr(compiled_function, "targetoptions", {}).get("inline", "never")
+    return inline == "always"
 
 
 def _load(target: ast.expr) -> ast.expr:
@@ -449,15 +678,31 @@ def _regions(labels: list[int], code) -> list[list[int]]:
     return regions
 
 
-def _region_function(k: int, region: list[int], inside: set[int], handler_c: dict, code, decoded) -> str:
+class Handler:
+    """One handler's C (its body translated) and what it does to the run: sets the PC, may leave a special
+    SFR write due (w), changes the run loop's checks (RETI: the checks come right after it)."""
+
+    def __init__(self, lines: list[str], sets_pc: bool, sets_w: bool, checks_after: bool):
+        self.lines, self.sets_pc, self.sets_w, self.checks_after = lines, sets_pc, sets_w, checks_after
+
+    @property
+    def ends_run(self) -> bool:
+        return self.sets_pc or self.checks_after
+
+
+def _region_function(k: int, region: list[int], inside: set[int], handlers: dict, code, decoded,
+                     calls: dict[str, str]) -> str:
     """Region k's C function: its instructions in runs (straight-line code up to a jump), the runner's
-    dispatch. Entered at an instruction (a jump's target, the runner's PC), a run goes on only if all its
-    remaining instructions start within the budget (cycles < fast_until, instr < max_instr): one test per
-    entry, not per instruction; else the interpreter steps to the budget's end."""
+    dispatch. Entered at an instruction (a jump's target, the runner's PC), a run goes on without a test
+    per instruction when all its remaining instructions start within the budget (cycles < fast_until,
+    instr < max_instr); else it goes on one instruction at a time, each tested, and returns for the checks
+    where the interpreter would run them (CHECKS_DUE). With m->force the first instruction runs untested
+    (the checks just said: execute it)."""
+    read_call, write_call, checks_call = calls["read"], calls["write"], calls["checks"]
     words = [int(decoded[pc]) for pc in region]
     cycles_of = [(e >> cpu.DISPATCH_CYCLES_SHIFT) & 0xFF for e in words]
     next_of = [(pc + ((e >> cpu.DISPATCH_LENGTH_SHIFT) & 0xFF)) & 0xFFFF for pc, e in zip(region, words, strict=True)]
-    ends_run = [handler_c[e & 0xFF][1] or i + 1 == len(region) or next_of[i] != region[i + 1]
+    ends_run = [handlers[e & 0xFF].ends_run or i + 1 == len(region) or next_of[i] != region[i + 1]
                 for i, e in enumerate(words)]
     # from each instruction to the end of its run: the cycles before the run's last instruction starts, and
     # the instructions after this one
@@ -469,27 +714,36 @@ def _region_function(k: int, region: list[int], inside: set[int], handler_c: dic
     body: list[str] = []
     for i, pc in enumerate(region):
         e = words[i]
-        lines, sets_pc, sets_w = handler_c[e & 0xFF]
+        handler = handlers[e & 0xFF]
         n, nxt = cycles_of[i], next_of[i]
         op, b1, b2 = ((e >> s) & 0xFF for s in (cpu.DECODED_OPCODE_SHIFT, cpu.DECODED_B1_SHIFT,
                                                  cpu.DECODED_B2_SHIFT))
         ins = TABLE[op]
         body += [f"L_{pc:04X}:  /* {ins.mnemonic} {','.join(ins.operands)} */",
-                 f"    if (cycles + {before_last[i]} >= fast_until || instr + {after[i]} >= max_instr) "
-                 f"{{ pc = {pc}; goto stop; }}",
+                 f"    if (cycles + {before_last[i]} >= fast_until || instr + {after[i]} >= max_instr) {{",
+                 f"        if (cycles >= fast_until || instr >= max_instr) {{ pc = {pc}; goto checks; }}",
+                 "        stepping = 1;",
+                 "    } else stepping = 0;",
                  f"B_{pc:04X}:",
                  "    {",
                  f"        const int64_t op = {op}, b1 = {b1}, b2 = {b2};",
-                 "        (void)op; (void)b1; (void)b2;",
-                 f"        pc = {pc + ((e >> cpu.DISPATCH_LENGTH_SHIFT) & 0xFF)};   /* the loop's PC advance (masked below) */"]
-        if sets_w:
+                 "        (void)op; (void)b1; (void)b2;"]
+        reads = e >> cpu.DECODED_READ_SHIFT
+        if reads:
+            # the read's side effect first, on the counters in the state record (as the interpreter)
+            body += [f"        {{ const int64_t reads = {reads};",
+                     f"          st[F_PC] = {pc}; st[F_CYCLES] = cycles; st[F_INSTR] = instr; {read_call}; }}"]
+        body.append(f"        pc = {pc + ((e >> cpu.DISPATCH_LENGTH_SHIFT) & 0xFF)};   /* the loop's PC advance (masked below) */")
+        if handler.sets_w:
             body.append("        w = 0;")
-        body += lines
+        body += handler.lines
         body += ["        pc &= 0xFFFF;", f"        cycles += {n};", "        instr += 1;"]
-        if sets_w:
-            body.append(f"        if (w != 0) {{ last = {n}; goto stop; }}")
+        if handler.sets_w:
+            body.append(f"        if (w != 0) {{ last = {n}; goto write; }}")
         body.append("    }")
-        if sets_pc:
+        if handler.checks_after:
+            body.append("    goto checks;")
+        elif handler.sets_pc:
             for t in dict.fromkeys([nxt] + _static_targets(code, pc)):
                 if t in inside:
                     body.append(f"    if (pc == {t}) goto L_{t:04X};")
@@ -497,63 +751,103 @@ def _region_function(k: int, region: list[int], inside: set[int], handler_c: dic
         elif ends_run[i]:
             body.append(f"    goto L_{nxt:04X};" if nxt in inside else "    goto leave;")
         else:
+            body.append(f"    if (stepping) goto L_{nxt:04X};")
             body.append(f"    goto B_{nxt:04X};")
+    forced = [f"        case {pc}: goto B_{pc:04X};" for pc in region]
     switch = [f"        case {pc}: goto L_{pc:04X};" for pc in region]
+    kind = cpu.NATIVE_KIND_SHIFT
     return "\n".join([
         f"static __attribute__((noinline)) int64_t region_{k}(machine *m) {{",
         "    const uint8_t *code = m->code, *pins = m->pins;",
         "    uint8_t *restrict iram = m->iram, *restrict sfr = m->sfr, *restrict xram = m->xram;",
         "    int64_t *restrict st = m->st;",
-        "    const int64_t xram_len = m->xram_len, fast_until = m->fast_until, max_instr = m->max_instr;",
-        "    int64_t pc = m->pc, cycles = m->cycles, instr = m->instr, w = 0, last = 0;",
+        "    const int64_t xram_len = m->xram_len;",
+        "    int64_t fast_until = st[F_FAST_UNTIL], max_instr = st[F_MAX_INSTR];",
+        "    int64_t pc = m->pc, cycles = m->cycles, instr = m->instr, w = 0, last = 0, stepping = 0;",
         "    (void)code; (void)xram; (void)xram_len; (void)pins; (void)st;",
+        "    if (m->force) goto forced;",
         "dispatch:",
         "    switch (pc) {",
         *switch,
         "        default: goto leave;",
         "    }",
         *body,
+        "write:   /* a special SFR write due at its instruction's cycle: done here, or by the interpreter when a",
+        "            board device or the run's stop watches a bit it changes */",
+        "    st[F_PC] = pc; st[F_CYCLES] = cycles; st[F_INSTR] = instr;",
+        f"    {{ const int64_t t = cycles - last + 1; if (!{write_call}) goto stop; }}",
+        "    pc = st[F_PC]; cycles = st[F_CYCLES]; fast_until = st[F_FAST_UNTIL]; max_instr = st[F_MAX_INSTR];",
+        "    goto dispatch;",
+        "checks:  /* the run loop's checks before the instruction at pc */",
+        "    st[F_PC] = pc; st[F_CYCLES] = cycles; st[F_INSTR] = instr;",
+        f"    {{ const int64_t r = {checks_call};",
+        "      if (r >= 0) {",
+        "          m->pc = st[F_PC]; m->cycles = st[F_CYCLES]; m->instr = instr;",
+        f"          return (INT64_C({cpu.NATIVE_STOP}) << {kind}) | r;",
+        "      } }",
+        "    pc = st[F_PC]; cycles = st[F_CYCLES]; fast_until = st[F_FAST_UNTIL]; max_instr = st[F_MAX_INSTR];",
+        "    m->force = 1;",
+        "forced:  /* execute the instruction at pc now, untested (the checks said so) */",
+        "    m->force = 0;",
+        "    stepping = 1;",
+        "    switch (pc) {",
+        *forced,
+        "        default: m->force = 1; goto leave;",
+        "    }",
         "leave:",
         "    m->pc = pc; m->cycles = cycles; m->instr = instr;",
         "    if (pc < IMAGE_SIZE && REGION_OF[pc] >= 0) return REGIONS[REGION_OF[pc]](m);   /* a tail call */",
         "    return LEAVE;",
         "stop:",
         "    m->pc = pc; m->cycles = cycles; m->instr = instr;",
-        f"    return w | (last << {cpu.NATIVE_CYCLES_SHIFT});",
+        f"    return (INT64_C({cpu.NATIVE_WRITE}) << {kind}) | w | (last << {cpu.NATIVE_CYCLES_SHIFT});",
         "}"])
+
+
+def _loop_call(translator: CTranslator, call: str, names: set[str]) -> str:
+    """The C call of one of cpu.py's compiled functions, from the runner (its arguments the runner's names)."""
+    return translator.expr(ast.parse(call, mode="eval").body, Scope(dict(vars(cpu)), names | set(ARRAYS)))
+
+
+def _handlers(translator: CTranslator) -> dict[int, Handler | str]:
+    """Each handler number's C, or why it is left to the interpreter."""
+    scope_names = dict(vars(cpu))
+    out: dict[int, Handler | str] = {}
+    for h, body in handler_bodies().items():
+        why = stays_interpreted(body)
+        if why is None:
+            assigned = _assigned_names(body)
+            local = set(LOOP_LOCALS) | assigned | set(ARRAYS)
+            try:
+                lines = translator.block(body, Scope(scope_names, local), 2)
+                decls = sorted(assigned - set(LOOP_LOCALS))
+                if decls:
+                    lines.insert(0, f"        int64_t {', '.join(_c_name(d) for d in decls)};")
+                out[h] = Handler(lines, "pc" in assigned, "w" in assigned, changes_checks(body))
+                continue
+            except NotTranslatable as exc:
+                why = f"not translated: {exc}"
+        out[h] = why
+    return out
 
 
 def translate_image(code: np.ndarray, decoded: np.ndarray, image_size: int) -> tuple[str, dict]:
     """The C source of the runner for this image, and what it translated ({"translated": n, "left":
     {reason: n}})."""
     translator = CTranslator()
-    scope_names = dict(vars(cpu))
-    bodies = handler_bodies()
-    handler_c: dict[int, tuple[list[str], bool, bool] | str] = {}
-    for h, body in bodies.items():
-        why = stays_interpreted(body)
-        if why is None:
-            local = set(LOOP_LOCALS) | _assigned_names(body) | set(ARRAY_PARAMETERS)
-            try:
-                lines = translator.block(body, (scope_names, local), 2)
-                decls = sorted(_assigned_names(body) - set(LOOP_LOCALS))
-                if decls:
-                    lines.insert(0, f"        int64_t {', '.join(_c_name(d) for d in decls)};")
-                sets_pc = "pc" in _assigned_names(body)
-                sets_w = "w" in _assigned_names(body)
-                handler_c[h] = (lines, sets_pc, sets_w)
-                continue
-            except NotTranslatable as exc:
-                why = f"not translated: {exc}"
-        handler_c[h] = why
+    handlers = _handlers(translator)
+    # the run loop's own work, from the same sources: its checks (events, timers, UART, interrupts, idle),
+    # a special SFR write an instruction left, the side effect of a timer SFR or SCON read
+    calls = {"checks": _loop_call(translator, "_checks(iram, sfr, st, rxq, rxq_bit, txq, tx_stop)", {"tx_stop"}),
+             "write": _loop_call(translator, "_write_due_inside(w, t, sfr, st, pins, watch, rxq)", {"w", "t"}),
+             "read": _loop_call(translator, "_read_side_effects(sfr, st, reads)", {"reads"})}
+    calls["checks"] = calls["checks"].replace("rxq", "m->rxq").replace("txq", "m->txq").replace("tx_stop", "m->tx_stop")
+    calls["write"] = calls["write"].replace("watch", "m->watch").replace("rxq", "m->rxq")
     addresses = reachable(code, image_size)
     labels: list[int] = []
     left: dict[str, int] = {}
     for pc in addresses:
-        e = int(decoded[pc])
-        entry = handler_c.get(e & 0xFF, "no handler")
-        if e >> cpu.DECODED_READ_SHIFT:
-            entry = "reads a timer SFR or SCON (its side effect first)"
+        entry = handlers.get(int(decoded[pc]) & 0xFF, "no handler (the undefined opcode)")
         if isinstance(entry, str):
             left[entry] = left.get(entry, 0) + 1
             continue
@@ -565,19 +859,29 @@ def translate_image(code: np.ndarray, decoded: np.ndarray, image_size: int) -> t
     functions = []
     for k, region in enumerate(regions):
         region_of[region] = k
-        functions.append(_region_function(k, region, set(region), handler_c, code, decoded))
+        functions.append(_region_function(k, region, set(region), handlers, code, decoded, calls))
     fields = ", ".join(f"F_{name.upper()} = {FIELD_INDEX[name]}" for name in ("pc", "cycles", "instr", "fast_until",
                                                                                 "max_instr"))
+    kind = cpu.NATIVE_KIND_SHIFT
     source = "\n".join([
-        "/* Generated by emulator/native.py from emulator/cpu.py's handler bodies: do not edit. */",
+        "/* Generated by emulator/native.py from emulator/cpu.py's run loop and the functions it calls: do not"
+        " edit. */",
         "#include <stdint.h>",
-        "typedef struct { int64_t a, b; } pair;",
+        "#include <stdlib.h>",
+        "#include <math.h>",
+        PRELUDE,
+        f"typedef struct {{ int64_t v[{TUPLE_SIZE}]; }} tuple_t;   /* a compiled function's tuple result */",
         f"enum {{ {fields} }};",
         f"#define LEAVE INT64_C({LEAVE_REGION})",
         "typedef struct { const uint8_t *code; uint8_t *iram, *sfr, *xram; int64_t xram_len; const uint8_t *pins;",
-        "                 int64_t *st; int64_t pc, cycles, instr, fast_until, max_instr; } machine;",
+        "                 int64_t *st; const uint8_t *watch; const int64_t *rxq; int64_t rxq_len;",
+        "                 const double *rxq_bit; int64_t *txq; int64_t txq_len, tx_stop;",
+        "                 int64_t pc, cycles, instr, force; } machine;",
         *translator.tables.values(),
+        "#pragma GCC push_options",
+        "#pragma GCC optimize (\"O2\")   /* the run loop's functions: few, and called on every event */",
         *translator.functions.values(),
+        "#pragma GCC pop_options",
         f"#define IMAGE_SIZE {image_size}",
         *[f"static int64_t region_{k}(machine *m);" for k in range(len(regions))],
         f"static int64_t (*const REGIONS[{max(len(regions), 1)}])(machine *) = {{"
@@ -585,21 +889,33 @@ def translate_image(code: np.ndarray, decoded: np.ndarray, image_size: int) -> t
         f"static const int16_t REGION_OF[{max(image_size, 1)}] = {{{', '.join(str(int(v)) for v in region_of)}}};",
         *functions,
         f"int64_t {RUNNER}(int64_t code_, int64_t iram_, int64_t sfr_, int64_t xram_, int64_t xram_len,",
-        "                   int64_t pins_, int64_t st_) {",
-        "    int64_t *st = (int64_t *)st_;",
-        "    machine m = {(const uint8_t *)code_, (uint8_t *)iram_, (uint8_t *)sfr_, (uint8_t *)xram_, xram_len,",
-        "                 (const uint8_t *)pins_, st, st[F_PC], st[F_CYCLES], st[F_INSTR], st[F_FAST_UNTIL],",
-        "                 st[F_MAX_INSTR]};",
-        "    int64_t r = 0;",
-        f"    while (m.pc < {image_size} && REGION_OF[m.pc] >= 0) {{",
-        "        r = REGIONS[REGION_OF[m.pc]](&m);",
-        "        if (r != LEAVE) break;",
-        "        r = 0;",
+        "                   int64_t pins_, int64_t st_, int64_t watch_, int64_t rxq_, int64_t rxq_len,",
+        "                   int64_t rxq_bit_, int64_t txq_, int64_t txq_len, int64_t tx_stop) {",
+        "    uint8_t *iram = (uint8_t *)iram_, *sfr = (uint8_t *)sfr_;",
+        "    const uint8_t *pins = (const uint8_t *)pins_, *watch = (const uint8_t *)watch_;",
+        "    int64_t *st = (int64_t *)st_, *txq = (int64_t *)txq_;",
+        "    const int64_t *rxq = (const int64_t *)rxq_;",
+        "    const double *rxq_bit = (const double *)rxq_bit_;",
+        "    machine m = {(const uint8_t *)code_, iram, sfr, (uint8_t *)xram_, xram_len, pins, st, watch, rxq, rxq_len,",
+        "                 rxq_bit, txq, txq_len, tx_stop, st[F_PC], st[F_CYCLES], st[F_INSTR], 0};",
+        "    for (;;) {",
+        "        if (!m.force && (m.cycles >= st[F_FAST_UNTIL] || m.instr >= st[F_MAX_INSTR])) {",
+        "            st[F_PC] = m.pc; st[F_CYCLES] = m.cycles; st[F_INSTR] = m.instr;",
+        f"            int64_t r = {calls['checks'].replace('m->', 'm.')};",
+        "            m.pc = st[F_PC]; m.cycles = st[F_CYCLES];",
+        f"            if (r >= 0) return (INT64_C({cpu.NATIVE_STOP}) << {kind}) | r;",
+        "            m.force = 1;       /* execute the instruction at the PC now */",
+        "        }",
+        "        if (!(m.pc < IMAGE_SIZE && REGION_OF[m.pc] >= 0)) {",
+        "            st[F_PC] = m.pc; st[F_CYCLES] = m.cycles; st[F_INSTR] = m.instr;",
+        f"            return INT64_C({cpu.NATIVE_EXECUTE}) << {kind};",
+        "        }",
+        "        int64_t r = REGIONS[REGION_OF[m.pc]](&m);",
+        "        if (r != LEAVE) {",
+        "            st[F_PC] = m.pc; st[F_CYCLES] = m.cycles; st[F_INSTR] = m.instr;",
+        "            return r;",
+        "        }",
         "    }",
-        "    st[F_PC] = m.pc;",
-        "    st[F_CYCLES] = m.cycles;",
-        "    st[F_INSTR] = m.instr;",
-        "    return r;",
         "}",
         ""])
     return source, {"translated": len(labels), "left": left}
@@ -626,7 +942,7 @@ def _compiler_identity(cc: str) -> bytes:
 
 # -O1: half the compile time of -O2 for the same speed of the translated code (bench/native_engine.py);
 # sibling calls: a region leaves for the next by a jump, never a deeper stack
-CFLAGS = ("-O1", "-foptimize-sibling-calls", "-shared", "-fPIC", "-w")
+CFLAGS = ("-O1", "-foptimize-sibling-calls", "-ffp-contract=off", "-shared", "-fPIC", "-w")
 
 
 def cache_key(image: bytes, cc: str) -> str:
@@ -681,7 +997,7 @@ def load(code: np.ndarray, decoded: np.ndarray, image_size: int, _retry: bool = 
                 c_file = Path(tmp) / "image.c"
                 c_file.write_text(source)
                 out = Path(tmp) / path.name
-                proc = subprocess.run([cc, *CFLAGS, "-o", str(out), str(c_file)], capture_output=True, text=True)
+                proc = subprocess.run([cc, *CFLAGS, "-o", str(out), str(c_file), "-lm"], capture_output=True, text=True)
                 if proc.returncode != 0:
                     first = (proc.stderr.strip().splitlines() or ["(no message)"])[0]
                     raise NativeBuildError(f"{cc} could not compile the translated image: {first}")
@@ -718,21 +1034,3 @@ def _prune(directory: Path) -> None:
     used.sort(reverse=True)
     for _, old in used[CACHE_FILES:]:
         old.unlink(missing_ok=True)
-
-
-def add_engine_option(parser) -> None:
-    """The --engine option of the emulator's commands (run, trace, serve)."""
-    parser.add_argument("--engine", choices=ENGINES, default=None,
-                        help=f"interp: the compiled interpreter; native: the image translated to C "
-                             f"(emulator/native.py). Default: ${ENGINE_ENV}, else native where a C compiler is")
-
-
-def default_engine() -> str:
-    """EMULATOR_ENGINE when set, else the fastest engine: native (emulator/core.py's choose_engine falls back
-    to the interpreter, saying so, where it cannot be built)."""
-    chosen = os.environ.get(ENGINE_ENV)
-    if chosen:
-        if chosen not in ENGINES:
-            raise ValueError(f"{ENGINE_ENV}={chosen!r}: the engine must be one of {', '.join(ENGINES)}")
-        return chosen
-    return DEFAULT_ENGINE

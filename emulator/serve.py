@@ -29,7 +29,8 @@ import tty
 
 from emulator.board import DEFAULT_BAUD, Board, EmulatorError
 from emulator.devices.eeprom24c256 import EepromFileError
-from emulator.native import NativeBuildError, add_engine_option
+from emulator.engines import add_engine_option
+from emulator.native import NativeBuildError
 
 EXIT_USAGE = 2
 POLL_INTERVAL_S = 0.001           # how often the loop looks at the pty and the clock

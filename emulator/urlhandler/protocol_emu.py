@@ -29,7 +29,8 @@ from emulator.board import (
     EmulatorError,
 )
 from emulator.devices.eeprom24c256 import BYTE_LOG, EepromFileError
-from emulator.native import ENGINES, NativeBuildError
+from emulator.engines import engine_problem
+from emulator.native import NativeBuildError
 from emulator.pins import CLOCK_HZ, XRAM_SIZE
 from emulator.urlhandler import line_noise
 
@@ -64,8 +65,9 @@ def parse_url(url: str) -> dict:
         elif name in ("image", "eeprom"):
             options[name] = value
         elif name == "engine":
-            if value not in ENGINES:
-                raise SerialException(f"emu:// parameter engine={value!r}: one of {', '.join(ENGINES)}")
+            problem = engine_problem(value)
+            if problem:
+                raise SerialException(f"emu:// parameter engine={value!r}: {problem}")
             options[name] = value
         else:
             options[name] = _int_parameter(name, value)

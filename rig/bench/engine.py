@@ -46,6 +46,7 @@ class Task:
     keep_log: bool = False
     port: str | None = None  # a real board; None = the emulated board in the worker's process
     baud: int | None = None
+    engine: str | None = None  # the emulated board's engine (emulator/engines.py); None: the worker's default
 
 
 @dataclass
@@ -56,7 +57,8 @@ class TaskResult:
     eeprom: bytes | None = None
 
 
-def make_tasks(sweep: Sweep, keep_logs: bool, port: str | None = None, baud: int | None = None) -> list[Task]:
+def make_tasks(sweep: Sweep, keep_logs: bool, port: str | None = None, baud: int | None = None,
+               engine: str | None = None) -> list[Task]:
     from rig.bench.sweep import derived_text
 
     images: dict[str, bytes] = {}
@@ -73,14 +75,15 @@ def make_tasks(sweep: Sweep, keep_logs: bool, port: str | None = None, baud: int
         tkey = (job.scenario_path, job.key.method, job.key.variant)
         if tkey not in texts:
             texts[tkey] = derived_text(sc, job.key.method, job.overrides, FIRMWARE_FILE, job.episodes)
-        out.append(Task(job.key, str(sc.path), texts[tkey], images[fw_path], job.timeout_s, keep_logs, port, baud))
+        out.append(Task(job.key, str(sc.path), texts[tkey], images[fw_path], job.timeout_s, keep_logs, port, baud,
+                        engine))
     return out
 
 
 # ---- one run: the single place the bench calls the rig's runner -------------------------------------------
 
 def execute_run(sc, method: str, seed: int, out: Path, logging: bool, port: str | None, baud: int | None,
-                deadline: float) -> dict[str, Any]:
+                deadline: float, engine: str | None = None) -> dict[str, Any]:
     """Run one scenario with one method and seed exactly as `rig run SCENARIO --seed S --out OUT` does (with
     logging off the run is the same, only no log is written; the EEPROM file is next to OUT) and return the run's summary (rig.run.runner's
     /run/summary fields), its ``failed`` expectations, its ``episodes`` (/episode/summary messages) and
@@ -97,7 +100,7 @@ def execute_run(sc, method: str, seed: int, out: Path, logging: bool, port: str 
         def episode_ended(self, summary: dict) -> None:
             episodes.append(summary)
 
-    res = run_scenario(sc, method, RunOptions(out=out, port=port, baud=baud, seed=seed, logging=logging),
+    res = run_scenario(sc, method, RunOptions(out=out, port=port, baud=baud, seed=seed, logging=logging, engine=engine),
                        _Collect())
     if not res.summary:  # aborted: the reason is its only expectation
         raise RuntimeError("; ".join(v.detail for v in res.expectations if not v.ok) or "run aborted")
@@ -118,7 +121,7 @@ def run_task(task: Task) -> TaskResult:
         (tmp / FIRMWARE_FILE).write_bytes(task.firmware)
         sc = parse_scenario(task.text, task.scenario_file, tmp)
         s = execute_run(sc, k.method, k.seed, tmp / f"{k.stem()}.mcap", task.keep_log, task.port, task.baud,
-                        t0 + task.timeout_s)
+                        t0 + task.timeout_s, task.engine)
         conv = s["converged_episode"] is not None
         row.update({
             "converged": conv,
@@ -277,6 +280,7 @@ class BenchOptions:
     keep_logs: bool = False
     report: bool = True
     report_only: bool = False  # no runs: the report of what results.csv holds (error rows left out)
+    engine: str | None = None  # the emulated board's engine in every run (emulator/engines.py); None: the default
 
 
 def run_sweep(sweep: Sweep, opts: BenchOptions,
@@ -285,7 +289,7 @@ def run_sweep(sweep: Sweep, opts: BenchOptions,
     Returns summary.json's content."""
     out = opts.out
     results_path, episodes_path = out / RESULTS_CSV, out / EPISODES_CSV
-    tasks = make_tasks(sweep, opts.keep_logs, opts.port, opts.baud)
+    tasks = make_tasks(sweep, opts.keep_logs, opts.port, opts.baud, opts.engine)
     wanted = {dataclasses.astuple(t.key) for t in tasks}  # row_key's tuples
     done: dict[tuple, dict[str, str]] = {}
     created = not results_path.exists()

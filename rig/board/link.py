@@ -133,15 +133,18 @@ class SlotReply:
 
 
 def emu_url(image: str | Path, eeprom: str | Path | None, seed: int, line_noise: float | None = None,
-            line_seed: int = 0) -> str:
+            line_seed: int = 0, engine: str | None = None) -> str:
     """The emu:// URL of the emulated board; line_noise = the fraction of bytes damaged on the line (bit
-    flipped, lost or doubled, in both directions, seeded by line_seed: docs/emulator.md)."""
+    flipped, lost or doubled, in both directions, seeded by line_seed: docs/emulator.md); engine = the
+    emulator's engine (None: its default)."""
     q = f"emu://?image={quote(str(image))}"
     if eeprom is not None:
         q += f"&eeprom={quote(str(eeprom))}"
     q += f"&seed={seed}"
     if line_noise:
         q += f"&noise={line_noise!r}&noise_seed={line_seed}"
+    if engine is not None:
+        q += f"&engine={engine}"
     return q
 
 

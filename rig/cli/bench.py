@@ -6,6 +6,7 @@ import dataclasses
 import sys
 from pathlib import Path
 
+from emulator.engines import add_engine_option
 from rig.bench.engine import KEY_COLUMNS, RESULTS_CSV, BenchError, BenchOptions, TaskResult, run_sweep
 from rig.bench.places import check_bench_outputs
 from rig.bench.sweep import RunKey, SweepError, load_sweep, parse_seeds
@@ -28,6 +29,8 @@ def cmd_bench(args) -> int:
         raise UsageError("rig bench: give --scheduler or --port, not both")
     if args.baud is not None and args.port is None:
         raise UsageError("rig bench: --baud needs --port")
+    if args.engine is not None and args.port is not None:
+        raise UsageError("rig bench: --engine picks the emulated board's engine; it cannot be used with --port")
     if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://", "inproc://")):
         raise UsageError(f"rig bench: --scheduler {args.scheduler}: expected tcp://HOST:PORT")
     try:
@@ -50,7 +53,7 @@ def cmd_bench(args) -> int:
     except OutputError as e:
         raise UsageError(f"rig bench: {e}") from None
     opts = BenchOptions(out, args.workers, args.scheduler, args.port, args.baud, args.resume, args.logs,
-                        report_only=args.report_only)
+                        report_only=args.report_only, engine=args.engine)
     console = Console(stderr=True)
     n_runs = len(sweep.jobs())
     plain = None if sys.stdout.isatty() else PlainProgress(f"bench {sweep.path.name}")
@@ -96,6 +99,7 @@ def register(sub) -> None:
     b.add_argument("--scheduler", help="Dask scheduler address tcp://HOST:PORT: runs go to its workers")
     b.add_argument("--port", help="a real board: the runs one after another on it")
     b.add_argument("--baud", type=flags.baud, help="baud rate of --port (default: each scenario's)")
+    add_engine_option(b, "the emulated board's engine in every run: ")
     b.add_argument("--resume", action="store_true", help="keep the runs already in DIR/results.csv "
                    "(rows with an error are run again)")
     b.add_argument("--report-only", action="store_true", help="run nothing: write the report (summary.json, "

@@ -102,6 +102,8 @@ def cmd_run(args) -> int:
     sc = load_scenario(args.scenario)
     if args.baud is not None and args.port is None:
         raise UsageError("rig run: --baud needs --port (the emulated board uses the scenario's baud)")
+    if args.engine is not None and args.port is not None:
+        raise UsageError("rig run: --engine picks the emulated board's engine; it cannot be used with --port")
     out = Path(args.out) if args.out else DEFAULT_LOG_DIR / f"{sc.name}.mcap"
     if out.suffix != ".mcap":
         raise UsageError(f"rig run: --out {out}: the log must be a .mcap file")
@@ -169,7 +171,7 @@ def _run_method(args, sc, method: str, out: Path, comparison: bool, console, liv
                       seed=args.seed, power=args.power, logging=not args.no_log,
                       eeprom=Path(args.eeprom) if args.eeprom else None,
                       line_noise=args.line_noise, line_seed=args.line_seed, live=live,
-                      force=args.force)
+                      force=args.force, engine=args.engine)
     label = f"{sc.name} [{method}]"
     with Progress(TextColumn("{task.description}"), BarColumn(), TextColumn("steps {task.fields[steps]}"),
                   TextColumn("reward {task.fields[reward]}"), TextColumn("battery {task.fields[battery]}"),
@@ -276,6 +278,7 @@ def _comparison_table(sc, results: list):
 
 
 def register(sub) -> None:
+    from emulator.engines import add_engine_option
     from rig.board.power import POWER_KINDS
 
     r = sub.add_parser("run", help="run a scenario on the emulated board or a real one")
@@ -296,6 +299,7 @@ def register(sub) -> None:
                    help="emulated board: damage this fraction of the line's bytes (bit flipped, lost or doubled, "
                         "both directions; docs/emulator.md)")
     r.add_argument("--line-seed", type=int, default=0, metavar="N", help="seed of --line-noise (default 0)")
+    add_engine_option(r, "the emulated board's engine: ")
     r.add_argument("--json", action="store_true",
                    help="print one JSON document (every run's summary, expectations and files) instead of the tables")
     r.add_argument("--live", metavar="TARGET",

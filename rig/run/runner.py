@@ -59,6 +59,7 @@ class RunOptions:
     eeprom: Path | None = None  # override the scenario's EEPROM choice
     line_noise: float | None = None  # emulated board: fraction of the line's bytes damaged (docs/emulator.md)
     line_seed: int = 0
+    engine: str | None = None  # emulated board: interp | native (emulator/engines.py); None: $EMULATOR_ENGINE, else the fastest
     # live sinks (rig/view/live.py): each log call goes to the log unchanged, then to them; () = no tap, no cost
     live: tuple = ()
     force: bool = False  # replace a file of another kind at an output's place (rig/files/outputs.py)
@@ -524,6 +525,8 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
         raise RigInputError(f"--seed {problem}")
     if opts.line_noise and opts.port is not None:
         raise RigInputError("--line-noise damages the emulated line; it cannot be used with --port")
+    if opts.engine is not None and opts.port is not None:
+        raise RigInputError("--engine picks the emulated board's engine; it cannot be used with --port")
     seed = opts.seed if opts.seed is not None else sc.learning.seed
     try:
         files = RunFiles.plan(opts.out, opts.port is None, opts.eeprom, sc.robot.eeprom, opts.logging,
@@ -535,7 +538,7 @@ def run_scenario(sc: Scenario, method: str, opts: RunOptions, reporter: Reporter
         rep.message(f"{files.displaced} is another run's log (killed or still running; `rig recover` "
                     f"it): this run writes {files.partial_log}")
     if opts.port is None:
-        url = emu_url(sc.robot.firmware, files.eeprom, seed, opts.line_noise, opts.line_seed)
+        url = emu_url(sc.robot.firmware, files.eeprom, seed, opts.line_noise, opts.line_seed, opts.engine)
         port_desc = "emu://?image=" + str(sc.robot.firmware)
     else:
         url = port_desc = opts.port

@@ -24,7 +24,18 @@ import pytest
 from emulator import native
 from emulator import sfr as SFR
 from emulator.board import Board
-from emulator.core import NO_LIMIT, STOP_ERROR, STOP_POWERDOWN, Core
+from emulator.core import NO_LIMIT, STOP_CYCLE, STOP_ERROR, STOP_LIMIT, STOP_POWERDOWN, Core
+from emulator.cpu import (
+    NATIVE_ARGUMENTS,
+    NATIVE_CYCLES_SHIFT,
+    NATIVE_KIND_SHIFT,
+    NATIVE_STOP,
+    NATIVE_W_MASK,
+    NATIVE_WRITE,
+    W_ADDRESS_SHIFT,
+    W_DUE,
+    W_VALUE_SHIFT,
+)
 from emulator.cpustate import FIELD_INDEX
 from emulator.opcodes import TABLE, UNDEFINED_OPCODE
 
@@ -153,62 +164,70 @@ def random_stream(seed: int, size: int) -> bytes:
 
 def _runner(core: Core):
     """The native runner of the core's image, called as the interpreter calls it (state in core.st)."""
-    runner = ctypes.CFUNCTYPE(ctypes.c_int64, *[ctypes.c_int64] * 7)(core.native.address)
+    runner = ctypes.CFUNCTYPE(ctypes.c_int64, *[ctypes.c_int64] * NATIVE_ARGUMENTS)(core.native.address)
     return lambda: runner(core.code.ctypes.data, core.iram.ctypes.data, core.sfr.ctypes.data,
                           core.xram.ctypes.data, core.xram.size, core.port_pins.ctypes.data,
-                          core.st.array.ctypes.data)
+                          core.st.array.ctypes.data, core._watch.ctypes.data, core._rxq.ctypes.data,
+                          core._rxq.shape[0], core._rxq_bit.ctypes.data, core._txq.ctypes.data,
+                          core._txq.shape[0], 1)
 
 
-def test_a_run_that_would_pass_the_budget_is_not_entered_and_the_runner_stops_at_the_budget():
-    """At 0030h: CLR A, six INC A (one cycle each), SJMP $ (two). With the budget at cycle 5 the straight
-    run from 0030h (seven instructions, the last starting at cycle 6) is not entered: the interpreter steps
-    to the budget. With the budget at 100 the runner executes every instruction that starts below it."""
+def _at_rest(core: Core, until: int) -> None:
+    """The state record as _run leaves it before its loop: nothing due before `until` (its horizon)."""
+    values = core.st.values
+    for name, value in (("until", until), ("horizon", until), ("fast_until", until), ("max_instr", NO_LIMIT)):
+        values[FIELD_INDEX[name]] = value
+
+
+def test_the_runner_executes_what_starts_before_the_horizon_then_its_checks_end_the_run_there():
+    """At 0030h: CLR A, six INC A (one cycle each), SJMP $ (two). With the horizon and the cycle limit at
+    cycle 5, the instructions that start before it run (CLR A and four INC A, to cycle 5), then the run
+    loop's checks, in the runner too, stop it: STOP_CYCLE at cycle 5. With the limit at 100, SJMP $ starts
+    at 7, 9, ..., 99 and the run ends at 101."""
     image = bytes([0x02, 0x00, 0x30]) + bytes(0x2D) + bytes([0xE4] + [0x04] * 6 + [0x80, 0xFE])
     core = Core(image, engine="native")
-    values = core.st.values
-    values[FIELD_INDEX["pc"]] = 0x30
-    values[FIELD_INDEX["fast_until"]] = 5
-    values[FIELD_INDEX["max_instr"]] = NO_LIMIT
+    core.st.values[FIELD_INDEX["pc"]] = 0x30
+    _at_rest(core, 5)
     run = _runner(core)
-    assert run() == 0
-    assert (core.pc, core.cycles, core.instructions) == (0x30, 0, 0)
-    values[FIELD_INDEX["fast_until"]] = 100
-    assert run() == 0
-    # CLR A and the INCs end at cycle 7; SJMP $ starts at 7, 9, ..., 99 (47 times) and ends at 101
+    assert run() == NATIVE_STOP << NATIVE_KIND_SHIFT | STOP_CYCLE
+    assert core.read_sfr(SFR.ACC) == 4
+    assert (core.pc, core.cycles, core.instructions) == (0x35, 5, 5)
+    _at_rest(core, 100)
+    assert run() == NATIVE_STOP << NATIVE_KIND_SHIFT | STOP_CYCLE
     assert core.read_sfr(SFR.ACC) == 6
     assert (core.pc, core.cycles, core.instructions) == (0x37, 101, 7 + 47)
-    values[FIELD_INDEX["max_instr"]] = 60     # the instruction limit counts the same way
-    values[FIELD_INDEX["fast_until"]] = NO_LIMIT
-    assert run() == 0
+    _at_rest(core, NO_LIMIT)
+    core.st.values[FIELD_INDEX["max_instr"]] = 60     # the instruction limit, the same way
+    assert run() == NATIVE_STOP << NATIVE_KIND_SHIFT | STOP_LIMIT
     assert core.instructions == 60 and core.cycles == 101 + 2 * 6
 
 
-def test_a_special_sfr_write_leaves_the_runner_after_its_instruction():
-    """MOV TH0,#12h is a timer write: the runner stops after it with the write due (its address and value)
-    and the instruction's cycles, for the interpreter to do at the instruction's cycle."""
-    image = bytes([0x74, 0x01, 0x75, SFR.TH0, 0x12, 0x04, 0x80, 0xFE])   # MOV A,#1; MOV TH0,#12h; INC A; SJMP $
+def test_the_runner_does_a_timer_write_itself_and_leaves_a_watched_port_write_to_the_interpreter():
+    """MOV TH0,#12h is a timer write: the runner does it (at its cycle) and goes on. MOV P1,#0FEh changes
+    P1.0, a bit the run's stop watches: the runner returns after it with the write due (its address and
+    value, the instruction's cycles) for the interpreter, which lets the devices see it; P1 is not written."""
+    image = bytes([0x75, SFR.TH0, 0x12, 0x75, SFR.P1, 0xFE, 0x04, 0x80, 0xFE])   # MOV TH0,#12h; MOV P1,#0FEh; INC A; SJMP $
     core = Core(image, engine="native")
-    values = core.st.values
-    values[FIELD_INDEX["fast_until"]] = 1000
-    values[FIELD_INDEX["max_instr"]] = NO_LIMIT
+    core.power_on(0)
+    core.watch_mask[1] = 0x01
+    _at_rest(core, 1000)
     r = _runner(core)()
-    from emulator.cpu import NATIVE_CYCLES_SHIFT, NATIVE_W_MASK, W_ADDRESS_SHIFT, W_DUE, W_VALUE_SHIFT
-
     w = r & NATIVE_W_MASK
-    assert w & W_DUE and (w >> W_ADDRESS_SHIFT) & 0xFF == SFR.TH0 and w >> W_VALUE_SHIFT == 0x12
-    assert r >> NATIVE_CYCLES_SHIFT == TABLE[0x75].cycles == 2
-    assert (core.pc, core.cycles, core.instructions) == (5, 3, 2)
-    assert core.sfr[SFR.TH0 - 0x80] == 0      # not written by the runner: the interpreter's write is due
+    assert r >> NATIVE_KIND_SHIFT == NATIVE_WRITE
+    assert w & W_DUE and (w >> W_ADDRESS_SHIFT) & 0xFF == SFR.P1 and w >> W_VALUE_SHIFT == 0xFE
+    assert (r >> NATIVE_CYCLES_SHIFT) & 0xFF == TABLE[0x75].cycles == 2
+    assert (core.pc, core.cycles, core.instructions) == (6, 4, 2)
+    assert core.sfr[SFR.TH0 - 0x80] == 0x12
+    assert core.sfr[SFR.P1 - 0x80] == 0xFF
 
 
-def test_the_shipped_firmware_is_translated_but_for_what_must_stay_interpreted():
+def test_the_shipped_firmware_is_translated_whole():
+    """Every instruction of the image, RETI and the timer SFR and SCON reads included: no handler is left
+    to the interpreter (only the undefined opcode is, which the firmware does not contain)."""
     image = _image(FIRMWARE)
     core = Core(image, engine="interp")
     _, info = native.translate_image(core.code, core._decoded, len(image))
-    left = info["left"]
-    # RETI (it changes the loop's checks) and the instructions that read a timer SFR or SCON
-    assert set(left) <= {"it changes the run loop's checks", "reads a timer SFR or SCON (its side effect first)"}
-    assert info["translated"] > 20 * sum(left.values())
+    assert info["left"] == {} and info["translated"] > 1000
 
 
 def _image(path: Path) -> bytes:

@@ -134,6 +134,8 @@ CASES = [
          "--max-instructions: -1 is below 0", tool="emulator"),
     Case("emulator --xram-size -5", ["run", str(IMAGE), "--max-instructions", "10", "--xram-size", "-5"],
          "--xram-size: -5 is outside 0..65536 bytes", tool="emulator"),
+    Case("emulator --engine unknown", ["run", str(IMAGE), "--max-instructions", "10", "--engine", "fast"],
+         "--engine: 'fast': the engine must be one of interp, native", tool="emulator"),
     Case("recover a file that is not MCAP", ["recover", "{dir}/s.yaml"], "s.yaml: not an MCAP log", GOOD),
 ]
 
