@@ -7,7 +7,9 @@ PC, instruction count, machine cycles, internal RAM, SFRs and external RAM must 
   two timer interrupts at different priorities, timer 0/1/2 registers sampled in modes 0/1/3 and the
   timer 2 interrupt, UART transmission timing (TI polling), and the benchmark workload.
 
-The core runs with irq_timing="ucsim" (uCsim's interrupt latency); everything else is the same model.
+The core runs with irq_timing="ucsim" (uCsim's interrupt latency); everything else is the same model. Each
+comparison is made on both engines (the interpreter and the native engine, emulator/native.py) against the
+same uCsim run.
 """
 
 from __future__ import annotations
@@ -19,6 +21,7 @@ import numpy as np
 import pytest
 
 from emulator.core import Core
+from emulator.engines import ENGINES
 from emulator.hexfile import load_image
 from emulator.opcodes import TABLE
 from tests.support import ucsim
@@ -30,8 +33,8 @@ needs_ucsim = pytest.mark.skipif(not ucsim.available(), reason="uCsim (s51) not 
 needs_sdcc = pytest.mark.skipif(ucsim.SDCC is None, reason="SDCC not installed (Debian package sdcc)")
 
 
-def run_core(image: bytes, instructions: int, xram_size: int) -> Core:
-    core = Core(image, xram_size=xram_size, irq_timing="ucsim")
+def run_core(image: bytes, instructions: int, xram_size: int, engine: str) -> Core:
+    core = Core(image, xram_size=xram_size, irq_timing="ucsim", engine=engine)
     core.clear_ram()
     while core.instructions < instructions:
         core.run(instructions - core.instructions)
@@ -254,8 +257,9 @@ def test_random_streams_match_ucsim(seed, tmp_path):
     write_ihx(image, hex_path)
     steps = RANDOM_STEPS
     u = ucsim.run(str(hex_path), steps, xram_dump=ucsim.UCSIM_XRAM_SIZE)
-    core = run_core(image, u.instructions, xram_size=ucsim.UCSIM_XRAM_SIZE)
-    assert_same(u, core, ucsim.UCSIM_XRAM_SIZE, f"random stream seed {seed}", mask_parity=True)
+    for engine in ENGINES:
+        core = run_core(image, u.instructions, xram_size=ucsim.UCSIM_XRAM_SIZE, engine=engine)
+        assert_same(u, core, ucsim.UCSIM_XRAM_SIZE, f"random stream seed {seed} ({engine})", mask_parity=True)
 
 
 def test_random_streams_execute_every_opcode():
@@ -310,10 +314,11 @@ def compiled(tmp_path_factory):
 def test_c_program_matches_ucsim(name, compiled):
     hex_path = compiled[name]
     u = ucsim.run(hex_path, C_CASES[name], xram_dump=STATE_SIZE_XRAM)
-    core = run_core(load_image(hex_path), u.instructions, xram_size=STATE_SIZE_XRAM)
-    assert_same(u, core, STATE_SIZE_XRAM, name)
-    # the programs really ran: their results are not all zero
-    assert np.any(core.xram != 0), f"{name} wrote nothing to xram"
+    for engine in ENGINES:
+        core = run_core(load_image(hex_path), u.instructions, xram_size=STATE_SIZE_XRAM, engine=engine)
+        assert_same(u, core, STATE_SIZE_XRAM, f"{name} ({engine})")
+        # the programs really ran: their results are not all zero
+        assert np.any(core.xram != 0), f"{name} wrote nothing to xram"
 
 
 UART_9600_POINTS = (3_000, 9_000, 20_000, 45_000, 90_000)   # instructions: mid-frame, between bytes, the end
@@ -330,8 +335,9 @@ def test_uart_9600_with_timer_interrupts_matches_ucsim(compiled_uart_9600):
     image = load_image(compiled_uart_9600)
     for steps in UART_9600_POINTS:
         u = ucsim.run(compiled_uart_9600, steps, xram_dump=0x100)
-        core = run_core(image, u.instructions, xram_size=0x100)
-        assert_same(u, core, 0x100, f"uart_9600 after {steps} instructions")
+        for engine in ENGINES:
+            core = run_core(image, u.instructions, xram_size=0x100, engine=engine)
+            assert_same(u, core, 0x100, f"uart_9600 after {steps} instructions ({engine})")
     log = core.xram[1:1 + 4 * 48].reshape(48, 4)   # XSEG starts at 1 (SDCC keeps xdata address 0 unused)
     # a frame is 480 cycles in uCsim's timing (16 overflows a bit, SMOD ignored): ~96 turns of the polling loop
     assert np.all(log[:, 0] >= 85), "a byte completed before its frame"

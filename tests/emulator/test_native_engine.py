@@ -105,6 +105,47 @@ def lockstep(image: bytes, profile: str, seed: int, stops: int, xram_size: int =
     return cores[0].instructions, stops
 
 
+RX_BIT = 96   # machine cycles per bit of the streams' UART: timer 1 mode 2, TH1 = 0FDh, SMOD = 0 (9600 Bd)
+
+
+def lockstep_with_the_outside(image: bytes, profile: str, seed: int, stops: int, max_chunk: int = 4000) -> int:
+    """lockstep, and between the stops what the outside does, the same on both engines: host bytes arrive on
+    RXD (at the UART's bit time, 5 % off it: resampled, twice it: garbled or lost, or unchecked) and the pins
+    of P1 and P3 change (INT0/INT1 levels and edges, the T0/T1/T2 counter inputs, T2EX). Returns the bytes
+    the firmware received (the engines agree on every one)."""
+    rng = random.Random(seed)
+    cores = [Core(image, xram_size=0x800, irq_timing=profile, engine=engine) for engine in ("interp", "native")]
+    for core in cores:
+        core.power_on(seed)
+    last = 0     # the host's bytes come one after another
+    for k in range(stops):
+        if rng.random() < 0.4:
+            bit = rng.choice((RX_BIT, RX_BIT * 1.05, RX_BIT * 0.95, RX_BIT * 2.0, 0.0))
+            at = max(cores[0].cycles + rng.randrange(1, 2 * max_chunk), last + 10 * RX_BIT)
+            for _ in range(rng.randrange(1, 4)):
+                byte = rng.randrange(256)
+                for core in cores:
+                    core.rx_push(byte, at, bit)
+                last = at
+                at += 10 * RX_BIT + rng.randrange(3 * RX_BIT)
+        if rng.random() < 0.4:
+            port, pins = rng.choice((1, 3)), rng.randrange(256)
+            for core in cores:
+                core.port_pins[port] = pins
+        if rng.random() < 0.5:
+            n = rng.randrange(1, max_chunk)
+            reasons = [core.run(max_instructions=n) for core in cores]
+        else:
+            until = cores[0].cycles + rng.randrange(1, 3 * max_chunk)
+            reasons = [core.run(until_cycle=until) for core in cores]
+        a, b = (snapshot(core) for core in cores)
+        assert reasons[0] == reasons[1], f"stop {k}: interp stopped for {reasons[0]}, native for {reasons[1]}"
+        assert a == b, f"{profile}, seed {seed}, stop {k} (cycle {a['cycles']}): {first_difference(a, b)}"
+        if reasons[0] in (STOP_ERROR, STOP_POWERDOWN):
+            break
+    return cores[0].st.rx_head
+
+
 def random_bytes(seed: int, size: int) -> bytes:
     """Random code: mostly random bytes, few undefined opcodes (they stop both engines at once)."""
     rng = random.Random(seed)
@@ -249,6 +290,85 @@ def test_random_bytes_run_the_same_on_both_engines(seed, profile):
 def test_random_streams_with_timers_uart_and_interrupts_run_the_same_on_both_engines(seed, profile):
     instructions, stops = lockstep(random_stream(100 + seed, 1536), profile, seed, stops=80, max_chunk=5000)
     assert stops > 1
+
+
+@pytest.mark.parametrize("profile", PROFILES)
+@pytest.mark.parametrize("seed", range(6))
+def test_host_bytes_and_pin_changes_reach_both_engines_alike(seed, profile):
+    """The streams with the outside acting between the stops: received bytes (baud-checked, resampled,
+    lost), external interrupt edges and levels, counter inputs."""
+    received = lockstep_with_the_outside(random_stream(200 + seed, 1536), profile, seed, stops=80)
+    assert received > 0
+
+
+# A program with the events of item 6 of issue 21, each at its datasheet rate: timer 0 in mode 1 reloaded in
+# its ISR (low priority), timer 2 auto-reloading (high priority, PT2), main sending bytes polled on TI at
+# 9600 Bd from timer 1 in mode 2 (TH1 = 0FDh, SMOD = 0), then idling until an interrupt (PCON.IDL), and
+# again. Its events interleave: overflows inside the other ISR, TI while an ISR runs, idle woken by either.
+TIMERS_UART_IDLE = bytes([
+    0x02, 0x00, 0x40,                    # 0000 LJMP main
+    *bytes(8),
+    0x02, 0x00, 0x30,                    # 000B LJMP t0_isr
+    *bytes(0x2B - 0x0E),
+    0xC2, 0xCF,                          # 002B CLR TF2
+    0x05, 0x31,                          #      INC 31h
+    0x32,                                #      RETI
+    0xC2, 0x8C,                          # 0030 t0_isr: CLR TR0
+    0x75, 0x8A, 0x30,                    #      MOV TL0,#30h
+    0x75, 0x8C, 0xF8,                    #      MOV TH0,#0F8h
+    0xD2, 0x8C,                          #      SETB TR0
+    0x05, 0x30,                          #      INC 30h
+    0x32,                                #      RETI
+    0x00, 0x00, 0x00,
+    0x75, 0x81, 0x50,                    # 0040 main: MOV SP,#50h
+    0x75, 0x89, 0x21,                    #      MOV TMOD,#21h
+    0x75, 0x8D, 0xFD,                    #      MOV TH1,#0FDh
+    0x75, 0x8B, 0xFD,                    #      MOV TL1,#0FDh
+    0x75, 0x98, 0x50,                    #      MOV SCON,#50h
+    0x75, 0xCA, 0x00,                    #      MOV RCAP2L,#00h
+    0x75, 0xCB, 0xF0,                    #      MOV RCAP2H,#0F0h
+    0x75, 0xB8, 0x20,                    #      MOV IP,#20h (PT2)
+    0x75, 0xA8, 0xA2,                    #      MOV IE,#0A2h (EA, ET2, ET0)
+    0x75, 0xC8, 0x04,                    #      MOV T2CON,#04h (TR2)
+    0x75, 0x88, 0x50,                    #      MOV TCON,#50h (TR1, TR0)
+    0x78, 0x00,                          #      MOV R0,#0
+    0x88, 0x99,                          # 0063 loop: MOV SBUF,R0
+    0x10, 0x99, 0x02,                    # 0065 JBC TI,sent
+    0x80, 0xFB,                          #      SJMP 0065
+    0x08,                                # 006A sent: INC R0
+    0xB8, 0x10, 0xF5,                    #      CJNE R0,#10h,loop
+    0x78, 0x00,                          #      MOV R0,#0
+    0x43, 0x87, 0x01,                    #      ORL PCON,#01h (idle)
+    0x43, 0x87, 0x01,                    #      ORL PCON,#01h
+    0x80, 0xEB,                          #      SJMP loop
+])
+
+
+@pytest.mark.parametrize("profile", PROFILES)
+@pytest.mark.parametrize("seed", range(3))
+def test_timer_overflows_priorities_uart_edges_and_idle_run_the_same_on_both_engines(seed, profile):
+    instructions, stops = lockstep(TIMERS_UART_IDLE, profile, seed, stops=80, max_chunk=3000)
+    assert stops == 80 and instructions > 50_000
+
+
+def test_the_timers_uart_idle_program_does_what_it_says():
+    """The program of the test above on the native engine, checked against the datasheet: bytes 0..15 on
+    TXD 10 bit times apart (960 cycles at 9600 Bd), then again after the idle; timer 0 overflows first at
+    65536 cycles, then every 2000 (the reload 0F830h) and the few cycles its ISR stops it for; timer 2 first
+    at 65536, then every 4096 (RCAP2 = 0F000h)."""
+    core = Core(TIMERS_UART_IDLE, irq_timing="datasheet", engine="native")
+    core.power_on(0)
+    core.clear_ram()
+    sent = []
+    while core.cycles < 300_000:
+        core.run(until_cycle=core.cycles + 20_000, tx_stop=64)
+        sent += core.tx_pop()
+    assert [b for b, _ in sent[:40]] == list(range(16)) * 2 + list(range(8))
+    gaps = {b - a for (_, a), (_, b) in zip(sent[:16], sent[1:16], strict=False)}
+    assert gaps == {10 * RX_BIT}
+    t0_count, t2_count = int(core.iram[0x30]), int(core.iram[0x31])
+    assert t2_count == 1 + (core.cycles - 65536) // 4096
+    assert 2000 < (core.cycles - 65536) / (t0_count - 1) < 2030
 
 
 # ----- differential: compiled C -----
