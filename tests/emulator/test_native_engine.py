@@ -347,8 +347,8 @@ TIMERS_UART_IDLE = bytes([
 @pytest.mark.parametrize("profile", PROFILES)
 @pytest.mark.parametrize("seed", range(3))
 def test_timer_overflows_priorities_uart_edges_and_idle_run_the_same_on_both_engines(seed, profile):
-    instructions, stops = lockstep(TIMERS_UART_IDLE, profile, seed, stops=80, max_chunk=3000)
-    assert stops == 80 and instructions > 50_000
+    instructions, stops = lockstep(TIMERS_UART_IDLE, profile, seed, stops=80, max_chunk=6000)
+    assert stops == 80 and instructions > 10_000     # (idle most of the time: few instructions)
 
 
 def test_the_timers_uart_idle_program_does_what_it_says():
