@@ -35,6 +35,7 @@ import functools
 import hashlib
 import inspect
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -804,9 +805,15 @@ def _region_function(k: int, region: list[int], inside: set[int], handlers: dict
         "}"])
 
 
+# What a region function reaches through its machine (m->...) rather than as a local of its own
+MACHINE_FIELDS = ("watch", "rxq", "rxq_len", "rxq_bit", "txq", "txq_len", "tx_stop")
+
+
 def _loop_call(translator: CTranslator, call: str, names: set[str]) -> str:
-    """The C call of one of cpu.py's compiled functions, from the runner (its arguments the runner's names)."""
-    return translator.expr(ast.parse(call, mode="eval").body, Scope(dict(vars(cpu)), names | set(ARRAYS)))
+    """The C call of one of cpu.py's compiled functions from a region function (the machine's arrays and
+    tx_stop through `m->`; the runner itself, which holds the machine, reads them with `m.`)."""
+    text = translator.expr(ast.parse(call, mode="eval").body, Scope(dict(vars(cpu)), names | set(ARRAYS)))
+    return re.sub(r"\b(" + "|".join(MACHINE_FIELDS) + r")\b", r"m->\1", text)
 
 
 def _handlers(translator: CTranslator) -> dict[int, Handler | str]:
@@ -841,8 +848,6 @@ def translate_image(code: np.ndarray, decoded: np.ndarray, image_size: int) -> t
     calls = {"checks": _loop_call(translator, "_checks(iram, sfr, st, rxq, rxq_bit, txq, tx_stop)", {"tx_stop"}),
              "write": _loop_call(translator, "_write_due_inside(w, t, sfr, st, pins, watch, rxq)", {"w", "t"}),
              "read": _loop_call(translator, "_read_side_effects(sfr, st, reads)", {"reads"})}
-    calls["checks"] = calls["checks"].replace("rxq", "m->rxq").replace("txq", "m->txq").replace("tx_stop", "m->tx_stop")
-    calls["write"] = calls["write"].replace("watch", "m->watch").replace("rxq", "m->rxq")
     addresses = reachable(code, image_size)
     labels: list[int] = []
     left: dict[str, int] = {}

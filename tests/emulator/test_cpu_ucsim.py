@@ -347,3 +347,35 @@ def test_uart_9600_with_timer_interrupts_matches_ucsim(compiled_uart_9600):
 @pytest.fixture(scope="module")
 def compiled_uart_9600(tmp_path_factory):
     return ucsim.compile_c(str(C_PROGRAMS / "uart_9600.c"), str(tmp_path_factory.mktemp("uart_9600")))
+
+
+# ----------------------------------------------------------------------------------------------
+# A known departure (tests/support/known_failures.py), held exactly where it is
+# ----------------------------------------------------------------------------------------------
+
+JBC_TI_POINTS = (10_000, 30_000, 49_974, 49_975, 60_000)   # uCsim steps: before, at and after the departure
+
+
+@needs_ucsim
+@pytest.mark.ucsim
+def test_jbc_ti_polling_beside_timer_0_and_timer_2_interrupts_matches_ucsim_up_to_its_known_departure(tmp_path):
+    """Timer 0 (mode 1, reloaded in its ISR) and timer 2 (auto-reload, high priority) interrupts while main
+    sends bytes polled with JBC TI at 9600 Bd (timer 1 mode 2, TH1 = 0FDh, SMOD = 0): both engines agree
+    with uCsim at every point before the known departure (KNOWN_UCSIM_DEPARTURES) and differ from it at
+    and after it; with no known departure, at every point."""
+    from tests.support.known_failures import KNOWN_UCSIM_DEPARTURES
+    from tests.support.programs import timers_uart_program
+
+    image = timers_uart_program(idle=False)
+    hex_path = tmp_path / "jbc_ti.ihx"
+    write_ihx(image, hex_path)
+    departs = KNOWN_UCSIM_DEPARTURES.get("jbc_ti_timer0_timer2_9600", (None, ""))[0]
+    for steps in JBC_TI_POINTS:
+        u = ucsim.run(str(hex_path), steps, xram_dump=0x100)
+        for engine in ENGINES:
+            core = run_core(image, u.instructions, xram_size=0x100, engine=engine)
+            if departs is None or steps < departs:
+                assert_same(u, core, 0x100, f"JBC TI loop after {steps} steps ({engine})")
+            else:
+                with pytest.raises(AssertionError):
+                    assert_same(u, core, 0x100, f"JBC TI loop after {steps} steps ({engine})")

@@ -38,6 +38,7 @@ from emulator.cpu import (
 )
 from emulator.cpustate import FIELD_INDEX
 from emulator.opcodes import TABLE, UNDEFINED_OPCODE
+from tests.support.programs import timers_uart_program
 
 ROOT = Path(__file__).resolve().parents[2]
 FIRMWARE = ROOT / "firmware" / "robot.ihx"
@@ -301,47 +302,7 @@ def test_host_bytes_and_pin_changes_reach_both_engines_alike(seed, profile):
     assert received > 0
 
 
-# A program with the events of item 6 of issue 21, each at its datasheet rate: timer 0 in mode 1 reloaded in
-# its ISR (low priority), timer 2 auto-reloading (high priority, PT2), main sending bytes polled on TI at
-# 9600 Bd from timer 1 in mode 2 (TH1 = 0FDh, SMOD = 0), then idling until an interrupt (PCON.IDL), and
-# again. Its events interleave: overflows inside the other ISR, TI while an ISR runs, idle woken by either.
-TIMERS_UART_IDLE = bytes([
-    0x02, 0x00, 0x40,                    # 0000 LJMP main
-    *bytes(8),
-    0x02, 0x00, 0x30,                    # 000B LJMP t0_isr
-    *bytes(0x2B - 0x0E),
-    0xC2, 0xCF,                          # 002B CLR TF2
-    0x05, 0x31,                          #      INC 31h
-    0x32,                                #      RETI
-    0xC2, 0x8C,                          # 0030 t0_isr: CLR TR0
-    0x75, 0x8A, 0x30,                    #      MOV TL0,#30h
-    0x75, 0x8C, 0xF8,                    #      MOV TH0,#0F8h
-    0xD2, 0x8C,                          #      SETB TR0
-    0x05, 0x30,                          #      INC 30h
-    0x32,                                #      RETI
-    0x00, 0x00, 0x00,
-    0x75, 0x81, 0x50,                    # 0040 main: MOV SP,#50h
-    0x75, 0x89, 0x21,                    #      MOV TMOD,#21h
-    0x75, 0x8D, 0xFD,                    #      MOV TH1,#0FDh
-    0x75, 0x8B, 0xFD,                    #      MOV TL1,#0FDh
-    0x75, 0x98, 0x50,                    #      MOV SCON,#50h
-    0x75, 0xCA, 0x00,                    #      MOV RCAP2L,#00h
-    0x75, 0xCB, 0xF0,                    #      MOV RCAP2H,#0F0h
-    0x75, 0xB8, 0x20,                    #      MOV IP,#20h (PT2)
-    0x75, 0xA8, 0xA2,                    #      MOV IE,#0A2h (EA, ET2, ET0)
-    0x75, 0xC8, 0x04,                    #      MOV T2CON,#04h (TR2)
-    0x75, 0x88, 0x50,                    #      MOV TCON,#50h (TR1, TR0)
-    0x78, 0x00,                          #      MOV R0,#0
-    0x88, 0x99,                          # 0063 loop: MOV SBUF,R0
-    0x10, 0x99, 0x02,                    # 0065 JBC TI,sent
-    0x80, 0xFB,                          #      SJMP 0065
-    0x08,                                # 006A sent: INC R0
-    0xB8, 0x10, 0xF5,                    #      CJNE R0,#10h,loop
-    0x78, 0x00,                          #      MOV R0,#0
-    0x43, 0x87, 0x01,                    #      ORL PCON,#01h (idle)
-    0x43, 0x87, 0x01,                    #      ORL PCON,#01h
-    0x80, 0xEB,                          #      SJMP loop
-])
+TIMERS_UART_IDLE = timers_uart_program(idle=True)   # timer 0, timer 2 at high priority, TI polled, idle
 
 
 @pytest.mark.parametrize("profile", PROFILES)
