@@ -15,7 +15,7 @@ $(STAMP): pyproject.toml
 
 # The emulator's ahead-of-time module (emulator/aot.py): built when missing or stale (its sources, numba or
 # numpy changed; a few minutes), else only said fresh; then the native engine's translation of
-# firmware/robot.ihx (emulator/native.py, about 8 s of CPU when missing). Without a C compiler everything still
+# firmware/robot.ihx (emulator/native.py, about 12 s of CPU when missing). Without a C compiler everything still
 # runs, on numba and the interpreter, with a start-up about 1.5 s longer.
 aot: $(STAMP)
 	@$(BIN)/python -m emulator aot || echo "note: no ahead-of-time module; the emulator runs on numba"

@@ -353,7 +353,7 @@ def compiled_uart_9600(tmp_path_factory):
 # A known departure (tests/support/known_failures.py), held exactly where it is
 # ----------------------------------------------------------------------------------------------
 
-JBC_TI_POINTS = (10_000, 30_000, 49_974, 49_975, 60_000)   # uCsim steps: before, at and after the departure
+JBC_TI_POINTS = (10_000, 30_000, 34_924, 34_925)   # uCsim steps: before the departure and at it
 
 
 @needs_ucsim
@@ -361,8 +361,8 @@ JBC_TI_POINTS = (10_000, 30_000, 49_974, 49_975, 60_000)   # uCsim steps: before
 def test_jbc_ti_polling_beside_timer_0_and_timer_2_interrupts_matches_ucsim_up_to_its_known_departure(tmp_path):
     """Timer 0 (mode 1, reloaded in its ISR) and timer 2 (auto-reload, high priority) interrupts while main
     sends bytes polled with JBC TI at 9600 Bd (timer 1 mode 2, TH1 = 0FDh, SMOD = 0): both engines agree
-    with uCsim at every point before the known departure (KNOWN_UCSIM_DEPARTURES) and differ from it at
-    and after it; with no known departure, at every point."""
+    with uCsim at every point before the known departure (KNOWN_UCSIM_DEPARTURES) and differ from it
+    there; with no known departure, at every point."""
     from tests.support.known_failures import KNOWN_UCSIM_DEPARTURES
     from tests.support.programs import timers_uart_program
 

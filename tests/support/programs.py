@@ -55,6 +55,7 @@ sent:
 
 
 def timers_uart_program(idle: bool) -> bytes:
-    """TIMERS_UART; with `idle`, the rest between bursts is PCON.IDL (ORL PCON,#01h), else a NOP each."""
-    rest = "ORL PCON,#01h" if idle else "NOP"
+    """TIMERS_UART; with `idle`, the rest between bursts is PCON.IDL (ORL PCON,#01h), else three NOPs in
+    its place (the same addresses)."""
+    rest = "ORL PCON,#01h" if idle else "NOP\n    NOP\n    NOP"
     return assemble(TIMERS_UART.replace("REST", rest))
