@@ -181,8 +181,9 @@ class _Doc:
         self.marks: dict[str, int] = {}
         self._values = 0
         _check_shape(filename, text)
-        loader = yaml.SafeLoader(text)
+        loader = None
         try:
+            loader = yaml.SafeLoader(text)   # its reader refuses control characters here (a ReaderError)
             node = loader.get_single_node()
             if node is None:
                 raise ScenarioError(f"{filename}:1: (file): the scenario is empty")
@@ -195,7 +196,8 @@ class _Doc:
         except yaml.YAMLError as e:
             raise ScenarioError(f"{filename}:1: (file): YAML error: {str(e).splitlines()[0]}") from None
         finally:
-            loader.dispose()
+            if loader is not None:
+                loader.dispose()
 
     def _build(self, loader: yaml.SafeLoader, node: yaml.Node, path: str) -> Any:
         self._values += 1
