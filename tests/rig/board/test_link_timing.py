@@ -267,7 +267,7 @@ DAMAGE = {
 }
 
 
-@pytest.mark.parametrize("damage", list(DAMAGE))
+@pytest.mark.parametrize("damage", list(DAMAGE), ids=[d.replace(" ", "-").replace(",", "") for d in DAMAGE])
 def test_a_damaged_answer_is_resent_once_the_line_is_quiet(damage, one_go):
     bad, reason, after, counts = DAMAGE[damage]
     retries = []
@@ -379,7 +379,8 @@ NAKS = [
 ]
 
 
-@pytest.mark.parametrize("call,answer,message,reason", NAKS, ids=[n[2] for n in NAKS])
+@pytest.mark.parametrize("call,answer,message,reason", NAKS,
+                         ids=[n[2].removeprefix("robot refused ").replace(": NAK ", "-") for n in NAKS])
 def test_a_refusal_is_final_and_says_what_was_refused(call, answer, message, reason, one_go):
     port, link = make_link(prompt(answer), one_go)
     with pytest.raises(NakError) as e:
@@ -497,7 +498,7 @@ def test_hello_gives_the_five_fields_in_order(one_go):
     (lambda link: link.ee_write(0x0200, b"xy"), b"\x00\x02\x02\x00", "EE_WRITE answer for 0x0200+2 is malformed"),
     (lambda link: link.ee_write(0x0200, b"xy"), b"\x01\x02\x02", "EE_WRITE answer for 0x0200+2 is malformed"),
     (lambda link: link.ee_write(0x0200, b"xy"), b"\x00\x02\x01", "EE_WRITE answer for 0x0200+2 is malformed"),
-], ids=lambda v: v if isinstance(v, str) else None)
+], ids=lambda v: v.split(" answer")[0].lower() if isinstance(v, str) else "")
 def test_a_malformed_answer_is_one_line_naming_it(call, result, message, one_go):
     port, link = make_link(prompt(lambda f: ack(f, result)), one_go)
     with pytest.raises(LinkError) as e:
