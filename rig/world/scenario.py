@@ -269,19 +269,14 @@ class _Section:
             raise self.doc.error(self.sub(key), f"{v} is outside {lo if lo is not None else '-inf'}..{hi if hi is not None else 'inf'}")
         return v
 
-    def num(self, key: str, default: Any = ..., lo: float | None = None, hi: float | None = None,
-            lo_open: bool = False, hi_open: bool = False) -> float:
+    def num(self, key: str, default: Any = ..., lo: float | None = None, hi: float | None = None) -> float:
         v = self.raw(key, default)
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise self.doc.error(self.sub(key), f"expected a number, got {v!r}")
         if not math.isfinite(v):
             raise self.doc.error(self.sub(key), f"expected a finite number, got {v!r}")
-        bad = (lo is not None and (v < lo or (lo_open and v == lo))) or \
-              (hi is not None and (v > hi or (hi_open and v == hi)))
-        if bad:
-            lb = "(" if lo_open else "["
-            hb = ")" if hi_open else "]"
-            raise self.doc.error(self.sub(key), f"{v} is outside {lb}{lo}, {hi}{hb}")
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            raise self.doc.error(self.sub(key), f"{v} is outside [{lo}, {hi}]")
         return float(v)
 
     def fixed(self, key: str, fmt: P.FixedFormat, default: Any = ..., min_raw: int = 0) -> float:
