@@ -222,10 +222,11 @@ class _Doc:
         return loader.construct_object(node, deep=True)
 
     def line(self, path: str) -> int:
+        """The line of the field at `path`, else of the nearest one above it the file has (1: none)."""
         while path:
             if path in self.marks:
                 return self.marks[path]
-            path = path.rsplit(".", 1)[0] if "." in path else (path.rsplit("[", 1)[0] if "[" in path else "")
+            path = path[:max(path.rfind("."), path.rfind("["), 0)]   # up one level: `a.b[2]` -> `a.b` -> `a`
         return 1
 
     def error(self, path: str, problem: str) -> ScenarioError:

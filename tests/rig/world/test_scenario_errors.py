@@ -591,3 +591,17 @@ def test_files(tmp_path):
     with pytest.raises(ScenarioError) as e:
         load_scenario(bad)
     assert str(e.value) == f"{bad}:12: learning.alpha: 2 is outside 0..0.996094, the range of {Q08}"
+
+
+def test_an_error_at_a_place_without_a_line_takes_its_nearest_fields():
+    """The dotted path of a field the file does not have (a default, a value inside a value) is placed at the
+    line of the nearest field above it that the file has: the same rule for the scenario and the sweep."""
+    from rig.world.scenario import _Doc
+
+    doc = _Doc("s.yaml", BASE)
+    assert doc.line("world.obstacles[0][5]") == 7 and doc.line("world.obstacles[3]") == 7
+    assert doc.line("run.battery.volts") == 23 and doc.line("run.battery.cycle_at_episodes[1]") == 25
+    assert doc.line("learning.simplified.alpha") == 10 and doc.line("world.moving[2].path") == 3
+    assert doc.line("robot") == 8 and doc.line("nothing.at.all") == 1 and doc.line("") == 1
+    assert str(doc.error("run.battery.volts", "x")) == "s.yaml:23: run.battery.volts: x"
+    assert str(doc.error("", "x")) == "s.yaml:1: (file): x"
