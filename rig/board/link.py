@@ -249,7 +249,7 @@ class RobotLink:
     def _flush_rx(self) -> None:
         """Report the bytes read since the last report as one piece (one log message per answer, not per
         read: the link reads a frame in two or three pieces)."""
-        if self._rx_pending and self.on_rx:
+        if self.on_rx:   # (the bytes are kept only for an on_rx; the caller flushes only when there are some)
             self.on_rx(self.now_ns(), bytes(self._rx_pending))
         self._rx_pending.clear()
 
@@ -395,7 +395,7 @@ class RobotLink:
                 damaged = damaged or "malformed frame"
             elif got is Wait.TRUNCATED:
                 damaged = damaged or "truncated frame"
-            elif got is Wait.QUIET and damaged:
+            else:   # Wait.QUIET: _poll waits for a quiet line only after damage
                 return damaged
 
     def wait_boot(self, timeout_s: float = BOOT_TIMEOUT_S, lost_ok: bool = False) -> P.Frame | None:

@@ -63,6 +63,7 @@ class TimedPort:
         self.incoming: list[tuple[int, int]] = []      # (arrival cycle, byte), in order
         self.writes: list[tuple[int, P.Frame]] = []    # (cycle, frame) of every frame written
         self._dec = P.FrameDecoder()
+        self.reads = 0                                 # read() calls
         if one_go:
             self.frames = OneGoReads(self)
 
@@ -91,6 +92,7 @@ class TimedPort:
         return bytes(b for _, b in got)
 
     def read(self, n: int) -> bytes:
+        self.reads += 1
         return self.take(n, self.now + cycles(self.timeout))
 
     def reset_input_buffer(self) -> None:
@@ -107,8 +109,10 @@ class OneGoReads:
 
     def __init__(self, port: TimedPort):
         self.port = port
+        self.calls = 0
 
     def read_frame(self, rule, deadline: int, rest: int) -> tuple[bytes, bool]:
+        self.calls += 1
         overhead, sof, length_at, largest = rule
         head = self.port.take(overhead, deadline)
         if len(head) < overhead or head[0] != sof or not 0 < head[length_at] <= largest:
@@ -338,11 +342,11 @@ def test_fifteen_malformed_frames_are_noise_sixteen_a_corrupt_stream(one_go):
 def test_a_valid_frame_restarts_the_count_of_malformed_ones(one_go):
     def board(f, n):
         stale = P.encode_frame(P.T_ACK, 200, bytes([f.type]))
-        return [(0.001, _bad_crc(ack(f)) * 10 + stale + _bad_crc(ack(f)) * 10 + ack(f))]
+        return [(0.001, _bad_crc(ack(f)) * 15 + stale + _bad_crc(ack(f)) * 15 + ack(f))]
 
     port, link = make_link(board, one_go)
     link.start()
-    assert link.counters.corrupt_frames == 20 and link.counters.stale_frames == 1
+    assert link.counters.corrupt_frames == 30 and link.counters.stale_frames == 1
 
 
 def test_malformed_frames_count_over_all_attempts_of_one_command(one_go):
@@ -709,3 +713,110 @@ def test_the_emulated_boards_url():
     assert emu_url("r.ihx", "my ee.bin", 7, 0.01, 5) == "emu://?image=r.ihx&eeprom=my%20ee.bin&seed=7&noise=0.01&noise_seed=5"
     assert emu_url("r.ihx", None, 7, 0.0, 5) == "emu://?image=r.ihx&seed=7"
     assert emu_url("r.ihx", None, 7, 0.25) == "emu://?image=r.ihx&seed=7&noise=0.25&noise_seed=0"
+
+
+def test_a_clean_emulated_line_is_read_a_frame_at_a_time():
+    """The emulated board's one-go read (Ability.FRAMES with its clock) replaces the two reads of a frame."""
+    port, link = make_link(prompt(good_answer), one_go=True)
+    link.hello()
+    link.stats()
+    assert port.frames.calls == 2 and port.reads == 0
+    port, link = make_link(prompt(good_answer), one_go=False)
+    link.hello()
+    assert port.reads == 2     # the header, then the rest
+
+
+def test_the_counters_add_up_over_commands(one_go):
+    def board(f, n):
+        if f.seq == 1:       # START: two answers echoing other types, then (resent) the good one
+            return [(0.001, P.encode_frame(P.T_ACK, f.seq, b"\x41"))] if n <= 2 else [(0.001, ack(f))]
+        if f.seq == 2:       # STOP (frames 4..6): the header alone, twice, then the good answer
+            return [(0.001, ack(f, b"\x01\x02")[:6])] if n <= 5 else [(0.001, ack(f))]
+        return []            # HELLO and SAVE: silence
+    port, link = make_link(board, one_go)
+    link.start()
+    link.stop()
+    for call in (link.hello, link.save):
+        with pytest.raises(LinkTimeout):
+            call()
+    c = link.counters
+    assert (c.commands, c.mismatched_frames, c.truncated_frames, c.retried_commands, c.failed_commands) == (4, 2, 2,
+                                                                                                         2, 2)
+    assert (c.resends, c.timeouts) == (2 + 2 + 3 + 3, 8)
+
+
+def test_wait_boot_counts_what_it_drops(one_go):
+    stale = [(0.1 * i, P.encode_frame(P.T_ACK, i, bytes([P.T_STOP]))) for i in (1, 2)]
+    port = _silent_then(stale + [(0.5, boot())])(one_go)
+    link = RobotLink(port)
+    link.wait_boot()
+    assert link.counters.stale_frames == 2
+    for i in (1, 2):
+        port.incoming = [(port.now + 1000 + k * BYTE, b) for k, b in enumerate(_bad_crc(boot()))]
+        assert link.wait_boot(0.5, lost_ok=True) is None
+        assert link.counters.lost_boots == i
+
+
+def test_a_corrupt_stream_while_waiting_for_boot(one_go):
+    port = _silent_then([(0.1, _bad_crc(boot()) * 15 + boot())])(one_go)
+    assert RobotLink(port).wait_boot().type == P.T_BOOT
+    port = _silent_then([(0.1, _bad_crc(boot()) * 16 + boot())])(one_go)
+    with pytest.raises(CorruptStream) as e:
+        RobotLink(port).wait_boot()
+    assert str(e.value) == "corrupt frame stream from the board during BOOT: CRC mismatch in frame type 0x80 seq 0"
+
+
+def test_a_frame_complete_in_the_deadlines_last_cycle_counts(one_go):
+    """Bytes that have arrived by the deadline count, to the machine cycle."""
+    deadline = cycles(0.5)
+    frame = boot()
+    port = _silent_then([])(one_go)
+    port.incoming = [(deadline - 6 + k, b) for k, b in enumerate(frame[:6])] + [(deadline, b) for b in frame[6:]]
+    assert RobotLink(port).wait_boot(0.5).type == P.T_BOOT
+    port = _silent_then([])(one_go)
+    port.incoming = [(deadline - 6 + k, b) for k, b in enumerate(frame[:6])] + [(deadline + 1, b) for b in frame[6:]]
+    with pytest.raises(LinkTimeout, match=r"\(6 byte\(s\) of an unfinished frame\)$"):
+        RobotLink(port).wait_boot(0.5)
+
+
+def test_addresses_are_unsigned_16_bits(one_go):
+    """EE_READ, Q_READ and EE_WRITE carry `addr u16`: the host sends and checks any 16-bit address (the robot
+    refuses one outside its EEPROM, NAK BAD_ARG)."""
+    port, link = make_link(prompt(good_answer), one_go)
+    assert link.ee_read(0x9000, 2) == b"\x00\x01" and port.writes[-1][1].payload == b"\x00\x90\x02"
+    assert link.q_read(0xFFF0, 1) == b"\xf0"
+    link.ee_write(0x8000, b"ab")
+    assert port.writes[-1][1].payload == b"\x00\x80ab"
+    port, link = make_link(prompt(lambda f: nak(f, P.NAK_BAD_ARG)), one_go)
+    with pytest.raises(NakError, match="^robot refused EE_READ: NAK BAD_ARG$"):
+        link.ee_read(0x8000, 1)
+
+
+def test_a_malformed_answer_to_a_later_piece_names_that_piece(one_go):
+    port, link = make_link(lambda f, n: [(0.001, good_answer(f) if n == 1 else ack(f, b"\x31\x02\x0a"))], one_go)
+    with pytest.raises(LinkError) as e:
+        link.ee_write(0x0200, bytes(60))
+    assert str(e.value) == "EE_WRITE answer for 0x0231+11 is malformed"
+    port, link = make_link(lambda f, n: [(0.001, good_answer(f) if n == 1 else ack(f, b"\x30\x01" + bytes(1)))],
+                           one_go)
+    with pytest.raises(LinkError) as e:
+        link.ee_read(0x0100, 50)
+    assert str(e.value) == "EE_READ answer for 0x0130+2 is malformed"
+
+
+def test_an_open_error_without_a_message_is_named_by_its_type(monkeypatch):
+    def refuse(*a, **kw):
+        raise OSError()
+
+    monkeypatch.setattr(serial, "serial_for_url", refuse)
+    with pytest.raises(LinkError) as e:
+        open_port("loop://", 57600)
+    assert str(e.value) == "cannot open loop://: OSError"
+
+    def refuse_in_lines(*a, **kw):
+        raise serial.SerialException("could not open port\nsecond line")
+
+    monkeypatch.setattr(serial, "serial_for_url", refuse_in_lines)
+    with pytest.raises(LinkError) as e:
+        open_port("loop://", 57600)
+    assert str(e.value) == "cannot open loop://: could not open port"
