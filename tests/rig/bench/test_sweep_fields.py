@@ -10,11 +10,11 @@ from rig.bench.sweep import parse_sweep
 from rig.world.scenario import ScenarioError
 
 ROOT = Path(__file__).resolve().parents[3]
-SWEEP = "scenarios: [../scenarios/paper-8x8-empty.yaml]\nmethods: [improved]\nseeds: [1, 2]\n"
+SWEEP = "scenarios: [paper-8x8-empty.yaml]\nmethods: [improved]\nseeds: [1, 2]\n"
 
 
 def parse(extra: str = ""):
-    return parse_sweep(SWEEP + extra, "x.yaml", ROOT / "bench")
+    return parse_sweep(SWEEP + extra, "x.yaml", ROOT / "scenarios")
 
 
 def test_timeout_default_and_limits():
