@@ -820,3 +820,17 @@ def test_an_open_error_without_a_message_is_named_by_its_type(monkeypatch):
     with pytest.raises(LinkError) as e:
         open_port("loop://", 57600)
     assert str(e.value) == "cannot open loop://: could not open port"
+
+
+def test_open_port_opens_the_emulated_board_running_and_powered(tmp_path):
+    """emu:// (docs/emulator.md): the board of an image runs as soon as the port opens (RST de-asserted, power
+    on). The image is one instruction, SJMP to itself (0x80 0xFE), at address 0."""
+    image = tmp_path / "spin.ihx"
+    image.write_text(":0200000080FE80\n:00000001FF\n")
+    port = open_port(emu_url(image, None, 1), 9600)
+    try:
+        assert port.is_open and port.dtr is False and port.rts is True and port.baudrate == 9600
+        port.timeout = 0.25
+        assert port.read(1) == b"" and port.probe.cycles >= cycles(0.25)
+    finally:
+        port.close()

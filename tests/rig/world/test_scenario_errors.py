@@ -605,3 +605,11 @@ def test_an_error_at_a_place_without_a_line_takes_its_nearest_fields():
     assert doc.line("robot") == 8 and doc.line("nothing.at.all") == 1 and doc.line("") == 1
     assert str(doc.error("run.battery.volts", "x")) == "s.yaml:23: run.battery.volts: x"
     assert str(doc.error("", "x")) == "s.yaml:1: (file): x"
+
+
+def test_the_scenarios_digest_is_that_of_its_bytes(tmp_path):
+    import hashlib
+
+    f = tmp_path / "d.yaml"
+    f.write_text(edit({2: "description: déjà vu"}), encoding="utf-8")
+    assert load_scenario(f).sha256 == hashlib.sha256(f.read_bytes()).hexdigest()
