@@ -460,7 +460,7 @@ def _learning_params(s: _Section, methods: tuple[str, ...], required: bool) -> d
 
 
 def _run(doc: _Doc, s: _Section, world: WorldSpec) -> RunSpec:
-    shortest = world.make().shortest_path_length() or 1
+    shortest = world.make().shortest_path_length()   # not None: _world refused an unreachable goal
     b = s.section("battery", BATTERY, required=False)
     cycles = b.raw("cycle_at_episodes", [])
     episodes = s.int("episodes", lo=1, hi=100_000)
@@ -561,4 +561,4 @@ def read_source(p: Path, what: str, error: type[Exception] = ScenarioError) -> s
 
 def load_scenario(path: str | Path) -> Scenario:
     p = Path(path)
-    return parse_scenario(read_source(p, "scenario"), str(p), p.parent)
+    return parse_scenario(read_source(p, "scenario"), str(p))   # relative paths: from the file's directory

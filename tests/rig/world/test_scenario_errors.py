@@ -605,6 +605,9 @@ def test_an_error_at_a_place_without_a_line_takes_its_nearest_fields():
     assert doc.line("robot") == 8 and doc.line("nothing.at.all") == 1 and doc.line("") == 1
     assert str(doc.error("run.battery.volts", "x")) == "s.yaml:23: run.battery.volts: x"
     assert str(doc.error("", "x")) == "s.yaml:1: (file): x"
+    assert doc.line("robotic") == 1 and doc.line("run.battery.capacityx") == 23    # a name is not its prefix's
+    items = _Doc("s.yaml", edit({7: "  obstacles:\n    - [1, 1]\n    - [0, 2]"}))
+    assert items.line("world.obstacles[1][5]") == 9 and items.line("world.obstacles[1]") == 9
 
 
 def test_the_scenarios_digest_is_that_of_its_bytes(tmp_path):
