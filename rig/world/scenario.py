@@ -261,13 +261,14 @@ class _Section:
         return self.value[key]
 
     def int(self, key: str, default: Any = ..., lo: int | None = None, hi: int | None = None) -> int:
+        """An integer field, in lo..hi when given (the bounds come as a pair)."""
         v = self.raw(key, default)
         if v is None and default is None:
             return None  # type: ignore[return-value]
         if isinstance(v, bool) or not isinstance(v, int):
             raise self.doc.error(self.sub(key), f"expected an integer, got {v!r}")
-        if (lo is not None and v < lo) or (hi is not None and v > hi):
-            raise self.doc.error(self.sub(key), f"{v} is outside {lo if lo is not None else '-inf'}..{hi if hi is not None else 'inf'}")
+        if lo is not None and not lo <= v <= hi:
+            raise self.doc.error(self.sub(key), f"{v} is outside {lo}..{hi}")
         return v
 
     def num(self, key: str, default: Any = ..., lo: float | None = None, hi: float | None = None) -> float:
@@ -276,7 +277,7 @@ class _Section:
             raise self.doc.error(self.sub(key), f"expected a number, got {v!r}")
         if not math.isfinite(v):
             raise self.doc.error(self.sub(key), f"expected a finite number, got {v!r}")
-        if (lo is not None and v < lo) or (hi is not None and v > hi):
+        if lo is not None and not lo <= v <= hi:   # the bounds come as a pair
             raise self.doc.error(self.sub(key), f"{v} is outside [{lo}, {hi}]")
         return float(v)
 
@@ -337,7 +338,7 @@ EXPECT = ("converged_within", "eval_path", "eval_no_collisions", "eeprom_stats_m
 
 def _world(doc: _Doc, s: _Section) -> WorldSpec:
     start = goal = None
-    obstacles: list[Cell] = []
+    obstacles: list[Cell]   # from the map or the obstacles field
     if s.has("map"):
         if s.has("size") or s.has("obstacles"):
             raise doc.error(s.sub("map"), "give either map or size + obstacles, not both")
