@@ -202,7 +202,7 @@ class _Doc:
     def _build(self, loader: yaml.SafeLoader, node: yaml.Node, path: str) -> Any:
         self._values += 1
         if self._values > MAX_VALUES:
-            raise ScenarioError(f"{self.filename}:{node.start_mark.line + 1}: {path or '(file)'}: more than "
+            raise ScenarioError(f"{self.filename}:{node.start_mark.line + 1}: {path}: more than "   # never the root
                                 f"{MAX_VALUES} values (aliases expanded): not a scenario")
         self.marks[path] = node.start_mark.line + 1
         if isinstance(node, yaml.MappingNode):
@@ -219,7 +219,7 @@ class _Doc:
             return out
         if isinstance(node, yaml.SequenceNode):
             return [self._build(loader, v, f"{path}[{i}]") for i, v in enumerate(node.value)]
-        return loader.construct_object(node, deep=True)
+        return loader.construct_object(node)   # a scalar
 
     def line(self, path: str) -> int:
         """The line of the field at `path`, else of the nearest one above it the file has (1: none)."""

@@ -95,6 +95,8 @@ BAD = [
      "s.yaml:29: wrold: unknown field (known: name, description, world, robot, learning, run, expect)"),
     ("a key that is not a name", {7: "  obstacles: [[1, 1]]\n  7: x"}, "s.yaml:8: world.7: keys must be names"),
     ("a top key that is not a name", {1: "name: tiny\n3: x"}, "s.yaml:2: 3: keys must be names"),
+    ("a key that is a list", {7: "  obstacles: [[1, 1]]\n  ? [a, b]\n  : 1"},
+     "s.yaml:8: world.['a', 'b']: keys must be names"),
     ("duplicate field", {13: "  gamma: 0.9\n  gamma: 0.8"}, "s.yaml:14: learning.gamma: duplicate field"),
     ("world missing", {3: DROP, 4: DROP, 5: DROP, 6: DROP, 7: DROP}, "s.yaml:1: (file): missing field 'world'"),
     ("name with a slash", {1: "name: a/b"}, "s.yaml:1: name: 'a/b' cannot name a log file"),
@@ -182,6 +184,8 @@ BAD = [
      "s.yaml:8: world.moving[0]: expected a mapping of fields (path, period_steps, mode)"),
     ("moving obstacle unknown field", {7: "  obstacles: [[1, 1]]\n  moving:\n    - path: [[2, 2]]\n      speed: 2"},
      "s.yaml:10: world.moving[0].speed: unknown field (known: path, period_steps, mode)"),
+    ("moving obstacle empty", {7: "  obstacles: [[1, 1]]\n  moving:\n    -"},
+     "s.yaml:9: world.moving[0]: expected a mapping of fields (path, period_steps, mode)"),
     ("moving path missing", {7: "  obstacles: [[1, 1]]\n  moving:\n    - mode: loop"},
      "s.yaml:9: world.moving[0]: missing field 'path'"),
     ("moving path empty", {7: "  obstacles: [[1, 1]]\n  moving:\n    - path: []"},
@@ -416,6 +420,16 @@ def test_the_size_bound_counts_bytes():
     assert error_of(wide) == "s.yaml:1: (file): the scenario is larger than 262144 bytes"
 
 
+def test_nesting_counts_the_depth_not_the_collections_before():
+    """A collection that ended no longer counts: [[], <31 nested>] is 33 levels with the document's mapping
+    and the description's list; [[], <30 nested>] is 32."""
+    assert parse(edit({2: "description:\n  [[], " + "[" * 30 + "]" * 30 + "]"})).name == "tiny"
+    assert error_of(edit({2: "description:\n  [[], " + "[" * 31 + "]" * 31 + "]"})) == (
+        "s.yaml:3: (file): collections nested deeper than 32 levels")
+    many = "description: [" + ", ".join(["[[]]"] * 40) + "]"     # 40 siblings, each 2 deep: 4 levels in all
+    assert parse(edit({2: many})).name == "tiny"
+
+
 def test_nesting_is_bounded_at_32_levels():
     deep = {2: "description:\n  " + "[" * 31 + "]" * 31}     # 32 collections with the document's mapping
     assert parse(edit(deep)).description.startswith("[[[")
@@ -616,3 +630,15 @@ def test_the_scenarios_digest_is_that_of_its_bytes(tmp_path):
     f = tmp_path / "d.yaml"
     f.write_text(edit({2: "description: déjà vu"}), encoding="utf-8")
     assert load_scenario(f).sha256 == hashlib.sha256(f.read_bytes()).hexdigest()
+
+
+def test_a_name_is_any_file_name_without_a_separator_or_a_leading_dot():
+    for name in ("X-ray", "tiny.v2", "a b", "XX"):
+        assert parse(edit({1: f"name: {name}"})).name == name
+
+
+def test_text_without_a_file_name_is_named_scenario():
+    with pytest.raises(ScenarioError) as e:
+        parse_scenario(edit({12: "  alpha: 2"}))
+    assert str(e.value) == f"<scenario>:12: learning.alpha: 2 is outside 0..0.996094, the range of {Q08}"
+    assert parse_scenario(edit({1: DROP})).name == "<scenario>"
