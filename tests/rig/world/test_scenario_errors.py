@@ -400,6 +400,9 @@ def test_yaml_syntax_errors_give_the_line_of_the_problem():
     assert error_of(edit({13: "  gamma: [0.9"})) == "s.yaml:14: (file): YAML syntax: expected ',' or ']', but got ':'"
     assert error_of(edit({20: "  episodes: 20\n\tstep_limit: 3"})) == (
         "s.yaml:21: (file): YAML syntax: found character '\\t' that cannot start any token")
+    # problems without a context
+    assert error_of(edit({13: "  gamma: 0.9: 1"})) == "s.yaml:13: (file): YAML syntax: mapping values are not allowed here"
+    assert error_of(edit({12: "  alpha: *a"})) == "s.yaml:12: (file): YAML syntax: found undefined alias 'a'"
     # two documents: the problem is where the second one starts (its '---', line 2), not the first one's start
     assert error_of("a: 1\n---\nb: 2\n") == "s.yaml:2: (file): YAML syntax: but found another document"
 
