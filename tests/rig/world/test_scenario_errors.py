@@ -107,6 +107,8 @@ BAD = [
     # -- world, size + obstacles --
     ("world not a mapping", {3: "world: 5", 4: DROP, 5: DROP, 6: DROP, 7: DROP},
      f"s.yaml:3: world: expected a mapping of fields ({WORLD_FIELDS})"),
+    ("world empty", {3: "world:", 4: DROP, 5: DROP, 6: DROP, 7: DROP},
+     f"s.yaml:3: world: expected a mapping of fields ({WORLD_FIELDS})"),
     ("world unknown field", {7: "  obstacles: [[1, 1]]\n  walls: []"},
      f"s.yaml:8: world.walls: unknown field (known: {WORLD_FIELDS})"),
     ("size missing", {4: DROP}, "s.yaml:3: world: missing field 'size'"),
