@@ -181,8 +181,9 @@ class _Doc:
         self.marks: dict[str, int] = {}
         self._values = 0
         _check_shape(filename, text)
-        loader = yaml.SafeLoader(text)
+        loader = None
         try:
+            loader = yaml.SafeLoader(text)   # its reader refuses control characters here (a ReaderError)
             node = loader.get_single_node()
             if node is None:
                 raise ScenarioError(f"{filename}:1: (file): the scenario is empty")
@@ -195,12 +196,13 @@ class _Doc:
         except yaml.YAMLError as e:
             raise ScenarioError(f"{filename}:1: (file): YAML error: {str(e).splitlines()[0]}") from None
         finally:
-            loader.dispose()
+            if loader is not None:
+                loader.dispose()
 
     def _build(self, loader: yaml.SafeLoader, node: yaml.Node, path: str) -> Any:
         self._values += 1
         if self._values > MAX_VALUES:
-            raise ScenarioError(f"{self.filename}:{node.start_mark.line + 1}: {path or '(file)'}: more than "
+            raise ScenarioError(f"{self.filename}:{node.start_mark.line + 1}: {path}: more than "   # never the root
                                 f"{MAX_VALUES} values (aliases expanded): not a scenario")
         self.marks[path] = node.start_mark.line + 1
         if isinstance(node, yaml.MappingNode):
@@ -217,13 +219,14 @@ class _Doc:
             return out
         if isinstance(node, yaml.SequenceNode):
             return [self._build(loader, v, f"{path}[{i}]") for i, v in enumerate(node.value)]
-        return loader.construct_object(node, deep=True)
+        return loader.construct_object(node)   # a scalar
 
     def line(self, path: str) -> int:
+        """The line of the field at `path`, else of the nearest one above it the file has (1: none)."""
         while path:
             if path in self.marks:
                 return self.marks[path]
-            path = path.rsplit(".", 1)[0] if "." in path else (path.rsplit("[", 1)[0] if "[" in path else "")
+            path = path[:max(path.rfind("."), path.rfind("["), 0)]   # up one level: `a.b[2]` -> `a.b` -> `a`
         return 1
 
     def error(self, path: str, problem: str) -> ScenarioError:
@@ -258,28 +261,24 @@ class _Section:
         return self.value[key]
 
     def int(self, key: str, default: Any = ..., lo: int | None = None, hi: int | None = None) -> int:
+        """An integer field, in lo..hi when given (the bounds come as a pair)."""
         v = self.raw(key, default)
         if v is None and default is None:
             return None  # type: ignore[return-value]
         if isinstance(v, bool) or not isinstance(v, int):
             raise self.doc.error(self.sub(key), f"expected an integer, got {v!r}")
-        if (lo is not None and v < lo) or (hi is not None and v > hi):
-            raise self.doc.error(self.sub(key), f"{v} is outside {lo if lo is not None else '-inf'}..{hi if hi is not None else 'inf'}")
+        if lo is not None and not lo <= v <= hi:
+            raise self.doc.error(self.sub(key), f"{v} is outside {lo}..{hi}")
         return v
 
-    def num(self, key: str, default: Any = ..., lo: float | None = None, hi: float | None = None,
-            lo_open: bool = False, hi_open: bool = False) -> float:
+    def num(self, key: str, default: Any = ..., lo: float | None = None, hi: float | None = None) -> float:
         v = self.raw(key, default)
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise self.doc.error(self.sub(key), f"expected a number, got {v!r}")
         if not math.isfinite(v):
             raise self.doc.error(self.sub(key), f"expected a finite number, got {v!r}")
-        bad = (lo is not None and (v < lo or (lo_open and v == lo))) or \
-              (hi is not None and (v > hi or (hi_open and v == hi)))
-        if bad:
-            lb = "(" if lo_open else "["
-            hb = ")" if hi_open else "]"
-            raise self.doc.error(self.sub(key), f"{v} is outside {lb}{lo}, {hi}{hb}")
+        if lo is not None and not lo <= v <= hi:   # the bounds come as a pair
+            raise self.doc.error(self.sub(key), f"{v} is outside [{lo}, {hi}]")
         return float(v)
 
     def fixed(self, key: str, fmt: P.FixedFormat, default: Any = ..., min_raw: int = 0) -> float:
@@ -339,7 +338,7 @@ EXPECT = ("converged_within", "eval_path", "eval_no_collisions", "eeprom_stats_m
 
 def _world(doc: _Doc, s: _Section) -> WorldSpec:
     start = goal = None
-    obstacles: list[Cell] = []
+    obstacles: list[Cell]   # from the map or the obstacles field
     if s.has("map"):
         if s.has("size") or s.has("obstacles"):
             raise doc.error(s.sub("map"), "give either map or size + obstacles, not both")
@@ -462,7 +461,7 @@ def _learning_params(s: _Section, methods: tuple[str, ...], required: bool) -> d
 
 
 def _run(doc: _Doc, s: _Section, world: WorldSpec) -> RunSpec:
-    shortest = world.make().shortest_path_length() or 1
+    shortest = world.make().shortest_path_length()   # not None: _world refused an unreachable goal
     b = s.section("battery", BATTERY, required=False)
     cycles = b.raw("cycle_at_episodes", [])
     episodes = s.int("episodes", lo=1, hi=100_000)
@@ -563,4 +562,4 @@ def read_source(p: Path, what: str, error: type[Exception] = ScenarioError) -> s
 
 def load_scenario(path: str | Path) -> Scenario:
     p = Path(path)
-    return parse_scenario(read_source(p, "scenario"), str(p), p.parent)
+    return parse_scenario(read_source(p, "scenario"), str(p))   # relative paths: from the file's directory
