@@ -379,7 +379,10 @@ def compiled_uart_9600(tmp_path_factory):
 # A known departure (tests/support/known_failures.py), held exactly where it is
 # ----------------------------------------------------------------------------------------------
 
-JBC_TI_POINTS = (10_000, 30_000, 34_924, 34_925)   # uCsim steps: before the departure and at it
+# uCsim steps: the departure of issue 21 item 6 was at 34925 (cycle 69649: the JBC found TI a turn early, then
+# timer 2 came an instruction late), until JBC read in its first cycle and the ucsim profile took interrupts in
+# vector order; and points after it to the end of the bytes
+JBC_TI_POINTS = (10_000, 30_000, 34_924, 34_925, 34_930, 50_000, 80_000)
 
 
 @needs_ucsim
