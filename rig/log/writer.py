@@ -164,6 +164,7 @@ class LogWriter:
         If deriving one fails, the columns end with that message (as when each was added at once)."""
         out_ids, out_times, out_payloads = columns
         done = 0  # the batch's messages copied to the columns so far
+        i = -1    # the mirrored message being derived
         derive, topics, fx_ids, mirrored = self._mirror.derive, self._topics, self._fx_ids, self._mirrored_ids
         try:
             for i in [i for i, cid in enumerate(channel_ids) if cid in mirrored]:
@@ -179,8 +180,8 @@ class LogWriter:
                     out_ids.append(fx_ids[fx_topic])
                     out_times.append(t)
                     out_payloads.append(fx_payload)
-        except Exception:
-            end = i + 1
+        except BaseException:  # a Ctrl-C or a signal too (rig/cli/signals.py): the log keeps what was given
+            end = max(i + 1, done)
             raise
         else:
             end = len(payloads)

@@ -9,6 +9,7 @@ import io
 import json
 import random
 import shutil
+import signal
 import struct
 import subprocess
 import zlib
@@ -25,6 +26,7 @@ from rig.log import foxglove_mirror as FX
 from rig.log.mcap_writer import MAGIC, McapWriter
 
 JS = Path(__file__).resolve().parents[2] / "js"
+GOLDEN = Path(__file__).resolve().parents[3] / "logs" / "golden" / "moving-obstacle.mcap"
 needs_mcap_core = pytest.mark.skipif(shutil.which("node") is None or not (JS / "node_modules" / "@mcap" / "core").is_dir(),
                                      reason="node or @mcap/core missing (npm ci --prefix tests/js)")
 
@@ -232,3 +234,37 @@ def test_mcap_core_reads_a_file_with_many_chunks(tmp_path):
     assert d["statistics"]["chunkCount"] > 10
     assert d["streamed"]["Message"] == len(d["messages"])  # the stream reader expands every chunk
     assert len(d["messages"]) == sum(1 for it in _content() if it[0] == "msg")
+
+
+def test_a_signal_while_the_mirror_derives_keeps_every_message_given_before_it(tmp_path):
+    """A Ctrl-C or SIGTERM (rig/cli/signals.py's Interrupted, a KeyboardInterrupt) raised while a batch's
+    Foxglove messages are derived: it reaches the caller unchanged, and the log holds every qrobot message up
+    to the one being mirrored, as when each message was written at once (before, the batch's clean-up
+    itself failed with an UnboundLocalError and the run exited 1 instead of 129/143)."""
+    from rig.cli.signals import Interrupted
+
+    given = L.read_log(GOLDEN).messages[:300]
+    whole = tmp_path / "whole.mcap"
+    with L.LogWriter(whole) as w:
+        for m in given:
+            w.message(m.topic, m.log_time, m.data)
+    cut = tmp_path / "cut.mcap"
+    w = L.LogWriter(cut)
+    derive, calls = w._mirror.derive, []
+
+    def interrupted_on_the_40th(topic, t_ns, data):
+        calls.append(topic)
+        if len(calls) == 40:
+            raise Interrupted(signal.SIGTERM)
+        return derive(topic, t_ns, data)
+
+    w._mirror.derive = interrupted_on_the_40th
+    with pytest.raises(Interrupted):
+        for m in given:
+            w.message(m.topic, m.log_time, m.data)
+        w.flush()
+    w.close()
+    kept = [(m.topic, m.log_time, m.data) for m in L.read_log(cut).messages]
+    mirrored = [i for i, m in enumerate(given) if m.topic in FX.FoxgloveMirror(0).topics]
+    assert kept == [(m.topic, m.log_time, m.data) for m in given[:mirrored[39] + 1]]
+    assert len(L.read_log(whole).messages) == len(given)
