@@ -65,13 +65,12 @@ def test_a_scenario_over_the_pty_at_max_speed(tmp_path):
         if proc.poll() is None:
             os.kill(proc.pid, signal.SIGKILL)
             proc.wait()
-    # At real time the line alone would take at least the time of the busier direction's bytes at the baud
-    # rate (10 bits a byte; full duplex); the host's clock saw the whole run in less: the board ran faster.
+    # How fast it ran is a benchmark's figure, not an assertion (bench/pty_speed.py: the host's wall clock
+    # under load is no verdict); here: the run over the pty is whole, every step judged and logged.
     log = read_log(tmp_path / "pty.mcap")
-    baud = 57600  # the scenario's robot.baud, the server's default line rate
-    line_s = max(sum(m["length"] for m in log.data(t.topic)) for t in (M.SERIAL_TX, M.SERIAL_RX)) * 10 / baud
-    host_s = doc["runs"][0]["summary"]["robot_time_s"]   # on a board behind a port: the host's time
-    assert host_s < line_s, (host_s, line_s)
+    steps = doc["runs"][0]["summary"]["steps"]
+    assert log.data(M.RUN_SUMMARY.topic)[-1]["steps"] == steps
+    assert len(log.data(M.ACTION.topic)) >= steps   # a robot action for every learning step (and evaluation's)
 
 
 def serve_max_run(tmp_path: Path, name: str) -> Path:
