@@ -24,6 +24,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+# what `rig run` does before the first frame, in a fresh interpreter: written once, in bench/rig_speed.py
+from bench.rig_speed import STARTUP_CODE  # noqa: E402
 from emulator import native  # noqa: E402
 from emulator.core import Core  # noqa: E402
 from emulator.hexfile import load_image  # noqa: E402
@@ -33,19 +35,6 @@ from rig.world.scenario import load_scenario  # noqa: E402
 FIRMWARE = ROOT / "firmware" / "robot.ihx"
 DEFAULT_SCENARIO = ROOT / "scenarios" / "paper-10x10-four-obstacles.yaml"
 TARGETS = {"compile_s": 20.0, "loop_cpu_s": 0.5, "first_frame_s": 0.5}
-STARTUP_CODE = """
-import time
-t0 = time.perf_counter()
-from rig import cli
-cli.build_parser()
-from rig.board.connection import Connection
-from rig.board.link import emu_url
-from rig.world.scenario import load_scenario
-sc = load_scenario({scenario!r})
-board = Connection(emu_url(sc.robot.firmware, None, sc.learning.seed), sc.robot.baud, "rts", None)
-assert board.first_boot() is not None
-print(time.perf_counter() - t0, time.process_time())
-"""
 
 
 def translate_and_compile() -> tuple[float, float, dict]:
