@@ -114,6 +114,9 @@ def cmd_run(args) -> int:
                           Path(args.eeprom) if args.eeprom else None, args.force)
     except OutputError as e:
         raise UsageError(f"rig run: {e}") from None
+    # the PNGs are drawn by a child forked now, before any sink's threads: matplotlib's import and first figure
+    # (0.7 s of the 10x10 run's 1.6 s) overlap the run on the other core, the same bytes (rig/view/plots.py)
+    plotter = importlib.import_module("rig.view.plots").BackgroundPlotter() if not args.no_log else None
     live = ()
     if args.live:
         if args.no_log:
@@ -122,13 +125,15 @@ def cmd_run(args) -> int:
         live = (open_live(args.live),)
         print(f"live: {live[0].where}", flush=True)
     try:
-        return _run_methods(args, sc, out, live)
+        return _run_methods(args, sc, out, live, plotter)
     finally:
         for sink in live:
             sink.close()
+        if plotter is not None:
+            plotter.close()
 
 
-def _run_methods(args, sc, out: Path, live: tuple) -> int:
+def _run_methods(args, sc, out: Path, live: tuple, plotter) -> int:
     """Each method's run, its files, then the tables (or the JSON document) and the exit code."""
     from rich.console import Console
 
@@ -139,9 +144,9 @@ def _run_methods(args, sc, out: Path, live: tuple) -> int:
         res, reporter = _run_method(args, sc, method, out, comparison, console, live)
         results.append(res)
         curves.append(reporter.curves)
-        _run_outputs(args, sc, res, reporter, comparison, console)
+        _run_outputs(args, sc, res, reporter, comparison, console, plotter)
     if comparison and all(r.log_path is not None for r in results):
-        _comparison_plot(sc, results, curves, out, console)
+        _comparison_plot(sc, results, curves, out, console, plotter)
     if args.json:
         print(run_json(sc.name, results), flush=True)
     else:
@@ -185,8 +190,9 @@ def _run_method(args, sc, method: str, out: Path, comparison: bool, console, liv
             raise UsageError(f"rig run: {e}") from None
 
 
-def _run_outputs(args, sc, res, reporter: RichReporter, comparison: bool, console) -> None:
-    """The rerun recording (--rrd) and the PNG next to the log, named in the run's summary."""
+def _run_outputs(args, sc, res, reporter: RichReporter, comparison: bool, console, plotter) -> None:
+    """The rerun recording (--rrd) and the PNG next to the log (drawn by `plotter`, a BackgroundPlotter),
+    named in the run's summary."""
     from rig.files.outputs import write_failure
     from rig.view.rerun_view import (  # (its numpy is loaded already: the emulator's)
         ViewError,
@@ -206,18 +212,18 @@ def _run_outputs(args, sc, res, reporter: RichReporter, comparison: bool, consol
         res.summary["rrd"] = str(rrd)
     if res.log_path is not None:  # the PNG next to each log (rig/view/plots.py), from the run's messages
         try:
-            res.summary["png"] = str(plots.plot_curves(reporter.curves.curves(res.log_path, sc.name, res.method),
-                                                       plots.png_path_for(res.log_path)))
+            res.summary["png"] = str(plotter.plot_curves(reporter.curves.curves(res.log_path, sc.name, res.method),
+                                                         plots.png_path_for(res.log_path)))
         except (plots.PlotError, OSError) as e:
             console.print(f"[yellow]no plot: {write_failure(e)}[/yellow]")
 
 
-def _comparison_plot(sc, results: list, curves: list, out: Path, console) -> None:
+def _comparison_plot(sc, results: list, curves: list, out: Path, console, plotter) -> None:
     from rig.files.outputs import write_failure
 
     plots = importlib.import_module("rig.view.plots")
     try:
-        comparison_png = plots.plot_comparison_curves(
+        comparison_png = plotter.plot_comparison_curves(
             [c.curves(r.log_path, sc.name, r.method) for c, r in zip(curves, results, strict=True)],
             out.with_name(f"{out.stem}-comparison.png"))
     except (plots.PlotError, OSError) as e:

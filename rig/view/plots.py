@@ -16,6 +16,11 @@ from rig.log import channels as M
 
 FIG_SIZE_IN = (8.0, 9.0)  # one log and a comparison alike
 DPI = 100
+# Margins (fractions of the figure) instead of matplotlib's constrained layout, which measured every artist's
+# extent, in several passes, at each draw: 0.2 s of the 0.45 s a PNG of the 10x10 run took. The left one is
+# fitted to the y axes' tick labels and labels (_fit_left_margin), the others hold texts of fixed height.
+FIG_MARGINS = {"left": 0.1, "right": 0.985, "top": 0.965, "bottom": 0.055, "hspace": 0.08}
+MARGIN_PAD_PX = 6   # between the widest y axis's texts and the figure's left edge
 PNG_METADATA = {"Software": None}  # no matplotlib version in the file: the same log gives the same bytes
 METHOD_COLORS = {"simplified": "tab:orange", "improved": "tab:blue"}
 DEFAULT_COLOR = "tab:gray"
@@ -126,7 +131,10 @@ def _figure():
     import matplotlib
     matplotlib.use("Agg", force=True)
     from matplotlib.figure import Figure
-    fig = Figure(figsize=FIG_SIZE_IN, dpi=DPI, layout="constrained")
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    fig = Figure(figsize=FIG_SIZE_IN, dpi=DPI)
+    FigureCanvasAgg(fig)   # its renderer measures the y axes' texts (_fit_left_margin)
+    fig.subplots_adjust(**FIG_MARGINS)
     return fig, fig.subplots(3, 1, sharex=True)
 
 
@@ -165,11 +173,22 @@ def _finish(fig, axes, title: str, shortest: int | None, png_path: str | os.Path
     for ax in axes:
         ax.grid(True, alpha=0.3)
         ax.legend(loc="upper right", fontsize=8)
+    _fit_left_margin(fig, axes)
     out = Path(png_path)
     tmp = out.with_name(out.name + ".partial")
     fig.savefig(tmp, format="png", metadata=PNG_METADATA)
     os.replace(tmp, out)
     return out
+
+
+def _fit_left_margin(fig, axes) -> None:
+    """Room on the left for the widest y axis (tick labels and label: their bounding box alone, measured once,
+    where constrained layout measured every artist at each draw); what reaches past the axes' left edge does
+    not change when the axes move sideways."""
+    renderer = fig.canvas.get_renderer()
+    width_px = fig.bbox.width
+    overhang = max(ax.get_window_extent(renderer).x0 - ax.yaxis.get_tightbbox(renderer).x0 for ax in axes)
+    fig.subplots_adjust(left=(overhang + MARGIN_PAD_PX) / width_px)
 
 
 def plot_log(mcap_path: str | os.PathLike, png_path: str | os.PathLike) -> Path:
@@ -213,8 +232,8 @@ def plot_comparison_curves(curves: list[Curves], png_path: str | os.PathLike) ->
 
 class BackgroundPlotter:
     """Draws the PNGs in a forked child process. Started before a run, the child imports matplotlib and
-    makes a figure (0.74 s of the 1.27 s a PNG of the 10x10 run took in process) on the other core while the
-    run goes on; when the run ends the curves are sent to it and the
+    makes a figure (about 0.7 s, more than the 10x10 run's 0.3 s draw) on the other core while the
+    run goes on, at the run's priority (the command ends when both are done); when the run ends the curves are sent to it and the
     command waits for the PNG, which is then drawn by the code plot_curves runs in process, so its bytes are
     the same. Without fork (or when the child is gone) the PNG is drawn in process."""
 
@@ -290,7 +309,6 @@ def _plotter_child(jobs_fd: int, results_fd: int) -> None:
     code = 0
     try:
         signal.signal(signal.SIGINT, signal.SIG_DFL)  # Ctrl-C: the parent draws no PNG anyway
-        os.nice(5)  # the run (the user's wait) first
         _figure()  # the warm-up: matplotlib imported, a figure made (0.74 s of the 1.27 s a PNG took in
         # process; drawing a figure first as well did not make the next one faster: 0.53 s against 0.51)
         with os.fdopen(jobs_fd, "rb") as jobs, os.fdopen(results_fd, "wb") as results:
