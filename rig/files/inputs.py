@@ -44,17 +44,23 @@ def _why(e: OSError) -> str:
     return e.strerror or type(e).__name__
 
 
+def _a(what: str) -> str:
+    """`what` with its indefinite article: "a scenario file", "an EEPROM image"."""
+    return f"{'an' if what[:1].lower() in 'aeiou' else 'a'} {what}"
+
+
 def read_bounded(path: Path, what: str, bound: int) -> bytes:
-    """The bytes of path, refused when there are more than bound (read: at most bound + 1 bytes)."""
+    """The bytes of path, refused when there are more than bound (read: at most bound + 1 bytes). `what`
+    names the kind of file without an article ("scenario file")."""
     try:
         with open(path, "rb") as f:
             if stat.S_ISDIR(os.fstat(f.fileno()).st_mode):
-                raise InputError(path, f"is a directory, not {what}")
+                raise InputError(path, f"is a directory, not {_a(what)}")
             data = f.read(bound + 1)
     except FileNotFoundError:
         raise InputError(path, f"no such {what}") from None
     except IsADirectoryError:
-        raise InputError(path, f"is a directory, not {what}") from None
+        raise InputError(path, f"is a directory, not {_a(what)}") from None
     except OSError as e:
         raise InputError(path, f"cannot read the {what}: {_why(e)}") from None
     if len(data) > bound:

@@ -598,7 +598,7 @@ def test_files(tmp_path):
     assert str(e.value) == f"{tmp_path / 'nope.yaml'}:1: (file): no such scenario file"
     with pytest.raises(ScenarioError) as e:
         load_scenario(tmp_path / "sub")
-    assert str(e.value) == f"{tmp_path / 'sub'}:1: (file): is a directory, not scenario file"
+    assert str(e.value) == f"{tmp_path / 'sub'}:1: (file): is a directory, not a scenario file"
     binary = tmp_path / "b.yaml"
     binary.write_bytes(b"\xffname: x\n")
     with pytest.raises(ScenarioError) as e:
