@@ -42,11 +42,12 @@ import tempfile
 import textwrap
 import types
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 
 from emulator import cpu
-from emulator.cpustate import FIELD_INDEX
+from emulator.cpustate import FIELD_INDEX, STATE_DTYPE
 from emulator.engines import DEFAULT_ENGINE, ENGINE_ENV, ENGINES, add_engine_option, default_engine  # noqa: F401 (the names' home is emulator/engines.py)
 from emulator.jit import compiled
 from emulator.opcodes import TABLE, H, operand_offsets
@@ -64,7 +65,6 @@ ARRAYS = {"code": ("uint8_t", 0, False), "iram": ("uint8_t", 0, True), "sfr": ("
           "watch": ("uint8_t", 4, False), "rxq": ("int64_t", 2, False), "rxq_bit": ("double", 0, False),
           "txq": ("int64_t", 3, True)}
 SIZED_ARRAYS = ("xram", "rxq", "txq")
-ARRAY_PARAMETERS = {name: f"{'' if written else 'const '}{ctype} *restrict " for name, (ctype, _, written) in ARRAYS.items()}
 LOOP_LOCALS = ("pc", "w", "op", "b1", "b2", "instr")   # _run's variables the handler bodies use (set per instruction)
 C_KEYWORDS = {"auto", "break", "case", "char", "const", "continue", "default", "do", "double", "else", "enum",
               "extern", "float", "for", "goto", "if", "int", "long", "register", "return", "short", "signed",
@@ -178,33 +178,122 @@ def _literal(value) -> str:
     return f"INT64_C({v})" if not -(1 << 31) <= v < 1 << 31 else str(v)
 
 
+class ArrayType(NamedTuple):
+    """A C-contiguous numpy array: its element's C type, each dimension's size (PASSED: the first, given at
+    run time as `<name>_len`; UNKNOWN: not known, never read), whether the code may write it, and its
+    elements' record (a structured dtype's RecordType) if it is an array of records."""
+    ctype: str
+    dims: tuple
+    written: bool = True
+    record: object = None
+
+
+class RecordType(NamedTuple):
+    """One record of a structured numpy dtype, named `name` in C (a packed struct with the dtype's layout; the
+    CPU's state record, whose fields are all int64, stays an int64_t array indexed by FIELD_INDEX)."""
+    dtype: np.dtype
+    name: str
+
+
+PASSED, UNKNOWN = None, -1          # an ArrayType dimension given at run time / not known
+STATE = RecordType(STATE_DTYPE, "state")
+ELEMENT_TYPES = {"i1": "int8_t", "u1": "uint8_t", "i2": "int16_t", "u2": "uint16_t", "i4": "int32_t",
+                 "u4": "uint32_t", "i8": "int64_t", "u8": "uint64_t", "f8": "double", "b1": "uint8_t"}
+
+
+def element_ctype(dtype: np.dtype) -> str:
+    key = f"{dtype.kind}{dtype.itemsize}"
+    if key not in ELEMENT_TYPES:
+        raise NotTranslatable(f"element type {dtype}")
+    return ELEMENT_TYPES[key]
+
+
+def default_types() -> dict:
+    """The types of the names the image's translation uses (ARRAYS, st), when no caller gave them."""
+    out: dict = {}
+    for name, (ctype, columns, written) in ARRAYS.items():
+        dims = (PASSED if name in SIZED_ARRAYS else UNKNOWN,) + ((columns,) if columns else ())
+        out[name] = ArrayType(ctype, dims, written)
+    out["st"] = STATE          # (an int64_t array indexed by FIELD_INDEX, as before)
+    return out
+
+
+DEFAULT_TYPES = default_types()
+
+
 class Scope:
-    """What a body's names are: the module's globals, the locals (and which of them are floats)."""
+    """What a body's names are: the module's globals, the locals (which of them are floats, truth values,
+    arrays or records)."""
 
-    def __init__(self, namespace: dict, local: set[str], floats: set[str] = frozenset()):
-        self.ns, self.local, self.floats = namespace, local, set(floats)
+    def __init__(self, namespace: dict, local: set[str], floats: set[str] = frozenset(), types: dict | None = None,
+                 bools: set[str] = frozenset()):
+        self.ns, self.local, self.floats, self.bools = namespace, local, set(floats), set(bools)
+        self.types = dict(types or {})
+
+    def type_of(self, name: str):
+        """An array's or a record's type, or None (a scalar)."""
+        if name not in self.local:
+            return None
+        if name in self.types:
+            return self.types[name]
+        return DEFAULT_TYPES.get(name)
 
 
-def _boolean(node: ast.expr) -> bool:
+def _boolean(node: ast.expr, scope: Scope | None = None) -> bool:
     """Whether an expression's value is a truth value (0 / 1) whatever its operands."""
     return (isinstance(node, (ast.Compare, ast.BoolOp)) or (isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.Not))
-            or (isinstance(node, ast.Constant) and isinstance(node.value, bool)))
+            or (isinstance(node, ast.Constant) and isinstance(node.value, bool))
+            or (scope is not None and isinstance(node, ast.Name) and node.id in scope.bools))
+
+
+def _switch_cases(node: ast.If) -> tuple[ast.expr, list, list | None] | None:
+    """An if/elif chain whose every test is `x == <constant>` on the same name x: (x, [(value node, body)],
+    the final else body or None); None for any other if."""
+    cases, subject, default = [], None, None
+    while True:
+        t = node.test
+        if not (isinstance(t, ast.Compare) and len(t.ops) == 1 and isinstance(t.ops[0], ast.Eq)
+                and isinstance(t.left, ast.Name) and isinstance(t.comparators[0], (ast.Attribute, ast.Constant))):
+            return None
+        if subject is None:
+            subject = t.left.id
+        elif t.left.id != subject:
+            return None
+        cases.append((t.comparators[0], node.body))
+        if len(node.orelse) == 1 and isinstance(node.orelse[0], ast.If):
+            node = node.orelse[0]
+            continue
+        default = node.orelse or None
+        return (ast.Name(id=subject, ctx=ast.Load()), cases, default)
+
+
+SWITCH_CASES = 4      # an if/elif chain of `x == constant` tests this long or longer becomes a C switch
+# The numba intrinsics of the compiled code, by their global's name, as C (the arguments' C texts)
+INTRINSICS = {
+    "_call_native": lambda args: (f"((int64_t (*)({', '.join(['int64_t'] * (len(args) - 1))}))({args[0]}))"
+                                  f"({', '.join(args[1:])})"),
+}
 
 
 class CTranslator:
     """Python (the compiled code's subset: int arithmetic on int64 and uint8 arrays, float64 where the UART's
-    baud check needs it, if/else, while and for-range loops, calls of compiled functions, tuple results) to
-    C. Every integer is an int64_t, every float a double; array elements are read widened and stored truncated
-    to the array's type, as numba's code does."""
+    baud check needs it, records of structured arrays, if/else, while and for-range loops, calls of compiled
+    functions, tuple results) to C. Every integer is an int64_t, every float a double; array elements are
+    read widened and stored truncated to the array's type, as numba's code does."""
 
     def __init__(self):
         self.tables: dict[str, str] = {}          # C declarations of the numpy constant arrays used
+        self.structs: dict[str, str] = {}         # C declarations of the records' structs
         self.functions: dict[str, str] = {}       # C definitions of the helpers, in dependency order
         self.returns_tuple: dict[str, int] = {}   # the helpers that return a tuple: its size
         self.returns: dict[str, str] = {}         # each helper's result kind (INT, FLOAT)
+        self.void: set[str] = set()               # the helpers that return nothing
+        self.signatures: dict[str, tuple] = {}    # each helper's parameter types (as translated)
         self._in_progress: set[str] = set()
         self._table_names: dict[int, str] = {}
         self._keep: list[np.ndarray] = []
+        self._loops: list[dict] = []              # the enclosing loops of the statement being translated
+        self._labels = 0                          # the loops' labels made so far
 
     # --- names and constants
     def _global(self, name: str, namespace: dict):
@@ -231,6 +320,132 @@ class CTranslator:
         self._keep.append(array)       # (the id stays this array's while translating)
         return cname
 
+    # --- records
+    def record_ctype(self, record: RecordType) -> str:
+        """The C type a pointer to the record points to (its struct declared on first use)."""
+        if record.dtype == STATE_DTYPE:
+            return "int64_t"
+        cname = f"rec_{record.name}"
+        if cname not in self.structs:
+            fields, offset = [], 0
+            for name in record.dtype.names:
+                dtype, at = record.dtype.fields[name][:2]
+                if at != offset:
+                    raise NotTranslatable(f"record {record.name}: field {name} at {at}, not {offset}")
+                base = dtype.base if dtype.subdtype else dtype
+                size = int(np.prod(dtype.shape)) if dtype.subdtype else 0
+                fields.append(f"    {element_ctype(base)} {_c_name(name)}{f'[{size}]' if size else ''};")
+                offset += dtype.itemsize
+            self.structs[cname] = "\n".join([
+                f"typedef struct __attribute__((packed)) {{", *fields, f"}} {cname};",
+                f"_Static_assert(sizeof({cname}) == {record.dtype.itemsize}, \"{record.name}: numpy's layout\");"])
+        return cname
+
+    def field(self, node: ast.Attribute, scope: Scope) -> tuple[str, object]:
+        """A record field as a C lvalue (or, for a subarray field, its pointer) and its type (None: a scalar
+        of the field's kind, else the field's ArrayType)."""
+        record = self.vtype(node.value, scope)
+        if not isinstance(record, RecordType):
+            raise NotTranslatable(f"attribute {ast.unparse(node)}")
+        pointer = self.pointer(node.value, scope)
+        if record.dtype == STATE_DTYPE:
+            if node.attr not in FIELD_INDEX:
+                raise NotTranslatable(f"state field {node.attr}")
+            return f"{pointer}[{FIELD_INDEX[node.attr]}]", None
+        if record.dtype.names is None or node.attr not in record.dtype.names:
+            raise NotTranslatable(f"{record.name} field {node.attr}")
+        dtype = record.dtype.fields[node.attr][0]
+        self.record_ctype(record)
+        text = f"({pointer})->{_c_name(node.attr)}"
+        if dtype.subdtype:
+            return text, ArrayType(element_ctype(dtype.base), tuple(int(d) for d in dtype.shape))
+        return text, None
+
+    def _field_kind(self, node: ast.Attribute, scope: Scope) -> str:
+        record = self.vtype(node.value, scope)
+        if isinstance(record, RecordType) and record.dtype.names and node.attr in record.dtype.names:
+            return FLOAT if record.dtype.fields[node.attr][0].kind == "f" else INT
+        return INT
+
+    # --- arrays and records as values
+    def vtype(self, node: ast.expr, scope: Scope):
+        """The ArrayType or RecordType of an expression whose value is an array or a record; None for a
+        scalar."""
+        if isinstance(node, ast.Name):
+            return scope.type_of(node.id)
+        if isinstance(node, ast.Attribute):
+            owner = self.vtype(node.value, scope)
+            if isinstance(owner, RecordType):
+                return self.field(node, scope)[1]
+            return None
+        if isinstance(node, ast.Subscript):
+            array = self.vtype(node.value, scope)
+            if not isinstance(array, ArrayType):
+                return None
+            n = len(node.slice.elts) if isinstance(node.slice, ast.Tuple) else 1
+            if isinstance(node.slice, ast.Slice):
+                return None
+            if n < len(array.dims):
+                return ArrayType(array.ctype, array.dims[n:], array.written, array.record)
+            if array.record is not None:
+                return array.record
+            return None
+        return None
+
+    def pointer(self, node: ast.expr, scope: Scope) -> str:
+        """The C pointer of an array- or record-valued expression."""
+        t = self.vtype(node, scope)
+        if t is None:
+            raise NotTranslatable(f"{ast.unparse(node)} is not an array")
+        if isinstance(node, ast.Name):
+            return _c_name(node.id)
+        if isinstance(node, ast.Attribute):
+            return self.field(node, scope)[0]
+        if isinstance(node, ast.Subscript):
+            array = self.vtype(node.value, scope)
+            index = node.slice.elts if isinstance(node.slice, ast.Tuple) else [node.slice]
+            stride = 1
+            if isinstance(t, ArrayType):
+                stride = self._static_size(t.dims, node)
+            elif t.dtype == STATE_DTYPE:
+                stride = len(STATE_DTYPE.names)
+            return f"({self.pointer(node.value, scope)} + {self.flat_index(index, array.dims, scope, node, stride)})"
+        raise NotTranslatable(f"array {ast.unparse(node)}")
+
+    @staticmethod
+    def _static_size(dims: tuple, node) -> int:
+        size = 1
+        for d in dims:
+            if d is PASSED or d == UNKNOWN:
+                raise NotTranslatable(f"{ast.unparse(node)}: a dimension of unknown size inside")
+            size *= d
+        return size
+
+    def flat_index(self, index: list, dims: tuple, scope: Scope, node, stride: int = 1) -> str:
+        """The C index of element `index` (its first len(index) subscripts) of a C-contiguous array."""
+        terms = []
+        for k, i in enumerate(index):
+            step = self._static_size(dims[k + 1:len(index)], node) * stride if k + 1 < len(index) else stride
+            if isinstance(i, ast.Slice):
+                raise NotTranslatable(f"slice {ast.unparse(node)}")
+            text = self.expr(i, scope)
+            terms.append(text if len(index) == 1 and step == 1 else f"({text})" if step == 1 else f"({text}) * {step}")
+        return " + ".join(terms)
+
+    def length(self, node: ast.expr, scope: Scope, k: int = 0) -> str:
+        """The size of an array's dimension k as C."""
+        t = self.vtype(node, scope)
+        if not isinstance(t, ArrayType) or k >= len(t.dims):
+            raise NotTranslatable(f"shape of {ast.unparse(node)}")
+        d = t.dims[k]
+        if d is PASSED:
+            if k != 0 or not isinstance(node, ast.Name):
+                raise NotTranslatable(f"shape of {ast.unparse(node)}")
+            return f"{_c_name(node.id)}_len"
+        if d == UNKNOWN:
+            raise NotTranslatable(f"shape of {ast.unparse(node)} (not known)")
+        return str(d)
+
     # --- kinds
     def kind(self, node: ast.expr, scope: Scope) -> str:
         """INT or FLOAT: the kind of an expression's value (numba's typing of it, for this subset)."""
@@ -242,14 +457,17 @@ class CTranslator:
             value = scope.ns.get(node.id)
             return FLOAT if isinstance(value, (float, np.floating)) else INT
         if isinstance(node, ast.Attribute):
+            if isinstance(self.vtype(node.value, scope), RecordType):
+                return self._field_kind(node, scope)
             if isinstance(node.value, ast.Name) and node.value.id not in scope.local:
                 owner = scope.ns.get(node.value.id)
                 if isinstance(getattr(owner, node.attr, None), (float, np.floating)):
                     return FLOAT
             return INT
         if isinstance(node, ast.Subscript):
-            if isinstance(node.value, ast.Name) and node.value.id in ARRAYS:
-                return FLOAT if ARRAYS[node.value.id][0] == "double" else INT
+            array = self.vtype(node.value, scope)
+            if isinstance(array, ArrayType):
+                return FLOAT if array.ctype == "double" else INT
             return INT
         if isinstance(node, ast.BinOp):
             if isinstance(node.op, ast.Div):
@@ -267,9 +485,21 @@ class CTranslator:
                 return FLOAT if FLOAT in (self.kind(a, scope) for a in node.args) else INT
             if isinstance(f, ast.Name) and f.id in ("int", "round", "bool"):
                 return INT
+            if isinstance(f, ast.Name) and f.id in INTRINSICS:
+                return INT
             cname = self.call(node, scope).split("(", 1)[0]
             return self.returns.get(cname, INT)
         return INT
+
+    def argument_type(self, node: ast.expr, scope: Scope):
+        """What a call passes for an argument: its ArrayType (the first dimension given at run time when its
+        size is known), its RecordType, or its kind."""
+        t = self.vtype(node, scope)
+        if isinstance(t, ArrayType):
+            return t if t.dims[0] == UNKNOWN else t._replace(dims=(PASSED,) + t.dims[1:])
+        if t is not None:
+            return t
+        return self.kind(node, scope)
 
     # --- expressions
     def expr(self, node: ast.expr, scope: Scope) -> str:
@@ -282,10 +512,14 @@ class CTranslator:
                 return _c_name(node.id)
             return self._constant(self._global(node.id, scope.ns), node.id)
         if isinstance(node, ast.Attribute):
-            if isinstance(node.value, ast.Name) and node.value.id == "st" and "st" in scope.local:
-                if node.attr not in FIELD_INDEX:
-                    raise NotTranslatable(f"state field {node.attr}")
-                return f"st[{FIELD_INDEX[node.attr]}]"
+            if (node.attr == "data" and isinstance(node.value, ast.Attribute) and node.value.attr == "ctypes"
+                    and isinstance(self.vtype(node.value.value, scope), ArrayType)):
+                return f"((int64_t)(intptr_t)({self.pointer(node.value.value, scope)}))"
+            if isinstance(self.vtype(node.value, scope), RecordType):
+                text, t = self.field(node, scope)
+                if t is not None:
+                    raise NotTranslatable(f"array {ast.unparse(node)} as a value")
+                return text
             if isinstance(node.value, ast.Name) and node.value.id not in scope.local:
                 owner = self._global(node.value.id, scope.ns)
                 if isinstance(owner, (types.ModuleType, types.SimpleNamespace)):
@@ -293,10 +527,10 @@ class CTranslator:
             raise NotTranslatable(f"attribute {ast.unparse(node)}")
         if isinstance(node, ast.Subscript):
             if (isinstance(node.value, ast.Attribute) and node.value.attr == "shape"
-                    and isinstance(node.value.value, ast.Name) and node.value.value.id in SIZED_ARRAYS
-                    and node.value.value.id in scope.local
-                    and isinstance(node.slice, ast.Constant) and node.slice.value == 0):
-                return f"{node.value.value.id}_len"
+                    and isinstance(node.slice, ast.Constant) and isinstance(node.slice.value, int)):
+                return self.length(node.value.value, scope, node.slice.value)
+            if self.vtype(node, scope) is not None:
+                raise NotTranslatable(f"array {ast.unparse(node)} as a value")
             ctype = "double" if self.kind(node, scope) == FLOAT else "int64_t"
             return f"(({ctype}){self.element(node, scope)})"
         if isinstance(node, ast.BinOp):
@@ -308,13 +542,19 @@ class CTranslator:
             return f"({ops[type(node.op)]}{self.expr(node.operand, scope)})"
         if isinstance(node, ast.Compare):
             ops = {ast.Eq: "==", ast.NotEq: "!=", ast.Lt: "<", ast.LtE: "<=", ast.Gt: ">", ast.GtE: ">="}
-            if len(node.ops) != 1 or type(node.ops[0]) not in ops:
+            if any(type(op) not in ops for op in node.ops):
                 raise NotTranslatable(f"comparison {ast.unparse(node)}")
+            if len(node.ops) != 1:
+                # a chain a < b < c: each operand once, as Python (the middle ones are pure expressions here)
+                values = [node.left, *node.comparators]
+                parts = [f"({self.expr(x, scope)} {ops[type(op)]} {self.expr(y, scope)})"
+                         for x, op, y in zip(values, node.ops, values[1:], strict=False)]
+                return f"((int64_t)({' && '.join(parts)}))"
             return f"((int64_t)({self.expr(node.left, scope)} {ops[type(node.ops[0])]} " \
                    f"{self.expr(node.comparators[0], scope)}))"
         if isinstance(node, ast.BoolOp):
             # Python's `and`/`or` give an operand, C's 0 / 1: the same only where every operand is a truth value
-            if not all(_boolean(v) for v in node.values):
+            if not all(_boolean(v, scope) for v in node.values):
                 raise NotTranslatable(f"{ast.unparse(node)} as a value")
             return self.test(node, scope)
         if isinstance(node, ast.IfExp):
@@ -356,20 +596,17 @@ class CTranslator:
 
     def element(self, node: ast.Subscript, scope: Scope) -> str:
         """An array element as a C lvalue: `a[i]`, or `a[i * columns + j]` for a two-dimensional one."""
-        array = node.value
-        if isinstance(array, ast.Name) and array.id in ARRAYS and array.id in scope.local:
-            columns = ARRAYS[array.id][1]
-            if isinstance(node.slice, ast.Tuple):
-                if columns == 0 or len(node.slice.elts) != 2:
-                    raise NotTranslatable(f"index {ast.unparse(node)}")
-                i, j = (self.expr(e, scope) for e in node.slice.elts)
-                return f"{array.id}[({i}) * {columns} + ({j})]"
-            if columns:
-                raise NotTranslatable(f"row {ast.unparse(node)}")
-            return f"{array.id}[{self.expr(node.slice, scope)}]"
+        array = self.vtype(node.value, scope)
+        if isinstance(array, ArrayType):
+            index = node.slice.elts if isinstance(node.slice, ast.Tuple) else [node.slice]
+            if len(index) != len(array.dims) or array.record is not None:
+                raise NotTranslatable(f"index {ast.unparse(node)}")
+            return f"{self.pointer(node.value, scope)}[{self.flat_index(index, array.dims, scope, node)}]"
+        if isinstance(node.value, ast.Name) and node.value.id in scope.local:
+            raise NotTranslatable(f"index {ast.unparse(node)} (not an array)")
         if isinstance(node.slice, ast.Tuple):
             raise NotTranslatable(f"index {ast.unparse(node)}")
-        return f"{self.expr(array, scope)}[{self.expr(node.slice, scope)}]"
+        return f"{self.expr(node.value, scope)}[{self.expr(node.slice, scope)}]"
 
     def call(self, node: ast.Call, scope: Scope) -> str:
         f = node.func
@@ -389,17 +626,19 @@ class CTranslator:
         if f.id not in scope.ns:
             return self.builtin(f.id, node.args, scope)
         target = self._global(f.id, scope.ns)
+        if f.id in INTRINSICS and getattr(target, "py_func", None) is None:
+            return INTRINSICS[f.id]([self.expr(a, scope) for a in node.args])
         py_func = getattr(target, "py_func", None)
         if py_func is None:
             raise NotTranslatable(f"call of {f.id}")
-        kinds = tuple(INT if isinstance(a, ast.Name) and a.id in ARRAYS else self.kind(a, scope) for a in node.args)
+        kinds = tuple(self.argument_type(a, scope) for a in node.args)
         cname = self.function(py_func, kinds, _inline(target))
         args = []
-        for a in node.args:
-            if isinstance(a, ast.Name) and a.id in ARRAYS:
-                if a.id not in scope.local:
-                    raise NotTranslatable(f"array {a.id}")
-                args.append(f"{a.id}, {a.id}_len" if a.id in SIZED_ARRAYS else a.id)
+        for a, k in zip(node.args, kinds, strict=True):
+            if isinstance(k, ArrayType):
+                args.append(self.pointer(a, scope) + (f", {self.length(a, scope)}" if k.dims[0] is PASSED else ""))
+            elif isinstance(k, RecordType):
+                args.append(self.pointer(a, scope))
             else:
                 args.append(self.expr(a, scope))
         return f"{cname}({', '.join(args)})"
@@ -423,16 +662,20 @@ class CTranslator:
         raise NotTranslatable(f"call of {name}")
 
     # --- functions
-    def function(self, py_func, kinds: tuple[str, ...] = (), inline: bool = True) -> str:
-        """The C name of a helper for arguments of these kinds, translating it (and what it calls) on first
-        use. Inline helpers (numba's inline="always") stay inline; the others are functions of their own."""
-        suffix = "" if FLOAT not in kinds else "_" + "".join(kinds)
+    def function(self, py_func, kinds: tuple = (), inline: bool = True) -> str:
+        """The C name of a helper for arguments of these kinds (INT, FLOAT, an ArrayType or RecordType),
+        translating it (and what it calls) on first use. Inline helpers (numba's inline="always") stay
+        inline; the others are functions of their own."""
+        suffix = "" if FLOAT not in kinds else "_" + "".join(k if isinstance(k, str) else "a" for k in kinds)
         cname = f"f_{py_func.__module__.replace('.', '_')}_{py_func.__name__}{suffix}"
         if cname in self.functions or cname in self._in_progress:
             if cname in self._in_progress:
                 raise NotTranslatable(f"recursion through {py_func.__name__}")
+            if self.signatures.get(cname, kinds) != kinds:
+                raise NotTranslatable(f"{py_func.__name__} called with other argument types")
             return cname
         self._in_progress.add(cname)
+        loops, self._loops = self._loops, []
         try:
             tree = ast.parse(textwrap.dedent(inspect.getsource(py_func)))
             fdef = tree.body[0]
@@ -441,9 +684,16 @@ class CTranslator:
             params = [a.arg for a in fdef.args.args]
             if len(kinds) != len(params):
                 raise NotTranslatable(f"{py_func.__name__} called with {len(kinds)} arguments")
+            self.signatures[cname] = kinds
             local = set(params) | _assigned_names(fdef.body)
-            scope = Scope(py_func.__globals__, local, {p for p, k in zip(params, kinds, strict=True) if k == FLOAT})
+            given = {p: k for p, k in zip(params, kinds, strict=True) if not isinstance(k, str)}
+            scalars = {p for p, k in zip(params, kinds, strict=True) if isinstance(k, str)}
+            types_ = {**given, **{p: None for p in scalars}}
+            scope = Scope(py_func.__globals__, local, {p for p, k in zip(params, kinds, strict=True) if k == FLOAT},
+                          types_)
+            self._local_types(fdef.body, scope, set(params))
             self._float_locals(fdef.body, scope)
+            self._bool_locals(fdef.body, scope)
             returns = [n for n in ast.walk(fdef) if isinstance(n, ast.Return) and n.value is not None]
             sizes = {len(n.value.elts) for n in returns if isinstance(n.value, ast.Tuple)}
             pair = bool(sizes)
@@ -451,12 +701,19 @@ class CTranslator:
             result = FLOAT if any(not isinstance(n.value, ast.Tuple) and self.kind(n.value, scope) == FLOAT
                                   for n in returns) else INT
             self.returns[cname] = result
+            if not value:
+                self.void.add(cname)
             lines = self.block(fdef.body, scope, 1)
             decls = sorted(local - set(params))
             ret = "tuple_t" if pair else ("double" if result == FLOAT else "int64_t") if value else "void"
-            sig = ", ".join(self._parameter(p, p in scope.floats) for p in params)
+            sig = ", ".join(self._parameter(p, k) for p, k in zip(params, kinds, strict=True))
             body = []
-            for ctype, names in (("int64_t", [d for d in decls if d not in scope.floats]),
+            pointers = [d for d in decls if scope.types.get(d) is not None]
+            for d in pointers:
+                t = scope.types[d]
+                ctype = self.record_ctype(t) if isinstance(t, RecordType) else t.ctype
+                body.append(f"    {ctype} *{_c_name(d)};")
+            for ctype, names in (("int64_t", [d for d in decls if d not in scope.floats and d not in pointers]),
                                  ("double", [d for d in decls if d in scope.floats])):
                 if names:
                     body.append(f"    {ctype} {', '.join(_c_name(d) for d in names)};")
@@ -471,13 +728,36 @@ class CTranslator:
                 self.returns_tuple[cname] = sizes.pop()
         finally:
             self._in_progress.discard(cname)
+            self._loops = loops
         return cname
 
-    @staticmethod
-    def _parameter(p: str, is_float: bool) -> str:
-        if p in ARRAYS:
-            return f"{ARRAY_PARAMETERS[p]}{p}" + (f", int64_t {p}_len" if p in SIZED_ARRAYS else "")
-        return f"{'double' if is_float else 'int64_t'} {_c_name(p)}"
+    def _parameter(self, p: str, kind) -> str:
+        if isinstance(kind, ArrayType):
+            const = "" if kind.written else "const "
+            ctype = self.record_ctype(kind.record) if kind.record is not None else kind.ctype
+            return f"{const}{ctype} *restrict {p}" + (f", int64_t {p}_len" if kind.dims[0] is PASSED else "")
+        if isinstance(kind, RecordType):
+            if kind.dtype == STATE_DTYPE:
+                return f"int64_t *restrict {p}"
+            return f"{self.record_ctype(kind)} *{p}"
+        return f"{'double' if kind == FLOAT else 'int64_t'} {_c_name(p)}"
+
+    def _local_types(self, body: list[ast.stmt], scope: Scope, params: set[str]) -> None:
+        """The locals assigned an array or a record (`st = state[0]`, `e = eeproms[i]`): their types."""
+        for node in ast.walk(ast.Module(body=body, type_ignores=[])):
+            if isinstance(node, ast.Assign) and len(node.targets) == 1 and isinstance(node.targets[0], ast.Name):
+                name = node.targets[0].id
+                if name in params:
+                    continue
+                t = self.vtype(node.value, scope)
+                if t is not None:
+                    if isinstance(t, ArrayType) and t.dims[0] is PASSED:
+                        raise NotTranslatable(f"local array {name}")
+                    if scope.types.get(name, t) != t:
+                        raise NotTranslatable(f"{name} assigned values of two types")
+                    scope.types[name] = t
+        for name in scope.local - params:
+            scope.types.setdefault(name, None)
 
     def _float_locals(self, body: list[ast.stmt], scope: Scope) -> None:
         """The locals numba types as float64: any assigned a float (until nothing changes)."""
@@ -493,11 +773,46 @@ class CTranslator:
             if len(scope.floats) == before:
                 return
 
+    @staticmethod
+    def _bool_locals(body: list[ast.stmt], scope: Scope) -> None:
+        """The locals only ever assigned truth values (`driven = False`, `driven = driven or x != y`)."""
+        assigned: dict[str, list[ast.expr]] = {}
+        for node in ast.walk(ast.Module(body=body, type_ignores=[])):
+            if isinstance(node, ast.Assign):
+                for t in node.targets:
+                    if isinstance(t, ast.Name):
+                        assigned.setdefault(t.id, []).append(node.value)
+            elif isinstance(node, (ast.AugAssign, ast.For)):
+                if isinstance(node.target, ast.Name):
+                    assigned.setdefault(node.target.id, []).append(None)
+        candidates = {n for n in assigned if n in scope.local and n not in scope.floats}
+        while True:
+            trial = Scope(scope.ns, scope.local, scope.floats, scope.types, candidates)
+            keep = {n for n in candidates if all(v is not None and _boolean(v, trial) for v in assigned[n])}
+            if keep == candidates:
+                scope.bools = keep
+                return
+            candidates = keep
+
     # --- statements
     def block(self, body: list[ast.stmt], scope: Scope, depth: int) -> list[str]:
         out = []
         for stmt in body:
             out += self.statement(stmt, scope, depth)
+        return out
+
+    def _loop(self, head: list[str], node, scope: Scope, depth: int) -> list[str]:
+        """A loop's C: its head lines, its body, and the label its breaks from inside a switch go to."""
+        pad = "    " * depth
+        self._labels += 1
+        loop = {"label": f"end{self._labels}_", "switches": 0, "used": False}
+        self._loops.append(loop)
+        try:
+            out = head + self.block(node.body, scope, depth + 1) + [f"{pad}}}"]
+        finally:
+            self._loops.pop()
+        if loop["used"]:
+            out.append(f"{pad}{loop['label']}:;")
         return out
 
     def statement(self, node: ast.stmt, scope: Scope, depth: int) -> list[str]:
@@ -509,6 +824,9 @@ class CTranslator:
         if isinstance(node, ast.Pass):
             return [f"{pad};"]
         if isinstance(node, ast.Break):
+            if self._loops and self._loops[-1]["switches"]:
+                self._loops[-1]["used"] = True          # C's break would leave the switch, not the loop
+                return [f"{pad}goto {self._loops[-1]['label']};"]
             return [f"{pad}break;"]
         if isinstance(node, ast.Continue):
             return [f"{pad}continue;"]
@@ -522,6 +840,9 @@ class CTranslator:
                 return [f"{pad}return (tuple_t){{{{{values}}}}};"]
             return [f"{pad}return {self.expr(node.value, scope)};"]
         if isinstance(node, ast.If):
+            chain = _switch_cases(node)
+            if chain is not None and len(chain[1]) >= SWITCH_CASES and self.kind(chain[0], scope) == INT:
+                return self.switch(chain, scope, depth)
             out = [f"{pad}if ({self.test(node.test, scope)}) {{"] + self.block(node.body, scope, depth + 1)
             if node.orelse:
                 out += [f"{pad}}} else {{"] + self.block(node.orelse, scope, depth + 1)
@@ -529,21 +850,51 @@ class CTranslator:
         if isinstance(node, ast.While):
             if node.orelse:
                 raise NotTranslatable("while ... else")
-            return ([f"{pad}while ({self.test(node.test, scope)}) {{"] + self.block(node.body, scope, depth + 1)
-                    + [f"{pad}}}"])
+            return self._loop([f"{pad}while ({self.test(node.test, scope)}) {{"], node, scope, depth)
         if isinstance(node, ast.For):
             return self.for_range(node, scope, depth)
         if isinstance(node, ast.AugAssign):
             binop = ast.BinOp(left=_load(node.target), op=node.op, right=node.value)
             return self.store(node.target, self.expr(binop, scope), scope, pad)
         if isinstance(node, ast.Assign):
-            if len(node.targets) != 1:
-                raise NotTranslatable(f"chained assignment {ast.unparse(node)}")
             target = node.targets[0]
+            if len(node.targets) != 1:
+                # a = b = value: the value once, then each target from the left, as Python
+                if any(isinstance(t, ast.Tuple) for t in node.targets):
+                    raise NotTranslatable(f"chained assignment {ast.unparse(node)}")
+                ctype = "double" if self.kind(node.value, scope) == FLOAT else "int64_t"
+                out = [f"{pad}{{", f"{pad}    {ctype} v_ = {self.expr(node.value, scope)};"]
+                for t in node.targets:
+                    out += self.store(t, "v_", scope, pad + "    ")
+                return out + [f"{pad}}}"]
             if isinstance(target, ast.Tuple):
                 return self.tuple_assign(target, node.value, scope, pad)
+            if isinstance(target, ast.Name) and scope.types.get(target.id) is not None:
+                return [f"{pad}{_c_name(target.id)} = {self.pointer(node.value, scope)};"]
             return self.store(target, self.expr(node.value, scope), scope, pad)
         raise NotTranslatable(f"statement {ast.unparse(node).splitlines()[0]}")
+
+    def switch(self, chain, scope: Scope, depth: int) -> list[str]:
+        """An if/elif chain of `x == constant` tests as a C switch (its cases distinct constants)."""
+        pad = "    " * depth
+        subject, cases, default = chain
+        out = [f"{pad}switch ({self.expr(subject, scope)}) {{"]
+        seen = set()
+        if self._loops:
+            self._loops[-1]["switches"] += 1
+        try:
+            for value, body in cases:
+                label = self.expr(value, scope)
+                if label in seen:
+                    raise NotTranslatable(f"case {ast.unparse(value)} twice")
+                seen.add(label)
+                out += [f"{pad}case {label}: {{"] + self.block(body, scope, depth + 1) + [f"{pad}    break;", f"{pad}}}"]
+            if default:
+                out += [f"{pad}default: {{"] + self.block(default, scope, depth + 1) + [f"{pad}    break;", f"{pad}}}"]
+        finally:
+            if self._loops:
+                self._loops[-1]["switches"] -= 1
+        return out + [f"{pad}}}"]
 
     def for_range(self, node: ast.For, scope: Scope, depth: int) -> list[str]:
         """`for i in range(stop)` / `range(start, stop)`: the bounds evaluated once, as Python does, and the
@@ -558,8 +909,9 @@ class CTranslator:
             (self.expr(it.args[0], scope), self.expr(it.args[1], scope))
         var = _c_name(node.target.id)
         k = f"k{depth}_"
-        return ([f"{pad}for (int64_t {k} = {start}, e{depth}_ = {stop}; {k} < e{depth}_; {k}++) {{",
-                 f"{pad}    {var} = {k};"] + self.block(node.body, scope, depth + 1) + [f"{pad}}}"])
+        head = [f"{pad}for (int64_t {k} = {start}, e{depth}_ = {stop}; {k} < e{depth}_; {k}++) {{",
+                f"{pad}    {var} = {k};"]
+        return self._loop(head, node, scope, depth)
 
     def store(self, target: ast.expr, value: str, scope: Scope, pad: str) -> list[str]:
         if isinstance(target, ast.Name):
@@ -567,15 +919,29 @@ class CTranslator:
                 raise NotTranslatable(f"assignment to global {target.id}")
             return [f"{pad}{_c_name(target.id)} = {value};"]
         if isinstance(target, ast.Subscript):
-            array = target.value
-            if not (isinstance(array, ast.Name) and array.id in ARRAYS and array.id in scope.local):
+            array = self.vtype(target.value, scope)
+            if not isinstance(array, ArrayType) or array.record is not None:
                 raise NotTranslatable(f"store to {ast.unparse(target)}")
-            ctype, _, written = ARRAYS[array.id]
-            if not written:
-                raise NotTranslatable(f"store to read-only {array.id}")
-            return [f"{pad}{self.element(target, scope)} = ({ctype})({value});"]
-        if isinstance(target, ast.Attribute) and isinstance(target.value, ast.Name) and target.value.id == "st":
-            return [f"{pad}{self.expr(_load(target), scope)} = {value};"]
+            if not array.written:
+                raise NotTranslatable(f"store to read-only {ast.unparse(target.value)}")
+            if isinstance(target.slice, ast.Slice):
+                # a[:] = value: every element (a one-dimensional array of known size)
+                s = target.slice
+                if s.lower is not None or s.upper is not None or s.step is not None or len(array.dims) != 1:
+                    raise NotTranslatable(f"store to {ast.unparse(target)}")
+                n = self.length(target.value, scope)
+                return [f"{pad}for (int64_t i_ = 0; i_ < {n}; i_++) "
+                        f"{self.pointer(target.value, scope)}[i_] = ({array.ctype})({value});"]
+            return [f"{pad}{self.element(target, scope)} = ({array.ctype})({value});"]
+        if isinstance(target, ast.Attribute) and isinstance(self.vtype(target.value, scope), RecordType):
+            text, t = self.field(target, scope)
+            if t is not None:
+                raise NotTranslatable(f"store to array {ast.unparse(target)}")
+            record = self.vtype(target.value, scope)
+            if record.dtype == STATE_DTYPE:
+                return [f"{pad}{text} = {value};"]
+            ctype = element_ctype(record.dtype.fields[target.attr][0])
+            return [f"{pad}{text} = ({ctype})({value});"]
         raise NotTranslatable(f"store to {ast.unparse(target)}")
 
     def tuple_assign(self, target: ast.Tuple, value: ast.expr, scope: Scope, pad: str) -> list[str]:
