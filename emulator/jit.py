@@ -15,33 +15,29 @@ puts the cache (`__pycache__`, NUMBA_CACHE_DIR, the user-wide fallback), the dir
 module the compiled code draws from is in the list, and that an edit of a callee's module reaches its
 caller's cached code.
 
-Start-up. Even with a warm cache, numba costs a process about 1.5 s before the first instruction runs: its
-import, then its compiler's target initialisation when the first cached function loads. So `@compiled`
-gives a `CompiledFunction` and numba is imported only when one is first called (or its dispatcher asked
-for); the functions Python code calls are declared `@compiled(entry=True)`, and emulator/aot.py builds them,
-with numba's own AOT compiler (numba.pycc), into one extension module keyed like the cache (the same
-sources, plus the numba, llvmlite, numpy and Python it was built with). A fresh module is loaded instead
-of numba: the same machine code from the same compiler, without the compiler. A missing, stale or
-unloadable module, or EMULATOR_AOT=0, leaves everything to numba, as before. The first call of any
-function that is not in the module brings numba in for the whole set: `materialize()` makes the
-dispatchers and puts them in place of the CompiledFunction objects in this package's modules, so that numba,
-which reads a caller's globals when it compiles it, sees dispatchers (and inlines the `inline="always"`
-ones).
+Start-up and the double compile. Even with a warm cache, numba costs a process about 1.5 s before the first
+instruction runs (its import, its compiler's target initialisation), and a fresh machine compiles the whole
+set once to find the signatures. So `@compiled` gives a `CompiledFunction` and numba is imported only when one
+is first called (or its dispatcher asked for); the functions Python code calls are declared
+`@compiled(entry=True)`, and where a C compiler exists emulator/cgen.py translates them and everything they
+call into C (emulator/native.py's translator, the same Python), compiles that once into one shared object
+keyed by the same sources (plus the translator and the compiler) and a call from Python runs it through
+ctypes: numba is not imported. Without a compiler (and no fresh object), with EMULATOR_AOT=0, or for a
+function that is not an entry, numba runs everything, as before: `materialize()` makes the dispatchers and
+puts them in place of the CompiledFunction objects in this package's modules, so that numba, which reads a
+caller's globals when it compiles it, sees dispatchers (and inlines the `inline="always"` ones).
 """
 
 from __future__ import annotations
 
 import hashlib
-import importlib.machinery
-import importlib.util
 import os
 import sys
 from collections.abc import Iterable
 from pathlib import Path
 
 STAMP_NAME = "compiled-sources.sha256"   # in each cache directory: the key its cache files were made under
-AOT_ENV = "EMULATOR_AOT"                 # "0": never load the ahead-of-time module (numba for everything)
-AOT_PREFIX = "entries_aot_"              # the module's name: AOT_PREFIX + its key's first 16 hex digits
+AOT_ENV = "EMULATOR_AOT"                 # "0": never the C entries (emulator/cgen.py): numba for everything
 
 # Every module whose functions or constants the compiled code uses (paths relative to the package),
 # this one included (it decides the compile options).
@@ -61,9 +57,6 @@ COMPILED_MODULES = (
     "devices/stepper.py",
     "devices/wiring.py",
 )
-# What the machine code also depends on: these packages' version files (numpy: the C API the module is
-# built against)
-TOOLCHAIN_FILES = (("numba", "_version.py"), ("llvmlite", "_version.py"), ("numpy", "version.py"))
 
 
 class StaleCacheError(RuntimeError):
@@ -71,13 +64,13 @@ class StaleCacheError(RuntimeError):
 
 
 def aot_allowed() -> bool:
-    """False when the environment says EMULATOR_AOT=0 (numba for everything)."""
+    """False when the environment says EMULATOR_AOT=0 (numba for everything, the C entries never)."""
     return os.environ.get(AOT_ENV, "1") != "0"
 
 
 class CompiledFunction:
-    """What `@compiled` makes of a function: called from Python, it runs the ahead-of-time module's machine
-    code for it when there is one (entries only), numba's otherwise. Other attributes (`signatures`,
+    """What `@compiled` makes of a function: called from Python, it runs the C entries' code for it when there
+    is one (entries only: emulator/cgen.py), numba's otherwise. Other attributes (`signatures`,
     `stats`, ...) are the numba dispatcher's."""
 
     def __init__(self, owner: CompiledSet, fn, inline: str, entry: bool):
@@ -96,7 +89,7 @@ class CompiledFunction:
 
     @property
     def export_name(self) -> str:
-        """Its name in the ahead-of-time module (a C identifier, unique in the package)."""
+        """Its name in the C entries' object (a C identifier, unique in the package)."""
         return f"{self.__module__.replace('.', '_')}__{self.__name__}"
 
     @property
@@ -128,19 +121,19 @@ class LazyIntrinsic:
 
 class CompiledSet:
     """The compiled functions of one package, cached under the hash of `modules` (relative to `root`);
-    with `aot=True`, its entries may come from an ahead-of-time module built by emulator/aot.py."""
+    with `c_types` (the module that declares its entries' PARAMETER_TYPES), its entries may run as C
+    (emulator/cgen.py)."""
 
-    def __init__(self, root: Path, modules: Iterable[str], aot: bool = False):
+    def __init__(self, root: Path, modules: Iterable[str], c_types: str | None = None):
         self.root = Path(root).resolve()
         self.modules = tuple(modules)
-        self.aot = aot
+        self.c_types = c_types
         self.functions: list[CompiledFunction] = []
         self.intrinsics: list[LazyIntrinsic] = []
         self._key: str | None = None
-        self._aot_key: str | None = None
         self._checked: set[str] = set()
         self._njit = None                 # numba.njit once materialize() has run
-        self._aot_module = False          # not looked for yet; then the module or None
+        self._c_entries = False           # not looked for yet; then emulator/cgen.py's CEntries or None
 
     @property
     def key(self) -> str:
@@ -151,21 +144,6 @@ class CompiledSet:
                 h.update(name.encode() + b"\0" + (self.root / name).read_bytes() + b"\0")
             self._key = h.hexdigest()
         return self._key
-
-    @property
-    def aot_key(self) -> str:
-        """The key, the compiler's and numpy's version files and the Python ABI: what the ahead-of-time
-        module's machine code was made from."""
-        if self._aot_key is None:
-            h = hashlib.sha256(self.key.encode() + b"\0" + sys.implementation.cache_tag.encode() + b"\0"
-                               + importlib.machinery.EXTENSION_SUFFIXES[0].encode() + b"\0")
-            for package, name in TOOLCHAIN_FILES:
-                spec = importlib.util.find_spec(package)
-                if spec is None or not spec.submodule_search_locations:
-                    raise ModuleNotFoundError(f"{package} is not installed")
-                h.update(Path(spec.submodule_search_locations[0], name).read_bytes() + b"\0")
-            self._aot_key = h.hexdigest()
-        return self._aot_key
 
     def __call__(self, fn=None, *, inline: str = "never", entry: bool = False):
         """`@compiled`, `@compiled(inline="always")` or `@compiled(entry=True)` (Python code calls it):
@@ -225,20 +203,19 @@ class CompiledSet:
         function.dispatcher_ = dispatcher
 
     def implementation(self, function: CompiledFunction):
-        """What a call of `function` from Python runs: the ahead-of-time module's function for an entry
-        while numba is not in and the module is fresh, numba's dispatcher otherwise."""
+        """What a call of `function` from Python runs: the C entries' caller for an entry while numba is not in
+        and the C entries are there, numba's dispatcher otherwise."""
         if function.entry and not self.materialized:
-            module = self.aot_module()
-            if module is not None:
-                found = getattr(module, function.export_name, None)
-                if found is not None:
-                    return found
+            found = self.c_entries()
+            if found is not None and function.export_name in found.callers:
+                return found.callers[function.export_name]
         return function.dispatcher
 
-    # ----- the ahead-of-time module -----
+    # ----- the C entries -----
     def aot_directory(self) -> Path:
-        """Where the module is built and looked for: beside numba's cache of this package
-        (NUMBA_CACHE_DIR/<package>-aot, or the package's __pycache__ when writable, else the user's cache)."""
+        """Where the compiled objects (the C entries, the native engine's images) are built and looked for:
+        beside numba's cache of this package (NUMBA_CACHE_DIR/<package>-aot, or the package's __pycache__
+        when writable, else the user's cache)."""
         base = os.environ.get("NUMBA_CACHE_DIR")
         if base:
             return Path(base) / f"{self.root.name}-aot"
@@ -248,34 +225,32 @@ class CompiledSet:
         cache_home = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
         return Path(cache_home) / f"{self.root.name}-aot"
 
-    def aot_name(self) -> str:
-        return AOT_PREFIX + self.aot_key[:16]
+    def c_entries(self):
+        """The entries as C (emulator/cgen.py: built on first use where a C compiler is), loaded once; None
+        when disabled (EMULATOR_AOT=0), when the set declares no C types, or when there is no fresh object
+        and it cannot be built here (no compiler, or the build failed: said in one line)."""
+        if self._c_entries is False:
+            self._c_entries = None
+            if self.c_types and aot_allowed():
+                from emulator import cgen
 
-    def aot_path(self) -> Path:
-        return self.aot_directory() / (self.aot_name() + importlib.machinery.EXTENSION_SUFFIXES[0])
-
-    def aot_module(self):
-        """The fresh ahead-of-time module, loaded once; None when it is disabled, missing or unloadable."""
-        if self._aot_module is False:
-            self._aot_module = None
-            if self.aot and aot_allowed():
                 try:
-                    path = self.aot_path()
-                    if path.is_file():
-                        spec = importlib.util.spec_from_file_location(self.aot_name(), path)
-                        module = importlib.util.module_from_spec(spec)
-                        spec.loader.exec_module(module)
-                        self._aot_module = module
-                except (ImportError, OSError):
-                    self._aot_module = None      # built for another numpy or platform: numba instead
-        return self._aot_module
+                    self._c_entries = cgen.load(self)
+                except cgen.CBuildError as exc:
+                    print(f"note: {exc}; the emulator runs on numba", file=sys.stderr)
+        return self._c_entries
 
     def engine(self) -> str:
         """Which compiled code a new process of this environment runs (for benchmarks and tools)."""
         if not aot_allowed():
             return f"numba ({AOT_ENV}=0)"
-        path = self.aot_path()
-        return f"ahead-of-time module {path}" if path.is_file() else "numba (no fresh ahead-of-time module)"
+        from emulator import cgen
+
+        cc = cgen.compiler()
+        if cc is None:
+            return "numba (no C compiler)"
+        path = cgen.library_path(self, cc)
+        return f"C entries {path}" if path.is_file() else f"C entries (to build: {path})"
 
     def _make_fresh(self, cache_path: str) -> None:
         """Before the first function of a cache directory can be loaded: drop its files if they were
@@ -302,4 +277,4 @@ class CompiledSet:
                                   f"({e})") from e
 
 
-compiled = CompiledSet(Path(__file__).resolve().parent, COMPILED_MODULES, aot=True)
+compiled = CompiledSet(Path(__file__).resolve().parent, COMPILED_MODULES, c_types="emulator.cgen")

@@ -1,0 +1,290 @@
+"""The compiled set as C: every entry of a CompiledSet (`@compiled(entry=True)`) and everything it calls,
+translated by emulator/native.py's CTranslator from the same Python, compiled once by the system C compiler
+into one shared object and called through ctypes (emulator/jit.py says when).
+
+numba types a function from the arguments of its first call; C needs the types before anything runs, so each
+set declares its entries' parameter types by name (`PARAMETER_TYPES` of the module the set names, this one
+for the emulator), and the translator carries them down every call: a parameter of an entry without a
+declared type is a build error naming it. The object is cached under the hash of the set's sources (the
+key of emulator/jit.py), the translator and this module, the compiler's identity and its flags, beside
+numba's cache; it is built under a temporary name and moved into place in one step, so a process never loads
+a half-written file, and older objects of the set in that directory are removed.
+
+A call from Python converts each argument once: an array to its address and first dimension (cached per
+array object: the Core's arrays live as long as it does), a record (numpy.void) to its address, a scalar as
+ctypes converts it. Each array and record is checked against its declared type on its first call (dtype,
+dimensions, C order): a wrong one is a TypeError naming the parameter, as numba's would be.
+"""
+
+from __future__ import annotations
+
+import ast
+import contextlib
+import ctypes
+import hashlib
+import importlib
+import inspect
+import os
+import subprocess
+import tempfile
+import textwrap
+import time
+from pathlib import Path
+
+import numpy as np
+
+from emulator.devices.eeprom24c256 import EEPROM_DTYPE, EEPROM_SIZE
+from emulator.devices.stepper import STEPPER_DTYPE
+from emulator.native import (
+    FLOAT,
+    INT,
+    PASSED,
+    PRELUDE,
+    STATE,
+    TUPLE_SIZE,
+    ArrayType,
+    CTranslator,
+    NativeBuildError,
+    NotTranslatable,
+    RecordType,
+    _compiler_identity,
+    compiler,
+)
+
+PREFIX = "entries_c_"      # the objects' names: PREFIX + the key's first 16 hex digits + ".so"
+EXPORT_PREFIX = "e_"       # an entry's exported C name: EXPORT_PREFIX + its export_name (emulator/jit.py)
+CFLAGS = ("-O2", "-ffp-contract=off", "-shared", "-fPIC", "-w")
+ADDRESSES_KEPT = 4096      # arrays and records whose address a process keeps (then the cache starts again)
+
+_U8 = ArrayType("uint8_t", (PASSED,))
+STEPPER = RecordType(STEPPER_DTYPE, "stepper")
+EEPROM = RecordType(EEPROM_DTYPE, "eeprom")
+# The emulator's entries' parameters, by name (the same name is the same thing in every entry)
+PARAMETER_TYPES = {
+    "code": _U8, "decoded": ArrayType("int64_t", (PASSED,)), "iram": _U8, "sfr": _U8, "xram": _U8, "pins": _U8,
+    "watch": ArrayType("uint8_t", (PASSED, 4)), "state": ArrayType("int64_t", (PASSED,), record=STATE),
+    "rxq": ArrayType("int64_t", (PASSED, 2)), "rxq_bit": ArrayType("double", (PASSED,)),
+    "txq": ArrayType("int64_t", (PASSED, 3)),
+    "steppers": ArrayType("", (PASSED,), record=STEPPER), "eeproms": ArrayType("", (PASSED,), record=EEPROM),
+    "eeprom_memory": ArrayType("uint8_t", (PASSED, EEPROM_SIZE)), "mem": _U8,
+    "st": STATE, "m": STEPPER, "e": EEPROM,
+    "max_instr": INT, "until": INT, "tx_stop": INT, "cycle_base": INT, "device_until": INT, "native": INT,
+    "t": INT, "cycle": INT, "value": INT, "pattern": INT, "scl": INT, "sda": INT,
+    "sender_bit": FLOAT, "receiver_bit": FLOAT,
+}
+NUMPY_TYPES = {"uint8_t": np.uint8, "int64_t": np.int64, "double": np.float64}
+
+
+class CBuildError(NativeBuildError):
+    """The set cannot be built as C (no compiler, an entry without declared types, a construct the translator
+    does not take, the compiler failed): one line, why."""
+
+
+def entries(compiled_set) -> list:
+    return [f for f in compiled_set.functions if f.entry]
+
+
+def parameter_types(compiled_set) -> dict:
+    module = importlib.import_module(compiled_set.c_types)
+    return module.PARAMETER_TYPES
+
+
+def signature(function, types: dict) -> list[tuple[str, object]]:
+    """An entry's parameters and their declared types."""
+    params = list(inspect.signature(function.py_func).parameters)
+    missing = [p for p in params if p not in types]
+    if missing:
+        raise CBuildError(f"{function.__module__}.{function.__name__}: no declared C type for parameter "
+                          f"{', '.join(missing)} (PARAMETER_TYPES of {function.owner.c_types})")
+    return [(p, types[p]) for p in params]
+
+
+def source(compiled_set) -> str:
+    """The C of every entry of the set and of what they call, each entry exported as EXPORT_PREFIX +
+    export_name with every pointer as a 64-bit integer (an array's first dimension after it)."""
+    types = parameter_types(compiled_set)
+    translator = CTranslator()
+    exports = []
+    for function in entries(compiled_set):
+        params = signature(function, types)
+        try:
+            cname = translator.function(function.py_func, tuple(t for _, t in params), inline=False)
+        except NotTranslatable as exc:
+            raise CBuildError(f"{function.__module__}.{function.__name__}: not translated: {exc}") from None
+        if cname in translator.returns_tuple or (cname not in translator.void and translator.returns[cname] == FLOAT):
+            raise CBuildError(f"{function.__module__}.{function.__name__}: returns a tuple or a float to Python "
+                              f"(an entry's result is an integer or nothing)")
+        result = "void" if cname in translator.void else "int64_t"
+        outer, inner = [], []
+        for p, t in params:
+            if isinstance(t, ArrayType):
+                ctype = translator.record_ctype(t.record) if t.record is not None else t.ctype
+                outer += [f"int64_t {p}", f"int64_t {p}_len"]
+                inner.append(f"({ctype} *)(intptr_t){p}, {p}_len")
+            elif isinstance(t, RecordType):
+                outer.append(f"int64_t {p}")
+                inner.append(f"({translator.record_ctype(t)} *)(intptr_t){p}")
+            else:
+                outer.append(f"{'double' if t == FLOAT else 'int64_t'} {p}")
+                inner.append(p)
+        call = f"{cname}({', '.join(inner)})"
+        exports.append(f"{result} {EXPORT_PREFIX}{function.export_name}({', '.join(outer) or 'void'}) "
+                       f"{{ {'' if result == 'void' else 'return '}{call}; }}")
+    return "\n".join([
+        "/* Generated by emulator/cgen.py from the compiled functions' Python: do not edit. */",
+        "#include <stdint.h>",
+        "#include <stdlib.h>",
+        "#include <math.h>",
+        PRELUDE,
+        f"typedef struct {{ int64_t v[{TUPLE_SIZE}]; }} tuple_t;   /* a compiled function's tuple result */",
+        *translator.structs.values(),
+        *translator.tables.values(),
+        *translator.functions.values(),
+        *exports,
+        ""])
+
+
+def cache_key(compiled_set, cc: str) -> str:
+    h = hashlib.sha256(compiled_set.key.encode() + b"\0")
+    for module in (Path(__file__), Path(inspect.getfile(CTranslator))):
+        h.update(module.read_bytes() + b"\0")
+    h.update(_compiler_identity(cc) + b"\0" + " ".join(CFLAGS).encode())
+    return h.hexdigest()
+
+
+def library_path(compiled_set, cc: str) -> Path:
+    return compiled_set.aot_directory() / f"{PREFIX}{cache_key(compiled_set, cc)[:16]}.so"
+
+
+def build(compiled_set) -> tuple[Path, float | None]:
+    """Build the set's object if it is missing or stale: (its path, seconds it took here, None: it was
+    fresh)."""
+    cc = compiler()
+    if cc is None:
+        raise CBuildError("no C compiler (cc or gcc) for the emulator's compiled code: install gcc "
+                          "(Debian: build-essential)")
+    path = library_path(compiled_set, cc)
+    if path.is_file():
+        return path, None
+    t0 = time.perf_counter()
+    text = source(compiled_set)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(dir=path.parent, prefix=".entries-") as tmp:
+            c_file = Path(tmp) / "entries.c"
+            c_file.write_text(text)
+            out = Path(tmp) / path.name
+            proc = subprocess.run([cc, *CFLAGS, "-o", str(out), str(c_file), "-lm"], capture_output=True, text=True)
+            if proc.returncode != 0:
+                first = (proc.stderr.strip().splitlines() or ["(no message)"])[0]
+                raise CBuildError(f"{cc} could not compile the emulator's compiled code: {first}")
+            os.replace(out, path)          # in one step: another process never loads a half-written file
+    except OSError as exc:
+        raise CBuildError(f"{path.parent}: cannot write the compiled code ({exc.strerror or exc})") from exc
+    for old in path.parent.glob(PREFIX + "*.so"):
+        if old != path:
+            with contextlib.suppress(OSError):
+                old.unlink()
+    return path, time.perf_counter() - t0
+
+
+class Addresses:
+    """Each array's (address, first dimension) and each record's address, looked up once per object: the
+    object is kept with it, so its id names it while it is here."""
+
+    def __init__(self):
+        self.known: dict[int, tuple] = {}
+
+    def of(self, value, name: str, t) -> tuple:
+        found = self.known.get(id(value))
+        if found is not None:
+            return found
+        if len(self.known) >= ADDRESSES_KEPT:
+            self.known.clear()
+        found = (value, *_address(value, name, t))
+        self.known[id(value)] = found
+        return found
+
+
+def _address(value, name: str, t) -> tuple[int, int]:
+    if isinstance(t, RecordType):
+        if not isinstance(value, np.void) or value.dtype != t.dtype:
+            raise TypeError(f"{name}: a {t.name} record (numpy.void of its dtype) is needed, not {type(value).__name__}")
+        return value.__array_interface__["data"][0], 0
+    dtype = t.record.dtype if t.record is not None else np.dtype(NUMPY_TYPES[t.ctype])
+    if (not isinstance(value, np.ndarray) or value.dtype != dtype or value.ndim != len(t.dims)
+            or not value.flags.c_contiguous
+            or any(d not in (PASSED, n) for d, n in zip(t.dims[1:], value.shape[1:], strict=True))):
+        got = f"{value.dtype} {value.shape}" if isinstance(value, np.ndarray) else type(value).__name__
+        raise TypeError(f"{name}: a C-ordered {dtype} array of {len(t.dims)} dimensions is needed, not {got}")
+    return value.ctypes.data, value.shape[0]
+
+
+def _caller(function, params: list, c_function, addresses: Addresses):
+    """A Python function with the entry's parameters that calls its C export (made once per entry: its
+    argument conversions written out, no loop per call)."""
+    argtypes, lines, args = [], [], []
+    for i, (p, t) in enumerate(params):
+        if isinstance(t, ArrayType):
+            argtypes += [ctypes.c_int64, ctypes.c_int64]
+            lines.append(f"    a{i} = of({p}, {p!r}, t{i})")
+            args += [f"a{i}[1]", f"a{i}[2]"]
+        elif isinstance(t, RecordType):
+            argtypes.append(ctypes.c_int64)
+            lines.append(f"    a{i} = of({p}, {p!r}, t{i})")
+            args.append(f"a{i}[1]")
+        else:
+            argtypes.append(ctypes.c_double if t == FLOAT else ctypes.c_int64)
+            args.append(p)
+    c_function.argtypes = argtypes
+    names = [p for p, _ in params]
+    text = (f"def {function.__name__}({', '.join(names)}):\n" + "".join(line + "\n" for line in lines)
+            + f"    return c({', '.join(args)})\n")
+    namespace = {"c": c_function, "of": addresses.of, **{f"t{i}": t for i, (_, t) in enumerate(params)}}
+    exec(compile(text, f"<C entry {function.__module__}.{function.__name__}>", "exec"), namespace)
+    caller = namespace[function.__name__]
+    caller.__doc__, caller.__wrapped__ = function.__doc__, function.py_func
+    return caller
+
+
+class CEntries:
+    """The loaded object: `callers[export_name]` is what a Python call of that entry runs."""
+
+    def __init__(self, compiled_set, path: Path, built_s: float | None):
+        self.path, self.built_s = path, built_s
+        self.library = ctypes.CDLL(str(path))
+        types = parameter_types(compiled_set)
+        addresses = Addresses()
+        self.callers = {}
+        for function in entries(compiled_set):
+            c_function = getattr(self.library, EXPORT_PREFIX + function.export_name)
+            # an entry without a result gives None to Python, as numba's does (an int64 otherwise: source())
+            c_function.restype = ctypes.c_int64 if _returns_value(function.py_func) else None
+            self.callers[function.export_name] = _caller(function, signature(function, types), c_function,
+                                                         addresses)
+
+
+def _returns_value(py_func) -> bool:
+    tree = ast.parse(textwrap.dedent(inspect.getsource(py_func)))
+    return any(isinstance(n, ast.Return) and n.value is not None for n in ast.walk(tree))
+
+
+def load(compiled_set, build_missing: bool = True) -> CEntries | None:
+    """The set's entries as C (built now when missing and `build_missing`); None when there is no fresh
+    object and it cannot be built here."""
+    cc = compiler()
+    if cc is None:
+        return None
+    path = library_path(compiled_set, cc)
+    built = None
+    if not path.is_file():
+        if not build_missing:
+            return None
+        path, built = build(compiled_set)
+    try:
+        return CEntries(compiled_set, path, built)
+    except OSError:
+        if built is not None:
+            raise CBuildError(f"{path}: the compiled code does not load") from None
+        path.unlink(missing_ok=True)    # truncated, or built for another machine: build it again
+        return load(compiled_set, build_missing)
