@@ -13,12 +13,13 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e '.[dev]'
 	@touch $(STAMP)
 
-# The emulator's ahead-of-time module (emulator/aot.py): built when missing or stale (its sources, numba or
-# numpy changed; a few minutes), else only said fresh; then the native engine's translation of
-# firmware/robot.ihx (emulator/native.py, about 12 s of CPU when missing). Without a C compiler everything still
-# runs, on numba and the interpreter, with a start-up about 1.5 s longer.
+# The emulator's compiled entries as C (emulator/cgen.py): built when missing or stale (its sources, the
+# translator or the compiler changed; a few seconds), else only said fresh; then the native engine's translation
+# of firmware/robot.ihx (emulator/native.py, about 12 s of CPU when missing). Each is compiled once; numba is not
+# used. Without a C compiler everything still runs, on numba and the interpreter (numba compiles the run loop on
+# first use, about a minute, cached after).
 aot: $(STAMP)
-	@$(BIN)/python -m emulator aot || echo "note: no ahead-of-time module; the emulator runs on numba"
+	@$(BIN)/python -m emulator aot || echo "note: no compiled C entries; the emulator runs on numba"
 
 # The main job: the paper's 10x10 example on the emulated board; writes logs/*.mcap, logs/*.rrd and a summary.
 demo: aot

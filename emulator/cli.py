@@ -9,8 +9,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 EXIT_USAGE = 2
+
+FIRMWARE_IMAGE = Path(__file__).resolve().parents[1] / "firmware" / "robot.ihx"   # `aot`'s image by default
 
 
 class CliError(Exception):
@@ -180,25 +183,20 @@ def cmd_trace(args) -> int:
 
 
 def cmd_aot(args) -> int:
-    """Build the ahead-of-time module of the emulator's entries (emulator/aot.py) unless it is fresh, and the
-    native engine's translation of the image (emulator/native.py) unless it is cached."""
-    import time
-
-    from emulator.aot import FIRMWARE_IMAGE, AotBuildError, build
+    """Build the emulator's compiled entries as C (emulator/cgen.py) unless they are fresh, and the native
+    engine's translation of the image (emulator/native.py) unless it is cached: each compiled once."""
+    from emulator import cgen
     from emulator.jit import compiled
 
-    path = compiled.aot_path()
-    if path.is_file():
+    try:
+        path, built_s = cgen.build(compiled)
+    except cgen.CBuildError as exc:
+        raise CliError(str(exc)) from None
+    if built_s is None:
         print(f"fresh: {path}")
     else:
-        started = time.perf_counter()
-        try:
-            path = build()
-        except AotBuildError as exc:
-            raise CliError(str(exc)) from None
         entries = sum(f.entry for f in compiled.functions)
-        print(f"built: {path} ({entries} entries, {path.stat().st_size // 1024} KB, "
-              f"{time.perf_counter() - started:.0f} s)")
+        print(f"built: {path} ({entries} entries, {path.stat().st_size // 1024} KB, {built_s:.1f} s)")
     image = args.image or (str(FIRMWARE_IMAGE) if FIRMWARE_IMAGE.is_file() else None)
     if image is not None:
         from emulator import native
@@ -235,7 +233,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-instructions", type=_integer(0), required=True)
     p.set_defaults(func=cmd_trace)
 
-    p = sub.add_parser("aot", help="build the ahead-of-time module: start-up without numba (emulator/aot.py)")
+    p = sub.add_parser("aot", help="build the compiled entries as C (emulator/cgen.py) and the native engine's image")
     p.add_argument("--image", default=None, help="also translate and compile this image for the native engine "
                    "(default: firmware/robot.ihx when it exists)")
     p.set_defaults(func=cmd_aot)
