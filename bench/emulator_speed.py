@@ -5,8 +5,8 @@ Builds tests/c_programs/workload.c with SDCC (sorting, CRC, 32-bit arithmetic, a
 from zeroed RAM, the emulator with uCsim's interrupt timing so that both must end in the same state),
 and prints both rates, their ratio and the emulator's start-up time (compiled code warm), for each engine
 (`--engine interp`, the compiled interpreter; `--engine native`, the image translated to C: emulator/native.py,
-its translation cached before the timed run). The emulator runs on its ahead-of-time module when it is fresh
-(`python -m emulator aot`, emulator/aot.py), and the interpreter once more on numba (EMULATOR_AOT=0).
+its translation cached before the timed run). The emulator runs on its C entries (`python -m emulator aot`,
+emulator/cgen.py), and the interpreter once more on numba (EMULATOR_AOT=0).
 
     .venv/bin/python bench/emulator_speed.py [--instructions 100000000]
 """

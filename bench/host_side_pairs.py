@@ -12,7 +12,7 @@ and without logging, and the ratio of the medians (this tree / REV). With --star
 pairs of `rig`'s start-up alone: a fresh process imports the CLI and builds its parser (every subcommand
 module), then opens the scenario's emulated board up to its first BOOT (as bench/rig_speed.py --startup).
 
-The emulator's ahead-of-time module is copied into the exported tree when its core sources are the same
+The emulator's C entries (emulator/cgen.py) are copied into the exported tree when its core sources are the same
 (else that tree compiles with numba on its warm-up run).
 """
 
@@ -93,7 +93,7 @@ print(t_parser, time.perf_counter() - t0, time.process_time())
 
 
 def export(rev: str, into: Path) -> Path:
-    """REV's tree in `into`, with this tree's ahead-of-time module when REV's core sources are the same."""
+    """REV's tree in `into`, with this tree's C entries (emulator/cgen.py) when REV's core sources are the same."""
     archive = into / "tree.tar"
     with open(archive, "wb") as f:
         subprocess.run(["git", "archive", rev], cwd=ROOT, stdout=f, check=True)
@@ -101,7 +101,7 @@ def export(rev: str, into: Path) -> Path:
     with tarfile.open(archive) as t:
         t.extractall(tree, filter="data")
     cache = ROOT / "emulator" / "__pycache__"
-    for module in cache.glob("entries_aot_*"):
+    for module in cache.glob("entries_c_*"):
         (tree / "emulator" / "__pycache__").mkdir(parents=True, exist_ok=True)
         shutil.copy2(module, tree / "emulator" / "__pycache__" / module.name)  # used only if its sources match
     return tree

@@ -133,7 +133,7 @@ def log_writer_cpu(sc, tmp: Path) -> tuple[float, float, int]:
 
 def startup(scenario: str, runs: int, aot: bool = True) -> tuple[float, float]:
     """Best (wall s, CPU s) of `runs` fresh processes doing what `rig run` does up to the first frame, on the
-    emulator's ahead-of-time module when it is fresh (or on numba: aot=False)."""
+    emulator's C entries when there (emulator/cgen.py; or on numba: aot=False)."""
     best = (float("inf"), float("inf"))
     for _ in range(runs):
         out = subprocess.run([sys.executable, "-c", STARTUP_CODE.format(scenario=scenario)], cwd=ROOT,
