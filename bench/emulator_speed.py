@@ -25,7 +25,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from emulator.jit import AOT_ENV, compiled
+from emulator.core import compiled  # (the set, its C back end attached)
+from emulator.jit import AOT_ENV
 
 ROOT = Path(__file__).resolve().parents[1]
 WORKLOAD = ROOT / "tests" / "c_programs" / "workload.c"

@@ -32,8 +32,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from emulator.board import Board  # noqa: E402
-from emulator.core import Core  # noqa: E402
-from emulator.jit import AOT_ENV, compiled  # noqa: E402
+from emulator.core import Core, compiled  # noqa: E402  (compiled: the set, its C back end attached)
+from emulator.jit import AOT_ENV  # noqa: E402
 from rig import log as L  # noqa: E402
 from rig.run import RunOptions, run_scenario  # noqa: E402
 from rig.world.scenario import load_scenario  # noqa: E402

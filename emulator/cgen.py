@@ -2,9 +2,9 @@
 translated by emulator/native.py's CTranslator from the same Python, compiled once by the system C compiler
 into one shared object and called through ctypes (emulator/jit.py says when).
 
-numba types a function from the arguments of its first call; C needs the types before anything runs, so each
-set declares its entries' parameter types by name (`PARAMETER_TYPES` of the module the set names, this one
-for the emulator), and the translator carries them down every call: a parameter of an entry without a
+numba types a function from the arguments of its first call; C needs the types before anything runs, so a
+set's entries' parameter types are declared by name when the back end is attached (`attach`; the
+emulator's: `PARAMETER_TYPES`, emulator/core.py attaches them), and the translator carries them down every call: a parameter of an entry without a
 declared type is a build error naming it. The object is cached under the hash of the set's sources (the
 key of emulator/jit.py), the translator and this module, the compiler's identity and its flags, beside
 numba's cache; it is built under a temporary name and moved into place in one step, so a process never loads
@@ -23,7 +23,6 @@ import ast
 import contextlib
 import ctypes
 import hashlib
-import importlib
 import inspect
 import os
 import subprocess
@@ -84,9 +83,19 @@ def entries(compiled_set) -> list:
     return [f for f in compiled_set.functions if f.entry]
 
 
+def attach(compiled_set, types: dict = PARAMETER_TYPES) -> None:
+    """Run the set's entries as C from now on (where a compiler is, or the object is built), their parameters
+    of these types (by name)."""
+    import sys
+
+    compiled_set.c_back_end = sys.modules[__name__]
+    compiled_set.c_types = dict(types)
+
+
 def parameter_types(compiled_set) -> dict:
-    module = importlib.import_module(compiled_set.c_types)
-    return module.PARAMETER_TYPES
+    if compiled_set.c_types is None:
+        raise CBuildError(f"{compiled_set.root}: no C back end attached (emulator/cgen.py attach())")
+    return compiled_set.c_types
 
 
 def signature(function, types: dict) -> list[tuple[str, object]]:
@@ -95,7 +104,7 @@ def signature(function, types: dict) -> list[tuple[str, object]]:
     missing = [p for p in params if p not in types]
     if missing:
         raise CBuildError(f"{function.__module__}.{function.__name__}: no declared C type for parameter "
-                          f"{', '.join(missing)} (PARAMETER_TYPES of {function.owner.c_types})")
+                          f"{', '.join(missing)} (the types given to emulator/cgen.py's attach())")
     return [(p, types[p]) for p in params]
 
 
@@ -117,7 +126,7 @@ def source(compiled_set) -> str:
                               f"(an entry's result is an integer or nothing)")
         result = "void" if cname in translator.void else "int64_t"
         inner, slot = [], 0
-        for p, t in params:
+        for _, t in params:
             if isinstance(t, ArrayType):
                 ctype = translator.record_ctype(t.record) if t.record is not None else t.ctype
                 inner.append(f"({ctype} *)(intptr_t)a[{slot}], a[{slot + 1}]")

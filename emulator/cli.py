@@ -186,7 +186,7 @@ def cmd_aot(args) -> int:
     """Build the emulator's compiled entries as C (emulator/cgen.py) unless they are fresh, and the native
     engine's translation of the image (emulator/native.py) unless it is cached: each compiled once."""
     from emulator import cgen
-    from emulator.jit import compiled
+    from emulator.core import compiled  # (the set, its C back end attached)
 
     try:
         path, built_s = cgen.build(compiled)

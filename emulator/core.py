@@ -10,7 +10,7 @@ import sys
 
 import numpy as np
 
-from emulator import engines, native
+from emulator import cgen, engines, native
 from emulator import sfr as SFR
 from emulator.cpu import (  # noqa: F401  (the run loop's STOP_* reasons: the core's API)
     PARITY,
@@ -30,9 +30,12 @@ from emulator.cpu import (  # noqa: F401  (the run loop's STOP_* reasons: the co
 from emulator.cpustate import CPU_IDLE, CPU_PD, CPU_RUN, FIELD_INDEX, StateView
 from emulator.devices.bus import Bus
 from emulator.devices.wiring import new_bus
+from emulator.jit import compiled
 from emulator.pins import CLOCK_HZ
 from emulator.timers import sync
 from emulator.uart import NO_LIMIT, receive_bit_cycles
+
+cgen.attach(compiled)            # the entries run as C where a compiler is (emulator/cgen.py)
 
 CODE_SIZE = 8192                 # AT89C52 on-chip flash
 CODE_SPACE = 0x10000             # 64 KB program address space; bytes beyond the image read 0xFF

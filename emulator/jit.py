@@ -19,7 +19,8 @@ Start-up and the double compile. Even with a warm cache, numba costs a process a
 instruction runs (its import, its compiler's target initialisation), and a fresh machine compiles the whole
 set once to find the signatures. So `@compiled` gives a `CompiledFunction` and numba is imported only when one
 is first called (or its dispatcher asked for); the functions Python code calls are declared
-`@compiled(entry=True)`, and where a C compiler exists emulator/cgen.py translates them and everything they
+`@compiled(entry=True)`, and where a C compiler exists emulator/cgen.py (attached to the set by
+emulator/core.py: `cgen.attach`) translates them and everything they
 call into C (emulator/native.py's translator, the same Python), compiles that once into one shared object
 keyed by the same sources (plus the translator and the compiler) and a call from Python runs it through
 ctypes: numba is not imported. Without a compiler (and no fresh object), with EMULATOR_AOT=0, or for a
@@ -120,14 +121,15 @@ class LazyIntrinsic:
 
 
 class CompiledSet:
-    """The compiled functions of one package, cached under the hash of `modules` (relative to `root`);
-    with `c_types` (the module that declares its entries' PARAMETER_TYPES), its entries may run as C
-    (emulator/cgen.py)."""
+    """The compiled functions of one package, cached under the hash of `modules` (relative to `root`); once a
+    C back end is attached (emulator/cgen.py's `attach`, with the entries' parameter types), its entries may
+    run as C."""
 
-    def __init__(self, root: Path, modules: Iterable[str], c_types: str | None = None):
+    def __init__(self, root: Path, modules: Iterable[str]):
         self.root = Path(root).resolve()
         self.modules = tuple(modules)
-        self.c_types = c_types
+        self.c_back_end = None            # the module that runs the entries as C (emulator/cgen.py), or None
+        self.c_types: dict | None = None  # the entries' parameter types for it
         self.functions: list[CompiledFunction] = []
         self.intrinsics: list[LazyIntrinsic] = []
         self._key: str | None = None
@@ -226,17 +228,16 @@ class CompiledSet:
         return Path(cache_home) / f"{self.root.name}-aot"
 
     def c_entries(self):
-        """The entries as C (emulator/cgen.py: built on first use where a C compiler is), loaded once; None
-        when disabled (EMULATOR_AOT=0), when the set declares no C types, or when there is no fresh object
-        and it cannot be built here (no compiler, or the build failed: said in one line)."""
+        """The entries as C (the attached back end, emulator/cgen.py: built on first use where a C compiler
+        is), loaded once; None when disabled (EMULATOR_AOT=0), when no back end is attached, or when there is
+        no fresh object and it cannot be built here (no compiler, or the build failed: said in one line)."""
         if self._c_entries is False:
             self._c_entries = None
-            if self.c_types and aot_allowed():
-                from emulator import cgen
-
+            back_end = self.c_back_end
+            if back_end is not None and aot_allowed():
                 try:
-                    self._c_entries = cgen.load(self)
-                except cgen.CBuildError as exc:
+                    self._c_entries = back_end.load(self)
+                except back_end.CBuildError as exc:
                     print(f"note: {exc}; the emulator runs on numba", file=sys.stderr)
         return self._c_entries
 
@@ -244,12 +245,13 @@ class CompiledSet:
         """Which compiled code a new process of this environment runs (for benchmarks and tools)."""
         if not aot_allowed():
             return f"numba ({AOT_ENV}=0)"
-        from emulator import cgen
-
-        cc = cgen.compiler()
+        back_end = self.c_back_end
+        if back_end is None:
+            return "numba (no C back end attached: emulator/cgen.py)"
+        cc = back_end.compiler()
         if cc is None:
             return "numba (no C compiler)"
-        path = cgen.library_path(self, cc)
+        path = back_end.library_path(self, cc)
         return f"C entries {path}" if path.is_file() else f"C entries (to build: {path})"
 
     def _make_fresh(self, cache_path: str) -> None:
@@ -277,4 +279,4 @@ class CompiledSet:
                                   f"({e})") from e
 
 
-compiled = CompiledSet(Path(__file__).resolve().parent, COMPILED_MODULES, c_types="emulator.cgen")
+compiled = CompiledSet(Path(__file__).resolve().parent, COMPILED_MODULES)   # (emulator/core.py attaches C)

@@ -337,7 +337,7 @@ class CTranslator:
                 fields.append(f"    {element_ctype(base)} {_c_name(name)}{f'[{size}]' if size else ''};")
                 offset += dtype.itemsize
             self.structs[cname] = "\n".join([
-                f"typedef struct __attribute__((packed)) {{", *fields, f"}} {cname};",
+                "typedef struct __attribute__((packed)) {", *fields, f"}} {cname};",
                 f"_Static_assert(sizeof({cname}) == {record.dtype.itemsize}, \"{record.name}: numpy's layout\");"])
         return cname
 

@@ -127,7 +127,7 @@ def test_no_c_compiler_is_one_line_and_exit_2(tmp_path):
     assert proc.stderr.strip() == ("error: no C compiler (cc or gcc) for the emulator's compiled code: install gcc "
                                    "(Debian: build-essential)")
     assert not list((tmp_path / "cache").rglob("*.so"))
-    probe = "from emulator.jit import compiled; print(compiled.engine())"
+    probe = "from emulator.core import compiled; print(compiled.engine())"
     proc = subprocess.run([sys.executable, "-c", probe], cwd=ROOT, capture_output=True, text=True, env=env, timeout=600)
     assert proc.stdout.strip() == "numba (no C compiler)", proc.stderr
 
@@ -149,10 +149,11 @@ def test_an_object_from_other_sources_or_unloadable_is_never_used(tmp_path):
     (pkg / "__init__.py").write_text("")
     (pkg / "keyed.py").write_text(textwrap.dedent("""
         from pathlib import Path
+        from emulator import cgen
         from emulator.jit import CompiledSet
         from emulator.native import INT
-        compiled = CompiledSet(Path(__file__).parent, ("keyed.py", "caller.py", "callee.py"), c_types="pkg.keyed")
-        PARAMETER_TYPES = {"x": INT}
+        compiled = CompiledSet(Path(__file__).parent, ("keyed.py", "caller.py", "callee.py"))
+        cgen.attach(compiled, {"x": INT})
     """))
     (pkg / "caller.py").write_text(textwrap.dedent("""
         from pkg.callee import answer
