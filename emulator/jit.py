@@ -1,5 +1,5 @@
-"""The emulator's compiled functions: one decorator (`@compiled`), a numba cache that cannot go stale, and an
-ahead-of-time compiled module that starts without numba.
+"""The emulator's compiled functions: one decorator (`@compiled`), a numba cache that cannot go stale, and the
+entries run as C (emulator/cgen.py) where a C compiler is, so that a process starts without numba.
 
 numba's cache (`cache=True`) checks only the source file of the function it loads (its modification time
 and size). But a compiled function carries the machine code of every function it calls and the value of
