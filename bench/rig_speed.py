@@ -32,8 +32,8 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from emulator.board import Board  # noqa: E402
-from emulator.core import Core  # noqa: E402
-from emulator.jit import AOT_ENV, compiled  # noqa: E402
+from emulator.core import Core, compiled  # noqa: E402  (compiled: the set, its C back end attached)
+from emulator.jit import AOT_ENV  # noqa: E402
 from rig import log as L  # noqa: E402
 from rig.run import RunOptions, run_scenario  # noqa: E402
 from rig.world.scenario import load_scenario  # noqa: E402
@@ -133,7 +133,7 @@ def log_writer_cpu(sc, tmp: Path) -> tuple[float, float, int]:
 
 def startup(scenario: str, runs: int, aot: bool = True) -> tuple[float, float]:
     """Best (wall s, CPU s) of `runs` fresh processes doing what `rig run` does up to the first frame, on the
-    emulator's ahead-of-time module when it is fresh (or on numba: aot=False)."""
+    emulator's C entries when there (emulator/cgen.py; or on numba: aot=False)."""
     best = (float("inf"), float("inf"))
     for _ in range(runs):
         out = subprocess.run([sys.executable, "-c", STARTUP_CODE.format(scenario=scenario)], cwd=ROOT,
