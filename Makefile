@@ -1,5 +1,7 @@
 # Two commands for a new user: `make demo` (the main job) and `make test` (the suite).
 # Both create .venv in the repository root when it is missing and install the project into it.
+# (--no-compile: pip would byte-compile all 1.3 GB of the dependencies, about 20 s of a fresh install; Python
+# compiles the modules a command imports on their first import instead, and keeps them.)
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
@@ -10,7 +12,7 @@ STAMP := $(VENV)/.installed
 $(STAMP): pyproject.toml
 	@test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	$(BIN)/python -m pip install --quiet --no-compile -e '.[dev]'
 	@touch $(STAMP)
 
 # The emulator's compiled entries as C (emulator/cgen.py): built when missing or stale (its sources, the
