@@ -6,7 +6,7 @@ resampled, and each drawn maze's seeds with them). Prints a markdown table; with
 interval per improved cell (log scale).
 
     .venv/bin/python bench/maze_ratios.py SWEEP.yaml SIMPLIFIED_CELL IMPROVED_CELL [IMPROVED_CELL ...]
-                                          [--figure OUT.png]
+                                          [--figure OUT.png] [--target 0.3]
 
 A cell is DIR:METHOD:VARIANT (DIR holds a `rig bench` results.csv). SWEEP.yaml names the mazes (any sweep
 whose scenarios are those of the cells, e.g. bench/generated-heldout.yaml): their order, size and shortest
@@ -77,17 +77,28 @@ def ratio_samples(num: list[float], den: list[float], label: str) -> np.ndarray:
     return np.where(np.isnan(s), math.inf, s)
 
 
-def family_median_ci(per_maze: list[np.ndarray], label: str) -> tuple[float, float]:
-    """95 % interval of the median ratio over a family of mazes, by a two-level bootstrap: each resample draws
-    as many mazes as there are, with replacement, and for each drawn maze one of its own resampled ratios (its
-    seeds resampled, both groups), and takes the median over the drawn mazes. The mazes are a sample of the
-    generator's, so the interval says how far the median generated maze's ratio is pinned down by 20 of them."""
+def family_median_samples(per_maze: list[np.ndarray], label: str) -> np.ndarray:
+    """The two-level bootstrap of the median ratio over a family of mazes: each resample draws as many mazes as
+    there are, with replacement, and for each drawn maze one of its own resampled ratios (its seeds resampled,
+    both groups), and takes the median over the drawn mazes."""
     s = np.stack(per_maze)                               # mazes x resamples
     n = s.shape[0]
     draw = _rng(label).integers(0, n, size=(BOOTSTRAP_RESAMPLES, n))
-    meds = np.median(s[draw, np.arange(BOOTSTRAP_RESAMPLES)[:, None]], axis=1)
+    return np.median(s[draw, np.arange(BOOTSTRAP_RESAMPLES)[:, None]], axis=1)
+
+
+def family_median_ci(per_maze: list[np.ndarray], label: str) -> tuple[float, float]:
+    """95 % interval of the median ratio over a family of mazes (family_median_samples). The mazes are a sample
+    of the generator's, so the interval says how far the median generated maze's ratio is pinned down by them."""
+    meds = family_median_samples(per_maze, label)
     lo, hi = np.quantile(meds, [(1 - CONFIDENCE) / 2, (1 + CONFIDENCE) / 2], method="inverted_cdf")
     return float(lo), float(hi)
+
+
+def share_at_most(per_maze: list[np.ndarray], label: str, target: float) -> float:
+    """The share of family_median_samples' resamples whose median ratio is at most `target` (issue 24's 0.3):
+    near 1 or 0, the mazes decide the target; in between, they do not."""
+    return float(np.mean(family_median_samples(per_maze, label) <= target))
 
 
 def _num(x: float | None) -> str:
@@ -115,6 +126,7 @@ def main(argv: list[str]) -> int:
     ap.add_argument("simplified")
     ap.add_argument("improved", nargs="+")
     ap.add_argument("--figure")
+    ap.add_argument("--target", type=float, help="also the share of resamples with the median ratio at most this")
     a = ap.parse_args(argv)
     sweep = load_sweep(a.sweep)
     _, sim = load(a.simplified)
@@ -154,6 +166,10 @@ def main(argv: list[str]) -> int:
     cis = {name: family_median_ci(samples[name], f"family/{name}") for name, _ in imps}
     print("| its 95 % interval (mazes and seeds resampled) | "
           + " | ".join(f"[{_num(cis[name][0])}-{_num(cis[name][1])}]" for name, _ in imps) + " |")
+    if a.target is not None:
+        print(f"| resamples with the median at most {a.target:g} | "
+              + " | ".join(f"{100 * share_at_most(samples[name], f'family/{name}', a.target):.0f} %" for name, _ in imps)
+              + " |")
     print("| mazes with the interval below 1 | "
           + " | ".join(f"{sum(below(r) for r in ratios[name])}/{n}" for name, _ in imps) + " |")
     print("| mazes with the interval above 1 | "

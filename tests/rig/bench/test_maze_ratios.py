@@ -40,3 +40,11 @@ def test_a_maze_the_simplified_method_never_solves_counts_as_zero_and_neither_so
     assert set(maze_ratios.ratio_samples(never, never, "b")) == {math.inf}
     lo, hi = maze_ratios.family_median_ci([maze_ratios.ratio_samples(never, never, "b")] * 3, "t")
     assert lo == hi == math.inf
+
+
+def test_the_share_of_resamples_at_most_the_target_is_all_or_none_without_spread_and_half_between():
+    assert maze_ratios.share_at_most(family([0.25] * 20), "t", 0.3) == 1.0
+    assert maze_ratios.share_at_most(family([0.35] * 20), "t", 0.3) == 0.0
+    # 10 mazes at 0.2 and 11 at 0.4: the median of a resample is 0.4 whenever it draws 11 or more of the slow ones
+    share = maze_ratios.share_at_most(family([0.2] * 10 + [0.4] * 11), "t", 0.3)
+    assert 0.25 < share < 0.5
