@@ -9,6 +9,6 @@ variants:
   no-directed: {temperature: 0.05, mu: 0.05, shaping: 0.3, directed: off}
   no-shaping: {temperature: 0.05, mu: 0.05, shaping: off}
   no-mask: {temperature: 0.05, mu: 0.05, shaping: 0.3, mask: off}
-  none: {temperature: 0.05, shaping: off, directed: off, mask: off}
+  none: {temperature: 0.05, mu: 0.05, shaping: off, directed: off, mask: off}
   random-q: {temperature: 0.05, mu: 0.05, shaping: 0.3, q_start: random}
 seeds: 1..30

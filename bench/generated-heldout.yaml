@@ -7,5 +7,5 @@
 mazes: {generator: mixed, count: 20, seed: 2412, sizes: [6, 12], template: ../scenarios/table1-8x8-empty.yaml}
 methods: [simplified, improved]
 variants:
-  shipped: {simplified: {temperature: 0.3}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.3}}
+  shipped: {simplified: {temperature: 0.3, alpha: 0.5}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.3}}
 seeds: 1..10

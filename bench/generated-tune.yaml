@@ -11,8 +11,8 @@ scenarios: [../scenarios/table1-8x8-empty.yaml, ../scenarios/table1-10x10-four-o
 mazes: {generator: mixed, count: 8, seed: 1001, sizes: [6, 10], template: ../scenarios/table1-8x8-empty.yaml}
 methods: [simplified, improved]
 variants:
-  c1: {simplified: {temperature: 0.3}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.1, potential: chebyshev}}
-  c2: {simplified: {temperature: 0.2}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.1, potential: manhattan}}
-  c3: {simplified: {temperature: 0.45}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.05, potential: manhattan}}
+  c1: {simplified: {temperature: 0.3, alpha: 0.5}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.1, potential: chebyshev}}
+  c2: {simplified: {temperature: 0.2, alpha: 0.5}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.1, potential: manhattan}}
+  c3: {simplified: {temperature: 0.45, alpha: 0.5}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.05, potential: manhattan}}
 seeds: 101..102
 episodes: 100   # tuning cap: a run that has not converged after 100 episodes counts as not converged

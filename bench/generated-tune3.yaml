@@ -12,10 +12,10 @@ scenarios: [../scenarios/table1-8x8-empty.yaml, ../scenarios/table1-10x10-four-o
 mazes: {generator: mixed, count: 8, seed: 1001, sizes: [6, 10], template: ../scenarios/table1-8x8-empty.yaml}
 methods: [simplified, improved]
 variants:
-  r0: {simplified: {temperature: 0.45}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.1, potential: chebyshev}}
+  r0: {simplified: {temperature: 0.45, alpha: 0.5}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.1, potential: chebyshev}}
   r1: {simplified: {temperature: 0.45, alpha: 0.8}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.05, potential: chebyshev}}
-  r2: {simplified: {temperature: 0.45, gamma: 0.8}, improved: {temperature: 0.05, mu: 0.02, shaping: 0.1, potential: chebyshev}}
-  r3: {simplified: {temperature: 0.6}, improved: {temperature: 0.03, mu: 0.05, shaping: 0.1, potential: chebyshev}}
-  c13: {simplified: {temperature: 0.3}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.05, potential: manhattan}}
+  r2: {simplified: {temperature: 0.45, gamma: 0.8, alpha: 0.5}, improved: {temperature: 0.05, mu: 0.02, shaping: 0.1, potential: chebyshev}}
+  r3: {simplified: {temperature: 0.6, alpha: 0.5}, improved: {temperature: 0.03, mu: 0.05, shaping: 0.1, potential: chebyshev}}
+  c13: {simplified: {temperature: 0.3, alpha: 0.5}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.05, potential: manhattan}}
 seeds: 101..110
 episodes: 100   # tuning cap: a run that has not converged after 100 episodes counts as not converged

@@ -5,5 +5,5 @@
 mazes: {generator: mixed, count: 20, seed: 2412, sizes: [6, 12], template: ../scenarios/table1-8x8-empty.yaml}
 methods: [simplified]
 variants:
-  r2: {temperature: 0.45, gamma: 0.8}
+  r2: {temperature: 0.45, gamma: 0.8, alpha: 0.5}
 seeds: 1..10

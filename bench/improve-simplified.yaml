@@ -6,12 +6,12 @@
 scenarios: [../scenarios/table1-8x8-empty.yaml, ../scenarios/mazes/maze-wall-far-gap.yaml]
 methods: [simplified]
 variants:
-  tuned: {temperature: 0.3}
-  t-0.2: {temperature: 0.2}
-  t-0.45: {temperature: 0.45}
+  tuned: {temperature: 0.3, alpha: 0.5}
+  t-0.2: {temperature: 0.2, alpha: 0.5}
+  t-0.45: {temperature: 0.45, alpha: 0.5}
   alpha-0.3: {temperature: 0.3, alpha: 0.3}
   alpha-0.8: {temperature: 0.3, alpha: 0.8}
-  gamma-0.8: {temperature: 0.3, gamma: 0.8}
-  gamma-0.95: {temperature: 0.3, gamma: 0.95}
+  gamma-0.8: {temperature: 0.3, gamma: 0.8, alpha: 0.5}
+  gamma-0.95: {temperature: 0.3, gamma: 0.95, alpha: 0.5}
 seeds: 101..110
 episodes: 100

@@ -4,5 +4,5 @@ scenarios: [../scenarios/mazes/maze-wall-far-gap.yaml, ../scenarios/mazes/maze-d
             ../scenarios/mazes/maze-narrow-gaps.yaml]
 methods: [simplified, improved]
 variants:
-  tuned: {simplified: {temperature: 0.3}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.3}}
+  tuned: {simplified: {temperature: 0.3, alpha: 0.5}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.3}}
 seeds: 1..30

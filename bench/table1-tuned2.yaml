@@ -5,5 +5,5 @@
 scenarios: [../scenarios/table1-8x8-empty.yaml, ../scenarios/table1-10x10-four-obstacles.yaml]
 methods: [improved, simplified]
 variants:
-  r2: {simplified: {temperature: 0.45, gamma: 0.8}, improved: {temperature: 0.05, mu: 0.02, shaping: 0.1, potential: chebyshev}}
+  r2: {simplified: {temperature: 0.45, gamma: 0.8, alpha: 0.5}, improved: {temperature: 0.05, mu: 0.02, shaping: 0.1, potential: chebyshev}}
 seeds: 1..30

@@ -6,8 +6,8 @@
 scenarios: [../scenarios/table1-8x8-empty.yaml]
 methods: [simplified, improved]
 variants:
-  c1: {simplified: {temperature: 0.15}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.3}}
-  c2: {simplified: {temperature: 0.3}, improved: {temperature: 0.1, mu: 0.05, shaping: 0.3}}
-  c3: {simplified: {temperature: 0.6}, improved: {temperature: 0.05, mu: 0.1, shaping: 0.5}}
+  c1: {simplified: {temperature: 0.15, alpha: 0.5}, improved: {temperature: 0.05, mu: 0.05, shaping: 0.3}}
+  c2: {simplified: {temperature: 0.3, alpha: 0.5}, improved: {temperature: 0.1, mu: 0.05, shaping: 0.3}}
+  c3: {simplified: {temperature: 0.6, alpha: 0.5}, improved: {temperature: 0.05, mu: 0.1, shaping: 0.5}}
 seeds: 101..110
 episodes: 100   # tuning cap: a run that has not converged after 100 episodes counts as not converged

@@ -20,7 +20,7 @@ learning:
   alpha: 0.5
   gamma: 0.9
   temperature: 0.05
-  mu: 0.05
+  mu: 0.02
   nu: 0.5
   seed: 1
   shaping: 0.1

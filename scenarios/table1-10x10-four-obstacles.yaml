@@ -22,12 +22,13 @@ learning:
   alpha: 0.5
   gamma: 0.9
   temperature: 0.05
-  mu: 0.05
+  mu: 0.02
   nu: 0.5
   seed: 1
   shaping: 0.1
-  simplified:        # the simplified method needs a warmer T (docs/firmware.md "Defaults")
-    temperature: 0.3
+  simplified:        # the simplified method needs a warmer T, and learns faster with a larger alpha (docs/firmware.md "Defaults")
+    temperature: 0.45
+    alpha: 0.8
 run:
   episodes: 300
   step_limit: 200

@@ -23,7 +23,7 @@ IRAM_TOP = 0xFF
 MIN_STACK_HEADROOM = 16
 STEP_LIMIT = 200
 ENERGY_FULL = 30000
-DEFAULTS = P.Config(P.METHOD_IMPROVED, alpha=0.5, gamma=0.9, temperature=0.05, mu=0.05, nu=0.5, seed=7,
+DEFAULTS = P.Config(P.METHOD_IMPROVED, alpha=0.5, gamma=0.9, temperature=0.05, mu=0.02, nu=0.5, seed=7,
                     width=SIDE, height=SIDE, goal=SIDE * SIDE - 1, shaping=0.1)
 
 
@@ -186,7 +186,7 @@ def test_image_matches_the_reference_step_by_step(tmp_path, name):
     try:
         link.configure(config)
         link.start()
-        cfg = qref.Config(features, 128, 230, 13, 13, 128, DEFAULTS.seed, SIDE, SIDE, SIDE * SIDE - 1,
+        cfg = qref.Config(features, 128, 230, 13, 5, 128, DEFAULTS.seed, SIDE, SIDE, SIDE * SIDE - 1,
                           P.q08(DEFAULTS.shaping), q_range=26)
         assert cfg.payload() == config.encode()
         ref = qref.Agent(cfg)

@@ -25,9 +25,9 @@ ROOT = Path(__file__).resolve().parents[2]
 VECTORS = ROOT / "tests" / "vectors" / "frames.json"
 
 # Defaults documented in docs/firmware.md (raw fixed-point values).
-IMPROVED_DEFAULTS = dict(features=qref.METHOD_IMPROVED, alpha=128, gamma=230, temperature=13, mu=13, nu=128,
+IMPROVED_DEFAULTS = dict(features=qref.METHOD_IMPROVED, alpha=128, gamma=230, temperature=13, mu=5, nu=128,
                          shaping=26)
-SIMPLIFIED_DEFAULTS = dict(features=qref.METHOD_SIMPLIFIED, alpha=128, gamma=230, temperature=77, mu=0, nu=0,
+SIMPLIFIED_DEFAULTS = dict(features=qref.METHOD_SIMPLIFIED, alpha=205, gamma=230, temperature=115, mu=0, nu=0,
                            shaping=0)
 
 
