@@ -587,6 +587,9 @@ def _before_instruction(iram, sfr, st):
             st.pc = enter_interrupt(iram, sfr, st, st.pc, k)   # wakes the CPU from idle
             cycles += st.entry_cycles
             st.irq_skip = st.instr + 1    # one instruction of the handler runs first
+            # the poll after it only if a source can interrupt this handler (nothing it reads changes
+            # before the next special write or event, which poll again)
+            st.irq_check = 1 if pick_interrupt(sfr, st) >= 0 else 0
         elif st.cpu_state != CPU_RUN:
             # idle: nothing executes until the next event
             if st.horizon >= NO_LIMIT:
@@ -625,15 +628,22 @@ def _checks(iram, sfr, st, rxq, rxq_bit, txq, tx_stop):
 
 
 @compiled(inline="always")
-def _after_special_write(w, st):
-    """After a special write that returned w != 0: it may have changed the horizon or the interrupt state,
-    so the checks run before the next instruction."""
+def _after_special_write(w, sfr, st):
+    """After a special write that returned w != 0: it may have changed the horizon or the interrupt state.
+    The checks run before the next instruction when they can find something: the CPU going to sleep, an
+    interrupt poll already due, or a source now pending and enabled above the level in service (the poll's
+    own test, before its instruction-count and flag-hold gates, which the checks then apply). Otherwise
+    the poll would find nothing, and nothing it reads changes before the next special write or event
+    (each of which comes here or polls): the run goes on to the new horizon without the checks."""
     if w == 0:
         return
-    st.irq_check = 1
-    st.fast_until = 0
     if st.irq_skip == IRQ_SKIP_AFTER_THIS:
         st.irq_skip = st.instr + 1
+    if st.irq_check or w & W_SLEEP or pick_interrupt(sfr, st) >= 0:
+        st.irq_check = 1
+        st.fast_until = 0
+    else:
+        st.fast_until = st.horizon
 
 
 @compiled
@@ -641,7 +651,8 @@ def _sfr_write_due(w, t, sfr, st, rxq):
     """The special SFR write an instruction left due (W_DUE, _sfr_write) other than a port latch's, at cycle
     t, after the instruction (st.cycles, st.instr: after it). Few arguments: the call is short, and the
     timer and interrupt-enable writes it does come several times every firmware tick."""
-    _after_special_write(_sfr_write_special(sfr, st, rxq, (w >> W_ADDRESS_SHIFT) & 0xFF, w >> W_VALUE_SHIFT, t), st)
+    _after_special_write(_sfr_write_special(sfr, st, rxq, (w >> W_ADDRESS_SHIFT) & 0xFF, w >> W_VALUE_SHIFT, t), sfr,
+                         st)
 
 
 @compiled
@@ -655,7 +666,7 @@ def _write_due_inside(w, t, sfr, st, pins, watch, rxq):
         i = a - 0x80
         if _watched_changes(watch, i >> 4, sfr[i] ^ v):
             return False
-        _after_special_write(_port_latch_write(sfr, st, pins, watch, a, v, t), st)
+        _after_special_write(_port_latch_write(sfr, st, pins, watch, a, v, t), sfr, st)
         return True
     _sfr_write_due(w, t, sfr, st, rxq)
     return True
@@ -666,7 +677,7 @@ def _port_write_due(w, t, sfr, st, pins, watch, rxq, steppers, eeproms, eeprom_m
     """The same for a port latch write (W_DUE_PORT): then the bus devices see it. Returns a STOP_* reason
     or -1."""
     w = _port_latch_write(sfr, st, pins, watch, (w >> W_ADDRESS_SHIFT) & 0xFF, w >> W_VALUE_SHIFT, t)
-    _after_special_write(w, st)
+    _after_special_write(w, sfr, st)
     if w & (W_DEVICE | W_PORT_STOP):
         return _after_port_write(w, sfr, st, pins, rxq, steppers, eeproms, eeprom_memory, cycle_base, device_until)
     return -1
@@ -840,8 +851,9 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
                 act = st.irq_active
                 st.irq_active = act & 1 if act & 2 else 0
                 st.irq_skip = instr + 2    # counts after RETI itself and one more instruction
-                st.irq_check = 1
-                st.fast_until = 0
+                if pick_interrupt(sfr, st) >= 0:   # the poll, when it can find a source (_after_special_write)
+                    st.irq_check = 1
+                    st.fast_until = 0
             elif h == H.SJMP_REL:
                 pc = _rel(pc, b1)
             elif h == H.JC_REL:

@@ -155,8 +155,8 @@ def stays_interpreted(body: list[ast.stmt]) -> str | None:
 
 
 def changes_checks(body: list[ast.stmt]) -> bool:
-    """Whether a handler changes the run loop's own checks (st.fast_until, st.irq_check: RETI): the runner's
-    checks come right after it."""
+    """Whether a handler changes the run loop's own checks (st.fast_until, st.irq_check: RETI): the runner
+    reads its budget again from the state record right after it."""
     return _writes_attribute(body, "st", ("fast_until", "irq_check", "irq_skip", "max_instr"))
 
 
@@ -743,7 +743,10 @@ def _region_function(k: int, region: list[int], inside: set[int], handlers: dict
             body.append(f"        if (w != 0) {{ last = {n}; goto write; }}")
         body.append("    }")
         if handler.checks_after:
-            body.append("    goto checks;")
+            # it changed the checks' own state (RETI: a poll due only when a source is pending): the budget
+            # again from the state record, then on at the PC it set (its label tests the budget)
+            body.append("    fast_until = st[F_FAST_UNTIL]; max_instr = st[F_MAX_INSTR];")
+            body.append("    goto dispatch;")
         elif handler.sets_pc:
             for t in dict.fromkeys([nxt] + _static_targets(code, pc)):
                 if t in inside:

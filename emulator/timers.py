@@ -15,7 +15,7 @@ from emulator.jit import compiled
 T2_BAUD_INCREMENTS_PER_CYCLE = 6   # timer 2 as baud generator counts at Fosc/2
 NO_LIMIT = 1 << 62                 # "never" as a cycle
 
-@compiled
+@compiled(inline="always")
 def _advance(count, n, modulus, reload):
     """Count n increments of a counter wrapping at modulus to reload.
     Returns (new count, overflows, increments up to and including the last overflow)."""
@@ -31,7 +31,7 @@ def _advance(count, n, modulus, reload):
     return reload + rest % period, ovf, first + (ovf - 1) * period
 
 
-@compiled
+@compiled(inline="always")
 def _hold(sfr, st, t_end, last_j, per_cycle, ie_bit):
     """Datasheet profile: an overflow that happened too recently is not yet visible to the poll.
 
@@ -47,7 +47,7 @@ def _hold(sfr, st, t_end, last_j, per_cycle, ie_bit):
             st.flag_hold = visible
 
 
-@compiled
+@compiled(inline="always")
 def timer01_step(sfr, st, which, n, t_end):
     """Advance timer 0 or 1 by n increments (already gated). Sets TF on overflow."""
     tmod = sfr[SFR.I_TMOD] >> (4 * which)
@@ -86,7 +86,7 @@ def timer01_step(sfr, st, which, n, t_end):
         _hold(sfr, st, t_end, last, 1, SFR.IE_ET0 if which == 0 else SFR.IE_ET1)
 
 
-@compiled
+@compiled(inline="always")
 def timer_runs(sfr, st, which):
     tcon = sfr[SFR.I_TCON]
     tr = SFR.TCON_TR0 if which == 0 else SFR.TCON_TR1
@@ -100,12 +100,12 @@ def timer_runs(sfr, st, which):
     return True
 
 
-@compiled
+@compiled(inline="always")
 def t2_baud(t2con):
     return (t2con & (SFR.T2_RCLK | SFR.T2_TCLK)) != 0
 
 
-@compiled
+@compiled(inline="always")
 def timer2_step(sfr, st, n, t_end, per_cycle):
     t2con = sfr[SFR.I_T2CON]
     count = np.int64(sfr[SFR.I_TH2]) * 256 + sfr[SFR.I_TL2]
