@@ -664,19 +664,64 @@ REGION_INSTRUCTIONS = 256    # at most, per C function
 LEAVE_REGION = -1            # a region's result: the PC went out of it (the runner goes on from there)
 
 
-def _regions(labels: list[int], code) -> list[list[int]]:
-    """The translated addresses cut into regions: a new one at each call target (a function of the program:
-    its loops stay inside one region) and after REGION_INSTRUCTIONS."""
+def _functions(labels: list[int], code) -> list[list[int]]:
+    """The translated addresses cut into the program's functions: from each call target (or vector) to the
+    next."""
     starts = {0x0000, 0x0003, 0x000B, 0x0013, 0x001B, 0x0023, 0x002B}
     for pc in labels:
         if TABLE[int(code[pc])].mnemonic in ("LCALL", "ACALL"):
             starts.update(_static_targets(code, pc))
-    regions: list[list[int]] = []
+    functions: list[list[int]] = []
     for pc in labels:
-        if not regions or pc in starts or len(regions[-1]) >= REGION_INSTRUCTIONS:
+        if not functions or pc in starts:
+            functions.append([])
+        functions[-1].append(pc)
+    return functions
+
+
+def _regions(functions: list[list[int]]) -> list[list[int]]:
+    """The functions packed into regions: consecutive ones in one region while it stays within
+    REGION_INSTRUCTIONS (a function's loops stay inside one region; a call between two functions of a region
+    is a goto, its return a compare and a goto), a function longer than that cut after each
+    REGION_INSTRUCTIONS."""
+    regions: list[list[int]] = []
+    for function in functions:
+        if not regions or len(regions[-1]) + len(function) > REGION_INSTRUCTIONS:
             regions.append([])
-        regions[-1].append(pc)
+        for pc in function:
+            if len(regions[-1]) >= REGION_INSTRUCTIONS:
+                regions.append([])
+            regions[-1].append(pc)
     return regions
+
+
+LEAF_COPY = 32   # at most, the instructions of a leaf function copied into each region that calls it
+
+
+def _with_leaf_copies(region: list[int], functions: dict[int, list[int]], code) -> list[int]:
+    """A region's addresses and those of the small leaf functions (no call inside) its calls reach in other
+    regions: each region gets its own copy of them (flash never changes: any address may be translated in
+    several places), so the call and its return are jumps inside the region, not a call of another region."""
+    members = set(region)
+    for pc in region:
+        if TABLE[int(code[pc])].mnemonic in ("LCALL", "ACALL"):
+            for t in _static_targets(code, pc):
+                callee = functions.get(t)
+                if (callee and t not in members and len(callee) <= LEAF_COPY
+                        and not any(TABLE[int(code[a])].mnemonic in ("LCALL", "ACALL") for a in callee)):
+                    members.update(callee)
+    return sorted(members)
+
+
+def _return_addresses(code, labels: list[int]) -> dict[int, list[int]]:
+    """For each call target, the return addresses of the calls to it (where its RETs go)."""
+    out: dict[int, list[int]] = {}
+    for pc in labels:
+        ins = TABLE[int(code[pc])]
+        if ins.mnemonic in ("LCALL", "ACALL"):
+            for t in _static_targets(code, pc):
+                out.setdefault(t, []).append((pc + ins.length) & 0xFFFF)
+    return out
 
 
 class Handler:
@@ -691,8 +736,12 @@ class Handler:
         return self.sets_pc or self.checks_after
 
 
-def _region_function(k: int, region: list[int], inside: set[int], handlers: dict, code, decoded,
-                     calls: dict[str, str]) -> str:
+RETURN_HINTS = 8   # at most, the return addresses a RET is compared with before the dispatch
+
+
+def _region_function(k: int, region: list[int], entry: int, handlers: dict, code, decoded,
+                     calls: dict[str, str], region_of: dict[int, int], returns: dict[int, list[int]],
+                     function_of: dict[int, int]) -> str:
     """Region k's C function: its instructions in runs (straight-line code up to a jump), the runner's
     dispatch. Entered at an instruction (a jump's target, the runner's PC), a run goes on without a test
     per instruction when all its remaining instructions start within the budget (cycles < fast_until,
@@ -712,6 +761,7 @@ def _region_function(k: int, region: list[int], inside: set[int], handlers: dict
         if not ends_run[i]:
             before_last[i] = cycles_of[i] + before_last[i + 1]
             after[i] = 1 + after[i + 1]
+    inside = set(region)
     body: list[str] = []
     for i, pc in enumerate(region):
         e = words[i]
@@ -739,7 +789,18 @@ def _region_function(k: int, region: list[int], inside: set[int], handlers: dict
             body.append("        w = 0;")
         body += handler.lines
         body += ["        pc &= 0xFFFF;", f"        cycles += {n};", "        instr += 1;"]
-        if handler.sets_w:
+        if handler.sets_w and not (handler.sets_pc or handler.checks_after):
+            # the special write here, then on at the next instruction (its label tests the new budget)
+            body += [f"        if (w != 0) {{",
+                     f"            last = {n};",
+                     "            st[F_PC] = pc; st[F_CYCLES] = cycles; st[F_INSTR] = instr;",
+                     f"            {{ const int64_t t = cycles - last + 1; if (!{write_call}) goto stop; }}",
+                     "            pc = st[F_PC]; cycles = st[F_CYCLES]; fast_until = st[F_FAST_UNTIL];",
+                     "            max_instr = st[F_MAX_INSTR];",
+                     f"            if (pc == {nxt}) goto L_{nxt:04X};" if nxt in inside else "",
+                     "            goto dispatch;",
+                     "        }"]
+        elif handler.sets_w:
             body.append(f"        if (w != 0) {{ last = {n}; goto write; }}")
         body.append("    }")
         if handler.checks_after:
@@ -748,9 +809,17 @@ def _region_function(k: int, region: list[int], inside: set[int], handlers: dict
             body.append("    fast_until = st[F_FAST_UNTIL]; max_instr = st[F_MAX_INSTR];")
             body.append("    goto dispatch;")
         elif handler.sets_pc:
-            for t in dict.fromkeys([nxt] + _static_targets(code, pc)):
+            # where it may go, each a compare and a direct jump (in this region) or call (another region's):
+            # its operand's target, a RET's return addresses (after the calls to its function)
+            targets = [nxt] + _static_targets(code, pc)
+            if ins.mnemonic == "RET":
+                targets += returns.get(function_of[pc], [])[:RETURN_HINTS]
+            for t in dict.fromkeys(targets):
                 if t in inside:
                     body.append(f"    if (pc == {t}) goto L_{t:04X};")
+                elif t in region_of:
+                    body.append(f"    if (pc == {t}) {{ m->pc = pc; m->cycles = cycles; m->instr = instr;"
+                                f" return region_{region_of[t]}(m); }}")
             body.append("    goto dispatch;")
         elif ends_run[i]:
             body.append(f"    goto L_{nxt:04X};" if nxt in inside else "    goto leave;")
@@ -770,6 +839,7 @@ def _region_function(k: int, region: list[int], inside: set[int], handlers: dict
         "    int64_t pc = m->pc, cycles = m->cycles, instr = m->instr, w = 0, last = 0, stepping = 0;",
         "    (void)code; (void)xram; (void)xram_len; (void)pins; (void)st;",
         "    if (m->force) goto forced;",
+        f"    if (pc == {entry}) goto L_{entry:04X};   /* a call's entry: no dispatch */",
         "dispatch:",
         "    switch (pc) {",
         *switch,
@@ -862,12 +932,18 @@ def translate_image(code: np.ndarray, decoded: np.ndarray, image_size: int) -> t
         labels.append(pc)
     # Regions of consecutive instructions, one C function each (the compiler's time grows faster than the
     # function's size): a jump inside a region is a goto, one out of it goes back to the runner's loop
-    regions = _regions(labels, code)
+    program = _functions(labels, code)
+    regions = _regions(program)
     region_of = np.full(image_size, -1, dtype=np.int16)
+    region_index = {pc: k for k, region in enumerate(regions) for pc in region}
+    returns = _return_addresses(code, labels)
+    by_start = {f[0]: f for f in program}
+    function_of = {pc: f[0] for f in program for pc in f}
     functions = []
     for k, region in enumerate(regions):
         region_of[region] = k
-        functions.append(_region_function(k, region, set(region), handlers, code, decoded, calls))
+        functions.append(_region_function(k, _with_leaf_copies(region, by_start, code), region[0], handlers, code,
+                                          decoded, calls, region_index, returns, function_of))
     fields = ", ".join(f"F_{name.upper()} = {FIELD_INDEX[name]}" for name in ("pc", "cycles", "instr", "fast_until",
                                                                                 "max_instr"))
     kind = cpu.NATIVE_KIND_SHIFT
