@@ -118,12 +118,14 @@ READ_LATE = np.array([r is not None and ins.mnemonic in SECOND_CYCLE_READS for r
 # nothing, and no value of the loop is kept across a call inside an instruction.
 DECODED_READ_SHIFT = 48
 READ_SYNC, READ_SCON, READ_SCON_LATE = 1, 2, 4   # READ_SCON_LATE: SCON read in the second cycle (READ_LATE)
+READ_T0 = 8       # a read of TL0 or TH0: the timers brought up to it only while timer 0 counts (_timer0_counts)
 
 
 def predecode(code: np.ndarray) -> np.ndarray:
     """The run loop's word for each address of the 64 KB code space: DISPATCH[opcode] | opcode << 24 |
     first operand byte << 32 | second << 40 (the bytes that follow, wrapping at 0xFFFF as the PC does) |
-    READ_SYNC / READ_SCON (READ_SCON_LATE) << 48 when the instruction reads a timer SFR / SCON."""
+    READ_SYNC (READ_T0 for TL0, TH0) / READ_SCON (READ_SCON_LATE) << 48 when the instruction reads a timer
+    SFR / SCON."""
     c = code.astype(np.int64)
     b1, b2 = np.roll(c, -1), np.roll(c, -2)
     offset = READ_OFFSET[code]
@@ -131,7 +133,8 @@ def predecode(code: np.ndarray) -> np.ndarray:
     address = np.where(READ_BIT[code], BIT_BYTE[byte], byte)
     kind = np.where((offset > 0) & (address >= 0x80), SFR_KIND[address & 0x7F], K_PLAIN)
     scon = np.where(READ_LATE[code], READ_SCON_LATE, READ_SCON)
-    reads = np.where(kind == K_TIMER, READ_SYNC, 0) | np.where(kind == K_SCON, scon, 0)
+    timer0 = (address == SFR.TL0) | (address == SFR.TH0)
+    reads = np.where(kind == K_TIMER, np.where(timer0, READ_T0, READ_SYNC), 0) | np.where(kind == K_SCON, scon, 0)
     return (DISPATCH[code] | (c << DECODED_OPCODE_SHIFT) | (b1 << DECODED_B1_SHIFT) | (b2 << DECODED_B2_SHIFT)
             | (reads.astype(np.int64) << DECODED_READ_SHIFT))
 
@@ -272,6 +275,22 @@ def _sfr_write(sfr, a, v):
     return due | (np.int64(a) << W_ADDRESS_SHIFT) | (np.int64(v) << W_VALUE_SHIFT)
 
 
+@compiled(inline="always")
+def _timer0_counts(sfr, st):
+    """Whether timer 0's registers change as the timers are brought up to a cycle: TL0 counting machine
+    cycles, or TH0 as the 8-bit timer of mode 3. While they do not (stopped, gated off, a counter of T0's
+    pin edges, which come with their own sync: pins_changed), reading or writing TL0 and TH0 needs no sync
+    (the registers are exact at any cycle, the other timers' counts come from st.tsync whenever they are
+    brought up) and a write moves no horizon (timer_horizon's timer 0 term is absent before and after it;
+    neither is a baud source)."""
+    tmod = sfr[SFR.I_TMOD]
+    if (tmod & 3) == 3:
+        return True
+    if tmod & 0x04:
+        return False
+    return timer_runs(sfr, st, 0)
+
+
 @compiled
 def _read_side_effects(sfr, st, reads):
     """Before an instruction that reads a timer SFR or SCON (READ_SYNC, READ_SCON, READ_SCON_LATE in
@@ -279,7 +298,7 @@ def _read_side_effects(sfr, st, reads):
     when the read is in the instruction's second cycle (uCsim's JNB TI loops exit one turn earlier than a
     read at cycle t would, its JBC TI loops do not: tests/emulator/test_cpu_ucsim.py)."""
     t = st.cycles + 1
-    if reads & READ_SYNC:
+    if reads & READ_SYNC or (reads & READ_T0 and _timer0_counts(sfr, st)):
         sync(sfr, st, t)
     if reads & (READ_SCON | READ_SCON_LATE) and st.tx_busy and not st.line_busy:
         seen_by = t + 1 if reads & READ_SCON_LATE else t
@@ -318,6 +337,9 @@ def _sfr_write_special(sfr, st, rxq, a, v, t):
     """The write of any other special SFR (timers, SCON, SBUF, IE/IP, PCON) at cycle t."""
     i = a - 0x80
     kind = SFR_KIND[i]
+    if (i == SFR.I_TL0 or i == SFR.I_TH0) and not _timer0_counts(sfr, st):
+        sfr[i] = v            # timer 0's count while it does not count: nothing else depends on it
+        return 0
     if kind == K_TIMER:
         sync(sfr, st, t)
         old = sfr[i]
@@ -677,10 +699,11 @@ def _port_write_due(w, t, sfr, st, pins, watch, rxq, steppers, eeproms, eeprom_m
     """The same for a port latch write (W_DUE_PORT): then the bus devices see it. Returns a STOP_* reason
     or -1."""
     w = _port_latch_write(sfr, st, pins, watch, (w >> W_ADDRESS_SHIFT) & 0xFF, w >> W_VALUE_SHIFT, t)
-    _after_special_write(w, sfr, st)
+    r = -1
     if w & (W_DEVICE | W_PORT_STOP):
-        return _after_port_write(w, sfr, st, pins, rxq, steppers, eeproms, eeprom_memory, cycle_base, device_until)
-    return -1
+        r = _after_port_write(w, sfr, st, pins, rxq, steppers, eeproms, eeprom_memory, cycle_base, device_until)
+    _after_special_write(w, sfr, st)   # after the devices: the pins they drive may raise IE0/IE1
+    return r
 
 
 @compiled(inline="always")
