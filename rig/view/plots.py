@@ -264,6 +264,8 @@ class BackgroundPlotter:
             except (OSError, EOFError, pickle.PickleError):
                 self.close()   # the child is gone: draw here
             else:
+                if ok is None:   # the write failed in the child: the same OSError as drawn here
+                    raise OSError(*value)
                 if not ok:
                     raise PlotError(value)
                 return Path(value)
@@ -322,6 +324,8 @@ def _plotter_child(jobs_fd: int, results_fd: int) -> None:
                     reply = (True, str(out))
                 except PlotError as e:
                     reply = (False, str(e))
+                except OSError as e:  # a full disk, a place gone: the parent raises it as in process
+                    reply = (None, (e.errno, e.strerror, e.filename) if e.errno is not None else (str(e),))
                 except Exception as e:  # noqa: BLE001 - reported as a plot that could not be made
                     reply = (False, f"{png}: cannot draw the plot ({type(e).__name__}: {e})")
                 pickle.dump(reply, results)

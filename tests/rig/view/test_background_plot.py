@@ -1,5 +1,5 @@
-"""rig run's PNGs drawn in a forked child (rig/view/plots.py BackgroundPlotter): the same bytes as drawn in
-process, errors as PlotError, and no child left behind."""
+"""rig run's PNGs drawn in a forked child (rig/view/plots.py BackgroundPlotter): the same bytes and the same
+errors as drawn in process, and no child left behind."""
 
 from __future__ import annotations
 
@@ -33,9 +33,15 @@ def test_the_child_draws_the_bytes_drawn_in_process(curves, tmp_path):
         os.waitpid(pid, os.WNOHANG)
 
 
-def test_a_plot_that_cannot_be_written_is_a_plot_error(curves, tmp_path):
-    with PL.BackgroundPlotter() as plotter, pytest.raises(PL.PlotError, match="cannot draw the plot"):
-        plotter.plot_curves(curves[0], tmp_path / "no" / "such" / "dir.png")
+def test_a_plot_that_cannot_be_written_raises_what_the_in_process_draw_raises(curves, tmp_path):
+    """A place that is gone (or a disk that is full) is the OSError drawing in process gives, with its errno and
+    file: rig run's one line about it (rig/files/outputs.py write_failure) is the same either way."""
+    png = tmp_path / "no" / "such" / "dir.png"
+    with pytest.raises(FileNotFoundError) as here:
+        PL.plot_curves(curves[0], png)
+    with PL.BackgroundPlotter() as plotter, pytest.raises(FileNotFoundError) as child:
+        plotter.plot_curves(curves[0], png)
+    assert (child.value.errno, child.value.filename) == (here.value.errno, here.value.filename)
 
 
 def test_without_the_child_it_draws_in_process(curves, tmp_path):

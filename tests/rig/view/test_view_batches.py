@@ -15,11 +15,14 @@ GOLDEN = ROOT / "logs" / "golden" / "battery-cycles.mcap"
 
 def test_batches_hold_the_rows_of_one_send(tmp_path, monkeypatch):
     whole = V.mcap_to_rrd(GOLDEN, tmp_path / "whole.rrd")
-    monkeypatch.setattr(V, "BATCH_ROWS", 37)  # world states, actions and serial text in many batches
+    # world states, actions and serial text in a dozen batches or more, of an odd size that the log's own
+    # groups (a step's rows, an episode's) do not divide; the Q tables two at a time, in several batches
+    batch_rows = whole.rows["/world/robot"] // 12 | 1
+    assert batch_rows > 1 and whole.rows["/q/heatmap"] > 2 * 2
+    monkeypatch.setattr(V, "BATCH_ROWS", batch_rows)
     monkeypatch.setattr(V, "Q_BATCH_TABLES", 2)
     cut = V.mcap_to_rrd(GOLDEN, tmp_path / "cut.rrd")
     assert cut.rows == whole.rows and cut.entities == whole.entities
-    assert whole.rows["/world/robot"] > 10 * 37 and whole.rows["/q/heatmap"] > 2 * 2
     assert cut.recording_id == whole.recording_id == V.recording_id_for(GOLDEN)
 
 
