@@ -8,8 +8,12 @@ One warm-up run, then --repeat timed runs with logging (the best counts): the CP
 CPU inside the compiled loop (Core.run, timed around each call). The same run under cProfile then splits the
 rest by module (each function's own time, tottime; a builtin's or a third-party function's goes to
 the groups of its callers); the profile's shares are scaled to the timed run's
-CPU outside the loop (cProfile slows the Python it measures, not the loop). Target (issue 22): the rig's
-side at most 40 us of CPU per learning step.
+CPU outside the loop (cProfile slows the Python it measures, not the loop). A cross-check without the
+profiler follows: everything the rig calls on the emulated board (the emu:// port's classes) timed at each
+call, the rest of the run's CPU being the rig's; the two disagree by a factor of about 2 (the split's shares
+are cProfile's times, which slow some code more than other code), and the cross-check is the stricter.
+Both divide the whole run (start, handshake, evaluations, the EEPROM read-back, the log's close) by its
+learning steps. Target (issue 22): the rig's side at most 40 us of CPU per learning step.
 """
 
 from __future__ import annotations
@@ -72,6 +76,44 @@ def timed_run(sc, tmp: Path, tag: str, reporter) -> tuple[float, float, int]:
     finally:
         Core.run = run
     return cpu, inside, res.summary["steps"]
+
+
+def boundary_run(sc, tmp: Path, tag: str, reporter) -> tuple[float, float, int]:
+    """(CPU s of the run, CPU s of everything the rig called on the emulated board, learning steps): the
+    emu:// port's classes (its Serial, frame reader and probe: the rig's one door to the board) timed at each
+    call from the rig, inclusive (the compiled loop, the board's Python, their calls back are not counted
+    twice). The rest of the run's CPU is the rig's, with no profiler's shares: a cross-check of the split,
+    whose shares scale cProfile's own times (a profiler that slows some code more than other code)."""
+    from emulator.urlhandler import protocol_emu
+    spent, inside = 0.0, False
+    saved = []
+
+    def timed(f):
+        def call(*args, **kwargs):
+            nonlocal spent, inside
+            if inside:
+                return f(*args, **kwargs)
+            inside, c = True, time.process_time()
+            try:
+                return f(*args, **kwargs)
+            finally:
+                spent += time.process_time() - c
+                inside = False
+        return call
+
+    for cls in (protocol_emu.Serial, protocol_emu.FrameReader, protocol_emu.Probe):
+        for name, f in list(vars(cls).items()):
+            if callable(f) and not name.startswith("__"):
+                saved.append((cls, name, f))
+                setattr(cls, name, timed(f))
+    try:
+        c0 = time.process_time()
+        res = run_scenario(sc, sc.learning.methods[-1], RunOptions(out=tmp / f"{tag}.mcap"), reporter)
+        cpu = time.process_time() - c0
+    finally:
+        for cls, name, f in saved:
+            setattr(cls, name, f)
+    return cpu, spent, res.summary["steps"]
 
 
 def _group(filename: str) -> str:
@@ -146,6 +188,7 @@ def main() -> int:
         tmp = Path(d)
         timed_run(sc, tmp, "warm", cli_reporter())
         cpu, inside, steps = min(timed_run(sc, tmp, f"t{i}", cli_reporter()) for i in range(a.repeat))
+        bound_cpu, bound_board, _ = min(boundary_run(sc, tmp, f"b{i}", cli_reporter()) for i in range(a.repeat))
         prof = cProfile.Profile()
         prof.enable()
         _, prof_inside, _ = timed_run(sc, tmp, "prof", cli_reporter())
@@ -165,6 +208,10 @@ def main() -> int:
         rig += us
     print(f"the rig's own Python: {rig:.1f} us per learning step (target {TARGET_US:.0f}): "
           f"{'PASS' if rig <= TARGET_US else 'FAIL'}; the emulator's share {1e6 * inside / steps + emu_host:.1f} us")
+    direct = 1e6 * (bound_cpu - bound_board) / steps
+    print(f"cross-check at the board's boundary (no profiler): the rig {direct:.1f} us per learning step "
+          f"(target {TARGET_US:.0f}): {'PASS' if direct <= TARGET_US else 'FAIL'}; the board "
+          f"{1e6 * bound_board / steps:.1f} us (the run's CPU {bound_cpu:.2f} s, best of {a.repeat})")
     return 0
 
 
