@@ -12,18 +12,22 @@ effect comes first, out of line: cpu.READ_SYNC, READ_SCON).
 
 How the interpreter and the native code share the work (docs/emulator.md, "The native engine"): the
 interpreter's `_run` stays the master. At the point where it would execute an instruction on its fast path,
-it calls the native runner with the state arrays. The runner executes translated instructions while the
-interpreter would have executed them without its checks: each instruction starts only while cycles <
-st.fast_until and instr < st.max_instr (the event horizon, a pending interrupt poll and the limits in one
-compare, as the interpreter's own fast path: machine cycles, not instructions, are counted). It returns at
-the first instruction that is not translated, at the budget, or right after an instruction whose write is a
-special SFR write (a handler's `w`, timers, ports, SCON/SBUF, IE/IP, PCON): the interpreter then does that
-write at the instruction's cycle exactly as at its loop's bottom. So an event, an interrupt or a watched
-port write falls between the same two instructions on both engines.
+it calls the native runner with the state arrays. The runner then does what `_run`'s loop does: it executes
+translated instructions while cycles < st.fast_until and instr < st.max_instr (the event horizon, a pending
+interrupt poll and the limits in one compare: machine cycles, not instructions, are counted); where the
+interpreter would run its checks it runs their translation (the same `cpu._checks`) and goes on at the PC
+they give; a special SFR write (timers, SCON/SBUF, IE/IP, PCON, port latches nothing watches) is done at its
+instruction's cycle right where it happens. It returns to `_run` only at the run's end (a STOP_* reason), for
+a port latch write that a stop rule or a board device watches (NATIVE_WRITE: `_run` does it, the devices see
+it at its cycle), or at an instruction it does not translate (NATIVE_EXECUTE). So an event, an interrupt or
+a watched port write falls between the same two instructions on both engines.
 
-The shared object is cached by the hash of the image, the translator and every module the loop draws from
-(emulator/jit.py's COMPILED_MODULES) and the compiler's identity, beside numba's cache; it is built with the
-system C compiler (`cc -O2 -shared -fPIC`) and loaded with ctypes.
+The image is cut into regions (a C function each) along the program's functions, packed in address order up
+to 256 instructions, each with its own copy of the small leaf functions its calls reach; a jump inside a
+region is a `goto`, one out of it a sibling call. The shared object is cached by the hash of the image, the
+translator and every module the loop draws from (emulator/jit.py's COMPILED_MODULES) and the compiler's
+identity, beside numba's cache; it is built with the system C compiler (CFLAGS below: -O1) and loaded with
+ctypes.
 """
 
 from __future__ import annotations
