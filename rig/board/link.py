@@ -225,6 +225,7 @@ class RobotLink:
         self.caps = bind(port)
         self.clock = LinkClock(self.caps.get(Ability.CLOCK) if self.caps.has(Ability.CLOCK) else None)
         self._gap_ticks = self.clock.ticks(REPLY_GAP_S)
+        self._sensor_ticks = self.clock.ticks(SENSOR_TIMEOUT_S)
         self.now_ns = self.clock.now_ns   # the method below without its frame (the runner stamps every message)
         # the emulated board on a clean line reads a frame's first bytes and its rest in one go (_poll), with
         # its limits in board cycles: the clock's ticks (a board with the one has the other)
@@ -264,30 +265,36 @@ class RobotLink:
             self.on_rx(self.now_ns(), bytes(self._rx_pending))
         self._rx_pending.clear()
 
-    def _poll(self, deadline: int, damaged: bool, what: str) -> P.Frame | Wait:
+    def _poll(self, deadline: int, damaged: bool, what: str,
+              first: tuple[bytes, bool] | None = None) -> P.Frame | Wait:
         """The next valid frame from the board, or why there is none: the deadline passed (TIMEOUT), a
         malformed frame arrived (DAMAGED), the line stayed quiet for REPLY_GAP_S after damage (QUIET), or a
         frame's bytes stopped coming for REPLY_GAP_S (TRUNCATED: the partial frame is dropped). `deadline` is
-        in the clock's ticks. The bytes read are reported (on_rx) as one piece when it returns."""
+        in the clock's ticks. The bytes read are reported (on_rx) as one piece when it returns. `first`: the
+        result of the read_frame this poll would make first, made already (sensor's short way, which made it
+        with nothing pending, undamaged, before `deadline`)."""
         try:
             c, port, decoder, pending = self.counters, self.port, self.decoder, self._frames
             now, read_frame, gap_ticks = self.clock.now, self._read_frame, self._gap_ticks
             while not pending:
-                remaining = deadline - now()
-                if remaining <= 0:
-                    return Wait.TIMEOUT
-                gap = gap_ticks if damaged or decoder.pending else None
-                wait = remaining if gap is None or remaining < gap else gap
-                try:
-                    if gap is None and read_frame is not None:
-                        # a frame's first bytes, and when they start a longer frame its rest within the gap:
-                        # the two reads of the branch below, in one go
-                        data, rest_read = read_frame(FRAME_RULE, deadline, gap_ticks)
-                    else:
-                        port.timeout = self.clock.seconds(wait)   # the edge: pyserial counts seconds
-                        data, rest_read = port.read(decoder.needed()), False
-                except serial.SerialException as e:
-                    raise LinkError(f"read from the board failed during {what}: {e}") from None
+                if first is not None:
+                    (data, rest_read), first, gap = first, None, None
+                else:
+                    remaining = deadline - now()
+                    if remaining <= 0:
+                        return Wait.TIMEOUT
+                    gap = gap_ticks if damaged or decoder.pending else None
+                    wait = remaining if gap is None or remaining < gap else gap
+                    try:
+                        if gap is None and read_frame is not None:
+                            # a frame's first bytes, and when they start a longer frame its rest within the gap:
+                            # the two reads of the branch below, in one go
+                            data, rest_read = read_frame(FRAME_RULE, deadline, gap_ticks)
+                        else:
+                            port.timeout = self.clock.seconds(wait)   # the edge: pyserial counts seconds
+                            data, rest_read = port.read(decoder.needed()), False
+                    except serial.SerialException as e:
+                        raise LinkError(f"read from the board failed during {what}: {e}") from None
                 if not data:
                     if gap is None or wait >= remaining:
                         continue  # the deadline check above ends it
@@ -344,11 +351,17 @@ class RobotLink:
         if timeout_s is None:
             timeout_s = EEPROM_TIMEOUT_S if ftype in EEPROM_TYPES else (
                 SENSOR_TIMEOUT_S if ftype == P.T_SENSOR else COMMAND_TIMEOUT_S)
-        c = self.counters
-        c.commands += 1
+        self.counters.commands += 1
         seq = self._new_seq()
         frame = P.encode_frame(ftype, seq, payload)
         self._consecutive_errors = 0
+        return self._attempts(ftype, seq, frame, name, timeout_s, None)
+
+    def _attempts(self, ftype: int, seq: int, frame: bytes, name: str, timeout_s: float,
+                  first: tuple[bytes, bool, int] | None) -> bytes:
+        """command's sends and waits of `frame`; `first`: its first send made already, with the first read of
+        the answer and that wait's deadline (sensor's short way)."""
+        c = self.counters
         reasons: list[str] = []
         silent = 0
         for attempt in range(MAX_ATTEMPTS):
@@ -356,8 +369,10 @@ class RobotLink:
                 break
             if attempt:
                 c.resends += 1
-            self._write(frame)
-            answer = self._await(ftype, seq, name, timeout_s)
+            if first is None:
+                self._write(frame)
+            answer = self._await(ftype, seq, name, timeout_s, first)
+            first = None
             if isinstance(answer, P.Frame):
                 if reasons:
                     c.retried_commands += 1
@@ -375,13 +390,19 @@ class RobotLink:
             raise LinkTimeout(f"no answer to {name} within {timeout_s:g} s, {detail}")
         raise LinkError(f"no valid answer to {name} (seq {seq}) after {detail}")
 
-    def _await(self, ftype: int, seq: int, name: str, timeout_s: float) -> P.Frame | str:
-        """Wait for the answer to the frame just sent: the ACK/NAK frame, or why to send it again."""
+    def _await(self, ftype: int, seq: int, name: str, timeout_s: float,
+               first: tuple[bytes, bool, int] | None = None) -> P.Frame | str:
+        """Wait for the answer to the frame just sent: the ACK/NAK frame, or why to send it again. `first`:
+        the wait's first read made already, and its deadline."""
         c = self.counters
-        deadline = self.clock.now() + self.clock.ticks(timeout_s)
+        if first is None:
+            deadline, read = self.clock.now() + self.clock.ticks(timeout_s), None
+        else:
+            deadline, read = first[2], first[:2]
         damaged: str | None = None
         while True:
-            got = self._poll(deadline, damaged is not None, name)
+            got = self._poll(deadline, damaged is not None, name, read)
+            read = None
             if isinstance(got, P.Frame):
                 if got.type == P.T_BOOT:
                     self.boots.append(got)
@@ -477,7 +498,32 @@ class RobotLink:
         self.command(P.T_STATS_CLEAR)
 
     def sensor(self, cell: int, proximity: int, flags: int, energy: int) -> P.SensorReply:
-        r = self.command(P.T_SENSOR, P.encode_sensor(cell, proximity, flags, energy))
+        """One learning step's exchange. On a board that reads whole frames (the emulated one on a clean
+        line), with nothing received and unread, the short way: the frame sent, one read, and when that is
+        exactly the valid ACK (P.sensor_ack) the reply, with what command and its waits would have counted and
+        logged; anything else read goes on the long way from there (command's attempts and checks)."""
+        read_frame = self._read_frame
+        if read_frame is not None and not self._frames and not self.decoder.pending:
+            self.counters.commands += 1
+            seq = self._new_seq()
+            frame = P.encode_sensor_frame(seq, cell, proximity, flags, energy)
+            self._consecutive_errors = 0
+            self._write(frame)
+            deadline = self.clock.now() + self._sensor_ticks
+            try:
+                data, rest_read = read_frame(FRAME_RULE, deadline, self._gap_ticks)
+            except serial.SerialException as e:
+                raise LinkError(f"read from the board failed during SENSOR: {e}") from None
+            reply = P.sensor_ack(data, seq)
+            if reply is not None:
+                self.counters.frames_received += 1
+                if self.on_rx is not None:
+                    self.on_rx(self.now_ns(), data)
+                return reply
+            r = self._attempts(P.T_SENSOR, seq, frame, P.TYPE_NAMES[P.T_SENSOR], SENSOR_TIMEOUT_S,
+                               (data, rest_read, deadline))
+        else:
+            r = self.command(P.T_SENSOR, P.encode_sensor(cell, proximity, flags, energy))
         try:
             return P.SensorReply.decode(r)
         except P.ProtocolError as e:

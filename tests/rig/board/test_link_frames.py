@@ -110,3 +110,86 @@ def test_no_one_go_read_on_a_noisy_line():
         assert caps.has(Ability.LINE_FAULTS) and not caps.has(Ability.FRAMES)
     finally:
         port.close()
+
+
+# A SENSOR's answers (what the echo sends back before the SENSOR frame itself, which it echoes too: a
+# stale frame for the link), for the link's short way of a learning step (RobotLink.sensor with Ability.FRAMES)
+SENSOR_SEQ = 1   # a new link's first command
+SENSOR_ACK = P.encode_frame(P.T_ACK, SENSOR_SEQ, bytes((P.T_SENSOR, 2, 1, 0xFF, 0xD2, 0x09)))
+SENSOR_ANSWERS = {
+    "ack": [SENSOR_ACK],
+    "nak": [P.encode_frame(P.T_NAK, SENSOR_SEQ, bytes((P.T_SENSOR, P.NAK_BAD_STATE)))],
+    "boot": [BOOT],
+    "stale ack then ack": [P.encode_frame(P.T_ACK, 9, SENSOR_ACK[5:-2]) + SENSOR_ACK],
+    "bad crc then ack": [SENSOR_ACK[:-1] + bytes((SENSOR_ACK[-1] ^ 0x5A,)) + SENSOR_ACK],
+    "another type's echo": [P.encode_frame(P.T_ACK, SENSOR_SEQ, bytes((P.T_HELLO, 1, 0, 0, 0, 0)))],
+    "junk then ack": [b"\x13\x00" + SENSOR_ACK],
+    "ack of a short result": [P.encode_frame(P.T_ACK, SENSOR_SEQ, bytes((P.T_SENSOR, 2, 1)))],
+    "cut short": [SENSOR_ACK[:8]],
+    "nothing": [],
+}
+
+
+def _sensor(image, pieces, way: str) -> dict:
+    """One SENSOR with the echo's answer written first: `way` = "short" (sensor, the port reading whole
+    frames), "long" (command's attempts and checks, the same port) or "two reads" (sensor on a port that
+    reads a frame in two reads)."""
+    port = serial.serial_for_url(f"emu://?image={image}&seed=3", baudrate=BAUD, timeout=0.5)
+    port.read(1)
+    if way == "two reads":
+        port.frames = None
+    rx: list[tuple[int, bytes]] = []
+    tx: list[tuple[int, bytes]] = []
+    link = RobotLink(port, on_tx=lambda t, b: tx.append((t, b)), on_rx=lambda t, b: rx.append((t, b)))
+    assert link.caps.has(Ability.FRAMES) == (way != "two reads")
+    for piece in pieces:
+        link.port.write(piece)
+    try:
+        if way == "long":   # sensor() as it was before its short way
+            try:
+                got = P.SensorReply.decode(link.command(P.T_SENSOR, P.encode_sensor(12, 3, P.FLAG_BUMP, 300)))
+            except P.ProtocolError as e:
+                raise LinkError(str(e)) from None
+        else:
+            got = link.sensor(12, 3, P.FLAG_BUMP, 300)
+    except LinkError as e:
+        got = f"{type(e).__name__}: {e}"
+    out = {"got": got, "counters": link.counters.as_dict(), "rx": rx, "tx": tx, "cycles": port.probe.cycles,
+           "pending": link.decoder.pending, "frames": list(link._frames), "boots": link.boots}
+    link.close()
+    return out
+
+
+@needs_sdcc
+@pytest.mark.sdcc
+@pytest.mark.parametrize("name", sorted(SENSOR_ANSWERS))
+def test_sensor_short_way_gives_what_the_long_way_gives(echo, name):
+    """Whatever comes back (the ACK, a NAK, a BOOT, stale, damaged or cut-short frames, nothing), the short
+    way's result or error, counters, serial log, board cycles and what is left unread are the long way's."""
+    short = _sensor(echo, SENSOR_ANSWERS[name], "short")
+    assert short == _sensor(echo, SENSOR_ANSWERS[name], "long")
+    assert short == _sensor(echo, SENSOR_ANSWERS[name], "two reads")
+    if name == "ack":
+        assert short["got"] == P.SensorReply(2, 1, -1, 0x09D2)
+
+
+def test_sensor_frame_and_ack_helpers_agree_with_the_general_coding():
+    """P.encode_sensor_frame is encode_frame of encode_sensor; P.sensor_ack is what the decoder and
+    SensorReply.decode make of exactly one valid ACK of that SEQ, and None for any other bytes."""
+    import random
+    rnd = random.Random(24)
+    for _ in range(3000):
+        seq, cell, prox, flags, energy = (rnd.randrange(256), rnd.randrange(256), rnd.randrange(256),
+                                          rnd.randrange(256), rnd.randrange(-100, 70_000))
+        assert P.encode_sensor_frame(seq, cell, prox, flags, energy) == \
+            P.encode_frame(P.T_SENSOR, seq, P.encode_sensor(cell, prox, flags, energy))
+        result = bytes((rnd.randrange(256), rnd.randrange(256), rnd.randrange(256), rnd.randrange(256),
+                        rnd.randrange(256)))
+        ack = P.encode_frame(P.T_ACK, seq, bytes((P.T_SENSOR,)) + result)
+        assert P.sensor_ack(ack, seq) == P.SensorReply.decode(result)
+        assert P.sensor_ack(ack, (seq + 1) % 256) is None
+        damaged = bytearray(ack)
+        damaged[rnd.randrange(len(damaged))] ^= 1 << rnd.randrange(8)
+        assert P.sensor_ack(bytes(damaged), seq) is None
+        assert P.sensor_ack(ack + ack[:1], seq) is None
+        assert P.sensor_ack(P.encode_frame(P.T_NAK, seq, bytes((P.T_SENSOR, 0, 0, 0, 0, 0))), seq) is None
