@@ -130,8 +130,8 @@ def _running_mean(values: list[int], n: int) -> list[float]:
 def _figure():
     import matplotlib
     matplotlib.use("Agg", force=True)
-    from matplotlib.figure import Figure
     from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
     fig = Figure(figsize=FIG_SIZE_IN, dpi=DPI)
     FigureCanvasAgg(fig)   # its renderer measures the y axes' texts (_fit_left_margin)
     fig.subplots_adjust(**FIG_MARGINS)
