@@ -1161,7 +1161,7 @@ def _region_function(k: int, region: list[int], entry: int, handlers: dict, code
         body += ["        pc &= 0xFFFF;", f"        cycles += {n};", "        instr += 1;"]
         if handler.sets_w and not (handler.sets_pc or handler.checks_after):
             # the special write here, then on at the next instruction (its label tests the new budget)
-            body += [f"        if (w != 0) {{",
+            body += ["        if (w != 0) {",
                      f"            last = {n};",
                      "            st[F_PC] = pc; st[F_CYCLES] = cycles; st[F_INSTR] = instr;",
                      f"            {{ const int64_t t = cycles - last + 1; if (!{write_call}) goto stop; }}",
