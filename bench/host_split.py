@@ -4,16 +4,20 @@ Python host side), per learning step.
 
     nice .venv/bin/python bench/host_split.py [SCENARIO] [--repeat N]
 
-One warm-up run, then --repeat timed runs with logging (the best counts): the CPU of the whole run and the
-CPU inside the compiled loop (Core.run, timed around each call). The same run under cProfile then splits the
-rest by module (each function's own time, tottime; a builtin's or a third-party function's goes to
-the groups of its callers); the profile's shares are scaled to the timed run's
-CPU outside the loop (cProfile slows the Python it measures, not the loop). A cross-check without the
-profiler follows: everything the rig calls on the emulated board (the emu:// port's classes) timed at each
-call, the rest of the run's CPU being the rig's; the two disagree by a factor of about 2 (the split's shares
-are cProfile's times, which slow some code more than other code), and the cross-check is the stricter.
-Both divide the whole run (start, handshake, evaluations, the EEPROM read-back, the log's close) by its
-learning steps. Target (issue 22): the rig's side at most 40 us of CPU per learning step.
+One warm-up run, then --repeat runs with nothing timed inside them (the best counts: the run's CPU), with the
+compiled loop (Core.run) timed around each call, and with everything the rig calls on the emulated board timed
+at the emu:// port's classes. The same run under cProfile then splits the CPU outside the loop by module
+(each function's own time, tottime; a builtin's or a third-party function's goes to the groups of its
+callers), its shares scaled to the run's CPU outside the loop (cProfile slows the Python it measures, not the
+loop). The cross-check needs no profiler: the run's CPU less the board's time is the rig's, for the whole
+run and for the learning episodes' step loops alone (Runner.drive of phase learn: link, frame coding,
+world, judge, messages, MCAP, progress, the target's list) apart from what the run does around them (start,
+handshake, evaluations, the EEPROM read-back, the log's open and close: a run's set-up, whose own target is
+bench/sweep_setup.py's). The timers read perf_counter (about 0.1 us), not process_time (a system call of
+about 1.2 us, half of which would go to the side not being timed, thousands of times a run). The split's
+shares are cProfile's times, which slow some code more than other code: the cross-check is the stricter.
+All figures are divided by the run's learning steps. Target (issue 22): the rig's side at most 40 us of CPU
+per learning step.
 """
 
 from __future__ import annotations
@@ -55,65 +59,82 @@ GROUPS = (
 OTHER = "other (what no group's code called: the process around the run)"
 
 
-def timed_run(sc, tmp: Path, tag: str, reporter) -> tuple[float, float, int]:
-    """(CPU s of the run, CPU s inside Core.run, learning steps)."""
-    inside = 0.0
-    run = Core.run
+def plain_run(sc, tmp: Path, tag: str, reporter) -> tuple[float, int]:
+    """(CPU s of the run, learning steps), nothing timed inside it: the total both figures divide."""
+    c0 = time.process_time()
+    res = run_scenario(sc, sc.learning.methods[-1], RunOptions(out=tmp / f"{tag}.mcap"), reporter)
+    return time.process_time() - c0, res.summary["steps"]
 
-    def timed(self, *args, **kwargs):
-        nonlocal inside
-        c = time.process_time()
+
+def _timing(spent: list[float], f, clock=time.perf_counter):
+    """f, its time added to spent[0] (a call from within a timed call is not counted twice). The clock is
+    perf_counter, a vDSO read of about 0.1 us, not process_time, a system call of about 1.2 us: the wrapped
+    calls are thousands a run, and half of each clock read would go to the side that is not being timed.
+    Short intervals on a busy thread: its wall time is its CPU time, but for preemption."""
+    depth = [0]
+
+    def call(*args, **kwargs):
+        if depth[0]:
+            return f(*args, **kwargs)
+        depth[0] = 1
+        c = clock()
         try:
-            return run(self, *args, **kwargs)
+            return f(*args, **kwargs)
         finally:
-            inside += time.process_time() - c
+            spent[0] += clock() - c
+            depth[0] = 0
+    return call
 
-    Core.run = timed
+
+def timed_run(sc, tmp: Path, tag: str, reporter) -> float:
+    """The time inside the compiled loop (Core.run, timed around each call), s."""
+    inside = [0.0]
+    run = Core.run
+    Core.run = _timing(inside, run)
     try:
-        c0 = time.process_time()
-        res = run_scenario(sc, sc.learning.methods[-1], RunOptions(out=tmp / f"{tag}.mcap"), reporter)
-        cpu = time.process_time() - c0
+        run_scenario(sc, sc.learning.methods[-1], RunOptions(out=tmp / f"{tag}.mcap"), reporter)
     finally:
         Core.run = run
-    return cpu, inside, res.summary["steps"]
+    return inside[0]
 
 
-def boundary_run(sc, tmp: Path, tag: str, reporter) -> tuple[float, float, int]:
-    """(CPU s of the run, CPU s of everything the rig called on the emulated board, learning steps): the
-    emu:// port's classes (its Serial, frame reader and probe: the rig's one door to the board) timed at each
-    call from the rig, inclusive (the compiled loop, the board's Python, their calls back are not counted
-    twice). The rest of the run's CPU is the rig's, with no profiler's shares: a cross-check of the split,
-    whose shares scale cProfile's own times (a profiler that slows some code more than other code)."""
+def boundary_run(sc, tmp: Path, tag: str, reporter) -> tuple[float, float, float, float]:
+    """(s of everything the rig called on the emulated board, s in the learning episodes' step loops
+    (Runner.drive of phase learn), s of the board inside those, s of the board outside them): the emu://
+    port's classes (its Serial, frame reader and probe: the rig's one door to the board) timed at each call
+    from the rig, inclusive (the compiled loop, the board's Python, their calls back are not counted twice).
+    The rest of the run's CPU is the rig's, with no profiler's shares: a cross-check of the split, whose
+    shares scale cProfile's own times (a profiler that slows some code more than other code)."""
     from emulator.urlhandler import protocol_emu
-    spent, inside = 0.0, False
+    from rig.run.runner import Runner
+    board, loops = [0.0], [0.0]
+    board_in_loops = 0.0
     saved = []
-
-    def timed(f):
-        def call(*args, **kwargs):
-            nonlocal spent, inside
-            if inside:
-                return f(*args, **kwargs)
-            inside, c = True, time.process_time()
-            try:
-                return f(*args, **kwargs)
-            finally:
-                spent += time.process_time() - c
-                inside = False
-        return call
-
     for cls in (protocol_emu.Serial, protocol_emu.FrameReader, protocol_emu.Probe):
         for name, f in list(vars(cls).items()):
             if callable(f) and not name.startswith("__"):
                 saved.append((cls, name, f))
-                setattr(cls, name, timed(f))
+                setattr(cls, name, _timing(board, f))
+    drive = Runner.drive
+
+    def learning_drive(self, phase, step_limit):
+        nonlocal board_in_loops
+        if phase != "learn":
+            return drive(self, phase, step_limit)
+        b0, c = board[0], time.perf_counter()
+        try:
+            return drive(self, phase, step_limit)
+        finally:
+            loops[0] += time.perf_counter() - c
+            board_in_loops += board[0] - b0
+    saved.append((Runner, "drive", drive))
+    Runner.drive = learning_drive
     try:
-        c0 = time.process_time()
-        res = run_scenario(sc, sc.learning.methods[-1], RunOptions(out=tmp / f"{tag}.mcap"), reporter)
-        cpu = time.process_time() - c0
+        run_scenario(sc, sc.learning.methods[-1], RunOptions(out=tmp / f"{tag}.mcap"), reporter)
     finally:
         for cls, name, f in saved:
             setattr(cls, name, f)
-    return cpu, spent, res.summary["steps"]
+    return board[0], loops[0], board_in_loops, board[0] - board_in_loops
 
 
 def _group(filename: str) -> str:
@@ -186,12 +207,13 @@ def main() -> int:
     sc = load_scenario(a.scenario)
     with tempfile.TemporaryDirectory(prefix="rig-split-") as d:
         tmp = Path(d)
-        timed_run(sc, tmp, "warm", cli_reporter())
-        cpu, inside, steps = min(timed_run(sc, tmp, f"t{i}", cli_reporter()) for i in range(a.repeat))
-        bound_cpu, bound_board, _ = min(boundary_run(sc, tmp, f"b{i}", cli_reporter()) for i in range(a.repeat))
+        plain_run(sc, tmp, "warm", cli_reporter())
+        cpu, steps = min(plain_run(sc, tmp, f"p{i}", cli_reporter()) for i in range(a.repeat))
+        inside = min(timed_run(sc, tmp, f"t{i}", cli_reporter()) for i in range(a.repeat))
+        bound = min(boundary_run(sc, tmp, f"b{i}", cli_reporter()) for i in range(a.repeat))
         prof = cProfile.Profile()
         prof.enable()
-        _, prof_inside, _ = timed_run(sc, tmp, "prof", cli_reporter())
+        timed_run(sc, tmp, "prof", cli_reporter())
         prof.disable()
     shares = groups(prof)
     python = cpu - inside
@@ -208,10 +230,20 @@ def main() -> int:
         rig += us
     print(f"the rig's own Python: {rig:.1f} us per learning step (target {TARGET_US:.0f}): "
           f"{'PASS' if rig <= TARGET_US else 'FAIL'}; the emulator's share {1e6 * inside / steps + emu_host:.1f} us")
-    direct = 1e6 * (bound_cpu - bound_board) / steps
-    print(f"cross-check at the board's boundary (no profiler): the rig {direct:.1f} us per learning step "
-          f"(target {TARGET_US:.0f}): {'PASS' if direct <= TARGET_US else 'FAIL'}; the board "
-          f"{1e6 * bound_board / steps:.1f} us (the run's CPU {bound_cpu:.2f} s, best of {a.repeat})")
+    board, loops, board_in_loops, board_elsewhere = bound
+    direct = 1e6 * (cpu - board) / steps
+    in_loops = 1e6 * (loops - board_in_loops) / steps
+    rest = cpu - board - (loops - board_in_loops)
+    print(f"cross-check at the board's boundary (no profiler), the run's CPU {cpu:.3f} s less the board's "
+          f"{board:.3f} s (best of {a.repeat} each):")
+    print(f"  the rig, whole run / learning steps  {direct:7.1f} us per learning step "
+          f"(target {TARGET_US:.0f}): {'PASS' if direct <= TARGET_US else 'FAIL'}")
+    print(f"  the rig in the learning steps' loop  {in_loops:7.1f} us per learning step "
+          f"(target {TARGET_US:.0f}): {'PASS' if in_loops <= TARGET_US else 'FAIL'}")
+    print(f"  the rig around them                  {1e3 * rest:7.1f} ms per run (start, handshake, evaluations, "
+          f"EEPROM read-back, the log's open and close: bench/sweep_setup.py's target is 50 ms of a run's set-up)")
+    print(f"  the board                            {1e6 * board / steps:7.1f} us per learning step "
+          f"({1e6 * board_in_loops / steps:.1f} in the loop, {1e3 * board_elsewhere:.1f} ms around it)")
     return 0
 
 

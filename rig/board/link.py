@@ -189,6 +189,22 @@ class LinkClock:
             t0 = time.monotonic_ns()
             self.now = lambda: time.monotonic_ns() - t0
         self._ticks: dict[float, int] = {}
+        if board_clock is not None:
+            self.now_ns = self._board_now_ns()
+
+    def _board_now_ns(self) -> Callable[[], int]:
+        """now_ns on the board's clock, one closure: a message's time stamp, four every learning step, two by
+        two at the same cycle (a step's SENSORS message and its frame sent; the answer read and its ACTION
+        message): the last conversion is kept."""
+        now, per, hz = self.now, CLOCKS_PER_MACHINE_CYCLE, self._clock_hz
+        last = [-1, 0]   # (ticks, ns)
+
+        def now_ns() -> int:
+            ticks = now()
+            if ticks != last[0]:
+                last[0], last[1] = ticks, round(ticks * per / hz * 1e9)   # the expression of ns(), alike
+            return last[1]
+        return now_ns
 
     def ticks(self, seconds: float) -> int:
         """Whole ticks of at least `seconds` (each of the link's few timeouts is converted once)."""

@@ -340,8 +340,8 @@ class SensorReply(NamedTuple):   # one per learning step
 
 
 _SENSOR_REPLY = struct.Struct("<BBbH")
-# A SENSOR frame's LEN TYPE SEQ and then its payload (encode_sensor's fields), packed at once
-_SENSOR_FRAME_BODY = struct.Struct("<BBBBBBH")
+# A SENSOR frame's SOF LEN TYPE SEQ and then its payload (encode_sensor's fields), packed at once
+_SENSOR_FRAME_HEAD = struct.Struct("<BBBBBBBH")
 # A SENSOR's ACK: the echoed type and the 5-byte result (SensorReply)
 SENSOR_ACK_LEN = FRAME_OVERHEAD + 1 + _SENSOR_REPLY.size
 # Its first five bytes for each SEQ: SOF, LEN, ACK, SEQ, the echoed SENSOR type
@@ -351,10 +351,10 @@ _SENSOR_ACK_HEADS = tuple(bytes((SOF, 1 + _SENSOR_REPLY.size, T_ACK, seq, T_SENS
 def encode_sensor_frame(seq: int, cell: int, proximity: int, flags: int, energy: int) -> bytes:
     """encode_frame(T_SENSOR, seq, encode_sensor(cell, proximity, flags, energy)), in one pack: the frame of
     every learning step."""
-    body = _SENSOR_FRAME_BODY.pack(SENSOR_LEN, T_SENSOR, seq & 0xFF, cell, proximity, flags,
-                                   max(0, min(0xFFFF, energy)))
-    crc = crc16(body)
-    return _SOF_BYTE + body + bytes((crc & 0xFF, crc >> 8))
+    frame = _SENSOR_FRAME_HEAD.pack(SOF, SENSOR_LEN, T_SENSOR, seq & 0xFF, cell, proximity, flags,
+                                    energy if 0 <= energy <= 0xFFFF else max(0, min(0xFFFF, energy)))
+    crc = crc16(frame[1:])
+    return frame + bytes((crc & 0xFF, crc >> 8))
 
 
 def sensor_ack(data: bytes, seq: int) -> SensorReply | None:
@@ -362,9 +362,12 @@ def sensor_ack(data: bytes, seq: int) -> SensorReply | None:
     the link's checks of an answer and SensorReply.decode make of it); None for anything else, which the
     link then reads the long way (a NAK, a BOOT, a stale or damaged frame, a part of one, more than one)."""
     if (len(data) != SENSOR_ACK_LEN or data[:5] != _SENSOR_ACK_HEADS[seq]
-            or data[-2] | data[-1] << 8 != crc16(bytes(data[1:-2]))):
+            or data[-2] | data[-1] << 8 != crc16(data[1:-2])):
         return None
-    return SensorReply._make(_SENSOR_REPLY.unpack_from(data, 5))
+    return _new_tuple(SensorReply, _SENSOR_REPLY.unpack_from(data, 5))   # SensorReply._make without its frame
+
+
+_new_tuple = tuple.__new__
 
 
 def shortest_turn(heading: int, direction: int) -> int:

@@ -329,7 +329,7 @@ class Runner:
             if coils is not None:
                 self._motion(phase, moves, w.heading, action, before_steps, coils.motor_steps(), t_ack)
             prev_energy = w.energy
-            bump = w.step(action).bump
+            bump = w.move(action)
             moves += 1
             path.append(w.index(w.pos))
             if bump:
@@ -611,9 +611,10 @@ def _log_header(log, sc: Scenario, method: str, opts: RunOptions, board: Connect
                 baud: int, seed: int) -> None:
     """The link's traffic to the log (with logging on), and the run's metadata records."""
     link = board.link
-    if opts.logging:
-        link.on_tx = lambda t, b: log.message(M.SERIAL_TX.topic, t, {"hex": b.hex(), "length": len(b)})
-        link.on_rx = lambda t, b: log.message(M.SERIAL_RX.topic, t, {"hex": b.hex(), "length": len(b)})
+    if opts.logging:   # (twice every step: the topics and the writer's method looked up once)
+        message, tx, rx = log.message, M.SERIAL_TX.topic, M.SERIAL_RX.topic
+        link.on_tx = lambda t, b: message(tx, t, {"hex": b.hex(), "length": len(b)})
+        link.on_rx = lambda t, b: message(rx, t, {"hex": b.hex(), "length": len(b)})
         link.on_retry = lambda t, d: log.message(M.LINK_HEALTH.topic, t, {"event": "retry", **d,
                                                                            "line_faults": None})
     log.metadata(L.META_SCENARIO, {"name": sc.name, "path": str(sc.path), "text": sc.text,

@@ -195,6 +195,12 @@ class World:
         return self.pos == self.goal
 
     def step(self, action: int) -> StepResult:
+        before = self.energy
+        bump = self.move(action)
+        return StepResult(action, self.pos, bump, self.at_goal, before, self.energy)
+
+    def move(self, action: int) -> bool:
+        """step without its record (the runner's loop, a move every learning step): whether it bumped."""
         if not 0 <= action < N_ACTIONS:
             raise WorldError(f"action {action} is not a move 0..7")
         before = self.energy
@@ -215,7 +221,7 @@ class World:
             if target == self.goal:
                 energy += ENERGY_GOAL_CHARGE
         self.energy = max(0, min(ENERGY_MAX, energy))
-        return StepResult(action, self.pos, bump, self.at_goal, before, self.energy)
+        return bump
 
     @property
     def battery_spent(self) -> bool:
