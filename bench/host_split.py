@@ -66,17 +66,20 @@ def plain_run(sc, tmp: Path, tag: str, reporter) -> tuple[float, int]:
     return time.process_time() - c0, res.summary["steps"]
 
 
-def _timing(spent: list[float], f, clock=time.perf_counter):
-    """f, its time added to spent[0] (a call from within a timed call is not counted twice). The clock is
-    perf_counter, a vDSO read of about 0.1 us, not process_time, a system call of about 1.2 us: the wrapped
-    calls are thousands a run, and half of each clock read would go to the side that is not being timed.
-    Short intervals on a busy thread: its wall time is its CPU time, but for preemption."""
+def _timing(spent: list[float], f, clock=time.perf_counter, calls: list[int] | None = None):
+    """f, its time added to spent[0] (a call from within a timed call is not counted twice) and its timed
+    calls to calls[0]. The clock is perf_counter, a vDSO read of about 0.1 us, not process_time, a system call
+    of about 1.2 us: the wrapped calls are thousands a run, and half of each clock read would go to the side
+    that is not being timed. Short intervals on a busy thread: its wall time is its CPU time, but for
+    preemption."""
     depth = [0]
+    calls = [0] if calls is None else calls
 
     def call(*args, **kwargs):
         if depth[0]:
             return f(*args, **kwargs)
         depth[0] = 1
+        calls[0] += 1
         c = clock()
         try:
             return f(*args, **kwargs)
@@ -84,6 +87,28 @@ def _timing(spent: list[float], f, clock=time.perf_counter):
             spent[0] += clock() - c
             depth[0] = 0
     return call
+
+
+def wrapper_cost(n: int = 200_000) -> tuple[float, float]:
+    """(s, s) per call that _timing's wrapper adds outside its timer and inside it (measured on a function
+    that does nothing; best of 3): the first is charged to the rig's side of the cross-check for each board
+    call, the second to the board's. The cross-check takes both off."""
+    def nothing():
+        return None
+    best = (float("inf"), 0.0)
+    for _ in range(3):
+        spent = [0.0]
+        wrapped = _timing(spent, nothing)
+        c = time.process_time()
+        for _ in range(n):
+            wrapped()
+        total = time.process_time() - c
+        c = time.process_time()
+        for _ in range(n):
+            nothing()
+        bare = time.process_time() - c
+        best = min(best, ((total - spent[0] - bare) / n, (spent[0] - bare) / n))
+    return best
 
 
 def timed_run(sc, tmp: Path, tag: str, reporter) -> float:
@@ -98,35 +123,38 @@ def timed_run(sc, tmp: Path, tag: str, reporter) -> float:
     return inside[0]
 
 
-def boundary_run(sc, tmp: Path, tag: str, reporter) -> tuple[float, float, float, float]:
+def boundary_run(sc, tmp: Path, tag: str, reporter) -> tuple[float, float, float, float, int, int]:
     """(s of everything the rig called on the emulated board, s in the learning episodes' step loops
-    (Runner.drive of phase learn), s of the board inside those, s of the board outside them): the emu://
+    (Runner.drive of phase learn), s of the board inside those, s of the board outside them, the board calls,
+    those in the loops): the emu://
     port's classes (its Serial, frame reader and probe: the rig's one door to the board) timed at each call
     from the rig, inclusive (the compiled loop, the board's Python, their calls back are not counted twice).
     The rest of the run's CPU is the rig's, with no profiler's shares: a cross-check of the split, whose
     shares scale cProfile's own times (a profiler that slows some code more than other code)."""
     from emulator.urlhandler import protocol_emu
     from rig.run.runner import Runner
-    board, loops = [0.0], [0.0]
+    board, loops, calls = [0.0], [0.0], [0]
     board_in_loops = 0.0
+    calls_in_loops = 0
     saved = []
     for cls in (protocol_emu.Serial, protocol_emu.FrameReader, protocol_emu.Probe):
         for name, f in list(vars(cls).items()):
             if callable(f) and not name.startswith("__"):
                 saved.append((cls, name, f))
-                setattr(cls, name, _timing(board, f))
+                setattr(cls, name, _timing(board, f, calls=calls))
     drive = Runner.drive
 
     def learning_drive(self, phase, step_limit):
-        nonlocal board_in_loops
+        nonlocal board_in_loops, calls_in_loops
         if phase != "learn":
             return drive(self, phase, step_limit)
-        b0, c = board[0], time.perf_counter()
+        b0, n0, c = board[0], calls[0], time.perf_counter()
         try:
             return drive(self, phase, step_limit)
         finally:
             loops[0] += time.perf_counter() - c
             board_in_loops += board[0] - b0
+            calls_in_loops += calls[0] - n0
     saved.append((Runner, "drive", drive))
     Runner.drive = learning_drive
     try:
@@ -134,7 +162,7 @@ def boundary_run(sc, tmp: Path, tag: str, reporter) -> tuple[float, float, float
     finally:
         for cls, name, f in saved:
             setattr(cls, name, f)
-    return board[0], loops[0], board_in_loops, board[0] - board_in_loops
+    return board[0], loops[0], board_in_loops, board[0] - board_in_loops, calls[0], calls_in_loops
 
 
 def _group(filename: str) -> str:
@@ -210,7 +238,7 @@ def main() -> int:
         plain_run(sc, tmp, "warm", cli_reporter())
         cpu, steps = min(plain_run(sc, tmp, f"p{i}", cli_reporter()) for i in range(a.repeat))
         inside = min(timed_run(sc, tmp, f"t{i}", cli_reporter()) for i in range(a.repeat))
-        bound = min(boundary_run(sc, tmp, f"b{i}", cli_reporter()) for i in range(a.repeat))
+        bounds = [boundary_run(sc, tmp, f"b{i}", cli_reporter()) for i in range(a.repeat)]
         prof = cProfile.Profile()
         prof.enable()
         timed_run(sc, tmp, "prof", cli_reporter())
@@ -230,12 +258,24 @@ def main() -> int:
         rig += us
     print(f"the rig's own Python: {rig:.1f} us per learning step (target {TARGET_US:.0f}): "
           f"{'PASS' if rig <= TARGET_US else 'FAIL'}; the emulator's share {1e6 * inside / steps + emu_host:.1f} us")
-    board, loops, board_in_loops, board_elsewhere = bound
+    outside, inside_cost = wrapper_cost()
+
+    def corrected(bound):
+        """The timers' own cost off both sides: the loops' time holds the wrappers' whole cost, the board's
+        their inside part (the run's CPU is from runs without wrappers)."""
+        board, loops, board_in_loops, _, calls, calls_in_loops = bound
+        return (board - calls * inside_cost, loops - calls_in_loops * (outside + inside_cost),
+                board_in_loops - calls_in_loops * inside_cost, calls_in_loops)
+    # each quantity's best run (what other work on the box does only adds to it)
+    _, loops, board_in_loops, calls_in_loops = min((corrected(b) for b in bounds), key=lambda c: c[1] - c[2])
+    board = min(corrected(b)[0] for b in bounds)
+    board_elsewhere = board - board_in_loops
     direct = 1e6 * (cpu - board) / steps
     in_loops = 1e6 * (loops - board_in_loops) / steps
     rest = cpu - board - (loops - board_in_loops)
     print(f"cross-check at the board's boundary (no profiler), the run's CPU {cpu:.3f} s less the board's "
-          f"{board:.3f} s (best of {a.repeat} each):")
+          f"{board:.3f} s (best of {a.repeat} each; {calls_in_loops / steps:.1f} board calls per learning "
+          f"step, the timer's {1e9 * outside:.0f} + {1e9 * inside_cost:.0f} ns a call taken off):")
     print(f"  the rig, whole run / learning steps  {direct:7.1f} us per learning step "
           f"(target {TARGET_US:.0f}): {'PASS' if direct <= TARGET_US else 'FAIL'}")
     print(f"  the rig in the learning steps' loop  {in_loops:7.1f} us per learning step "

@@ -521,7 +521,7 @@ class RobotLink:
         read_frame = self._read_frame
         if read_frame is not None and not self._frames and not self.decoder.pending:
             self.counters.commands += 1
-            seq = self._new_seq()
+            self._seq = seq = self._seq % 255 + 1   # _new_seq, without its frame
             frame = P.encode_sensor_frame(seq, cell, proximity, flags, energy)
             self._consecutive_errors = 0
             self._write(frame)

@@ -376,8 +376,17 @@ def shortest_turn(heading: int, direction: int) -> int:
     return k - 8 if k > 4 else k
 
 
-def expected_motor_steps(heading: int, direction: int) -> tuple[int, int]:
-    """(left, right) signed half-steps the firmware must drive for a move (docs/protocol.md, Motion)."""
+def _motor_steps(heading: int, direction: int) -> tuple[int, int]:
     k = shortest_turn(heading, direction)
     fwd = STEPS_PER_DIAGONAL if direction % 2 else STEPS_PER_CELL
     return k * STEPS_PER_45_TURN + fwd, -k * STEPS_PER_45_TURN + fwd
+
+
+# every (heading, direction) of the 8 x 8: the motion of every learning step, twice (the runner, the judge)
+_MOTOR_STEPS = {(h, d): _motor_steps(h, d) for h in range(8) for d in range(8)}
+
+
+def expected_motor_steps(heading: int, direction: int) -> tuple[int, int]:
+    """(left, right) signed half-steps the firmware must drive for a move (docs/protocol.md, Motion)."""
+    steps = _MOTOR_STEPS.get((heading, direction))
+    return steps if steps is not None else _motor_steps(heading, direction)

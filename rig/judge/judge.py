@@ -155,7 +155,8 @@ class Judge:
     def _action(self, d: dict) -> list[str]:
         f = self.facts
         self._last_action = d
-        f.max_step_cycles = max(f.max_step_cycles, d["step_cycles"])
+        if d["step_cycles"] > f.max_step_cycles:
+            f.max_step_cycles = d["step_cycles"]
         found = []
         want = EXPECTED_MODE[d["phase"]]
         if d["mode"] != want:
@@ -174,7 +175,7 @@ class Judge:
                     found.append(f"robot moved ({d['action']}) after {flag_names(flags)}")
             elif not 0 <= d["action"] < P.N_ACTIONS:
                 found.append(f"robot answered action {d['action']} to a step that needs a move")
-        return self._violations(found)
+        return self._violations(found) if found else found
 
     def _motors(self, d: dict) -> None:
         a = self._last_action

@@ -33,6 +33,13 @@ from rig.board.eeprom_layout import Q_FRAC_BITS, SLOT_ADDRS, SLOT_HEADER_LEN, St
 from rig.board.link import LinkError, RobotReset, emu_url
 from rig.board.mcu import CODE_SIZE
 from rig.board.power import PowerError
+from rig.board.protocol import (  # (the step loop: one lookup each)
+    FLAG_AT_GOAL,
+    FLAG_BUMP,
+    FLAG_EPISODE_END,
+    FLAG_EPISODE_START,
+    N_ACTIONS,
+)
 from rig.files.inputs import InputError, read_hex
 from rig.judge.judge import RESYNC_SUFFIX, Judge, RunFacts, Verdict, flag_names, stats_mismatches
 from rig.log import channels as M
@@ -171,6 +178,9 @@ def stats_dict(s: Stats) -> dict:
             "ring_head": s.ring_head, "ring_count": s.ring_count, "crc_ok": s.crc_ok}
 
 
+_MOTORS_TOPIC = M.MOTORS.topic
+
+
 class Runner:
     """The episode loop. Every message goes through ``emit``: to the log and to the judge."""
 
@@ -180,6 +190,7 @@ class Runner:
         self.link, self.caps = board.link, board.caps
         self.rep = reporter or Reporter()
         self._reported = self.rep.channels
+        self._report_motors = M.MOTORS.topic in self._reported
         self.logging = opts.logging
         self.coils = self.caps.get(Ability.COILS) if self.caps.has(Ability.COILS) else None
         self.judge = Judge(scenario.expect, scenario.run.converged_after, coils_observed=self.coils is not None)
@@ -276,7 +287,7 @@ class Runner:
         coils = self.coils
         moves = collisions = reward_sum = 0
         path = [w.index(w.pos)]
-        flags = P.FLAG_EPISODE_START
+        flags = FLAG_EPISODE_START
         prev_energy = w.energy
         episode, tally, sensor, now_ns = self.episode, self.tally, self.link.sensor, self.link.now_ns
         # emit, inlined for the messages of every step (thousands per run): to the log, then to the judge
@@ -284,12 +295,13 @@ class Runner:
         judge_sensors, judge_action = self.judge.handler(M.SENSORS.topic), self.judge.handler(M.ACTION.topic)
         state_topic, sensors_topic, action_topic = M.WORLD_STATE.topic, M.SENSORS.topic, M.ACTION.topic
         direction_names = P.DIRECTION_NAMES
+        report_step, capacity = self.rep.step, self.capacity
         while True:
             if moves > 0:
                 if w.at_goal:
-                    flags |= P.FLAG_AT_GOAL
+                    flags |= FLAG_AT_GOAL
                 elif moves >= step_limit:
-                    flags |= P.FLAG_EPISODE_END
+                    flags |= FLAG_EPISODE_END
             cell, prox, energy = path[-1], w.proximity(), w.energy   # path[-1]: the cell the robot is on
             t_send = now_ns()
             body = {"episode": episode, "step": moves, "phase": phase, "cell": cell, "proximity": prox,
@@ -310,21 +322,21 @@ class Runner:
                 return "reset", moves, path, collisions, reward_sum
             t_ack = now_ns()
             body = {"episode": episode, "step": moves, "phase": phase, "action": action,
-                    "action_name": direction_names[action] if action < P.N_ACTIONS else "none", "mode": mode,
+                    "action_name": direction_names[action] if action < N_ACTIONS else "none", "mode": mode,
                     "reward": reward, "step_cycles": step_cycles}
             if log is not None:
                 log(action_topic, t_ack, body)
             found = judge_action(body)
             if found:
                 self.violations(found)
-            if not flags & P.FLAG_EPISODE_START:
+            if not flags & FLAG_EPISODE_START:
                 expected_reward = reward_from_energy(prev_energy, energy)
                 if learning:
                     tally.reward(expected_reward)
                 reward_sum += expected_reward
-            if flags & (P.FLAG_AT_GOAL | P.FLAG_EPISODE_END):
-                return ("goal" if flags & P.FLAG_AT_GOAL else "step_limit"), moves, path, collisions, reward_sum
-            if not 0 <= action < P.N_ACTIONS:
+            if flags & (FLAG_AT_GOAL | FLAG_EPISODE_END):
+                return ("goal" if flags & FLAG_AT_GOAL else "step_limit"), moves, path, collisions, reward_sum
+            if not 0 <= action < N_ACTIONS:
                 raise RunAborted(f"robot answered action {action} to a step that needs a move")
             if coils is not None:
                 self._motion(phase, moves, w.heading, action, before_steps, coils.motor_steps(), t_ack)
@@ -338,8 +350,8 @@ class Runner:
                     self.learn_collisions += 1
             if learning:
                 tally.move()
-            flags = P.FLAG_BUMP if bump else 0
-            self.rep.step(episode, moves, reward_sum, w.energy, self.capacity)
+            flags = FLAG_BUMP if bump else 0
+            report_step(episode, moves, reward_sum, w.energy, capacity)
             if w.battery_spent:
                 if log is not None:
                     self.emit(M.WORLD_STATE, self.t(), self._state(phase, moves, path[-1], 0, collisions, reward_sum))
@@ -350,7 +362,7 @@ class Runner:
         pos = w.pos
         return {"episode": self.episode, "step": moves, "phase": phase, "cell": cell, "row": pos[0], "col": pos[1],
                 "heading": w.heading, "energy": w.energy, "bump": bool(flags & P.FLAG_BUMP), "at_goal": w.at_goal,
-                "moving_obstacles": [list(c) for c in w.moving_at(w.t)],
+                "moving_obstacles": [list(c) for c in w.moving_at(w.t)] if w.moving else [],
                 "episode_collisions": collisions, "episode_reward": reward_sum}
 
     def _motion(self, phase, moves, heading, action, before, after, t_ack) -> None:
@@ -366,9 +378,9 @@ class Runner:
                 "heading_before": heading, "ok": delta == exp and not new_faults, "faults": new_faults}
         # emit, inlined (a message every step): the judge's motor check finds no protocol violation
         if self.logging:
-            self.log.message(M.MOTORS.topic, t_ack, body)
-        if M.MOTORS.topic in self._reported:
-            self.rep.record(M.MOTORS.topic, t_ack, body)
+            self.log.message(_MOTORS_TOPIC, t_ack, body)
+        if self._report_motors:
+            self.rep.record(_MOTORS_TOPIC, t_ack, body)
         self._judge_motors(body)
 
     # ---- battery cycle ----
