@@ -58,19 +58,36 @@ def _record(opcode: int, body: bytes) -> bytes:
 
 class _IndexRecords:
     """The summary's index records of one kind (ChunkIndex, AttachmentIndex, MetadataIndex), encoded as
-    they are made and kept end to end in one buffer: a long run keeps a few hundred bytes per chunk, not a
-    Python object (with a dict of channel offsets) per chunk, which grew the soak's memory by ~400 bytes per
-    episode (bench/soak.py)."""
+    they are made and kept end to end: a long run keeps bytes per chunk, not a Python object (with a dict of
+    channel offsets) per chunk, which grew the soak's memory by ~400 bytes per episode (bench/soak.py). The
+    bytes are kept zstd-compressed in blocks of INDEX_BLOCK: a ChunkIndex is ~200 bytes per chunk of about
+    four episodes, 5-6 MB in the 10^6-step soak, and its records (the same channels, offsets that grow
+    steadily) compress several times."""
 
-    __slots__ = ("data", "count")
+    __slots__ = ("_blocks", "_tail", "count")
 
     def __init__(self) -> None:
-        self.data = bytearray()
+        self._blocks: list[bytes] = []   # compressed, each of INDEX_BLOCK bytes or more
+        self._tail = bytearray()         # the records since the last block
         self.count = 0
 
     def add(self, record: bytes) -> None:
-        self.data += record
+        self._tail += record
         self.count += 1
+        if len(self._tail) >= INDEX_BLOCK:
+            # (a copy: the compressor's bytes object keeps the allocation of its bound, about the input's size)
+            self._blocks.append(bytes(memoryview(_INDEX_COMPRESSOR.compress(bytes(self._tail)))))
+            self._tail = bytearray()
+
+    @property
+    def data(self) -> bytes:
+        """Every record, in order (what the summary writes)."""
+        return b"".join([*map(_INDEX_DECOMPRESSOR.decompress, self._blocks), bytes(self._tail)])
+
+
+INDEX_BLOCK = 16 * 1024
+_INDEX_COMPRESSOR = zstandard.ZstdCompressor(level=3)   # (its frames carry their size: decompress needs it)
+_INDEX_DECOMPRESSOR = zstandard.ZstdDecompressor()
 
 
 class McapWriter:

@@ -50,12 +50,14 @@ def _retained_per_chunk(n: int = 2000) -> tuple[float, McapWriter, _Sink]:
     w = McapWriter(out, profile="p", library="l")
     sid = w.add_schema("s", "jsonschema", b"{}")
     ids = [w.add_channel(f"/c{i}", "json", sid) for i in range(CHANNELS)]
-    _chunks(w, ids, 0, 50)  # warm up: the compressor, the struct caches
+    # warm up: the compressors (the chunks', and the index records' once their first block is made: 16 KB,
+    # about 70 records), the struct caches
+    _chunks(w, ids, 0, 120)
     gc.collect()
     tracemalloc.start()
     try:
         before = tracemalloc.get_traced_memory()[0]
-        _chunks(w, ids, 50, n)
+        _chunks(w, ids, 120, n)
         gc.collect()
         retained = tracemalloc.get_traced_memory()[0] - before
     finally:
@@ -64,15 +66,16 @@ def _retained_per_chunk(n: int = 2000) -> tuple[float, McapWriter, _Sink]:
 
 
 def test_the_writer_keeps_only_the_encoded_chunk_index_per_chunk():
-    """The summary needs one ChunkIndex record per chunk; the writer keeps that record's bytes and nothing
-    else per chunk (it once kept a Python object with a dict of channel offsets: ~2 KB per chunk of a run
-    log, 0.4 KB per episode of the soak)."""
+    """The summary needs one ChunkIndex record per chunk; the writer keeps that record's bytes, compressed,
+    and nothing else per chunk (it once kept a Python object with a dict of channel offsets: ~2 KB per chunk
+    of a run log, 0.4 KB per episode of the soak; then the record's bytes as they are, which grew the 10^6-step
+    soak's memory by 10.7 % once numba was no longer loaded under it)."""
     per_chunk, _, _ = _retained_per_chunk()
     # ChunkIndex record (mcap.dev/spec): opcode + length 9, start, end, offset, length 4 x 8, the map's
     # length 4 + (channel u16, offset u64) per channel, message index length 8, compression "zstd" 4 + 4,
     # compressed and uncompressed sizes 2 x 8
     record = 9 + 32 + 4 + 10 * CHANNELS + 8 + 8 + 16
-    assert per_chunk <= 1.3 * record, f"{per_chunk:.0f} bytes kept per chunk, the record is {record}"
+    assert per_chunk <= 0.5 * record, f"{per_chunk:.0f} bytes kept per chunk, the record is {record}"
 
 
 def test_the_summary_written_from_the_kept_records_indexes_every_chunk():
@@ -80,7 +83,7 @@ def test_the_summary_written_from_the_kept_records_indexes_every_chunk():
     w = McapWriter(out, profile="p", library="l")
     sid = w.add_schema("s", "jsonschema", b"{}")
     ids = [w.add_channel(f"/c{i}", "json", sid) for i in range(CHANNELS)]
-    _chunks(w, ids, 0, 300)
+    _chunks(w, ids, 0, 300)   # (several of the writer's compressed blocks of index records, and a tail)
     w.add_metadata("m", {"k": "v"})
     w.add_attachment("a.bin", "application/octet-stream", b"\x01\x02", 5, 5)
     _chunks(w, ids, 300, 20)
