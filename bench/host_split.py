@@ -10,8 +10,9 @@ at the emu:// port's classes. The same run under cProfile then splits the CPU ou
 (each function's own time, tottime; a builtin's or a third-party function's goes to the groups of its
 callers), its shares scaled to the run's CPU outside the loop (cProfile slows the Python it measures, not the
 loop). The cross-check needs no profiler: the run's CPU less the board's time is the rig's, for the whole
-run and for the learning episodes' step loops alone (Runner.drive of phase learn: link, frame coding,
-world, judge, messages, MCAP, progress, the target's list) apart from what the run does around them (start,
+run and for the learning episodes' step loops alone (Runner.drive of phase learn and the log's flush at
+each episode's end, which encodes the steps' last messages: link, frame coding, world, judge, messages,
+MCAP, progress, the target's list) apart from what the run does around them (start,
 handshake, evaluations, the EEPROM read-back, the log's open and close: a run's set-up, whose own target is
 bench/sweep_setup.py's). The timers read perf_counter (about 0.1 us), not process_time (a system call of
 about 1.2 us, half of which would go to the side not being timed, thousands of times a run). The split's
@@ -125,7 +126,8 @@ def timed_run(sc, tmp: Path, tag: str, reporter) -> float:
 
 def boundary_run(sc, tmp: Path, tag: str, reporter) -> tuple[float, float, float, float, int, int]:
     """(s of everything the rig called on the emulated board, s in the learning episodes' step loops
-    (Runner.drive of phase learn), s of the board inside those, s of the board outside them, the board calls,
+    (Runner.drive of phase learn, and the log's flush at each episode's end: its last batch of the steps'
+    messages encoded, the chunk closed), s of the board inside those, the run's CPU s, the board calls,
     those in the loops): the emu://
     port's classes (its Serial, frame reader and probe: the rig's one door to the board) timed at each call
     from the rig, inclusive (the compiled loop, the board's Python, their calls back are not counted twice).
@@ -157,12 +159,27 @@ def boundary_run(sc, tmp: Path, tag: str, reporter) -> tuple[float, float, float
             calls_in_loops += calls[0] - n0
     saved.append((Runner, "drive", drive))
     Runner.drive = learning_drive
+    # the log's batch left at an episode's end is encoded then (its messages are the steps'; the chunk closed
+    # there holds them): the loops' work, though it runs after them
+    from rig.log.writer import LogWriter
+    flush = LogWriter.flush_if_pending
+
+    def episode_flush(self, *args):
+        c = time.perf_counter()
+        try:
+            return flush(self, *args)
+        finally:
+            loops[0] += time.perf_counter() - c
+    saved.append((LogWriter, "flush_if_pending", flush))
+    LogWriter.flush_if_pending = episode_flush
     try:
+        c0 = time.process_time()
         run_scenario(sc, sc.learning.methods[-1], RunOptions(out=tmp / f"{tag}.mcap"), reporter)
+        cpu = time.process_time() - c0
     finally:
         for cls, name, f in saved:
             setattr(cls, name, f)
-    return board[0], loops[0], board_in_loops, board[0] - board_in_loops, calls[0], calls_in_loops
+    return board[0], loops[0], board_in_loops, cpu, calls[0], calls_in_loops
 
 
 def _group(filename: str) -> str:
@@ -261,24 +278,28 @@ def main() -> int:
     outside, inside_cost = wrapper_cost()
 
     def corrected(bound):
-        """The timers' own cost off both sides: the loops' time holds the wrappers' whole cost, the board's
-        their inside part (the run's CPU is from runs without wrappers)."""
-        board, loops, board_in_loops, _, calls, calls_in_loops = bound
-        return (board - calls * inside_cost, loops - calls_in_loops * (outside + inside_cost),
-                board_in_loops - calls_in_loops * inside_cost, calls_in_loops)
-    # each quantity's best run (what other work on the box does only adds to it)
-    _, loops, board_in_loops, calls_in_loops = min((corrected(b) for b in bounds), key=lambda c: c[1] - c[2])
-    board = min(corrected(b)[0] for b in bounds)
+        """The timers' own cost off: the loops' time holds the wrappers' whole cost, the board's their inside
+        part, the run's CPU all of it. Returns (board, loops, board in loops, the rig around the loops)."""
+        board, loops, board_in_loops, run_cpu, calls, calls_in_loops = bound
+        board, board_in_loops = board - calls * inside_cost, board_in_loops - calls_in_loops * inside_cost
+        loops -= calls_in_loops * (outside + inside_cost)
+        run_cpu -= calls * (outside + inside_cost)
+        return board, loops, board_in_loops, run_cpu - board - (loops - board_in_loops), calls_in_loops
+    # each figure from its best run (what other work on the box does only adds to it); the whole run's from
+    # the runs with nothing timed inside them
+    runs = [corrected(b) for b in bounds]
+    _, loops, board_in_loops, _, calls_in_loops = min(runs, key=lambda c: c[1] - c[2])
+    board = min(r[0] for r in runs)
+    rest = min(r[3] for r in runs)
     board_elsewhere = board - board_in_loops
     direct = 1e6 * (cpu - board) / steps
     in_loops = 1e6 * (loops - board_in_loops) / steps
-    rest = cpu - board - (loops - board_in_loops)
     print(f"cross-check at the board's boundary (no profiler), the run's CPU {cpu:.3f} s less the board's "
           f"{board:.3f} s (best of {a.repeat} each; {calls_in_loops / steps:.1f} board calls per learning "
           f"step, the timer's {1e9 * outside:.0f} + {1e9 * inside_cost:.0f} ns a call taken off):")
     print(f"  the rig, whole run / learning steps  {direct:7.1f} us per learning step "
           f"(target {TARGET_US:.0f}): {'PASS' if direct <= TARGET_US else 'FAIL'}")
-    print(f"  the rig in the learning steps' loop  {in_loops:7.1f} us per learning step "
+    print(f"  the rig in the learning steps        {in_loops:7.1f} us per learning step "
           f"(target {TARGET_US:.0f}): {'PASS' if in_loops <= TARGET_US else 'FAIL'}")
     print(f"  the rig around them                  {1e3 * rest:7.1f} ms per run (start, handshake, evaluations, "
           f"EEPROM read-back, the log's open and close: bench/sweep_setup.py's target is 50 ms of a run's set-up)")
