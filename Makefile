@@ -1,7 +1,9 @@
 # Two commands for a new user: `make demo` (the main job) and `make test` (the suite).
 # Both create .venv in the repository root when it is missing and install the project into it.
 # (--no-compile: pip would byte-compile all 1.3 GB of the dependencies, about 20 s of a fresh install; Python
-# compiles the modules a command imports on their first import instead, and keeps them.)
+# compiles the modules a command imports on their first import instead, and keeps them; where
+# PYTHONDONTWRITEBYTECODE is set, as in some container images, it compiles them again in every process: a `rig run`
+# then takes about 0.8 s more, 1.7 s instead of 0.9 s for the paper's 10x10.)
 PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
