@@ -22,10 +22,10 @@ learning:
   alpha: 0.5
   gamma: 0.9
   temperature: 0.05
-  mu: 0.05
+  mu: 0.02
   nu: 0.5
   seed: 1
-  shaping: 0.3
+  shaping: 0.1
 run:
   episodes: 200
   step_limit: 150
