@@ -25,6 +25,7 @@ import hashlib
 import inspect
 import os
 import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -85,8 +86,6 @@ def entries(compiled_set) -> list:
 def attach(compiled_set, types: dict = PARAMETER_TYPES) -> None:
     """Run the set's entries as C from now on (where a compiler is, or the object is built), their parameters
     of these types (by name)."""
-    import sys
-
     compiled_set.c_back_end = sys.modules[__name__]
     compiled_set.c_types = dict(types)
 

@@ -225,11 +225,8 @@ class LinkClock:
         return ticks
 
     def now_ns(self) -> int:
-        """ns(now()) in one call (a message's time stamp: several every step)."""
-        ticks = self.now()
-        if self._clock_hz is not None:
-            return round(ticks * CLOCKS_PER_MACHINE_CYCLE / self._clock_hz * 1e9)
-        return ticks
+        """ns(now()) (a message's time stamp; on the board's clock the instance's closure, _board_now_ns)."""
+        return self.ns(self.now())
 
 
 class RobotLink:
@@ -521,7 +518,7 @@ class RobotLink:
         read_frame = self._read_frame
         if read_frame is not None and not self._frames and not self.decoder.pending:
             self.counters.commands += 1
-            self._seq = seq = self._seq % 255 + 1   # _new_seq, without its frame
+            seq = self._new_seq()
             frame = P.encode_sensor_frame(seq, cell, proximity, flags, energy)
             self._consecutive_errors = 0
             self._write(frame)

@@ -340,6 +340,7 @@ class SensorReply(NamedTuple):   # one per learning step
 
 
 _SENSOR_REPLY = struct.Struct("<BBbH")
+_new_tuple = tuple.__new__
 # A SENSOR frame's SOF LEN TYPE SEQ and then its payload (encode_sensor's fields), packed at once
 _SENSOR_FRAME_HEAD = struct.Struct("<BBBBBBBH")
 # A SENSOR's ACK: the echoed type and the 5-byte result (SensorReply)
@@ -365,9 +366,6 @@ def sensor_ack(data: bytes, seq: int) -> SensorReply | None:
             or data[-2] | data[-1] << 8 != crc16(data[1:-2])):
         return None
     return _new_tuple(SensorReply, _SENSOR_REPLY.unpack_from(data, 5))   # SensorReply._make without its frame
-
-
-_new_tuple = tuple.__new__
 
 
 def shortest_turn(heading: int, direction: int) -> int:
