@@ -365,10 +365,24 @@ def _sfr_write_special(sfr, st, rxq, a, v, t):
         # SBUF reads give the receive buffer (kept in sfr[]); a write starts a transmission.
         start_tx(sfr, st, v, t)
     elif kind == K_IEIP:
-        sync(sfr, st, t)
+        # No sync: enables and priorities take no part in the counts, and the only flags a sync can still
+        # raise late are those of disabled timers (an enabled one's overflow is on the horizon, as the UART's
+        # and the pins' flags are raised when they come). A write that enables one computes the horizon from
+        # st.tsync: when that overflow is already past, the checks before the next instruction bring the
+        # timers up to the cycle and poll, as a sync here would have had them poll. A write that enables
+        # nothing (IP, or IE bits cleared) moves no horizon that matters: one left earlier only stops the
+        # run for nothing. Clearing IE bits makes nothing pending either: no poll (the firmware's tick
+        # clears and sets ET0 around each read of its tick count, three times a tick).
+        old = sfr[i]
         sfr[i] = v
+        if i == SFR.I_IE and not (v & ~old):
+            if st.ie_write_blocks:
+                st.irq_skip = st.instr + 1      # (st.instr: after this instruction) a poll already due waits
+            return 0
         if st.ie_write_blocks:
             st.irq_skip = IRQ_SKIP_AFTER_THIS   # the run loop turns it into "after the next instruction"
+        if i != SFR.I_IE:
+            return W_RELOAD                     # IP: a pending source may now outrank the one in service
     else:
         sfr[i] = v
         if kind != K_PCON or not v & (SFR.PCON_PD | SFR.PCON_IDL):
