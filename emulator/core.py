@@ -13,6 +13,8 @@ import numpy as np
 from emulator import cgen, engines, native
 from emulator import sfr as SFR
 from emulator.cpu import (  # noqa: F401  (the run loop's STOP_* reasons: the core's API)
+    IE_BYTE_WRITES_BLOCK,
+    IE_WRITES_BLOCK,
     PARITY,
     STOP_CYCLE,
     STOP_DEVICE,
@@ -73,7 +75,7 @@ def choose_engine(engine: str | None, code: np.ndarray, decoded: np.ndarray, ima
 
 # entry cycles, flag lag, IE write blocks, UART baud divider restarted by the SBUF write (and SMOD ignored),
 # interrupt sources taken in vector order whatever their priority (cpustate.py says each)
-IRQ_TIMING = {"datasheet": (2, 2, 1, 0, 0), "ucsim": (1, 1, 0, 1, 1)}
+IRQ_TIMING = {"datasheet": (2, 2, IE_WRITES_BLOCK, 0, 0), "ucsim": (1, 1, IE_BYTE_WRITES_BLOCK, 1, 1)}
 RX_QUEUE_SIZE = 4096
 TX_QUEUE_SIZE = 64
 

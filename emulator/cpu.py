@@ -63,10 +63,18 @@ W_SLEEP = 4       # PCON.IDL or PCON.PD set
 W_DEVICE = 8      # a latch bit a board device watches changed
 W_DUE = 16        # a special SFR write for the loop's bottom
 W_DUE_PORT = 32   # ... and it is a port latch's (the bus devices may see it: _port_write_due)
+W_BY_BIT = 64     # ... and a bit instruction made it (SETB/CLR/CPL bit, MOV bit,C, JBC): ie_write_blocks
 W_ADDRESS_SHIFT, W_VALUE_SHIFT = 8, 16
 assert W_DUE_PORT < 1 << W_ADDRESS_SHIFT
 WATCH_STOP, WATCH_DEVICES = 0, 1   # rows of the watch array: latch bits that stop run() / reach the bus
 IRQ_SKIP_AFTER_THIS = -1   # st.irq_skip marker set by an IE/IP write inside an instruction
+# st.ie_write_blocks: which writes delay the interrupts by one instruction (the poll after the writing
+# instruction is skipped)
+IE_WRITES_DO_NOT_BLOCK = 0
+IE_WRITES_BLOCK = 1        # every write to IE or IP (datasheet)
+IE_BYTE_WRITES_BLOCK = 2   # a byte instruction's write to IE (uCsim: its IE write hook, cl_interrupt::write,
+#                            sets was_reti, so do_interrupt skips one poll; a bit instruction sets the cell's
+#                            bit without the hook, and IP has none)
 
 # The run loop's one table lookup per instruction: each opcode's handler number, length and machine cycles
 # (emulator/opcodes.py) packed into one word, and each code address's word predecoded from it with the
@@ -333,8 +341,9 @@ def _port_latch_write(sfr, st, pins, watch, a, v, t):
 
 
 @compiled(inline="always")
-def _sfr_write_special(sfr, st, rxq, a, v, t):
-    """The write of any other special SFR (timers, SCON, SBUF, IE/IP, PCON) at cycle t."""
+def _sfr_write_special(sfr, st, rxq, a, v, t, by_bit):
+    """The write of any other special SFR (timers, SCON, SBUF, IE/IP, PCON) at cycle t (by_bit: made by a bit
+    instruction)."""
     i = a - 0x80
     kind = SFR_KIND[i]
     if (i == SFR.I_TL0 or i == SFR.I_TH0) and not _timer0_counts(sfr, st):
@@ -375,11 +384,13 @@ def _sfr_write_special(sfr, st, rxq, a, v, t):
         # clears and sets ET0 around each read of its tick count, three times a tick).
         old = sfr[i]
         sfr[i] = v
+        blocks = st.ie_write_blocks == IE_WRITES_BLOCK or (st.ie_write_blocks == IE_BYTE_WRITES_BLOCK
+                                                            and i == SFR.I_IE and not by_bit)
         if i == SFR.I_IE and not (v & ~old):
-            if st.ie_write_blocks:
+            if blocks:
                 st.irq_skip = st.instr + 1      # (st.instr: after this instruction) a poll already due waits
             return 0
-        if st.ie_write_blocks:
+        if blocks:
             st.irq_skip = IRQ_SKIP_AFTER_THIS   # the run loop turns it into "after the next instruction"
         if i != SFR.I_IE:
             return W_RELOAD                     # IP: a pending source may now outrank the one in service
@@ -508,6 +519,12 @@ def _step_dir(iram, sfr, pins, d, step):
 
 
 @compiled(inline="always")
+def _by_bit(w):
+    """A bit instruction's SFR write flags: a special write due is marked W_BY_BIT."""
+    return w | W_BY_BIT if w else w
+
+
+@compiled(inline="always")
 def _write_bit(iram, sfr, pins, bit, kind):
     """CLR/SETB/CPL bit, MOV bit,C (read-modify-write of the byte holding the bit). Returns the SFR write
     flags."""
@@ -522,7 +539,7 @@ def _write_bit(iram, sfr, pins, bit, kind):
         v |= m
     else:
         v &= ~m & 0xFF
-    return _wr(iram, sfr, ba, v)
+    return _by_bit(_wr(iram, sfr, ba, v))
 
 
 @compiled(inline="always")
@@ -687,8 +704,8 @@ def _sfr_write_due(w, t, sfr, st, rxq):
     """The special SFR write an instruction left due (W_DUE, _sfr_write) other than a port latch's, at cycle
     t, after the instruction (st.cycles, st.instr: after it). Few arguments: the call is short, and the
     timer and interrupt-enable writes it does come several times every firmware tick."""
-    _after_special_write(_sfr_write_special(sfr, st, rxq, (w >> W_ADDRESS_SHIFT) & 0xFF, w >> W_VALUE_SHIFT, t), sfr,
-                         st)
+    _after_special_write(_sfr_write_special(sfr, st, rxq, (w >> W_ADDRESS_SHIFT) & 0xFF, w >> W_VALUE_SHIFT, t,
+                                            w & W_BY_BIT), sfr, st)
 
 
 @compiled
@@ -1125,7 +1142,7 @@ def _run(code, decoded, iram, sfr, xram, pins, watch, state, rxq, rxq_bit, txq,
                 m = 1 << (b1 & 7)
                 v = _rd_latch(iram, sfr, pins, ba)
                 if v & m:
-                    w = _wr(iram, sfr, ba, v & ~m & 0xFF)
+                    w = _by_bit(_wr(iram, sfr, ba, v & ~m & 0xFF))
                     pc = _rel(pc, b2)
             elif h == H.MOVX_A_REG:   # MOVX @Ri: high address byte from the P2 latch
                 _movx_read(sfr, xram, np.int64(sfr[SFR.I_P2]) * 256 + _reg(iram, sfr, op))

@@ -44,7 +44,8 @@ FIELDS = (
     ("pins_p3", "P3 pin levels as last seen by the peripherals"),
     ("entry_cycles", "machine cycles of the interrupt vectoring (2 datasheet, 1 uCsim)"),
     ("flag_lag", "cycles from a flag being raised to the poll that can see it (2 datasheet, 1 uCsim)"),
-    ("ie_write_blocks", "1: a write to IE/IP delays interrupts by one instruction (datasheet)"),
+    ("ie_write_blocks", "the writes that delay interrupts by one instruction: cpu.IE_WRITES_BLOCK (every IE/IP write,"
+                        " datasheet), cpu.IE_BYTE_WRITES_BLOCK (a byte instruction's IE write, uCsim)"),
     ("irq_in_order", "1: the first pending source in vector order above the level in service is taken, whatever"
                      " its priority (uCsim's do_interrupt); 0: a high-priority source first (datasheet)"),
     ("until", "run(): cycle limit"),

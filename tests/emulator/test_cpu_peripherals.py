@@ -380,11 +380,22 @@ def test_same_level_does_not_preempt_but_high_does():
     assert high.iram[5] >= 1            # T1 (high) interrupted the T0 handler
 
 
-def test_ie_write_delays_interrupt_one_instruction_in_datasheet_timing():
-    src = "SETB TF0; MOV IE,#82h; INC R1; INC R2; SJMP $; ORG 0Bh; MOV A,R1; MOV R3,A; RETI"
-    for timing, expected in (("datasheet", 1), ("ucsim", 0)):
+IE_WRITES = {   # program -> R3 (R1 when the handler ran: 1 if INC R1 ran first) in datasheet, ucsim timing
+    # a byte write to IE: the datasheet delays by one instruction, and so does uCsim (its IE write hook)
+    "SETB TF0; MOV IE,#82h; INC R1; INC R2; SJMP $; ORG 0Bh; MOV A,R1; MOV R3,A; RETI": (1, 1),
+    "SETB TF0; MOV IE,#02h; ORL IE,#80h; INC R1; INC R2; SJMP $; ORG 0Bh; MOV A,R1; MOV R3,A; RETI": (1, 1),
+    # a bit write to IE (SETB ET0) or a write to IP: the datasheet delays, uCsim does not
+    "SETB TF0; MOV IE,#80h; SETB ET0; INC R1; INC R2; SJMP $; ORG 0Bh; MOV A,R1; MOV R3,A; RETI": (1, 0),
+    "SETB TF0; SETB ET0; MOV IP,#02h; SETB EA; INC R1; INC R2; SJMP $; ORG 0Bh; MOV A,R1; MOV R3,A; RETI": (1, 0),
+}
+
+
+@pytest.mark.parametrize("src", sorted(IE_WRITES))
+def test_ie_write_delays_interrupt_one_instruction_as_each_timing_says(src):
+    # (tests/emulator/test_cpu_ucsim.py runs the same programs in uCsim)
+    for timing, expected in zip(("datasheet", "ucsim"), IE_WRITES[src], strict=True):
         core = make(src, irq_timing=timing)
-        core.run(8)
+        core.run(9)
         assert core.iram[3] == expected, timing
 
 

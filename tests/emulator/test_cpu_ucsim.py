@@ -4,7 +4,8 @@ PC, instruction count, machine cycles, internal RAM, SFRs and external RAM must 
 - random instruction streams covering every defined opcode (branches kept inside the stream and on
   instruction boundaries; 0xA5 and `MOV A,ACC` excluded, see docs/emulator.md);
 - SDCC-compiled C programs (tests/c_programs): sort, CRC, long/int arithmetic, recursion, xdata/pdata,
-  two timer interrupts at different priorities, timer 0/1/2 registers sampled in modes 0/1/3 and the
+  two timer interrupts at different priorities, interrupt enables cleared and set again by bit and byte
+  writes while overflows wait (ie_window.c), timer 0/1/2 registers sampled in modes 0/1/3 and the
   timer 2 interrupt, UART transmission timing (TI polling), and the benchmark workload.
 
 The core runs with irq_timing="ucsim" (uCsim's interrupt latency); everything else is the same model. Each
@@ -24,7 +25,9 @@ from emulator.core import Core
 from emulator.engines import ENGINES
 from emulator.hexfile import load_image
 from emulator.opcodes import TABLE
+from tests.emulator.test_cpu_peripherals import IE_WRITES
 from tests.support import ucsim
+from tests.support.cpu_asm import assemble
 
 C_PROGRAMS = Path(__file__).resolve().parent.parent / "c_programs"
 STATE_SIZE_XRAM = 0x8000
@@ -294,6 +297,7 @@ C_CASES = {   # program -> instructions to run (each finishes its work well befo
     "recursion": 200_000,
     "xdata": 200_000,
     "timer_irq": 300_000,
+    "ie_window": 200_000,
     "timers": 30_000,
     "uart_tx": 5_000,
     "workload": 300_000,
@@ -408,3 +412,17 @@ def test_jbc_ti_polling_beside_timer_0_and_timer_2_interrupts_matches_ucsim_up_t
             else:
                 with pytest.raises(AssertionError):
                     assert_same(u, core, 0x100, f"JBC TI loop after {steps} steps ({engine})")
+
+
+@needs_ucsim
+@pytest.mark.ucsim
+@pytest.mark.parametrize("src", sorted(IE_WRITES))
+def test_ie_writes_delay_interrupts_as_in_ucsim(src, tmp_path):
+    """Byte writes to IE delay a pending interrupt by one instruction in uCsim, bit writes and IP writes do not
+    (tests/emulator/test_cpu_peripherals.py says what each program shows)."""
+    image = assemble(src)
+    hex_path = tmp_path / "ie.ihx"
+    write_ihx(image, hex_path)
+    u = ucsim.run(str(hex_path), 8, xram_dump=STATE_SIZE_XRAM)
+    for engine in ENGINES:
+        assert_same(u, run_core(image, u.instructions, STATE_SIZE_XRAM, engine), STATE_SIZE_XRAM, f"{src} ({engine})")
