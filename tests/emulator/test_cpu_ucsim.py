@@ -5,7 +5,8 @@ PC, instruction count, machine cycles, internal RAM, SFRs and external RAM must 
   instruction boundaries; 0xA5 and `MOV A,ACC` excluded, see docs/emulator.md);
 - SDCC-compiled C programs (tests/c_programs): sort, CRC, long/int arithmetic, recursion, xdata/pdata,
   two timer interrupts at different priorities, interrupt enables cleared and set again by bit and byte
-  writes while overflows wait (ie_window.c), timer 0/1/2 registers sampled in modes 0/1/3 and the
+  writes while overflows wait (ie_window.c), priorities moved while handlers nest three deep (ip_nesting.c),
+  timer 0/1/2 registers sampled in modes 0/1/3 and the
   timer 2 interrupt, UART transmission timing (TI polling), and the benchmark workload.
 
 The core runs with irq_timing="ucsim" (uCsim's interrupt latency); everything else is the same model. Each
@@ -298,6 +299,7 @@ C_CASES = {   # program -> instructions to run (each finishes its work well befo
     "xdata": 200_000,
     "timer_irq": 300_000,
     "ie_window": 200_000,
+    "ip_nesting": 200_000,
     "timers": 30_000,
     "uart_tx": 5_000,
     "workload": 300_000,
