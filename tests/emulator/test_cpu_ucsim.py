@@ -5,7 +5,7 @@ PC, instruction count, machine cycles, internal RAM, SFRs and external RAM must 
   instruction boundaries; 0xA5 and `MOV A,ACC` excluded, see docs/emulator.md);
 - SDCC-compiled C programs (tests/c_programs): sort, CRC, long/int arithmetic, recursion, xdata/pdata,
   two timer interrupts at different priorities, interrupt enables cleared and set again by bit and byte
-  writes while overflows wait (ie_window.c), priorities moved while handlers nest three deep (ip_nesting.c),
+  writes while overflows wait (ie_window.c), priorities moved while handlers nest (ip_nesting.c),
   timer 0/1/2 registers sampled in modes 0/1/3 and the
   timer 2 interrupt, UART transmission timing (TI polling), and the benchmark workload.
 
