@@ -74,8 +74,9 @@ def choose_engine(engine: str | None, code: np.ndarray, decoded: np.ndarray, ima
 
 
 # entry cycles, flag lag, IE write blocks, UART baud divider restarted by the SBUF write (and SMOD ignored),
-# interrupt sources taken in vector order whatever their priority (cpustate.py says each)
-IRQ_TIMING = {"datasheet": (2, 2, IE_WRITES_BLOCK, 0, 0), "ucsim": (1, 1, IE_BYTE_WRITES_BLOCK, 1, 1)}
+# interrupt sources taken in vector order whatever their priority, one instruction before the interrupt that
+# ends idle (cpustate.py says each)
+IRQ_TIMING = {"datasheet": (2, 2, IE_WRITES_BLOCK, 0, 0, 0), "ucsim": (1, 1, IE_BYTE_WRITES_BLOCK, 1, 1, 1)}
 RX_QUEUE_SIZE = 4096
 TX_QUEUE_SIZE = 64
 
@@ -177,7 +178,7 @@ class Core:
         self.st.clear()
         self.st.idle_step = idle_step
         (self.st.entry_cycles, self.st.flag_lag, self.st.ie_write_blocks,
-         self.st.uart_restart, self.st.irq_in_order) = IRQ_TIMING[self.irq_timing]
+         self.st.uart_restart, self.st.irq_in_order, self.st.idle_wake_first) = IRQ_TIMING[self.irq_timing]
         self._reset_sfrs()
 
     def clear_ram(self) -> None:

@@ -636,6 +636,13 @@ def _before_instruction(iram, sfr, st):
             k = pick_interrupt(sfr, st)
             if k < 0:
                 st.irq_check = 0
+            elif st.cpu_state == CPU_IDLE and st.idle_wake_first:
+                # uCsim: the poll that finds it ends idle and skips itself (do_interrupt sets was_reti): the
+                # instruction after the one that set IDL runs first, then the poll takes the interrupt
+                st.cpu_state = CPU_RUN
+                sfr[SFR.I_PCON] &= ~SFR.PCON_IDL & 0xFF
+                st.irq_skip = st.instr + 1
+                k = -1
         if k >= 0:
             st.pc = enter_interrupt(iram, sfr, st, st.pc, k)   # wakes the CPU from idle
             cycles += st.entry_cycles

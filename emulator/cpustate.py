@@ -48,6 +48,8 @@ FIELDS = (
                         " datasheet), cpu.IE_BYTE_WRITES_BLOCK (a byte instruction's IE write, uCsim)"),
     ("irq_in_order", "1: the first pending source in vector order above the level in service is taken, whatever"
                      " its priority (uCsim's do_interrupt); 0: a high-priority source first (datasheet)"),
+    ("idle_wake_first", "1: the interrupt that ends idle is taken after one instruction (uCsim's do_interrupt wakes"
+                        " the CPU and sets was_reti); 0: at once (datasheet)"),
     ("until", "run(): cycle limit"),
     ("max_instr", "run(): instruction limit (the instruction count at which it stops)"),
     ("irq_check", "1: the interrupt system must be polled before the next instruction"),

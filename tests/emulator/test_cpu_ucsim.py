@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from emulator.core import Core
+from emulator.core import STOP_CYCLE, Core
 from emulator.engines import ENGINES
 from emulator.hexfile import load_image
 from emulator.opcodes import TABLE
@@ -428,3 +428,37 @@ def test_ie_writes_delay_interrupts_as_in_ucsim(src, tmp_path):
     u = ucsim.run(str(hex_path), 8, xram_dump=STATE_SIZE_XRAM)
     for engine in ENGINES:
         assert_same(u, run_core(image, u.instructions, STATE_SIZE_XRAM, engine), STATE_SIZE_XRAM, f"{src} ({engine})")
+
+
+# uCsim steps: running; the interrupt taken after the wake-up's one instruction; mid-idle (twice); mid-idle
+# much later. (Not step 4339, the wake-up itself: uCsim's step ends after the poll that clears IDL, the
+# emulator's cycle limit before the checks at that cycle.)
+IDLE_POINTS = (3_000, 4_340, 50_455, 50_457, 100_000)
+
+
+@needs_ucsim
+@needs_sdcc
+@pytest.mark.ucsim
+@pytest.mark.sdcc
+def test_idle_and_its_wake_up_match_ucsim(tmp_path):
+    """tests/c_programs/idle_wake.c: main idles (PCON.IDL) until timer 0 or timer 2 interrupts. In uCsim the
+    poll that ends idle skips itself (do_interrupt sets was_reti), so the instruction after the ORL PCON runs
+    before the interrupt is taken (the ucsim profile's idle_wake_first; the datasheet takes it at once). uCsim
+    counts each idle cycle as a step: a run that ends mid-idle is compared at its cycle (the emulator stopped
+    there by the cycle limit, idle, with the same instruction count)."""
+    hex_path = ucsim.compile_c(str(C_PROGRAMS / "idle_wake.c"), str(tmp_path))
+    image = load_image(hex_path)
+    idle_seen = False
+    for steps in IDLE_POINTS:
+        u = ucsim.run(hex_path, steps, xram_dump=STATE_SIZE_XRAM)
+        idle_seen |= bool(u.sfr[0x07] & 1)   # PCON.IDL
+        for engine in ENGINES:
+            core = Core(image, xram_size=STATE_SIZE_XRAM, irq_timing="ucsim", engine=engine)
+            core.clear_ram()
+            while core.instructions < u.instructions or core.cycles < u.cycles:
+                if core.run(u.instructions - core.instructions, until_cycle=u.cycles) == STOP_CYCLE:
+                    break
+                core.tx_pop()
+            core.sync()
+            assert_same(u, core, STATE_SIZE_XRAM, f"idle_wake after {steps} uCsim steps ({engine})")
+    assert idle_seen, "no comparison point fell in idle: the program or uCsim changed"
