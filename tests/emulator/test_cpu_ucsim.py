@@ -26,6 +26,7 @@ from emulator.core import STOP_CYCLE, Core
 from emulator.engines import ENGINES
 from emulator.hexfile import load_image
 from emulator.opcodes import TABLE
+from emulator.sfr import PCON, PCON_IDL
 from tests.emulator.test_cpu_peripherals import IE_WRITES
 from tests.support import ucsim
 from tests.support.cpu_asm import assemble
@@ -453,12 +454,49 @@ def test_idle_and_its_wake_up_match_ucsim(tmp_path):
         u = ucsim.run(hex_path, steps, xram_dump=STATE_SIZE_XRAM)
         idle_seen |= bool(u.sfr[0x07] & 1)   # PCON.IDL
         for engine in ENGINES:
-            core = Core(image, xram_size=STATE_SIZE_XRAM, irq_timing="ucsim", engine=engine)
-            core.clear_ram()
-            while core.instructions < u.instructions or core.cycles < u.cycles:
-                if core.run(u.instructions - core.instructions, until_cycle=u.cycles) == STOP_CYCLE:
-                    break
-                core.tx_pop()
-            core.sync()
-            assert_same(u, core, STATE_SIZE_XRAM, f"idle_wake after {steps} uCsim steps ({engine})")
+            assert_same(u, run_core_to(image, u, engine), STATE_SIZE_XRAM,
+                        f"idle_wake after {steps} uCsim steps ({engine})")
     assert idle_seen, "no comparison point fell in idle: the program or uCsim changed"
+
+
+def run_core_to(image: bytes, u: ucsim.UcsimState, engine: str, xram_size: int = STATE_SIZE_XRAM) -> Core:
+    """The core run to uCsim's instruction count and, when uCsim's steps ended inside idle (it counts each
+    idle cycle as a step), on to uCsim's cycle, stopped there idle by the cycle limit."""
+    core = Core(image, xram_size=xram_size, irq_timing="ucsim", engine=engine)
+    core.clear_ram()
+    while core.instructions < u.instructions:
+        if core.run(u.instructions - core.instructions, until_cycle=u.cycles) == STOP_CYCLE:
+            break
+        core.tx_pop()
+    if core.instructions == u.instructions and core.cycles < u.cycles and core.read_sfr(PCON) & PCON_IDL:
+        core.run(1, until_cycle=u.cycles)    # idle to uCsim's cycle (an instruction if it wakes: a difference)
+    core.sync()
+    return core
+
+
+UART_ISR_POINTS = (2_000, 5_000, 12_000, 30_000, 60_000, 120_000)   # uCsim steps (idle cycles count)
+
+
+@needs_ucsim
+@needs_sdcc
+@pytest.mark.ucsim
+@pytest.mark.sdcc
+@pytest.mark.xfail(strict=True, reason=(
+    "known departure (docs/emulator.md): uCsim's serial counts timer 2's overflows as they are reported but "
+    "acts on them in its own tick, which runs before timer 2's in each instruction's hardware ticks, so with "
+    "timer 2 as the baud source TI rises one instruction later than the overflow that ends the frame (with "
+    "timer 1, which ticks before the serial, in the same instruction); the ucsim profile times TI from the "
+    "overflow's cycle for both"))
+def test_interrupt_driven_uart_on_timer_2_baud_matches_ucsim(tmp_path):
+    """tests/c_programs/uart_isr.c: the serial handler sends a message byte by byte at each TI, at 9600 Bd
+    from timer 2 (RCLK/TCLK), while timer 0 interrupts it at high priority and main idles. With timer 1 as
+    the baud source the same program matches uCsim."""
+    hex_path = ucsim.compile_c(str(C_PROGRAMS / "uart_isr.c"), str(tmp_path))
+    image = load_image(hex_path)
+    for steps in UART_ISR_POINTS:
+        u = ucsim.run(hex_path, steps, xram_dump=STATE_SIZE_XRAM)
+        for engine in ENGINES:
+            core = run_core_to(image, u, engine)
+            assert_same(u, core, STATE_SIZE_XRAM, f"uart_isr after {steps} uCsim steps ({engine})")
+    sent = core.xram[1:1 + 3 * 64].reshape(64, 3)   # XSEG starts at 1
+    assert np.count_nonzero(sent[:, 0]) > 20, "the serial handler did not run between timer 0's ticks"
