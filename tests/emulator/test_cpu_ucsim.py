@@ -482,11 +482,10 @@ UART_ISR_POINTS = (2_000, 5_000, 12_000, 30_000, 60_000, 120_000)   # uCsim step
 @pytest.mark.ucsim
 @pytest.mark.sdcc
 @pytest.mark.xfail(strict=True, reason=(
-    "known departure (docs/emulator.md): uCsim's serial counts timer 2's overflows as they are reported but "
-    "acts on them in its own tick, which runs before timer 2's in each instruction's hardware ticks, so with "
-    "timer 2 as the baud source TI rises one instruction later than the overflow that ends the frame (with "
-    "timer 1, which ticks before the serial, in the same instruction); the ucsim profile times TI from the "
-    "overflow's cycle for both"))
+    "known departure (docs/emulator.md): with timer 2 as the baud source uCsim's TI times differ from the "
+    "ucsim profile's, which times TI from the frame's last overflow for both baud sources; uCsim's serial "
+    "acts on timer 2's overflows in its own tick, which runs before timer 2's in each instruction's hardware "
+    "ticks (timer 1 ticks before it), but deferring TI by one instruction alone does not match either"))
 def test_interrupt_driven_uart_on_timer_2_baud_matches_ucsim(tmp_path):
     """tests/c_programs/uart_isr.c: the serial handler sends a message byte by byte at each TI, at 9600 Bd
     from timer 2 (RCLK/TCLK), while timer 0 interrupts it at high priority and main idles. With timer 1 as
