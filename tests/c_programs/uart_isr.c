@@ -1,10 +1,10 @@
 /* Interrupt-driven transmission: the serial handler (ES) sends the next byte of a message at each TI, at
    9600 Bd from timer 2 as the baud generator (TCLK/RCLK, RCAP2 = 0xFFDC) while timer 0 (mode 1, reloaded in
-   its handler, high priority) interrupts it; main idles between interrupts. Each serial entry logs timer 0's
+   its handler, high priority) interrupts it; main works a little and idles between interrupts. Each serial entry logs timer 0's
    count and low byte, so TI's time and every preemption around it are visible in xdata. */
 #include <stdint.h>
 #include <8052.h>
-volatile uint8_t sent, t0_ticks;
+volatile uint8_t sent, t0_ticks, work;
 __xdata uint8_t log_[3 * 64];
 __code const char message[] = "The quick brown fox jumps over the lazy dog, 0123456789 times!";
 void t0_isr(void) __interrupt(1)
@@ -37,6 +37,10 @@ void main(void)
     ET0 = 1; ES = 1; EA = 1;
     TR0 = 1;
     SBUF = message[0];
-    while (1)
+    while (1) {
+        uint8_t i;
+        for (i = 0; i < 40; i++)   /* some work, then idle until the next interrupt */
+            work += i;
         PCON |= 0x01;
+    }
 }
