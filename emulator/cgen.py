@@ -48,6 +48,7 @@ from emulator.native import (
     RecordType,
     _compiler_identity,
     compiler,
+    first_line,
 )
 
 PREFIX = "entries_c_"      # the objects' names: PREFIX + the key's first 16 hex digits + ".so"
@@ -185,8 +186,7 @@ def build(compiled_set) -> tuple[Path, float | None]:
             out = Path(tmp) / path.name
             proc = subprocess.run([cc, *CFLAGS, "-o", str(out), str(c_file), "-lm"], capture_output=True, text=True)
             if proc.returncode != 0:
-                first = (proc.stderr.strip().splitlines() or ["(no message)"])[0]
-                raise CBuildError(f"{cc} could not compile the emulator's compiled code: {first}")
+                raise CBuildError(f"{cc} could not compile the emulator's compiled code: {first_line(proc.stderr)}")
             os.replace(out, path)          # in one step: another process never loads a half-written file
     except OSError as exc:
         raise CBuildError(f"{path.parent}: cannot write the compiled code ({exc.strerror or exc})") from exc

@@ -13,7 +13,13 @@ import numpy as np
 from emulator import sfr as SFR
 from emulator.cpustate import CPU_IDLE, CPU_PD, CPU_RUN
 from emulator.devices.wiring import bus_pins
-from emulator.interrupts import enter_interrupt, pick_interrupt, push_return_address, raise_hold
+from emulator.interrupts import (
+    enter_interrupt,
+    pick_interrupt,
+    push_return_address,
+    raise_hold,
+    wake_from_idle,
+)
 from emulator.jit import compiled
 from emulator.opcodes import (
     CYCLES,
@@ -69,8 +75,7 @@ assert W_DUE_PORT < 1 << W_ADDRESS_SHIFT
 WATCH_STOP, WATCH_DEVICES = 0, 1   # rows of the watch array: latch bits that stop run() / reach the bus
 IRQ_SKIP_AFTER_THIS = -1   # st.irq_skip marker set by an IE/IP write inside an instruction
 # st.ie_write_blocks: which writes delay the interrupts by one instruction (the poll after the writing
-# instruction is skipped)
-IE_WRITES_DO_NOT_BLOCK = 0
+# instruction is skipped); 0: none
 IE_WRITES_BLOCK = 1        # every write to IE or IP (datasheet)
 IE_BYTE_WRITES_BLOCK = 2   # a byte instruction's write to IE (uCsim: its IE write hook, cl_interrupt::write,
 #                            sets was_reti, so do_interrupt skips one poll; a bit instruction sets the cell's
@@ -639,8 +644,7 @@ def _before_instruction(iram, sfr, st):
             elif st.cpu_state == CPU_IDLE and st.idle_wake_first:
                 # uCsim: the poll that finds it ends idle and skips itself (do_interrupt sets was_reti): the
                 # instruction after the one that set IDL runs first, then the poll takes the interrupt
-                st.cpu_state = CPU_RUN
-                sfr[SFR.I_PCON] &= ~SFR.PCON_IDL & 0xFF
+                wake_from_idle(sfr, st)
                 st.irq_skip = st.instr + 1
                 k = -1
         if k >= 0:

@@ -69,6 +69,13 @@ def pick_interrupt(sfr, st):
     return -1
 
 
+@compiled(inline="always")
+def wake_from_idle(sfr, st):
+    """An interrupt ends idle: the CPU runs again and PCON.IDL reads 0."""
+    st.cpu_state = CPU_RUN
+    sfr[SFR.I_PCON] &= ~SFR.PCON_IDL & 0xFF
+
+
 @compiled
 def enter_interrupt(iram, sfr, st, pc, k):
     """Vector to interrupt k: clear the flags the hardware clears, push PC, raise the level."""
@@ -83,8 +90,7 @@ def enter_interrupt(iram, sfr, st, pc, k):
         tcon &= ~SFR.TCON_IE1 & 0xFF
     sfr[SFR.I_TCON] = tcon
     if st.cpu_state == CPU_IDLE:
-        st.cpu_state = CPU_RUN
-        sfr[SFR.I_PCON] &= ~SFR.PCON_IDL & 0xFF
+        wake_from_idle(sfr, st)
     push_return_address(iram, sfr, st, pc)
     st.irq_active |= 2 if (sfr[SFR.I_IP] >> k) & 1 else 1
     return VECTORS[k]

@@ -1437,6 +1437,11 @@ def library_path(image: bytes, cc: str) -> Path:
     return cache_directory() / f"{NATIVE_PREFIX}{cache_key(image, cc)[:16]}.so"
 
 
+def first_line(message: str) -> str:
+    """The first line of a compiler's message (a build error names it)."""
+    return (message.strip().splitlines() or ["(no message)"])[0]
+
+
 def build_units() -> int:
     """Translation units of a large image: one per core the process may use, at most MAX_UNITS (each unit
     compiles the run loop's functions again; a region's calls to another unit's cost no more than within one)."""
@@ -1456,15 +1461,13 @@ def _build(cc: str, sources: list[str], tmp: Path, out: Path) -> None:
         objects.append(str(o_file))
         procs.append(subprocess.Popen([cc, *CFLAGS, "-c", "-o", str(o_file), str(c_file)], stdout=subprocess.DEVNULL,
                                       stderr=subprocess.PIPE, text=True))
-    errors = [(p.communicate()[1], p.returncode)[::-1] for p in procs]   # (each runs meanwhile)
-    for rc, err in errors:
-        if rc != 0:
-            first = (err.strip().splitlines() or ["(no message)"])[0]
-            raise NativeBuildError(f"{cc} could not compile the translated image: {first}")
+    errors = [p.communicate()[1] for p in procs]   # (the others compile meanwhile)
+    for p, err in zip(procs, errors, strict=True):
+        if p.returncode != 0:
+            raise NativeBuildError(f"{cc} could not compile the translated image: {first_line(err)}")
     proc = subprocess.run([cc, *LINK_FLAGS, "-o", str(out), *objects, "-lm"], capture_output=True, text=True)
     if proc.returncode != 0:
-        first = (proc.stderr.strip().splitlines() or ["(no message)"])[0]
-        raise NativeBuildError(f"{cc} could not link the translated image: {first}")
+        raise NativeBuildError(f"{cc} could not link the translated image: {first_line(proc.stderr)}")
 
 
 class NativeImage:

@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from emulator.core import STOP_CYCLE, Core
+from emulator.core import NO_LIMIT, STOP_CYCLE, Core
 from emulator.engines import ENGINES
 from emulator.hexfile import load_image
 from emulator.opcodes import TABLE
@@ -38,12 +38,19 @@ needs_ucsim = pytest.mark.skipif(not ucsim.available(), reason="uCsim (s51) not 
 needs_sdcc = pytest.mark.skipif(ucsim.SDCC is None, reason="SDCC not installed (Debian package sdcc)")
 
 
-def run_core(image: bytes, instructions: int, xram_size: int, engine: str) -> Core:
+def run_core(image: bytes, instructions: int, xram_size: int, engine: str, until_cycle: int | None = None) -> Core:
+    """The core run to uCsim's instruction count. With uCsim's cycle (`until_cycle`): when uCsim's steps ended
+    inside idle (it counts each idle cycle as a step), on to that cycle, stopped there idle by the cycle limit."""
     core = Core(image, xram_size=xram_size, irq_timing="ucsim", engine=engine)
     core.clear_ram()
+    limit = NO_LIMIT if until_cycle is None else until_cycle
     while core.instructions < instructions:
-        core.run(instructions - core.instructions)
+        if core.run(instructions - core.instructions, until_cycle=limit) == STOP_CYCLE:
+            break
         core.tx_pop()
+    if (until_cycle is not None and core.instructions == instructions and core.cycles < until_cycle
+            and core.read_sfr(PCON) & PCON_IDL):
+        core.run(1, until_cycle=until_cycle)    # idle to uCsim's cycle (an instruction if it wakes: a difference)
     core.sync()
     return core
 
@@ -454,24 +461,9 @@ def test_idle_and_its_wake_up_match_ucsim(tmp_path):
         u = ucsim.run(hex_path, steps, xram_dump=STATE_SIZE_XRAM)
         idle_seen |= bool(u.sfr[0x07] & 1)   # PCON.IDL
         for engine in ENGINES:
-            assert_same(u, run_core_to(image, u, engine), STATE_SIZE_XRAM,
+            assert_same(u, run_core(image, u.instructions, STATE_SIZE_XRAM, engine, u.cycles), STATE_SIZE_XRAM,
                         f"idle_wake after {steps} uCsim steps ({engine})")
     assert idle_seen, "no comparison point fell in idle: the program or uCsim changed"
-
-
-def run_core_to(image: bytes, u: ucsim.UcsimState, engine: str, xram_size: int = STATE_SIZE_XRAM) -> Core:
-    """The core run to uCsim's instruction count and, when uCsim's steps ended inside idle (it counts each
-    idle cycle as a step), on to uCsim's cycle, stopped there idle by the cycle limit."""
-    core = Core(image, xram_size=xram_size, irq_timing="ucsim", engine=engine)
-    core.clear_ram()
-    while core.instructions < u.instructions:
-        if core.run(u.instructions - core.instructions, until_cycle=u.cycles) == STOP_CYCLE:
-            break
-        core.tx_pop()
-    if core.instructions == u.instructions and core.cycles < u.cycles and core.read_sfr(PCON) & PCON_IDL:
-        core.run(1, until_cycle=u.cycles)    # idle to uCsim's cycle (an instruction if it wakes: a difference)
-    core.sync()
-    return core
 
 
 UART_ISR_POINTS = (2_000, 5_000, 12_000, 30_000, 60_000, 120_000)   # uCsim steps (idle cycles count)
@@ -495,7 +487,7 @@ def test_interrupt_driven_uart_on_timer_2_baud_matches_ucsim(tmp_path):
     for steps in UART_ISR_POINTS:
         u = ucsim.run(hex_path, steps, xram_dump=STATE_SIZE_XRAM)
         for engine in ENGINES:
-            core = run_core_to(image, u, engine)
+            core = run_core(image, u.instructions, STATE_SIZE_XRAM, engine, u.cycles)
             assert_same(u, core, STATE_SIZE_XRAM, f"uart_isr after {steps} uCsim steps ({engine})")
     sent = core.xram[1:1 + 3 * 64].reshape(64, 3)   # XSEG starts at 1
     assert np.count_nonzero(sent[:, 0]) > 20, "the serial handler did not run between timer 0's ticks"
