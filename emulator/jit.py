@@ -254,16 +254,27 @@ class CompiledSet:
         path = back_end.library_path(self, cc)
         return f"C entries {path}" if path.is_file() else f"C entries (to build: {path})"
 
+    def _numba_stamp(self) -> str:
+        """What a numba cache directory's files were made under: the sources' key and the numba and llvmlite
+        that compiled them (numba's own index checks neither llvmlite nor the callees' sources, and an older
+        llvmlite cannot read a newer one's bitcode: two virtual environments of one checkout share the
+        package's __pycache__)."""
+        import llvmlite
+        import numba
+
+        return f"{self.key} numba {numba.__version__} llvmlite {llvmlite.__version__}"
+
     def _make_fresh(self, cache_path: str) -> None:
         """Before the first function of a cache directory can be loaded: drop its files if they were
-        compiled from other sources, and stamp it with the current key."""
+        compiled from other sources or by another numba or llvmlite, and stamp it (_numba_stamp)."""
         if cache_path in self._checked:
             return
         self._checked.add(cache_path)
         directory = Path(cache_path)
         stamp = directory / STAMP_NAME
+        made_by = self._numba_stamp()
         try:
-            if stamp.read_text() == self.key:
+            if stamp.read_text() == made_by:
                 return
         except OSError:
             pass
@@ -272,7 +283,7 @@ class CompiledSet:
                 path.unlink(missing_ok=True)
             directory.mkdir(parents=True, exist_ok=True)
             partial = directory / f"{STAMP_NAME}.{os.getpid()}"
-            partial.write_text(self.key)
+            partial.write_text(made_by)
             os.replace(partial, stamp)     # never a half-written stamp for another process
         except OSError as e:
             raise StaleCacheError(f"{directory}: numba cache compiled from other sources, cannot clear it "
